@@ -1,0 +1,27 @@
+import runpy
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "swarm_tracking"
+# The executables table lives in the package so that the tests check the same list.
+EXECUTABLES = runpy.run_path("swarm_tracking/executables.py")["EXECUTABLES"]
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools", "numpy", "pyyaml", "opencv-python-headless"],
+    zip_safe=True,
+    maintainer="swarm_tracking developers",
+    maintainer_email="swarm-tracking@example.org",
+    description="A swarm of omnidirectional robots tracking multiple moving targets by hybrid visual servoing",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]},
+)

@@ -1,0 +1,1 @@
+"""Pure algorithms and the world model: numpy, OpenCV, torch, filterpy; never rclpy."""

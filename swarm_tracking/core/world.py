@@ -1,0 +1,269 @@
+"""The simulated world: a walled arena, N omni robots driven by wheel torques, M moving targets.
+
+ALGORITHMS.md F (paper §7-8, Table 1) for the robot dynamics; DESIGN.md §2 and §4 for what the
+world exposes. Vectorised over robots with numpy; no ROS here (world_sim is the thin shell).
+
+Dynamics per robot, integrated with semi-implicit Euler in ``physics_substeps`` steps per tick,
+torques held over the tick (zero-order hold, as a real motor driver holds its last command):
+
+    tau_applied = clip(tau_cmd, +-max_torque) * (1 - wheel_slip) - wheel_friction * w
+    (Fx, Fy, Mz)_body = J^T tau_applied / r                 (omni.body_wrench_from_torques)
+    m dv/dt = R(theta) (Fx, Fy),   I dw_z/dt = Mz
+
+Wheels roll without slipping on the floor (their speeds follow from the body twist); the motor
+speed limit is kept by scaling the body twist so no wheel exceeds ``max_wheel_speed``. Contacts
+are resolved by projection after every substep (robots pushed apart, out of walls and off the
+kinematic targets, the approaching velocity removed), and each new contact is counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm_tracking.core import camera_render, sensors
+from swarm_tracking.core.appearance import appearance_id, appearance_rgb
+from swarm_tracking.core.omni import OmniGeometry, body_wrench_from_torques, wheel_speeds_from_twist
+from swarm_tracking.core.scenario import initial_robot_poses, target_trajectories
+
+
+def rotation(theta: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 2, 2) from body to world."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+@dataclass
+class ContactCounts:
+    """New contacts (rising edges) per robot since the start."""
+
+    robot_robot: np.ndarray
+    robot_wall: np.ndarray
+    robot_target: np.ndarray
+
+    @property
+    def total(self) -> np.ndarray:
+        return self.robot_robot + self.robot_wall + self.robot_target
+
+
+@dataclass
+class SensorFrame:
+    """Everything the robots sense at one tick (noisy), indexed by robot."""
+
+    ir_ranges: np.ndarray  # (N, K) float32, 0 = no return
+    images: list[np.ndarray]  # N images (H, W, 3) uint8 RGB
+    wheel_positions: np.ndarray  # (N, 3) rad (integrated, noise-free like a real encoder count)
+    wheel_speeds: np.ndarray  # (N, 3) rad/s, noisy
+    wheel_efforts: np.ndarray  # (N, 3) N m, applied (clipped) torque
+
+
+@dataclass
+class World:
+    """State and physics of one run. Build with :meth:`from_scenario`."""
+
+    scenario: dict
+    geometry: OmniGeometry
+    camera: camera_render.PinholeCamera
+    position: np.ndarray  # (N, 2) world, m
+    heading: np.ndarray  # (N,) rad
+    velocity: np.ndarray  # (N, 2) world, m/s
+    yaw_rate: np.ndarray  # (N,) rad/s
+    wheel_positions: np.ndarray  # (N, 3) rad
+    applied_torque: np.ndarray  # (N, 3)
+    trajectories: list
+    target_radius: np.ndarray  # (M,)
+    target_rgb: list
+    target_class: np.ndarray  # (M,)
+    rng_ir: np.random.Generator
+    rng_camera: np.random.Generator
+    rng_encoders: np.random.Generator
+    time: float = 0.0
+    contacts: ContactCounts = field(init=False)
+    distance_travelled: np.ndarray = field(init=False)
+    _in_contact: dict = field(init=False, default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(self.position)
+        self.contacts = ContactCounts(np.zeros(n, int), np.zeros(n, int), np.zeros(n, int))
+        self.distance_travelled = np.zeros(n)
+        self._in_contact = {"rr": np.zeros((n, n), bool), "rw": np.zeros(n, bool), "rt": np.zeros((n, len(self.target_radius)), bool)}
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_scenario(cls, scenario: dict) -> "World":
+        robot = scenario["robot"]
+        poses = initial_robot_poses(scenario)
+        n = len(poses)
+        # Independent noise streams per sensor: changing one sensor's model leaves the others' noise alone.
+        ir_seq, cam_seq, enc_seq = np.random.SeedSequence([int(scenario["seed"]), 2]).spawn(3)
+        return cls(
+            scenario=scenario,
+            geometry=OmniGeometry(robot["wheel_radius"], robot["wheel_distance"]),
+            camera=camera_render.PinholeCamera.from_config(scenario["camera"]),
+            position=poses[:, :2].copy(),
+            heading=poses[:, 2].copy(),
+            velocity=np.zeros((n, 2)),
+            yaw_rate=np.zeros(n),
+            wheel_positions=np.zeros((n, 3)),
+            applied_torque=np.zeros((n, 3)),
+            trajectories=target_trajectories(scenario),
+            target_radius=np.array([t["radius"] for t in scenario["targets"]], float),
+            target_rgb=[appearance_rgb(t["appearance"]) for t in scenario["targets"]],
+            target_class=np.array([appearance_id(t["appearance"]) for t in scenario["targets"]], int),
+            rng_ir=np.random.default_rng(ir_seq),
+            rng_camera=np.random.default_rng(cam_seq),
+            rng_encoders=np.random.default_rng(enc_seq),
+        )
+
+    @property
+    def robot_count(self) -> int:
+        return len(self.position)
+
+    @property
+    def arena_size(self) -> tuple[float, float]:
+        return float(self.scenario["arena"]["width"]), float(self.scenario["arena"]["height"])
+
+    # ------------------------------------------------------------------ state views
+    def body_twist(self) -> np.ndarray:
+        """(N, 3) twist (vx, vy, wz) in each robot's body frame."""
+        c, s = np.cos(self.heading), np.sin(self.heading)
+        vx = c * self.velocity[:, 0] + s * self.velocity[:, 1]
+        vy = -s * self.velocity[:, 0] + c * self.velocity[:, 1]
+        return np.column_stack([vx, vy, self.yaw_rate])
+
+    def wheel_speeds(self) -> np.ndarray:
+        """(N, 3) true wheel speeds (rad/s) from the rolling constraint."""
+        return wheel_speeds_from_twist(self.body_twist(), self.geometry)
+
+    def targets_at(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Target positions (M, 2) and velocities (M, 2) at time t (default: now)."""
+        t = self.time if t is None else t
+        if not self.trajectories:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        states = [traj(t) for traj in self.trajectories]
+        return np.array([p for p, _ in states]), np.array([v for _, v in states])
+
+    def poses(self) -> np.ndarray:
+        return np.column_stack([self.position, self.heading])
+
+    # ------------------------------------------------------------------ physics
+    def step(self, torques: np.ndarray, dt: float, substeps: int) -> None:
+        """Advance by dt with the wheel torques (N, 3) held; NaN rows are treated as zero torque."""
+        robot = self.scenario["robot"]
+        torques = np.nan_to_num(np.asarray(torques, float).reshape(self.robot_count, 3))
+        commanded = np.clip(torques, -robot["max_torque"], robot["max_torque"]) * (1.0 - robot["wheel_slip"])
+        h = dt / substeps
+        for _ in range(substeps):
+            wheel_speeds = self.wheel_speeds()
+            applied = commanded - robot["wheel_friction"] * wheel_speeds
+            wrench = body_wrench_from_torques(applied, self.geometry)
+            force_world = np.einsum("nij,nj->ni", rotation(self.heading), wrench[:, :2])
+            self.velocity += h * force_world / robot["mass"]
+            self.yaw_rate += h * wrench[:, 2] / robot["inertia"]
+            self._limit_wheel_speeds(robot["max_wheel_speed"])
+            old = self.position.copy()
+            self.position += h * self.velocity
+            self.heading = np.mod(self.heading + h * self.yaw_rate + np.pi, 2 * np.pi) - np.pi
+            self.time += h
+            self._resolve_contacts()
+            self.distance_travelled += np.linalg.norm(self.position - old, axis=1)
+            self.wheel_positions += h * self.wheel_speeds()
+            self.applied_torque = applied
+
+    def _limit_wheel_speeds(self, max_wheel_speed: float) -> None:
+        busiest = np.abs(self.wheel_speeds()).max(axis=1)
+        scale = np.where(busiest > max_wheel_speed, max_wheel_speed / np.maximum(busiest, 1e-12), 1.0)
+        self.velocity *= scale[:, None]
+        self.yaw_rate *= scale
+
+    def _resolve_contacts(self, iterations: int = 4) -> None:
+        """Project robots out of each other, the targets and the walls; count new contacts."""
+        radius = self.scenario["robot"]["radius"]
+        width, height = self.arena_size
+        n = self.robot_count
+        touching_rr = np.zeros((n, n), bool)
+        touching_rt = np.zeros((n, len(self.target_radius)), bool)
+        touching_rw = np.zeros(n, bool)
+        target_xy, target_v = self.targets_at()
+        eps = 1e-9
+        for _ in range(iterations):
+            # robot-robot: each pushed half the overlap along the line of centres
+            if n > 1:
+                diff = self.position[:, None, :] - self.position[None, :, :]
+                dist = np.linalg.norm(diff, axis=-1)
+                np.fill_diagonal(dist, np.inf)
+                overlap = 2 * radius - dist
+                hit = overlap > -eps
+                touching_rr |= hit
+                if np.any(overlap > 0):
+                    normal = diff / np.maximum(dist, 1e-12)[..., None]
+                    push = np.where(overlap > 0, overlap, 0.0)[..., None] * normal * 0.5
+                    self.position += push.sum(axis=1)
+                    # inelastic: remove the approaching part of the relative velocity
+                    rel = self.velocity[:, None, :] - self.velocity[None, :, :]
+                    approach = np.minimum(np.einsum("ijk,ijk->ij", rel, normal), 0.0) * (overlap > 0)
+                    self.velocity -= 0.5 * (approach[..., None] * normal).sum(axis=1)
+            # robot-target: targets are kinematic, the robot alone moves
+            if len(self.target_radius):
+                diff = self.position[:, None, :] - target_xy[None, :, :]
+                dist = np.linalg.norm(diff, axis=-1)
+                overlap = radius + self.target_radius[None, :] - dist
+                touching_rt |= overlap > -eps
+                if np.any(overlap > 0):
+                    normal = diff / np.maximum(dist, 1e-12)[..., None]
+                    self.position += (np.where(overlap > 0, overlap, 0.0)[..., None] * normal).sum(axis=1)
+                    rel = self.velocity[:, None, :] - target_v[None, :, :]
+                    approach = np.minimum(np.einsum("ijk,ijk->ij", rel, normal), 0.0) * (overlap > 0)
+                    self.velocity -= (approach[..., None] * normal).sum(axis=1)
+            # walls last: a wall always wins
+            low = np.array([radius, radius])
+            high = np.array([width - radius, height - radius])
+            touching_rw |= np.any((self.position <= low + eps) | (self.position >= high - eps), axis=1)
+            below, above = self.position < low, self.position > high
+            self.position = np.clip(self.position, low, high)
+            self.velocity[below & (self.velocity < 0)] = 0.0
+            self.velocity[above & (self.velocity > 0)] = 0.0
+        self.contacts.robot_robot += (touching_rr & ~self._in_contact["rr"]).sum(axis=1)
+        self.contacts.robot_target += (touching_rt & ~self._in_contact["rt"]).sum(axis=1)
+        self.contacts.robot_wall += touching_rw & ~self._in_contact["rw"]
+        self._in_contact = {"rr": touching_rr, "rw": touching_rw, "rt": touching_rt}
+
+    def min_clearances(self) -> tuple[float, float, float]:
+        """Smallest robot-robot, robot-wall and robot-target surface clearance now (m)."""
+        radius = self.scenario["robot"]["radius"]
+        width, height = self.arena_size
+        rr = rt = np.inf
+        if self.robot_count > 1:
+            dist = np.linalg.norm(self.position[:, None] - self.position[None], axis=-1)
+            np.fill_diagonal(dist, np.inf)
+            rr = float(dist.min() - 2 * radius)
+        x, y = self.position[:, 0], self.position[:, 1]
+        rw = float(np.min(np.concatenate([x, y, width - x, height - y])) - radius) if self.robot_count else np.inf
+        if len(self.target_radius) and self.robot_count:
+            target_xy, _ = self.targets_at()
+            dist = np.linalg.norm(self.position[:, None] - target_xy[None], axis=-1)
+            rt = float((dist - radius - self.target_radius[None]).min())
+        return rr, rw, rt
+
+    # ------------------------------------------------------------------ sensors
+    def sense(self, render_camera: bool = True) -> SensorFrame:
+        """Every robot's noisy sensor readings at the current time."""
+        ir, cam, enc = self.scenario["ir"], self.scenario["camera"], self.scenario["encoders"]
+        robot = self.scenario["robot"]
+        target_xy, _ = self.targets_at()
+        discs_xy = np.vstack([self.position, target_xy.reshape(-1, 2)])
+        discs_r = np.concatenate([np.full(self.robot_count, robot["radius"]), self.target_radius])
+        ranges = sensors.ir_sweep(
+            self.position, self.heading, discs_xy, discs_r, self.arena_size, ir["cells"], ir["d_min"], ir["d_max"],
+            ir["range_noise_std"], ir["dropout_prob"], self.rng_ir,
+        )
+        images = []
+        if render_camera:
+            images = camera_render.render_views(
+                self.camera, self.position, self.heading, robot["radius"], robot["height"], target_xy.reshape(-1, 2),
+                self.target_radius, self.target_rgb, (*self.arena_size, self.scenario["arena"]["wall_height"]),
+                self.rng_camera, pixel_noise_std=cam["pixel_noise_std"], max_range=cam["max_range"],
+            )
+        speeds = sensors.noisy_wheel_speeds(self.wheel_speeds(), enc["speed_noise_std"], self.rng_encoders)
+        return SensorFrame(ranges, images, self.wheel_positions.copy(), speeds, self.applied_torque.copy())

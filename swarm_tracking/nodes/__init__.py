@@ -1,0 +1,1 @@
+"""One thin rclpy node per file: parse messages, call swarm_tracking.core, publish."""

@@ -1,0 +1,398 @@
+"""world_sim: the simulated world as a ROS 2 node (DESIGN.md §2, §4, §6).
+
+Owns time (/clock), integrates the physics of core.world, publishes every robot's sensors into
+its namespace and the ground truth for evaluation, and takes every robot's wheel torques.
+
+Lockstep (default): at tick k it publishes /clock and all sensors stamped t_k, waits until every
+live robot (one whose ``wheels/command`` has a publisher) sent a command stamped t_k, bounded by
+``lockstep_timeout`` wall seconds; a robot that misses it keeps its last command and is counted
+late. Then the physics advances to t_k+1. Realtime: ticks paced to wall time x real_time_factor,
+the latest command of each robot is used.
+
+    ros2 run swarm_tracking world_sim --ros-args -p scenario:=default -p robots.count:=3
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import swarm_tracking  # noqa: F401  (sets the localhost discovery default before rclpy)
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
+from visualization_msgs.msg import Marker, MarkerArray
+from geometry_msgs.msg import PoseArray, Point
+
+from swarm_tracking.core.scenario import (
+    PARAMETER_RANGES,
+    ScenarioError,
+    flat_parameters,
+    key_descriptions,
+    load_scenario,
+    resolve_scenario_path,
+)
+from swarm_tracking.core.world import World
+from swarm_tracking.ros import convert
+from swarm_tracking.ros.params import declare_all, descriptor
+from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+
+
+def robot_namespace(index: int) -> str:
+    return f"robot_{index}"
+
+
+@dataclass
+class CommandSlot:
+    """The last wheel command of one robot and how its stream has behaved."""
+
+    torques: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    stamp_ns: int = -1
+    received: int = 0
+    late_ticks: int = 0
+    dropped: dict = field(default_factory=dict)
+
+
+class WorldSim(Node):
+    def __init__(self, **node_kwargs):
+        super().__init__("world_sim", **node_kwargs)
+        self.scenario = self._load_scenario_from_parameters()
+        self.world = World.from_scenario(self.scenario)
+        sc = self.scenario
+        self.mode = sc["mode"]
+        self.dt_ns = int(round(1e9 / sc["tick_rate"]))
+        self.dt = self.dt_ns * 1e-9
+        self.tick_count = int(round(sc["duration"] * sc["tick_rate"]))
+        self.substeps = int(sc["physics_substeps"])
+        self.time_ns = 0
+        self.ticks_done = 0
+        self.markers_every = max(1, int(round(self.get_parameter("markers_period").value / self.dt)))
+        self.diagnostics_every = max(1, int(round(1.0 / self.dt)))
+        self.summary_path = self.get_parameter("summary_path").value
+        self.print_summary = self.get_parameter("print_summary").value
+        self.min_clearance = {"robot_robot": math.inf, "robot_wall": math.inf, "robot_target": math.inf}
+        self.wall_start = time.monotonic()
+        self.wall_run_start = self.wall_start
+
+        qos = sensor_qos(self.mode)
+        self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE)
+        self.robots_pub = self.create_publisher(PoseArray, "/world/robots", RELIABLE)
+        self.targets_pub = self.create_publisher(PoseArray, "/world/targets", RELIABLE)
+        self.markers_pub = self.create_publisher(MarkerArray, "/world/markers", RELIABLE)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self.sweep_pubs, self.image_pubs, self.info_pubs, self.wheel_pubs = [], [], [], []
+        self.commands = [CommandSlot() for _ in range(self.world.robot_count)]
+        self.command_topics = []
+        self._warned: set[str] = set()
+        for i in range(self.world.robot_count):
+            ns = f"/{robot_namespace(i)}"
+            self.sweep_pubs.append(self.create_publisher(LaserScan, f"{ns}/ir/sweep", qos))
+            self.image_pubs.append(self.create_publisher(Image, f"{ns}/camera/image_raw", qos))
+            self.info_pubs.append(self.create_publisher(CameraInfo, f"{ns}/camera/camera_info", qos))
+            self.wheel_pubs.append(self.create_publisher(JointState, f"{ns}/wheels/state", qos))
+            self.command_topics.append(f"{ns}/wheels/command")
+            self.create_subscription(JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE)
+        self.executor_ = SingleThreadedExecutor(context=self.context)
+        self.executor_.add_node(self)
+        self.get_logger().info(
+            f"scenario {sc['name']!r} from {sc['_source']}: {self.world.robot_count} robots, {len(sc['targets'])} targets, "
+            f"{sc['duration']} s at {sc['tick_rate']} Hz, {self.mode}"
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _load_scenario_from_parameters(self) -> dict:
+        self.declare_parameter("scenario", "default", descriptor("scenario", "scenario name in config/ or path to a scenario YAML"))
+        self.declare_parameter("markers_period", 0.1, descriptor("markers_period", "sim seconds between /world/markers", (0.0, 60.0)))
+        self.declare_parameter("summary_path", "", descriptor("summary_path", "write the end-of-run summary as JSON here ('' = no file)"))
+        self.declare_parameter("print_summary", True, descriptor("print_summary", "print the end-of-run summary table on stdout"))
+        path = resolve_scenario_path(self.get_parameter("scenario").value)
+        file_scenario = load_scenario(path)
+        defaults = flat_parameters(file_scenario)
+        defaults["targets.count"] = len(file_scenario["targets"])
+        descriptions = key_descriptions()
+        descriptions["targets.count"] = "number of targets: the scenario's first M, or more added at random (seeded)"
+        # dynamic typing: `-p duration:=20` (an integer) must work for a float key; the scenario
+        # validator checks types and ranges with messages that name the key.
+        values = declare_all(self, defaults, descriptions, PARAMETER_RANGES, dynamic=True)
+        overrides = {k: v for k, v in values.items() if v != defaults[k] or type(v) is not type(defaults[k])}
+        return load_scenario(path, overrides) if overrides else file_scenario
+
+    # ------------------------------------------------------------------ commands in
+    def _drop(self, index: int, kind: str, detail: str) -> None:
+        slot = self.commands[index]
+        slot.dropped[kind] = slot.dropped.get(kind, 0) + 1
+        if kind not in self._warned:  # once per kind, not per message
+            self._warned.add(kind)
+            self.get_logger().warning(f"dropping wheel command of {robot_namespace(index)}: {detail} (counted; logged once per kind)")
+
+    def _on_command(self, index: int, msg: JointState) -> None:
+        effort = np.frombuffer(memoryview(msg.effort), dtype=np.float64) if len(msg.effort) else np.zeros(0)
+        if effort.shape != (3,):
+            self._drop(index, "wrong_length", f"effort has {len(effort)} values, expected 3")
+            return
+        if not np.all(np.isfinite(effort)):
+            self._drop(index, "not_finite", "effort contains NaN or inf")
+            return
+        stamp = convert.ns_from_stamp(msg.header.stamp)
+        if self.mode == "lockstep" and stamp > self.time_ns:
+            self._drop(index, "future", f"stamp {stamp * 1e-9:.3f} s is ahead of the world ({self.time_ns * 1e-9:.3f} s)")
+            return
+        slot = self.commands[index]
+        slot.torques = effort.copy()
+        slot.stamp_ns = stamp
+        slot.received += 1
+
+    def live_robots(self) -> list[int]:
+        return [i for i, topic in enumerate(self.command_topics) if self.count_publishers(topic) > 0]
+
+    # ------------------------------------------------------------------ outputs
+    def publish_tick(self) -> None:
+        stamp = convert.stamp_from_ns(self.time_ns)
+        self.clock_pub.publish(Clock(clock=stamp))
+        sc = self.scenario
+        frame = self.world.sense()
+        for i in range(self.world.robot_count):
+            ns = robot_namespace(i)
+            self.sweep_pubs[i].publish(
+                convert.laser_scan(frame.ir_ranges[i], stamp, f"{ns}/ir_link", sc["ir"]["d_min"], sc["ir"]["d_max"], self.dt)
+            )
+            self.image_pubs[i].publish(convert.image_rgb8(frame.images[i], stamp, f"{ns}/camera_optical_frame"))
+            self.info_pubs[i].publish(convert.camera_info(self.world.camera, stamp, f"{ns}/camera_optical_frame"))
+            self.wheel_pubs[i].publish(
+                convert.joint_state(stamp, frame.wheel_positions[i], frame.wheel_speeds[i], frame.wheel_efforts[i])
+            )
+        self.publish_ground_truth(stamp)
+        if self.ticks_done % self.markers_every == 0:
+            self.markers_pub.publish(self.markers(stamp))
+        if self.ticks_done % self.diagnostics_every == 0:
+            self.diag_pub.publish(self.diagnostics(stamp))
+
+    def publish_ground_truth(self, stamp) -> None:
+        self.robots_pub.publish(convert.pose_array(self.world.poses(), stamp, "world"))
+        target_xy, target_v = self.world.targets_at()
+        yaw = np.arctan2(target_v[:, 1], target_v[:, 0]) if len(target_v) else np.zeros(0)
+        self.targets_pub.publish(convert.pose_array(np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3)), stamp, "world"))
+
+    def markers(self, stamp) -> MarkerArray:
+        """Arena, robots (with heading) and targets for Foxglove/RViz, frame `world`."""
+        out = MarkerArray()
+        width, height = self.world.arena_size
+        radius, robot_h = self.scenario["robot"]["radius"], self.scenario["robot"]["height"]
+
+        def marker(ns: str, ident: int, kind: int) -> Marker:
+            m = Marker()
+            m.header.stamp, m.header.frame_id = stamp, "world"
+            m.ns, m.id, m.type, m.action = ns, ident, kind, Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.color.a = 1.0
+            return m
+
+        walls = marker("arena", 0, Marker.LINE_STRIP)
+        walls.scale.x = 0.05
+        walls.color.r = walls.color.g = walls.color.b = 0.7
+        walls.points = [Point(x=x, y=y, z=0.0) for x, y in ((0, 0), (width, 0), (width, height), (0, height), (0, 0))]
+        out.markers.append(walls)
+        for i, (x, y, yaw) in enumerate(self.world.poses()):
+            body = marker("robots", i, Marker.CYLINDER)
+            body.pose.position.x, body.pose.position.y, body.pose.position.z = float(x), float(y), robot_h / 2
+            body.scale.x = body.scale.y = 2 * radius
+            body.scale.z = robot_h
+            body.color.r, body.color.g, body.color.b = 0.25, 0.25, 0.3
+            arrow = marker("headings", i, Marker.ARROW)
+            arrow.pose.position.x, arrow.pose.position.y, arrow.pose.position.z = float(x), float(y), robot_h + 0.02
+            qx, qy, qz, qw = convert.yaw_quaternion(float(yaw))
+            arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z, arrow.pose.orientation.w = qx, qy, qz, qw
+            arrow.scale.x, arrow.scale.y, arrow.scale.z = radius * 1.5, 0.04, 0.04
+            arrow.color.r, arrow.color.g, arrow.color.b = 1.0, 1.0, 1.0
+            label = marker("labels", i, Marker.TEXT_VIEW_FACING)
+            label.pose.position.x, label.pose.position.y, label.pose.position.z = float(x), float(y), robot_h + 0.25
+            label.scale.z = 0.2
+            label.text = robot_namespace(i)
+            out.markers.extend([body, arrow, label])
+        target_xy, _ = self.world.targets_at()
+        for j, (xy, r, rgb) in enumerate(zip(target_xy, self.world.target_radius, self.world.target_rgb)):
+            ball = marker("targets", j, Marker.SPHERE)
+            ball.pose.position.x, ball.pose.position.y, ball.pose.position.z = float(xy[0]), float(xy[1]), float(r)
+            ball.scale.x = ball.scale.y = ball.scale.z = 2 * float(r)
+            ball.color.r, ball.color.g, ball.color.b = (c / 255.0 for c in rgb)
+            out.markers.append(ball)
+        return out
+
+    def diagnostics(self, stamp) -> DiagnosticArray:
+        arr = DiagnosticArray()
+        arr.header.stamp = stamp
+        wall = time.monotonic() - self.wall_run_start
+        rtf = (self.time_ns * 1e-9) / wall if wall > 0 else 0.0
+        world = DiagnosticStatus(name="world_sim", hardware_id="world_sim", level=DiagnosticStatus.OK, message=self.mode)
+        world.values = [KeyValue(key="tick", value=str(self.ticks_done)), KeyValue(key="sim_time", value=f"{self.time_ns * 1e-9:.3f}"),
+                        KeyValue(key="real_time_factor", value=f"{rtf:.3f}")]
+        arr.status.append(world)
+        for i, slot in enumerate(self.commands):
+            late = slot.late_ticks > 0 or bool(slot.dropped)
+            status = DiagnosticStatus(name=f"world_sim: {robot_namespace(i)}", hardware_id=robot_namespace(i),
+                                      level=DiagnosticStatus.WARN if late else DiagnosticStatus.OK,
+                                      message="late or dropped commands" if late else "ok")
+            status.values = [KeyValue(key="late_ticks", value=str(slot.late_ticks)), KeyValue(key="commands", value=str(slot.received)),
+                             KeyValue(key="contacts", value=str(int(self.world.contacts.total[i]))),
+                             KeyValue(key="dropped", value=json.dumps(slot.dropped))]
+            arr.status.append(status)
+        return arr
+
+    # ------------------------------------------------------------------ the loop
+    def wait_for_robots(self) -> None:
+        """Lockstep must not tick before the robots are matched (NOTES.md: discovery 0.05-2.6 s)."""
+        expected = min(int(self.scenario["wait_for_robots"]), self.world.robot_count)
+        if expected == 0:
+            return
+        deadline = time.monotonic() + self.scenario["startup_timeout"]
+
+        def ready(i: int) -> bool:
+            return (self.count_publishers(self.command_topics[i]) > 0 and self.sweep_pubs[i].get_subscription_count() > 0
+                    and self.wheel_pubs[i].get_subscription_count() > 0 and self.image_pubs[i].get_subscription_count() > 0)
+
+        while time.monotonic() < deadline:
+            if sum(ready(i) for i in range(self.world.robot_count)) >= expected:
+                self.get_logger().info(f"{expected} robots connected; starting")
+                return
+            self.executor_.spin_once(timeout_sec=0.05)
+        self.get_logger().warning(f"only {sum(ready(i) for i in range(self.world.robot_count))} of {expected} robots connected "
+                                  f"after {self.scenario['startup_timeout']} s; starting anyway")
+
+    def _await_commands(self) -> None:
+        live = self.live_robots()
+        deadline = time.monotonic() + self.scenario["lockstep_timeout"]
+        while True:
+            pending = [i for i in live if self.commands[i].stamp_ns != self.time_ns]
+            if not pending:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                for i in pending:
+                    self.commands[i].late_ticks += 1
+                self.get_logger().warning(f"tick {self.ticks_done}: no command from {', '.join(map(robot_namespace, pending))} "
+                                          f"within {self.scenario['lockstep_timeout']} s; keeping their last command",
+                                          throttle_duration_sec=5.0)
+                return
+            self.executor_.spin_once(timeout_sec=min(remaining, 0.05))
+
+    def _pace_realtime(self) -> None:
+        target_wall = self.wall_run_start + (self.time_ns * 1e-9 + self.dt) / self.scenario["real_time_factor"]
+        while (remaining := target_wall - time.monotonic()) > 0:
+            self.executor_.spin_once(timeout_sec=remaining)
+        self.executor_.spin_once(timeout_sec=0.0)
+
+    def run(self) -> dict:
+        self.wait_for_robots()
+        self.wall_run_start = time.monotonic()
+        while self.ticks_done < self.tick_count and rclpy.ok(context=self.context):
+            self.publish_tick()
+            if self.mode == "lockstep":
+                self._await_commands()
+            else:
+                self._pace_realtime()
+            torques = np.array([slot.torques for slot in self.commands]).reshape(-1, 3)
+            self.world.step(torques, self.dt, self.substeps)
+            self.time_ns += self.dt_ns
+            self.ticks_done += 1
+            self._track_clearance()
+        # the final state, so evaluation sees t = duration
+        stamp = convert.stamp_from_ns(self.time_ns)
+        self.clock_pub.publish(Clock(clock=stamp))
+        self.publish_ground_truth(stamp)
+        return self.summary()
+
+    def _track_clearance(self) -> None:
+        for key, value in zip(self.min_clearance, self.world.min_clearances()):
+            self.min_clearance[key] = min(self.min_clearance[key], value)
+
+    def summary(self) -> dict:
+        wall = time.monotonic() - self.wall_run_start
+        target_xy, _ = self.world.targets_at()
+        return {
+            "scenario": self.scenario["name"],
+            "source": self.scenario["_source"],
+            "mode": self.mode,
+            "seed": self.scenario["seed"],
+            "ticks": self.ticks_done,
+            "sim_time": self.time_ns * 1e-9,
+            "wall_time": wall,
+            "real_time_factor": (self.time_ns * 1e-9) / wall if wall > 0 else None,
+            "min_clearance": {k: (None if math.isinf(v) else v) for k, v in self.min_clearance.items()},
+            "robots": [
+                {
+                    "name": robot_namespace(i),
+                    "final_pose": [round(float(v), 4) for v in self.world.poses()[i]],
+                    "distance_travelled": float(self.world.distance_travelled[i]),
+                    "contacts": {"robot": int(self.world.contacts.robot_robot[i]), "wall": int(self.world.contacts.robot_wall[i]),
+                                 "target": int(self.world.contacts.robot_target[i])},
+                    "commands": self.commands[i].received,
+                    "late_ticks": self.commands[i].late_ticks,
+                    "dropped_commands": dict(self.commands[i].dropped),
+                }
+                for i in range(self.world.robot_count)
+            ],
+            "targets": [{"appearance": t["appearance"], "final_position": [round(float(v), 4) for v in xy]}
+                        for t, xy in zip(self.scenario["targets"], target_xy)],
+        }
+
+
+def format_summary(summary: dict) -> str:
+    rtf = summary["real_time_factor"]
+    clear = summary["min_clearance"]
+    fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+    lines = [
+        f"world_sim: scenario {summary['scenario']!r} ({summary['mode']}, seed {summary['seed']}): "
+        f"{summary['ticks']} ticks, {summary['sim_time']:.2f} s simulated in {summary['wall_time']:.2f} s wall"
+        + (f" (real-time factor {rtf:.1f})" if rtf else ""),
+        f"min clearance (m): robot-robot {fmt(clear['robot_robot'])}, robot-wall {fmt(clear['robot_wall'])}, "
+        f"robot-target {fmt(clear['robot_target'])}",
+        f"{'robot':<10} {'x':>7} {'y':>7} {'yaw':>7} {'travel m':>9} {'contacts':>9} {'commands':>9} {'late':>5} {'dropped':>8}",
+    ]
+    for r in summary["robots"]:
+        x, y, yaw = r["final_pose"]
+        contacts = sum(r["contacts"].values())
+        lines.append(f"{r['name']:<10} {x:7.3f} {y:7.3f} {yaw:7.3f} {r['distance_travelled']:9.3f} {contacts:9d} "
+                     f"{r['commands']:9d} {r['late_ticks']:5d} {sum(r['dropped_commands'].values()):8d}")
+    for j, t in enumerate(summary["targets"]):
+        lines.append(f"target {j} ({t['appearance']}): final position {t['final_position']}")
+    return "\n".join(lines)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    summary = None
+    status = 0
+    try:
+        node = WorldSim()
+        summary = node.run()
+    except ScenarioError as err:
+        print(f"world_sim: scenario error: {err}", file=sys.stderr)
+        status = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        summary = node.summary() if node is not None else None
+        status = 130
+    finally:
+        if node is not None and summary is not None:
+            if node.summary_path:
+                Path(node.summary_path).write_text(json.dumps(summary, indent=2))
+            if node.print_summary:
+                print(format_summary(summary), flush=True)
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

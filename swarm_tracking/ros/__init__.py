@@ -1,0 +1,1 @@
+"""The thin rclpy shell shared by the nodes: QoS, message conversion, parameters."""

@@ -1,0 +1,11 @@
+"""QoS profiles (DESIGN.md §2): reliable for everything the lockstep barrier depends on,
+sensor-data QoS for sensor streams in realtime mode where a lost frame is acceptable."""
+
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+def sensor_qos(mode: str) -> QoSProfile:
+    """Lockstep needs every sensor message (one lost frame stalls a tick); realtime does not."""
+    return RELIABLE if mode == "lockstep" else qos_profile_sensor_data
