@@ -22,6 +22,5 @@ setup(
     maintainer_email="swarm-tracking@example.org",
     description="A swarm of omnidirectional robots tracking multiple moving targets by hybrid visual servoing",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]},
 )
