@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
@@ -21,10 +20,8 @@ import numpy as np
 import yaml
 
 from swarm_tracking.core.appearance import TARGET_APPEARANCES
+from swarm_tracking.core.config_files import config_dir, yaml_key_comments
 from swarm_tracking.core.omni import OmniGeometry, max_speed_all_directions
-
-PACKAGE_CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
-
 
 class ScenarioError(ValueError):
     """A scenario problem: ``<file>: <key>: <what is wrong>``."""
@@ -36,24 +33,6 @@ class ScenarioError(ValueError):
 
 # ---------------------------------------------------------------------------------------------
 # Where scenarios live
-
-
-def config_dir() -> Path:
-    """The package's config/ directory, in a source tree, a pip install or a colcon install."""
-    candidates = [PACKAGE_CONFIG_DIR]
-    try:  # colcon / ament install: share/swarm_tracking/config
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.insert(0, Path(get_package_share_directory("swarm_tracking")) / "config")
-    except Exception:  # noqa: BLE001 - not installed through ament: fall through
-        pass
-    import sys
-
-    candidates.append(Path(sys.prefix) / "share" / "swarm_tracking" / "config")
-    for candidate in candidates:
-        if (candidate / "default.yaml").is_file():
-            return candidate
-    raise FileNotFoundError("config/default.yaml not found in: " + ", ".join(map(str, candidates)))
 
 
 def resolve_scenario_path(name_or_path: str) -> Path:
@@ -83,21 +62,7 @@ def default_scenario() -> dict:
 
 def key_descriptions() -> dict[str, str]:
     """Dotted key -> the trailing comment of its line in default.yaml (parameter descriptions)."""
-    descriptions: dict[str, str] = {}
-    stack: list[tuple[int, str]] = []
-    for line in (config_dir() / "default.yaml").read_text().splitlines():
-        match = re.match(r"^(\s*)([A-Za-z_][\w]*):\s*([^#]*?)\s*(?:#\s*(.*))?$", line)
-        if not match:
-            continue
-        indent, key, value, comment = len(match[1]), match[2], match[3], match[4]
-        while stack and stack[-1][0] >= indent:
-            stack.pop()
-        dotted = ".".join([k for _, k in stack] + [key])
-        if comment:
-            descriptions[dotted] = comment
-        if value == "":
-            stack.append((indent, key))
-    return descriptions
+    return yaml_key_comments(config_dir() / "default.yaml")
 
 
 def _read_yaml(path: Path) -> dict:

@@ -253,7 +253,9 @@ class World:
         robot = self.scenario["robot"]
         target_xy, _ = self.targets_at()
         discs_xy = np.vstack([self.position, target_xy.reshape(-1, 2)])
-        discs_r = np.concatenate([np.full(self.robot_count, robot["radius"]), self.target_radius])
+        # targets are balls resting on the floor: the IR plane cuts them below their full radius
+        target_ir_radius = sensors.sphere_section_radius(self.target_radius, self.target_radius, ir["height"])
+        discs_r = np.concatenate([np.full(self.robot_count, robot["radius"]), target_ir_radius])
         ranges = sensors.ir_sweep(
             self.position, self.heading, discs_xy, discs_r, self.arena_size, ir["cells"], ir["d_min"], ir["d_max"],
             ir["range_noise_std"], ir["dropout_prob"], self.rng_ir,

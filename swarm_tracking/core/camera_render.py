@@ -1,0 +1,433 @@
+"""Monocular camera model and a small renderer of the arena as each robot's camera sees it.
+
+ALGORITHMS.md A.5 and D (paper §5): the camera is what tells targets from robots (appearance)
+and gives the point feature of the tracked target for visual servoing. world_sim renders the
+images with this module; the camera node (core.vision) reads them with the same intrinsics.
+
+Camera (conventions fixed in DESIGN.md §3; published as sensor_msgs/CameraInfo):
+- Level pinhole camera, optical axis along robot +x, mounted ``mount_x`` ahead of the robot
+  centre at height ``mount_z`` (above the target centres, so the image y row of the interaction
+  matrix does not vanish, ALGORITHMS D).
+- Optical frame: X right (= -y_robot), Y down (= -z_robot), Z forward (= x_robot).
+- Square pixels: fx = fy = (width / 2) / tan(hfov / 2); principal point cx = width / 2,
+  cy = height / 2 (choice). Pixel coordinates follow OpenCV / ROS: the pixel in column c, row r
+  has its centre at (u, v) = (c, r), so the principal point lies half a pixel right of and below
+  the geometric image centre ((width - 1) / 2, (height - 1) / 2) and the left half-FOV is half a
+  pixel wider than the right one. K and P carry exactly this, so any ROS consumer agrees.
+- u = cx + fx X / Z, v = cy + fy Y / Z.
+
+Scene: floor, ceiling, four walls of ``wall_height``, robots as vertical cylinders (dark grey,
+lighter top), targets as spheres resting on the floor in their appearance colour
+(core.appearance). Occlusion by the painter's algorithm: walls first (the arena is convex and
+the camera inside it, so every wall lies behind everything in the arena and no two walls
+overlap in the image), then robots and targets farthest first by the horizontal distance of their
+centres from the camera (exact for equal radii, and robot and target radii here are close).
+The viewer's own body is not drawn: with the camera above and behind the front of its own disc
+it is out of the field of view. Nothing is drawn at depth Z > max_range (walls are clipped at
+that depth plane, robots and targets are culled by the depth of their centre), and walls and
+robots are clipped at the near plane Z = near.
+
+Walls and robots are filled with OpenCV polygons (sub-pixel vertices; OpenCV fills about half a
+pixel fat, which does not matter for them). Targets are rasterised exactly: a pixel is the
+target's colour if the ray through its centre meets the sphere, so the image of a ball is the
+true perspective ellipse, which core.vision measures to sub-pixel accuracy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from swarm_tracking.core.appearance import CEILING_RGB, FLOOR_RGB, ROBOT_RGB, ROBOT_TOP_RGB, WALL_RGB
+
+#: Fractional bits of the fixed-point polygon vertices handed to OpenCV (1/16 pixel).
+_SHIFT = 4
+#: Vertices of the polygon approximating a robot's top and bottom circles.
+_RING_POINTS = 24
+_RING = np.exp(1j * np.linspace(0.0, 2.0 * np.pi, _RING_POINTS, endpoint=False))
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """Level pinhole camera on a robot (conventions in the module docstring)."""
+
+    width: int = 160
+    height: int = 120
+    hfov: float = math.pi / 2.0  # horizontal field of view, rad
+    mount_x: float = 0.15  # ahead of the robot centre, m
+    mount_z: float = 0.30  # above the floor, m
+    max_range: float = 6.0  # nothing drawn at a greater depth, m
+    near: float = 0.01  # near clipping plane, m
+
+    @classmethod
+    def from_config(cls, config: Mapping) -> "PinholeCamera":
+        """From the scenario's ``camera:`` section; keys it does not know (pixel_noise_std) are ignored."""
+        names = ("width", "height", "hfov", "mount_x", "mount_z", "max_range", "near")
+        kwargs = {name: config[name] for name in names if name in config}
+        for name in ("width", "height"):
+            if name in kwargs:
+                kwargs[name] = int(kwargs[name])
+        for name in ("hfov", "mount_x", "mount_z", "max_range", "near"):
+            if name in kwargs:
+                kwargs[name] = float(kwargs[name])
+        return cls(**kwargs)
+
+    @property
+    def fx(self) -> float:
+        return (self.width / 2.0) / math.tan(self.hfov / 2.0)
+
+    @property
+    def fy(self) -> float:
+        return self.fx
+
+    @property
+    def cx(self) -> float:
+        return self.width / 2.0
+
+    @property
+    def cy(self) -> float:
+        return self.height / 2.0
+
+    @property
+    def K(self) -> tuple[float, ...]:
+        """CameraInfo.k: 3x3 intrinsic matrix, row-major."""
+        return (self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
+
+    @property
+    def P(self) -> tuple[float, ...]:
+        """CameraInfo.p: 3x4 projection matrix, row-major (monocular: no translation)."""
+        return (self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+    @property
+    def R(self) -> tuple[float, ...]:
+        """CameraInfo.r: identity (monocular)."""
+        return (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+    @property
+    def D(self) -> tuple[float, ...]:
+        """CameraInfo.d for distortion_model "plumb_bob": no distortion."""
+        return (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def robot_to_optical(self, points_robot: np.ndarray) -> np.ndarray:
+        """Points (n, 3) in the robot frame (x fwd, y left, z up from the floor) -> optical frame."""
+        p = np.asarray(points_robot, dtype=float).reshape(-1, 3)
+        return np.column_stack([-p[:, 1], self.mount_z - p[:, 2], p[:, 0] - self.mount_x])
+
+    def project(self, points_robot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixel coordinates (u, v) and depth Z of robot-frame points (n, 3); u, v are nan where Z <= 0."""
+        q = self.robot_to_optical(points_robot)
+        z = q[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.where(z > 0.0, self.cx + self.fx * q[:, 0] / z, np.nan)
+            v = np.where(z > 0.0, self.cy + self.fy * q[:, 1] / z, np.nan)
+        return u, v, z
+
+
+def world_to_robot(points_world: np.ndarray, robot_xy: Sequence[float], robot_theta: float) -> np.ndarray:
+    """World points (n, 2) or (n, 3) -> the frame of a robot at (x, y, theta) (z passes through)."""
+    p = np.array(points_world, dtype=float, ndmin=2)
+    c, s = math.cos(robot_theta), math.sin(robot_theta)
+    dx, dy = p[:, 0] - robot_xy[0], p[:, 1] - robot_xy[1]
+    out = p.copy()
+    out[:, 0] = c * dx + s * dy
+    out[:, 1] = -s * dx + c * dy
+    return out
+
+
+# --------------------------------------------------------------------------- drawing helpers
+
+
+@lru_cache(maxsize=16)
+def _pixel_rays(camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised image coordinates of the pixel centres: x (1, W) and y (H, 1)."""
+    x = ((np.arange(camera.width) - camera.cx) / camera.fx)[None, :]
+    y = ((np.arange(camera.height) - camera.cy) / camera.fy)[:, None]
+    return x, y
+
+
+def _clip_polygon(points: np.ndarray, axis: int, limit: float, keep_above: bool) -> np.ndarray:
+    """Sutherland-Hodgman clip of a convex polygon (n, d) to points[:, axis] >= limit (or <=)."""
+    n = len(points)
+    if n == 0:
+        return points
+    side = points[:, axis] - limit
+    if not keep_above:
+        side = -side
+    inside = side >= 0.0
+    if inside.all():
+        return points
+    if not inside.any():
+        return points[:0]
+    out = []
+    for i in range(n):
+        j = (i + 1) % n
+        if inside[i]:
+            out.append(points[i])
+        if inside[i] != inside[j]:
+            t = side[i] / (side[i] - side[j])
+            out.append(points[i] + t * (points[j] - points[i]))
+    return np.asarray(out)
+
+
+def _fixed_point(camera: PinholeCamera, optical: np.ndarray) -> np.ndarray:
+    """Project optical-frame points (n, 3) with Z > 0 to OpenCV fixed-point pixel vertices (n, 2)."""
+    scale = float(1 << _SHIFT)
+    uv = np.empty((len(optical), 2))
+    np.divide(optical[:, 0], optical[:, 2], out=uv[:, 0])
+    np.divide(optical[:, 1], optical[:, 2], out=uv[:, 1])
+    uv *= (camera.fx * scale, camera.fy * scale)
+    uv += (camera.cx * scale, camera.cy * scale)
+    # Clamp far outside the image so huge near-plane coordinates stay in int32.
+    np.clip(uv, -1e6, 1e6, out=uv)
+    return np.rint(uv).astype(np.int32)
+
+
+def _draw_walls(image: np.ndarray, camera: PinholeCamera, corners_optical: np.ndarray) -> None:
+    """Fill each wall quad (4, 4, 3), clipped to near <= Z <= max_range."""
+    for quad in corners_optical:
+        poly = _clip_polygon(quad, 2, camera.near, keep_above=True)
+        poly = _clip_polygon(poly, 2, camera.max_range, keep_above=False)
+        if len(poly) >= 3:
+            cv2.fillConvexPoly(image, _fixed_point(camera, poly), WALL_RGB, cv2.LINE_8, _SHIFT)
+
+
+def _draw_cylinder(image, camera, centre_xz, radius, height, with_top) -> None:
+    """A vertical cylinder standing on the floor, centre (X, Z) in the optical frame.
+
+    Its image is the convex hull of the images of its top and bottom circles (perspective maps a
+    convex body in front of the camera to the convex hull of its projected points).
+    """
+    ring = np.empty((_RING_POINTS, 2))
+    ring[:, 0] = centre_xz[0] + radius * _RING.real
+    ring[:, 1] = centre_xz[1] + radius * _RING.imag
+    ring = _clip_polygon(ring, 1, camera.near, keep_above=True)  # (X, Z) polygon, clipped at the near plane
+    if len(ring) < 3:
+        return
+    n = len(ring)
+    points = np.empty((2 * n, 3))  # bottom circle, then top circle
+    points[:n, 0] = points[n:, 0] = ring[:, 0]
+    points[:n, 2] = points[n:, 2] = ring[:, 1]
+    points[:n, 1] = camera.mount_z
+    points[n:, 1] = camera.mount_z - height
+    pts = _fixed_point(camera, points)
+    cv2.fillConvexPoly(image, cv2.convexHull(pts), ROBOT_RGB, cv2.LINE_8, _SHIFT)
+    if with_top:  # camera above the top: the lid shows, a projected convex polygon
+        cv2.fillConvexPoly(image, pts[n:], ROBOT_TOP_RGB, cv2.LINE_8, _SHIFT)
+
+
+def _draw_sphere(image, camera, centre, radius, rgb) -> None:
+    """Paint the pixels whose centre ray meets the sphere (optical-frame centre (3,)): exact ellipse.
+
+    Ray r meets the sphere iff the angle between r and the centre direction a is at most the
+    half-angle beta of the sphere's cone: r.a >= |r| cos(beta) (and r.a > 0).
+    """
+    dist2 = float(centre @ centre)
+    if dist2 <= radius * radius:
+        return  # camera inside the ball
+    dist = math.sqrt(dist2)
+    a = centre / dist
+    cos2_beta = 1.0 - radius * radius / dist2
+    x_img, y_img = _pixel_rays(camera)
+    xc, yc, zc = float(centre[0]), float(centre[1]), float(centre[2])
+    if zc - radius > camera.near:
+        # Exact bounding box: the image lines u = cx + fx k (planes X = k Z) tangent to the sphere
+        # solve (xc - k zc)^2 = R^2 (1 + k^2); likewise the rows with Y = m Z.
+        denom = zc * zc - radius * radius
+        du = radius * math.sqrt(xc * xc + zc * zc - radius * radius)
+        dv = radius * math.sqrt(yc * yc + zc * zc - radius * radius)
+        u_lo, u_hi = camera.cx + camera.fx * (xc * zc - du) / denom, camera.cx + camera.fx * (xc * zc + du) / denom
+        v_lo, v_hi = camera.cy + camera.fy * (yc * zc - dv) / denom, camera.cy + camera.fy * (yc * zc + dv) / denom
+        c0, c1 = max(int(math.floor(u_lo)), 0), min(int(math.ceil(u_hi)) + 1, camera.width)
+        r0, r1 = max(int(math.floor(v_lo)), 0), min(int(math.ceil(v_hi)) + 1, camera.height)
+        if c0 >= c1 or r0 >= r1:
+            return
+    else:  # reaches behind the near plane: unbounded image, test every pixel
+        c0, c1, r0, r1 = 0, camera.width, 0, camera.height
+    x, y = x_img[:, c0:c1], y_img[r0:r1]
+    dot = a[0] * x + a[1] * y + a[2]
+    mask = (dot > 0.0) & (dot * dot >= (x * x + y * y + 1.0) * cos2_beta)
+    image[r0:r1, c0:c1][mask] = rgb
+
+
+# --------------------------------------------------------------------------- pixel noise
+
+
+def _normal_cdf(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.vectorize(math.erf)(x / math.sqrt(2.0)))
+
+
+@lru_cache(maxsize=8)
+def _noise_table(std: float) -> np.ndarray:
+    """int16 table (65536,): entry i is the integer level of round(N(0, std)) at quantile (i+.5)/65536.
+
+    Images are integers, so round(pixel + N(0, std)) = pixel + round(N(0, std)): looking integer
+    noise up from 16 random bits gives the same distribution (to 2^-16 in probability) at a
+    fraction of the cost of drawing 57,600 normals (measured 0.11 ms instead of 0.6 ms per
+    160x120x3 frame).
+    """
+    reach = int(math.ceil(8.0 * std)) + 1
+    levels = np.arange(-reach, reach + 1)
+    upper_cdf = _normal_cdf((levels + 0.5) / std)
+    quantiles = (np.arange(65536) + 0.5) / 65536.0
+    index = np.minimum(np.searchsorted(upper_cdf, quantiles), len(levels) - 1)
+    return levels[index].astype(np.int16)
+
+
+def add_pixel_noise(images: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
+    """uint8 images (any shape) plus independent rounded N(0, std) grey levels per channel, clipped."""
+    if std <= 0.0:
+        return images
+    idx = rng.integers(0, 65536, size=images.shape, dtype=np.uint16)
+    noisy = np.take(_noise_table(float(std)), idx)
+    noisy += images
+    np.clip(noisy, 0, 255, out=noisy)
+    return noisy.astype(np.uint8)
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _wall_corners(arena: Sequence[float]) -> np.ndarray:
+    """World corners (4 walls, 4 corners, xyz) of the arena walls, each a vertical quad."""
+    w, h, wall_h = float(arena[0]), float(arena[1]), float(arena[2])
+    base = np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]])
+    quads = []
+    for i in range(4):
+        p0, p1 = base[i], base[(i + 1) % 4]
+        quads.append([[*p0, 0.0], [*p1, 0.0], [*p1, wall_h], [*p0, wall_h]])
+    return np.asarray(quads)
+
+
+def _render_into(
+    image: np.ndarray,
+    camera: PinholeCamera,
+    viewer: int,
+    robot_xy: np.ndarray,
+    robot_theta: np.ndarray,
+    robot_radius: float,
+    robot_height: float,
+    target_xy: np.ndarray,
+    target_radius: np.ndarray,
+    target_rgb: Sequence[Sequence[int]],
+    walls_world: np.ndarray,
+) -> None:
+    """Draw viewer's noise-free view into image (H, W, 3) uint8."""
+    theta = float(robot_theta[viewer])
+    c, s = math.cos(theta), math.sin(theta)
+    cam_xy = robot_xy[viewer] + camera.mount_x * np.array([c, s])
+
+    def to_optical_xz(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dx, dy = xy[..., 0] - cam_xy[0], xy[..., 1] - cam_xy[1]
+        return -(-s * dx + c * dy), c * dx + s * dy  # X = -left, Z = forward
+
+    # Background: ceiling above the horizon row (v < cy), floor from it down.
+    horizon = int(math.ceil(camera.cy))
+    image[:horizon] = CEILING_RGB
+    image[horizon:] = FLOOR_RGB
+
+    wx, wz = to_optical_xz(walls_world[..., :2])
+    walls_optical = np.stack([wx, camera.mount_z - walls_world[..., 2], wz], axis=-1)
+    _draw_walls(image, camera, walls_optical)
+
+    # Robots (all but the viewer) then targets, as one list of vertical discs to sort.
+    others = np.delete(np.arange(len(robot_xy)), viewer)
+    n_robots, n_targets = len(others), len(target_xy)
+    if n_robots + n_targets == 0:
+        return
+    centres = np.vstack([robot_xy[others].reshape(-1, 2), target_xy.reshape(-1, 2)])
+    radii = np.concatenate([np.full(n_robots, float(robot_radius)), np.asarray(target_radius, float).reshape(-1)])
+    X, Z = to_optical_xz(centres)
+    # Cull: beyond max_range, wholly behind the near plane, or wholly outside the horizontal FOV
+    # (the left edge u = -0.5 is the wider half-angle: use it on both sides).
+    half = math.atan((camera.cx + 0.5) / camera.fx)
+    ch, sh = math.cos(half), math.sin(half)
+    visible = (Z <= camera.max_range) & (Z + radii > camera.near) & (np.abs(X) * ch - Z * sh < radii)
+    order = np.nonzero(visible)[0]
+    order = order[np.argsort(-(X[order] ** 2 + Z[order] ** 2), kind="stable")]  # farthest first
+    with_top = camera.mount_z > robot_height
+    for j in order:
+        if j < n_robots:
+            _draw_cylinder(image, camera, (X[j], Z[j]), radii[j], robot_height, with_top)
+        else:
+            t = j - n_robots
+            centre = np.array([X[j], camera.mount_z - radii[j], Z[j]])  # resting on the floor
+            _draw_sphere(image, camera, centre, radii[j], tuple(int(x) for x in target_rgb[t]))
+
+
+def _prepare(robot_xy, robot_theta, target_xy, target_radius, camera, max_range):
+    robot_xy = np.asarray(robot_xy, dtype=float).reshape(-1, 2)
+    robot_theta = np.asarray(robot_theta, dtype=float).reshape(-1)
+    target_xy = np.asarray(target_xy, dtype=float).reshape(-1, 2)
+    target_radius = np.broadcast_to(np.asarray(target_radius, dtype=float), (len(target_xy),))
+    if max_range is not None and float(max_range) != camera.max_range:
+        camera = PinholeCamera(camera.width, camera.height, camera.hfov, camera.mount_x, camera.mount_z,
+                               float(max_range), camera.near)
+    return robot_xy, robot_theta, target_xy, target_radius, camera
+
+
+def render_view(
+    camera: PinholeCamera,
+    viewer_index: int,
+    robot_xy: np.ndarray,
+    robot_theta: np.ndarray,
+    robot_radius: float,
+    robot_height: float,
+    target_xy: np.ndarray,
+    target_radius: np.ndarray,
+    target_rgb: Sequence[Sequence[int]],
+    arena: Sequence[float],
+    rng: np.random.Generator,
+    pixel_noise_std: float = 0.0,
+    max_range: float | None = None,
+) -> np.ndarray:
+    """The rgb8 image (H, W, 3) uint8 of robot ``viewer_index``'s camera.
+
+    robot_xy (N, 2), robot_theta (N,) world poses; target_xy (M, 2) ball centres on the floor,
+    target_radius (M,), target_rgb M RGB triples; arena (width, height, wall_height).
+    ``max_range`` overrides camera.max_range. Noise: rounded N(0, pixel_noise_std) grey levels
+    per channel, clipped to 0..255, drawn from rng.
+    """
+    robot_xy, robot_theta, target_xy, target_radius, camera = _prepare(
+        robot_xy, robot_theta, target_xy, target_radius, camera, max_range)
+    image = np.empty((camera.height, camera.width, 3), dtype=np.uint8)
+    _render_into(image, camera, int(viewer_index), robot_xy, robot_theta, robot_radius, robot_height,
+                 target_xy, target_radius, target_rgb, _wall_corners(arena))
+    return add_pixel_noise(image, pixel_noise_std, rng)
+
+
+def render_views(
+    camera: PinholeCamera,
+    robot_xy: np.ndarray,
+    robot_theta: np.ndarray,
+    robot_radius: float,
+    robot_height: float,
+    target_xy: np.ndarray,
+    target_radius: np.ndarray,
+    target_rgb: Sequence[Sequence[int]],
+    arena: Sequence[float],
+    rng: np.random.Generator,
+    pixel_noise_std: float = 0.0,
+    max_range: float | None = None,
+    viewers: Sequence[int] | None = None,
+) -> list[np.ndarray]:
+    """Every robot's image (or those in ``viewers``), as a list of (H, W, 3) uint8 arrays.
+
+    Same scene and arguments as :func:`render_view`; the noise is drawn view after view, so
+    ``render_views(..., viewers=[i])`` equals ``render_view(i, ...)`` for the same rng state.
+    """
+    robot_xy, robot_theta, target_xy, target_radius, camera = _prepare(
+        robot_xy, robot_theta, target_xy, target_radius, camera, max_range)
+    viewers = range(len(robot_xy)) if viewers is None else [int(v) for v in viewers]
+    walls = _wall_corners(arena)
+    images = np.empty((len(viewers), camera.height, camera.width, 3), dtype=np.uint8)
+    for slot, viewer in enumerate(viewers):
+        _render_into(images[slot], camera, viewer, robot_xy, robot_theta, robot_radius, robot_height,
+                     target_xy, target_radius, target_rgb, walls)
+        # Noise view by view (cache-friendly: measured faster than one draw for all views).
+        images[slot] = add_pixel_noise(images[slot], pixel_noise_std, rng)
+    return list(images)
