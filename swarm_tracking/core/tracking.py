@@ -1,0 +1,247 @@
+"""Target tracking: which target a robot follows and which two neighbours it forms its triangle with.
+
+ALGORITHMS.md C (paper §4.2, Fig. 5). Everything is in the robot's own frame (REP-103, robot at
+the origin r_i = 0, heading h = +x unless the caller says otherwise). Inputs are what the
+observation function (ALGORITHMS A) returns: neighbour centres and located targets.
+
+Decision order (C.1-C.4):
+
+1. targets visible -> f_k = unit(g_k) / d_k^2, follow the largest |f_k| ('target');
+   s1 = nearest neighbour in A(f_max), else the virtual point r_v = d_v unit(f_max);
+2. no target -> s1 = nearest neighbour in A(h) ('heading'), else nearest anywhere in the
+   sensing boundary ('nearest'), else nothing ('search');
+3. s2 = argmin over the other neighbours j of |r_s1 - r_j| + |r_j - r_i|.
+
+:func:`tracking_goal` turns the decision into the next position r_ti (ALGORITHMS C.5 / B) and
+:func:`search_velocity` is the 'search' behaviour.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from swarm_tracking.core.interaction import interaction_goal, single_neighbour_goal
+
+#: Distances below this (m) are treated as zero when a direction is needed.
+_TINY = 1e-9
+
+MODES = ("target", "heading", "nearest", "search")
+
+
+@dataclass(frozen=True)
+class TrackingDecision:
+    """One tick's choice (ALGORITHMS C). Positions are (2,) arrays in the robot frame.
+
+    mode: 'target' | 'heading' | 'nearest' | 'search' (see module docstring).
+    target_index / target_position: the followed target (index into the targets given), or None.
+    force: f_max (2,), the gravitational preference of that target, or None.
+    s1, s1_index, s1_is_virtual: first neighbour (index into the neighbours given; None for
+    the virtual point r_v), None in 'search'.
+    s2, s2_index: second neighbour or None (no other neighbour in the sensing boundary).
+    """
+
+    mode: str
+    target_index: Optional[int]
+    target_position: Optional[np.ndarray]
+    force: Optional[np.ndarray]
+    s1: Optional[np.ndarray]
+    s1_index: Optional[int]
+    s1_is_virtual: bool
+    s2: Optional[np.ndarray]
+    s2_index: Optional[int]
+
+
+def gravitational_preference(targets) -> tuple[np.ndarray, Optional[int]]:
+    """Preference vectors f_k = (1 / d_k^2) unit(g_k - r_i) (ALGORITHMS C.1, paper §4.2 Fig. 5a).
+
+    targets (m, 2) in the robot frame. Returns (f (m, 2), index of the largest |f_k| or None if
+    m = 0). |f_k| = 1/d_k^2 is largest for the nearest target; ties go to the lower index
+    (argmax). A target at the robot's own position (d = 0, which the sensors cannot produce)
+    gets an infinite preference along +x rather than NaN.
+    """
+    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+    if len(targets) == 0:
+        return np.zeros((0, 2)), None
+    distance = np.linalg.norm(targets, axis=1)
+    at_robot = distance <= _TINY
+    safe = np.where(at_robot, 1.0, distance)
+    direction = np.where(at_robot[:, None], [1.0, 0.0], targets / safe[:, None])
+    magnitude = np.where(at_robot, np.inf, 1.0 / safe**2)
+    with np.errstate(invalid="ignore"):  # 0 * inf at a target on the robot: masked to 0 below
+        forces = np.where(direction != 0.0, direction * magnitude[:, None], 0.0)
+    return forces, int(np.argmax(magnitude))
+
+
+def half_disc_mask(points, direction, sensing_range: float = np.inf, half_angle: float = np.pi / 2) -> np.ndarray:
+    """Which points (n,) lie in A(direction): the part of the sensing disc facing ``direction``.
+
+    ALGORITHMS C.2/C.3 (paper §4.2 Fig. 5b, 5c: "SB unified with the upper half plane in the
+    direction of f_max / h"). A point is in A if the angle between p and direction is below
+    ``half_angle`` (pi/2: the half disc, p . direction > 0 strictly, so a neighbour exactly
+    abeam is not ahead) and |p| <= sensing_range. A zero direction gives an empty area.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    direction = np.asarray(direction, dtype=float).reshape(2)
+    norm = np.linalg.norm(direction)
+    if norm <= _TINY:
+        return np.zeros(len(points), dtype=bool)
+    distance = np.linalg.norm(points, axis=1)
+    ahead = points @ (direction / norm) > np.cos(half_angle) * distance
+    if half_angle >= np.pi / 2:
+        ahead &= points @ direction > 0.0
+    return ahead & (distance <= sensing_range)
+
+
+def _nearest(points: np.ndarray, mask: np.ndarray) -> Optional[int]:
+    """Index of the nearest point to the origin among mask, or None."""
+    if not np.any(mask):
+        return None
+    distance = np.where(mask, np.linalg.norm(points, axis=1), np.inf)
+    return int(np.argmin(distance))
+
+
+def second_neighbour(neighbours, s1, exclude: Optional[int] = None) -> Optional[int]:
+    """s2 = argmin_j |r_s1 - r_j| + |r_j - r_i| over neighbours j != exclude (ALGORITHMS C.4).
+
+    The shortest path r_i -> r_j -> r_s1 picks the neighbour that closes the tightest triangle
+    with r_i and s1. Returns an index into neighbours, or None if there is no candidate.
+    """
+    neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
+    cost = np.linalg.norm(neighbours - np.asarray(s1, dtype=float), axis=1) + np.linalg.norm(neighbours, axis=1)
+    if exclude is not None:
+        cost[exclude] = np.inf
+    if len(cost) == 0 or not np.isfinite(cost).any():
+        return None
+    return int(np.argmin(cost))
+
+
+def choose_neighbours(
+    neighbours,
+    targets,
+    heading=(1.0, 0.0),
+    d_u: float = 1.0,
+    sensing_range: float = 2.5,
+    virtual_distance: Optional[float] = None,
+    target_half_angle: float = np.pi / 2,
+) -> TrackingDecision:
+    """The tracking function's choice of target, s1 and s2 for one tick (ALGORITHMS C.1-C.4).
+
+    target_half_angle: half-angle of A(f_max); pi/2 is the paper's half disc (default).
+
+    neighbours (n, 2): observed robot centres; targets (m, 2): located targets, both in the robot
+    frame. Neighbours beyond sensing_range (the sensing boundary SB) are ignored. Targets are
+    not range-filtered here: what is visible is the observation function's call (the camera
+    sees farther than the IR SB). virtual_distance d_v defaults to d_u (ALGORITHMS C.2 choice).
+    """
+    neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
+    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+    in_boundary = np.linalg.norm(neighbours, axis=1) <= sensing_range
+    forces, target_index = gravitational_preference(targets)
+
+    s1_index: Optional[int] = None
+    s1: Optional[np.ndarray] = None
+    target_position = force = None
+    if target_index is not None:
+        mode = "target"
+        force = forces[target_index]
+        target_position = targets[target_index].copy()
+        s1_index = _nearest(neighbours, in_boundary & half_disc_mask(neighbours, force, sensing_range, target_half_angle))
+        if s1_index is None:  # nobody ahead: the virtual point r_v pulls the triangle forward
+            d_v = d_u if virtual_distance is None else float(virtual_distance)
+            norm = np.linalg.norm(force)
+            unit_force = force / norm if np.isfinite(norm) and norm > 0 else np.array([1.0, 0.0])
+            s1 = d_v * unit_force
+    else:
+        mode = "heading"
+        s1_index = _nearest(neighbours, in_boundary & half_disc_mask(neighbours, heading, sensing_range))
+        if s1_index is None:
+            mode = "nearest"
+            s1_index = _nearest(neighbours, in_boundary)
+        if s1_index is None:
+            mode = "search"
+
+    if s1_index is not None:
+        s1 = neighbours[s1_index].copy()
+    s2_index = None
+    if s1 is not None:
+        candidates = np.where(in_boundary)[0]
+        exclude_local = None
+        if s1_index is not None:
+            exclude_local = int(np.searchsorted(candidates, s1_index))
+        local = second_neighbour(neighbours[candidates], s1, exclude_local)
+        s2_index = None if local is None else int(candidates[local])
+    return TrackingDecision(
+        mode=mode,
+        target_index=target_index,
+        target_position=target_position,
+        force=None if force is None else force.copy(),
+        s1=s1,
+        s1_index=s1_index,
+        s1_is_virtual=s1 is not None and s1_index is None,
+        s2=None if s2_index is None else neighbours[s2_index].copy(),
+        s2_index=s2_index,
+    )
+
+
+def tracking_goal(decision: TrackingDecision, d_u: float) -> Optional[np.ndarray]:
+    """Next position r_ti (2,) for a decision (ALGORITHMS C.5 -> B), or None in 'search'.
+
+    - s1 and s2: the local interaction goal of B (with r_v as s1 the triangle drifts to the target).
+    - only a virtual s1 (no neighbour at all, a target in view): r_v itself (choice: a lone robot
+      heads for its target; the B rule is undefined with one vertex).
+    - only a real s1: hold the link at d_u (:func:`interaction.single_neighbour_goal`, choice).
+    """
+    if decision.s1 is None:
+        return None
+    if decision.s2 is not None:
+        return interaction_goal(decision.s1, decision.s2, d_u)
+    if decision.s1_is_virtual:
+        return np.asarray(decision.s1, dtype=float).copy()
+    return single_neighbour_goal(decision.s1, d_u)
+
+
+def target_attraction(target_position, gain: float, stop_distance: float) -> np.ndarray:
+    """Gravitation-like pull (2,) towards the followed target, added to the interaction goal.
+
+    (choice, beyond ALGORITHMS C.5) With the virtual point alone the lattice does not reach a
+    target: a front robot whose s1 is r_v and whose s2 sits 60 deg off the target direction at
+    d_u is already in an equilateral triangle with them and stops, and with the half disc two
+    front robots can also take each other as s1 (measured: 7 robots stalled 3.4 m short of a
+    slow target, and moved away from it with a 45 deg A(f_max)). So every robot that sees its
+    target adds ``gain * unit(g) * clip(|g| - stop_distance, 0, 1)`` (m) to its goal: the robots
+    that see the target pull, the lattice keeps the others with them, and the pull fades out
+    within ``stop_distance`` so they gather around the target instead of piling onto it. In the
+    same kinematic test the swarm's centroid then ends 0.55 m from the target.
+    """
+    g = np.asarray(target_position, dtype=float).reshape(2)
+    distance = float(np.linalg.norm(g))
+    if distance <= _TINY:
+        return np.zeros(2)
+    return gain * g / distance * float(np.clip(distance - stop_distance, 0.0, 1.0))
+
+
+def search_velocity(
+    time_since_lost: float,
+    heading=(1.0, 0.0),
+    angular_speed: float = 0.8,
+    forward_speed: float = 0.2,
+    rotate_turns: float = 1.0,
+) -> tuple[np.ndarray, float]:
+    """The 'search' behaviour (ALGORITHMS C.3): rotate in place, then move along the heading.
+
+    A pure function of the time since the robot last saw anything (s), so the caller keeps the
+    only state (when it lost sight). For the first ``rotate_turns`` full turns (2 pi rotate_turns /
+    angular_speed s) the robot turns in place at angular_speed (the IR and camera sweep the
+    surroundings); afterwards it drives along ``heading`` (unit, robot frame) at forward_speed
+    without turning. Returns (linear velocity (2,) m/s in the robot frame, angular velocity rad/s).
+    """
+    rotate_time = 2.0 * np.pi * rotate_turns / angular_speed if angular_speed > 0 else 0.0
+    if time_since_lost < rotate_time:
+        return np.zeros(2), float(angular_speed)
+    heading = np.asarray(heading, dtype=float).reshape(2)
+    norm = np.linalg.norm(heading)
+    direction = heading / norm if norm > _TINY else np.array([1.0, 0.0])
+    return forward_speed * direction, 0.0

@@ -1,0 +1,191 @@
+"""Local interaction (ALGORITHMS B): fixed point, Lyapunov decrease, degenerate inputs, commands."""
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from swarm_tracking.core.interaction import (
+    collision_avoidance,
+    distance_changes,
+    interaction_goal,
+    lattice_error,
+    lyapunov,
+    motion_command,
+    side_normal,
+    single_neighbour_goal,
+    triangle_polar,
+)
+
+angles = st.floats(-np.pi, np.pi, allow_nan=False)
+coordinates = st.floats(-50.0, 50.0, allow_nan=False)
+
+
+def rotation(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def to_frame(points, origin, theta):
+    """World points (..., 2) in the frame of a robot at origin with heading theta."""
+    return (np.asarray(points) - origin) @ rotation(theta)
+
+
+def from_frame(points, origin, theta):
+    return np.asarray(points) @ rotation(theta).T + origin
+
+
+def triangle_area(p):
+    a, b = p[1] - p[0], p[2] - p[0]
+    return 0.5 * abs(a[0] * b[1] - a[1] * b[0])
+
+
+@given(
+    d_u=st.floats(0.05, 20.0),
+    theta=angles,
+    frame_theta=angles,
+    offset_x=coordinates,
+    offset_y=coordinates,
+    vertex=st.integers(0, 2),
+    swap=st.booleans(),
+)
+def test_equilateral_triangle_is_a_fixed_point_in_any_frame(d_u, theta, frame_theta, offset_x, offset_y, vertex, swap):
+    phi = theta + np.arange(3) * 2.0 * np.pi / 3.0
+    corners = d_u / np.sqrt(3.0) * np.column_stack([np.cos(phi), np.sin(phi)])
+    corners += [offset_x, offset_y]
+    me = corners[vertex]
+    s1, s2 = corners[(vertex + 1) % 3], corners[(vertex + 2) % 3]
+    if swap:
+        s1, s2 = s2, s1
+    local_s1, local_s2 = to_frame([s1, s2], me, frame_theta)
+    goal = interaction_goal(local_s1, local_s2, d_u)
+    np.testing.assert_allclose(goal, [0.0, 0.0], atol=1e-9 * max(d_u, 1.0) + 1e-9 * (abs(offset_x) + abs(offset_y)))
+    d_i, alpha_i = triangle_polar(local_s1, local_s2)
+    assert d_i == pytest.approx(d_u / np.sqrt(3.0), rel=1e-9)
+    assert abs(alpha_i) < 1e-7
+    assert lyapunov([0.0, 0.0], local_s1, local_s2, d_u) < 1e-12
+    assert lattice_error([0.0, 0.0], local_s1, local_s2, d_u) < 1e-7
+
+
+@given(
+    frame_theta=angles,
+    offset=st.tuples(coordinates, coordinates),
+    xs=st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4),
+)
+def test_goal_is_frame_invariant(frame_theta, offset, xs):
+    """Rotating / translating the robot's frame moves the goal with it (non-degenerate triangles;
+    the degenerate fallbacks are frame-bound by design, see the next tests)."""
+    me = np.array(offset)
+    s1, s2 = me + np.array(xs[:2]), me + np.array(xs[2:])
+    assume(triangle_area(np.array([me, s1, s2])) > 1e-3)
+    world_goal = interaction_goal(s1, s2, 1.0, r_i=me)
+    local = to_frame([s1, s2], me, frame_theta)
+    local_goal = interaction_goal(local[0], local[1], 1.0)
+    np.testing.assert_allclose(from_frame(local_goal, me, frame_theta), world_goal, atol=1e-9 * (1 + np.abs(me).max()))
+
+
+def swarm_lyapunov(positions, d_u):
+    """sum_i V_i over the three robots, each with the two others as its (fixed) neighbours."""
+    return sum(float(lyapunov(positions[i], positions[(i + 1) % 3], positions[(i + 2) % 3], d_u)) for i in range(3))
+
+
+@given(
+    corners=st.lists(st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)), min_size=3, max_size=3),
+    headings=st.lists(angles, min_size=3, max_size=3),
+    d_u=st.floats(0.5, 1.5),
+)
+def test_three_robots_lyapunov_never_increases_and_triangle_converges(corners, headings, d_u):
+    positions = np.array(corners, dtype=float)
+    sides = [np.linalg.norm(positions[i] - positions[(i + 1) % 3]) for i in range(3)]
+    assume(min(sides) > 0.1 and triangle_area(positions) > 0.05)  # non-degenerate start
+    dt, v_max = 0.02, 0.8
+    value = swarm_lyapunov(positions, d_u)
+    for _ in range(1500):
+        velocities = []
+        for i in range(3):  # each robot: its own frame, its own observation of the two others
+            me, theta = positions[i], headings[i]
+            s1, s2 = to_frame([positions[(i + 1) % 3], positions[(i + 2) % 3]], me, theta)
+            local_velocity = motion_command(interaction_goal(s1, s2, d_u), gain=1.0, v_max=v_max)
+            velocities.append(local_velocity @ rotation(theta).T)  # back to the simulation frame
+            assert np.linalg.norm(local_velocity) <= v_max + 1e-12
+        positions = positions + dt * np.array(velocities)
+        new_value = swarm_lyapunov(positions, d_u)
+        assert new_value <= value + 1e-10, (value, new_value)
+        value = new_value
+        if lattice_error(positions[0], positions[1], positions[2], d_u) < 0.01:
+            break
+    assert lattice_error(positions[0], positions[1], positions[2], d_u) < 0.01
+
+
+def test_lattice_error_is_the_rms_side_error_of_eq_1():
+    r_i, r_s1, r_s2 = np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([0.0, 1.3])
+    sides = np.array([1.0, 1.3, np.hypot(1.0, 1.3)])
+    assert distance_changes(r_i, r_s1, r_s2, 1.0) == pytest.approx(np.sum((sides - 1.0) ** 2))
+    assert lattice_error(r_i, r_s1, r_s2, 1.0) == pytest.approx(np.sqrt(np.sum((sides - 1.0) ** 2) / 3.0))
+    assert lattice_error(2 * r_i, 2 * r_s1, 2 * r_s2, 2.0) == pytest.approx(lattice_error(r_i, r_s1, r_s2, 1.0))
+
+
+def test_goal_lies_on_the_robots_side_of_its_neighbours():
+    goal = interaction_goal([1.0, 1.0], [1.0, -1.0], 1.0)  # neighbours ahead, line x = 1
+    assert goal[0] < 1.0
+    centroid = np.array([2.0, 0.0]) / 3.0
+    np.testing.assert_allclose(goal, centroid + [-1.0 / np.sqrt(3.0), 0.0])
+
+
+@pytest.mark.parametrize(
+    "r_s1, r_s2, expected_normal",
+    [
+        ([1.0, 0.0], [2.0, 0.0], [0.0, 1.0]),  # r_i on the line s1s2: left normal of s1 -> s2
+        ([2.0, 0.0], [1.0, 0.0], [0.0, -1.0]),  # swapped labels: the other side, deterministically
+        ([-1.0, 0.0], [1.0, 0.0], [0.0, 1.0]),  # r_i between s1 and s2
+        ([1.0, 0.0], [1.0, 0.0], [-1.0, 0.0]),  # s1 == s2: back away from the double point
+        ([0.0, 0.0], [0.0, 0.0], [1.0, 0.0]),  # everything at r_i: +x
+        ([0.0, 0.0], [1.0, 0.0], [0.0, 1.0]),  # r_i == s1
+    ],
+)
+def test_degenerate_neighbours_give_a_finite_documented_goal(r_s1, r_s2, expected_normal):
+    normal = side_normal(r_s1, r_s2)
+    np.testing.assert_allclose(normal, expected_normal, atol=1e-12)
+    goal = interaction_goal(r_s1, r_s2, 1.0)
+    d_i, alpha_i = triangle_polar(r_s1, r_s2)
+    assert np.all(np.isfinite(goal)) and np.isfinite(d_i) and np.isfinite(alpha_i)
+    assert np.isfinite(lyapunov([0, 0], r_s1, r_s2, 1.0)) and np.isfinite(lattice_error([0, 0], r_s1, r_s2, 1.0))
+
+
+def test_functions_broadcast_over_many_robots():
+    rng = np.random.default_rng(0)
+    s1, s2 = rng.normal(size=(5, 2)), rng.normal(size=(5, 2))
+    batch = interaction_goal(s1, s2, 1.0)
+    single = np.array([interaction_goal(a, b, 1.0) for a, b in zip(s1, s2)])
+    np.testing.assert_allclose(batch, single)
+    assert motion_command(batch, 1.0, 0.1).shape == (5, 2)
+    assert triangle_polar(s1, s2)[0].shape == (5,)
+
+
+def test_motion_command_is_saturated_proportional():
+    np.testing.assert_allclose(motion_command([0.1, -0.2], gain=1.0, v_max=0.8), [0.1, -0.2])
+    v = motion_command([3.0, 4.0], gain=1.0, v_max=0.5)
+    np.testing.assert_allclose(v, [0.3, 0.4])  # direction kept, speed capped
+    np.testing.assert_allclose(motion_command([0.0, 0.0], 1.0, 0.5), [0.0, 0.0])
+    np.testing.assert_allclose(motion_command([0.2, 0.0], gain=2.0, v_max=1.0), [0.4, 0.0])
+
+
+def test_collision_avoidance_pushes_away_from_close_returns_only():
+    safety = 2 * 0.185 + 0.05
+    np.testing.assert_allclose(collision_avoidance(np.zeros((0, 2)), safety, 1.0), [0.0, 0.0])
+    np.testing.assert_allclose(collision_avoidance([[1.0, 0.0]], safety, 1.0), [0.0, 0.0])  # far
+    v = collision_avoidance([[0.3, 0.0]], safety, 2.0)
+    np.testing.assert_allclose(v, [-2.0 * (safety - 0.3), 0.0])
+    # a wall returning on many cells pushes no harder than one return at the same distance
+    wall = np.column_stack([np.full(20, 0.3), np.zeros(20)])
+    np.testing.assert_allclose(collision_avoidance(wall, safety, 2.0), v)
+    # symmetric obstacles cancel; no-return points (0, 0) are ignored
+    symmetric = collision_avoidance([[0.3, 0.0], [-0.3, 0.0], [0.0, 0.0]], safety, 1.0)
+    np.testing.assert_allclose(symmetric, [0.0, 0.0], atol=1e-12)
+    assert np.linalg.norm(collision_avoidance([[0.01, 0.02], [0.2, -0.1]], safety, 1.0)) <= safety
+
+
+def test_single_neighbour_goal_holds_the_link_at_d_u():
+    np.testing.assert_allclose(single_neighbour_goal([2.0, 0.0], 1.0), [1.0, 0.0])
+    np.testing.assert_allclose(single_neighbour_goal([0.0, 0.5], 1.0), [0.0, -0.5])
+    assert np.all(np.isfinite(single_neighbour_goal([0.0, 0.0], 1.0)))

@@ -1,0 +1,152 @@
+"""Target tracking (ALGORITHMS C): preference, areas, choice of s1 / virtual point / s2, search."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from swarm_tracking.core.interaction import interaction_goal
+from swarm_tracking.core.tracking import (
+    choose_neighbours,
+    gravitational_preference,
+    half_disc_mask,
+    search_velocity,
+    second_neighbour,
+    tracking_goal,
+)
+
+D_U, SB = 1.0, 2.5
+
+
+def test_gravitational_preference_is_inverse_square_towards_each_target():
+    targets = np.array([[2.0, 0.0], [0.0, -1.0], [3.0, 4.0]])
+    forces, best = gravitational_preference(targets)
+    np.testing.assert_allclose(np.linalg.norm(forces, axis=1), [1 / 4, 1.0, 1 / 25])
+    np.testing.assert_allclose(forces[1], [0.0, -1.0])
+    np.testing.assert_allclose(forces[2], np.array([3.0, 4.0]) / 5 / 25)
+    assert best == 1  # the nearest target attracts most
+    assert gravitational_preference(np.zeros((0, 2)))[1] is None
+    forces, best = gravitational_preference([[0.0, 0.0]])
+    assert best == 0 and not np.isnan(forces).any()
+
+
+def test_half_disc_mask():
+    points = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.3, 3.0], [2.0, -2.0]])
+    # [3] is ahead but beyond the sensing boundary
+    np.testing.assert_array_equal(half_disc_mask(points, [1.0, 0.0], SB), [True, False, False, False, False])
+    np.testing.assert_array_equal(half_disc_mask(points, [2.0, 0.0], 10.0), [True, False, False, True, True])
+    np.testing.assert_array_equal(half_disc_mask(points, [0.0, 1.0], 10.0), [False, False, True, True, False])
+    assert not half_disc_mask(points, [0.0, 0.0], SB).any()
+
+
+def test_tracking_follows_the_nearest_target_and_its_nearest_neighbour_in_a_f_max():
+    targets = np.array([[0.0, 3.0], [-1.5, 0.2]])  # the second is nearer
+    neighbours = np.array([[1.0, 0.2], [-0.9, -0.5], [-0.8, 0.6], [-2.0, 0.0]])
+    decision = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB)
+    assert decision.mode == "target" and decision.target_index == 1
+    np.testing.assert_allclose(decision.target_position, targets[1])
+    assert decision.s1_index == 2 and not decision.s1_is_virtual  # nearest with p . f > 0
+    # s2 = argmin |r_s1 - r_j| + |r_j|: neighbour 1 (0.61 + 1.03) beats 0 (1.84 + 1.02) and 3 (1.34 + 2)
+    assert decision.s2_index == 1
+    np.testing.assert_allclose(decision.force, targets[1] / np.linalg.norm(targets[1]) ** 3)
+    np.testing.assert_allclose(tracking_goal(decision, D_U), interaction_goal(neighbours[2], neighbours[1], D_U))
+
+
+def test_virtual_point_when_no_neighbour_faces_the_target():
+    targets = np.array([[2.0, 0.0]])
+    neighbours = np.array([[-0.8, 0.3], [-0.5, -0.9]])
+    decision = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB)
+    assert decision.mode == "target" and decision.s1_is_virtual and decision.s1_index is None
+    np.testing.assert_allclose(decision.s1, [D_U, 0.0])  # r_v = d_v unit(f_max), d_v = d_u
+    assert decision.s2_index == 0  # |r_v - r_j| + |r_j|: 1.84 + 0.85 < 1.79 + 1.03
+    custom = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, virtual_distance=0.5)
+    np.testing.assert_allclose(custom.s1, [0.5, 0.0])
+    np.testing.assert_allclose(tracking_goal(decision, D_U), interaction_goal([D_U, 0.0], neighbours[0], D_U))
+
+
+def test_lone_robot_with_a_target_heads_for_the_virtual_point():
+    decision = choose_neighbours(np.zeros((0, 2)), [[0.0, -3.0]], d_u=D_U, sensing_range=SB)
+    assert decision.mode == "target" and decision.s1_is_virtual and decision.s2 is None
+    np.testing.assert_allclose(tracking_goal(decision, D_U), [0.0, -D_U])
+
+
+def test_without_target_a_h_then_nearest_then_search():
+    neighbours = np.array([[-0.5, 0.1], [1.2, 0.4], [0.8, -1.5]])
+    heading = choose_neighbours(neighbours, np.zeros((0, 2)), heading=(1.0, 0.0), d_u=D_U, sensing_range=SB)
+    assert heading.mode == "heading" and heading.s1_index == 1 and heading.force is None
+    assert heading.target_index is None and heading.s2_index in (0, 2)
+
+    behind = np.array([[-0.5, 0.1], [-1.2, 0.4]])
+    nearest = choose_neighbours(behind, [], heading=(1.0, 0.0), d_u=D_U, sensing_range=SB)
+    assert nearest.mode == "nearest" and nearest.s1_index == 0 and nearest.s2_index == 1
+
+    other_heading = choose_neighbours(behind, [], heading=(-1.0, 0.0), d_u=D_U, sensing_range=SB)
+    assert other_heading.mode == "heading" and other_heading.s1_index == 0
+
+    nobody = choose_neighbours(np.zeros((0, 2)), np.zeros((0, 2)), d_u=D_U, sensing_range=SB)
+    assert nobody.mode == "search" and nobody.s1 is None and nobody.s2 is None
+    assert tracking_goal(nobody, D_U) is None
+
+
+def test_neighbours_outside_the_sensing_boundary_are_ignored():
+    neighbours = np.array([[3.0, 0.0], [0.0, 2.0]])
+    decision = choose_neighbours(neighbours, [], d_u=D_U, sensing_range=SB)
+    assert decision.mode == "nearest" and decision.s1_index == 1 and decision.s2 is None
+    np.testing.assert_allclose(tracking_goal(decision, D_U), [0.0, 1.0])  # hold the link at d_u
+    assert choose_neighbours(neighbours, [], sensing_range=1.0).mode == "search"
+
+
+def test_second_neighbour_minimises_the_path_through_it():
+    neighbours = np.array([[1.0, 0.0], [0.5, 0.5], [3.0, 3.0]])
+    assert second_neighbour(neighbours, neighbours[0], exclude=0) == 1
+    assert second_neighbour(neighbours[:1], neighbours[0], exclude=0) is None
+    assert second_neighbour(np.zeros((0, 2)), [1.0, 0.0]) is None
+
+
+@given(
+    theta=st.floats(-np.pi, np.pi),
+    points=st.lists(st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)), min_size=0, max_size=6),
+    targets=st.lists(st.tuples(st.floats(-4.0, 4.0), st.floats(-4.0, 4.0)), min_size=0, max_size=3),
+)
+def test_decision_rotates_with_the_frame(theta, points, targets):
+    """The choice depends on geometry only: rotating everything (heading too) rotates the decision."""
+    c, s = np.cos(theta), np.sin(theta)
+    rot = np.array([[c, -s], [s, c]])
+    neighbours = np.array(points, dtype=float).reshape(-1, 2)
+    goals = np.array(targets, dtype=float).reshape(-1, 2)
+    if len(neighbours):
+        neighbours = neighbours[np.linalg.norm(neighbours, axis=1) > 0.2]
+    if len(goals):
+        goals = goals[np.linalg.norm(goals, axis=1) > 0.2]
+    # keep clear of ties and of the half-plane border, where rounding may flip a choice
+    distances = np.sort(np.linalg.norm(neighbours, axis=1))
+    if len(distances) > 1 and np.min(np.diff(distances)) < 1e-6:
+        return
+    a = choose_neighbours(neighbours, goals, heading=(1.0, 0.0), sensing_range=SB)
+    for direction in (a.force, np.array([1.0, 0.0])):
+        if direction is None or not len(neighbours):
+            continue
+        if np.min(np.abs(neighbours @ direction)) / np.linalg.norm(direction) < 1e-6:
+            return
+    b = choose_neighbours(neighbours @ rot.T, goals @ rot.T, heading=rot @ [1.0, 0.0], sensing_range=SB)
+    def summary(decision):
+        return decision.mode, decision.target_index, decision.s1_index, decision.s1_is_virtual
+
+    assert summary(a) == summary(b)
+    assert (a.s2 is None) == (b.s2 is None)
+    if a.s1 is not None:
+        np.testing.assert_allclose(b.s1, rot @ a.s1, atol=1e-9)
+        if a.s2 is not None and b.s2 is not None:
+            np.testing.assert_allclose(b.s2, rot @ a.s2, atol=1e-9)
+
+
+def test_search_rotates_in_place_then_moves_along_the_heading():
+    v, w = search_velocity(0.0, angular_speed=0.5)
+    np.testing.assert_allclose(v, [0.0, 0.0])
+    assert w == pytest.approx(0.5)
+    full_turn = 2 * np.pi / 0.5
+    v, w = search_velocity(full_turn - 0.01, angular_speed=0.5)
+    assert w > 0 and np.allclose(v, 0.0)
+    v, w = search_velocity(full_turn + 0.01, heading=(0.0, 2.0), angular_speed=0.5, forward_speed=0.3)
+    np.testing.assert_allclose(v, [0.0, 0.3])
+    assert w == 0.0
