@@ -1,0 +1,321 @@
+"""EKF of the robot's own pose and the tracked target (plain form of ALGORITHMS.md E).
+
+Paper §6, eqs. 3 and 5, without the neural network (a later issue; see
+:meth:`TargetTrackingEkf.prediction_correction`, the term eq. 3 adds to f_true).
+
+State (7, choice): ``[x, y, theta, tx, ty, tvx, tvy]``: the robot pose in its own odom frame
+and the target's position and velocity *in the same odom frame*. ALGORITHMS E says "relative";
+we keep the target in odom coordinates because there the constant-velocity model is exact and
+linear (a target moving straight over the floor moves straight in odom, whereas in base_link its
+motion mixes in the robot's own turning), and the relative quantities are a smooth function of
+the state that :meth:`target_in_robot_frame` returns with its covariance.
+
+- Prediction (f_true): wheel encoder speeds -> body twist by omni forward kinematics, pose
+  advanced with the midpoint heading; target: constant velocity. Q = wheel-speed noise mapped
+  through d f / d u, plus a small pose drift floor, plus filterpy's discrete white-noise
+  acceleration block for the target.
+- Update (eq. 5): z = (range, bearing) of the target centre from the robot centre in base_link
+  (from the observation function), bearing residual wrapped to [-pi, pi). filterpy's
+  ``ExtendedKalmanFilter.update`` (Joseph form), then P symmetrised.
+- Re-initialisation (choice): from the first measurement, when the caller reports a different
+  target id, after ``reinit_after`` s without an update, or after ``gate_misses_to_reinit``
+  consecutive measurements outside the chi-square gate (a new target with no id). The new
+  target block is set from the inverse measurement with its proper cross-covariance to the
+  pose; velocity 0 with ``init_target_velocity_std``.
+
+The pose is only dead-reckoned (range and bearing to a moving target carry no absolute
+information), so its covariance grows like odometry's; what the measurements pin down is the
+target *relative* to the robot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import ExtendedKalmanFilter
+
+from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
+
+POSE = slice(0, 3)
+TARGET_POSITION = slice(3, 5)
+TARGET_VELOCITY = slice(5, 7)
+TARGET = slice(3, 7)
+STATE_DIM = 7
+
+
+def wrap_angle(angle):
+    """Angle(s) wrapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def rotation(theta: float) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def rotation_derivative(theta: float) -> np.ndarray:
+    """d R(theta) / d theta."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[-s, -c], [c, -s]])
+
+
+def range_bearing(target_xy_robot) -> tuple[float, float]:
+    """Range and bearing of a base_link point (the measurement this filter takes)."""
+    x, y = float(target_xy_robot[0]), float(target_xy_robot[1])
+    return math.hypot(x, y), math.atan2(y, x)
+
+
+def _measurement_residual(z: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    residual = np.asarray(z, dtype=float) - predicted
+    residual[1] = wrap_angle(residual[1])
+    return residual
+
+
+@dataclass(frozen=True)
+class EkfNoise:
+    """Noise parameters (standard deviations). Defaults: config/default.yaml where it says
+    (encoders), otherwise first guesses for the observation function, to be tuned on the world."""
+
+    wheel_speed_std: float = 0.05  # rad/s per wheel: encoder noise (0.02) plus unmodelled slip
+    pose_drift_std: tuple[float, float, float] = (0.005, 0.005, 0.005)  # m, m, rad per sqrt(s)
+    target_accel_std: float = 0.05  # m/s^2, white acceleration of the CV model
+    range_std: float = 0.05  # m
+    bearing_std: float = 0.02  # rad
+    init_target_velocity_std: float = 0.3  # m/s (targets are slower than robots)
+
+
+class _Filter(ExtendedKalmanFilter):
+    """filterpy EKF whose state prediction is computed by the owner (with its Jacobian)."""
+
+    next_x: np.ndarray | None = None
+
+    def predict_x(self, u=0):
+        self.x = self.next_x
+
+
+class TargetTrackingEkf:
+    """Robot pose + tracked target EKF (ALGORITHMS E without the NN; paper §6, eqs. 3, 5)."""
+
+    def __init__(
+        self,
+        geometry: OmniGeometry | None = None,
+        noise: EkfNoise | None = None,
+        initial_pose=(0.0, 0.0, 0.0),
+        initial_pose_std=(1e-3, 1e-3, 1e-3),  # m, m, rad: odom starts where the robot is
+        reinit_after: float = 3.0,  # s without an update
+        gate_chi2: float = 13.8,  # 2 dof, 99.9 %
+        gate_misses_to_reinit: int = 5,
+    ) -> None:
+        self.geometry = geometry if geometry is not None else OmniGeometry()
+        self.noise = noise if noise is not None else EkfNoise()
+        self.reinit_after = float(reinit_after)
+        self.gate_chi2 = float(gate_chi2)
+        self.gate_misses_to_reinit = int(gate_misses_to_reinit)
+        self.initial_pose_std = tuple(float(v) for v in initial_pose_std)
+        # twist = twist_per_wheel_speed @ wheel_speeds (omni forward kinematics, linear)
+        self._twist_per_wheel_speed = twist_from_wheel_speeds(np.eye(3), self.geometry).T
+        self._kf = _Filter(dim_x=STATE_DIM, dim_z=2)
+        self._kf.R = np.diag([self.noise.range_std**2, self.noise.bearing_std**2])
+        self.reset(initial_pose)
+
+    def reset(self, pose=(0.0, 0.0, 0.0)) -> None:
+        self._kf.x = np.zeros(STATE_DIM)
+        self._kf.x[POSE] = np.asarray(pose, dtype=float)
+        self._kf.P = np.zeros((STATE_DIM, STATE_DIM))
+        self._kf.P[POSE, POSE] = np.diag(np.square(self.initial_pose_std))
+        self._kf.P[TARGET, TARGET] = np.eye(4) * 1e4  # unknown until first seen
+        self.has_target = False
+        self.target_id = None
+        self.time_since_target_update = math.inf
+        self.gate_misses = 0
+        self.last_innovation = None
+
+    # -- state access -------------------------------------------------------------------------
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._kf.x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        return self._kf.P.copy()
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(x, y, theta) in odom."""
+        return self._kf.x[POSE].copy()
+
+    @property
+    def pose_covariance(self) -> np.ndarray:
+        return self._kf.P[POSE, POSE].copy()
+
+    @property
+    def target_odom(self) -> np.ndarray:
+        """(tx, ty, tvx, tvy) in odom."""
+        return self._kf.x[TARGET].copy()
+
+    @property
+    def target_covariance(self) -> np.ndarray:
+        return self._kf.P[TARGET, TARGET].copy()
+
+    def target_in_robot_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Target (x, y, vx, vy) in base_link axes and its 4x4 covariance.
+
+        Position relative to the robot centre; velocity is the target's velocity over the floor
+        expressed in base_link axes (what the servo's feed-forward needs), not relative to the
+        moving robot.
+        """
+        x = self._kf.x
+        theta = x[2]
+        r_t = rotation(theta).T
+        d_r_t = rotation_derivative(theta).T
+        offset = x[TARGET_POSITION] - x[0:2]
+        velocity = x[TARGET_VELOCITY]
+        value = np.r_[r_t @ offset, r_t @ velocity]
+        jacobian = np.zeros((4, STATE_DIM))
+        jacobian[0:2, 0:2] = -r_t
+        jacobian[0:2, 2] = d_r_t @ offset
+        jacobian[0:2, TARGET_POSITION] = r_t
+        jacobian[2:4, 2] = d_r_t @ velocity
+        jacobian[2:4, TARGET_VELOCITY] = r_t
+        return value, jacobian @ self._kf.P @ jacobian.T
+
+    # -- prediction ---------------------------------------------------------------------------
+
+    def motion_model(self, x: np.ndarray, wheel_speeds: np.ndarray, dt: float):
+        """f_true (eq. 3): (x_next, F = df/dx, G = df/du) for wheel speeds held over ``dt``."""
+        vx, vy, wz = self._twist_per_wheel_speed @ wheel_speeds
+        theta_mid = x[2] + 0.5 * wz * dt
+        r_mid, d_r_mid = rotation(theta_mid), rotation_derivative(theta_mid)
+        v_body = np.array([vx, vy])
+
+        x_next = x.copy()
+        x_next[0:2] = x[0:2] + r_mid @ v_body * dt
+        x_next[2] = wrap_angle(x[2] + wz * dt)
+        x_next[TARGET_POSITION] = x[TARGET_POSITION] + x[TARGET_VELOCITY] * dt
+
+        F = np.eye(len(x))
+        F[0:2, 2] = d_r_mid @ v_body * dt
+        F[TARGET_POSITION, TARGET_VELOCITY] = np.eye(2) * dt
+
+        d_pose_d_twist = np.zeros((3, 3))
+        d_pose_d_twist[0:2, 0:2] = r_mid * dt
+        d_pose_d_twist[0:2, 2] = d_r_mid @ v_body * (0.5 * dt * dt)
+        d_pose_d_twist[2, 2] = dt
+        G = np.zeros((len(x), 3))
+        G[POSE] = d_pose_d_twist @ self._twist_per_wheel_speed
+        return x_next, F, G
+
+    def prediction_correction(self, x: np.ndarray, wheel_speeds: np.ndarray, dt: float):
+        """Learned correction added to f_true (eq. 3, x_uNet): (delta_x, d delta_x / d x).
+
+        Zero here. The NEKF (a later issue) overrides this with its MLP's output and
+        autograd Jacobian; its weights then become extra states with identity dynamics.
+        """
+        return np.zeros(len(x)), np.zeros((len(x), len(x)))
+
+    def process_noise(self, G: np.ndarray, dt: float) -> np.ndarray:
+        n = self.noise
+        Q = G @ (np.eye(3) * n.wheel_speed_std**2) @ G.T
+        Q[POSE, POSE] += np.diag(np.square(n.pose_drift_std)) * dt
+        Q[TARGET, TARGET] += Q_discrete_white_noise(2, dt, n.target_accel_std**2, block_size=2, order_by_dim=False)
+        return Q
+
+    def predict(self, wheel_speeds, dt: float) -> None:
+        """Advance by ``dt`` with the wheel speeds (rad/s, (3,)) measured over that interval."""
+        if not dt > 0.0:
+            raise ValueError(f"dt must be positive, got {dt}")
+        u = np.asarray(wheel_speeds, dtype=float).reshape(3)
+        x = self._kf.x
+        x_next, F, G = self.motion_model(x, u, dt)
+        delta, d_delta = self.prediction_correction(x, u, dt)
+        self._kf.next_x = x_next + delta
+        self._kf.F = F + d_delta
+        self._kf.Q = self.process_noise(G, dt)
+        self._kf.predict()
+        self._kf.x[2] = wrap_angle(self._kf.x[2])
+        self._symmetrise()
+        self.time_since_target_update += dt
+
+    # -- update -------------------------------------------------------------------------------
+
+    @staticmethod
+    def measurement_model(x: np.ndarray) -> np.ndarray:
+        """h(x) = (range, bearing) of the target from the robot centre in base_link."""
+        dx, dy = x[3] - x[0], x[4] - x[1]
+        return np.array([math.hypot(dx, dy), wrap_angle(math.atan2(dy, dx) - x[2])])
+
+    @staticmethod
+    def measurement_jacobian(x: np.ndarray) -> np.ndarray:
+        dx, dy = x[3] - x[0], x[4] - x[1]
+        q = max(dx * dx + dy * dy, 1e-12)
+        rho = math.sqrt(q)
+        H = np.zeros((2, len(x)))
+        H[0, [0, 1, 3, 4]] = [-dx / rho, -dy / rho, dx / rho, dy / rho]
+        H[1, [0, 1, 2, 3, 4]] = [dy / q, -dx / q, -1.0, -dy / q, dx / q]
+        return H
+
+    def update_target(self, range_m: float, bearing: float, target_id=None, R=None) -> bool:
+        """Fuse one target measurement; returns False if gated out (state unchanged)."""
+        z = np.array([float(range_m), float(wrap_angle(bearing))])
+        R = self._kf.R if R is None else np.asarray(R, dtype=float)
+        new_id = target_id is not None and self.target_id is not None and target_id != self.target_id
+        if not self.has_target or new_id or self.time_since_target_update > self.reinit_after:
+            self._initialise_target(z, R, target_id)
+            return True
+
+        H = self.measurement_jacobian(self._kf.x)
+        innovation = _measurement_residual(z, self.measurement_model(self._kf.x))
+        S = H @ self._kf.P @ H.T + R
+        self.last_innovation = innovation
+        if float(innovation @ np.linalg.solve(S, innovation)) > self.gate_chi2:
+            self.gate_misses += 1
+            if self.gate_misses >= self.gate_misses_to_reinit:
+                self._initialise_target(z, R, target_id)
+                return True
+            return False
+        self.gate_misses = 0
+        self._kf.update(
+            z,
+            HJacobian=self.measurement_jacobian,
+            Hx=self.measurement_model,
+            R=R,
+            residual=_measurement_residual,
+        )
+        self._kf.x[2] = wrap_angle(self._kf.x[2])
+        self._symmetrise()
+        self.time_since_target_update = 0.0
+        if target_id is not None:
+            self.target_id = target_id
+        return True
+
+    def _initialise_target(self, z: np.ndarray, R: np.ndarray, target_id) -> None:
+        """Target block from the inverse measurement, correlated with the current pose."""
+        x, P = self._kf.x, self._kf.P
+        rho, bearing = z
+        phi = x[2] + bearing
+        direction = np.array([math.cos(phi), math.sin(phi)])
+        normal = np.array([-math.sin(phi), math.cos(phi)])
+        d_t_d_pose = np.column_stack([np.eye(2), rho * normal])  # (2x3)
+        d_t_d_z = np.column_stack([direction, rho * normal])  # (2x2)
+
+        x[TARGET_POSITION] = x[0:2] + rho * direction
+        x[TARGET_VELOCITY] = 0.0
+        P_pose = P[POSE, POSE]
+        P[TARGET, :] = 0.0
+        P[:, TARGET] = 0.0
+        P[TARGET_POSITION, TARGET_POSITION] = d_t_d_pose @ P_pose @ d_t_d_pose.T + d_t_d_z @ R @ d_t_d_z.T
+        P[TARGET_POSITION, POSE] = d_t_d_pose @ P_pose
+        P[POSE, TARGET_POSITION] = P[TARGET_POSITION, POSE].T
+        P[TARGET_VELOCITY, TARGET_VELOCITY] = np.eye(2) * self.noise.init_target_velocity_std**2
+        self._symmetrise()
+        self.has_target = True
+        self.target_id = target_id
+        self.time_since_target_update = 0.0
+        self.gate_misses = 0
+
+    def _symmetrise(self) -> None:
+        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
