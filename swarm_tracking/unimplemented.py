@@ -17,15 +17,6 @@ def _entry(name: str):
     return main
 
 
-ir_scanner = _entry("ir_scanner")
-camera = _entry("camera")
-observation = _entry("observation")
-local_interaction = _entry("local_interaction")
-target_tracker = _entry("target_tracker")
-hybrid_servo = _entry("hybrid_servo")
-nekf_estimator = _entry("nekf_estimator")
-base_driver = _entry("base_driver")
-robot = _entry("robot")
 swarm_launch = _entry("swarm_launch")
 swarm_record = _entry("swarm_record")
 swarm_replay = _entry("swarm_replay")

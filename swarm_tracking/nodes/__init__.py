@@ -1,1 +1,51 @@
 """One thin rclpy node per file: parse messages, call swarm_tracking.core, publish."""
+
+from __future__ import annotations
+
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+
+def spin_until_shutdown(executor, context=None) -> None:
+    """Spin by spin_once so that Ctrl-C and shutdown are noticed promptly (NOTES.md: plain
+    spin() of some executors ignores signals)."""
+    try:
+        while rclpy.ok(context=context):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def make_executor(context=None):
+    """The executor of our processes: rclpy's EventsExecutor (NOTES.md: ~4x cheaper per message
+    than SingleThreadedExecutor; we drive it by spin_once, the way that works), or the
+    SingleThreadedExecutor with SWARM_EXECUTOR=single. Measured on world_sim + 3 robots, 600
+    lockstep ticks: 15.3 s wall with events against 24.4 s single-threaded, same trajectories."""
+    import os
+
+    if os.environ.get("SWARM_EXECUTOR", "events") == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def run_node(node_class, args=None) -> int:
+    """main() of a single-node executable (what `ros2 run swarm_tracking <node>` starts)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_class()
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until_shutdown(executor)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0

@@ -26,7 +26,7 @@ import swarm_tracking  # noqa: F401  (sets the localhost discovery default befor
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
@@ -45,6 +45,7 @@ from swarm_tracking.core.world import World
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+from swarm_tracking.nodes import make_executor
 
 
 def robot_namespace(index: int) -> str:
@@ -101,7 +102,7 @@ class WorldSim(Node):
             self.wheel_pubs.append(self.create_publisher(JointState, f"{ns}/wheels/state", qos))
             self.command_topics.append(f"{ns}/wheels/command")
             self.create_subscription(JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE)
-        self.executor_ = SingleThreadedExecutor(context=self.context)
+        self.executor_ = make_executor(context=self.context)
         self.executor_.add_node(self)
         self.get_logger().info(
             f"scenario {sc['name']!r} from {sc['_source']}: {self.world.robot_count} robots, {len(sc['targets'])} targets, "

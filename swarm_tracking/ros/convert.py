@@ -8,8 +8,9 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseArray
-from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan, PointCloud2, PointField
 
 WHEEL_NAMES = ["wheel_0", "wheel_1", "wheel_2"]
 
@@ -90,3 +91,115 @@ def pose_array(xy_yaw: np.ndarray, stamp: Time, frame_id: str) -> PoseArray:
 
 def xy_yaw_from_pose_array(msg: PoseArray) -> np.ndarray:
     return np.array([[p.position.x, p.position.y, yaw_from_quaternion(p.orientation)] for p in msg.poses], float).reshape(-1, 3)
+
+
+# ---------------------------------------------------------------------------------------------
+# camera/features: one PointCloud2 point per detected target, all fields float32 (DESIGN.md §2)
+
+#: u, v: pixels about the principal point (right, down); radius: px; class_id: appearance class;
+#: area: blob pixels; touches_border, occluded, fit: detection flags (core.vision); xn, yn: normalised
+#: image coordinates (u / fx, v / fy); x, y: the target centre in the robot frame from its apparent
+#: size (m), for when nothing better is known.
+FEATURE_FIELDS = ("u", "v", "radius", "class_id", "area", "touches_border", "occluded", "fit", "xn", "yn", "x", "y")
+FEATURE_DTYPE = np.dtype([(name, "<f4") for name in FEATURE_FIELDS])
+
+
+def features_cloud(features: np.ndarray, stamp: Time, frame_id: str) -> PointCloud2:
+    """features: structured array with (at least) FEATURE_FIELDS; u, v in pixels about the
+    principal point (right, down), radius in pixels, class_id the appearance class."""
+    rows = np.zeros(len(features), FEATURE_DTYPE)
+    for name in FEATURE_FIELDS:
+        rows[name] = features[name]
+    msg = PointCloud2()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.height, msg.width = 1, len(rows)
+    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate(FEATURE_FIELDS)]
+    msg.is_bigendian, msg.point_step = False, FEATURE_DTYPE.itemsize
+    msg.row_step, msg.is_dense = FEATURE_DTYPE.itemsize * len(rows), True
+    msg.data = rows.tobytes()
+    return msg
+
+
+def features_from_cloud(msg: PointCloud2) -> np.ndarray:
+    """Structured array of FEATURE_DTYPE; ValueError if the cloud lacks a field or is truncated."""
+    offsets = {f.name: f.offset for f in msg.fields if f.datatype == PointField.FLOAT32}
+    missing = [n for n in ("u", "v", "radius", "class_id") if n not in offsets]
+    if missing:
+        raise ValueError(f"features cloud lacks float32 field(s) {missing}")
+    count = msg.width * msg.height
+    if msg.point_step <= 0 or len(msg.data) < count * msg.point_step:
+        raise ValueError(f"features cloud holds {len(msg.data)} bytes, {count} points of {msg.point_step} need more")
+    raw = np.frombuffer(bytes(msg.data), np.uint8)[: count * msg.point_step].reshape(count, msg.point_step)
+    out = np.zeros(count, FEATURE_DTYPE)
+    for name in FEATURE_FIELDS:
+        if name in offsets:
+            out[name] = raw[:, offsets[name]: offsets[name] + 4].copy().view("<f4").ravel()
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# point sets and points in a robot's own frame
+
+def points_pose_array(points: np.ndarray, stamp: Time, frame_id: str, z: np.ndarray | None = None) -> PoseArray:
+    """(n, 2) points as a PoseArray; position.z carries a per-point tag where a topic needs one
+    (observation/targets: the appearance class id; tracking/neighbors: 1 = virtual point)."""
+    msg = PoseArray()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    points = np.asarray(points, float).reshape(-1, 2)
+    tags = np.zeros(len(points)) if z is None else np.asarray(z, float)
+    for (x, y), tag in zip(points, tags):
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(tag)
+        pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+def points_from_pose_array(msg: PoseArray) -> np.ndarray:
+    """(n, 3): x, y and the z tag."""
+    return np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses], float).reshape(-1, 3)
+
+
+NO_POINT = -1.0  # PointStamped.point.z of "nothing this tick" (no target chosen, no goal)
+
+
+def point_stamped(xy, stamp: Time, frame_id: str, tag: float = 0.0) -> PointStamped:
+    """A point in the robot frame; xy None -> the "nothing" point (0, 0, NO_POINT)."""
+    msg = PointStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    if xy is None:
+        msg.point = Point(x=0.0, y=0.0, z=NO_POINT)
+    else:
+        msg.point = Point(x=float(xy[0]), y=float(xy[1]), z=float(tag))
+    return msg
+
+
+def odometry(stamp: Time, frame_id: str, child_frame_id: str, xy_yaw, twist_xyw, pose_cov3: np.ndarray | None = None,
+             twist_cov3: np.ndarray | None = None) -> Odometry:
+    """nav_msgs/Odometry of a planar state; 3x3 covariances over (x, y, yaw) spread into the 6x6."""
+    msg = Odometry()
+    msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, frame_id, child_frame_id
+    x, y, yaw = (float(v) for v in xy_yaw)
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+    q = yaw_quaternion(yaw)
+    msg.pose.pose.orientation.x, msg.pose.pose.orientation.y, msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = q
+    vx, vy, wz = (float(v) for v in twist_xyw)
+    msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.angular.z = vx, vy, wz
+    msg.pose.covariance = _planar_covariance(pose_cov3)
+    msg.twist.covariance = _planar_covariance(twist_cov3)
+    return msg
+
+
+_PLANAR = (0, 1, 5)  # x, y, yaw inside the 6x6 (x, y, z, roll, pitch, yaw)
+
+
+def _planar_covariance(cov3: np.ndarray | None) -> array.array:
+    full = np.zeros((6, 6))
+    if cov3 is not None:
+        full[np.ix_(_PLANAR, _PLANAR)] = np.asarray(cov3, float).reshape(3, 3)
+    return array.array("d", full.ravel().tobytes())
+
+
+def planar_covariance(values) -> np.ndarray:
+    """The (x, y, yaw) 3x3 block of a 36-element covariance."""
+    return np.asarray(values, float).reshape(6, 6)[np.ix_(_PLANAR, _PLANAR)]

@@ -1,0 +1,87 @@
+# Parameters of one robot's eight nodes (ROS 2 --params-file format; namespaces match any robot).
+# The comment after a value is the parameter's description; a leading [lo, hi] is its range.
+# Defaults match config/default.yaml's robot model; the launcher passes a scenario's values.
+/**:
+  ros__parameters:
+    mode: lockstep                 # lockstep | realtime: join inputs by exact stamp, or use the latest of each
+    future_tolerance: 1.0          # [0.0, 3600.0] s: inputs stamped further ahead of the clock are dropped
+    robot_radius: 0.185            # [0.01, 5.0] m, own body radius (also the neighbours': the swarm is uniform)
+    target_radius: 0.15            # [0.01, 5.0] m, radius of the target balls (the appearance model)
+    d_u: 1.0                       # [0.1, 10.0] m, desired lattice side (the paper's d_u)
+    max_speed: 0.5                 # [0.01, 5.0] m/s, translation speed limit
+    camera_mount_x: 0.15           # [0.0, 1.0] m, camera ahead of the robot centre
+    camera_mount_z: 0.30           # [0.01, 2.0] m, camera above the floor
+
+ir_scanner:
+  ros__parameters:
+    calibration_offset: 0.0        # [-1.0, 1.0] m, update step: corrected = scale * raw + offset (ALGORITHMS A.2)
+    calibration_scale: 1.0         # [0.5, 2.0] update step scale
+    dropout_fill_tolerance: 0.15   # [0.0, 1.0] m, a single missing cell between returns this close is filled
+
+camera:
+  ros__parameters:
+    min_area_px: 6                 # [1, 100000] px, smaller colour blobs are ignored
+
+observation:
+  ros__parameters:
+    target_ir_radius: 0.11         # [0.0, 5.0] m, a target ball's section in the IR plane (0.15 m ball at 0.05 m)
+    edge_threshold: 0.02           # [0.0, 1.0] m/cell, Sobel |G| above this (+ relative part) cuts a segment (A.3)
+    edge_threshold_rel: 0.15       # [0.0, 5.0] relative part of the edge threshold (per metre of range)
+    fit_tolerance: 0.0125          # [0.001, 0.5] m, RMS residual under which a line or circle fits (A.4)
+    chord_tolerance: 0.05          # [0.0, 1.0] m, a robot's chord is at most 2 rho + this (A.4)
+    min_segment_cells: 3           # [2, 360] segments with fewer cells are not recognised
+    target_range_tolerance: 0.3    # [0.0, 1.0] IR range accepted for a target within this fraction of the size range
+    target_cell_tolerance: 0.04    # [0.0, 1.0] m, IR returns this close to a target's disc belong to it
+
+target_tracker:
+  ros__parameters:
+    sensing_range: 2.5             # [0.1, 100.0] m, the sensing boundary SB (ALGORITHMS C)
+    virtual_distance: 0.0          # [0.0, 10.0] m, distance of the virtual point r_v (0 = d_u, ALGORITHMS C.2)
+    target_half_angle: 1.5708      # [0.05, 1.5708] rad, half-angle of A(f_max) (pi/2 = the paper's half disc)
+    moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
+
+local_interaction:
+  ros__parameters:
+    safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (ALGORITHMS B)
+    attraction_gain: 0.5           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction)
+    attraction_stop: 0.0           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u)
+    avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them
+
+hybrid_servo:
+  ros__parameters:
+    position_gain: 1.0             # [0.0, 20.0] 1/s, PBVS translation gain towards r_ti (ALGORITHMS B, D)
+    ibvs_gain: 2.5                 # [0.0, 20.0] 1/s, IBVS lambda of eq. 2 (rotation)
+    bearing_gain: 2.5              # [0.0, 20.0] 1/s, PBVS turn rate per rad of target bearing
+    max_yaw_rate: 2.0              # [0.0, 20.0] rad/s
+    search_yaw_rate: 0.8           # [0.0, 20.0] rad/s, turning in place while searching
+    margin_enter_px: 8.0           # [0.0, 1000.0] px, a feature this close to the border is at the margin
+    margin_exit_px: 20.0           # [0.0, 1000.0] px, ... and inside again only beyond this (hysteresis)
+    min_dwell_ticks: 5             # [0, 1000] ticks a mode is kept at least
+    lost_after_ticks: 3            # [0, 1000] ticks without a detection before the feature counts as lost
+    memory_ticks: 40               # [0, 100000] ticks a remembered bearing still counts as known
+
+nekf_estimator:
+  ros__parameters:
+    wheel_radius: 0.04             # [0.001, 1.0] m, nominal (Table 1); the world's true value may differ
+    wheel_distance: 0.135          # [0.001, 2.0] m, centre to wheel
+    wheel_speed_std: 0.05          # [0.0, 10.0] rad/s, process noise of the wheel odometry
+    target_accel_std: 0.3          # [0.0, 100.0] m/s^2, process noise of the constant-velocity target
+    range_std: 0.05                # [0.0, 10.0] m, measurement noise of the target range
+    bearing_std: 0.03              # [0.0, 3.2] rad, measurement noise of the target bearing
+    lost_after: 2.0                # [0.0, 3600.0] s without a measurement before the target is re-initialised
+
+base_driver:
+  ros__parameters:
+    wheel_radius: 0.04             # [0.001, 1.0] m, nominal (Table 1)
+    wheel_distance: 0.135          # [0.001, 2.0] m, centre to wheel
+    max_wheel_speed: 20.0          # [0.1, 1000.0] rad/s, setpoints are scaled to respect it
+    max_torque: 0.5                # [0.0, 100.0] N m, PID output saturation
+    mass: 11.0                     # [0.1, 1000.0] kg, Table 1 (the feed-forward's model)
+    inertia: 0.0176                # [0.0001, 100.0] kg m^2, Table 1
+    wheel_friction: 0.002          # [0.0, 10.0] N m s/rad, viscous wheel friction the feed-forward compensates
+    gain_scale: 0.005              # [0.0, 1.0] (rad/s^2 per unit PID output): Table 1 gains act on wheel acceleration
+    feedforward: true              # inverse-dynamics feed-forward of setpoint changes (core.base_control)
+    tick_rate: 20.0                # [0.1, 1000.0] Hz, assumed control period before two stamps are known
+    kp: 500.0                      # [0.0, 100000.0] Table 1 proportional gain
+    ki: 900.0                      # [0.0, 100000.0] Table 1 integral gain
+    kd: 100.0                      # [0.0, 100000.0] Table 1 derivative gain

@@ -1,0 +1,91 @@
+"""base_driver: cmd_vel -> wheel torques by omni inverse kinematics and per-wheel PID.
+
+Paper §7-8, Table 1; ALGORITHMS F; core.base_control (Table 1 gains with an explicit unit
+scale and an inverse-dynamics feed-forward, argued there). ``cmd_vel`` (Twist) has no stamp:
+in lockstep each cmd_vel is paired with the latest ``wheels/state``, which is the one of the
+same tick because world_sim publishes the next tick only after this command; the command is
+stamped with that state's stamp. In realtime the PID runs on each wheels/state with the latest
+cmd_vel.
+
+Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effort = torques).
+
+    ros2 run swarm_tracking base_driver --ros-args -r __ns:=/robot_3
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import Twist
+from sensor_msgs.msg import JointState
+
+from swarm_tracking.core.base_control import WheelPid, wheel_inertia_matrix, wheel_setpoints
+from swarm_tracking.core.omni import OmniGeometry
+from swarm_tracking.nodes import run_node
+from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros.qos import RELIABLE
+from swarm_tracking.ros.robot_node import DropInput, RobotNode
+
+
+class BaseDriver(RobotNode):
+    #: The robot host creates the command publisher only once the robot's chain is connected.
+    DEFERRED_ACTIVATION = True
+
+    def __init__(self, activate_now: bool = True, **node_kwargs):
+        super().__init__("base_driver", **node_kwargs)
+        p = self.params
+        self.geometry = OmniGeometry(p.wheel_radius, p.wheel_distance)
+        self.pid = WheelPid(kp=p.kp, ki=p.ki, kd=p.kd, gain_scale=p.gain_scale, max_torque=p.max_torque, wheel_friction=p.wheel_friction,
+                            wheel_inertia=wheel_inertia_matrix(p.mass, p.inertia, self.geometry), geometry=self.geometry,
+                            feedforward=p.feedforward)
+        self.command_pub = None
+        self.state: tuple[int, np.ndarray] | None = None  # (stamp_ns, wheel speeds) of the latest wheels/state
+        self.last_command_stamp: int | None = None
+        self.twist = np.zeros(3)
+        self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
+        self.create_subscription(JointState, "wheels/state", self.on_wheel_state, self.sensor_qos)
+        if activate_now:
+            self.activate()
+
+    def activate(self) -> None:
+        """Offer wheels/command: from now on world_sim waits for this robot (lockstep)."""
+        if self.command_pub is None:
+            self.command_pub = self.create_publisher(JointState, "wheels/command", RELIABLE)
+
+    def on_wheel_state(self, msg: JointState) -> None:
+        try:
+            stamp_ns = self.check_stamp(msg.header.stamp)
+            _, speeds = parse.wheel_state(msg)
+        except DropInput as drop:
+            self.drop(drop.kind, f"wheels/state: {drop.detail}")
+            return
+        self.state = (stamp_ns, speeds)
+        if self.mode != "lockstep":
+            self.command(stamp_ns, speeds)
+
+    def on_cmd_vel(self, msg: Twist) -> None:
+        twist = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
+        if not np.all(np.isfinite(twist)):
+            self.drop("not_finite", "cmd_vel: NaN or inf; this tick stops the wheels")
+            twist = np.zeros(3)
+        self.twist = twist
+        if self.mode == "lockstep" and self.state is not None:
+            self.command(*self.state)
+
+    def command(self, stamp_ns: int, speeds: np.ndarray) -> None:
+        setpoints = wheel_setpoints(self.twist, self.geometry, self.params.max_wheel_speed)
+        dt = (stamp_ns - self.last_command_stamp) * 1e-9 if self.last_command_stamp is not None else 0.0
+        if not dt > 0:
+            dt = 1.0 / self.params.tick_rate
+        torques = self.pid.step(setpoints, speeds, dt)
+        self.last_command_stamp = stamp_ns
+        if self.command_pub is not None:
+            self.command_pub.publish(convert.joint_state(convert.stamp_from_ns(stamp_ns), velocity=setpoints, effort=torques))
+        self.ticks += 1
+        if self.ticks % self.DIAGNOSTICS_EVERY == 0:
+            self.publish_diagnostics(stamp_ns)
+
+
+def main(args=None) -> int:
+    return run_node(BaseDriver, args)

@@ -1,0 +1,67 @@
+"""camera: detects the targets in the robot's image and publishes their point features.
+
+ALGORITHMS A.5 and D: colour segmentation per appearance class, ball-centre fit with sub-pixel
+accuracy and apparent radius (core.vision). Publishes ``camera/features`` (PointCloud2, one
+point per detection, float32 fields of convert.FEATURE_FIELDS), one per image, even when empty.
+
+    ros2 run swarm_tracking camera --ros-args -r __ns:=/robot_3
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+from swarm_tracking.core import vision
+from swarm_tracking.nodes import run_node
+from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros.robot_node import RobotNode
+
+
+def camera_model(info: CameraInfo, mount_x: float, mount_z: float) -> SimpleNamespace:
+    """Intrinsics from CameraInfo plus the mounting: what core.vision needs."""
+    k = info.k
+    return SimpleNamespace(fx=float(k[0]), fy=float(k[4]), cx=float(k[2]), cy=float(k[5]), width=int(info.width),
+                           height=int(info.height), mount_x=mount_x, mount_z=mount_z)
+
+
+def features_of(detections, camera, target_radius: float) -> np.ndarray:
+    rows = np.zeros(len(detections), convert.FEATURE_DTYPE)
+    table = vision.detections_to_array(detections)
+    for name in ("u", "v", "radius", "class_id", "area", "touches_border", "occluded", "fit"):
+        rows[name] = table[name]
+    rows["xn"], rows["yn"] = rows["u"] / camera.fx, rows["v"] / camera.fy
+    if len(rows):
+        centre = vision.target_position_from_feature(table["u"], table["v"], np.maximum(table["radius"], 1e-3), target_radius, camera)
+        rows["x"], rows["y"] = centre[:, 0], centre[:, 1]
+    return rows
+
+
+class Camera(RobotNode):
+    def __init__(self, **node_kwargs):
+        super().__init__("camera", **node_kwargs)
+        self.features_pub = self.create_output(PointCloud2, "camera/features")
+        self.join = self.make_join(["image", "info"], self.on_tick, trigger="image")
+        self.subscribe_input(Image, "camera/image_raw", lambda m: (m, parse.rgb_image(m)), self.join, "image")
+        self.subscribe_input(CameraInfo, "camera/camera_info", parse.camera_intrinsics, self.join, "info")
+
+    def on_tick(self, stamp_ns: int, inputs: dict) -> None:
+        info, image = inputs["info"], inputs["image"]
+        rows = np.zeros(0, convert.FEATURE_DTYPE)  # a dropped image or camera_info: this tick sees nothing
+        if image is not None and info is not None:
+            msg, pixels = image
+            if (info.width, info.height) != (msg.width, msg.height):
+                self.drop("size", f"image {msg.width}x{msg.height} does not match camera_info {info.width}x{info.height}")
+            else:
+                camera = camera_model(info, self.params.camera_mount_x, self.params.camera_mount_z)
+                detections = vision.detect_targets(pixels, camera, min_area_px=self.params.min_area_px)
+                rows = features_of(detections, camera, self.params.target_radius)
+        elif image is not None and self.mode != "lockstep":
+            return  # realtime, before the first camera_info
+        self.features_pub.publish(convert.features_cloud(rows, convert.stamp_from_ns(stamp_ns), self.frame("camera_optical_frame")))
+
+
+def main(args=None) -> int:
+    return run_node(Camera, args)

@@ -1,0 +1,56 @@
+"""ir_scanner: one servo IR sweep -> the updated distance array with its edge strength.
+
+Paper §3.1 / ALGORITHMS A.1-A.3: measurement arrays, update step (calibration, dropout filling,
+isolated returns dropped), circular Sobel edge enhancement. Publishes ``ir/scan`` (LaserScan):
+``ranges`` = updated distances (0 = no return), ``intensities`` = |G|, the Sobel edge strength
+in m per cell (the paper's "estimated distance ... recorded as an integer value of intensity").
+
+    ros2 run swarm_tracking ir_scanner --ros-args -r __ns:=/robot_3
+"""
+
+from __future__ import annotations
+
+import array
+
+import numpy as np
+from sensor_msgs.msg import LaserScan
+
+from swarm_tracking.core.observation import edge_gradient, measurement_arrays, update_measurement
+from swarm_tracking.nodes import run_node
+from swarm_tracking.ros import convert
+from swarm_tracking.ros.robot_node import RobotNode
+from swarm_tracking.ros.parse import sweep_ranges
+
+
+class IrScanner(RobotNode):
+    def __init__(self, **node_kwargs):
+        super().__init__("ir_scanner", **node_kwargs)
+        self.scan_pub = self.create_output(LaserScan, "ir/scan")
+        self.join = self.make_join(["sweep"], self.on_tick)
+        self.subscribe_input(LaserScan, "ir/sweep", sweep_ranges, self.join, "sweep")
+        self.last_geometry = None  # (cells, range_min, range_max) of the last good sweep
+
+    def on_tick(self, stamp_ns: int, inputs: dict) -> None:
+        p = self.params
+        if inputs["sweep"] is None:  # dropped sweep: answer the tick with "no returns"
+            if self.last_geometry is None:
+                return
+            cells, range_min, range_max = self.last_geometry
+            ranges = np.zeros(cells)
+            msg = convert.laser_scan(ranges, convert.stamp_from_ns(stamp_ns), self.frame("ir_link"), range_min, range_max, 0.0)
+        else:
+            msg, ranges = inputs["sweep"]
+            self.last_geometry = (len(ranges), msg.range_min, msg.range_max)
+        measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
+        updated = update_measurement(measurement, p.calibration_offset, p.calibration_scale, msg.range_min, msg.range_max,
+                                     p.dropout_fill_tolerance)
+        _, gradient = edge_gradient(updated.distances, updated.valid)
+        out = LaserScan(header=msg.header, angle_min=msg.angle_min, angle_max=msg.angle_max, angle_increment=msg.angle_increment,
+                        time_increment=msg.time_increment, scan_time=msg.scan_time, range_min=msg.range_min, range_max=msg.range_max)
+        out.ranges = array.array("f", np.where(updated.valid, updated.distances, 0.0).astype(np.float32).tobytes())
+        out.intensities = array.array("f", np.abs(gradient).astype(np.float32).tobytes())
+        self.scan_pub.publish(out)
+
+
+def main(args=None) -> int:
+    return run_node(IrScanner, args)

@@ -1,0 +1,77 @@
+"""local_interaction: the interaction function phi, the next position r_ti (paper §4.1).
+
+ALGORITHMS B: from r_i = 0 and N_i = {s1, s2}: centroid r_tc, normal n of s1s2 on r_i's side,
+r_ti = r_tc + d_u / sqrt(3) n (C.5 for the single-neighbour and virtual-point cases). Collision
+avoidance from the IR (B, last bullet: "by avoiding collision leads to motion"): returns closer
+than ``safety_distance`` push the goal away from them. It therefore also subscribes ``ir/scan``,
+the robot's own sensor (DESIGN.md §2 lists tracking/neighbors; the IR is needed for avoidance),
+and ``tracking/target``.
+
+Tracking (ALGORITHMS C, paper §4.2): the followed target (``tracking/target``) adds its
+gravitation-like pull to the goal (core.tracking.target_attraction, argued there).
+
+Publishes ``interaction/goal`` PointStamped in the robot frame (z = 0), or the "nothing" point
+(z = -1) while the robot searches and nothing is close.
+
+    ros2 run swarm_tracking local_interaction --ros-args -r __ns:=/robot_3
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, PoseArray
+from sensor_msgs.msg import LaserScan
+
+from swarm_tracking.core.interaction import collision_avoidance
+from swarm_tracking.core.observation import measurement_arrays
+from swarm_tracking.core.tracking import TrackingDecision, target_attraction, tracking_goal
+from swarm_tracking.nodes import run_node
+from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros.robot_node import RobotNode
+
+
+def decision_from_neighbours(neighbours: np.ndarray) -> TrackingDecision:
+    """The part of the tracker's decision that tracking/neighbors carries: s1 (virtual or not), s2."""
+    s1 = neighbours[0, :2] if len(neighbours) else None
+    s2 = neighbours[1, :2] if len(neighbours) > 1 else None
+    virtual = bool(len(neighbours) and neighbours[0, 2] == 1.0)
+    mode = "search" if s1 is None else "target"
+    return TrackingDecision(mode, None, None, None, s1, None if virtual else 0, virtual, s2, None if s2 is None else 1)
+
+
+def interaction_goal_with_avoidance(neighbours: np.ndarray, target, obstacle_points: np.ndarray, p):
+    """r_ti (2,): the local interaction goal, pulled towards the followed target and pushed away
+    from close IR returns; None when there is neither goal nor obstacle (search)."""
+    goal = tracking_goal(decision_from_neighbours(neighbours), p.d_u)
+    if target is not None:
+        pull = target_attraction(target[:2], p.attraction_gain, p.d_u if p.attraction_stop <= 0 else p.attraction_stop)
+        goal = pull if goal is None else goal + pull
+    push = collision_avoidance(obstacle_points, p.safety_distance, p.avoidance_gain)
+    if goal is None:
+        return push if np.any(push) else None
+    return goal + push
+
+
+class LocalInteraction(RobotNode):
+    def __init__(self, **node_kwargs):
+        super().__init__("local_interaction", **node_kwargs)
+        self.goal_pub = self.create_output(PointStamped, "interaction/goal")
+        self.join = self.make_join(["neighbors", "target", "scan"], self.on_tick, trigger="neighbors")
+        self.subscribe_input(PoseArray, "tracking/neighbors", parse.points, self.join, "neighbors")
+        self.subscribe_input(PointStamped, "tracking/target", parse.point, self.join, "target")
+        self.subscribe_input(LaserScan, "ir/scan", parse.sweep_ranges, self.join, "scan")
+
+    def on_tick(self, stamp_ns: int, inputs: dict) -> None:
+        p = self.params
+        neighbours = inputs["neighbors"] if inputs["neighbors"] is not None else np.zeros((0, 3))
+        obstacles = np.zeros((0, 2))
+        if inputs["scan"] is not None:
+            msg, ranges = inputs["scan"]
+            measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
+            obstacles = measurement.points[measurement.valid]
+        goal = interaction_goal_with_avoidance(neighbours, inputs["target"], obstacles, p)
+        self.goal_pub.publish(convert.point_stamped(goal, convert.stamp_from_ns(stamp_ns), self.frame("base_link")))
+
+
+def main(args=None) -> int:
+    return run_node(LocalInteraction, args)

@@ -1,0 +1,84 @@
+"""nekf_estimator: the robot's own motion and the tracked target's position and velocity.
+
+Paper §6, ALGORITHMS E. This version is the plain EKF form (core.ekf.TargetTrackingEkf):
+prediction from the wheel encoders through the omni forward kinematics (f_true) and a
+constant-velocity target; update with the target's range and bearing from the observation
+function. The target followed is the one the tracker follows: the largest 1/d^2 preference
+(core.tracking.gravitational_preference); its class id is the filter's target identity.
+
+Publishes ``odom`` (nav_msgs/Odometry, frame robot_i/odom, child robot_i/base_link, body
+twist from the encoders) and ``tracking/target_estimate`` (Odometry in robot_i/base_link: the
+target centre relative to the robot, its velocity over the floor in base_link axes, with
+covariances; child_frame_id ``robot_i/target`` when there is an estimate, "" when there is none).
+
+    ros2 run swarm_tracking nekf_estimator --ros-args -r __ns:=/robot_3
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+
+from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf, range_bearing
+from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
+from swarm_tracking.core.tracking import gravitational_preference
+from swarm_tracking.nodes import run_node
+from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros.robot_node import RobotNode
+
+NO_ESTIMATE = ""  # child_frame_id of a target estimate that does not exist
+
+
+class NekfEstimator(RobotNode):
+    def __init__(self, **node_kwargs):
+        super().__init__("nekf_estimator", **node_kwargs)
+        p = self.params
+        self.geometry = OmniGeometry(p.wheel_radius, p.wheel_distance)
+        noise = EkfNoise(wheel_speed_std=p.wheel_speed_std, target_accel_std=p.target_accel_std, range_std=p.range_std,
+                         bearing_std=p.bearing_std)
+        self.filter = TargetTrackingEkf(self.geometry, noise, reinit_after=p.lost_after)
+        self.last_stamp_ns: int | None = None
+        self.last_wheel_speeds = np.zeros(3)
+        self.odom_pub = self.create_output(Odometry, "odom")
+        self.estimate_pub = self.create_output(Odometry, "tracking/target_estimate")
+        self.join = self.make_join(["wheels", "targets"], self.on_tick, trigger="wheels")
+        self.subscribe_input(JointState, "wheels/state", parse.wheel_state, self.join, "wheels")
+        self.subscribe_input(PoseArray, "observation/targets", parse.points, self.join, "targets")
+
+    def on_tick(self, stamp_ns: int, inputs: dict) -> None:
+        wheel_speeds = inputs["wheels"][1] if inputs["wheels"] is not None else self.last_wheel_speeds
+        if self.last_stamp_ns is not None and stamp_ns > self.last_stamp_ns:
+            dt = (stamp_ns - self.last_stamp_ns) * 1e-9
+            # encoders give instantaneous speeds: their mean over the interval is the better input
+            self.filter.predict(0.5 * (wheel_speeds + self.last_wheel_speeds), dt)
+        self.last_stamp_ns, self.last_wheel_speeds = stamp_ns, wheel_speeds
+        targets = inputs["targets"]
+        if targets is not None and len(targets):
+            _, followed = gravitational_preference(targets[:, :2])
+            if followed is not None:
+                range_m, bearing = range_bearing(targets[followed, :2])
+                self.filter.update_target(range_m, bearing, target_id=int(targets[followed, 2]))
+        self.publish(stamp_ns, wheel_speeds)
+
+    def publish(self, stamp_ns: int, wheel_speeds: np.ndarray) -> None:
+        stamp = convert.stamp_from_ns(stamp_ns)
+        twist = twist_from_wheel_speeds(wheel_speeds, self.geometry)
+        self.odom_pub.publish(convert.odometry(stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose, twist,
+                                               self.filter.pose_covariance))
+        if self.filter.has_target:
+            estimate, cov = self.filter.target_in_robot_frame()
+            position_cov = np.zeros((3, 3))
+            position_cov[:2, :2] = cov[:2, :2]
+            velocity_cov = np.zeros((3, 3))
+            velocity_cov[:2, :2] = cov[2:, 2:]
+            msg = convert.odometry(stamp, self.frame("base_link"), self.frame("target"), [estimate[0], estimate[1], 0.0],
+                                   [estimate[2], estimate[3], 0.0], position_cov, velocity_cov)
+        else:
+            msg = convert.odometry(stamp, self.frame("base_link"), NO_ESTIMATE, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        self.estimate_pub.publish(msg)
+
+
+def main(args=None) -> int:
+    return run_node(NekfEstimator, args)

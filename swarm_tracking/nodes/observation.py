@@ -1,0 +1,65 @@
+"""observation: the observation function O_i (paper §3, ALGORITHMS A.3-A.5).
+
+Joins the updated IR scan and the camera's target features of one tick: targets are located by
+camera bearing and IR (or apparent-size) range, their IR cells taken out, and the rest of the
+scan segmented and recognised into robot centres vs arena border.
+
+Publishes (robot frame ``robot_i/base_link``): ``observation/neighbors`` PoseArray of robot
+centres; ``observation/targets`` PoseArray of target centres, position.z = appearance class id.
+
+    ros2 run swarm_tracking observation --ros-args -r __ns:=/robot_3
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from geometry_msgs.msg import PoseArray
+from sensor_msgs.msg import LaserScan, PointCloud2
+
+from swarm_tracking.core.observation import ObservationParams, locate_targets, measurement_arrays, recognise
+from swarm_tracking.nodes import run_node
+from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros.robot_node import RobotNode
+
+
+class Observation(RobotNode):
+    def __init__(self, **node_kwargs):
+        super().__init__("observation", **node_kwargs)
+        p = self.params
+        self.observation_params = ObservationParams(
+            robot_radius=p.robot_radius, edge_threshold=p.edge_threshold, edge_threshold_rel=p.edge_threshold_rel,
+            fit_tolerance=p.fit_tolerance, chord_tolerance=p.chord_tolerance, min_segment_cells=p.min_segment_cells,
+            target_radius=p.target_ir_radius, target_range_tolerance=p.target_range_tolerance, target_cell_tolerance=p.target_cell_tolerance,
+        )
+        self.neighbors_pub = self.create_output(PoseArray, "observation/neighbors")
+        self.targets_pub = self.create_output(PoseArray, "observation/targets")
+        self.join = self.make_join(["scan", "features"], self.on_tick, trigger="scan")
+        self.subscribe_input(LaserScan, "ir/scan", parse.sweep_ranges, self.join, "scan")
+        self.subscribe_input(PointCloud2, "camera/features", parse.features, self.join, "features")
+
+    def on_tick(self, stamp_ns: int, inputs: dict) -> None:
+        stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
+        features = inputs["features"] if inputs["features"] is not None else np.zeros(0, convert.FEATURE_DTYPE)
+        if inputs["scan"] is None:  # no usable scan this tick: no neighbours; targets from the camera alone
+            centres = np.zeros((0, 2))
+            targets = np.column_stack([features["x"], features["y"]]) if len(features) else np.zeros((0, 2))
+            class_ids = features["class_id"]
+        else:
+            msg, ranges = inputs["scan"]
+            # the sweep's own limits: the consistency checks of A.4 depend on d_max
+            p = dataclasses.replace(self.observation_params, d_min=msg.range_min, d_max=msg.range_max)
+            measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
+            bearings = np.arctan2(features["y"], features["x"])
+            size_ranges = np.hypot(features["x"], features["y"])
+            located = locate_targets(bearings, size_ranges, measurement.distances, measurement.angles,
+                                     features["class_id"].astype(int), p.target_radius, p.target_range_tolerance, p.target_cell_tolerance)
+            result = recognise(measurement, p, located)
+            centres, targets, class_ids = result.robot_centres, located.positions, located.class_ids
+        self.neighbors_pub.publish(convert.points_pose_array(centres, stamp, frame))
+        self.targets_pub.publish(convert.points_pose_array(targets, stamp, frame, z=np.asarray(class_ids, float)))
+
+
+def main(args=None) -> int:
+    return run_node(Observation, args)

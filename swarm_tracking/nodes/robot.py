@@ -1,0 +1,106 @@
+"""robot: the eight nodes of one robot (or of several robots) in one process (DESIGN.md §5).
+
+One process per robot is the default layout of the launcher: the eight nodes share one rclpy
+context and one DDS participant. For large swarms several robots share a process (Fast DDS
+degrades past ~100 participants on one host).
+
+    robot --namespace /robot_3 [--ros-args ...]
+    robot --namespace /robot_0 /robot_1 /robot_2 --ros-args --params-file config/robot.yaml
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+
+import rclpy
+from rclpy.utilities import remove_ros_args
+
+from swarm_tracking.nodes import make_executor, spin_until_shutdown
+
+
+def node_classes() -> list:
+    """The eight nodes of a robot, downstream first so that each subscription exists before its
+    publisher starts sending."""
+    from swarm_tracking.nodes.base_driver import BaseDriver
+    from swarm_tracking.nodes.camera import Camera
+    from swarm_tracking.nodes.hybrid_servo import HybridServoNode
+    from swarm_tracking.nodes.ir_scanner import IrScanner
+    from swarm_tracking.nodes.local_interaction import LocalInteraction
+    from swarm_tracking.nodes.nekf_estimator import NekfEstimator
+    from swarm_tracking.nodes.observation import Observation
+    from swarm_tracking.nodes.target_tracker import TargetTracker
+
+    return [BaseDriver, HybridServoNode, LocalInteraction, TargetTracker, NekfEstimator, Observation, Camera, IrScanner]
+
+
+def normalise_namespace(ns: str) -> str:
+    ns = "/" + ns.strip("/")
+    if ns == "/":
+        raise argparse.ArgumentTypeError("a robot needs a namespace such as /robot_0")
+    return ns
+
+
+def create_robot_nodes(namespaces: list[str], context=None) -> list:
+    nodes = []
+    for ns in namespaces:
+        for cls in node_classes():
+            kwargs = {"namespace": ns}
+            if context is not None:
+                kwargs["context"] = context
+            if getattr(cls, "DEFERRED_ACTIVATION", False):
+                kwargs["activate_now"] = False  # activated once the chain is connected
+            nodes.append(cls(**kwargs))
+    return nodes
+
+
+def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
+    """Spin until every publisher of the robots' internal chain has a matched subscriber, and
+    only then let base_driver offer its command: world_sim counts a robot as live from its
+    command publisher on, so the chain must be complete by then (NOTES.md: discovery takes
+    up to seconds)."""
+    internal = [pub for node in nodes for pub in getattr(node, "internal_publishers", [])]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if all(pub.get_subscription_count() > 0 for pub in internal):
+            return True
+        executor.spin_once(timeout_sec=0.05)
+    return False
+
+
+def main(argv=None) -> int:
+    argv = sys.argv if argv is None else argv
+    parser = argparse.ArgumentParser(prog="robot", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--namespace", "-n", nargs="+", type=normalise_namespace, required=True,
+                        help="namespace(s) of the robot(s) this process hosts, e.g. /robot_0")
+    parser.add_argument("--connect-timeout", type=float, default=30.0,
+                        help="seconds to wait for the internal topics to connect before commanding (default 30)")
+    options = parser.parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    nodes = []
+    try:
+        nodes = create_robot_nodes(options.namespace)
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        if not wait_until_connected(nodes, executor, options.connect_timeout):
+            nodes[0].get_logger().warning("internal topics not all connected; starting anyway")
+        for node in nodes:
+            if hasattr(node, "activate"):
+                node.activate()
+        spin_until_shutdown(executor)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

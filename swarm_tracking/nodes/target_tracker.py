@@ -1,0 +1,72 @@
+"""target_tracker: which target this robot follows and which two neighbours form its triangle.
+
+Paper §4.2, ALGORITHMS C: gravitational preference 1/d_k^2, A(f_max) / A(h) half discs, s1 (or
+the virtual point r_v), s2 = argmin |r_s1 - r_j| + |r_j - r_i|. The heading h is the robot's
+direction of motion from ``odom`` when it moves faster than ``moving_speed``, else +x.
+
+Publishes (robot frame): ``tracking/neighbors`` PoseArray [s1, s2] (s2 absent when there is
+none; position.z = 1 marks s1 as the virtual point; empty while searching) and
+``tracking/target`` PointStamped of the followed target (z = its class id; the "nothing" point
+with z = -1 when no target is followed).
+
+    ros2 run swarm_tracking target_tracker --ros-args -r __ns:=/robot_3
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, PoseArray
+from nav_msgs.msg import Odometry
+
+from swarm_tracking.core.tracking import choose_neighbours
+from swarm_tracking.nodes import run_node
+from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros.robot_node import RobotNode
+
+
+def heading_from_odometry(odom, moving_speed: float) -> np.ndarray:
+    """Unit direction of motion in the robot frame, or +x when (nearly) still or unknown."""
+    if odom is None:
+        return np.array([1.0, 0.0])
+    values, _ = odom
+    velocity = values[3:5]  # body-frame linear velocity
+    speed = float(np.hypot(*velocity))
+    return velocity / speed if speed > moving_speed else np.array([1.0, 0.0])
+
+
+class TargetTracker(RobotNode):
+    def __init__(self, **node_kwargs):
+        super().__init__("target_tracker", **node_kwargs)
+        self.neighbors_pub = self.create_output(PoseArray, "tracking/neighbors")
+        self.target_pub = self.create_output(PointStamped, "tracking/target")
+        self.join = self.make_join(["neighbors", "targets", "odom"], self.on_tick, trigger="neighbors")
+        self.subscribe_input(PoseArray, "observation/neighbors", parse.points, self.join, "neighbors")
+        self.subscribe_input(PoseArray, "observation/targets", parse.points, self.join, "targets")
+        self.subscribe_input(Odometry, "odom", parse.odometry, self.join, "odom")
+
+    def on_tick(self, stamp_ns: int, inputs: dict) -> None:
+        p = self.params
+        neighbours = inputs["neighbors"] if inputs["neighbors"] is not None else np.zeros((0, 3))
+        targets = inputs["targets"] if inputs["targets"] is not None else np.zeros((0, 3))
+        decision = choose_neighbours(
+            neighbours[:, :2], targets[:, :2], heading=heading_from_odometry(inputs["odom"], p.moving_speed), d_u=p.d_u,
+            sensing_range=p.sensing_range, virtual_distance=p.virtual_distance or None,
+            target_half_angle=p.target_half_angle,
+        )
+        stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
+        chosen, tags = [], []
+        if decision.s1 is not None:
+            chosen.append(decision.s1)
+            tags.append(1.0 if decision.s1_is_virtual else 0.0)
+        if decision.s2 is not None:
+            chosen.append(decision.s2)
+            tags.append(0.0)
+        self.neighbors_pub.publish(convert.points_pose_array(np.array(chosen).reshape(-1, 2), stamp, frame, z=np.array(tags)))
+        if decision.target_index is None:
+            self.target_pub.publish(convert.point_stamped(None, stamp, frame))
+        else:
+            self.target_pub.publish(convert.point_stamped(decision.target_position, stamp, frame, tag=targets[decision.target_index, 2]))
+
+
+def main(args=None) -> int:
+    return run_node(TargetTracker, args)

@@ -1,0 +1,184 @@
+"""The shell shared by a robot's eight nodes (DESIGN.md §2, §4, §5).
+
+- parameters declared from ``config/robot.yaml`` (its ``/**`` section and the node's own), with
+  descriptions and ranges from the file's comments; ``--params-file`` / ``-p`` override them;
+- simulated time (``use_sim_time`` true unless the command line says otherwise);
+- input hygiene: a message with NaN, the wrong size or encoding, or a stamp from the future is
+  dropped, counted by kind, logged once per kind, and the node keeps going;
+- joining several inputs: by exact stamp in lockstep (one output per tick once all inputs of
+  that tick are in, older incomplete ticks discarded and counted), by latest value in realtime.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, OrderedDict
+from types import SimpleNamespace
+from typing import Any, Callable, Sequence
+
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from swarm_tracking.core.config_files import node_parameter_defaults
+from swarm_tracking.ros import convert
+from swarm_tracking.ros.params import declare_all
+from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+
+
+class DropInput(Exception):
+    """Raised by a message parser: the message is dropped and counted under ``kind``."""
+
+    def __init__(self, kind: str, detail: str):
+        super().__init__(detail)
+        self.kind, self.detail = kind, detail
+
+
+class StampJoin:
+    """Joins named inputs of one tick.
+
+    lockstep: ``callback(stamp_ns, values)`` once every key has a value with that exact stamp;
+    pending older stamps are then discarded (and counted as incomplete ticks).
+    realtime: ``callback`` on each arrival of the ``trigger`` key, with the latest value of every
+    key (None for keys never received).
+    """
+
+    def __init__(self, keys: Sequence[str], callback: Callable[[int, dict], None], mode: str, trigger: str | None = None,
+                 max_pending: int = 64):
+        self.keys = tuple(keys)
+        self.callback, self.mode = callback, mode
+        self.trigger = trigger or self.keys[0]
+        self.max_pending = max_pending
+        self.pending: "OrderedDict[int, dict]" = OrderedDict()
+        self.latest: dict[str, Any] = {}
+        self.incomplete_ticks = 0
+        self.last_emitted = -1
+
+    def add(self, key: str, stamp_ns: int, value: Any) -> None:
+        if self.mode != "lockstep":
+            self.latest[key] = value
+            if key == self.trigger:
+                self.callback(stamp_ns, {k: self.latest.get(k) for k in self.keys})
+            return
+        if stamp_ns <= self.last_emitted:
+            self.incomplete_ticks += 1  # a straggler of a tick already answered or given up
+            return
+        slot = self.pending.setdefault(stamp_ns, {})
+        slot[key] = value
+        if len(slot) == len(self.keys):
+            for old in [s for s in self.pending if s < stamp_ns]:
+                del self.pending[old]
+                self.incomplete_ticks += 1
+            del self.pending[stamp_ns]
+            self.last_emitted = stamp_ns
+            self.callback(stamp_ns, slot)
+        while len(self.pending) > self.max_pending:
+            self.pending.popitem(last=False)
+            self.incomplete_ticks += 1
+
+
+class RobotNode(Node):
+    """Base class of the per-robot nodes. Subclasses declare inputs with :meth:`subscribe_input`."""
+
+    #: Publish the node's counters on ``diagnostics`` every this many processed ticks.
+    DIAGNOSTICS_EVERY = 20
+
+    def __init__(self, name: str, **node_kwargs):
+        super().__init__(name, **node_kwargs)
+        if "use_sim_time" not in self._parameter_overrides:  # the command line may still choose wall time
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        spec = node_parameter_defaults(name)
+        values = declare_all(
+            self,
+            {k: v for k, (v, _, _) in spec.items()},
+            {k: d for k, (_, d, _) in spec.items()},
+            {k: r for k, (_, _, r) in spec.items() if r is not None},
+        )
+        self.params = SimpleNamespace(**values)
+        self.mode = self.params.mode
+        self.sensor_qos = sensor_qos(self.mode)
+        self.drops: Counter = Counter()
+        self._logged_kinds: set[str] = set()
+        self.ticks = 0
+        self._joins: list[StampJoin] = []
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", RELIABLE)
+        self.internal_publishers: list = []  # the robot's chain: the robot host waits until all are matched
+
+    def create_output(self, msg_type, topic: str):
+        """A publisher of the robot's internal chain (sensor QoS of the mode)."""
+        publisher = self.create_publisher(msg_type, topic, self.sensor_qos)
+        self.internal_publishers.append(publisher)
+        return publisher
+
+    def frame(self, name: str) -> str:
+        """A frame of this robot: ``robot_3/base_link`` in namespace /robot_3 (REP-105 style prefix)."""
+        prefix = self.get_namespace().strip("/")
+        return f"{prefix}/{name}" if prefix else name
+
+    # ------------------------------------------------------------------ inputs
+    def drop(self, kind: str, detail: str) -> None:
+        self.drops[kind] += 1
+        if kind not in self._logged_kinds:
+            self._logged_kinds.add(kind)
+            self.get_logger().warning(f"dropping input: {detail} (kind '{kind}'; counted, logged once per kind)")
+
+    def check_stamp(self, stamp) -> int:
+        """The stamp in ns; raises DropInput for a stamp from the future (beyond the tolerance)."""
+        stamp_ns = convert.ns_from_stamp(stamp)
+        now_ns = self.get_clock().now().nanoseconds
+        if stamp_ns > now_ns + int(self.params.future_tolerance * 1e9):
+            raise DropInput("future", f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the clock ({now_ns * 1e-9:.3f} s)")
+        return stamp_ns
+
+    def make_join(self, keys: Sequence[str], callback: Callable[[int, dict], None], trigger: str | None = None) -> StampJoin:
+        join = StampJoin(keys, self._guarded(callback), self.mode, trigger)
+        self._joins.append(join)
+        return join
+
+    def subscribe_input(self, msg_type, topic: str, parse: Callable[[Any], Any], join: StampJoin, key: str, qos=None) -> None:
+        """Subscribe ``topic``; each message goes through ``parse`` (which may raise DropInput)
+        into ``join`` under ``key``.
+
+        A message dropped for its content (NaN, size, encoding) still ends its tick in lockstep:
+        the join gets None for it, so the node answers that tick with "no data" instead of
+        stalling its robot's whole chain. A message from the future has no trustworthy stamp
+        and is simply dropped.
+        """
+
+        def on_message(msg) -> None:
+            try:
+                stamp_ns = self.check_stamp(msg.header.stamp)
+            except DropInput as drop:
+                self.drop(drop.kind, f"{topic}: {drop.detail}")
+                return
+            try:
+                parsed = parse(msg)
+            except DropInput as drop:
+                self.drop(drop.kind, f"{topic}: {drop.detail}")
+                if self.mode == "lockstep":
+                    join.add(key, stamp_ns, None)
+                return
+            join.add(key, stamp_ns, parsed)
+
+        self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
+
+    def _guarded(self, callback: Callable[[int, dict], None]) -> Callable[[int, dict], None]:
+        def run(stamp_ns: int, values: dict) -> None:
+            callback(stamp_ns, values)
+            self.ticks += 1
+            if self.ticks % self.DIAGNOSTICS_EVERY == 0:
+                self.publish_diagnostics(stamp_ns)
+
+        return run
+
+    def publish_diagnostics(self, stamp_ns: int) -> None:
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id=self.get_namespace().strip("/") or "robot")
+        incomplete = sum(j.incomplete_ticks for j in self._joins)
+        status.level = DiagnosticStatus.WARN if (self.drops or incomplete) else DiagnosticStatus.OK
+        status.message = "dropped inputs" if self.drops else ("incomplete ticks" if incomplete else "ok")
+        status.values = [KeyValue(key="ticks", value=str(self.ticks)), KeyValue(key="incomplete_ticks", value=str(incomplete))]
+        status.values += [KeyValue(key=f"dropped.{k}", value=str(v)) for k, v in sorted(self.drops.items())]
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = convert.stamp_from_ns(stamp_ns)
+        self._diagnostics_pub.publish(arr)
