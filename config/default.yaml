@@ -71,5 +71,8 @@ camera:
   pixel_noise_std: 2.0    # grey levels
   max_range: 6.0          # m, nothing drawn beyond
 
+swarm:
+  d_u: 1.0                # desired lattice side, m (the paper's d_u); the launcher gives it to every robot
+
 encoders:
   speed_noise_std: 0.02   # rad/s

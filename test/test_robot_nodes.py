@@ -1,0 +1,312 @@
+"""Each of the eight robot nodes as its own process (`<node> --ros-args -r __ns:=/robot_N`, what
+`ros2 run` starts), fed real messages from this process: it answers each input tick with its
+output, stamped with the input's stamp, and survives malformed input."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PointStamped, PoseArray, Twist
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan, PointCloud2
+
+from swarm_tracking.core.scenario import load_scenario
+from swarm_tracking.core.world import World
+from swarm_tracking.ros import convert
+from swarm_tracking.ros.qos import RELIABLE
+
+from rosproc import executable, start, stop
+
+NODES = ["ir_scanner", "camera", "observation", "target_tracker", "local_interaction", "nekf_estimator", "hybrid_servo", "base_driver"]
+NAMESPACE = {name: f"/robot_{20 + i}" for i, name in enumerate(NODES)}
+TICK_NS = 50_000_000
+
+
+@pytest.fixture(scope="module")
+def world_frame():
+    """A world with robot 0 facing a target 1.5 m ahead and two neighbours beside it."""
+    scenario = load_scenario("default", {"robots.count": 3, "targets.count": 1, "ir.dropout_prob": 0.0})
+    scenario["robots"].update(placement="explicit", poses=[[3.0, 4.0, 0.0], [3.0, 5.0, 0.0], [3.0, 3.0, 0.0]])
+    scenario["targets"][0]["trajectory"] = {"type": "line", "start": [4.5, 4.0], "velocity": [0.0, 0.0]}
+    world = World.from_scenario(scenario)
+    return world, world.sense()
+
+
+@pytest.fixture(scope="module")
+def node_processes(ros_env):
+    procs = {name: start([executable(name), "--ros-args", "-r", f"__ns:={NAMESPACE[name]}"], env=ros_env) for name in NODES}
+    yield procs
+    for proc in procs.values():
+        if proc.poll() is None:
+            stop(proc)
+
+
+class Harness:
+    """Publishers and subscriptions of one node's namespace, spun in a background thread."""
+
+    def __init__(self):
+        rclpy.init()
+        self.node = Node("node_test_harness")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {}
+        self.pubs: dict[str, object] = {}
+        self.lock = threading.Lock()
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+        self.clock = self.node.create_publisher(Clock, "/clock", RELIABLE)
+
+    def _spin(self):
+        while self.running:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def publisher(self, msg_type, topic):
+        with self.lock:
+            if topic not in self.pubs:
+                self.pubs[topic] = self.node.create_publisher(msg_type, topic, RELIABLE)
+            return self.pubs[topic]
+
+    def listen(self, msg_type, topic):
+        with self.lock:
+            self.received[topic] = []
+            self.node.create_subscription(msg_type, topic, lambda m, t=topic: self.received[t].append(m), RELIABLE)
+
+    def wait(self, predicate, timeout=20.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.02)
+        return False
+
+    def connect(self, inputs: dict, outputs: dict, timeout=30.0):
+        for topic, msg_type in outputs.items():
+            self.listen(msg_type, topic)
+        pubs = {topic: self.publisher(msg_type, topic) for topic, msg_type in inputs.items()}
+        ok = self.wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
+                       and all(self.node.count_publishers(t) > 0 for t in outputs), timeout)
+        assert ok, f"node did not connect: inputs {list(inputs)}, outputs {list(outputs)}"
+        return pubs
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        self.node.destroy_node()
+        rclpy.shutdown()
+
+
+@pytest.fixture(scope="module")
+def harness(node_processes):
+    h = Harness()
+    yield h
+    h.close()
+
+
+def stamp(tick: int):
+    return convert.stamp_from_ns(tick * TICK_NS)
+
+
+def sweep_msg(ranges, tick):
+    return convert.laser_scan(ranges, stamp(tick), "robot/ir_link", 0.05, 2.5, 0.05)
+
+
+def tick_inputs(harness, pubs, messages: dict, tick: int):
+    harness.clock.publish(Clock(clock=stamp(tick)))
+    for topic, msg in messages.items():
+        pubs[topic].publish(msg)
+
+
+def outputs_for(harness, topic, tick, count=1, timeout=20.0):
+    ok = harness.wait(lambda: sum(convert.ns_from_stamp(m.header.stamp) == tick * TICK_NS for m in harness.received[topic]) >= count,
+                      timeout)
+    assert ok, f"no {topic} stamped tick {tick}; got stamps {[convert.ns_from_stamp(m.header.stamp) for m in harness.received[topic]]}"
+    return [m for m in harness.received[topic] if convert.ns_from_stamp(m.header.stamp) == tick * TICK_NS]
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def test_ir_scanner_updates_the_sweep_and_survives_bad_scans(harness, world_frame, node_processes):
+    ns = NAMESPACE["ir_scanner"]
+    _, frame = world_frame
+    pubs = harness.connect({f"{ns}/ir/sweep": LaserScan}, {f"{ns}/ir/scan": LaserScan})
+    sweep = frame.ir_ranges[0]
+    tick_inputs(harness, pubs, {f"{ns}/ir/sweep": sweep_msg(sweep, 1)}, 1)
+    (scan,) = outputs_for(harness, f"{ns}/ir/scan", 1)
+    assert len(scan.ranges) == 180 and len(scan.intensities) == 180
+    assert np.count_nonzero(np.array(scan.ranges)) >= np.count_nonzero(sweep) - 3
+    assert max(scan.intensities) > 0.02  # the Sobel edge strength marks the neighbours' edges
+    # malformed sweeps are dropped and counted, the tick still gets an answer ("no returns")
+    bad = sweep_msg(sweep, 2)
+    bad.ranges[10] = math.nan
+    tick_inputs(harness, pubs, {f"{ns}/ir/sweep": bad}, 2)
+    (empty,) = outputs_for(harness, f"{ns}/ir/scan", 2)
+    assert not np.any(np.array(empty.ranges))
+    empty_scan = sweep_msg(sweep, 3)
+    empty_scan.ranges = []
+    tick_inputs(harness, pubs, {f"{ns}/ir/sweep": empty_scan}, 3)
+    future = sweep_msg(sweep, 4000)  # 200 s ahead of the clock: dropped without an answer
+    pubs[f"{ns}/ir/sweep"].publish(future)
+    tick_inputs(harness, pubs, {f"{ns}/ir/sweep": sweep_msg(sweep, 4)}, 4)
+    outputs_for(harness, f"{ns}/ir/scan", 4)
+    assert not [m for m in harness.received[f"{ns}/ir/scan"] if convert.ns_from_stamp(m.header.stamp) == 4000 * TICK_NS]
+    assert node_processes["ir_scanner"].poll() is None, "ir_scanner died"
+
+
+def test_camera_detects_the_target_and_rejects_bad_images(harness, world_frame, node_processes):
+    ns = NAMESPACE["camera"]
+    world, frame = world_frame
+    pubs = harness.connect({f"{ns}/camera/image_raw": Image, f"{ns}/camera/camera_info": CameraInfo}, {f"{ns}/camera/features": PointCloud2})
+    image = convert.image_rgb8(frame.images[0], stamp(1), "cam")
+    info = convert.camera_info(world.camera, stamp(1), "cam")
+    tick_inputs(harness, pubs, {f"{ns}/camera/camera_info": info, f"{ns}/camera/image_raw": image}, 1)
+    (cloud,) = outputs_for(harness, f"{ns}/camera/features", 1)
+    features = convert.features_from_cloud(cloud)
+    assert len(features) == 1 and features["class_id"][0] == 0  # the red ball
+    assert abs(features["u"][0]) < 2.0  # straight ahead
+    assert features["x"][0] == pytest.approx(1.5, abs=0.15) and abs(features["y"][0]) < 0.05
+    # wrong encoding, truncated data: dropped, counted, the tick answered with no features
+    wrong = convert.image_rgb8(frame.images[0], stamp(2), "cam")
+    wrong.encoding = "mono16"
+    truncated = convert.image_rgb8(frame.images[0], stamp(3), "cam")
+    truncated.data = bytes(truncated.data[:1000])
+    for tick, bad in ((2, wrong), (3, truncated)):
+        info.header.stamp = stamp(tick)
+        tick_inputs(harness, pubs, {f"{ns}/camera/camera_info": info, f"{ns}/camera/image_raw": bad}, tick)
+        (cloud,) = outputs_for(harness, f"{ns}/camera/features", tick)
+        assert cloud.width == 0
+    assert node_processes["camera"].poll() is None
+
+
+def test_observation_finds_neighbours_and_the_target(harness, world_frame):
+    ns = NAMESPACE["observation"]
+    world, frame = world_frame
+    pubs = harness.connect({f"{ns}/ir/scan": LaserScan, f"{ns}/camera/features": PointCloud2},
+                           {f"{ns}/observation/neighbors": PoseArray, f"{ns}/observation/targets": PoseArray})
+    features = np.zeros(1, convert.FEATURE_DTYPE)
+    features["class_id"], features["x"], features["y"], features["radius"] = 0, 1.5, 0.0, 8.0
+    tick_inputs(harness, pubs, {f"{ns}/ir/scan": sweep_msg(frame.ir_ranges[0], 1),
+                                f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "cam")}, 1)
+    (neighbours,) = outputs_for(harness, f"{ns}/observation/neighbors", 1)
+    (targets,) = outputs_for(harness, f"{ns}/observation/targets", 1)
+    centres = convert.points_from_pose_array(neighbours)[:, :2]
+    assert len(centres) == 2
+    expected = np.array([[0.0, 1.0], [0.0, -1.0]])  # the neighbours beside robot 0, in its frame
+    assert np.abs(np.sort(centres, axis=0) - np.sort(expected, axis=0)).max() < 0.03
+    located = convert.points_from_pose_array(targets)
+    assert len(located) == 1 and located[0, 0] == pytest.approx(1.5, abs=0.05) and located[0, 2] == 0
+
+
+def test_target_tracker_follows_the_nearest_target(harness):
+    ns = NAMESPACE["target_tracker"]
+    pubs = harness.connect({f"{ns}/observation/neighbors": PoseArray, f"{ns}/observation/targets": PoseArray, f"{ns}/odom": Odometry},
+                           {f"{ns}/tracking/neighbors": PoseArray, f"{ns}/tracking/target": PointStamped})
+    neighbours = convert.points_pose_array(np.array([[0.5, 0.87], [-1.0, 0.0]]), stamp(1), "b")
+    targets = convert.points_pose_array(np.array([[3.0, 0.0], [1.2, 0.5]]), stamp(1), "b", z=np.array([0.0, 2.0]))
+    odom = convert.odometry(stamp(1), "odom", "base_link", [0, 0, 0], [0, 0, 0])
+    tick_inputs(harness, pubs, {f"{ns}/observation/neighbors": neighbours, f"{ns}/observation/targets": targets, f"{ns}/odom": odom}, 1)
+    (target,) = outputs_for(harness, f"{ns}/tracking/target", 1)
+    (chosen,) = outputs_for(harness, f"{ns}/tracking/neighbors", 1)
+    assert (target.point.x, target.point.y, target.point.z) == pytest.approx((1.2, 0.5, 2.0))
+    points = convert.points_from_pose_array(chosen)
+    assert len(points) == 2 and points[0, :2] == pytest.approx([0.5, 0.87])
+
+
+def test_local_interaction_holds_an_equilateral_triangle(harness):
+    ns = NAMESPACE["local_interaction"]
+    pubs = harness.connect({f"{ns}/tracking/neighbors": PoseArray, f"{ns}/tracking/target": PointStamped, f"{ns}/ir/scan": LaserScan},
+                           {f"{ns}/interaction/goal": PointStamped})
+    s1, s2 = np.array([math.cos(math.pi / 6), math.sin(math.pi / 6)]), np.array([math.cos(math.pi / 6), -math.sin(math.pi / 6)])
+    for tick, (points, scale) in enumerate([((s1, s2), 1.0), ((s1 * 1.3, s2 * 1.3), 1.3)], start=1):
+        tick_inputs(harness, pubs, {f"{ns}/tracking/neighbors": convert.points_pose_array(np.array(points), stamp(tick), "b"),
+                                    f"{ns}/tracking/target": convert.point_stamped(None, stamp(tick), "b"),
+                                    f"{ns}/ir/scan": sweep_msg(np.zeros(180), tick)}, tick)
+        (goal,) = outputs_for(harness, f"{ns}/interaction/goal", tick)
+        if scale == 1.0:  # side 1 = d_u: a fixed point
+            assert math.hypot(goal.point.x, goal.point.y) < 1e-6
+        else:  # too far: move towards the neighbours
+            assert goal.point.x > 0.1 and abs(goal.point.y) < 1e-6
+
+
+def test_nekf_estimator_publishes_odometry_and_a_target_estimate(harness):
+    ns = NAMESPACE["nekf_estimator"]
+    pubs = harness.connect({f"{ns}/wheels/state": JointState, f"{ns}/observation/targets": PoseArray},
+                           {f"{ns}/odom": Odometry, f"{ns}/tracking/target_estimate": Odometry})
+    for tick in range(1, 6):
+        tick_inputs(harness, pubs, {f"{ns}/wheels/state": convert.joint_state(stamp(tick), velocity=[0.0, 0.0, 0.0]),
+                                    f"{ns}/observation/targets": convert.points_pose_array(np.array([[2.0, 0.5]]), stamp(tick), "b",
+                                                                                           z=np.array([1.0]))}, tick)
+        outputs_for(harness, f"{ns}/odom", tick)
+    (estimate,) = outputs_for(harness, f"{ns}/tracking/target_estimate", 5)
+    assert estimate.child_frame_id.endswith("target")
+    assert (estimate.pose.pose.position.x, estimate.pose.pose.position.y) == pytest.approx((2.0, 0.5), abs=0.1)
+
+
+def test_hybrid_servo_commands_a_velocity(harness, world_frame):
+    ns = NAMESPACE["hybrid_servo"]
+    world, _ = world_frame
+    inputs = {f"{ns}/interaction/goal": PointStamped, f"{ns}/tracking/target": PointStamped, f"{ns}/tracking/target_estimate": Odometry,
+              f"{ns}/camera/features": PointCloud2, f"{ns}/odom": Odometry, f"{ns}/camera/camera_info": CameraInfo}
+    pubs = harness.connect(inputs, {f"{ns}/cmd_vel": Twist})
+    features = np.zeros(1, convert.FEATURE_DTYPE)
+    features["u"], features["class_id"], features["x"], features["y"], features["radius"] = 20.0, 0, 2.0, -0.5, 6.0
+    harness.clock.publish(Clock(clock=stamp(1)))
+    messages = {
+        f"{ns}/interaction/goal": convert.point_stamped([0.4, 0.0], stamp(1), "b"),
+        f"{ns}/tracking/target": convert.point_stamped([2.0, -0.5], stamp(1), "b", tag=0.0),
+        f"{ns}/tracking/target_estimate": convert.odometry(stamp(1), "b", NAMESPACE["hybrid_servo"] + "/target", [2.0, -0.5, 0], [0, 0, 0]),
+        f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "cam"),
+        f"{ns}/odom": convert.odometry(stamp(1), "odom", "b", [0, 0, 0], [0, 0, 0]),
+        f"{ns}/camera/camera_info": convert.camera_info(world.camera, stamp(1), "cam"),
+    }
+    before = len(harness.received[f"{ns}/cmd_vel"])
+    tick_inputs(harness, pubs, messages, 1)
+    assert harness.wait(lambda: len(harness.received[f"{ns}/cmd_vel"]) > before)
+    cmd = harness.received[f"{ns}/cmd_vel"][-1]
+    assert cmd.linear.x > 0.1  # towards the goal
+    assert cmd.angular.z < 0  # the target is right of centre (u > 0): turn right
+
+
+def test_base_driver_turns_cmd_vel_into_wheel_torques(harness):
+    ns = NAMESPACE["base_driver"]
+    pubs = harness.connect({f"{ns}/wheels/state": JointState, f"{ns}/cmd_vel": Twist}, {f"{ns}/wheels/command": JointState})
+    harness.clock.publish(Clock(clock=stamp(1)))
+    pubs[f"{ns}/wheels/state"].publish(convert.joint_state(stamp(1), position=[0, 0, 0], velocity=[0.0, 0.0, 0.0]))
+    time.sleep(0.3)  # lockstep pairs cmd_vel with the latest wheels/state
+    forward = Twist()
+    forward.linear.x = 0.3
+    pubs[f"{ns}/cmd_vel"].publish(forward)
+    (command,) = outputs_for(harness, f"{ns}/wheels/command", 1)
+    effort = np.array(command.effort)
+    assert effort.shape == (3,) and np.all(np.abs(effort) <= 0.5 + 1e-9)
+    assert effort[0] < 0 < effort[2] and abs(effort[1]) < 1e-6  # wheels 0 and 2 drive +x, wheel 1 idles
+    nan = Twist()
+    nan.linear.x = math.nan
+    harness.clock.publish(Clock(clock=stamp(2)))
+    pubs[f"{ns}/wheels/state"].publish(convert.joint_state(stamp(2), position=[0, 0, 0], velocity=[0.0, 0.0, 0.0]))
+    time.sleep(0.3)
+    pubs[f"{ns}/cmd_vel"].publish(nan)
+    (stopped,) = outputs_for(harness, f"{ns}/wheels/command", 2)
+    assert np.all(np.isfinite(np.array(stopped.effort)))
+
+
+def test_dropped_inputs_are_logged_once_per_kind(harness, node_processes):
+    # runs last in this module: stop the nodes and read what they logged
+    logs = {}
+    for name, proc in node_processes.items():
+        _, err = stop(proc)
+        logs[name] = err
+        assert "Traceback" not in err, f"{name}:\n{err[-2000:]}"
+    scanner = logs["ir_scanner"]
+    assert scanner.count("kind 'not_finite'") == 1 and scanner.count("kind 'empty'") == 1 and scanner.count("kind 'future'") == 1
+    assert logs["camera"].count("kind 'encoding'") == 1 and logs["camera"].count("kind 'size'") == 1
+    assert logs["base_driver"].count("kind 'not_finite'") == 1
