@@ -15,7 +15,7 @@ EXECUTABLES = {
     "nekf_estimator": "swarm_tracking.nodes.nekf_estimator:main",
     "base_driver": "swarm_tracking.nodes.base_driver:main",
     "robot": "swarm_tracking.nodes.robot:main",
-    "swarm_launch": "swarm_tracking.unimplemented:swarm_launch",
+    "swarm_launch": "swarm_tracking.launcher.cli:main",
     "swarm_record": "swarm_tracking.unimplemented:swarm_record",
     "swarm_replay": "swarm_tracking.unimplemented:swarm_replay",
     "swarm_report": "swarm_tracking.unimplemented:swarm_report",

@@ -58,14 +58,13 @@ def create_robot_nodes(namespaces: list[str], context=None) -> list:
 
 
 def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
-    """Spin until every publisher of the robots' internal chain has a matched subscriber, and
+    """Spin until every input and every chain output of the robots' nodes is matched, and
     only then let base_driver offer its command: world_sim counts a robot as live from its
     command publisher on, so the chain must be complete by then (NOTES.md: discovery takes
     up to seconds)."""
-    internal = [pub for node in nodes for pub in getattr(node, "internal_publishers", [])]
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if all(pub.get_subscription_count() > 0 for pub in internal):
+        if all(not node.unmatched_topics() for node in nodes if hasattr(node, "unmatched_topics")):
             return True
         executor.spin_once(timeout_sec=0.05)
     return False

@@ -28,6 +28,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Empty
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
 from visualization_msgs.msg import Marker, MarkerArray
@@ -46,6 +48,10 @@ from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
 from swarm_tracking.nodes import make_executor
+
+
+class StartGateTimeout(RuntimeError):
+    """The start gate stayed closed for startup_timeout seconds."""
 
 
 def robot_namespace(index: int) -> str:
@@ -115,6 +121,9 @@ class WorldSim(Node):
         self.declare_parameter("markers_period", 0.1, descriptor("markers_period", "sim seconds between /world/markers", (0.0, 60.0)))
         self.declare_parameter("summary_path", "", descriptor("summary_path", "write the end-of-run summary as JSON here ('' = no file)"))
         self.declare_parameter("print_summary", True, descriptor("print_summary", "print the end-of-run summary table on stdout"))
+        self.declare_parameter("start_gate", "", descriptor(
+            "start_gate", "topic (std_msgs/Empty, transient local) to wait for before the first tick ('' = none); "
+            "swarm_launch opens it once robots and recorder are connected"))
         path = resolve_scenario_path(self.get_parameter("scenario").value)
         file_scenario = load_scenario(path)
         defaults = flat_parameters(file_scenario)
@@ -268,6 +277,23 @@ class WorldSim(Node):
         self.get_logger().warning(f"only {sum(ready(i) for i in range(self.world.robot_count))} of {expected} robots connected "
                                   f"after {self.scenario['startup_timeout']} s; starting anyway")
 
+    def wait_for_start_gate(self) -> bool:
+        """Hold tick 0 until someone (swarm_launch) says every process is connected: the world
+        alone cannot know that a recorder or a node-per-process robot chain is matched."""
+        topic = self.get_parameter("start_gate").value
+        if not topic:
+            return True
+        opened = []
+        gate_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        sub = self.create_subscription(Empty, topic, lambda _msg: opened.append(True), gate_qos)
+        deadline = time.monotonic() + self.scenario["startup_timeout"]
+        while not opened and time.monotonic() < deadline and rclpy.ok(context=self.context):
+            self.executor_.spin_once(timeout_sec=0.05)
+        self.destroy_subscription(sub)
+        if not opened:
+            self.get_logger().error(f"start gate {topic} not opened within {self.scenario['startup_timeout']} s")
+        return bool(opened)
+
     def _await_commands(self) -> None:
         live = self.live_robots()
         deadline = time.monotonic() + self.scenario["lockstep_timeout"]
@@ -293,6 +319,8 @@ class WorldSim(Node):
 
     def run(self) -> dict:
         self.wait_for_robots()
+        if not self.wait_for_start_gate():
+            raise StartGateTimeout(self.get_parameter("start_gate").value)
         self.wall_run_start = time.monotonic()
         while self.ticks_done < self.tick_count and rclpy.ok(context=self.context):
             self.publish_tick()
@@ -379,6 +407,9 @@ def main(args=None) -> int:
     except ScenarioError as err:
         print(f"world_sim: scenario error: {err}", file=sys.stderr)
         status = 2
+    except StartGateTimeout as err:
+        print(f"world_sim: start gate {err} was not opened; not starting", file=sys.stderr)
+        status = 3
     except (KeyboardInterrupt, ExternalShutdownException):
         summary = node.summary() if node is not None else None
         status = 130

@@ -18,6 +18,7 @@ from typing import Any, Callable, Sequence
 import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -104,6 +105,31 @@ class RobotNode(Node):
         self._joins: list[StampJoin] = []
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", RELIABLE)
         self.internal_publishers: list = []  # the robot's chain: the robot host waits until all are matched
+        # Until its first tick, a node says on `diagnostics` whether every input and chain
+        # output is matched, so that a launcher can open the lockstep world only when nothing
+        # of tick 0 can be lost, whatever the process layout. Wall-clock timer: there is no
+        # /clock yet, and it is gone before the control chain runs.
+        self._connection_timer = self.create_timer(0.25, self._report_connection, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def create_subscription(self, *args, **kwargs):
+        subscription = super().create_subscription(*args, **kwargs)
+        self.__dict__.setdefault("input_subscriptions", []).append(subscription)  # also /clock, made inside Node.__init__
+        return subscription
+
+    def unmatched_topics(self) -> list[str]:
+        """Inputs without a matched publisher and chain outputs without a matched subscriber."""
+        inputs = [s.topic_name for s in self.__dict__.get("input_subscriptions", []) if s.get_publisher_count() == 0]
+        return inputs + [p.topic_name for p in self.internal_publishers if p.get_subscription_count() == 0]
+
+    def _report_connection(self) -> None:
+        if self.ticks > 0:
+            self.destroy_timer(self._connection_timer)
+            return
+        unmatched = self.unmatched_topics()
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: connection", hardware_id=self.get_namespace().strip("/"),
+                                  level=DiagnosticStatus.OK if not unmatched else DiagnosticStatus.WARN,
+                                  message="connected" if not unmatched else "waiting for " + ", ".join(unmatched))
+        self._diagnostics_pub.publish(DiagnosticArray(status=[status]))
 
     def create_output(self, msg_type, topic: str):
         """A publisher of the robot's internal chain (sensor QoS of the mode)."""

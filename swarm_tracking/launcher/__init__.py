@@ -1,0 +1,1 @@
+"""swarm_launch: plan, start, watch and stop a swarm run (DESIGN.md §5)."""

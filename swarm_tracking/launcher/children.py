@@ -1,0 +1,102 @@
+"""Child processes of swarm_launch: start each in its own process group with its output in a
+log file, notice when one dies, and stop them all so that none survives the launcher.
+
+Each child is a session leader (``start_new_session``), so a terminal's Ctrl-C reaches only the
+launcher, which then stops the children in order (the recorder last, so it sees every message).
+A child also asks the kernel for SIGTERM should the launcher itself die without cleaning up
+(``PR_SET_PDEATHSIG``), so not even ``kill -9`` of the launcher leaves orphans running.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from swarm_tracking.launcher.plan import ChildSpec
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass  # not Linux: the launcher's own cleanup still stops the children
+
+
+@dataclass
+class Child:
+    spec: ChildSpec
+    proc: subprocess.Popen
+    log_path: Path
+    started: float
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def signal_group(self, sig: int) -> None:
+        try:
+            os.killpg(self.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def log_tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+def start_child(spec: ChildSpec, log_dir: Path, env: dict) -> Child:
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / (spec.name.replace("/", "__").replace("..", "-") + ".log")
+    with open(log_path, "w") as log:
+        log.write("$ " + " ".join(spec.argv) + "\n")
+        log.flush()
+        proc = subprocess.Popen(spec.argv, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True, preexec_fn=_die_with_parent)
+    return Child(spec, proc, log_path, time.monotonic())
+
+
+def stop_children(children: list[Child], grace: float = 5.0, term_grace: float = 3.0) -> None:
+    """SIGINT to each child's group, then SIGTERM after ``grace`` s, then SIGKILL; returns when
+    every group member has exited (the process groups are reaped, not just the leaders)."""
+    for child in children:
+        if child.alive():
+            child.signal_group(signal.SIGINT)
+    for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, term_grace)):
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline and any(c.alive() for c in children):
+            time.sleep(0.05)
+        for child in children:
+            if child.alive():
+                child.signal_group(sig)
+    for child in children:
+        try:
+            child.proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            pass
+        child.signal_group(signal.SIGKILL)  # stragglers of the group (grandchildren), if any
+
+
+def group_members(pgid: int) -> list[int]:
+    """PIDs whose process group is ``pgid`` (from /proc; empty elsewhere)."""
+    members = []
+    for entry in Path("/proc").glob("[0-9]*"):
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid:
+            members.append(int(entry.name))
+    return members

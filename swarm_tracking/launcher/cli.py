@@ -1,0 +1,347 @@
+"""swarm_launch: one command that starts a swarm run, records it and reports on it.
+
+Starts world_sim, the robots (one process per node, per robot, or K robots per process) and,
+with --record, the recorder as child processes with their namespaces and parameters; waits
+until every robot's nodes and the recorder are connected; opens world_sim's start gate; shows
+the simulated time with the live real-time factor; and ends when world_sim has run the duration.
+If a child dies it says which (with the end of its log), stops the rest, finalises the bag and
+exits 1. Ctrl-C (or SIGTERM) stops every child within a few seconds, in order, the recorder
+last, and leaves a finalised bag (exit 130).
+
+    swarm_launch                                   # default scenario: 7 robots, 2 targets, 60 s
+    swarm_launch --robots 3 --duration 20 --record runs/r3 --report
+    swarm_launch --scenario config/one_slow_target.yaml --isolation node --seed 4
+    swarm_launch --robots 40 --isolation group:8 --mode realtime --set real_time_factor=0.5
+
+Each child's output goes to <run dir>/logs/<child>.log; the run dir is the bag directory with
+--record, else --log-dir (default $ROS_LOG_DIR or ~/.ros/log, in swarm_launch_<time>/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from swarm_tracking.core.scenario import ScenarioError, load_scenario
+from swarm_tracking.launcher.children import Child, start_child, stop_children
+from swarm_tracking.launcher.plan import (
+    RECORDER_READY,
+    START_GATE,
+    ChildSpec,
+    Isolation,
+    executable_argv,
+    plan_children,
+    process_count,
+    robot_parameters,
+    scenario_for_file,
+    write_yaml,
+)
+from swarm_tracking.launcher.progress import milestones_passed, progress_line
+
+EXIT_OK, EXIT_CHILD_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarm_launch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--robots", type=int, metavar="N", help="number of robots (scenario key robots.count)")
+    p.add_argument("--targets", type=int, metavar="M", help="number of targets: the scenario's first M, or more added at random (seeded)")
+    p.add_argument("--scenario", default="default", metavar="FILE", help="scenario name in config/ or path to a scenario YAML (default: default)")
+    p.add_argument("--seed", type=int, metavar="S", help="seed of every random choice of the run (placement, noise)")
+    p.add_argument("--duration", type=float, metavar="T", help="simulated seconds (default: the scenario's; 60 s in the default scenario run by this launcher)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), help="lockstep: deterministic, as fast as the slowest robot; realtime: paced to wall time")
+    p.add_argument("--isolation", default="robot", metavar="node|robot|group:K",
+                   help="process layout: one process per node, per robot (default), or K robots per process")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any scenario key by its dotted name, value in YAML (repeatable), e.g. --set ir.dropout_prob=0.05")
+    p.add_argument("--record", type=Path, metavar="DIR", help="record a rosbag2 (MCAP) bag into DIR, which must not hold a bag yet")
+    p.add_argument("--images", metavar="MODE", help="camera images in the bag: all, none or every:K (default: the recorder's thinning)")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="record only these topics (default: all)")
+    p.add_argument("--report", action="store_true", help="after the run, compute the metrics and plots of the bag (needs --record)")
+    p.add_argument("--log-dir", type=Path, metavar="DIR", help="where the run's logs go without --record")
+    p.add_argument("--startup-timeout", type=float, default=90.0, metavar="S", help="wall seconds to wait for every process to connect (default 90)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--dry-run", action="store_true", help="print the command line of every child and exit")
+    return p
+
+
+def scenario_overrides(options: argparse.Namespace) -> dict:
+    overrides: dict = {}
+    for item in options.set:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ScenarioError("--set", item, "expected KEY=VALUE, e.g. --set robots.count=5")
+        overrides[key.strip()] = yaml.safe_load(text)
+    for key, value in (("robots.count", options.robots), ("targets.count", options.targets), ("seed", options.seed),
+                       ("duration", options.duration), ("mode", options.mode)):
+        if value is not None:
+            overrides[key] = value
+    if options.duration is None and options.scenario == "default" and "duration" not in overrides:
+        overrides["duration"] = 60.0  # the main job: the paper's runs are a minute (README)
+    return overrides
+
+
+def child_env() -> dict:
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # DESIGN.md §8
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def default_log_dir() -> Path:
+    base = Path(os.environ.get("ROS_LOG_DIR") or Path(os.environ.get("ROS_HOME", Path.home() / ".ros")) / "log")
+    return base / time.strftime("swarm_launch_%Y%m%d-%H%M%S")
+
+
+class Launch:
+    """One run: the children, the launcher's own rclpy node (progress, start gate), the ending."""
+
+    def __init__(self, options: argparse.Namespace, scenario: dict, isolation: Isolation, run_dir: Path):
+        self.options, self.scenario, self.isolation, self.run_dir = options, scenario, isolation, run_dir
+        self.children: list[Child] = []
+        self.interrupted = 0
+        self.sim_time = 0.0
+        self.first_tick_wall: float | None = None
+        self.failure: str | None = None
+        self.tty = sys.stderr.isatty() and not options.quiet
+        self.node = None
+
+    # ------------------------------------------------------------------ signals
+    def on_signal(self, signum, _frame) -> None:
+        self.interrupted += 1
+        if self.interrupted >= 3:  # asked three times: no more waiting
+            for child in self.children:
+                child.signal_group(signal.SIGKILL)
+
+    # ------------------------------------------------------------------ the run
+    def specs(self) -> list[ChildSpec]:
+        sc_file = write_yaml(self.run_dir / "scenario.yaml", scenario_for_file(self.scenario),
+                             "# the resolved scenario of this run (swarm_launch): load_scenario() reads it back")
+        params = write_yaml(self.run_dir / "robot_params.yaml", robot_parameters(self.scenario),
+                            "# robot parameters this run's scenario fixes (over config/robot.yaml)")
+        record_args = []
+        if self.options.images:
+            record_args += ["--images", self.options.images]
+        if self.options.topics:
+            record_args += ["--topics", *self.options.topics]
+        return plan_children(self.scenario, self.isolation, sc_file, params, self.run_dir / "summary.json",
+                             record_dir=self.options.record, record_args=record_args, startup_timeout=self.options.startup_timeout)
+
+    def start(self, specs: list[ChildSpec]) -> None:
+        env = child_env()
+        for spec in specs:  # before rclpy.init: no DDS threads exist yet while we fork
+            self.children.append(start_child(spec, self.run_dir / "logs", env))
+
+    def check_children(self, world_may_end: bool) -> bool:
+        """False (and self.failure set) when a child ended that should not have."""
+        for child in self.children:
+            code = child.proc.poll()
+            if code is None:
+                continue
+            if child.spec.role == "world" and world_may_end and code == 0:
+                continue
+            self.failure = (f"{child.name} (pid {child.proc.pid}) exited with status {code} "
+                            f"after {time.monotonic() - child.started:.1f} s; the end of {child.log_path}:\n{child.log_tail()}")
+            return False
+        return True
+
+    def make_node(self):
+        import rclpy
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Empty
+
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("swarm_launch")
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.gate_pub = node.create_publisher(Empty, START_GATE, latched)
+        self.recorder_ready = False
+
+        def on_ready(_msg):
+            self.recorder_ready = True
+
+        def on_clock(msg):
+            self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
+            if self.first_tick_wall is None:
+                self.first_tick_wall = time.monotonic()
+
+        node.create_subscription(Empty, RECORDER_READY, on_ready, latched)
+        self.node_connection: dict[str, bool] = {}
+
+        def on_robot_diagnostics(msg):
+            for status in msg.status:
+                if status.name.endswith(": connection"):
+                    self.node_connection[status.name[: -len(": connection")]] = status.message == "connected"
+
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        for i in range(int(self.scenario["robots"]["count"])):
+            node.create_subscription(DiagnosticArray, f"/robot_{i}/diagnostics", on_robot_diagnostics, reliable)
+        node.create_subscription(Clock, "/clock", on_clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        from swarm_tracking.nodes import make_executor
+
+        self.executor = make_executor()
+        self.executor.add_node(node)
+        self.node = node
+        self.empty_msg = Empty
+        return node
+
+    def robots_connected(self) -> tuple[bool, str]:
+        """Every node of every robot has said on its ``diagnostics`` that all its inputs and chain
+        outputs are matched (ros.robot_node), which holds for any process layout; the launcher's
+        own view of the graph would not do: DDS matches each pair of processes separately."""
+        count = int(self.scenario["robots"]["count"])
+        connected = [name for name, ok in self.node_connection.items() if ok]
+        if len(connected) < 8 * count:
+            waiting = sorted(name for name, ok in self.node_connection.items() if not ok)
+            return False, f"{len(connected)} of {8 * count} robot nodes connected" + (f" (waiting: {', '.join(waiting[:4])})" if waiting else "")
+        return True, "connected"
+
+    def connect(self) -> bool:
+        deadline = time.monotonic() + self.options.startup_timeout
+        why = "starting"
+        while time.monotonic() < deadline:
+            if self.interrupted or not self.check_children(world_may_end=False):
+                return False
+            ok, why = self.robots_connected()
+            if ok and (self.options.record is None or self.recorder_ready):
+                settle = time.monotonic() + 0.2  # the last reports are up to a report period old
+                while time.monotonic() < settle:
+                    self.executor.spin_once(timeout_sec=0.05)
+                self.gate_pub.publish(self.empty_msg())
+                return True
+            if ok:
+                why = "waiting for the recorder"
+            self.executor.spin_once(timeout_sec=0.1)
+        self.failure = f"not connected after {self.options.startup_timeout} s: {why}"
+        return False
+
+    def watch(self) -> bool:
+        """Until world_sim has run its duration: progress, and a dead child ends the run."""
+        duration = float(self.scenario["duration"])
+        world = next(c for c in self.children if c.spec.role == "world")
+        last_draw, last_sim = 0.0, 0.0
+        while True:
+            if self.interrupted:
+                return False
+            if not self.check_children(world_may_end=True):
+                return False
+            if not world.alive():
+                return True
+            self.executor.spin_once(timeout_sec=0.1)
+            now = time.monotonic()
+            wall = now - self.first_tick_wall if self.first_tick_wall else 0.0
+            if self.tty and now - last_draw > 0.1:
+                sys.stderr.write("\r" + progress_line(self.sim_time, duration, wall) + " ")
+                sys.stderr.flush()
+                last_draw = now
+            elif not self.tty and not self.options.quiet and milestones_passed(last_sim, self.sim_time, duration):
+                print(progress_line(self.sim_time, duration, wall), file=sys.stderr, flush=True)
+            last_sim = self.sim_time
+
+    def finish(self) -> None:
+        """Stop in order: world and robots first, the recorder last so that it receives what
+        they sent, then the recorder finalises its bag."""
+        if self.tty:
+            sys.stderr.write("\n")
+        if self.node is not None and not self.interrupted:
+            linger = time.monotonic() + 0.5
+            while time.monotonic() < linger:
+                self.executor.spin_once(timeout_sec=0.05)
+        stop_children([c for c in self.children if c.spec.role != "recorder"])
+        stop_children([c for c in self.children if c.spec.role == "recorder"], grace=20.0)
+        if self.node is not None:
+            import rclpy
+
+            self.node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
+
+    def write_record(self, status: int, wall: float) -> None:
+        record = {
+            "argv": sys.argv, "status": status, "interrupted": bool(self.interrupted), "failure": self.failure,
+            "isolation": str(self.isolation), "wall_time": wall,
+            "children": [{"name": c.name, "role": c.spec.role, "pid": c.proc.pid, "argv": c.spec.argv,
+                          "exit_code": c.proc.poll(), "log": str(c.log_path)} for c in self.children],
+        }
+        (self.run_dir / "launch.json").write_text(json.dumps(record, indent=2))
+
+
+def run_report(bag: Path) -> int:
+    print(f"swarm_launch: report of {bag}", flush=True)
+    return subprocess.call([*executable_argv("swarm_report"), str(bag)], env=child_env())
+
+
+def main(argv: list[str] | None = None) -> int:
+    options = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        isolation = Isolation.parse(options.isolation)
+        if options.report and options.record is None:
+            raise ValueError("--report needs --record DIR (the report is computed from the bag)")
+        if options.record is not None and any(options.record.glob("*.mcap")):
+            raise ValueError(f"--record {options.record}: already holds a bag; choose a new directory")
+        scenario = load_scenario(options.scenario, scenario_overrides(options))
+    except (ScenarioError, ValueError) as err:
+        print(f"swarm_launch: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    run_dir = (options.record or options.log_dir or default_log_dir()).resolve()
+    if options.record is not None:
+        options.record = run_dir
+    run_dir.mkdir(parents=True, exist_ok=True)
+    launch = Launch(options, scenario, isolation, run_dir)
+    specs = launch.specs()
+    robots = int(scenario["robots"]["count"])
+    if options.dry_run:
+        for spec in specs:
+            print(" ".join(spec.argv))
+        return EXIT_OK
+    print(f"swarm_launch: scenario {scenario['name']!r}, {robots} robots, {len(scenario['targets'])} targets, "
+          f"{scenario['duration']} s {scenario['mode']}, seed {scenario['seed']}; isolation {isolation} "
+          f"({process_count(robots, isolation)} robot processes); run dir {run_dir}", flush=True)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, launch.on_signal)
+    started = time.monotonic()
+    status = EXIT_OK
+    try:
+        launch.start(specs)
+        launch.write_record(status, 0.0)  # which pid is which, while the run goes on
+        launch.make_node()
+        if not launch.connect() or not launch.watch():
+            status = EXIT_INTERRUPTED if launch.interrupted else EXIT_CHILD_FAILED
+    finally:
+        launch.finish()
+        launch.write_record(status, time.monotonic() - started)
+    if launch.interrupted:
+        print("swarm_launch: interrupted; every child stopped" + (f", bag finalised in {options.record}" if options.record else ""),
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if status != EXIT_OK:
+        print(f"swarm_launch: {launch.failure}\nswarm_launch: stopped the other children"
+              + (f"; the bag in {options.record} is finalised" if options.record else ""), file=sys.stderr)
+        return status
+    summary_path = run_dir / "summary.json"
+    if summary_path.exists():
+        from swarm_tracking.nodes.world_sim import format_summary
+
+        print(format_summary(json.loads(summary_path.read_text())), flush=True)
+    recorder = next((c for c in launch.children if c.spec.role == "recorder"), None)
+    if recorder is not None and recorder.proc.returncode != 0:
+        print(f"swarm_launch: the recorder exited with status {recorder.proc.returncode}; see {recorder.log_path}", file=sys.stderr)
+        return EXIT_CHILD_FAILED
+    if options.report:
+        return EXIT_CHILD_FAILED if run_report(options.record) != 0 else EXIT_OK
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

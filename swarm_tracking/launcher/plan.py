@@ -1,0 +1,149 @@
+"""What swarm_launch starts: the child processes of a run, as plain data (no processes, no rclpy).
+
+DESIGN.md §5: one process per node (what ``ros2 run`` gives), one per robot (default: the
+``robot`` executable), or K robots per process. Every child gets its namespace and parameters
+on the command line the way a ROS 2 user would type them, so each line of ``swarm_launch
+--dry-run`` can be pasted into a shell.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import shutil
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from swarm_tracking.executables import EXECUTABLES
+
+#: The eight nodes of a robot, downstream first (each subscription exists before its publisher
+#: starts sending), as in the ``robot`` host.
+ROBOT_NODES = ("base_driver", "hybrid_servo", "local_interaction", "target_tracker", "nekf_estimator", "observation", "camera",
+               "ir_scanner")
+
+START_GATE = "/swarm_launch/start"
+RECORDER_READY = "/recorder/ready"
+
+
+@dataclass(frozen=True)
+class Isolation:
+    """Process layout: ``node`` (8 processes a robot), ``robot`` (1 a robot) or ``group:K``."""
+
+    kind: str
+    robots_per_process: int = 1
+
+    @staticmethod
+    def parse(text: str) -> "Isolation":
+        if text in ("node", "robot"):
+            return Isolation(text)
+        match = re.fullmatch(r"group:(\d+)", text)
+        if match and int(match.group(1)) >= 1:
+            return Isolation("group", int(match.group(1)))
+        raise ValueError(f"--isolation must be node, robot or group:K with K >= 1, got {text!r}")
+
+    def __str__(self) -> str:
+        return f"group:{self.robots_per_process}" if self.kind == "group" else self.kind
+
+
+@dataclass
+class ChildSpec:
+    """One child process: a short name for messages, its argv, and its role."""
+
+    name: str
+    argv: list[str]
+    role: str  # world | robot | recorder
+    namespaces: list[str] = field(default_factory=list)
+
+
+def executable_argv(name: str, search_dirs: list[Path] | None = None) -> list[str]:
+    """How to start one of our executables: the installed script (next to swarm_launch, as in
+    a venv's bin/ or colcon's lib/swarm_tracking/), then PATH, then ``python -m``-style."""
+    for directory in search_dirs if search_dirs is not None else [Path(sys.argv[0]).resolve().parent]:
+        candidate = directory / name
+        if candidate.is_file():
+            return [str(candidate)]
+    found = shutil.which(name)
+    if found:
+        return [found]
+    module, function = EXECUTABLES[name].split(":")
+    return [sys.executable, "-c", f"import sys; from {module} import {function}; sys.exit({function}())", name]
+
+
+def robot_parameters(scenario: dict) -> dict:
+    """The robot parameters a scenario fixes (ROS --params-file layout, ``/**`` for every node).
+
+    The nominal wheel radius is deliberately *not* passed: the scenario's ``robot.wheel_radius``
+    is the world's true value, which the robot's model may not know (the NEKF's mismatch case).
+    """
+    robot, camera = scenario["robot"], scenario["camera"]
+    common = {
+        "mode": scenario["mode"],
+        "robot_radius": float(robot["radius"]),
+        "d_u": float(scenario["swarm"]["d_u"]),
+        "max_speed": float(robot["max_speed"]),
+        "camera_mount_x": float(camera["mount_x"]),
+        "camera_mount_z": float(camera["mount_z"]),
+    }
+    if scenario["targets"]:
+        common["target_radius"] = float(scenario["targets"][0]["radius"])
+    return {
+        "/**": {"ros__parameters": common},
+        "target_tracker": {"ros__parameters": {"sensing_range": float(scenario["ir"]["d_max"])}},
+        "base_driver": {"ros__parameters": {
+            "mass": float(robot["mass"]), "inertia": float(robot["inertia"]), "max_torque": float(robot["max_torque"]),
+            "wheel_distance": float(robot["wheel_distance"]), "max_wheel_speed": float(robot["max_wheel_speed"]),
+            "tick_rate": float(scenario["tick_rate"])}},
+    }
+
+
+def scenario_for_file(scenario: dict) -> dict:
+    """The resolved scenario without internal keys, as YAML that load_scenario reads back."""
+    return {k: copy.deepcopy(v) for k, v in scenario.items() if not k.startswith("_")}
+
+
+def write_yaml(path: Path, data: dict, header: str = "") -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text((header + "\n" if header else "") + yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def plan_children(scenario: dict, isolation: Isolation, scenario_file: Path, robot_params_file: Path, summary_path: Path,
+                  record_dir: Path | None = None, record_args: list[str] | None = None, startup_timeout: float = 60.0,
+                  search_dirs: list[Path] | None = None) -> list[ChildSpec]:
+    """The children of one run, in start order: recorder, robots, world last (it waits for them)."""
+    count = int(scenario["robots"]["count"])
+    namespaces = [f"/robot_{i}" for i in range(count)]
+    children: list[ChildSpec] = []
+    if record_dir is not None:
+        children.append(ChildSpec("recorder", [*executable_argv("swarm_record", search_dirs), "--output", str(record_dir),
+                                               "--robots", str(count), "--ready-topic", RECORDER_READY, *(record_args or [])],
+                                  "recorder"))
+    params = ["--params-file", str(robot_params_file)]
+    if isolation.kind == "node":
+        for ns in namespaces:
+            for node in ROBOT_NODES:
+                children.append(ChildSpec(f"{ns[1:]}/{node}", [*executable_argv(node, search_dirs), "--ros-args", "-r", f"__ns:={ns}",
+                                                               *params], "robot", [ns]))
+    else:
+        size = 1 if isolation.kind == "robot" else isolation.robots_per_process
+        for start in range(0, count, size):
+            group = namespaces[start:start + size]
+            name = group[0][1:] if len(group) == 1 else f"{group[0][1:]}..{group[-1].rsplit('_', 1)[1]}"
+            children.append(ChildSpec(name, [*executable_argv("robot", search_dirs), "--namespace", *group, "--ros-args", *params],
+                                      "robot", group))
+    children.append(ChildSpec("world_sim", [*executable_argv("world_sim", search_dirs), "--ros-args",
+                                            "-p", f"scenario:={scenario_file}", "-p", f"wait_for_robots:={count}",
+                                            "-p", f"startup_timeout:={float(startup_timeout)}", "-p", f"start_gate:={START_GATE}",
+                                            "-p", f"summary_path:={summary_path}", "-p", "print_summary:=false"], "world"))
+    return children
+
+
+def process_count(robots: int, isolation: Isolation) -> int:
+    """Robot processes of a layout (the DDS participants they cost)."""
+    if isolation.kind == "node":
+        return robots * len(ROBOT_NODES)
+    return math.ceil(robots / (1 if isolation.kind == "robot" else isolation.robots_per_process))

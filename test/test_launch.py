@@ -1,0 +1,194 @@
+"""swarm_launch: the plan it makes (no processes), and real runs through it: process layouts give
+the same lockstep trajectories, a dead child stops the run, Ctrl-C leaves nothing behind, and
+the live graph keeps every robot inside its own namespace (DESIGN.md §2)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rosproc import executable, start, stop
+from swarm_tracking.core.scenario import load_scenario
+from swarm_tracking.launcher.plan import ROBOT_NODES, Isolation, plan_children, process_count, robot_parameters
+from swarm_tracking.launcher.progress import milestones_passed, progress_line
+
+
+# ---------------------------------------------------------------------------------------------
+# The plan, without processes
+
+
+def test_isolation_parses_the_three_layouts_and_rejects_others():
+    assert Isolation.parse("node").kind == "node"
+    assert Isolation.parse("robot").kind == "robot"
+    assert Isolation.parse("group:4") == Isolation("group", 4)
+    for bad in ("group:0", "group:", "groups:2", "process"):
+        with pytest.raises(ValueError, match="--isolation"):
+            Isolation.parse(bad)
+
+
+@pytest.mark.parametrize("layout, robot_processes", [("node", 40), ("robot", 5), ("group:2", 3), ("group:8", 1)])
+def test_plan_starts_every_robot_once_in_the_layout(tmp_path, layout, robot_processes):
+    scenario = load_scenario("default", {"robots.count": 5})
+    isolation = Isolation.parse(layout)
+    children = plan_children(scenario, isolation, tmp_path / "s.yaml", tmp_path / "p.yaml", tmp_path / "summary.json",
+                             record_dir=tmp_path / "bag", search_dirs=[])
+    robots = [c for c in children if c.role == "robot"]
+    assert len(robots) == robot_processes == process_count(5, isolation)
+    hosted = sorted(ns for c in robots for ns in c.namespaces)
+    expected = sorted(f"/robot_{i}" for i in range(5))
+    assert hosted == (sorted(expected * len(ROBOT_NODES)) if layout == "node" else expected)
+    assert children[0].role == "recorder" and children[-1].role == "world"  # world last: it waits for the others
+    world = " ".join(children[-1].argv)
+    assert "wait_for_robots:=5" in world and "start_gate:=" in world and f"scenario:={tmp_path / 's.yaml'}" in world
+
+
+def test_robot_parameters_come_from_the_scenario():
+    scenario = load_scenario("default", {"swarm.d_u": 1.4, "robot.radius": 0.2, "mode": "realtime", "ir.d_max": 3.0})
+    params = robot_parameters(scenario)
+    common = params["/**"]["ros__parameters"]
+    assert common["d_u"] == 1.4 and common["robot_radius"] == 0.2 and common["mode"] == "realtime"
+    assert params["target_tracker"]["ros__parameters"]["sensing_range"] == 3.0
+    assert "wheel_radius" not in json.dumps(params)  # the world's true radius stays unknown to the robot
+
+
+def test_progress_line_shows_time_fraction_and_real_time_factor():
+    line = progress_line(15.0, 60.0, 10.0)
+    assert "15.0 / 60.0 s" in line and "25 %" in line and "RTF  1.50" in line and "ETA   30 s" in line
+    assert milestones_passed(5.9, 6.0, 60.0) and not milestones_passed(6.0, 6.5, 60.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Real runs
+
+
+def launch(args: list[str], env: dict, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    return subprocess.run([executable("swarm_launch"), "--quiet", *args], env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_bad_options_and_scenario_keys_are_named(tmp_path, ros_env):
+    result = launch(["--set", "robot.radiuss=0.2"], ros_env, timeout=60)
+    assert result.returncode == 2 and "robot.radiuss" in result.stderr and "unknown key" in result.stderr
+    result = launch(["--robots", "-1"], ros_env, timeout=60)
+    assert result.returncode == 2 and "robots.count" in result.stderr
+    result = launch(["--report"], ros_env, timeout=60)
+    assert result.returncode == 2 and "--record" in result.stderr
+    result = launch(["--isolation", "groups:3"], ros_env, timeout=60)
+    assert result.returncode == 2 and "--isolation" in result.stderr
+
+
+def final_poses(run_dir: Path) -> list:
+    return [r["final_pose"] for r in json.loads((run_dir / "summary.json").read_text())["robots"]]
+
+
+def test_process_layouts_give_the_same_lockstep_trajectories(tmp_path, ros_env):
+    """DESIGN.md §4: a lockstep run is a pure function of (scenario, seed), whatever the layout.
+    (A generous barrier timeout: a loaded 2-core machine must not turn a slow tick into a late one.)"""
+    poses = {}
+    for layout in ("node", "robot", "group:2"):
+        run_dir = tmp_path / layout.replace(":", "_")
+        result = launch(["--robots", "2", "--duration", "4", "--seed", "3", "--isolation", layout,
+                         "--set", "lockstep_timeout=60", "--log-dir", str(run_dir)], ros_env)
+        assert result.returncode == 0, result.stderr[-3000:]
+        summary = json.loads((run_dir / "summary.json").read_text())
+        assert summary["ticks"] == 80 and all(r["late_ticks"] == 0 and r["commands"] == 80 for r in summary["robots"])
+        poses[layout] = final_poses(run_dir)
+        assert "world_sim: scenario 'default'" in result.stdout  # the summary table
+    assert poses["node"] == poses["robot"] == poses["group:2"]
+    travelled = [r["distance_travelled"] for r in json.loads((tmp_path / "robot" / "summary.json").read_text())["robots"]]
+    assert min(travelled) > 0.05  # the robots did move: equal trajectories are not equal stillness
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def children_of(run_dir: Path) -> list[dict]:
+    return json.loads((run_dir / "launch.json").read_text())["children"]
+
+
+def wait_for_ticks(run_dir: Path, proc: subprocess.Popen, timeout: float = 90.0) -> None:
+    """Until world_sim has logged that it started ticking."""
+    deadline = time.monotonic() + timeout
+    log = run_dir / "logs" / "world_sim.log"
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        if log.exists() and "robots connected; starting" in log.read_text():
+            time.sleep(1.0)
+            return
+        time.sleep(0.2)
+    raise AssertionError("world_sim never started ticking")
+
+
+def test_a_dead_robot_stops_the_run_and_says_which(tmp_path, ros_env):
+    run_dir = tmp_path / "run"
+    proc = start([executable("swarm_launch"), "--quiet", "--robots", "2", "--duration", "60", "--log-dir", str(run_dir)], env=ros_env)
+    try:
+        wait_for_ticks(run_dir, proc)
+        victim = next(c["pid"] for c in children_of(run_dir) if c["name"] == "robot_1")
+        os.kill(victim, signal.SIGKILL)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        stop(proc)
+    assert proc.returncode == 1
+    assert "robot_1" in err and "exited with status -9" in err and "stopped the other children" in err
+    for child in children_of(run_dir):
+        assert not alive(child["pid"]), child
+
+
+def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_all(tmp_path, ros_env):
+    """DESIGN.md §2, audited on the live graph of a run in which two robots share one process
+    (the layout most likely to leak): a robot's nodes subscribe only to their own namespace and
+    /clock, and publish only into it (plus /rosout and /parameter_events). Then SIGINT to the
+    launcher leaves no process of the run alive."""
+    import rclpy
+
+    run_dir = tmp_path / "run"
+    proc = start([executable("swarm_launch"), "--quiet", "--robots", "3", "--isolation", "group:2", "--duration", "120",
+                  "--log-dir", str(run_dir)], env=ros_env)
+    rclpy.init()
+    node = rclpy.create_node("graph_auditor")
+    try:
+        wait_for_ticks(run_dir, proc)
+        deadline = time.monotonic() + 30
+        robot_nodes = []
+        while time.monotonic() < deadline:
+            robot_nodes = [(n, ns) for n, ns in node.get_node_names_and_namespaces() if ns.startswith("/robot_")]
+            if len(robot_nodes) == 3 * len(ROBOT_NODES):
+                break
+            time.sleep(0.2)
+        assert len(robot_nodes) == 3 * len(ROBOT_NODES), robot_nodes
+        allowed_in, allowed_out = {"/clock", "/parameter_events"}, {"/rosout", "/parameter_events"}
+        seen_inputs = set()
+        for name, ns in robot_nodes:
+            for topic, _ in node.get_subscriber_names_and_types_by_node(name, ns):
+                assert topic.startswith(ns + "/") or topic in allowed_in, f"{ns}/{name} subscribes {topic}"
+                seen_inputs.add(topic.replace(ns, "/robot_i"))
+            for topic, _ in node.get_publisher_names_and_types_by_node(name, ns):
+                assert topic.startswith(ns + "/") or topic in allowed_out, f"{ns}/{name} publishes {topic}"
+        assert {"/robot_i/ir/sweep", "/robot_i/camera/image_raw", "/robot_i/wheels/state", "/robot_i/cmd_vel", "/clock"} <= seen_inputs
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in the launcher's terminal does
+        stopped = time.monotonic()
+        out, err = proc.communicate(timeout=60)
+        assert time.monotonic() - stopped < 20
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        stop(proc)
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted" in err
+    children = children_of(run_dir)
+    assert len(children) == 3  # two robot processes and world_sim
+    for child in children:
+        assert not alive(child["pid"]), child
