@@ -19,13 +19,18 @@ def spin_until_shutdown(executor, context=None) -> None:
 
 
 def make_executor(context=None):
-    """The executor of our processes: rclpy's EventsExecutor (NOTES.md: ~4x cheaper per message
-    than SingleThreadedExecutor; we drive it by spin_once, the way that works), or the
-    SingleThreadedExecutor with SWARM_EXECUTOR=single. Measured on world_sim + 3 robots, 600
-    lockstep ticks: 15.3 s wall with events against 24.4 s single-threaded, same trajectories."""
+    """The executor of our processes: SingleThreadedExecutor, or rclpy's EventsExecutor with
+    SWARM_EXECUTOR=events.
+
+    The EventsExecutor is ~4x cheaper per message (NOTES.md; world_sim + 3 robots, 600 lockstep
+    ticks: 15.3 s wall against 24.4 s) but in this rclpy it now and then sits on a received
+    message until the next one arrives on the same subscription (seen as a robot missing the
+    lockstep barrier for the whole lockstep_timeout: 1 run in 4 of 2 robots x 80 ticks in one
+    process; never in 4 runs single-threaded). A late tick breaks lockstep determinism, so
+    correctness wins by default; the events executor stays an opt-in for large realtime runs."""
     import os
 
-    if os.environ.get("SWARM_EXECUTOR", "events") == "events":
+    if os.environ.get("SWARM_EXECUTOR", "single") == "events":
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor(context=context)
