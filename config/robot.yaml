@@ -49,8 +49,14 @@ local_interaction:
 
 hybrid_servo:
   ros__parameters:
+    strategy: hybrid               # hybrid | ibvs | pbvs: the product (PBVS translation + IBVS rotation), pure eq. 2, or pure PBVS
     position_gain: 1.0             # [0.0, 20.0] 1/s, PBVS translation gain towards r_ti (ALGORITHMS B, D)
-    ibvs_gain: 2.5                 # [0.0, 20.0] 1/s, IBVS lambda of eq. 2 (rotation)
+    ibvs_gain: 2.5                 # [0.0, 20.0] 1/s, IBVS lambda of eq. 2 (at zero error if adaptive)
+    ibvs_gain_at_infinity: -1.0    # [-1.0, 20.0] 1/s, adaptive gain (ViSP vpAdaptiveGain) at large error; < 0 = constant gain
+    ibvs_gain_slope: 0.0           # [0.0, 1000.0] d lambda / d |e|_inf at zero error (normalised image units), adaptive gain only
+    feedforward: true              # eq. 2 target-velocity feed-forward v_p_hat from tracking/target_estimate
+    translation_feedforward: false # add v_p_hat to the PBVS translation too (off in the swarm: r_ti already carries the target's pull)
+    desired_range: 1.0             # [0.2, 10.0] m, target centre distance the pure IBVS servoes to (s_d); also v_d of the status
     bearing_gain: 2.5              # [0.0, 20.0] 1/s, PBVS turn rate per rad of target bearing
     max_yaw_rate: 2.0              # [0.0, 20.0] rad/s
     search_yaw_rate: 0.8           # [0.0, 20.0] rad/s, turning in place while searching
@@ -59,6 +65,9 @@ hybrid_servo:
     min_dwell_ticks: 5             # [0, 1000] ticks a mode is kept at least
     lost_after_ticks: 3            # [0, 1000] ticks without a detection before the feature counts as lost
     memory_ticks: 40               # [0, 100000] ticks a remembered bearing still counts as known
+    depth_ir_std: 0.03             # [0.001, 10.0] m, depth observer: noise of the IR-based depth
+    depth_radius_std_px: 0.3       # [0.001, 100.0] px, depth observer: noise of the apparent radius (size-based depth)
+    depth_process_std: 0.1         # [0.0, 10.0] m/sqrt(s), depth observer: random walk of the depth prediction
 
 nekf_estimator:
   ros__parameters:

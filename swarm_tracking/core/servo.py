@@ -1,8 +1,7 @@
-"""Hybrid visual servoing: PBVS translation to the swarm goal, IBVS rotation on the target.
+"""Hybrid visual servoing: IBVS of eq. 2 with target-velocity feed-forward, PBVS, switching.
 
-ALGORITHMS.md D (paper §5, eq. 2; Chaumette & Hutchinson point-feature interaction matrix).
-This is the first form, *without* the target-velocity feed-forward of eq. 2 (``v_p_hat``); the
-place it goes is :meth:`HybridServo._target_feature_motion`.
+ALGORITHMS.md D (paper §5, eq. 2, Algorithm 1; Chaumette & Hutchinson point-feature interaction
+matrix; Shahriari et al. 2013 for the feed-forward of a moving target).
 
 Camera (choice, DESIGN.md §3 / config ``camera``): optical axis along robot x, camera centre at
 (mount_x, 0, mount_z) in base_link, optical frame X right = -y_robot, Y down = -z_robot,
@@ -10,26 +9,70 @@ Z forward = x_robot. A feature is (u, v) pixels about the principal point (u rig
 as in the image) and an apparent radius fx R / Z in pixels (core.vision); normalised
 coordinates are x = u / fx, y = v / fx with fx = (width / 2) / tan(hfov / 2) (core.camera_render).
 
-Robot twist -> camera twist: the camera centre moves with (vx, vy + mount_x wz, 0) and turns
-with (0, 0, wz) in base_link, i.e. in the optical frame v_c = (-(vy + a wz), 0, vx),
-w_c = (0, -wz, 0). Hence the robot interaction matrix of a point (L_6 @ T):
+Interaction matrix on the robot twist
+-------------------------------------
+Robot twist -> camera twist: the camera centre moves with (vx, vy + a wz, 0) and turns with
+(0, 0, wz) in base_link, i.e. in the optical frame v_c = (-(vy + a wz), 0, vx),
+w_c = (0, -wz, 0) (``camera_twist_from_robot_twist``, a = mount_x). Hence the robot interaction
+matrix of a point, L_r = L_6(x, y, Z) @ T (``robot_interaction_matrix``):
 
     d/dt [x]   [x/Z  1/Z  1 + x^2 + a/Z] [vx]
          [y] = [y/Z   0        x y     ] [vy]
                                          [wz]
 
-Because the camera is above the target centre (mount_z > target height) y != 0 and the second
-row sees range, but range is left to PBVS here (ALGORITHMS D, "or use PBVS for the range").
+The camera is mounted above the target centres (mount_z > target height, choice of
+ALGORITHMS D), so y = (mount_z - h_t) / Z != 0 and L_r has rank 2: the second row sees range.
+A target moving over the floor with velocity v_t (base_link axes) seen from a robot moving with
+(v, wz) is a static point seen from a robot moving with (v - v_t, wz), so
+
+    s_dot = L_r @ (twist - [v_t; 0]),    v_p = -L_r[:, :2] @ v_t
+
+is the point-feature velocity caused by the target's own motion (the paper's Fig. 15 quantity;
+``feature_velocity_of_target``; pixels/s = fx times it).
+
+Depth Z (``DepthObserver``): from the IR range of the target when the IR has a return at its
+bearing (the observation function puts it into the tracked target's position), else from the
+target's apparent size (Z = fx R / radius), both fused by a scalar Kalman filter whose
+prediction is the depth's own kinematics Z_dot = -(vx - v_tx) - wz x Z; with no measurement the
+observer predicts alone ("depth observer" of eq. 2).
+
+Control laws (``HybridServo``)
+------------------------------
+- 'ibvs' (eq. 2): s = (x, y), s_d = (0, y_d), y_d = (mount_z - h_t) / (d* - a) for the desired
+  range d* from the robot centre:  twist = -lambda L_r^+(s, Z_hat) (s - s_d) + [v_p_hat; 0],
+  v_p_hat = the estimator's target velocity (feed-forward), L_r^+ the Moore-Penrose
+  pseudo-inverse (min-norm over the 3 robot velocities for the 2 feature rows).
+- 'hybrid' (ALGORITHMS D): translation by PBVS towards the swarm goal r_ti,
+  v = sat(k r_ti) (+ v_p_hat with ``translation_feedforward``); rotation by IBVS on x with the
+  translation as known motion and the target's motion fed forward:
+  wz = (-lambda x - L_x[vx, vy] . (v - v_p_hat)) / L_x[wz] (the pseudo-inverse of the wz column).
+- 'pbvs': translation as in 'hybrid'; rotation turns the robot x axis (and so the optical axis)
+  to the target bearing b of the estimate, with the bearing rate of the known translation and
+  of the target's motion compensated: wz = k_b b + (p_x (v_ty - v_y) - p_y (v_tx - v_x)) / |p|^2.
+- 'search': nothing known: turn in place at ``search_yaw_rate``, translation follows the goal.
+
+Gain lambda: constant, or adaptive as ViSP's vpAdaptiveGain (``AdaptiveGain``):
+lambda(e) = (l0 - linf) exp(-l0' e / (l0 - linf)) + linf with e = ||s - s_d||_inf.
+
+Switching (choice; ALGORITHMS D "switch back with hysteresis"): the feature counts as *inside*
+after its distance to the image border exceeds ``margin_exit_px`` and as *at the margin* once
+it drops below ``margin_enter_px``; it counts as lost only after ``lost_after_ticks`` ticks
+without a detection (meanwhile the last feature, propagated through L_r with our own twist and
+the target's estimated motion, stands in for it); a mode is kept at least ``min_dwell_ticks``.
+``strategy`` picks what "inside" means: 'hybrid' (default, the product), 'ibvs' (pure eq. 2)
+or 'pbvs' (never servo on the image) — the last two for comparison runs (bench/bench_servo.py).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-MODES = ("hybrid", "pbvs", "search")
+MODES = ("ibvs", "hybrid", "pbvs", "search")
+STRATEGIES = ("hybrid", "ibvs", "pbvs")
+DEPTH_SOURCES = ("ir", "size", "estimate", "observer", "default")
 
 
 @dataclass(frozen=True)
@@ -109,6 +152,16 @@ def robot_interaction_matrix(x: float, y: float, depth: float, mount_x: float) -
     return point_interaction_matrix(x, y, depth) @ camera_twist_from_robot_twist(mount_x)
 
 
+def feature_velocity_of_target(x: float, y: float, depth: float, mount_x: float, target_velocity) -> np.ndarray:
+    """v_p (2,): normalised image velocity of the point caused by the target's own motion.
+
+    ``target_velocity`` = (v_tx, v_ty) over the floor in base_link axes; v_p = -L_r[:, :2] @ v_t
+    (module docstring). Multiply by fx for pixels/s.
+    """
+    v_t = np.asarray(target_velocity, dtype=float).reshape(2)
+    return -robot_interaction_matrix(x, y, depth, mount_x)[:, :2] @ v_t
+
+
 def project_point(point_robot: np.ndarray, camera: CameraMount) -> tuple[float, float, float]:
     """Normalised image coordinates (x, y) and camera depth Z of a base_link point (Z <= 0: behind)."""
     px, py, pz = np.asarray(point_robot, dtype=float).reshape(3)
@@ -133,6 +186,11 @@ def feature_from_point(point_robot: np.ndarray, camera: CameraMount, target_radi
     return u, v, camera.fx * target_radius / depth
 
 
+def desired_feature_y(camera, desired_range: float, target_height: float) -> float:
+    """y_d: normalised image row of a target centre ``desired_range`` straight ahead of the robot."""
+    return (camera.mount_z - target_height) / max(desired_range - camera.mount_x, 1e-3)
+
+
 def wrap_angle(angle: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
@@ -144,34 +202,134 @@ def saturate_norm(vector: np.ndarray, limit: float) -> np.ndarray:
     return vector if norm <= limit else vector * (limit / norm)
 
 
-class HybridServo:
-    """Hybrid IBVS/PBVS controller of one robot (ALGORITHMS D, paper §5, Algorithm 1).
+class AdaptiveGain:
+    """lambda(e) of ViSP's vpAdaptiveGain: (l0 - linf) exp(-l0' e / (l0 - linf)) + linf.
 
-    - Translation (every mode): PBVS towards the swarm goal r_ti from the local interaction,
-      ``v = sat_vmax(position_gain * r_ti)`` (ALGORITHMS B, r_i = 0 in the robot frame).
-    - 'hybrid': the target's feature is in the image away from the border; wz by IBVS on
-      s = x, s_d = 0: x_dot = L_x . (vx, vy, wz) with the translation treated as known motion,
-      so wz = (-lambda x - L_x[vx, vy] . v) / L_x[wz] (the pseudo-inverse of the wz column).
-    - 'pbvs': feature lost or at the margin: wz turns towards the predicted target bearing from
-      the estimator, else the feature's, else (for ``memory_ticks``) the last known bearing
-      turned back by the robot's own rotation since: ``wz = sat(bearing_gain * bearing)``.
-    - 'search': nothing known: turn in place at ``search_yaw_rate`` (towards the side the target
-      was last seen), translation still follows the goal.
-
-    Switching (choice): the feature counts as *inside* after its distance to the image border
-    exceeds ``margin_exit_px`` and as *at the margin* once it drops below ``margin_enter_px``
-    (a hysteresis band); it counts as lost only after ``lost_after_ticks`` ticks without a
-    detection (meanwhile the last feature, propagated through L_r with the robot's own twist,
-    stands in for it); and a mode is kept at least ``min_dwell_ticks`` ticks. If 'hybrid' is
-    kept by the dwell after the feature is lost, the rotation uses the PBVS law.
+    ``gain_at_zero`` l0, ``gain_at_infinity`` linf, ``slope_at_zero`` l0' (d lambda / d e at 0,
+    per unit of the normalised error). With linf None (or = l0) the gain is the constant l0.
+    e is the infinity norm of the normalised feature error, as in ViSP.
     """
+
+    def __init__(self, gain_at_zero: float, gain_at_infinity: float | None = None, slope_at_zero: float = 0.0):
+        self.gain_at_zero = float(gain_at_zero)
+        self.gain_at_infinity = self.gain_at_zero if gain_at_infinity is None else float(gain_at_infinity)
+        self.slope_at_zero = float(slope_at_zero)
+        if self.gain_at_zero < 0 or self.gain_at_infinity < 0:
+            raise ValueError("gains must be >= 0")
+
+    @property
+    def adaptive(self) -> bool:
+        return self.gain_at_zero != self.gain_at_infinity
+
+    def __call__(self, error_norm: float) -> float:
+        a = self.gain_at_zero - self.gain_at_infinity
+        if a == 0.0:
+            return self.gain_at_zero
+        b = self.slope_at_zero / a
+        return a * math.exp(-b * abs(float(error_norm))) + self.gain_at_infinity
+
+
+class DepthObserver:
+    """Camera depth Z of the tracked target: a scalar Kalman filter (choice, ALGORITHMS D leaves
+    the observer open; eq. 2's Z_hat "from the depth observer").
+
+    Prediction: Z_dot = -(vx - v_tx) - wz x Z (depth row of the moving point's kinematics, the
+    robot twist being the one commanded last tick), random walk ``process_std`` m/sqrt(s).
+    Measurements: the IR range (std ``ir_std``) when the IR returns at the target's bearing, else
+    the apparent size Z = fx R / radius (std Z * ``radius_std_px`` / radius), else (no feature)
+    the estimator's target (std ``estimate_std``). A measurement more than ``reset_sigma`` sigma (and 0.3 m) off
+    restarts the filter on it (a different target). ``source`` names what set Z this tick.
+    """
+
+    def __init__(self, process_std: float = 0.1, ir_std: float = 0.03, radius_std_px: float = 0.3,
+                 estimate_std: float = 0.08, reset_sigma: float = 6.0, forget_after: float = 4.0):
+        self.process_std = float(process_std)
+        self.ir_std = float(ir_std)
+        self.radius_std_px = float(radius_std_px)
+        self.estimate_std = float(estimate_std)
+        self.reset_sigma = float(reset_sigma)
+        self.forget_after = float(forget_after)
+        self.reset()
+
+    def reset(self) -> None:
+        self.depth: float | None = None
+        self.variance = 0.0
+        self.source = "default"
+        self._since_measured = 0.0
+
+    def predict(self, rate: float, dt: float) -> None:
+        if self.depth is None:
+            return
+        self.depth = max(self.depth + rate * dt, 0.05)
+        self.variance += self.process_std**2 * dt
+        self._since_measured += dt
+        if self._since_measured > self.forget_after:
+            self.reset()
+
+    def update(self, measured: float, std: float) -> None:
+        measured = max(float(measured), 0.05)
+        r = std * std
+        if self.depth is None or abs(measured - self.depth) > max(0.3, self.reset_sigma * math.sqrt(self.variance + r)):
+            self.depth, self.variance = measured, r
+        else:
+            k = self.variance / (self.variance + r)
+            self.depth += k * (measured - self.depth)
+            self.variance *= 1.0 - k
+        self._since_measured = 0.0
+
+    def step(self, dt, twist, target_velocity, x, ir_depth=None, size_depth=None, size_radius_px=None,
+             estimate_depth=None) -> tuple[float | None, str]:
+        """Predict over ``dt`` with the last ``twist``, then fuse this tick's measurements."""
+        z = self.depth
+        if z is not None:
+            rate = -(twist[0] - target_velocity[0]) - twist[2] * (x if x is not None else 0.0) * z
+            self.predict(rate, dt)
+        self.source = "observer" if self.depth is not None else "default"
+        if ir_depth is not None:  # the IR range when it has one; the size only without it
+            self.update(ir_depth, self.ir_std)
+            self.source = "ir"
+        elif size_depth is not None and size_radius_px:
+            self.update(size_depth, size_depth * self.radius_std_px / size_radius_px)
+            self.source = "size"
+        if self.source in ("observer", "default") and estimate_depth is not None:
+            self.update(estimate_depth, self.estimate_std)
+            self.source = "estimate"
+        return self.depth, self.source
+
+
+@dataclass(frozen=True)
+class ServoOutput:
+    """What one control tick decided (published on ``servo/status`` by the node).
+
+    error_u / error_v: measured feature minus desired (u_d = 0, v_d = fx y_d at the desired
+    range), pixels, NaN without a measured feature; error_px: norm of the *servoed* error (u and
+    v in 'ibvs', u alone in 'hybrid', the u a feature shows in 'pbvs'). vp_hat: the target
+    velocity estimate (base_link, m/s; zeros without an estimate); vp_image_hat: the point
+    feature velocity it causes, fx v_p (px/s), NaN without a feature.
+    """
+
+    twist: np.ndarray
+    mode: str
+    error_u: float
+    error_v: float
+    error_px: float
+    depth: float
+    depth_source: str
+    gain: float
+    vp_hat: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    vp_image_hat: np.ndarray = field(default_factory=lambda: np.full(2, math.nan))
+    feedforward: bool = True
+
+
+class HybridServo:
+    """Hybrid IBVS/PBVS controller of one robot (module docstring; ALGORITHMS D, eq. 2)."""
 
     def __init__(
         self,
         camera: CameraMount | None = None,
         position_gain: float = 1.0,  # 1/s, ALGORITHMS B (choice)
         max_speed: float = 0.5,  # m/s; leaves wheel speed for turning (0.8 m/s is the limit)
-        ibvs_gain: float = 2.5,  # lambda, 1/s; lambda * dt = 0.125 at 20 Hz
+        ibvs_gain: float = 2.5,  # lambda (at zero error), 1/s; lambda * dt = 0.125 at 20 Hz
         bearing_gain: float = 2.5,  # 1/s; = ibvs_gain: both laws agree near the image centre
         max_yaw_rate: float = 2.0,  # rad/s
         search_yaw_rate: float = 0.8,  # rad/s
@@ -182,13 +340,24 @@ class HybridServo:
         memory_ticks: int = 40,  # how long a remembered bearing still counts as known (2 s)
         target_radius: float = 0.15,  # m, for depth from apparent size
         default_depth: float = 2.0,  # m, when nothing better is known
+        strategy: str = "hybrid",
+        feedforward: bool = True,  # eq. 2's [v_p_hat; 0] (and its share in the hybrid rotation)
+        translation_feedforward: bool = False,  # v_p_hat added to the PBVS translation too
+        desired_range: float = 1.0,  # m, target centre from the robot centre in 'ibvs' (s_d)
+        target_height: float | None = None,  # m, target centre above the floor (default: radius)
+        gain_at_infinity: float | None = None,  # adaptive gain (vpAdaptiveGain); None: constant
+        gain_slope: float = 0.0,  # d lambda / d ||e||_inf at 0
+        depth_observer: DepthObserver | None = None,
     ) -> None:
         if margin_exit_px < margin_enter_px:
             raise ValueError("margin_exit_px must be >= margin_enter_px (hysteresis)")
+        if strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
         self.camera = camera if camera is not None else CameraMount()
         self.position_gain = float(position_gain)
         self.max_speed = float(max_speed)
         self.ibvs_gain = float(ibvs_gain)
+        self.gain = AdaptiveGain(ibvs_gain, gain_at_infinity, gain_slope)
         self.bearing_gain = float(bearing_gain)
         self.max_yaw_rate = float(max_yaw_rate)
         self.search_yaw_rate = float(search_yaw_rate)
@@ -199,6 +368,12 @@ class HybridServo:
         self.memory_ticks = int(memory_ticks)
         self.target_radius = float(target_radius)
         self.default_depth = float(default_depth)
+        self.strategy = strategy
+        self.feedforward = bool(feedforward)
+        self.translation_feedforward = bool(translation_feedforward)
+        self.desired_range = float(desired_range)
+        self.target_height = self.target_radius if target_height is None else float(target_height)
+        self.depth_observer = depth_observer if depth_observer is not None else DepthObserver()
         self.reset()
 
     def reset(self) -> None:
@@ -208,18 +383,24 @@ class HybridServo:
         self._feature_inside = False
         self._last_bearing = None  # rad, robot frame, of the last feature or estimate
         self._ticks_since_known = self.memory_ticks  # since the last feature or estimate
-        self._last_depth = None
         self._held_feature = None  # (u, v, radius) predicted for this tick
+        self._last_twist = np.zeros(3)
+        self.depth_observer.reset()
         self.switch_count = 0
+
+    @property
+    def desired_y(self) -> float:
+        return desired_feature_y(self.camera, self.desired_range, self.target_height)
 
     # -- the control law -------------------------------------------------------------------
 
-    def step(self, goal_xy, feature, target_estimate, dt: float):
+    def step(self, goal_xy, feature, target_estimate, dt: float, ir_depth: float | None = None) -> ServoOutput:
         """One control tick.
 
         goal_xy: r_ti in base_link (m) or None; feature: (u_px, v_px, radius_px) of the tracked
-        target or None; target_estimate: (x, y, vx, vy) in base_link or None; dt: tick (s).
-        Returns (twist (vx, vy, wz), mode, feature error u - u_d in pixels, NaN without feature).
+        target or None; target_estimate: (x, y, vx, vy) in base_link (position relative to the
+        robot centre, velocity over the floor) or None; dt: tick (s); ir_depth: camera depth of
+        the target from the IR this tick (m) or None when the IR has no return at its bearing.
         """
         if not dt > 0.0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -229,6 +410,10 @@ class HybridServo:
         estimate = None if target_estimate is None else np.asarray(target_estimate, dtype=float).reshape(4)
         if estimate is not None and not np.all(np.isfinite(estimate[:2])):
             estimate = None
+        vp_hat = np.zeros(2) if estimate is None or not np.all(np.isfinite(estimate[2:])) else estimate[2:].copy()
+        v_t = vp_hat if self.feedforward else np.zeros(2)
+        if ir_depth is not None and not (math.isfinite(ir_depth) and ir_depth > 0.05):
+            ir_depth = None
 
         self._update_mode(feature, estimate)
         # A detection missed for less than lost_after_ticks: use the held feature, propagated
@@ -237,66 +422,99 @@ class HybridServo:
         if feature is None and self._missed_ticks < self.lost_after_ticks:
             feature = self._held_feature
 
+        depth, depth_source = self._depth(measured, feature, estimate, vp_hat, dt, ir_depth)
+
         translation = np.zeros(2)
         if goal_xy is not None:
             goal = np.asarray(goal_xy, dtype=float).reshape(2)
-            translation = saturate_norm(self.position_gain * goal, self.max_speed)
+            translation = self.position_gain * goal
+            if self.translation_feedforward:
+                translation = translation + v_t
+            translation = saturate_norm(translation, self.max_speed)
 
-        depth = self._depth(feature, estimate)
-        if self.mode == "hybrid" and feature is not None:
-            yaw_rate = self._ibvs_yaw_rate(feature, depth, translation, estimate, dt)
-        elif self.mode in ("hybrid", "pbvs"):
-            yaw_rate = self._pbvs_yaw_rate(feature, estimate, depth)
+        f = self.camera.fx
+        gain = self.gain(0.0)
+        if self.mode == "ibvs" and feature is not None:
+            twist, gain = self._ibvs_twist(feature, depth, v_t, dt)
         else:
-            yaw_rate = self._search_yaw_rate()
-        yaw_rate = float(np.clip(yaw_rate, -self.max_yaw_rate, self.max_yaw_rate))
-        twist = np.array([translation[0], translation[1], yaw_rate])
+            if self.mode == "hybrid" and feature is not None:
+                gain = self._gain(np.array([feature[0] / f]), dt)
+                yaw_rate = self._ibvs_yaw_rate(feature, depth, translation, v_t, gain)
+            elif self.mode in ("ibvs", "hybrid", "pbvs"):
+                yaw_rate = self._pbvs_yaw_rate(feature, estimate, depth, translation, v_t)
+            else:
+                yaw_rate = self._search_yaw_rate()
+            yaw_rate = float(np.clip(yaw_rate, -self.max_yaw_rate, self.max_yaw_rate))
+            twist = np.array([translation[0], translation[1], yaw_rate])
 
-        self._held_feature = None if feature is None else self._propagate(feature, depth, twist, dt)
+        self._held_feature = None if feature is None else self._propagate(feature, depth, twist, v_t, dt)
         if self._last_bearing is not None:  # a static target seen from a turning robot
-            self._last_bearing = float(wrap_angle(self._last_bearing - yaw_rate * dt))
-        error_px = measured[0] if measured is not None else math.nan
-        return twist, self.mode, error_px
+            self._last_bearing = float(wrap_angle(self._last_bearing - twist[2] * dt))
+        self._last_twist = twist
 
-    def _propagate(self, feature, depth, twist, dt):
-        """Feature expected next tick if the target is static: s + L_r(s, Z) @ twist * dt."""
+        error_u = error_v = error_px = math.nan
+        vp_image = np.full(2, math.nan)
+        if measured is not None:
+            error_u, error_v = measured[0], measured[1] - f * self.desired_y
+            error_px = math.hypot(error_u, error_v) if self.mode == "ibvs" else abs(error_u)
+            vp_image = f * feature_velocity_of_target(measured[0] / f, measured[1] / f, depth, self.camera.mount_x, vp_hat)
+        return ServoOutput(twist, self.mode, error_u, error_v, error_px, depth, depth_source, gain, vp_hat, vp_image,
+                           self.feedforward)
+
+    def _gain(self, error_normalised: np.ndarray, dt: float) -> float:
+        """lambda(||e||_inf), never past deadbeat (lambda dt <= 1) if ticks stretch."""
+        return min(self.gain(float(np.max(np.abs(error_normalised)))), 1.0 / dt)
+
+    def _ibvs_twist(self, feature, depth, v_t, dt):
+        """Eq. 2: -lambda L_r^+ (s - s_d) + [v_p_hat; 0], saturated (translation norm, yaw rate)."""
         f = self.camera.fx
         x, y = feature[0] / f, feature[1] / f
-        rate = robot_interaction_matrix(x, y, depth, self.camera.mount_x) @ twist
-        x_next, y_next = x + rate[0] * dt, y + rate[1] * dt
-        return (f * x_next, f * y_next) + tuple(feature[2:])
+        error = np.array([x, y - self.desired_y])
+        gain = self._gain(error, dt)
+        L = robot_interaction_matrix(x, y, depth, self.camera.mount_x)
+        twist = -gain * (np.linalg.pinv(L) @ error) + np.r_[v_t, 0.0]
+        twist[:2] = saturate_norm(twist[:2], self.max_speed)
+        twist[2] = float(np.clip(twist[2], -self.max_yaw_rate, self.max_yaw_rate))
+        return twist, gain
 
-    def _ibvs_yaw_rate(self, feature, depth, translation, estimate, dt) -> float:
-        """IBVS (ALGORITHMS D, eq. 2 without v_p): wz that makes x_dot = -lambda x."""
+    def _propagate(self, feature, depth, twist, v_t, dt):
+        """Feature expected next tick: s + L_r(s, Z) @ (twist - [v_t; 0]) * dt."""
+        f = self.camera.fx
+        x, y = feature[0] / f, feature[1] / f
+        rate = robot_interaction_matrix(x, y, depth, self.camera.mount_x) @ (twist - np.r_[v_t, 0.0])
+        x_next, y_next = x + rate[0] * dt, y + rate[1] * dt
+        radius = tuple(feature[2:])
+        if radius and depth > 0.05:  # the apparent size follows the depth rate
+            z_rate = -(twist[0] - v_t[0]) - twist[2] * x * depth
+            radius = (feature[2] * depth / max(depth + z_rate * dt, 0.05),) + radius[1:]
+        return (f * x_next, f * y_next) + radius
+
+    def _ibvs_yaw_rate(self, feature, depth, translation, v_t, gain) -> float:
+        """Hybrid rotation: wz with x_dot = -lambda x, translation known, target motion fed forward."""
         f = self.camera.fx
         x, y = feature[0] / f, feature[1] / f
         row = robot_interaction_matrix(x, y, depth, self.camera.mount_x)[0]
-        known = row[0] * translation[0] + row[1] * translation[1]  # PBVS motion, not ours to undo
-        known += self._target_feature_motion(x, y, depth, estimate)
-        gain = min(self.ibvs_gain, 1.0 / dt)  # never past deadbeat if ticks stretch
+        known = row[0] * (translation[0] - v_t[0]) + row[1] * (translation[1] - v_t[1])
         return (-gain * x - known) / row[2]
 
-    def _target_feature_motion(self, x, y, depth, estimate) -> float:
-        """x_dot caused by the target's own motion: zero in this first form.
-
-        Place of the eq. 2 feed-forward (a later issue): with the target velocity v_t in
-        base_link axes from the estimator, a moving point seen from a moving camera is a static
-        point seen from a camera moving at (v - v_t), i.e. -L_x[vx, vy] . v_t.
-        """
-        return 0.0
-
-    def _pbvs_yaw_rate(self, feature, estimate, depth) -> float:
-        """Turn towards the target bearing: estimator first, then the feature, then the memory."""
-        bearing = None
+    def _pbvs_yaw_rate(self, feature, estimate, depth, translation, v_t) -> float:
+        """Turn to the target bearing (estimator first, then the feature, then the memory), the
+        bearing rate of our translation and of the target's motion compensated."""
+        point = None
         if estimate is not None:
-            bearing = math.atan2(estimate[1], estimate[0])
+            point = estimate[:2]
         elif feature is not None:
-            bearing = self._feature_bearing(feature, depth)
-        elif self._last_bearing is not None and self._ticks_since_known < self.memory_ticks:
-            bearing = self._last_bearing  # remembered, turned with our own rotation since
-        if bearing is None:
+            x = feature[0] / self.camera.fx
+            point = np.array([self.camera.mount_x + depth, -x * depth])
+        if point is None:
+            if self._last_bearing is not None and self._ticks_since_known < self.memory_ticks:
+                return self.bearing_gain * self._last_bearing  # remembered, turned with us since
             return 0.0
-        return self.bearing_gain * bearing
+        px, py = float(point[0]), float(point[1])
+        bearing = math.atan2(py, px)
+        r2 = max(px * px + py * py, 0.25)
+        drift = (px * (v_t[1] - translation[1]) - py * (v_t[0] - translation[0])) / r2
+        return self.bearing_gain * bearing + drift
 
     def _search_yaw_rate(self) -> float:
         side = 1.0 if self._last_bearing is None or self._last_bearing >= 0.0 else -1.0
@@ -307,19 +525,22 @@ class HybridServo:
         x = feature[0] / self.camera.fx
         return math.atan2(-x * depth, self.camera.mount_x + depth)
 
-    def _depth(self, feature, estimate) -> float:
-        """Camera depth Z of the target: estimator (IR range), apparent size, memory, default."""
-        depth = None
+    def _depth(self, measured, feature, estimate, vp_hat, dt, ir_depth) -> tuple[float, str]:
+        """Z_hat by the DepthObserver: IR range, else apparent size, else the estimate, else
+        prediction alone; ``default_depth`` when nothing was ever known."""
+        size_depth = size_radius = None
+        if measured is not None and len(measured) > 2 and measured[2] > 0.5:
+            size_radius = measured[2]
+            size_depth = self.camera.fx * self.target_radius / size_radius
+        estimate_depth = None
         if estimate is not None and estimate[0] - self.camera.mount_x > 0.05:
-            depth = float(estimate[0] - self.camera.mount_x)
-        elif feature is not None and len(feature) > 2 and feature[2] > 0.5:
-            depth = self.camera.fx * self.target_radius / feature[2]
-        elif self._last_depth is not None:
-            depth = self._last_depth
+            estimate_depth = float(estimate[0] - self.camera.mount_x)
+        x = feature[0] / self.camera.fx if feature is not None else None
+        depth, source = self.depth_observer.step(dt, self._last_twist, vp_hat, x, ir_depth if measured is not None else None,
+                                                 size_depth, size_radius, estimate_depth)
         if depth is None:
-            return self.default_depth
-        self._last_depth = depth = max(depth, 0.05)
-        return depth
+            return self.default_depth, "default"
+        return depth, source
 
     # -- mode switching ------------------------------------------------------------------
 
@@ -331,7 +552,10 @@ class HybridServo:
                 self._feature_inside = False
             elif not self._feature_inside and border > self.margin_exit_px:
                 self._feature_inside = True
-            self._last_bearing = self._feature_bearing(feature, self._depth(feature, estimate))
+            depth = self.depth_observer.depth if self.depth_observer.depth is not None else self.default_depth
+            if len(feature) > 2 and feature[2] > 0.5:
+                depth = self.camera.fx * self.target_radius / feature[2]
+            self._last_bearing = self._feature_bearing(feature, depth)
         else:
             self._missed_ticks += 1
         if estimate is not None:
@@ -343,8 +567,8 @@ class HybridServo:
 
         seen = self._missed_ticks < self.lost_after_ticks
         remembered = self._last_bearing is not None and self._ticks_since_known < self.memory_ticks
-        if seen and self._feature_inside:
-            wanted = "hybrid"
+        if seen and self._feature_inside and self.strategy != "pbvs":
+            wanted = self.strategy  # 'hybrid' or 'ibvs'
         elif seen or estimate is not None or remembered:
             wanted = "pbvs"
         else:
