@@ -297,6 +297,15 @@ def test_base_driver_turns_cmd_vel_into_wheel_torques(harness):
     pubs[f"{ns}/cmd_vel"].publish(nan)
     (stopped,) = outputs_for(harness, f"{ns}/wheels/command", 2)
     assert np.all(np.isfinite(np.array(stopped.effort)))
+    # the chain's cmd_vel may overtake world_sim's wheels/state: it waits for its own tick's
+    # state instead of answering the previous tick again
+    harness.clock.publish(Clock(clock=stamp(3)))
+    pubs[f"{ns}/cmd_vel"].publish(forward)
+    time.sleep(0.3)
+    pubs[f"{ns}/wheels/state"].publish(convert.joint_state(stamp(3), position=[0, 0, 0], velocity=[0.0, 0.0, 0.0]))
+    (overtaken,) = outputs_for(harness, f"{ns}/wheels/command", 3)
+    assert overtaken.effort[0] < 0 < overtaken.effort[2]
+    assert len(outputs_for(harness, f"{ns}/wheels/command", 2)) == 1  # tick 2 was not answered twice
 
 
 def test_dropped_inputs_are_logged_once_per_kind(harness, node_processes):

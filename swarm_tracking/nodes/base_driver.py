@@ -2,9 +2,12 @@
 
 Paper §7-8, Table 1; ALGORITHMS F; core.base_control (Table 1 gains with an explicit unit
 scale and an inverse-dynamics feed-forward, argued there). ``cmd_vel`` (Twist) has no stamp:
-in lockstep each cmd_vel is paired with the latest ``wheels/state``, which is the one of the
-same tick because world_sim publishes the next tick only after this command; the command is
-stamped with that state's stamp. In realtime the PID runs on each wheels/state with the latest
+in lockstep each cmd_vel answers the one ``wheels/state`` not answered yet (world_sim publishes
+the next tick only after this command, so there is at most one), and the command is stamped
+with that state's stamp. The two arrive in either order: the state comes straight from
+world_sim, the cmd_vel through the robot's whole chain, and under load the chain can win (then
+the cmd_vel waits for its state; pairing it with the previous tick's state instead would stamp
+the command with an old tick and stall the lockstep barrier for the whole timeout). In realtime the PID runs on each wheels/state with the latest
 cmd_vel.
 
 Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effort = torques).
@@ -42,6 +45,7 @@ class BaseDriver(RobotNode):
         self.command_pub = None
         self.state: tuple[int, np.ndarray] | None = None  # (stamp_ns, wheel speeds) of the latest wheels/state
         self.last_command_stamp: int | None = None
+        self.twist_waiting = False  # lockstep: a cmd_vel arrived before its tick's wheels/state
         self.twist = np.zeros(3)
         self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
         self.create_subscription(JointState, "wheels/state", self.on_wheel_state, self.sensor_qos)
@@ -63,6 +67,9 @@ class BaseDriver(RobotNode):
         self.state = (stamp_ns, speeds)
         if self.mode != "lockstep":
             self.command(stamp_ns, speeds)
+        elif self.twist_waiting:  # this tick's cmd_vel came first
+            self.twist_waiting = False
+            self.command(stamp_ns, speeds)
 
     def on_cmd_vel(self, msg: Twist) -> None:
         twist = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
@@ -70,8 +77,12 @@ class BaseDriver(RobotNode):
             self.drop("not_finite", "cmd_vel: NaN or inf; this tick stops the wheels")
             twist = np.zeros(3)
         self.twist = twist
-        if self.mode == "lockstep" and self.state is not None:
+        if self.mode != "lockstep":
+            return
+        if self.state is not None and (self.last_command_stamp is None or self.state[0] > self.last_command_stamp):
             self.command(*self.state)
+        else:
+            self.twist_waiting = True  # its wheels/state is still on the way
 
     def command(self, stamp_ns: int, speeds: np.ndarray) -> None:
         setpoints = wheel_setpoints(self.twist, self.geometry, self.params.max_wheel_speed)
