@@ -44,6 +44,7 @@ local_interaction:
   ros__parameters:
     safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (ALGORITHMS B)
     attraction_gain: 0.5           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction)
+    attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
     attraction_stop: 0.0           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u)
     avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them
 
@@ -71,13 +72,19 @@ hybrid_servo:
 
 nekf_estimator:
   ros__parameters:
+    filter: nekf                   # nekf | ekf: the neural-network EKF (paper §6, core.nekf) or the plain EKF (comparison runs)
     wheel_radius: 0.04             # [0.001, 1.0] m, nominal (Table 1); the world's true value may differ
     wheel_distance: 0.135          # [0.001, 2.0] m, centre to wheel
     wheel_speed_std: 0.05          # [0.0, 10.0] rad/s, process noise of the wheel odometry
-    target_accel_std: 0.3          # [0.0, 100.0] m/s^2, process noise of the constant-velocity target
+    target_accel_std: 0.3          # [0.0, 100.0] m/s^2, process noise of the constant-velocity target (wall bounces in the swarm)
     range_std: 0.05                # [0.0, 10.0] m, measurement noise of the target range
     bearing_std: 0.03              # [0.0, 3.2] rad, measurement noise of the target bearing
     lost_after: 2.0                # [0.0, 3600.0] s without a measurement before the target is re-initialised
+    hidden: 8                      # [1, 64] NEKF: tanh units of each block (wheel, target) of the MLP's hidden layer
+    weight_noise: 1.0e-8           # [0.0, 1.0] NEKF: Q_w, random-walk variance per second of each weight (times its prior variance)
+    wheel_weight_std: 0.15         # [0.0, 10.0] NEKF: prior std of the wheel block's output weights (hidden layer: 0.1 of it)
+    target_weight_std: 0.1         # [0.0, 10.0] NEKF: prior std of the target block's output weights (hidden layer: 0.1 of it)
+    network_seed: 0                # [0, 1000000] NEKF: seed of the hidden layer's initial weights
 
 base_driver:
   ros__parameters:

@@ -64,10 +64,14 @@ def test_virtual_point_when_no_neighbour_faces_the_target():
     np.testing.assert_allclose(tracking_goal(decision, D_U), interaction_goal([D_U, 0.0], neighbours[0], D_U))
 
 
-def test_lone_robot_with_a_target_heads_for_the_virtual_point():
+def test_lone_robot_with_a_target_heads_for_it_and_holds_d_u_from_it():
     decision = choose_neighbours(np.zeros((0, 2)), [[0.0, -3.0]], d_u=D_U, sensing_range=SB)
     assert decision.mode == "target" and decision.s1_is_virtual and decision.s2 is None
-    np.testing.assert_allclose(tracking_goal(decision, D_U), [0.0, -D_U])
+    np.testing.assert_allclose(decision.s1, [0.0, -D_U])  # r_v
+    np.testing.assert_allclose(tracking_goal(decision, D_U), [0.0, -(3.0 - D_U)])
+    close = choose_neighbours(np.zeros((0, 2)), [[0.5 * D_U, 0.0]], d_u=D_U, sensing_range=SB)
+    np.testing.assert_allclose(tracking_goal(close, D_U), [-0.5 * D_U, 0.0])  # too close: backs off
+    np.testing.assert_allclose(tracking_goal(close, D_U, target_position=[2.0 * D_U, 0.0]), [D_U, 0.0])
 
 
 def test_without_target_a_h_then_nearest_then_search():
@@ -150,3 +154,31 @@ def test_search_rotates_in_place_then_moves_along_the_heading():
     v, w = search_velocity(full_turn + 0.01, heading=(0.0, 2.0), angular_speed=0.5, forward_speed=0.3)
     np.testing.assert_allclose(v, [0.0, 0.3])
     assert w == 0.0
+
+
+def test_only_robots_at_the_front_are_pulled_by_their_target():
+    """local_interaction (choice, argued in its docstring): the target's pull goes to the robots
+    with nobody in A(f_max) (s1 = r_v) or nobody at all; the others follow through the lattice."""
+    from types import SimpleNamespace
+
+    from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
+
+    p = SimpleNamespace(d_u=D_U, attraction_gain=0.5, attraction_stop=0.0, attraction_robots="front",
+                        safety_distance=0.5, avoidance_gain=1.0)
+    target = np.array([3.0, 0.0, 0.0])
+    no_obstacles = np.zeros((0, 2))
+    # an equilateral triangle with real s1 and s2: a fixed point, and no pull
+    follower = np.array([[D_U * 0.5, D_U * np.sqrt(3) / 2, 0.0], [D_U, 0.0, 0.0]])
+    np.testing.assert_allclose(interaction_goal_with_avoidance(follower, target, no_obstacles, p), [0.0, 0.0], atol=1e-12)
+    # s1 virtual (flag 1.0): the lattice goal plus the pull towards the target
+    front = np.array([[D_U, 0.0, 1.0], [D_U * 0.5, D_U * np.sqrt(3) / 2, 0.0]])
+    goal = interaction_goal_with_avoidance(front, target, no_obstacles, p)
+    np.testing.assert_allclose(goal, tracking_goal(decision_from(front), D_U) + [0.5, 0.0], atol=1e-12)
+    p.attraction_robots = "all"
+    assert interaction_goal_with_avoidance(follower, target, no_obstacles, p)[0] == pytest.approx(0.5)
+
+
+def decision_from(neighbours):
+    from swarm_tracking.nodes.local_interaction import decision_from_neighbours
+
+    return decision_from_neighbours(neighbours)

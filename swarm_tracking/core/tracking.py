@@ -186,12 +186,16 @@ def choose_neighbours(
     )
 
 
-def tracking_goal(decision: TrackingDecision, d_u: float) -> Optional[np.ndarray]:
+def tracking_goal(decision: TrackingDecision, d_u: float, target_position=None) -> Optional[np.ndarray]:
     """Next position r_ti (2,) for a decision (ALGORITHMS C.5 -> B), or None in 'search'.
 
     - s1 and s2: the local interaction goal of B (with r_v as s1 the triangle drifts to the target).
-    - only a virtual s1 (no neighbour at all, a target in view): r_v itself (choice: a lone robot
-      heads for its target; the B rule is undefined with one vertex).
+    - only a virtual s1 (no neighbour at all, a target in view): (choice; the B rule is undefined
+      with one vertex) the point on the line to the target at d_u short of it, so a lone robot
+      heads for its target and holds d_u from it, the side it would keep to a neighbour. Aiming
+      at r_v itself (d_u ahead, whatever the distance) drove a lone robot into its target until
+      the IR repulsion stopped it (robot-target contacts in the default scenario). Without the
+      target position (``target_position`` or the decision's), r_v.
     - only a real s1: hold the link at d_u (:func:`interaction.single_neighbour_goal`, choice).
     """
     if decision.s1 is None:
@@ -199,6 +203,12 @@ def tracking_goal(decision: TrackingDecision, d_u: float) -> Optional[np.ndarray
     if decision.s2 is not None:
         return interaction_goal(decision.s1, decision.s2, d_u)
     if decision.s1_is_virtual:
+        g = decision.target_position if target_position is None else target_position
+        if g is not None:
+            g = np.asarray(g, dtype=float).reshape(2)
+            distance = float(np.linalg.norm(g))
+            if distance > _TINY:
+                return g / distance * (distance - d_u)
         return np.asarray(decision.s1, dtype=float).copy()
     return single_neighbour_goal(decision.s1, d_u)
 

@@ -14,12 +14,25 @@ import os
 import signal
 import subprocess
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm_tracking.launcher.plan import ChildSpec
 
 _PR_SET_PDEATHSIG = 1
+
+
+def process_resources(pid: int) -> dict:
+    """CPU seconds (user + system) and peak resident memory (MB) of a live process, from /proc;
+    {} when it is gone or not on Linux. (The report's "CPU and memory per robot": once a child is
+    reaped nothing is left to read, so the launcher samples each child just before stopping it.)"""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        cpu = (int(stat[11]) + int(stat[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+        hwm = next(int(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("VmHWM:"))
+        return {"cpu_seconds": round(cpu, 3), "max_rss_mb": round(hwm / 1024, 1)}
+    except (OSError, StopIteration, ValueError, IndexError):
+        return {}
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -35,6 +48,7 @@ class Child:
     proc: subprocess.Popen
     log_path: Path
     started: float
+    resources: dict = field(default_factory=dict)  # cpu_seconds, max_rss_mb: measured just before the stop
 
     @property
     def name(self) -> str:

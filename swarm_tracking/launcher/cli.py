@@ -32,7 +32,7 @@ import yaml
 
 import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 from swarm_tracking.core.scenario import ScenarioError, load_scenario
-from swarm_tracking.launcher.children import Child, start_child, stop_children
+from swarm_tracking.launcher.children import Child, process_resources, start_child, stop_children
 from swarm_tracking.launcher.plan import (
     RECORDER_READY,
     START_GATE,
@@ -258,6 +258,9 @@ class Launch:
             linger = time.monotonic() + 0.5
             while time.monotonic() < linger:
                 self.executor.spin_once(timeout_sec=0.05)
+        for child in self.children:
+            if child.proc.poll() is None:
+                child.resources = process_resources(child.proc.pid)
         stop_children([c for c in self.children if c.spec.role != "recorder"])
         stop_children([c for c in self.children if c.spec.role == "recorder"], grace=20.0)
         if self.node is not None:
@@ -272,7 +275,7 @@ class Launch:
             "argv": sys.argv, "status": status, "interrupted": bool(self.interrupted), "failure": self.failure,
             "isolation": str(self.isolation), "wall_time": wall,
             "children": [{"name": c.name, "role": c.spec.role, "pid": c.proc.pid, "argv": c.spec.argv,
-                          "exit_code": c.proc.poll(), "log": str(c.log_path)} for c in self.children],
+                          "exit_code": c.proc.poll(), "log": str(c.log_path), **c.resources} for c in self.children],
         }
         (self.run_dir / "launch.json").write_text(json.dumps(record, indent=2))
 
