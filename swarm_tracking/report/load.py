@@ -1,0 +1,488 @@
+"""A recorded bag -> numpy time series (DESIGN.md §5, §7).
+
+Reads a rosbag2 directory (``metadata.yaml`` + one or more ``.mcap`` files, profile ros2,
+``ros2msg`` schemas, ``cdr`` messages) or a bare ``.mcap`` file with the ``mcap`` library's
+streaming reader, in one pass. The streaming reader is used on purpose: it also reads a file
+whose writer was killed (no summary, no end magic) up to the truncation (NOTES.md), and it sees
+the recorder's metadata records wherever they are (metadata.yaml's ``custom_data`` is the
+fallback). Every topic of a type in :data:`EXTRACTORS` is decoded, whatever its name (with
+rclpy's C deserializer, NOTES.md: twice as fast as mcap_ros2's), so figures written outside the
+report find any recorded topic in ``Run.series`` / ``Run.topic(name)``; images, IR sweeps,
+camera_info and markers are counted, never decoded.
+
+Generic forms: DiagnosticArray KeyValues become columns (:func:`diagnostic_columns`: e.g.
+``run.robot[i]["servo/status"]["feature_error_px"]`` as float with NaN, ``["mode"]`` as
+strings, ``["hybrid_servo/message"]``), PointCloud2 points structured arrays with their
+named fields (``["points"][k]["u"]``), PoseArray poses (K, 4) x, y, z, yaw arrays.
+
+Bad input: a message that does not deserialize, or carries NaN/inf where a number is needed, is
+dropped and counted per topic and reason (``Run.dropped``), never a crash.
+
+Nothing here imports the controllers (DESIGN.md §7).
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import re
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy is imported)
+
+import numpy as np
+
+#: the recorder's mcap metadata record naming what it left out (thinned images, ...)
+RECORDER_METADATA = "swarm_tracking"
+
+ROBOT_TOPIC = re.compile(r"^/robot_(\d+)/(.+)$")
+
+
+@dataclass
+class Series:
+    """One topic's decoded messages, sorted by header stamp (or log time when there is none).
+
+    ``stamp`` header stamps in ns (int64; for header-less types such as Twist, the stamp of the
+    tick the message answers, see :func:`assign_ticks`), ``log`` the bag's log time in ns, and
+    named value arrays, one row per message."""
+
+    stamp: np.ndarray
+    log: np.ndarray
+    values: dict[str, np.ndarray]
+    #: the MCAP publish time in ns (swarm_record: simulated time at receipt)
+    pub: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.stamp)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.values[key]
+
+    @property
+    def t(self) -> np.ndarray:
+        """Stamps in seconds."""
+        return self.stamp * 1e-9
+
+
+@dataclass
+class Run:
+    """Everything the report reads from one bag."""
+
+    path: Path
+    files: list[Path]
+    topics: dict[str, dict]  # topic -> {"type", "count", "decoded"}
+    truth_ns: np.ndarray  # (T,) int64 stamps of the ticks with ground truth of both robots and targets
+    robots: np.ndarray  # (T, N, 3) x, y, yaw in world
+    targets: np.ndarray  # (T, M, 3) x, y, heading in world
+    robot: dict[int, dict[str, Series]]  # robot index -> relative topic name -> series
+    diagnostics: list[tuple[int, dict[str, dict[str, str]]]]  # (stamp ns, status name -> key -> value)
+    clock: Series | None  # /clock: stamp = sim time, log = wall time
+    recorder_metadata: dict[str, str] | None
+    dropped: dict[str, Counter]
+    truncated: bool
+    notes: list[str] = field(default_factory=list)
+    #: every decoded topic by its full name (the robot topics are the same objects as in ``robot``)
+    series: dict[str, Series] = field(default_factory=dict)
+
+    @property
+    def truth_t(self) -> np.ndarray:
+        """Ground-truth tick times in seconds."""
+        return self.truth_ns * 1e-9
+
+    def topic(self, name: str) -> Series | None:
+        """The decoded series of a topic by its full name (``/robot_3/servo/status``), or None."""
+        return self.series.get(name)
+
+    @property
+    def robot_count(self) -> int:
+        return self.robots.shape[1] if self.robots.ndim == 3 else 0
+
+    @property
+    def target_count(self) -> int:
+        return self.targets.shape[1] if self.targets.ndim == 3 else 0
+
+
+class BagError(RuntimeError):
+    """The path is not a readable bag."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Field extraction per message type: msg -> (stamp_ns | None, dict of values) or raise ValueError
+
+
+def _stamp(msg) -> int:
+    s = msg.header.stamp
+    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
+
+
+def _yaw(q) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def _finite(*values) -> None:
+    for v in values:
+        if not np.all(np.isfinite(v)):
+            raise ValueError("not_finite")
+
+
+def _pose_array(msg):
+    poses = np.array([[p.position.x, p.position.y, p.position.z, _yaw(p.orientation)] for p in msg.poses], float).reshape(-1, 4)
+    _finite(poses)
+    return _stamp(msg), {"poses": poses}
+
+
+def _joint_state(msg):
+    values = {}
+    for name in ("position", "velocity", "effort"):
+        arr = np.asarray(getattr(msg, name), float)
+        _finite(arr)
+        values[name] = arr
+    return _stamp(msg), values
+
+
+def _twist(msg):
+    v = np.array([msg.linear.x, msg.linear.y, msg.angular.z], float)
+    _finite(v)
+    return None, {"twist": v}
+
+
+def _odometry(msg):
+    p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+    pose = np.array([p.x, p.y, _yaw(q)], float)
+    twist = np.array([tw.linear.x, tw.linear.y, tw.angular.z], float)
+    valid = bool(msg.child_frame_id)
+    if valid:
+        _finite(pose, twist)
+    return _stamp(msg), {"pose": pose, "twist": twist, "valid": valid}
+
+
+def _point(msg):
+    v = np.array([msg.point.x, msg.point.y, msg.point.z], float)
+    if not np.all(np.isfinite(v)):
+        raise ValueError("not_finite")
+    return _stamp(msg), {"point": v}
+
+
+def _diagnostics(msg):
+    table = {status.name: {kv.key: kv.value for kv in status.values} for status in msg.status}
+    messages = {status.name: status.message for status in msg.status}
+    return _stamp(msg), {"table": table, "message": messages}
+
+
+#: PointField datatype -> numpy dtype (sensor_msgs/PointField constants)
+_POINT_FIELD_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+
+
+def _point_cloud(msg):
+    """Every point with its named fields (a structured array; camera/features holds one point
+    per detected target)."""
+    names, formats, offsets = [], [], []
+    for f in msg.fields:
+        if f.datatype in _POINT_FIELD_DTYPES and f.count == 1:
+            names.append(f.name)
+            formats.append(("<" if not msg.is_bigendian else ">") + _POINT_FIELD_DTYPES[f.datatype])
+            offsets.append(f.offset)
+    count = int(msg.width) * int(msg.height)
+    if not names or count == 0 or msg.point_step == 0:
+        return _stamp(msg), {"points": np.zeros(0, dtype=[(n, "f4") for n in names] or [("x", "f4")])}
+    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": int(msg.point_step)})
+    raw = bytes(msg.data)
+    if len(raw) < count * msg.point_step:
+        raise ValueError("short_data")
+    points = np.frombuffer(raw, dtype=dtype, count=count).copy()
+    return _stamp(msg), {"points": points}
+
+
+def _clock(msg):
+    c = msg.clock
+    return int(c.sec) * 1_000_000_000 + int(c.nanosec), {}
+
+
+#: type name -> extractor; topics of other types are counted but not decoded
+EXTRACTORS: dict[str, Callable] = {
+    "geometry_msgs/msg/PoseArray": _pose_array,
+    "sensor_msgs/msg/JointState": _joint_state,
+    "geometry_msgs/msg/Twist": _twist,
+    "nav_msgs/msg/Odometry": _odometry,
+    "geometry_msgs/msg/PointStamped": _point,
+    "diagnostic_msgs/msg/DiagnosticArray": _diagnostics,
+    "rosgraph_msgs/msg/Clock": _clock,
+    "sensor_msgs/msg/PointCloud2": _point_cloud,
+}
+
+
+def wanted(topic: str, type_name: str) -> bool:
+    """Every topic of a type with an extractor is decoded, whatever its name (so that figures
+    written separately, e.g. servo_figures on ``servo/status``, find any recorded topic in
+    ``Run.series``); images, IR sweeps, camera_info and markers are only counted."""
+    return type_name in EXTRACTORS
+
+
+def message_class(type_name: str):
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def bag_files(path: Path) -> list[Path]:
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise BagError(f"{path}: no such bag directory or .mcap file")
+    files = sorted(path.glob("*.mcap"))
+    if not files:
+        raise BagError(f"{path}: no .mcap file in the directory")
+    return files
+
+
+def _read_raw(files: list[Path]):
+    """Yield ("file", path) / ("channel", channel, schema_name) / ("message", msg) /
+    ("metadata", rec) from the files, streaming (channel ids are per file); a truncated tail ends the file's stream (flagged with ("truncated", path))."""
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    for file in files:
+        schemas: dict[int, str] = {}
+        yield "file", file, None
+        with open(file, "rb") as stream:
+            try:
+                for record in StreamReader(stream).records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record.name
+                    elif isinstance(record, Channel):
+                        yield "channel", record, schemas.get(record.schema_id, "")
+                    elif isinstance(record, Message):
+                        yield "message", record, None
+                    elif isinstance(record, Metadata):
+                        yield "metadata", record, None
+            except Exception as err:  # noqa: BLE001 - any decoding problem of the tail = truncation
+                yield "truncated", file, f"{type(err).__name__}: {err}"
+
+
+def load_run(path: str | Path) -> Run:
+    """Read a bag into a :class:`Run` (ground truth as (T, N, 3) arrays, robot topics as
+    :class:`Series`)."""
+    from rclpy.serialization import deserialize_message
+
+    path = Path(path)
+    files = bag_files(path)
+    channels: dict[tuple[Path, int], tuple[str, str]] = {}
+    classes: dict[str, Any] = {}
+    topics: dict[str, dict] = {}
+    rows: dict[str, list] = defaultdict(list)
+    dropped: dict[str, Counter] = defaultdict(Counter)
+    metadata = None
+    truncated = False
+    notes: list[str] = []
+    current_file = files[0]
+    for kind, record, extra in _read_raw(files):
+        if kind == "file":
+            current_file = record
+        elif kind == "channel":
+            channels[(current_file, record.id)] = (record.topic, extra)
+            topics.setdefault(record.topic, {"type": extra, "count": 0, "decoded": 0})
+        elif kind == "metadata":
+            if record.name == RECORDER_METADATA:
+                metadata = decode_metadata(record.metadata)
+        elif kind == "truncated":
+            truncated = True
+            notes.append(f"{record.name}: truncated ({extra}); read the messages before the truncation")
+        else:
+            topic, type_name = channels.get((current_file, record.channel_id), (None, None))
+            if topic is None:
+                continue
+            topics[topic]["count"] += 1
+            if not wanted(topic, type_name):
+                continue
+            try:
+                cls = classes.get(type_name) or classes.setdefault(type_name, message_class(type_name))
+                msg = deserialize_message(record.data, cls)
+            except Exception:  # noqa: BLE001 - a malformed message is dropped and counted
+                dropped[topic]["undecodable"] += 1
+                continue
+            try:
+                stamp, values = EXTRACTORS[type_name](msg)
+            except ValueError as err:
+                dropped[topic][str(err) or "invalid"] += 1
+                continue
+            rows[topic].append((stamp, record.log_time, values, record.publish_time))
+            topics[topic]["decoded"] += 1
+    if metadata is None:
+        metadata = _custom_data(path)
+    series = {topic: _series(r) for topic, r in rows.items()}
+    for s in series.values():
+        if "table" in s.values:
+            s.values.update(diagnostic_columns(s))
+    truth_ns, robots, targets = _ground_truth(series, notes)
+    robot: dict[int, dict[str, Series]] = defaultdict(dict)
+    for topic, s in series.items():
+        m = ROBOT_TOPIC.match(topic)
+        if m:
+            robot[int(m.group(1))][m.group(2)] = s
+    for index, topics_of in robot.items():
+        if "cmd_vel" in topics_of:
+            reference = topics_of.get("wheels/state") or topics_of.get("wheels/command")
+            assign_ticks(topics_of["cmd_vel"], reference)
+    diag = series.get("/diagnostics")
+    diagnostics = [(int(st), table) for st, table in zip(diag.stamp, diag.values["table"])] if diag is not None and len(diag) else []
+    return Run(path=path, files=files, topics=topics, truth_ns=truth_ns, robots=robots, targets=targets, robot=dict(robot),
+               diagnostics=diagnostics, clock=series.get("/clock"), recorder_metadata=metadata,
+               dropped={k: v for k, v in dropped.items()}, truncated=truncated, notes=notes, series=series)
+
+
+def decode_metadata(values) -> dict:
+    """The recorder's metadata record: string values, JSON-encoded where they are not strings
+    (swarm_tracking.bag.writer); decoded back where they parse as JSON objects, lists or numbers."""
+    import json
+
+    out = {}
+    for key, value in dict(values).items():
+        try:
+            decoded = json.loads(value) if isinstance(value, str) else value
+        except ValueError:
+            decoded = value
+        out[key] = decoded if isinstance(decoded, (dict, list, int, float)) or decoded is None else value
+    return out
+
+
+def _custom_data(path: Path) -> dict | None:
+    """Fallback when the mcap has no ``swarm_tracking`` metadata record: metadata.yaml's
+    ``custom_data.swarm_tracking`` (the recorder writes both)."""
+    meta = path / "metadata.yaml" if path.is_dir() else path.parent / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    try:
+        import yaml
+
+        info = yaml.safe_load(meta.read_text()) or {}
+        custom = (info.get("rosbag2_bagfile_information") or {}).get("custom_data") or {}
+    except Exception:  # noqa: BLE001 - a broken metadata.yaml only loses the recorder's note
+        return None
+    value = custom.get(RECORDER_METADATA)
+    if value is None:
+        return None
+    decoded = decode_metadata({"_": value})["_"]
+    return decoded if isinstance(decoded, dict) else {"value": value}
+
+
+def _as_number(text) -> float | None:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
+
+
+def diagnostic_columns(series: Series) -> dict[str, np.ndarray]:
+    """A DiagnosticArray series' KeyValues as columns, one row per message: ``"<status name>/<key>"``
+    for every status, and the bare ``"<key>"`` too where only one status name carries that key
+    (e.g. ``servo/status``'s ``feature_error_px``). A column is float (NaN where the message lacks
+    the key or says "nan") when every present value parses as a number, else an object array
+    of strings (None where missing); ``"<status name>/message"`` holds each status' message."""
+    tables = series.values["table"]
+    messages = series.values.get("message")
+    keys: dict[str, set] = defaultdict(set)
+    for table in tables:
+        for name, kv in table.items():
+            for key in kv:
+                keys[key].add(name)
+    out: dict[str, np.ndarray] = {}
+
+    def column(getter) -> np.ndarray:
+        raw = [getter(k) for k in range(len(tables))]
+        present = [v for v in raw if v is not None]
+        numbers = [_as_number(v) for v in present]
+        if present and all(x is not None for x in numbers) and not all(v.lower() in ("true", "false") for v in present):
+            return np.array([math.nan if v is None else float(v) for v in raw], float)
+        arr = np.empty(len(raw), object)
+        arr[:] = raw
+        return arr
+
+    for key, names in keys.items():
+        for name in names:
+            out[f"{name}/{key}"] = column(lambda k, n=name, key=key: tables[k].get(n, {}).get(key))
+        if len(names) == 1 and key not in ("table", "message"):
+            out[key] = out[f"{next(iter(names))}/{key}"]
+    if messages is not None:
+        for name in {n for table in messages for n in table}:
+            out[f"{name}/message"] = column(lambda k, n=name: messages[k].get(n))
+    return out
+
+
+#: value keys kept as one object per message (their length varies from message to message)
+RAGGED = ("poses", "points", "table", "message")
+
+
+def _series(rows: list) -> Series:
+    stamps = np.array([-1 if r[0] is None else r[0] for r in rows], np.int64)
+    logs = np.array([r[1] for r in rows], np.int64)
+    pubs = np.array([r[3] for r in rows], np.int64)
+    order = np.argsort(np.where(stamps >= 0, stamps, logs), kind="stable") if (stamps >= 0).all() else np.argsort(logs, kind="stable")
+    values: dict[str, np.ndarray] = {}
+    if rows:
+        for key in rows[0][2]:
+            column = [rows[i][2][key] for i in order]
+            try:
+                if key in RAGGED:
+                    raise ValueError
+                arr = np.array(column)
+                if arr.dtype == object:
+                    raise ValueError
+            except ValueError:  # ragged (PoseArray of varying length, dicts): keep a list
+                arr = np.empty(len(column), object)
+                arr[:] = column
+            values[key] = arr
+    return Series(stamp=stamps[order], log=logs[order], values=values, pub=pubs[order])
+
+
+def assign_ticks(twist: Series, reference: Series | None) -> None:
+    """Header-less messages (cmd_vel: geometry_msgs/Twist) get the stamp of the tick they answer:
+    the last ``reference`` message (the robot's wheels/state, the tick's sensor input) logged
+    before them. (choice: the bag's log time is the only clock a Twist carries; in lockstep each
+    tick's cmd_vel follows that tick's sensors and precedes the next tick's.) Without a
+    reference, the stamp stays -1 and the series is matched by log time only."""
+    if reference is None or not len(reference) or not len(twist):
+        return
+    by_log = np.argsort(reference.log, kind="stable")
+    idx = np.searchsorted(reference.log[by_log], twist.log, side="right") - 1
+    stamps = np.where(idx >= 0, reference.stamp[by_log][np.clip(idx, 0, None)], -1)
+    twist.stamp = stamps.astype(np.int64)
+
+
+def _ground_truth(series: dict[str, Series], notes: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T,) ns, (T, N, 3), (T, M, 3) at the stamps both /world/robots and /world/targets have
+    (robots only when the targets topic is missing); duplicate stamps keep the first message,
+    a message with another pose count than the first is dropped."""
+    rob = series.get("/world/robots")
+    if rob is None or not len(rob):
+        notes.append("/world/robots missing: no ground truth, the metrics that need it are skipped")
+        return np.zeros(0, np.int64), np.zeros((0, 0, 3)), np.zeros((0, 0, 3))
+
+    def table(s: Series) -> dict[int, np.ndarray]:
+        out: dict[int, np.ndarray] = {}
+        width = None
+        for stamp, poses in zip(s.stamp, s.values["poses"]):
+            if width is None:
+                width = len(poses)
+            if len(poses) != width or int(stamp) in out:
+                continue
+            out[int(stamp)] = np.asarray(poses, float)[:, [0, 1, 3]]
+        return out
+
+    rt = table(rob)
+    tgt = series.get("/world/targets")
+    if tgt is None or not len(tgt):
+        notes.append("/world/targets missing: target metrics are skipped")
+        stamps = sorted(rt)
+        targets = np.zeros((len(stamps), 0, 3))
+    else:
+        tt = table(tgt)
+        stamps = sorted(set(rt) & set(tt))
+        targets = np.array([tt[s] for s in stamps], float).reshape(len(stamps), -1, 3)
+    robots = np.array([rt[s] for s in stamps], float).reshape(len(stamps), -1, 3)
+    return np.array(stamps, np.int64), robots, targets
