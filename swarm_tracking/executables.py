@@ -1,7 +1,6 @@
 """The executables of DESIGN.md §1, one table for setup.py and the tests.
 
-name -> "module:function". Entries still pointing at swarm_tracking.unimplemented exit with
-status 2 and say so; later issues repoint them.
+name -> "module:function" (setup.py's console scripts, the colcon install's lib/swarm_tracking/).
 """
 
 EXECUTABLES = {
@@ -16,7 +15,7 @@ EXECUTABLES = {
     "base_driver": "swarm_tracking.nodes.base_driver:main",
     "robot": "swarm_tracking.nodes.robot:main",
     "swarm_launch": "swarm_tracking.launcher.cli:main",
-    "swarm_record": "swarm_tracking.unimplemented:swarm_record",
-    "swarm_replay": "swarm_tracking.unimplemented:swarm_replay",
-    "swarm_report": "swarm_tracking.unimplemented:swarm_report",
+    "swarm_record": "swarm_tracking.bag.recorder:main",
+    "swarm_replay": "swarm_tracking.bag.player:main",
+    "swarm_report": "swarm_tracking.report.cli:main",
 }

@@ -173,8 +173,15 @@ def test_scenario_errors_stop_before_anything_starts(params, words, ros_env):
     assert "Traceback" not in proc.stderr
 
 
-def test_unimplemented_executables_say_so():
-    pending = [name for name, target in EXECUTABLES.items() if target.startswith("swarm_tracking.unimplemented")]
-    for name in pending:
-        proc = subprocess.run([executable(name)], capture_output=True, text=True, timeout=60)
-        assert proc.returncode == 2 and "not implemented in this version" in proc.stderr, name
+@pytest.mark.parametrize("name", ["swarm_launch", "swarm_record", "swarm_replay", "swarm_report", "robot"])
+def test_command_line_tools_explain_their_options(name):
+    proc = subprocess.run([executable(name), "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "usage:" in proc.stdout and "--" in proc.stdout, proc.stderr[-2000:]
+
+
+def test_every_executable_points_at_a_main():
+    import importlib
+
+    for name, target in EXECUTABLES.items():
+        module, function = target.split(":")
+        assert callable(getattr(importlib.import_module(module), function)), name

@@ -26,6 +26,7 @@ import swarm_tracking  # noqa: F401  (sets the localhost discovery default befor
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -337,7 +338,12 @@ class WorldSim(Node):
         stamp = convert.stamp_from_ns(self.time_ns)
         self.clock_pub.publish(Clock(clock=stamp))
         self.publish_ground_truth(stamp)
-        return self.summary()
+        summary = self.summary()  # its wall time is the simulation's, without the flush below
+        # the final state must reach a recorder before this process exits (a reliable message
+        # still in our history is lost with it; seen as one /world/targets short under load)
+        for pub in (self.clock_pub, self.robots_pub, self.targets_pub, self.markers_pub, self.diag_pub):
+            pub.wait_for_all_acked(Duration(seconds=1.0))
+        return summary
 
     def _track_clearance(self) -> None:
         for key, value in zip(self.min_clearance, self.world.min_clearances()):

@@ -1,0 +1,287 @@
+"""swarm_replay: publish a bag's messages back on their topics under its /clock (DESIGN.md §5).
+
+    swarm_replay DIR [--rate F] [--topics T ...] [--exclude REGEX] [--remap FROM:=TO ...]
+                 [--lockstep NS] [--wait-subscribers] [--ros-args ...]
+
+Messages go out as recorded: raw CDR bytes, never decoded, in log-time order (ties keep the
+order the recorder received them in), on publishers with the QoS the bag says was offered.
+Time: messages are grouped by log time; before a group at time t the player publishes a
+rosgraph_msgs/Clock(t) on /clock (the bag's own /clock channel is not republished: the generated
+one equals it for world_sim's runs and exists for bags without one). ``--rate F`` replays at F x
+recorded speed; F = 0 as fast as possible.
+
+Before the first message the player waits ``--delay`` s for discovery, and with
+``--wait-subscribers`` first until every replayed topic (and /clock) has a subscriber.
+
+``--lockstep /robot_k``: after each group that has a message in that namespace, wait (up to
+``--lockstep-timeout`` s) for ``/robot_k/wheels/command`` stamped with the group's time before
+going on — world_sim's lockstep barrier (DESIGN.md §4), so that a fresh ``robot`` process gets
+every tick exactly. Before the first message the player waits (``--start-timeout``) until that
+robot's command publisher exists and every replayed topic in its namespace is matched.
+
+Prints a summary line and, as the last line, one JSON object (messages, ticks, late ticks, wall
+time, replay rate). Exit status: 0 done; 2 bad arguments or no bag; 3 lockstep robot (or, with
+--wait-subscribers, a subscriber) not there within --start-timeout; 4 lockstep ticks timed out
+(the player went on after each, as world_sim does, and says how many on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import signal
+import sys
+import time
+from collections import Counter
+from itertools import groupby
+
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+
+import rclpy
+import yaml
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from swarm_tracking.bag.reader import BagReader, BagMessage
+from swarm_tracking.bag.topics import cdr_stamp_ns, message_class, normalise_topic
+from swarm_tracking.ros.qos import RELIABLE
+
+
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(our arguments, rclpy's arguments). Only ``--ros-args ... [--]`` blocks go to rclpy:
+    ``rclpy.utilities.remove_ros_args`` would also take our ``--remap FROM:=TO`` values for
+    legacy ROS remap rules, strip them and apply them to the player's own node."""
+    ours, ros, inside = [], list(argv[:1]), False
+    for arg in argv[1:]:
+        if arg == "--ros-args":
+            inside = True
+            ros.append(arg)
+        elif inside and arg == "--":
+            inside = False
+        elif inside:
+            ros.append(arg)
+        else:
+            ours.append(arg)
+    return ours, ros
+
+
+def parse_remaps(items: list[str] | None) -> dict[str, str]:
+    out = {}
+    for item in items or []:
+        if ":=" not in item:
+            raise ValueError(f"--remap wants FROM:=TO, got {item!r}")
+        src, dst = item.split(":=", 1)
+        out[normalise_topic(src)] = normalise_topic(dst)
+    return out
+
+
+def qos_from_offered(text: str) -> QoSProfile:
+    """A QoS to publish with from a bag's ``offered_qos_profiles`` (rosbag2 v8 YAML): reliable
+    if the recorded publishers were, transient local if they were, keep last with their deepest
+    depth (at least 10). Reliable, volatile, depth 10 when the bag says nothing."""
+    try:
+        profiles = yaml.safe_load(text) if text else None
+    except yaml.YAMLError:
+        profiles = None
+    if not profiles or not isinstance(profiles, list):
+        return RELIABLE
+    reliable = all(int(p.get("reliability", 1)) == 1 for p in profiles)
+    transient = all(int(p.get("durability", 2)) == 1 for p in profiles)
+    depth = max([10] + [int(p.get("depth", 10)) for p in profiles])
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+
+
+def select_messages(reader: BagReader, topics: list[str] | None, exclude: str | None) -> list[BagMessage]:
+    """The bag's messages to replay, in log-time order (stable: ties keep file order)."""
+    wanted = {normalise_topic(t) for t in topics} if topics else None
+    pattern = re.compile(exclude) if exclude else None
+    out = [m for m in reader.messages()
+           if m.topic != "/clock" and (wanted is None or m.topic in wanted) and not (pattern and pattern.search(m.topic))]
+    out.sort(key=lambda m: m.log_time)
+    return out
+
+
+class Player:
+    def __init__(self, node, executor, reader: BagReader, messages: list[BagMessage], options):
+        self.node, self.executor, self.options = node, executor, options
+        self.messages = messages
+        self.remap = parse_remaps(options.remap)
+        self.publishers = {}
+        used = {m.topic for m in messages}
+        for cid, channel in reader.channels.items():
+            if channel.topic in self.publishers or channel.topic not in used:
+                continue
+            typename = reader.type_of(cid)
+            out_topic = self.remap.get(channel.topic, channel.topic)
+            qos = qos_from_offered(dict(channel.metadata).get("offered_qos_profiles", ""))
+            self.publishers[channel.topic] = node.create_publisher(message_class(typename), out_topic, qos)
+        from rosgraph_msgs.msg import Clock
+
+        self.clock_cls = Clock
+        self.clock_pub = node.create_publisher(Clock, "/clock", RELIABLE) if options.clock else None
+        self.lockstep = normalise_topic(options.lockstep) if options.lockstep else None
+        self.command_stamps: set[int] = set()
+        self.late_ticks = 0
+        self.published: Counter = Counter()
+        if self.lockstep:
+            from sensor_msgs.msg import JointState
+
+            self.command_topic = f"{self.lockstep}/wheels/command"
+            self.node.create_subscription(JointState, self.command_topic, self._on_command, RELIABLE, raw=True)
+
+    def _on_command(self, data: bytes) -> None:
+        stamp = cdr_stamp_ns(data)
+        if stamp is not None:
+            self.command_stamps.add(stamp)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while (remaining := end - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=min(remaining, 0.05))
+
+    def wait_for_peers(self, stop) -> bool:
+        """Lockstep: the robot's command publisher exists and our publishers in its namespace
+        are matched. Otherwise: a moment for discovery (``--delay``)."""
+        if not self.lockstep:
+            if self.options.wait_subscribers:
+                pubs = list(self.publishers.values()) + ([self.clock_pub] if self.clock_pub is not None else [])
+                deadline = time.monotonic() + self.options.start_timeout
+                while not all(p.get_subscription_count() > 0 for p in pubs):
+                    if time.monotonic() >= deadline or stop():
+                        return False
+                    self.executor.spin_once(timeout_sec=0.05)
+            self.spin_for(self.options.delay)
+            return True
+        ours = [pub for topic, pub in self.publishers.items() if topic.startswith(self.lockstep + "/")]
+        deadline = time.monotonic() + self.options.start_timeout
+        while time.monotonic() < deadline and not stop():
+            if self.node.count_publishers(self.command_topic) > 0 and all(p.get_subscription_count() > 0 for p in ours):
+                self.spin_for(0.2)
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return False
+
+    def run(self, stop) -> dict:
+        rate = self.options.rate
+        t0 = self.messages[0].log_time if self.messages else 0
+        wall0 = time.monotonic()
+        ticks = 0
+        last_clock = None
+        for log_time, group in groupby(self.messages, key=lambda m: m.log_time):
+            if stop():
+                break
+            group = list(group)
+            if rate > 0:
+                target = wall0 + (log_time - t0) * 1e-9 / rate
+                while (remaining := target - time.monotonic()) > 0 and not stop():
+                    self.executor.spin_once(timeout_sec=min(remaining, 0.05))
+            if self.clock_pub is not None and log_time != last_clock:
+                sec, nsec = divmod(log_time, 1_000_000_000)
+                clock = self.clock_cls()
+                clock.clock.sec, clock.clock.nanosec = int(sec), int(nsec)
+                self.clock_pub.publish(clock)
+                last_clock = log_time
+            for msg in group:
+                self.publishers[msg.topic].publish(msg.data)
+                self.published[msg.topic] += 1
+            ticks += 1
+            if self.lockstep and any(m.topic.startswith(self.lockstep + "/") for m in group):
+                self._await_command(log_time, stop)
+            else:
+                self.executor.spin_once(timeout_sec=0.0)
+        wall = time.monotonic() - wall0
+        sim = (self.messages[-1].log_time - t0) * 1e-9 if self.messages else 0.0
+        return {"messages": sum(self.published.values()), "topics": len(self.published), "ticks": ticks,
+                "late_ticks": self.late_ticks, "wall_time": round(wall, 3), "sim_time": round(sim, 3),
+                "real_time_factor": round(sim / wall, 3) if wall > 0 else None,
+                "messages_per_second": round(sum(self.published.values()) / wall, 1) if wall > 0 else None}
+
+    def _await_command(self, stamp: int, stop) -> None:
+        deadline = time.monotonic() + self.options.lockstep_timeout
+        while stamp not in self.command_stamps:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or stop():
+                self.late_ticks += 1
+                self.node.get_logger().warning(f"no {self.command_topic} stamped {stamp * 1e-9:.3f} s within "
+                                               f"{self.options.lockstep_timeout} s; going on", throttle_duration_sec=5.0)
+                return
+            self.executor.spin_once(timeout_sec=min(remaining, 0.05))
+        self.command_stamps = {s for s in self.command_stamps if s > stamp}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarm_replay", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("bag", help="bag directory (or .mcap file)")
+    parser.add_argument("--rate", type=float, default=1.0, help="x recorded speed (0 = as fast as possible; default 1)")
+    parser.add_argument("--topics", nargs="+", metavar="T", help="replay only these topics (default: all)")
+    parser.add_argument("--exclude", metavar="REGEX", help="do not replay topics whose name matches (re.search)")
+    parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish topic FROM as TO")
+    parser.add_argument("--lockstep", metavar="NS", help="wait for NS/wheels/command of each tick (a robot namespace)")
+    parser.add_argument("--lockstep-timeout", type=float, default=5.0, help="s to wait for a tick's command (default 5)")
+    parser.add_argument("--start-timeout", type=float, default=60.0, help="lockstep: s to wait for the robot to connect")
+    parser.add_argument("--delay", type=float, default=1.0, help="without lockstep: s for discovery before the first message")
+    parser.add_argument("--wait-subscribers", action="store_true",
+                        help="without lockstep: before the first message wait (--start-timeout) until every replayed "
+                             "topic and /clock has a subscriber")
+    parser.add_argument("--no-clock", dest="clock", action="store_false", help="do not publish /clock")
+    return parser
+
+
+def main(argv=None) -> int:
+    argv = sys.argv if argv is None else argv
+    ours, ros_argv = split_ros_args(list(argv))
+    options = build_parser().parse_args(ours)
+    if options.rate < 0:
+        print("swarm_replay: --rate must be >= 0", file=sys.stderr)
+        return 2
+    try:
+        parse_remaps(options.remap)
+        reader = BagReader(options.bag)
+        messages = select_messages(reader, options.topics, options.exclude)
+    except (ValueError, re.error, FileNotFoundError) as err:
+        print(f"swarm_replay: {err}", file=sys.stderr)
+        return 2
+    if reader.truncated:
+        print(f"swarm_replay: {reader.file} was not finalised; replaying its {len(messages)} complete messages", file=sys.stderr)
+    stopping = []
+    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, lambda *_: stopping.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    from rclpy.node import Node
+
+    from swarm_tracking.nodes import make_executor
+
+    node = Node("swarm_replay")
+    executor = make_executor()
+    executor.add_node(node)
+    status = 0
+    try:
+        player = Player(node, executor, reader, messages, options)
+        if not player.wait_for_peers(lambda: bool(stopping)):
+            who = options.lockstep or "the subscribers of the replayed topics"
+            print(f"swarm_replay: {who} did not connect within {options.start_timeout} s", file=sys.stderr)
+            status = 3
+        else:
+            result = player.run(lambda: bool(stopping))
+            player.spin_for(0.2)  # let the last messages go out before the publishers go away
+            print(f"swarm_replay: {result['messages']} messages on {result['topics']} topics, {result['ticks']} ticks "
+                  f"({result['sim_time']} s) in {result['wall_time']} s wall (x{result['real_time_factor']}), "
+                  f"{result['late_ticks']} late", flush=True)
+            print(json.dumps(result), flush=True)
+            if result["late_ticks"]:
+                print(f"swarm_replay: {result['late_ticks']} of {result['ticks']} ticks timed out: no {player.command_topic} "
+                      f"within {options.lockstep_timeout} s (the re-run is not a faithful replay)", file=sys.stderr)
+                status = 4
+    finally:
+        node.destroy_node()
+        executor.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

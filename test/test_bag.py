@@ -1,0 +1,337 @@
+"""The bag tools (DESIGN.md §5): writer and reader units, then real recorded runs (world_sim +
+robots + swarm_record as real processes): the bag opens with the mcap reader and with rosbags,
+has every topic of DESIGN.md §2 with its type, its counts match what the nodes published, SIGINT
+finalises it, SIGKILL leaves it readable up to the last complete chunk, and recover() makes it
+open everywhere."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+import swarm_tracking.bag  # noqa: F401  (zstd for mcap)
+from diagnostic_msgs.msg import DiagnosticArray
+from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message, serialize_message
+
+from swarm_tracking.bag.reader import BagReader, read_messages, recover
+from swarm_tracking.bag.recorder import ImagePolicy, PublishTimeMap, TopicSelection, header_stamped, log_time_ns
+from swarm_tracking.bag.topics import ROBOT_TOPICS, WORLD_TOPICS, cdr_stamp_ns, expected_topics, message_definition, stamped
+from swarm_tracking.bag.writer import DEFAULT_QOS, BagWriter
+
+from bag_run import clean_fastdds_shm, record_command, record_run
+
+
+def _twist(x: float):
+    from geometry_msgs.msg import Twist
+
+    t = Twist()
+    t.linear.x, t.angular.z = x, -x
+    return t
+
+
+def _point(sec: int, nanosec: int = 0, x: float = 0.0):
+    from geometry_msgs.msg import PointStamped
+
+    p = PointStamped()
+    p.header.stamp.sec, p.header.stamp.nanosec, p.header.frame_id = sec, nanosec, "robot_0/base_link"
+    p.point.x = x
+    return p
+
+
+def _anyreader_messages(bag: Path) -> list:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        return [(conn.topic, ts, reader.deserialize(raw, conn.msgtype)) for conn, ts, raw in reader.messages()]
+
+
+def _mcap_reader_counts(path: Path) -> dict[str, int]:
+    """Counts through mcap's seeking reader (summary, chunk indexes), by topic."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        counts: dict[str, int] = {}
+        for _schema, channel, _message in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        stats = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+    assert {t: n for t, n in stats.items() if n} == counts
+    return counts
+
+
+# ---------------------------------------------------------------------- units
+def test_writer_makes_a_rosbag2_mcap_bag(tmp_path):
+    bag = tmp_path / "unit"
+    with BagWriter(bag) as writer:
+        cmd = writer.add_topic("/robot_0/cmd_vel", "geometry_msgs/msg/Twist", [DEFAULT_QOS])
+        goal = writer.add_topic("/robot_0/interaction/goal", "geometry_msgs/msg/PointStamped", [DEFAULT_QOS])
+        for k in range(50):
+            writer.write(cmd, k * 50_000_000, serialize_message(_twist(k * 0.1)))
+            writer.write(goal, k * 50_000_000, serialize_message(_point(0, k * 50_000_000, x=float(k))))
+        writer.set_custom_data("swarm_tracking", {"images": "all"})
+    assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "unit_0.mcap"]
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == 8 and info["storage_identifier"] == "mcap" and info["relative_file_paths"] == ["unit_0.mcap"]
+    assert info["message_count"] == 100 and info["duration"]["nanoseconds"] == 49 * 50_000_000
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert topics["/robot_0/cmd_vel"]["message_count"] == 50
+    assert topics["/robot_0/cmd_vel"]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
+    assert yaml.safe_load(topics["/robot_0/cmd_vel"]["topic_metadata"]["offered_qos_profiles"])[0]["reliability"] == 1
+    assert yaml.safe_load(info["custom_data"]["swarm_tracking"]) == {"images": "all"}
+    with open(bag / "unit_0.mcap", "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 100 and summary.statistics.chunk_count >= 1
+        assert {s.name: s.encoding for s in summary.schemas.values()} == {
+            "geometry_msgs/msg/Twist": "ros2msg", "geometry_msgs/msg/PointStamped": "ros2msg"}
+        point_schema = next(s for s in summary.schemas.values() if s.name.endswith("PointStamped")).data.decode()
+        assert "MSG: std_msgs/Header" in point_schema and "MSG: builtin_interfaces/Time" in point_schema
+        assert all(c.message_encoding == "cdr" and "offered_qos_profiles" in c.metadata for c in summary.channels.values())
+        assert all(chunk.compression == "zstd" for chunk in summary.chunk_indexes)
+        assert "rosbag2" in {m.name for m in reader.iter_metadata()}
+        twists = [deserialize_message(m.data, type(_twist(0))) for _, c, m in reader.iter_messages(topics=["/robot_0/cmd_vel"])]
+    assert [t.linear.x for t in twists] == [k * 0.1 for k in range(50)]
+    decoded = _anyreader_messages(bag)
+    assert len(decoded) == 100
+    goals = [(ts, m.point.x) for topic, ts, m in decoded if topic.endswith("goal")]
+    assert goals == [(k * 50_000_000, float(k)) for k in range(50)]
+
+
+def test_message_definitions_cover_every_table_type():
+    for typ in {**WORLD_TOPICS, **ROBOT_TOPICS}.values():
+        text = message_definition(typ)
+        assert text and "MSG: " + typ.replace("/msg/", "/") not in text  # the type itself comes first, unnamed
+    assert stamped("sensor_msgs/msg/Image") and stamped("rosgraph_msgs/msg/Clock") and not stamped("geometry_msgs/msg/Twist")
+    table = expected_topics(3)
+    assert len(table) == len(WORLD_TOPICS) + 3 * len(ROBOT_TOPICS)
+    assert table["/robot_2/cmd_vel"].type == "geometry_msgs/msg/Twist" and not table["/robot_2/servo/status"].required
+
+
+def test_stamps_are_read_from_raw_cdr_and_bad_ones_fall_back_to_the_clock():
+    from rosgraph_msgs.msg import Clock
+
+    data = serialize_message(_point(12, 345))
+    assert cdr_stamp_ns(data) == 12_000_000_345
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = 3, 50_000_000
+    assert cdr_stamp_ns(serialize_message(clock)) == 3_050_000_000
+    big_endian = bytes([0, 0, 0, 0]) + (7).to_bytes(4, "big") + (9).to_bytes(4, "big")
+    assert cdr_stamp_ns(big_endian) == 7_000_000_009
+    assert cdr_stamp_ns(data[:10]) is None  # truncated
+    assert header_stamped("geometry_msgs/msg/PointStamped") and not header_stamped("geometry_msgs/msg/Twist")
+    clock_ns = 12_000_000_000
+    assert log_time_ns(data, True, clock_ns) == 12_000_000_345  # the header stamp
+    assert log_time_ns(data[:10], True, clock_ns) == clock_ns  # truncated: receipt time
+    assert log_time_ns(serialize_message(_point(1_700_000_000)), True, clock_ns) == clock_ns  # a wall-clock stamp
+    assert log_time_ns(serialize_message(_twist(1.0)), False, clock_ns) == clock_ns
+
+
+def test_image_policy_and_topic_selection():
+    assert [ImagePolicy.parse("every:3").keep(i) for i in range(7)] == [True, False, False, True, False, False, True]
+    assert all(ImagePolicy.parse("all").keep(i) for i in range(5)) and not any(ImagePolicy.parse("none").keep(i) for i in range(5))
+    for bad in ("every:0", "some", "every:-2"):
+        with pytest.raises(ValueError):
+            ImagePolicy.parse(bad)
+    sel = TopicSelection(None, r"image_raw$", own=("/recorder/ready",))
+    assert sel("/robot_0/cmd_vel") and not sel("/robot_0/camera/image_raw") and not sel("/recorder/ready") and not sel("/_hidden/x")
+    only = TopicSelection(["robot_0/cmd_vel", "/clock"], None)
+    assert only("/robot_0/cmd_vel") and only("/clock") and not only("/robot_1/cmd_vel")
+
+
+def test_unstamped_messages_get_the_sim_time_current_when_they_were_published():
+    times = PublishTimeMap()
+    assert times.lookup(5, "early", fallback=0) == 0  # no /clock yet
+    assert times.add_clock(100, 0) == [] and times.add_clock(200, 50) == []
+    assert times.lookup(150, "a", fallback=-1) == 0 and times.lookup(199, "b", fallback=-1) == 0
+    assert times.lookup(200, "c", fallback=-1) is None  # at or after the last /clock: undecided
+    assert times.lookup(250, "d", fallback=-1) is None
+    # /clock t=100 written at 260 decides both: they were published while t=50 was current,
+    # even if the recorder takes that /clock before them
+    assert sorted(times.add_clock(260, 100)) == [("c", 50), ("d", 50)]
+    assert times.lookup(270, "e", fallback=-1) is None and times.add_clock(255, 75) == []  # an older /clock
+    assert times.release_all() == [("e", 100)] and times.pending == []
+
+
+CRASHING_WRITER = textwrap.dedent("""
+    import os, sys, time
+    import swarm_tracking.bag
+    from rclpy.serialization import serialize_message
+    from geometry_msgs.msg import Twist
+    from swarm_tracking.bag.writer import BagWriter, DEFAULT_QOS
+    w = BagWriter(sys.argv[1], flush_period=None, chunk_size=4096)
+    cid = w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist', [DEFAULT_QOS])
+    for k in range(1000):
+        t = Twist(); t.linear.x = float(k)
+        w.write(cid, k * 1000, serialize_message(t))
+    w.flush()                      # 1000 messages in closed chunks
+    for k in range(1000, 1010):    # ... and 10 in the chunk in progress
+        t = Twist(); t.linear.x = float(k)
+        w.write(cid, k * 1000, serialize_message(t))
+    print('written', flush=True)
+    time.sleep(60)
+""")
+
+
+def test_sigkilled_writer_leaves_complete_chunks_and_recover_finalises(tmp_path):
+    bag = tmp_path / "crash"
+    proc = subprocess.Popen([sys.executable, "-c", CRASHING_WRITER, str(bag)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "written"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert not (bag / "metadata.yaml").exists()
+    reader = BagReader(bag)
+    xs = [deserialize_message(m.data, type(_twist(0))).linear.x for m in reader.messages()]
+    assert xs == [float(k) for k in range(1000)] and not reader.finalised
+    with open(bag / "crash_0.mcap", "rb") as f:  # what the seeking readers make of it
+        with pytest.raises(Exception):
+            list(make_reader(f).iter_messages())
+    recover(bag)
+    assert _mcap_reader_counts(bag / "crash_0.mcap") == {"/cmd_vel": 1000}
+    assert [m.linear.x for _, _, m in _anyreader_messages(bag)] == xs
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["message_count"] == 1000 and "recovered" in info["custom_data"]
+
+
+# ---------------------------------------------------------------------- real runs
+TICKS = 60  # 3 simulated s at 20 Hz
+
+
+#: what swarm_launch writes into the run directory before it starts the recorder there
+RUN_DIR_FILES = {"scenario.yaml": "robots: {count: 2}\n", "robot_params.yaml": "{}\n", "launch.json": "{}\n",
+                 "logs/world_sim.log": "started\n"}
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, ros_env):
+    """One lockstep run of 2 robots, recorded with the default image thinning into a run
+    directory that already holds the launcher's files, ended by SIGINT."""
+    return record_run(tmp_path_factory.mktemp("recorded"), ros_env, robots=2, duration=TICKS / 20.0,
+                      existing_files=RUN_DIR_FILES)
+
+
+def test_the_bag_goes_beside_the_run_directory_files(recorded):
+    names = {str(p.relative_to(recorded.bag)) for p in recorded.bag.rglob("*") if p.is_file()}
+    assert names == set(RUN_DIR_FILES) | {"metadata.yaml", "bag_0.mcap"}
+    assert all((recorded.bag / rel).read_text() == text for rel, text in RUN_DIR_FILES.items())
+
+
+def test_the_recorder_refuses_a_directory_that_holds_a_bag(tmp_path, ros_env):
+    for existing in ("old_0.mcap", "metadata.yaml"):
+        target = tmp_path / existing.split(".")[0]
+        target.mkdir()
+        (target / existing).write_text("")
+        proc = subprocess.run([*record_command(), "--output", str(target)], env=ros_env, capture_output=True, text=True,
+                              timeout=60)
+        assert proc.returncode == 2 and "already holds a bag" in proc.stderr and existing in proc.stderr
+        assert sorted(p.name for p in target.iterdir()) == [existing]
+
+
+def test_sigint_finalises_a_bag_both_readers_open(recorded):
+    assert recorded.recorder_rc == 0, recorded.recorder_err[-3000:]
+    assert "swarm_record:" in recorded.recorder_out and "Traceback" not in recorded.recorder_err
+    bag = recorded.bag
+    assert (bag / "metadata.yaml").exists()
+    counts = _mcap_reader_counts(bag / "bag_0.mcap")
+    decoded = _anyreader_messages(bag)
+    assert len(decoded) == sum(counts.values())
+    assert BagReader(bag).scan().finalised
+
+
+def test_bag_has_every_topic_of_the_design_with_its_type(recorded):
+    reader = BagReader(recorded.bag).scan()
+    types = reader.topic_types()
+    for name, spec in expected_topics(2).items():
+        if spec.required or name in types:
+            assert types.get(name) == spec.type, name
+
+
+def test_counts_match_what_the_nodes_published(recorded):
+    summary = recorded.summary
+    ticks = summary["ticks"]
+    assert ticks == TICKS and all(r["late_ticks"] == 0 for r in summary["robots"])
+    counts = BagReader(recorded.bag).counts()
+    meta = yaml.safe_load((recorded.bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"] if t["message_count"]} \
+        == dict(counts)
+    # world_sim: /clock and ground truth once per tick plus the final state, markers every 0.1 s,
+    # /diagnostics every simulated second
+    assert counts["/clock"] == counts["/world/robots"] == counts["/world/targets"] == ticks + 1
+    assert counts["/world/markers"] == math.ceil(ticks / 2) and counts["/diagnostics"] == math.ceil(ticks / 20)
+    every = ImagePolicy.parse("every:10").every
+    for i, robot in enumerate(summary["robots"]):
+        ns = f"/robot_{i}"
+        for rel in ("ir/sweep", "camera/camera_info", "wheels/state"):
+            assert counts[f"{ns}/{rel}"] == ticks, rel
+        assert counts[f"{ns}/camera/image_raw"] == math.ceil(ticks / every)  # thinned by default
+        assert counts[f"{ns}/wheels/command"] == robot["commands"] == ticks
+        for rel in ("ir/scan", "camera/features", "observation/neighbors", "observation/targets", "tracking/neighbors",
+                    "tracking/target", "interaction/goal", "odom", "tracking/target_estimate", "cmd_vel"):
+            assert counts[f"{ns}/{rel}"] == ticks, rel  # one output per tick (DESIGN.md §4)
+        # each of the eight nodes reports its counters every 20 ticks (among other statuses)
+        reports = Counter()
+        for m in BagReader(recorded.bag).messages([f"{ns}/diagnostics"]):
+            for status in deserialize_message(m.data, DiagnosticArray).status:
+                if any(v.key == "ticks" for v in status.values):
+                    reports[status.name] += 1
+        assert len(reports) == 8 and set(reports.values()) == {ticks // 20}, reports
+    left_out = yaml.safe_load(meta["custom_data"]["swarm_tracking"])["left_out"]
+    assert left_out == {f"/robot_{i}/camera/image_raw": ticks - math.ceil(ticks / every) for i in range(2)}
+    with open(recorded.bag / "bag_0.mcap", "rb") as f:
+        record = next(m for m in make_reader(f).iter_metadata() if m.name == "swarm_tracking")
+    assert record.metadata["images"] == "every:10"
+
+
+def test_log_times_are_the_tick_stamps(recorded):
+    messages = read_messages(recorded.bag, ["/robot_0/cmd_vel", "/robot_0/camera/image_raw", "/clock"])
+    ticks = [k * 50_000_000 for k in range(TICKS)]
+    assert [m.log_time for m in messages if m.topic == "/robot_0/cmd_vel"] == ticks
+    assert [m.log_time for m in messages if m.topic == "/clock"] == ticks + [TICKS * 50_000_000]
+    assert [m.log_time for m in messages if m.topic.endswith("image_raw")] == ticks[::10]
+
+
+def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
+    """Ctrl-C while the world still runs: the recorder stops subscribing, writes what it has and
+    finalises; both readers open the bag and see the same messages, a prefix of the run."""
+    run = record_run(tmp_path, ros_env, robots=1, duration=8.0, kill_recorder_after=3.0, kill_signal=signal.SIGINT,
+                     record_args=["--images", "none"])
+    assert run.recorder_rc == 0, run.recorder_err[-3000:]
+    assert "swarm_record:" in run.recorder_out and "Traceback" not in run.recorder_err
+    bag = run.bag
+    assert (bag / "metadata.yaml").exists() and BagReader(bag).scan().finalised
+    counts = _mcap_reader_counts(bag / "bag_0.mcap")
+    assert len(_anyreader_messages(bag)) == sum(counts.values()) > 0
+    clocks = [m.log_time for m in read_messages(bag, ["/clock"])]
+    assert clocks == [k * 50_000_000 for k in range(len(clocks))] and 0 < len(clocks) < run.summary["ticks"]
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["message_count"] == sum(counts.values())
+
+
+def test_sigkill_of_the_recorder_leaves_a_readable_file(tmp_path, ros_env):
+    run = record_run(tmp_path, ros_env, robots=1, duration=8.0, kill_recorder_after=3.0, record_args=["--images", "none"])
+    assert run.recorder_rc == -signal.SIGKILL
+    bag = run.bag
+    assert not (bag / "metadata.yaml").exists()
+    reader = BagReader(bag)
+    survived = list(reader.messages())
+    assert not reader.finalised and len(survived) > 0
+    clocks = [m.log_time for m in survived if m.topic == "/clock"]
+    assert clocks == [k * 50_000_000 for k in range(len(clocks))] and len(clocks) < run.summary["ticks"]
+    recover(bag)
+    counts = _mcap_reader_counts(bag / "bag_0.mcap")
+    assert sum(counts.values()) == len(survived)
+    assert len(_anyreader_messages(bag)) == len(survived)
+    assert clean_fastdds_shm(keep=set(os.listdir("/dev/shm"))) == []
