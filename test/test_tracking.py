@@ -182,3 +182,28 @@ def decision_from(neighbours):
     from swarm_tracking.nodes.local_interaction import decision_from_neighbours
 
     return decision_from_neighbours(neighbours)
+
+
+def lattice_choice_flips(rotation: float, tie_tolerance: float, rng, trials: int = 8) -> bool:
+    angles = rotation + np.arange(6) * np.pi / 3
+    ring = D_U * np.c_[np.cos(angles), np.sin(angles)]
+    chosen = set()
+    for _ in range(trials):
+        noisy = ring + rng.normal(0.0, 0.005, ring.shape)  # the IR's range noise
+        decision = choose_neighbours(noisy, np.zeros((0, 2)), heading=(1.0, 0.0), d_u=D_U, sensing_range=SB,
+                                     tie_tolerance=tie_tolerance)
+        chosen.add((decision.s1_index, decision.s2_index))
+    return len(chosen) > 1
+
+
+def test_lattice_ties_are_broken_the_same_way_under_sensor_noise():
+    """In a lattice the six neighbours are all at d_u: with a tie tolerance above the noise the
+    choice of s1 and s2 does not follow the noise (memoryless, no identifiers), except within
+    the noise of the boundaries between two choices; the plain argmin flips almost everywhere."""
+    rng = np.random.default_rng(7)
+    rotations = np.radians(np.arange(0.0, 60.0, 0.5))
+    flips = np.array([lattice_choice_flips(r, 0.05, rng) for r in rotations])
+    plain = np.array([lattice_choice_flips(r, 0.0, rng) for r in rotations])
+    assert not flips[0] and not flips[60]  # a neighbour straight ahead; two mirror images about h
+    assert flips.mean() <= 0.10, np.degrees(rotations[flips])
+    assert plain.mean() >= 0.5

@@ -27,6 +27,8 @@ from swarm_tracking.core.interaction import interaction_goal, single_neighbour_g
 
 #: Distances below this (m) are treated as zero when a direction is needed.
 _TINY = 1e-9
+#: cosines of bearing this close count as equally aligned (:func:`_tie_break`)
+_ALIGNMENT_TIE = 0.05
 
 MODES = ("target", "heading", "nearest", "search")
 
@@ -95,19 +97,59 @@ def half_disc_mask(points, direction, sensing_range: float = np.inf, half_angle:
     return ahead & (distance <= sensing_range)
 
 
-def _nearest(points: np.ndarray, mask: np.ndarray) -> Optional[int]:
-    """Index of the nearest point to the origin among mask, or None."""
+def _counter_clockwise_first(candidates: np.ndarray, points: np.ndarray, direction: np.ndarray) -> int:
+    q = points[candidates]
+    angle = np.mod(np.arctan2(q[:, 1] * direction[0] - q[:, 0] * direction[1], q @ direction), 2 * np.pi)
+    return int(candidates[np.argmin(angle)])
+
+
+def _tie_break(candidates: np.ndarray, cost: np.ndarray, points: np.ndarray, direction, tolerance: float,
+               rule: str = "aligned") -> int:
+    """Among the candidates whose cost is within ``tolerance`` of the least: with rule 'aligned'
+    the one closest in bearing to ``direction`` (mirror images about it, equal to _ALIGNMENT_TIE:
+    the first counter-clockwise), with rule 'ccw' the first counter-clockwise from it; the plain
+    argmin without a direction or a tolerance.
+
+    (choice; the paper is silent on ties) In a lattice a robot's neighbours sit at the same
+    distance d_u and its candidate triangles close equally well, so the plain argmin follows the
+    sensor noise and flips from tick to tick; each flip moves the goal, and robots chattered at
+    the torque limits for seconds in the default scenario. s1 prefers the tied neighbour best
+    aligned with f_max (or h); s2 the first counter-clockwise from s1, since its two tied
+    candidates are the mirror images about the line to s1. Memoryless (no identifiers, no past
+    state), and stable under noise except within the noise of a few boundary configurations.
+    """
+    best = candidates[np.argmin(cost[candidates])]
+    if direction is None or tolerance <= 0:
+        return int(best)
+    near = candidates[cost[candidates] <= cost[best] + tolerance]
+    d = np.asarray(direction, dtype=float).reshape(2)
+    norm = np.linalg.norm(d)
+    if len(near) == 1 or not norm > _TINY:
+        return int(best)
+    d = d / norm
+    if rule == "ccw":
+        return _counter_clockwise_first(near, points, d)
+    p = points[near]
+    alignment = (p @ d) / np.maximum(np.linalg.norm(p, axis=1), _TINY)
+    aligned = near[alignment >= alignment.max() - _ALIGNMENT_TIE]
+    return int(aligned[0]) if len(aligned) == 1 else _counter_clockwise_first(aligned, points, d)
+
+
+def _nearest(points: np.ndarray, mask: np.ndarray, direction=None, tolerance: float = 0.0) -> Optional[int]:
+    """Index of the nearest point to the origin among mask (ties within ``tolerance`` broken
+    towards ``direction``, :func:`_tie_break`), or None."""
     if not np.any(mask):
         return None
-    distance = np.where(mask, np.linalg.norm(points, axis=1), np.inf)
-    return int(np.argmin(distance))
+    distance = np.linalg.norm(points, axis=1)
+    return _tie_break(np.nonzero(mask)[0], distance, points, direction, tolerance)
 
 
-def second_neighbour(neighbours, s1, exclude: Optional[int] = None) -> Optional[int]:
+def second_neighbour(neighbours, s1, exclude: Optional[int] = None, tolerance: float = 0.0) -> Optional[int]:
     """s2 = argmin_j |r_s1 - r_j| + |r_j - r_i| over neighbours j != exclude (ALGORITHMS C.4).
 
     The shortest path r_i -> r_j -> r_s1 picks the neighbour that closes the tightest triangle
-    with r_i and s1. Returns an index into neighbours, or None if there is no candidate.
+    with r_i and s1 (ties within ``tolerance``: the first counter-clockwise from s1, :func:`_tie_break`).
+    Returns an index into neighbours, or None if there is no candidate.
     """
     neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     cost = np.linalg.norm(neighbours - np.asarray(s1, dtype=float), axis=1) + np.linalg.norm(neighbours, axis=1)
@@ -115,7 +157,7 @@ def second_neighbour(neighbours, s1, exclude: Optional[int] = None) -> Optional[
         cost[exclude] = np.inf
     if len(cost) == 0 or not np.isfinite(cost).any():
         return None
-    return int(np.argmin(cost))
+    return _tie_break(np.nonzero(np.isfinite(cost))[0], cost, neighbours, s1, tolerance, rule="ccw")
 
 
 def choose_neighbours(
@@ -126,10 +168,14 @@ def choose_neighbours(
     sensing_range: float = 2.5,
     virtual_distance: Optional[float] = None,
     target_half_angle: float = np.pi / 2,
+    tie_tolerance: float = 0.0,
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (ALGORITHMS C.1-C.4).
 
     target_half_angle: half-angle of A(f_max); pi/2 is the paper's half disc (default).
+    tie_tolerance (m): neighbours this close to the nearest (and s2 candidates this close to the
+    shortest path) count as tied, and the one closest in bearing to f_max (or h) is taken
+    (:func:`_tie_break`; s2: the first counter-clockwise from s1); 0 = the plain argmin.
 
     neighbours (n, 2): observed robot centres; targets (m, 2): located targets, both in the robot
     frame. Neighbours beyond sensing_range (the sensing boundary SB) are ignored. Targets are
@@ -148,7 +194,8 @@ def choose_neighbours(
         mode = "target"
         force = forces[target_index]
         target_position = targets[target_index].copy()
-        s1_index = _nearest(neighbours, in_boundary & half_disc_mask(neighbours, force, sensing_range, target_half_angle))
+        s1_index = _nearest(neighbours, in_boundary & half_disc_mask(neighbours, force, sensing_range, target_half_angle),
+                            force, tie_tolerance)
         if s1_index is None:  # nobody ahead: the virtual point r_v pulls the triangle forward
             d_v = d_u if virtual_distance is None else float(virtual_distance)
             norm = np.linalg.norm(force)
@@ -156,10 +203,10 @@ def choose_neighbours(
             s1 = d_v * unit_force
     else:
         mode = "heading"
-        s1_index = _nearest(neighbours, in_boundary & half_disc_mask(neighbours, heading, sensing_range))
+        s1_index = _nearest(neighbours, in_boundary & half_disc_mask(neighbours, heading, sensing_range), heading, tie_tolerance)
         if s1_index is None:
             mode = "nearest"
-            s1_index = _nearest(neighbours, in_boundary)
+            s1_index = _nearest(neighbours, in_boundary, heading, tie_tolerance)
         if s1_index is None:
             mode = "search"
 
@@ -171,7 +218,7 @@ def choose_neighbours(
         exclude_local = None
         if s1_index is not None:
             exclude_local = int(np.searchsorted(candidates, s1_index))
-        local = second_neighbour(neighbours[candidates], s1, exclude_local)
+        local = second_neighbour(neighbours[candidates], s1, exclude_local, tie_tolerance)
         s2_index = None if local is None else int(candidates[local])
     return TrackingDecision(
         mode=mode,

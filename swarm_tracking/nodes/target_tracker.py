@@ -51,7 +51,7 @@ class TargetTracker(RobotNode):
         decision = choose_neighbours(
             neighbours[:, :2], targets[:, :2], heading=heading_from_odometry(inputs["odom"], p.moving_speed), d_u=p.d_u,
             sensing_range=p.sensing_range, virtual_distance=p.virtual_distance or None,
-            target_half_angle=p.target_half_angle,
+            target_half_angle=p.target_half_angle, tie_tolerance=p.tie_tolerance,
         )
         stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
         chosen, tags = [], []
