@@ -170,7 +170,7 @@ wheels = st.tuples(*[st.floats(-20, 20)] * 3).map(np.array)
 @given(states, wheels)
 def test_jacobians_match_finite_differences(x, u):
     ekf = TargetTrackingEkf()
-    if np.hypot(x[3] - x[0], x[4] - x[1]) < 0.2:
+    if np.hypot(x[3], x[4]) < 0.2:  # the target relative to the robot: away from the singularity
         x[3] += 1.0
     h = 1e-6
     _, F, G = ekf.motion_model(x, u, TICK)

@@ -1,14 +1,22 @@
 """EKF of the robot's own pose and the tracked target (plain form of ALGORITHMS.md E).
 
-Paper §6, eqs. 3 and 5, without the neural network (a later issue; see
+Paper §6, eqs. 3 and 5, without the neural network (core.nekf adds it; see
 :meth:`TargetTrackingEkf.prediction_correction`, the term eq. 3 adds to f_true).
 
-State (7, choice): ``[x, y, theta, tx, ty, tvx, tvy]``: the robot pose in its own odom frame
-and the target's position and velocity *in the same odom frame*. ALGORITHMS E says "relative";
-we keep the target in odom coordinates because there the constant-velocity model is exact and
-linear (a target moving straight over the floor moves straight in odom, whereas in base_link its
-motion mixes in the robot's own turning), and the relative quantities are a smooth function of
-the state that :meth:`target_in_robot_frame` returns with its covariance.
+State (7, choice): ``[x, y, theta, qx, qy, vx, vy]``: the robot pose in its own odom frame,
+and the tracked target *relative to the robot* as ALGORITHMS E says: ``q`` its centre in
+base_link, ``v`` its velocity over the floor in base_link axes (what the servo's feed-forward
+needs). Why robot-centric: the measurement (range and bearing) is then a function of ``q`` alone
+and never touches the pose, which nothing here observes. An earlier version kept the target in
+odom coordinates; there the pose's heading and position enter h(x), and the EKF, linearising at
+its own changing estimates, gained spurious information about them (the EKF-SLAM
+inconsistency). Measured on core.estimation_cases (seed 0, 60 s): pose RMSE 0.048 m without
+any model mismatch and 0.37 m on the manoeuvring target in odom coordinates, 0.014 m and
+0.048 m robot-centric (dead reckoning: ~0.011 m and ~0.006 m); the NEKF's weights had learnt
+from that spurious information. The constant-velocity
+model stays exact in base_link: over a tick with a constant twist the old frame sees the target
+move by ``v dt``, the robot by ``d``, and the new frame is turned by ``wz dt`` (see
+:meth:`TargetTrackingEkf.twist_motion_model`).
 
 - Prediction (f_true): wheel encoder speeds -> body twist by omni forward kinematics, pose
   advanced with the midpoint heading; target: constant velocity. Q = wheel-speed noise mapped
@@ -20,12 +28,12 @@ the state that :meth:`target_in_robot_frame` returns with its covariance.
 - Re-initialisation (choice): from the first measurement, when the caller reports a different
   target id, after ``reinit_after`` s without an update, or after ``gate_misses_to_reinit``
   consecutive measurements outside the chi-square gate (a new target with no id). The new
-  target block is set from the inverse measurement with its proper cross-covariance to the
-  pose; velocity 0 with ``init_target_velocity_std``.
+  target block is set from the inverse measurement (uncorrelated with the pose: the
+  measurement is relative); velocity 0 with ``init_target_velocity_std``.
 
 The pose is only dead-reckoned (range and bearing to a moving target carry no absolute
 information), so its covariance grows like odometry's; what the measurements pin down is the
-target *relative* to the robot.
+target relative to the robot (and, in the NEKF, the model errors of both; core.nekf).
 """
 
 from __future__ import annotations
@@ -97,7 +105,15 @@ class _Filter(ExtendedKalmanFilter):
 
 
 class TargetTrackingEkf:
-    """Robot pose + tracked target EKF (ALGORITHMS E without the NN; paper §6, eqs. 3, 5)."""
+    """Robot pose + tracked target EKF (ALGORITHMS E without the NN; paper §6, eqs. 3, 5).
+
+    Subclasses may append states after the first seven (the NEKF's network weights): they set
+    :attr:`extra_states`, override :meth:`prediction_correction` (full-state delta and Jacobian)
+    and :meth:`process_noise`, and initialise their block in :meth:`reset_extra_states`.
+    """
+
+    #: states appended after the seven of the pose and the target (the NEKF's weights)
+    extra_states = 0
 
     def __init__(
         self,
@@ -117,21 +133,29 @@ class TargetTrackingEkf:
         self.initial_pose_std = tuple(float(v) for v in initial_pose_std)
         # twist = twist_per_wheel_speed @ wheel_speeds (omni forward kinematics, linear)
         self._twist_per_wheel_speed = twist_from_wheel_speeds(np.eye(3), self.geometry).T
-        self._kf = _Filter(dim_x=STATE_DIM, dim_z=2)
+        self._kf = _Filter(dim_x=self.state_dim, dim_z=2)
         self._kf.R = np.diag([self.noise.range_std**2, self.noise.bearing_std**2])
         self.reset(initial_pose)
 
+    @property
+    def state_dim(self) -> int:
+        return STATE_DIM + self.extra_states
+
     def reset(self, pose=(0.0, 0.0, 0.0)) -> None:
-        self._kf.x = np.zeros(STATE_DIM)
+        self._kf.x = np.zeros(self.state_dim)
         self._kf.x[POSE] = np.asarray(pose, dtype=float)
-        self._kf.P = np.zeros((STATE_DIM, STATE_DIM))
+        self._kf.P = np.zeros((self.state_dim, self.state_dim))
         self._kf.P[POSE, POSE] = np.diag(np.square(self.initial_pose_std))
         self._kf.P[TARGET, TARGET] = np.eye(4) * 1e4  # unknown until first seen
+        self.reset_extra_states()
         self.has_target = False
         self.target_id = None
         self.time_since_target_update = math.inf
         self.gate_misses = 0
         self.last_innovation = None
+
+    def reset_extra_states(self) -> None:
+        """Initial value and covariance of the appended states (none here)."""
 
     # -- state access -------------------------------------------------------------------------
 
@@ -154,65 +178,78 @@ class TargetTrackingEkf:
 
     @property
     def target_odom(self) -> np.ndarray:
-        """(tx, ty, tvx, tvy) in odom."""
-        return self._kf.x[TARGET].copy()
+        """(tx, ty, tvx, tvy) in odom (from the pose and the relative target)."""
+        x = self._kf.x
+        r = rotation(x[2])
+        return np.r_[x[0:2] + r @ x[TARGET_POSITION], r @ x[TARGET_VELOCITY]]
 
     @property
     def target_covariance(self) -> np.ndarray:
+        """Covariance of the relative target state (x, y, vx, vy in base_link)."""
         return self._kf.P[TARGET, TARGET].copy()
 
     def target_in_robot_frame(self) -> tuple[np.ndarray, np.ndarray]:
-        """Target (x, y, vx, vy) in base_link axes and its 4x4 covariance.
+        """Target (x, y, vx, vy) in base_link axes and its 4x4 covariance: the state itself.
 
         Position relative to the robot centre; velocity is the target's velocity over the floor
         expressed in base_link axes (what the servo's feed-forward needs), not relative to the
         moving robot.
         """
-        x = self._kf.x
-        theta = x[2]
-        r_t = rotation(theta).T
-        d_r_t = rotation_derivative(theta).T
-        offset = x[TARGET_POSITION] - x[0:2]
-        velocity = x[TARGET_VELOCITY]
-        value = np.r_[r_t @ offset, r_t @ velocity]
-        jacobian = np.zeros((4, STATE_DIM))
-        jacobian[0:2, 0:2] = -r_t
-        jacobian[0:2, 2] = d_r_t @ offset
-        jacobian[0:2, TARGET_POSITION] = r_t
-        jacobian[2:4, 2] = d_r_t @ velocity
-        jacobian[2:4, TARGET_VELOCITY] = r_t
-        return value, jacobian @ self._kf.P @ jacobian.T
+        return self._kf.x[TARGET].copy(), self._kf.P[TARGET, TARGET].copy()
 
     # -- prediction ---------------------------------------------------------------------------
 
     def motion_model(self, x: np.ndarray, wheel_speeds: np.ndarray, dt: float):
         """f_true (eq. 3): (x_next, F = df/dx, G = df/du) for wheel speeds held over ``dt``."""
-        vx, vy, wz = self._twist_per_wheel_speed @ wheel_speeds
-        theta_mid = x[2] + 0.5 * wz * dt
+        twist = self._twist_per_wheel_speed @ np.asarray(wheel_speeds, dtype=float)
+        x_next, F, G_twist = self.twist_motion_model(x, twist, dt)
+        return x_next, F, G_twist @ self._twist_per_wheel_speed
+
+    @staticmethod
+    def twist_motion_model(x: np.ndarray, twist: np.ndarray, dt: float):
+        """f_true for a body twist (vx, vy, wz) held over ``dt``: (x_next, F, d x_next / d twist).
+
+        Robot: the pose advanced with the midpoint heading. Target (in base_link): the old frame
+        sees the target move by ``v dt`` and the robot by ``d = R(wz dt / 2) (vx, vy) dt``; the
+        new frame is turned by ``phi = wz dt``, so ``q' = R(phi)^T (q + v dt - d)`` and
+        ``v' = R(phi)^T v`` (constant velocity over the floor, exact for a constant twist).
+        """
+        vx, vy, wz = float(twist[0]), float(twist[1]), float(twist[2])
+        phi = wz * dt
+        theta_mid = x[2] + 0.5 * phi
         r_mid, d_r_mid = rotation(theta_mid), rotation_derivative(theta_mid)
         v_body = np.array([vx, vy])
+        r_half, d_r_half = rotation(0.5 * phi), rotation_derivative(0.5 * phi)
+        r_phi_t, d_r_phi_t = rotation(phi).T, rotation_derivative(phi).T
+        q, v = x[TARGET_POSITION], x[TARGET_VELOCITY]
+        d = r_half @ v_body * dt
+        moved = q + v * dt - d
 
-        x_next = x.copy()
+        x_next = x.copy()  # appended states: identity
         x_next[0:2] = x[0:2] + r_mid @ v_body * dt
-        x_next[2] = wrap_angle(x[2] + wz * dt)
-        x_next[TARGET_POSITION] = x[TARGET_POSITION] + x[TARGET_VELOCITY] * dt
+        x_next[2] = wrap_angle(x[2] + phi)
+        x_next[TARGET_POSITION] = r_phi_t @ moved
+        x_next[TARGET_VELOCITY] = r_phi_t @ v
 
         F = np.eye(len(x))
         F[0:2, 2] = d_r_mid @ v_body * dt
-        F[TARGET_POSITION, TARGET_VELOCITY] = np.eye(2) * dt
+        F[TARGET_POSITION, TARGET_POSITION] = r_phi_t
+        F[TARGET_POSITION, TARGET_VELOCITY] = r_phi_t * dt
+        F[TARGET_VELOCITY, TARGET_VELOCITY] = r_phi_t
 
-        d_pose_d_twist = np.zeros((3, 3))
-        d_pose_d_twist[0:2, 0:2] = r_mid * dt
-        d_pose_d_twist[0:2, 2] = d_r_mid @ v_body * (0.5 * dt * dt)
-        d_pose_d_twist[2, 2] = dt
         G = np.zeros((len(x), 3))
-        G[POSE] = d_pose_d_twist @ self._twist_per_wheel_speed
+        G[0:2, 0:2] = r_mid * dt
+        G[0:2, 2] = d_r_mid @ v_body * (0.5 * dt * dt)
+        G[2, 2] = dt
+        G[TARGET_POSITION, 0:2] = -r_phi_t @ r_half * dt
+        G[TARGET_POSITION, 2] = d_r_phi_t @ moved * dt - r_phi_t @ d_r_half @ v_body * (0.5 * dt * dt)
+        G[TARGET_VELOCITY, 2] = d_r_phi_t @ v * dt
         return x_next, F, G
 
     def prediction_correction(self, x: np.ndarray, wheel_speeds: np.ndarray, dt: float):
         """Learned correction added to f_true (eq. 3, x_uNet): (delta_x, d delta_x / d x).
 
-        Zero here. The NEKF (a later issue) overrides this with its MLP's output and
+        Zero here. The NEKF (core.nekf) overrides this with its MLP's output and
         autograd Jacobian; its weights then become extra states with identity dynamics.
         """
         return np.zeros(len(x)), np.zeros((len(x), len(x)))
@@ -245,17 +282,16 @@ class TargetTrackingEkf:
     @staticmethod
     def measurement_model(x: np.ndarray) -> np.ndarray:
         """h(x) = (range, bearing) of the target from the robot centre in base_link."""
-        dx, dy = x[3] - x[0], x[4] - x[1]
-        return np.array([math.hypot(dx, dy), wrap_angle(math.atan2(dy, dx) - x[2])])
+        return np.array([math.hypot(x[3], x[4]), math.atan2(x[4], x[3])])
 
     @staticmethod
     def measurement_jacobian(x: np.ndarray) -> np.ndarray:
-        dx, dy = x[3] - x[0], x[4] - x[1]
-        q = max(dx * dx + dy * dy, 1e-12)
+        qx, qy = x[3], x[4]
+        q = max(qx * qx + qy * qy, 1e-12)
         rho = math.sqrt(q)
         H = np.zeros((2, len(x)))
-        H[0, [0, 1, 3, 4]] = [-dx / rho, -dy / rho, dx / rho, dy / rho]
-        H[1, [0, 1, 2, 3, 4]] = [dy / q, -dx / q, -1.0, -dy / q, dx / q]
+        H[0, [3, 4]] = [qx / rho, qy / rho]
+        H[1, [3, 4]] = [-qy / q, qx / q]
         return H
 
     def update_target(self, range_m: float, bearing: float, target_id=None, R=None) -> bool:
@@ -293,23 +329,18 @@ class TargetTrackingEkf:
         return True
 
     def _initialise_target(self, z: np.ndarray, R: np.ndarray, target_id) -> None:
-        """Target block from the inverse measurement, correlated with the current pose."""
+        """Target block from the inverse measurement; uncorrelated with everything else (the
+        measurement is relative: it says nothing about the pose or the appended states)."""
         x, P = self._kf.x, self._kf.P
         rho, bearing = z
-        phi = x[2] + bearing
-        direction = np.array([math.cos(phi), math.sin(phi)])
-        normal = np.array([-math.sin(phi), math.cos(phi)])
-        d_t_d_pose = np.column_stack([np.eye(2), rho * normal])  # (2x3)
+        direction = np.array([math.cos(bearing), math.sin(bearing)])
+        normal = np.array([-math.sin(bearing), math.cos(bearing)])
         d_t_d_z = np.column_stack([direction, rho * normal])  # (2x2)
-
-        x[TARGET_POSITION] = x[0:2] + rho * direction
+        x[TARGET_POSITION] = rho * direction
         x[TARGET_VELOCITY] = 0.0
-        P_pose = P[POSE, POSE]
         P[TARGET, :] = 0.0
         P[:, TARGET] = 0.0
-        P[TARGET_POSITION, TARGET_POSITION] = d_t_d_pose @ P_pose @ d_t_d_pose.T + d_t_d_z @ R @ d_t_d_z.T
-        P[TARGET_POSITION, POSE] = d_t_d_pose @ P_pose
-        P[POSE, TARGET_POSITION] = P[TARGET_POSITION, POSE].T
+        P[TARGET_POSITION, TARGET_POSITION] = d_t_d_z @ R @ d_t_d_z.T
         P[TARGET_VELOCITY, TARGET_VELOCITY] = np.eye(2) * self.noise.init_target_velocity_std**2
         self._symmetrise()
         self.has_target = True

@@ -1,15 +1,20 @@
 """nekf_estimator: the robot's own motion and the tracked target's position and velocity.
 
-Paper §6, ALGORITHMS E. This version is the plain EKF form (core.ekf.TargetTrackingEkf):
-prediction from the wheel encoders through the omni forward kinematics (f_true) and a
-constant-velocity target; update with the target's range and bearing from the observation
+Paper §6, ALGORITHMS E. Parameter ``filter``: ``nekf`` (default) runs the neural-network EKF
+(core.nekf.NeuralEkf: f_true plus a small torch MLP whose weights are filter states, trained
+online by the filter), ``ekf`` the plain EKF (core.ekf.TargetTrackingEkf) for comparison runs.
+Both predict from the wheel encoders through the omni forward kinematics (f_true) and a
+constant-velocity target, and update with the target's range and bearing from the observation
 function. The target followed is the one the tracker follows: the largest 1/d^2 preference
 (core.tracking.gravitational_preference); its class id is the filter's target identity.
+torch is imported only when ``filter`` is ``nekf`` (NOTES.md: ~1 s and ~210 MB per process).
 
 Publishes ``odom`` (nav_msgs/Odometry, frame robot_i/odom, child robot_i/base_link, body
-twist from the encoders) and ``tracking/target_estimate`` (Odometry in robot_i/base_link: the
-target centre relative to the robot, its velocity over the floor in base_link axes, with
-covariances; child_frame_id ``robot_i/target`` when there is an estimate, "" when there is none).
+twist from the encoders, with the NEKF's learnt wheel correction) and
+``tracking/target_estimate`` (Odometry in robot_i/base_link: the target centre relative to the
+robot, its velocity over the floor in base_link axes, with covariances; child_frame_id
+``robot_i/target`` when there is an estimate, "" when there is none). The velocity is the
+hybrid servo's eq. 2 feed-forward v_p_hat.
 
     ros2 run swarm_tracking nekf_estimator --ros-args -r __ns:=/robot_3
 """
@@ -28,6 +33,7 @@ from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
 
+FILTERS = ("nekf", "ekf")
 NO_ESTIMATE = ""  # child_frame_id of a target estimate that does not exist
 
 
@@ -38,7 +44,16 @@ class NekfEstimator(RobotNode):
         self.geometry = OmniGeometry(p.wheel_radius, p.wheel_distance)
         noise = EkfNoise(wheel_speed_std=p.wheel_speed_std, target_accel_std=p.target_accel_std, range_std=p.range_std,
                          bearing_std=p.bearing_std)
-        self.filter = TargetTrackingEkf(self.geometry, noise, reinit_after=p.lost_after)
+        if p.filter not in FILTERS:
+            raise ValueError(f"parameter filter must be one of {', '.join(FILTERS)}, got {p.filter!r}")
+        if p.filter == "nekf":
+            from swarm_tracking.core.nekf import NekfConfig, NeuralEkf  # imports torch
+
+            config = NekfConfig(hidden=p.hidden, weight_noise=p.weight_noise, wheel_weight_std=p.wheel_weight_std,
+                                target_weight_std=p.target_weight_std, seed=p.network_seed)
+            self.filter = NeuralEkf(self.geometry, noise, config, reinit_after=p.lost_after)
+        else:
+            self.filter = TargetTrackingEkf(self.geometry, noise, reinit_after=p.lost_after)
         self.last_stamp_ns: int | None = None
         self.last_wheel_speeds = np.zeros(3)
         self.odom_pub = self.create_output(Odometry, "odom")
@@ -64,7 +79,8 @@ class NekfEstimator(RobotNode):
 
     def publish(self, stamp_ns: int, wheel_speeds: np.ndarray) -> None:
         stamp = convert.stamp_from_ns(stamp_ns)
-        twist = twist_from_wheel_speeds(wheel_speeds, self.geometry)
+        corrected_twist = getattr(self.filter, "corrected_twist", None)
+        twist = corrected_twist(wheel_speeds) if corrected_twist else twist_from_wheel_speeds(wheel_speeds, self.geometry)
         self.odom_pub.publish(convert.odometry(stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose, twist,
                                                self.filter.pose_covariance))
         if self.filter.has_target:

@@ -1,0 +1,249 @@
+"""Neural-network extended Kalman filter (paper §6, eqs. 3-5; ALGORITHMS E; Kramer & Stubberud).
+
+The state of :class:`TargetTrackingEkf` (robot pose in odom; the tracked target's position and
+velocity relative to the robot, in base_link; see core.ekf) is joined by the weights ``w`` of a
+small MLP: ``x = [x_robot (3); x_target (4); w (n_w)]``.
+
+Prediction (eq. 3): ``x_u = f_true(x_u, u) + NN(x_net; w)``, ``w_k+1 = w_k + noise (Q_w)``.
+f_true is core.ekf's omni forward kinematics with the constant-velocity target. The network's
+output is mapped into the state as physical corrections (choice):
+
+- robot: a correction ``dw_j`` of each wheel's speed as the floor sees it, so that the body
+  twist is ``T (w_enc + dw)`` (T the omni forward kinematics). The increment of eq. 3 is
+  ``f_true(x, T (w_enc + dw)) - f_true(x, T w_enc)``: pose *and* relative target move exactly as
+  the kinematics move them. A wrong wheel radius (``dw = 0.1 w``) and slip
+  (``dw = -s(w) w``) are one smooth odd function of one wheel's speed;
+- target: an acceleration ``a`` in base_link (``dv = a dt``, ``dq = a dt^2 / 2``): what the CV
+  model lacks on a manoeuvre (on a circle ``a = Omega x v``, a function of the target velocity).
+
+Network input (eq. 4, choice): the control (each encoder wheel speed) and the target's velocity
+in base_link, normalised by fixed scales. The pose is left out on purpose: a correction that
+depended on where the robot happens to be in its odom frame, or on its odom heading, would not
+generalise (the mismatches of interest do not depend on them). See :class:`CorrectionMlp` for the
+network's shape and why.
+
+Update (eq. 5): the EKF update of core.ekf (range and bearing, residual wrapped), through
+filterpy; the measurement does not depend on the weights, so they are corrected through their
+cross-covariance with the relative target built up by the prediction Jacobian ``d NN / d w``
+(and ``d NN / d x``), which torch autograd provides (one backward pass for all output rows, see
+:class:`CorrectionMlp`). The weights are thus trained by the filter itself, online (ALGORITHMS
+E's main form); the pose follows through its cross-covariance with the weights.
+
+Priors and Q_w (choice, measured with bench/bench_nekf.py): the weights start with the output
+layer at zero (the NEKF starts as the EKF) and a prior std per block that says how far they may
+move; Q_w is tiny (1e-8 of the prior variance per second: the mismatches are fixed, not
+drifting). The prior is a trade-off the cases make plain: without a mismatch every bit of
+learnt noise integrates into the dead-reckoned pose, which nothing observes (0.03: pose ratio
+0.95 without mismatch, but only 0.81 under the wheel-radius error; 0.3: 0.06 under the wheel
+error but 2.0 without). Defaults 0.15 (wheel block) and 0.1 (target block); the hidden layer's
+prior is a tenth of that, so it stays near its random initialisation and the model is nearly
+linear in the weights that learn (the EKF's linearisation of the bilinear ``W2 tanh(W1 x)``
+is then nearly exact; all weights are still states and all are updated by the gain).
+
+Covariance: predicted as ``F P F^T + Q`` (filterpy), updated in filterpy's Joseph form, kept
+symmetric; torch runs single-threaded in float64 with a seeded initialisation, so a run is a
+pure function of its inputs.
+
+``NekfConfig.freeze`` holds the network out of the filter (output added, but no learning:
+zero weight covariance and noise); with the output layer at zero that is the plain EKF
+exactly, which the tests use to check the augmented algebra.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from swarm_tracking.core.ekf import (
+    STATE_DIM,
+    TARGET_POSITION,
+    TARGET_VELOCITY,
+    EkfNoise,
+    TargetTrackingEkf,
+    wrap_angle,
+)
+from swarm_tracking.core.omni import OmniGeometry
+
+N_OUTPUTS = 5  # wheel speed corrections (3), target acceleration (2)
+
+
+@dataclass(frozen=True)
+class NekfConfig:
+    """The NEKF's own parameters (the EKF's are core.ekf.EkfNoise)."""
+
+    hidden: int = 8  # tanh units of each block (wheel, target) of the one hidden layer
+    weight_noise: float = 1e-8  # Q_w: random-walk variance per second of each weight, times its prior variance
+    wheel_weight_std: float = 0.15  # prior std of each output weight of the wheel block (they start at 0)
+    target_weight_std: float = 0.1  # prior std of each output weight of the target block (they start at 0)
+    first_layer_std_scale: float = 0.1  # prior std of the hidden layer's weights, relative to their block's
+    seed: int = 0  # torch generator of the initial hidden-layer weights
+    wheel_speed_scale: float = 10.0  # rad/s: input normalisation
+    target_velocity_scale: float = 0.5  # m/s: input normalisation
+    wheel_correction_scale: float = 2.0  # rad/s of wheel speed per unit network output
+    acceleration_scale: float = 0.2  # m/s^2 per unit network output
+    freeze: bool = False  # no learning: the network's weights get no covariance and no noise
+
+
+class CorrectionMlp:
+    """The MLP as a function of a flat weight vector, with its autograd Jacobians.
+
+    One hidden layer of ``2 * hidden`` tanh units, no biases, in two blocks (choice):
+
+    - wheel block: ``dw_j = W2 . tanh(W1 * w_j)``, one input and one output, the *same*
+      weights for the three wheels (the wheels are alike; one function learnt from three
+      wheels' data, and a twist correction that the kinematics couple, instead of three free
+      twist components of which yaw is barely observable from one target);
+    - target block: ``a = W2t tanh(W1t v)``, the target velocity in, the acceleration out.
+
+    No biases: the network is odd and ``NN(0) = 0``. A constant output (a velocity drift of the
+    robot, a constant acceleration of the target) is not observable from relative range and
+    bearing to a target of unknown velocity, so a bias would be an unobservable state that
+    wanders; and wheels that stand still move nothing, whatever the mismatch. Two blocks:
+    robot drift and target acceleration trade off against each other in the relative
+    measurement; letting one depend on the other's inputs would let each absorb the other's
+    errors.
+
+    Layout of ``w``: W1 (hidden), W2 (hidden) of the wheel block, W1t (hidden x 2), W2t
+    (2 x hidden), row-major. :meth:`evaluate` returns the five outputs and, from torch
+    autograd, ``d out / d w`` and ``d out / d v``: the network is evaluated once per output row
+    on a replicated weight tensor and one backward pass of ``sum_i out_i[i]`` yields every
+    row's gradient (the previous engineer measured ~3x faster than torch.func.jacrev here).
+    """
+
+    def __init__(self, hidden: int):
+        self.hidden = h = int(hidden)
+        self.wheel_block = slice(0, 2 * h)
+        self.target_block = slice(2 * h, 6 * h)
+        self.first_layer = np.r_[np.arange(0, h), np.arange(2 * h, 4 * h)]
+        self.output_layer = np.r_[np.arange(h, 2 * h), np.arange(4 * h, 6 * h)]
+        self.size = 6 * h
+        self._eye = torch.eye(N_OUTPUTS, dtype=torch.float64)
+
+    def initial_weights(self, seed: int) -> np.ndarray:
+        """Hidden layer: Xavier-uniform per block from a seeded generator; output layer: 0."""
+        h = self.hidden
+        generator = torch.Generator().manual_seed(int(seed))
+        w = torch.zeros(self.size, dtype=torch.float64)
+        w[0:h] = (torch.rand(h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * np.sqrt(6.0 / (1 + h))
+        w[2 * h:4 * h] = (torch.rand(2 * h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * np.sqrt(6.0 / (2 + h))
+        return w.numpy().copy()
+
+    def prior_std(self, wheel: float, target: float, first_layer: float) -> np.ndarray:
+        """Per-weight prior std (Q_w is scaled alike)."""
+        std = np.full(self.size, float(wheel))
+        std[self.target_block] = float(target)
+        std[self.first_layer] *= first_layer
+        return std
+
+    def forward(self, w: torch.Tensor, wheels: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        """Batched: w (B, n_w), wheels (B, 3), velocity (B, 2) -> (B, 5) (normalised units)."""
+        h = self.hidden
+        w1, w2 = w[:, 0:h], w[:, h:2 * h]
+        wheel_out = (torch.tanh(wheels.unsqueeze(2) * w1.unsqueeze(1)) * w2.unsqueeze(1)).sum(2)  # (B, 3)
+        w1t = w[:, 2 * h:4 * h].reshape(-1, h, 2)
+        w2t = w[:, 4 * h:6 * h].reshape(-1, 2, h)
+        target_out = torch.bmm(w2t, torch.tanh(torch.bmm(w1t, velocity.unsqueeze(2)))).squeeze(2)  # (B, 2)
+        return torch.cat([wheel_out, target_out], dim=1)
+
+    def output(self, w: np.ndarray, wheels: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out = self.forward(torch.as_tensor(np.asarray(w, float)).unsqueeze(0),
+                               torch.as_tensor(np.asarray(wheels, float)).unsqueeze(0),
+                               torch.as_tensor(np.asarray(velocity, float)).unsqueeze(0))
+        return out[0].numpy().copy()
+
+    def evaluate(self, w: np.ndarray, wheels: np.ndarray, velocity: np.ndarray):
+        """(out (5,), d out / d w (5, n_w), d out / d velocity (5, 2)) by autograd."""
+        w_rep = torch.as_tensor(np.asarray(w, float)).expand(N_OUTPUTS, self.size).clone().requires_grad_(True)
+        v_rep = torch.as_tensor(np.asarray(velocity, float)).expand(N_OUTPUTS, 2).clone().requires_grad_(True)
+        wheels_rep = torch.as_tensor(np.asarray(wheels, float)).expand(N_OUTPUTS, 3)
+        out = self.forward(w_rep, wheels_rep, v_rep)
+        (out * self._eye).sum().backward()
+        return out[0].detach().numpy().copy(), w_rep.grad.numpy().copy(), v_rep.grad.numpy().copy()
+
+
+class NeuralEkf(TargetTrackingEkf):
+    """EKF of core.ekf with the MLP's weights as extra states (paper §6, eqs. 3-5)."""
+
+    def __init__(self, geometry: OmniGeometry | None = None, noise: EkfNoise | None = None, config: NekfConfig | None = None,
+                 **ekf_kwargs):
+        torch.set_num_threads(1)  # 2 cores shared by many processes; also keeps runs reproducible
+        self.config = config if config is not None else NekfConfig()
+        self.net = CorrectionMlp(self.config.hidden)
+        self.extra_states = self.net.size
+        self.weights_slice = slice(STATE_DIM, STATE_DIM + self.net.size)
+        c = self.config
+        self._initial_weights = self.net.initial_weights(c.seed)
+        self._weight_std = self.net.prior_std(c.wheel_weight_std, c.target_weight_std, c.first_layer_std_scale)
+        super().__init__(geometry, noise, **ekf_kwargs)
+        self.last_correction = np.zeros(N_OUTPUTS)
+
+    # -- state ----------------------------------------------------------------------------------
+
+    def reset_extra_states(self) -> None:
+        self._kf.x[self.weights_slice] = self._initial_weights
+        std = 0.0 if self.config.freeze else self._weight_std
+        self._kf.P[self.weights_slice, self.weights_slice] = np.diag(np.square(std) * np.ones(self.net.size))
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self._kf.x[self.weights_slice].copy()
+
+    def wheel_speed_correction(self, wheel_speeds) -> np.ndarray:
+        """The learnt ``dw`` (rad/s) for these encoder wheel speeds (no target involved)."""
+        out = self.net.output(self.weights, np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale, np.zeros(2))
+        return out[:3] * self.config.wheel_correction_scale
+
+    def corrected_twist(self, wheel_speeds) -> np.ndarray:
+        """Body twist (vx, vy, wz) with the learnt wheel correction (what odom publishes)."""
+        u = np.asarray(wheel_speeds, float)
+        return self._twist_per_wheel_speed @ (u + self.wheel_speed_correction(u))
+
+    # -- eq. 3 ----------------------------------------------------------------------------------
+
+    def prediction_correction(self, x: np.ndarray, wheel_speeds: np.ndarray, dt: float):
+        """``x_uNet`` of eq. 3 as a state increment over ``dt``, with its Jacobian (n x n).
+
+        Robot block: ``delta = f_true(x, T (u + dw)) - f_true(x, T u)`` (pose and relative target,
+        exactly); target block: the acceleration ``a`` adds ``a dt^2 / 2`` and ``a dt``. The
+        Jacobian is ``F(T (u + dw)) - F(T u)`` plus, through ``d f / d twist`` and the map of
+        ``a``, the network's autograd Jacobians with respect to its inputs (the target
+        velocity) and its weights.
+        """
+        c = self.config
+        n = len(x)
+        twist = self._twist_per_wheel_speed @ wheel_speeds
+        velocity = x[TARGET_VELOCITY] if self.has_target else np.zeros(2)
+        out, d_out_d_w, d_out_d_v = self.net.evaluate(x[self.weights_slice], wheel_speeds / c.wheel_speed_scale,
+                                                      velocity / c.target_velocity_scale)
+        if not self.has_target:  # no target state to correct (its covariance is a placeholder)
+            out[3:], d_out_d_w[3:], d_out_d_v[3:] = 0.0, 0.0, 0.0
+        self.last_correction = out.copy()
+        twist_per_output = self._twist_per_wheel_speed * c.wheel_correction_scale
+        x_plain, F_plain, _ = self.twist_motion_model(x, twist, dt)
+        x_corrected, F_corrected, G_corrected = self.twist_motion_model(x, twist + twist_per_output @ out[:3], dt)
+        a = c.acceleration_scale
+        M = np.zeros((n, N_OUTPUTS))  # d delta / d out
+        M[:, 0:3] = G_corrected @ twist_per_output
+        M[TARGET_POSITION, 3:5] = np.eye(2) * (0.5 * a * dt * dt)
+        M[TARGET_VELOCITY, 3:5] = np.eye(2) * (a * dt)
+
+        delta = x_corrected - x_plain
+        delta[2] = wrap_angle(delta[2])
+        delta[TARGET_POSITION] += M[TARGET_POSITION, 3:5] @ out[3:5]
+        delta[TARGET_VELOCITY] += M[TARGET_VELOCITY, 3:5] @ out[3:5]
+
+        jacobian = F_corrected - F_plain
+        if self.has_target:
+            jacobian[:, TARGET_VELOCITY] += M @ d_out_d_v / c.target_velocity_scale
+        if not c.freeze:
+            jacobian[:, self.weights_slice] = M @ d_out_d_w
+        return delta, jacobian
+
+    def process_noise(self, G: np.ndarray, dt: float) -> np.ndarray:
+        Q = super().process_noise(G, dt)
+        if not self.config.freeze:
+            Q[self.weights_slice, self.weights_slice] += np.diag(np.square(self._weight_std) * (self.config.weight_noise * dt))
+        return Q
