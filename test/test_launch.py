@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
 
 from rosproc import executable, start, stop
 from swarm_tracking.core.scenario import load_scenario
@@ -151,12 +153,13 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
     """DESIGN.md §2, audited on the live graph of a run in which two robots share one process
     (the layout most likely to leak): a robot's nodes subscribe only to their own namespace and
     /clock, and publish only into it (plus /rosout and /parameter_events). Then SIGINT to the
-    launcher leaves no process of the run alive."""
+    launcher mid-run leaves no process of the run alive and a finalised bag that both the mcap
+    reader and rosbags open."""
     import rclpy
 
     run_dir = tmp_path / "run"
     proc = start([executable("swarm_launch"), "--quiet", "--robots", "3", "--isolation", "group:2", "--duration", "120",
-                  "--log-dir", str(run_dir)], env=ros_env)
+                  "--record", str(run_dir)], env=ros_env)
     rclpy.init()
     node = rclpy.create_node("graph_auditor")
     try:
@@ -178,6 +181,14 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
             for topic, _ in node.get_publisher_names_and_types_by_node(name, ns):
                 assert topic.startswith(ns + "/") or topic in allowed_out, f"{ns}/{name} publishes {topic}"
         assert {"/robot_i/ir/sweep", "/robot_i/camera/image_raw", "/robot_i/wheels/state", "/robot_i/cmd_vel", "/clock"} <= seen_inputs
+        from rosgraph_msgs.msg import Clock
+
+        ticks = []
+        node.create_subscription(Clock, "/clock", ticks.append, 50)
+        deadline = time.monotonic() + 60
+        while len(ticks) < 20 and time.monotonic() < deadline:  # well into the run
+            rclpy.spin_once(node, timeout_sec=0.1)
+        assert len(ticks) >= 20, "the run never got going"
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in the launcher's terminal does
         stopped = time.monotonic()
         out, err = proc.communicate(timeout=60)
@@ -189,6 +200,16 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted" in err
     children = children_of(run_dir)
-    assert len(children) == 3  # two robot processes and world_sim
+    assert sorted(c["role"] for c in children) == ["recorder", "robot", "robot", "world"]  # robots 0+1 share a process
     for child in children:
         assert not alive(child["pid"]), child
+    assert "bag finalised" in err
+    mcaps = sorted(run_dir.glob("*.mcap"))
+    with open(mcaps[0], "rb") as f:
+        summary = make_reader(f).get_summary()  # a summary section exists only in a finalised file
+    assert summary is not None and summary.statistics.message_count > 0
+    ticks = [c for c in summary.channels.values() if c.topic == "/clock"]
+    assert ticks and summary.statistics.channel_message_counts[ticks[0].id] > 10  # it was mid-run
+    with AnyReader([run_dir]) as reader:
+        assert reader.message_count == summary.statistics.message_count
+        assert "/robot_2/cmd_vel" in reader.topics

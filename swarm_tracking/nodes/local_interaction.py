@@ -14,7 +14,11 @@ all (``attraction_robots: front``, default); the others follow through the latti
 Pulling every robot that sees its target (``all``) offsets each goal from the lattice's by up to
 ``attraction_gain``, a permanent distortion: in a kinematic run of the default scenario over the
 core functions the lattice error after 30 s averaged 0.19 with ``all`` against 0.036 with
-``front``.
+``front``; through swarm_launch (default scenario) ``all`` never converged (mean 0.3) and
+``front`` converged at 48 s with a per-tick p95 of 0.06 after it. The pull fades out within
+``attraction_stop`` of the target (default 0.6 m, about d_u / sqrt(3): the distance from a
+lattice cell's vertices to its centre, so the front robots may close in until the target sits
+inside a cell). The price: behind a moving target the lattice trails it rather than surrounds it.
 
 Publishes ``interaction/goal`` PointStamped in the robot frame (z = 0), or the "nothing" point
 (z = -1) while the robot searches and nothing is close.
