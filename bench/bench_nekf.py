@@ -13,7 +13,8 @@ wheel radius 10 % off, wheel slip, a target on a circle. For each case and estim
 
 Both filters get the same noise figures, core.ekf.EkfNoise's defaults (``--target-accel-std``
 overrides the CV model's, 0.05 m/s^2 by default; the swarm's config/robot.yaml uses 0.3 for the
-targets' wall bounces), and the NEKF its NekfConfig defaults (= config/robot.yaml's).
+targets' wall bounces), and the NEKF its NekfConfig defaults (config/robot.yaml's nekf_estimator should match them: wheel_weight_std 0.06
+and the evidence gate's evidence_noise 30, evidence_threshold 2, target_evidence_threshold 4; see core.nekf).
 
 Dead reckoning: the encoder odometry alone; its target velocity is the finite difference of the
 measured target positions (odometry + range/bearing) over a 1 s window (choice: no filter).

@@ -83,7 +83,7 @@ nekf_estimator:
     lost_after: 2.0                # [0.0, 3600.0] s without a measurement before the target is re-initialised
     hidden: 8                      # [1, 64] NEKF: tanh units of each block (wheel, target) of the MLP's hidden layer
     weight_noise: 1.0e-8           # [0.0, 1.0] NEKF: Q_w, random-walk variance per second of each weight (times its prior variance)
-    wheel_weight_std: 0.15         # [0.0, 10.0] NEKF: prior std of the wheel block's output weights (hidden layer: 0.1 of it)
+    wheel_weight_std: 0.06         # [0.0, 10.0] NEKF: prior std of the wheel block's output weights (hidden layer: 0.1 of it)
     target_weight_std: 0.1         # [0.0, 10.0] NEKF: prior std of the target block's output weights (hidden layer: 0.1 of it)
     network_seed: 0                # [0, 1000000] NEKF: seed of the hidden layer's initial weights
 

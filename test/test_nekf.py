@@ -156,3 +156,24 @@ def test_runs_are_reproducible():
     a, b = feed(NeuralEkf(), run), feed(NeuralEkf(), run)
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.P, b.P)
+
+
+def test_evidence_gate_stays_closed_without_mismatch_and_opens_under_it():
+    """Evidence-gated Q_w (core.nekf): with a consistent model the wheel block's learnt
+    correction stays within its uncertainty of zero (gate closed nearly always, correction
+    under 1 %); a 10 % wheel-radius error opens the wheel gate on a good part of the run."""
+    def gate_log(case):
+        nekf, gates = NeuralEkf(), []
+        run = simulate(case, 0, CaseSettings(duration=20.0))
+        for k in range(len(run.measurements)):
+            if k > 0:
+                nekf.predict(run.wheel_speeds[k], run.tick)
+            nekf.update_target(*run.measurements[k])
+            gates.append(nekf.evidence_blocks.copy())
+        return nekf, np.array(gates)
+
+    consistent, closed = gate_log("none")
+    assert np.mean(closed[:, 0] > 0.0) < 0.05
+    assert abs(consistent.wheel_speed_correction([5.0, -5.0, 2.5])[0] / 5.0) < 0.01
+    _, opened = gate_log("wheel_radius")
+    assert np.mean(opened[:, 0] > 0.0) > 0.05  # 14 % of the ticks measured (seed 0)

@@ -29,16 +29,38 @@ cross-covariance with the relative target built up by the prediction Jacobian ``
 :class:`CorrectionMlp`). The weights are thus trained by the filter itself, online (ALGORITHMS
 E's main form); the pose follows through its cross-covariance with the weights.
 
-Priors and Q_w (choice, measured with bench/bench_nekf.py): the weights start with the output
-layer at zero (the NEKF starts as the EKF) and a prior std per block that says how far they may
-move; Q_w is tiny (1e-8 of the prior variance per second: the mismatches are fixed, not
-drifting). The prior is a trade-off the cases make plain: without a mismatch every bit of
-learnt noise integrates into the dead-reckoned pose, which nothing observes (0.03: pose ratio
-0.95 without mismatch, but only 0.81 under the wheel-radius error; 0.3: 0.06 under the wheel
-error but 2.0 without). Defaults 0.15 (wheel block) and 0.1 (target block); the hidden layer's
-prior is a tenth of that, so it stays near its random initialisation and the model is nearly
-linear in the weights that learn (the EKF's linearisation of the bilinear ``W2 tanh(W1 x)``
-is then nearly exact; all weights are still states and all are updated by the gain).
+Priors and Q_w: evidence-gated learning (choice, measured with bench/bench_nekf.py). The
+weights start with the output layer at zero (the NEKF starts as the EKF). Without a mismatch
+every bit of learnt noise integrates into the dead-reckoned pose, which nothing observes; with a
+fixed prior that is a trade-off (the previous version, fixed Q_w 1e-8 of the prior variance per
+second, 4 seeds x 60 s: wheel prior 0.03 gave pose 0.95x the EKF without mismatch but only 0.81x
+under the wheel-radius error; 0.15 gave 0.126x under the error but 1.95x without). So the prior
+is small (per output weight; hidden layer a tenth of that, so the model is
+nearly linear in the weights that learn and the EKF's linearisation of ``W2 tanh(W1 x)`` nearly
+exact; defaults 0.06 wheel, 0.1 target) and the weights' process noise is opened by evidence: per block, the Wald statistic of the
+learnt function at fixed reference inputs against the filter's own weight covariance
+(:meth:`NeuralEkf.block_significance`: "is the correction learnt so far distinguishable from
+zero?"); above ``evidence_threshold`` the block's Q_w grows linearly to ``evidence_noise`` (per
+second, times its prior variance) at twice the threshold. With a consistent model the posterior
+mean of the weights stays within a fraction of its std of zero (statistic ~0.0-0.1 measured), so
+Q_w stays at its floor and the weights' covariance only shrinks; a real mismatch pushes the
+correction out of its uncertainty within seconds, and the inflated Q_w then lets the weights
+follow it quickly (positive feedback that ends when the residual is white: the gain, not the
+gate, decides where the weights go). The gate is a function of the state and covariance only,
+not of the case; the Jacobians of the filter are untouched (all weights are states, updated by
+the gain, with autograd Jacobians).
+
+Measured on the way (ratios NEKF/EKF, headline RMSE of bench_nekf): a gate on the innovations
+instead (running mean of the whitened innovation over 2 s against its chi-square level) hardly
+sees the wheel-radius error (the target-velocity state absorbs most of it) but fires on the
+manoeuvre, so it was dropped. Wald gate, 2 seeds: prior 0.03, threshold 4: none 1.02, wheel 0.78
+(the gate opens too late). 4 seeds: prior 0.05/0.05, threshold 0.5, evidence_noise 10: none
+1.04, wheel 0.47, slip 0.55, manoeuvre 0.28, but a threshold below the statistic's no-mismatch
+expectation opens the gate by chance in test_nekf's low-noise consistency runs and makes the
+filter conservative there (NEES in band on 64 % of ticks; < 80 % fails); thresholds 2 (wheel) and 4
+(target): wheel 0.54 with prior 0.05, 0.46 with 0.06; target prior 0.1 instead of 0.05: NEES
+in band on 83 % of ticks and the manoeuvre pose 2.4x instead of 4.5x. Defaults: priors 0.06
+(wheel) and 0.1 (target), thresholds 2 and 4, evidence_noise 30, Q_w floor 1e-8.
 
 Covariance: predicted as ``F P F^T + Q`` (filterpy), updated in filterpy's Joseph form, kept
 symmetric; torch runs single-threaded in float64 with a seeded initialisation, so a run is a
@@ -75,7 +97,7 @@ class NekfConfig:
 
     hidden: int = 8  # tanh units of each block (wheel, target) of the one hidden layer
     weight_noise: float = 1e-8  # Q_w: random-walk variance per second of each weight, times its prior variance
-    wheel_weight_std: float = 0.15  # prior std of each output weight of the wheel block (they start at 0)
+    wheel_weight_std: float = 0.06  # prior std of each output weight of the wheel block (they start at 0)
     target_weight_std: float = 0.1  # prior std of each output weight of the target block (they start at 0)
     first_layer_std_scale: float = 0.1  # prior std of the hidden layer's weights, relative to their block's
     seed: int = 0  # torch generator of the initial hidden-layer weights
@@ -84,6 +106,9 @@ class NekfConfig:
     wheel_correction_scale: float = 2.0  # rad/s of wheel speed per unit network output
     acceleration_scale: float = 0.2  # m/s^2 per unit network output
     freeze: bool = False  # no learning: the network's weights get no covariance and no noise
+    evidence_noise: float = 30.0  # evidence-gated Q_w (module docstring): extra random-walk variance per second (times the prior variance) per unit evidence
+    evidence_threshold: float = 2.0  # Wald statistic of the wheel block below which its gated Q_w is off
+    target_evidence_threshold: float = 4.0  # the same for the target block
 
 
 class CorrectionMlp:
@@ -164,6 +189,16 @@ class CorrectionMlp:
         return out[0].detach().numpy().copy(), w_rep.grad.numpy().copy(), v_rep.grad.numpy().copy()
 
 
+REFERENCE_WHEEL = np.array([0.3, 0.6, 1.0])  # normalised wheel speeds (3, 6, 10 rad/s) at which the gate looks
+REFERENCE_VELOCITY = np.array([0.6, 0.6])  # normalised target velocity (0.3, 0.3 m/s) at which the gate looks
+
+
+def _wald(o: np.ndarray, J: np.ndarray, P: np.ndarray) -> float:
+    S = J @ P @ J.T
+    S = S + np.eye(len(S)) * (1e-12 + 1e-9 * np.trace(S))
+    return float(o @ np.linalg.solve(S, o))
+
+
 class NeuralEkf(TargetTrackingEkf):
     """EKF of core.ekf with the MLP's weights as extra states (paper §6, eqs. 3-5)."""
 
@@ -176,6 +211,8 @@ class NeuralEkf(TargetTrackingEkf):
         self.weights_slice = slice(STATE_DIM, STATE_DIM + self.net.size)
         c = self.config
         self._initial_weights = self.net.initial_weights(c.seed)
+        self._block_of_weight = np.zeros(self.net.size, dtype=int)
+        self._block_of_weight[self.net.target_block] = 1
         self._weight_std = self.net.prior_std(c.wheel_weight_std, c.target_weight_std, c.first_layer_std_scale)
         super().__init__(geometry, noise, **ekf_kwargs)
         self.last_correction = np.zeros(N_OUTPUTS)
@@ -183,6 +220,7 @@ class NeuralEkf(TargetTrackingEkf):
     # -- state ----------------------------------------------------------------------------------
 
     def reset_extra_states(self) -> None:
+        self.evidence_blocks = np.zeros(2)
         self._kf.x[self.weights_slice] = self._initial_weights
         std = 0.0 if self.config.freeze else self._weight_std
         self._kf.P[self.weights_slice, self.weights_slice] = np.diag(np.square(std) * np.ones(self.net.size))
@@ -245,5 +283,40 @@ class NeuralEkf(TargetTrackingEkf):
     def process_noise(self, G: np.ndarray, dt: float) -> np.ndarray:
         Q = super().process_noise(G, dt)
         if not self.config.freeze:
-            Q[self.weights_slice, self.weights_slice] += np.diag(np.square(self._weight_std) * (self.config.weight_noise * dt))
+            self._update_evidence()
+            rate = self.config.weight_noise + self.config.evidence_noise * self.evidence_blocks[self._block_of_weight]
+            Q[self.weights_slice, self.weights_slice] += np.diag(np.square(self._weight_std) * (rate * dt))
         return Q
+
+    # -- evidence ------------------------------------------------------------------------------
+
+    def block_significance(self) -> np.ndarray:
+        """Per block (wheel, target): the Wald statistic ``o^T (J P_w J^T)^-1 o`` of the learnt
+        function at fixed reference inputs (``o`` its outputs there, ``J`` their weight Jacobian,
+        ``P_w`` the block's weight covariance): how far the correction is from zero in the
+        filter's own standard deviations. Closed form (the block is ``W2 tanh(W1 x)``), numpy:
+        this is bookkeeping of the gate, not part of the filter's linearisation."""
+        h = self.net.hidden
+        x, P = self._kf.x[self.weights_slice], self._kf.P[self.weights_slice, self.weights_slice]
+        stats = np.zeros(2)
+        # wheel block at normalised wheel speeds REFERENCE_WHEEL: out_j = sum_i w2_i tanh(w1_i u_j)
+        w1, w2 = x[0:h], x[h:2 * h]
+        t = np.tanh(np.outer(REFERENCE_WHEEL, w1))  # (3, h)
+        J = np.hstack([w2 * (1.0 - t * t) * REFERENCE_WHEEL[:, None], t])
+        stats[0] = _wald(t @ w2, J, P[self.net.wheel_block, self.net.wheel_block])
+        # target block at normalised velocity REFERENCE_VELOCITY: a = W2t tanh(W1t v)
+        w1t, w2t = x[2 * h:4 * h].reshape(h, 2), x[4 * h:6 * h].reshape(2, h)
+        tt = np.tanh(w1t @ REFERENCE_VELOCITY)  # (h,)
+        d_first = (w2t * (1.0 - tt * tt))[:, :, None] * REFERENCE_VELOCITY[None, None, :]  # (2, h, 2): d a_r / d W1t[i, k]
+        J = np.hstack([d_first.reshape(2, 2 * h), np.kron(np.eye(2), tt)])
+        stats[1] = _wald(w2t @ tt, J, P[self.net.target_block, self.net.target_block])
+        return stats
+
+    def _update_evidence(self) -> None:
+        """Per-block gate in [0, 1] of the evidence-driven Q_w (module docstring), before each
+        prediction: 0 while the learnt correction is within its uncertainty of zero."""
+        c = self.config
+        if c.evidence_noise <= 0.0 or c.freeze:
+            return
+        stats = self.block_significance()
+        self.evidence_blocks = np.clip(stats / np.array([c.evidence_threshold, c.target_evidence_threshold]) - 1.0, 0.0, 1.0)
