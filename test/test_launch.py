@@ -167,7 +167,9 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
         deadline = time.monotonic() + 30
         robot_nodes = []
         while time.monotonic() < deadline:
-            robot_nodes = [(n, ns) for n, ns in node.get_node_names_and_namespaces() if ns.startswith("/robot_")]
+            # a set: a participant SIGKILLed by an earlier test stays in the graph until its lease
+            # expires, and may carry the same names
+            robot_nodes = sorted({(n, ns) for n, ns in node.get_node_names_and_namespaces() if ns in ("/robot_0", "/robot_1", "/robot_2")})
             if len(robot_nodes) == 3 * len(ROBOT_NODES):
                 break
             time.sleep(0.2)
