@@ -306,7 +306,9 @@ def test_log_times_are_the_tick_stamps(recorded):
 def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
     """Ctrl-C while the world still runs: the recorder stops subscribing, writes what it has and
     finalises; both readers open the bag and see the same messages, a prefix of the run."""
-    run = record_run(tmp_path, ros_env, robots=1, duration=8.0, kill_recorder_after=3.0, kill_signal=signal.SIGINT,
+    # 60 simulated s: one robot in lockstep runs several times faster than real time on an idle
+    # machine, and after SIGINT the recorder drains for up to 5 s; the world must still be running
+    run = record_run(tmp_path, ros_env, robots=1, duration=60.0, kill_recorder_after=3.0, kill_signal=signal.SIGINT,
                      record_args=["--images", "none"])
     assert run.recorder_rc == 0, run.recorder_err[-3000:]
     assert "swarm_record:" in run.recorder_out and "Traceback" not in run.recorder_err
