@@ -69,7 +69,7 @@ def test_the_bag_is_small_and_says_what_it_left_out(default_run):
     topics = {c.topic for c in summary.channels.values()}
     assert {"/clock", "/world/robots", "/world/targets", "/robot_6/cmd_vel", "/robot_6/wheels/command"} <= topics
     assert report["left_out"], "thinned camera images must be reported"
-    assert "lattice" in proc.stdout and "coverage" in proc.stdout  # the report's table was printed
+    assert "lattice error" in proc.stdout and "covered" in proc.stdout  # the report's table was printed
 
 
 def test_the_report_draws_its_figures(default_run):
