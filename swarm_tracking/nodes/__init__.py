@@ -5,6 +5,7 @@ from __future__ import annotations
 import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 
@@ -16,6 +17,11 @@ def spin_until_shutdown(executor, context=None) -> None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # SIGINT's handler may shut the context down between the ok() check and the wait set
+        # (seen once in CI at the end of a run): that is a normal stop, anything else is not
+        if rclpy.ok(context=context):
+            raise
 
 
 def make_executor(context=None):
