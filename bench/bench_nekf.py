@@ -13,8 +13,9 @@ wheel radius 10 % off, wheel slip, a target on a circle. For each case and estim
 
 Both filters get the same noise figures, core.ekf.EkfNoise's defaults (``--target-accel-std``
 overrides the CV model's, 0.05 m/s^2 by default; the swarm's config/robot.yaml uses 0.3 for the
-targets' wall bounces), and the NEKF its NekfConfig defaults (config/robot.yaml's nekf_estimator should match them: wheel_weight_std 0.06
-and the evidence gate's evidence_noise 30, evidence_threshold 2, target_evidence_threshold 4; see core.nekf).
+targets' wall bounces), and the NEKF its NekfConfig defaults (config/robot.yaml's nekf_estimator should match
+them: wheel_weight_std 0.06 and the evidence gate's evidence_noise 30, evidence_threshold 2,
+target_evidence_threshold 4; see core.nekf).
 
 Dead reckoning: the encoder odometry alone; its target velocity is the finite difference of the
 measured target positions (odometry + range/bearing) over a 1 s window (choice: no filter).
@@ -80,7 +81,9 @@ def run_filter(filt, run, predict_only=False):
 def dead_reckoning_velocity(poses, run):
     """Target velocity in base_link axes from odometry + measurements, differenced over DR_WINDOW."""
     rho, bearing = run.measurements[:, 0], run.measurements[:, 1]
-    world = np.column_stack([poses[:, 0] + rho * np.cos(poses[:, 2] + bearing), poses[:, 1] + rho * np.sin(poses[:, 2] + bearing)])
+    world = np.column_stack(
+        [poses[:, 0] + rho * np.cos(poses[:, 2] + bearing), poses[:, 1] + rho * np.sin(poses[:, 2] + bearing)]
+    )
     lag = int(round(DR_WINDOW / run.tick))
     out = np.full((len(poses), 4), np.nan)
     for k in range(lag, len(poses)):
@@ -120,10 +123,21 @@ def benchmark(seeds: int, duration: float, hidden: int, noise: EkfNoise, nekf_co
                 if name == "dead_reckoning":
                     targets = dead_reckoning_velocity(poses, run)
                 p, h, v = errors(poses, targets, run)
-                for key, value in (("pose", p), ("heading", h), ("velocity", v), ("step_ms", step * 1e3), ("step_wall_ms", step_wall * 1e3)):
+                for key, value in (
+                    ("pose", p),
+                    ("heading", h),
+                    ("velocity", v),
+                    ("step_ms", step * 1e3),
+                    ("step_wall_ms", step_wall * 1e3),
+                ):
                     per[name][key].append(value)
-        results[case] = {name: {k: float(np.sqrt(np.mean(np.square(v)))) if not k.startswith("step") else float(np.mean(v))
-                                for k, v in d.items()} for name, d in per.items()}
+        results[case] = {
+            name: {
+                k: float(np.sqrt(np.mean(np.square(v)))) if not k.startswith("step") else float(np.mean(v))
+                for k, v in d.items()
+            }
+            for name, d in per.items()
+        }
     return results
 
 
@@ -150,23 +164,40 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     results = benchmark(options.seeds, options.duration, options.hidden, noise, config, options.cases)
     ratios = headline(results)
-    print(f"NEKF benchmark: {options.seeds} seeds x {options.duration:.0f} s per case, hidden {options.hidden}, "
-          f"{time.perf_counter() - start:.1f} s wall")
-    print(f"{'case':<13}{'estimator':<16}{'pose RMSE m':>12}{'heading rad':>12}{'vel RMSE m/s':>13}{'step ms':>9}{'wall ms':>9}")
+    print(
+        f"NEKF benchmark: {options.seeds} seeds x {options.duration:.0f} s per case, hidden {options.hidden}, "
+        f"{time.perf_counter() - start:.1f} s wall"
+    )
+    print(
+        f"{'case':<13}{'estimator':<16}{'pose RMSE m':>12}{'heading rad':>12}"
+        f"{'vel RMSE m/s':>13}{'step ms':>9}{'wall ms':>9}"
+    )
     for case, r in results.items():
         for name in ("dead_reckoning", "ekf", "nekf"):
             e = r[name]
-            print(f"{case:<13}{name:<16}{e['pose']:>12.4f}{e['heading']:>12.4f}{e['velocity']:>13.4f}{e['step_ms']:>9.3f}{e['step_wall_ms']:>9.3f}")
+            print(
+                f"{case:<13}{name:<16}{e['pose']:>12.4f}{e['heading']:>12.4f}{e['velocity']:>13.4f}{e['step_ms']:>9.3f}{e['step_wall_ms']:>9.3f}"
+            )
         print(f"{'':<13}{'nekf / ekf':<16}{r['ratios']['pose']:>12.3f}{'':>12}{r['ratios']['velocity']:>13.3f}")
     nekf_ms = float(np.mean([r["nekf"]["step_ms"] for r in results.values()]))
-    print("headline nekf/ekf RMSE: " + ", ".join(f"{k} {v:.3f}" for k, v in ratios.items()) + f"; NEKF step {nekf_ms:.3f} ms CPU")
+    print(
+        "headline nekf/ekf RMSE: "
+        + ", ".join(f"{k} {v:.3f}" for k, v in ratios.items())
+        + f"; NEKF step {nekf_ms:.3f} ms CPU"
+    )
     summary = {
-        "seeds": options.seeds, "duration_s": options.duration, "hidden": options.hidden, "target_accel_std": options.target_accel_std,
-        "nekf_over_ekf_rmse": ratios, "nekf_update_ms": nekf_ms,
+        "seeds": options.seeds,
+        "duration_s": options.duration,
+        "hidden": options.hidden,
+        "target_accel_std": options.target_accel_std,
+        "nekf_over_ekf_rmse": ratios,
+        "nekf_update_ms": nekf_ms,
         "nekf_update_wall_ms": float(np.mean([r["nekf"]["step_wall_ms"] for r in results.values()])),
         "ekf_update_ms": float(np.mean([r["ekf"]["step_ms"] for r in results.values()])),
-        "cases": {case: {name: r[name] for name in ("dead_reckoning", "ekf", "nekf")} | {"ratios": r["ratios"]}
-                  for case, r in results.items()},
+        "cases": {
+            case: {name: r[name] for name in ("dead_reckoning", "ekf", "nekf")} | {"ratios": r["ratios"]}
+            for case, r in results.items()
+        },
     }
     print(json.dumps(summary))
     return 0

@@ -52,11 +52,20 @@ from swarm_tracking.core.world import World
 
 TARGETS = {
     # robot at (4, 10) facing +x; target 1.3 m ahead and a little to the left
-    "line": dict(robot=[4.0, 10.0, 0.0],
-                 trajectory={"type": "line", "start": [5.2, 10.5], "velocity": [0.12, 0.09]}),  # 0.15 m/s
-    "circle": dict(robot=[10.0, 6.0, 1.2],
-                   trajectory={"type": "circle", "center": [10.0, 10.0], "radius": 2.5, "speed": 0.15, "phase": -1.9,
-                               "clockwise": False}),
+    "line": dict(
+        robot=[4.0, 10.0, 0.0], trajectory={"type": "line", "start": [5.2, 10.5], "velocity": [0.12, 0.09]}
+    ),  # 0.15 m/s
+    "circle": dict(
+        robot=[10.0, 6.0, 1.2],
+        trajectory={
+            "type": "circle",
+            "center": [10.0, 10.0],
+            "radius": 2.5,
+            "speed": 0.15,
+            "phase": -1.9,
+            "clockwise": False,
+        },
+    ),
 }
 STRATEGIES = ("ibvs", "pbvs", "hybrid")
 
@@ -67,23 +76,49 @@ def defaults(node: str) -> dict:
 
 def make_servo(camera, strategy: str, feedforward: bool, desired_range: float) -> HybridServo:
     p = defaults("hybrid_servo")  # config/robot.yaml: the node's section over the common /** keys
-    observer = DepthObserver(process_std=p["depth_process_std"], ir_std=p["depth_ir_std"], radius_std_px=p["depth_radius_std_px"])
+    observer = DepthObserver(
+        process_std=p["depth_process_std"], ir_std=p["depth_ir_std"], radius_std_px=p["depth_radius_std_px"]
+    )
     return HybridServo(
-        camera, position_gain=p["position_gain"], max_speed=p["max_speed"], ibvs_gain=p["ibvs_gain"],
-        bearing_gain=p["bearing_gain"], max_yaw_rate=p["max_yaw_rate"], search_yaw_rate=p["search_yaw_rate"],
-        margin_enter_px=p["margin_enter_px"], margin_exit_px=p["margin_exit_px"], min_dwell_ticks=p["min_dwell_ticks"],
-        lost_after_ticks=p["lost_after_ticks"], memory_ticks=p["memory_ticks"], target_radius=p["target_radius"],
-        strategy=strategy, feedforward=feedforward, translation_feedforward=feedforward, desired_range=desired_range,
+        camera,
+        position_gain=p["position_gain"],
+        max_speed=p["max_speed"],
+        ibvs_gain=p["ibvs_gain"],
+        bearing_gain=p["bearing_gain"],
+        max_yaw_rate=p["max_yaw_rate"],
+        search_yaw_rate=p["search_yaw_rate"],
+        margin_enter_px=p["margin_enter_px"],
+        margin_exit_px=p["margin_exit_px"],
+        min_dwell_ticks=p["min_dwell_ticks"],
+        lost_after_ticks=p["lost_after_ticks"],
+        memory_ticks=p["memory_ticks"],
+        target_radius=p["target_radius"],
+        strategy=strategy,
+        feedforward=feedforward,
+        translation_feedforward=feedforward,
+        desired_range=desired_range,
         gain_at_infinity=p["ibvs_gain_at_infinity"] if p["ibvs_gain_at_infinity"] >= 0 else None,
-        gain_slope=p["ibvs_gain_slope"], depth_observer=observer,
+        gain_slope=p["ibvs_gain_slope"],
+        depth_observer=observer,
     )
 
 
-def run(target: str, strategy: str, feedforward: bool, duration: float = 60.0, desired_range: float = 1.0, seed: int = 1) -> dict:
+def run(
+    target: str, strategy: str, feedforward: bool, duration: float = 60.0, desired_range: float = 1.0, seed: int = 1
+) -> dict:
     """One closed-loop run; returns per-tick series (numpy arrays) by name."""
     spec = TARGETS[target]
-    scenario = load_scenario("default", {"robots.count": 1, "targets.count": 1, "arena.width": 20.0, "arena.height": 20.0,
-                                         "duration": duration, "seed": seed})
+    scenario = load_scenario(
+        "default",
+        {
+            "robots.count": 1,
+            "targets.count": 1,
+            "arena.width": 20.0,
+            "arena.height": 20.0,
+            "duration": duration,
+            "seed": seed,
+        },
+    )
     scenario["robots"].update(placement="explicit", poses=[spec["robot"]])
     scenario["targets"][0]["trajectory"] = dict(spec["trajectory"])
     world = World.from_scenario(scenario)
@@ -94,9 +129,16 @@ def run(target: str, strategy: str, feedforward: bool, duration: float = 60.0, d
     target_class = int(world.target_class[0])
 
     est = defaults("nekf_estimator")
-    ekf = TargetTrackingEkf(world.geometry, EkfNoise(wheel_speed_std=est["wheel_speed_std"], target_accel_std=est["target_accel_std"],
-                                                     range_std=est["range_std"], bearing_std=est["bearing_std"]),
-                            reinit_after=est["lost_after"])
+    ekf = TargetTrackingEkf(
+        world.geometry,
+        EkfNoise(
+            wheel_speed_std=est["wheel_speed_std"],
+            target_accel_std=est["target_accel_std"],
+            range_std=est["range_std"],
+            bearing_std=est["bearing_std"],
+        ),
+        reinit_after=est["lost_after"],
+    )
     obs, scan = defaults("observation"), defaults("ir_scanner")
     pid = WheelPid.from_robot_config(robot, world.geometry)
     servo = make_servo(camera, strategy, feedforward, desired_range)
@@ -109,18 +151,32 @@ def run(target: str, strategy: str, feedforward: bool, duration: float = 60.0, d
         t = k * dt
         frame = world.sense()
         # camera node: detections; observation: the IR range at the target's bearing
-        detections = [d for d in vision.detect_targets(frame.images[0], camera, min_area_px=6) if d.class_id == target_class]
-        measurement = update_measurement(measurement_arrays(frame.ir_ranges[0], ir["d_min"], ir["d_max"]),
-                                         scan["calibration_offset"], scan["calibration_scale"], ir["d_min"], ir["d_max"],
-                                         scan["dropout_fill_tolerance"])
+        detections = [
+            d for d in vision.detect_targets(frame.images[0], camera, min_area_px=6) if d.class_id == target_class
+        ]
+        measurement = update_measurement(
+            measurement_arrays(frame.ir_ranges[0], ir["d_min"], ir["d_max"]),
+            scan["calibration_offset"],
+            scan["calibration_scale"],
+            ir["d_min"],
+            ir["d_max"],
+            scan["dropout_fill_tolerance"],
+        )
         feature = ir_depth = None
         tracked = None
         if detections:
             d = max(detections, key=lambda d: d.area)
             centre = vision.target_position_from_feature(d.u, d.v, max(d.radius, 1e-3), target_radius, camera)
-            located = locate_targets([math.atan2(centre[1], centre[0])], [math.hypot(centre[0], centre[1])], measurement.distances,
-                                     measurement.angles, [target_class], obs["target_ir_radius"], obs["target_range_tolerance"],
-                                     obs["target_cell_tolerance"])
+            located = locate_targets(
+                [math.atan2(centre[1], centre[0])],
+                [math.hypot(centre[0], centre[1])],
+                measurement.distances,
+                measurement.angles,
+                [target_class],
+                obs["target_ir_radius"],
+                obs["target_range_tolerance"],
+                obs["target_cell_tolerance"],
+            )
             tracked = located.positions[0]
             feature = (d.u, d.v, d.radius)
             if located.from_ir[0]:
@@ -148,13 +204,31 @@ def run(target: str, strategy: str, feedforward: bool, duration: float = 60.0, d
         rel = np.array([[c, s], [-s, c]]) @ (target_xy[0] - pose[:2])
         v_true = np.array([[c, s], [-s, c]]) @ target_v[0]
         x, y, z = project_point(np.r_[rel, target_radius], camera)
-        vp_true = camera.fx * feature_velocity_of_target(x, y, z, camera.mount_x, v_true) if z > 0.05 else np.full(2, np.nan)
-        rows.append(dict(
-            t=t, u=camera.fx * x, v=camera.fx * y, range=float(np.hypot(*rel)), depth_true=z, depth=out.depth,
-            mode=out.mode, depth_source=out.depth_source, error_px=out.error_px, vp_true_x=v_true[0], vp_true_y=v_true[1],
-            vp_hat_x=out.vp_hat[0], vp_hat_y=out.vp_hat[1], vpi_true_u=vp_true[0], vpi_true_v=vp_true[1],
-            vpi_hat_u=out.vp_image_hat[0], vpi_hat_v=out.vp_image_hat[1], seen=feature is not None,
-        ))
+        vp_true = (
+            camera.fx * feature_velocity_of_target(x, y, z, camera.mount_x, v_true) if z > 0.05 else np.full(2, np.nan)
+        )
+        rows.append(
+            dict(
+                t=t,
+                u=camera.fx * x,
+                v=camera.fx * y,
+                range=float(np.hypot(*rel)),
+                depth_true=z,
+                depth=out.depth,
+                mode=out.mode,
+                depth_source=out.depth_source,
+                error_px=out.error_px,
+                vp_true_x=v_true[0],
+                vp_true_y=v_true[1],
+                vp_hat_x=out.vp_hat[0],
+                vp_hat_y=out.vp_hat[1],
+                vpi_true_u=vp_true[0],
+                vpi_true_v=vp_true[1],
+                vpi_hat_u=out.vp_image_hat[0],
+                vpi_hat_v=out.vp_image_hat[1],
+                seen=feature is not None,
+            )
+        )
         world.step(torques[None, :], dt, substeps)
     series = {key: np.array([r[key] for r in rows]) for key in rows[0]}
     series["v_d"] = camera.fx * servo.desired_y
@@ -193,9 +267,13 @@ def metrics(series: dict, desired_range: float, steady: float) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run (default 60)")
-    parser.add_argument("--steady", type=float, default=20.0, help="steady-state window: the last seconds of a run (default 20)")
+    parser.add_argument(
+        "--steady", type=float, default=20.0, help="steady-state window: the last seconds of a run (default 20)"
+    )
     parser.add_argument("--desired-range", type=float, default=1.0, help="target distance to keep, m (default 1.0)")
-    parser.add_argument("--figures", type=Path, default=None, help="write sample PNGs (Fig. 15, feature error) into this directory")
+    parser.add_argument(
+        "--figures", type=Path, default=None, help="write sample PNGs (Fig. 15, feature error) into this directory"
+    )
     parser.add_argument("--targets", nargs="+", default=list(TARGETS), choices=list(TARGETS))
     parser.add_argument("--strategies", nargs="+", default=list(STRATEGIES), choices=list(STRATEGIES))
     options = parser.parse_args(argv)
@@ -211,14 +289,22 @@ def main(argv=None) -> int:
                 results[name] = metrics(series, options.desired_range, options.steady)
     wall = time.perf_counter() - start
 
-    print(f"servo benchmark: one robot, one target, {options.duration:.0f} s per run, steady state = last {options.steady:.0f} s, "
-          f"desired range {options.desired_range} m ({len(results)} runs, {wall:.1f} s wall)")
-    header = f"{'run':<24} {'lag px':>8} {'rms px':>8} {'range m':>8} {'rng rms':>8} {'settle s':>9} {'seen':>6} {'mode':>7} {'switch':>6}"
+    print(
+        f"servo benchmark: one robot, one target, {options.duration:.0f} s per run, steady state = last "
+        f"{options.steady:.0f} s, "
+        f"desired range {options.desired_range} m ({len(results)} runs, {wall:.1f} s wall)"
+    )
+    header = (
+        f"{'run':<24} {'lag px':>8} {'rms px':>8} {'range m':>8} {'rng rms':>8} {'settle s':>9} "
+        f"{'seen':>6} {'mode':>7} {'switch':>6}"
+    )
     print(header)
     print("-" * len(header))
     for name, m in results.items():
-        print(f"{name:<24} {m['lag_px']:8.3f} {m['rms_px']:8.3f} {m['range_err_m']:+8.3f} {m['range_rms_m']:8.3f} "
-              f"{m['settling_s']:9.2f} {m['seen']:6.2f} {m['main_mode']:>7} {m['switches']:6d}")
+        print(
+            f"{name:<24} {m['lag_px']:8.3f} {m['rms_px']:8.3f} {m['range_err_m']:+8.3f} {m['range_rms_m']:8.3f} "
+            f"{m['settling_s']:9.2f} {m['seen']:6.2f} {m['main_mode']:>7} {m['switches']:6d}"
+        )
     summary = {}
     for target in options.targets:
         for strategy in options.strategies:
@@ -239,13 +325,22 @@ def main(argv=None) -> int:
         for name in ("line/ibvs/ff", "line/hybrid/ff", "circle/hybrid/ff"):
             if name in all_series:
                 s = all_series[name]
-                panels.append(dict(label=f"{name} target", t=s["t"], vp_true=np.column_stack([s["vpi_true_u"], s["vpi_true_v"]]),
-                                   vp_hat=np.column_stack([s["vpi_hat_u"], s["vpi_hat_v"]]),
-                                   velocity_true=np.column_stack([s["vp_true_x"], s["vp_true_y"]]),
-                                   velocity_hat=np.column_stack([s["vp_hat_x"], s["vp_hat_y"]])))
+                panels.append(
+                    dict(
+                        label=f"{name} target",
+                        t=s["t"],
+                        vp_true=np.column_stack([s["vpi_true_u"], s["vpi_true_v"]]),
+                        vp_hat=np.column_stack([s["vpi_hat_u"], s["vpi_hat_v"]]),
+                        velocity_true=np.column_stack([s["vp_true_x"], s["vp_true_y"]]),
+                        velocity_hat=np.column_stack([s["vp_hat_x"], s["vp_hat_y"]]),
+                    )
+                )
         if panels:
-            plot_feature_velocity(options.figures / "servo_fig15_feature_velocity.png", panels,
-                                  "Fig. 15: point feature velocity v_p and its estimate v_p_hat (bench_servo, one robot)")
+            plot_feature_velocity(
+                options.figures / "servo_fig15_feature_velocity.png",
+                panels,
+                "Fig. 15: point feature velocity v_p and its estimate v_p_hat (bench_servo, one robot)",
+            )
         error_panels = []
         for target in options.targets:
             names = [n for n in all_series if n.startswith(target + "/")]
@@ -256,17 +351,37 @@ def main(argv=None) -> int:
                     colours[n] = {"ibvs": "tab:blue", "pbvs": "tab:orange", "hybrid": "tab:green"}[strategy]
                     styles[n] = "-" if ff == "ff" else "--"
                 errors = {n: np.hypot(all_series[n]["u"], all_series[n]["v"] - all_series[n]["v_d"]) for n in names}
-                error_panels.append(dict(label=f"{target} target: ground-truth image error of the target centre (solid: ff, dashed: no ff)",
-                                         t=all_series[names[0]]["t"], errors=errors, colours=colours, styles=styles))
+                error_panels.append(
+                    dict(
+                        label=f"{target} target: ground-truth image error of the target centre "
+                        "(solid: ff, dashed: no ff)",
+                        t=all_series[names[0]]["t"],
+                        errors=errors,
+                        colours=colours,
+                        styles=styles,
+                    )
+                )
         if error_panels:
-            plot_feature_error(options.figures / "servo_feature_error.png", error_panels,
-                               "Image feature error |s - s_d| over time, with and without feed-forward (bench_servo)")
+            plot_feature_error(
+                options.figures / "servo_feature_error.png",
+                error_panels,
+                "Image feature error |s - s_d| over time, with and without feed-forward (bench_servo)",
+            )
         print(f"figures written to {options.figures}")
 
-    record = {**{k: round(v, 3) for k, v in summary.items()},
-              "runs": {name: {k: (round(v, 4) if isinstance(v, float) and math.isfinite(v) else (None if isinstance(v, float) else v))
-                              for k, v in m.items()} for name, m in results.items()},
-              "duration_s": options.duration, "steady_s": options.steady, "wall_s": round(wall, 1)}
+    record = {
+        **{k: round(v, 3) for k, v in summary.items()},
+        "runs": {
+            name: {
+                k: (round(v, 4) if isinstance(v, float) and math.isfinite(v) else (None if isinstance(v, float) else v))
+                for k, v in m.items()
+            }
+            for name, m in results.items()
+        },
+        "duration_s": options.duration,
+        "steady_s": options.steady,
+        "wall_s": round(wall, 1),
+    }
     print(json.dumps(record))
     return 0
 

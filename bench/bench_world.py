@@ -46,8 +46,15 @@ COUNTS = (7, 30, 100)
 
 def scenario_for(count: int) -> dict:
     side = max(8.0, 1.2 * math.sqrt(count) + 3.0)
-    return load_scenario("default", {"robots.count": count, "arena.width": side, "arena.height": side,
-                                     "robots.placement_box": [1.0, 1.0, side - 1.0, side - 1.0]})
+    return load_scenario(
+        "default",
+        {
+            "robots.count": count,
+            "arena.width": side,
+            "arena.height": side,
+            "robots.placement_box": [1.0, 1.0, side - 1.0, side - 1.0],
+        },
+    )
 
 
 def tick_cost_ms(count: int, ticks: int, camera: bool) -> float:
@@ -73,11 +80,27 @@ def pacing_errors_ms(real_time_factor: float, seconds: float, robots: int = 1) -
     node = rclpy.create_node("bench_world_pacing")
     arrivals: list[tuple[float, float]] = []  # (wall s, sim s)
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    node.create_subscription(Clock, "/clock", lambda m: arrivals.append((time.monotonic(), m.clock.sec + m.clock.nanosec * 1e-9)), qos)
+    node.create_subscription(
+        Clock, "/clock", lambda m: arrivals.append((time.monotonic(), m.clock.sec + m.clock.nanosec * 1e-9)), qos
+    )
     world_sim = Path(sys.executable).parent / "world_sim"
-    proc = subprocess.Popen([str(world_sim), "--ros-args", "-p", "mode:=realtime", "-p", f"real_time_factor:={real_time_factor}",
-                             "-p", f"duration:={seconds * real_time_factor}", "-p", f"robots.count:={robots}"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            str(world_sim),
+            "--ros-args",
+            "-p",
+            "mode:=realtime",
+            "-p",
+            f"real_time_factor:={real_time_factor}",
+            "-p",
+            f"duration:={seconds * real_time_factor}",
+            "-p",
+            f"robots.count:={robots}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         while proc.poll() is None:
             rclpy.spin_once(node, timeout_sec=0.01)
@@ -96,8 +119,13 @@ def pacing_errors_ms(real_time_factor: float, seconds: float, robots: int = 1) -
     due = wall[0] + (sim - sim[0]) / real_time_factor
     error = np.abs(wall - due)[1:-1] * 1e3  # the last /clock is the final state, published after the run
     reached = (sim[-2] - sim[0]) / (wall[-2] - wall[0])
-    return {"mean": round(float(error.mean()), 3), "p95": round(float(np.percentile(error, 95)), 3),
-            "max": round(float(error.max()), 3), "messages": len(arrivals), "real_time_factor_reached": round(float(reached), 3)}
+    return {
+        "mean": round(float(error.mean()), 3),
+        "p95": round(float(np.percentile(error, 95)), 3),
+        "max": round(float(error.max()), 3),
+        "messages": len(arrivals),
+        "real_time_factor_reached": round(float(reached), 3),
+    }
 
 
 def main(argv=None) -> int:
@@ -112,20 +140,33 @@ def main(argv=None) -> int:
     print(f"world tick with sensors (core, {args.ticks} ticks each; budget at 20 Hz: {tick_budget_ms:.0f} ms)")
     print(f"{'robots':>7} {'tick ms':>9} {'no camera ms':>13} {'per robot ms':>13} {'x 20 Hz budget':>15}")
     for n in COUNTS:
-        print(f"{n:>7} {step[str(n)]:>9.2f} {no_camera[str(n)]:>13.2f} {step[str(n)] / n:>13.3f} {step[str(n)] / tick_budget_ms:>15.2f}")
+        print(
+            f"{n:>7} {step[str(n)]:>9.2f} {no_camera[str(n)]:>13.2f} {step[str(n)] / n:>13.3f} "
+            f"{step[str(n)] / tick_budget_ms:>15.2f}"
+        )
 
     pacing = {f"rtf_{rtf:g}": pacing_errors_ms(rtf, args.pacing_seconds) for rtf in (1.0, 2.0)}
     seven = pacing_errors_ms(1.0, args.pacing_seconds, robots=7)
     print("\nrealtime pacing of world_sim (no robot processes): |wall arrival - due| of /clock")
     print(f"{'robots':>7} {'rtf':>5} {'mean ms':>9} {'p95 ms':>8} {'max ms':>8} {'messages':>9} {'rtf reached':>12}")
     for (robots, key), p in [((1, k), v) for k, v in pacing.items()] + [((7, "rtf_1"), seven)]:
-        print(f"{robots:>7} {key[4:]:>5} {p['mean']:>9.2f} {p['p95']:>8.2f} {p['max']:>8.2f} {p['messages']:>9d} "
-              f"{p['real_time_factor_reached']:>12.3f}")
+        print(
+            f"{robots:>7} {key[4:]:>5} {p['mean']:>9.2f} {p['p95']:>8.2f} {p['max']:>8.2f} {p['messages']:>9d} "
+            f"{p['real_time_factor_reached']:>12.3f}"
+        )
 
-    print(json.dumps({"world_step_ms": step, "world_step_no_camera_ms": no_camera,
-                      "per_robot_ms": {k: round(v / int(k), 4) for k, v in step.items()},
-                      "step_over_tick_budget": {k: round(v / tick_budget_ms, 3) for k, v in step.items()},
-                      "pacing_error_ms": pacing, "pacing_7_robots_rtf_1": seven}))
+    print(
+        json.dumps(
+            {
+                "world_step_ms": step,
+                "world_step_no_camera_ms": no_camera,
+                "per_robot_ms": {k: round(v / int(k), 4) for k, v in step.items()},
+                "step_over_tick_budget": {k: round(v / tick_budget_ms, 3) for k, v in step.items()},
+                "pacing_error_ms": pacing,
+                "pacing_7_robots_rtf_1": seven,
+            }
+        )
+    )
     return 0
 
 

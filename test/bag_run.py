@@ -66,9 +66,18 @@ class Run:
     robot_logs: list = field(default_factory=list)
 
 
-def record_run(tmp_path: Path, env: dict, robots: int, duration: float, record_args: list[str] | None = None,
-               world_params: list[str] | None = None, kill_recorder_after: float | None = None, timeout: float = 240.0,
-               existing_files: dict[str, str] | None = None, kill_signal: int = signal.SIGKILL) -> Run:
+def record_run(
+    tmp_path: Path,
+    env: dict,
+    robots: int,
+    duration: float,
+    record_args: list[str] | None = None,
+    world_params: list[str] | None = None,
+    kill_recorder_after: float | None = None,
+    timeout: float = 240.0,
+    existing_files: dict[str, str] | None = None,
+    kill_signal: int = signal.SIGKILL,
+) -> Run:
     """A lockstep run of ``duration`` simulated s, recorded into tmp_path/bag. With
     ``kill_recorder_after`` the recorder gets ``kill_signal`` (SIGKILL, or SIGINT: Ctrl-C mid-run)
     that many wall s after it said ready, and the run goes on without it.
@@ -82,11 +91,30 @@ def record_run(tmp_path: Path, env: dict, robots: int, duration: float, record_a
     shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
     recorder = start([*record_command(), "--output", str(bag), "--robots", str(robots), *(record_args or [])], env=env)
     robot_procs = [start([executable("robot"), "--namespace", f"/robot_{i}"], env=env) for i in range(robots)]
-    world = start([executable("world_sim"), "--ros-args", "-p", f"robots.count:={robots}", "-p", f"wait_for_robots:={robots}",
-                   "-p", f"duration:={duration}", "-p", "startup_timeout:=90.0", "-p", "start_gate:=/recorder/ready",
-                   "-p", f"summary_path:={summary_path}", "-p", "print_summary:=false",
-                   "-p", "lockstep_timeout:=30.0",  # generous: a loaded machine must not make ticks late
-                   *(world_params or [])], env=env)
+    world = start(
+        [
+            executable("world_sim"),
+            "--ros-args",
+            "-p",
+            f"robots.count:={robots}",
+            "-p",
+            f"wait_for_robots:={robots}",
+            "-p",
+            f"duration:={duration}",
+            "-p",
+            "startup_timeout:=90.0",
+            "-p",
+            "start_gate:=/recorder/ready",
+            "-p",
+            f"summary_path:={summary_path}",
+            "-p",
+            "print_summary:=false",
+            "-p",
+            "lockstep_timeout:=30.0",  # generous: a loaded machine must not make ticks late
+            *(world_params or []),
+        ],
+        env=env,
+    )
     recorder_out, recorder_err, recorder_rc, early = "", "", None, ""
     try:
         early = wait_for_line(recorder, "recorder: ready", 120.0)
@@ -100,9 +128,9 @@ def record_run(tmp_path: Path, env: dict, robots: int, duration: float, record_a
                 clean_fastdds_shm(keep=shm_before)
         try:
             world.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired as exc:
             stop(world)
-            raise AssertionError(f"world_sim did not finish in {timeout} s")
+            raise AssertionError(f"world_sim did not finish in {timeout} s") from exc
         assert world.returncode == 0, world.stderr.read() if world.stderr else ""
     finally:
         if kill_recorder_after is None:

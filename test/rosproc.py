@@ -24,7 +24,9 @@ def start(args: list[str], env: dict | None = None, **kwargs) -> subprocess.Pope
     env = dict(env or os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
-    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, **kwargs)
+    return subprocess.Popen(
+        args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, **kwargs
+    )
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[str, str]:

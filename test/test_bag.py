@@ -7,29 +7,34 @@ open everywhere."""
 from __future__ import annotations
 
 import math
-from collections import Counter
 import os
 import signal
 import subprocess
 import sys
 import textwrap
-import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
 import yaml
-
-import swarm_tracking.bag  # noqa: F401  (zstd for mcap)
+from bag_run import clean_fastdds_shm, record_command, record_run
 from diagnostic_msgs.msg import DiagnosticArray
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message, serialize_message
 
+import swarm_tracking.bag  # noqa: F401  (zstd for mcap)
 from swarm_tracking.bag.reader import BagReader, read_messages, recover
 from swarm_tracking.bag.recorder import ImagePolicy, PublishTimeMap, TopicSelection, header_stamped, log_time_ns
-from swarm_tracking.bag.topics import ROBOT_TOPICS, WORLD_TOPICS, cdr_stamp_ns, expected_topics, message_definition, stamped
+from swarm_tracking.bag.topics import (
+    ROBOT_TOPICS,
+    WORLD_TOPICS,
+    cdr_stamp_ns,
+    expected_topics,
+    message_definition,
+    stamped,
+)
 from swarm_tracking.bag.writer import DEFAULT_QOS, BagWriter
-
-from bag_run import clean_fastdds_shm, record_command, record_run
 
 
 def _twist(x: float):
@@ -82,7 +87,9 @@ def test_writer_makes_a_rosbag2_mcap_bag(tmp_path):
         writer.set_custom_data("swarm_tracking", {"images": "all"})
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "unit_0.mcap"]
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    assert info["version"] == 8 and info["storage_identifier"] == "mcap" and info["relative_file_paths"] == ["unit_0.mcap"]
+    assert (
+        info["version"] == 8 and info["storage_identifier"] == "mcap" and info["relative_file_paths"] == ["unit_0.mcap"]
+    )
     assert info["message_count"] == 100 and info["duration"]["nanoseconds"] == 49 * 50_000_000
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
     assert topics["/robot_0/cmd_vel"]["message_count"] == 50
@@ -95,13 +102,20 @@ def test_writer_makes_a_rosbag2_mcap_bag(tmp_path):
         summary = reader.get_summary()
         assert summary.statistics.message_count == 100 and summary.statistics.chunk_count >= 1
         assert {s.name: s.encoding for s in summary.schemas.values()} == {
-            "geometry_msgs/msg/Twist": "ros2msg", "geometry_msgs/msg/PointStamped": "ros2msg"}
+            "geometry_msgs/msg/Twist": "ros2msg",
+            "geometry_msgs/msg/PointStamped": "ros2msg",
+        }
         point_schema = next(s for s in summary.schemas.values() if s.name.endswith("PointStamped")).data.decode()
         assert "MSG: std_msgs/Header" in point_schema and "MSG: builtin_interfaces/Time" in point_schema
-        assert all(c.message_encoding == "cdr" and "offered_qos_profiles" in c.metadata for c in summary.channels.values())
+        assert all(
+            c.message_encoding == "cdr" and "offered_qos_profiles" in c.metadata for c in summary.channels.values()
+        )
         assert all(chunk.compression == "zstd" for chunk in summary.chunk_indexes)
         assert "rosbag2" in {m.name for m in reader.iter_metadata()}
-        twists = [deserialize_message(m.data, type(_twist(0))) for _, c, m in reader.iter_messages(topics=["/robot_0/cmd_vel"])]
+        twists = [
+            deserialize_message(m.data, type(_twist(0)))
+            for _, c, m in reader.iter_messages(topics=["/robot_0/cmd_vel"])
+        ]
     assert [t.linear.x for t in twists] == [k * 0.1 for k in range(50)]
     decoded = _anyreader_messages(bag)
     assert len(decoded) == 100
@@ -113,7 +127,11 @@ def test_message_definitions_cover_every_table_type():
     for typ in {**WORLD_TOPICS, **ROBOT_TOPICS}.values():
         text = message_definition(typ)
         assert text and "MSG: " + typ.replace("/msg/", "/") not in text  # the type itself comes first, unnamed
-    assert stamped("sensor_msgs/msg/Image") and stamped("rosgraph_msgs/msg/Clock") and not stamped("geometry_msgs/msg/Twist")
+    assert (
+        stamped("sensor_msgs/msg/Image")
+        and stamped("rosgraph_msgs/msg/Clock")
+        and not stamped("geometry_msgs/msg/Twist")
+    )
     table = expected_topics(3)
     assert len(table) == len(WORLD_TOPICS) + 3 * len(ROBOT_TOPICS)
     assert table["/robot_2/cmd_vel"].type == "geometry_msgs/msg/Twist" and not table["/robot_2/servo/status"].required
@@ -140,12 +158,19 @@ def test_stamps_are_read_from_raw_cdr_and_bad_ones_fall_back_to_the_clock():
 
 def test_image_policy_and_topic_selection():
     assert [ImagePolicy.parse("every:3").keep(i) for i in range(7)] == [True, False, False, True, False, False, True]
-    assert all(ImagePolicy.parse("all").keep(i) for i in range(5)) and not any(ImagePolicy.parse("none").keep(i) for i in range(5))
+    assert all(ImagePolicy.parse("all").keep(i) for i in range(5)) and not any(
+        ImagePolicy.parse("none").keep(i) for i in range(5)
+    )
     for bad in ("every:0", "some", "every:-2"):
         with pytest.raises(ValueError):
             ImagePolicy.parse(bad)
     sel = TopicSelection(None, r"image_raw$", own=("/recorder/ready",))
-    assert sel("/robot_0/cmd_vel") and not sel("/robot_0/camera/image_raw") and not sel("/recorder/ready") and not sel("/_hidden/x")
+    assert (
+        sel("/robot_0/cmd_vel")
+        and not sel("/robot_0/camera/image_raw")
+        and not sel("/recorder/ready")
+        and not sel("/_hidden/x")
+    )
     only = TopicSelection(["robot_0/cmd_vel", "/clock"], None)
     assert only("/robot_0/cmd_vel") and only("/clock") and not only("/robot_1/cmd_vel")
 
@@ -197,7 +222,7 @@ def test_sigkilled_writer_leaves_complete_chunks_and_recover_finalises(tmp_path)
     xs = [deserialize_message(m.data, type(_twist(0))).linear.x for m in reader.messages()]
     assert xs == [float(k) for k in range(1000)] and not reader.finalised
     with open(bag / "crash_0.mcap", "rb") as f:  # what the seeking readers make of it
-        with pytest.raises(Exception):
+        with pytest.raises(McapError):
             list(make_reader(f).iter_messages())
     recover(bag)
     assert _mcap_reader_counts(bag / "crash_0.mcap") == {"/cmd_vel": 1000}
@@ -211,16 +236,21 @@ TICKS = 60  # 3 simulated s at 20 Hz
 
 
 #: what swarm_launch writes into the run directory before it starts the recorder there
-RUN_DIR_FILES = {"scenario.yaml": "robots: {count: 2}\n", "robot_params.yaml": "{}\n", "launch.json": "{}\n",
-                 "logs/world_sim.log": "started\n"}
+RUN_DIR_FILES = {
+    "scenario.yaml": "robots: {count: 2}\n",
+    "robot_params.yaml": "{}\n",
+    "launch.json": "{}\n",
+    "logs/world_sim.log": "started\n",
+}
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory, ros_env):
     """One lockstep run of 2 robots, recorded with the default image thinning into a run
     directory that already holds the launcher's files, ended by SIGINT."""
-    return record_run(tmp_path_factory.mktemp("recorded"), ros_env, robots=2, duration=TICKS / 20.0,
-                      existing_files=RUN_DIR_FILES)
+    return record_run(
+        tmp_path_factory.mktemp("recorded"), ros_env, robots=2, duration=TICKS / 20.0, existing_files=RUN_DIR_FILES
+    )
 
 
 def test_the_bag_goes_beside_the_run_directory_files(recorded):
@@ -234,8 +264,9 @@ def test_the_recorder_refuses_a_directory_that_holds_a_bag(tmp_path, ros_env):
         target = tmp_path / existing.split(".")[0]
         target.mkdir()
         (target / existing).write_text("")
-        proc = subprocess.run([*record_command(), "--output", str(target)], env=ros_env, capture_output=True, text=True,
-                              timeout=60)
+        proc = subprocess.run(
+            [*record_command(), "--output", str(target)], env=ros_env, capture_output=True, text=True, timeout=60
+        )
         assert proc.returncode == 2 and "already holds a bag" in proc.stderr and existing in proc.stderr
         assert sorted(p.name for p in target.iterdir()) == [existing]
 
@@ -265,8 +296,9 @@ def test_counts_match_what_the_nodes_published(recorded):
     assert ticks == TICKS and all(r["late_ticks"] == 0 for r in summary["robots"])
     counts = BagReader(recorded.bag).counts()
     meta = yaml.safe_load((recorded.bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"] if t["message_count"]} \
-        == dict(counts)
+    assert {
+        t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"] if t["message_count"]
+    } == dict(counts)
     # world_sim: /clock and ground truth once per tick plus the final state, markers every 0.1 s,
     # /diagnostics every simulated second
     assert counts["/clock"] == counts["/world/robots"] == counts["/world/targets"] == ticks + 1
@@ -278,8 +310,18 @@ def test_counts_match_what_the_nodes_published(recorded):
             assert counts[f"{ns}/{rel}"] == ticks, rel
         assert counts[f"{ns}/camera/image_raw"] == math.ceil(ticks / every)  # thinned by default
         assert counts[f"{ns}/wheels/command"] == robot["commands"] == ticks
-        for rel in ("ir/scan", "camera/features", "observation/neighbors", "observation/targets", "tracking/neighbors",
-                    "tracking/target", "interaction/goal", "odom", "tracking/target_estimate", "cmd_vel"):
+        for rel in (
+            "ir/scan",
+            "camera/features",
+            "observation/neighbors",
+            "observation/targets",
+            "tracking/neighbors",
+            "tracking/target",
+            "interaction/goal",
+            "odom",
+            "tracking/target_estimate",
+            "cmd_vel",
+        ):
             assert counts[f"{ns}/{rel}"] == ticks, rel  # one output per tick (DESIGN.md §4)
         # each of the eight nodes reports its counters every 20 ticks (among other statuses)
         reports = Counter()
@@ -308,8 +350,15 @@ def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
     finalises; both readers open the bag and see the same messages, a prefix of the run."""
     # 60 simulated s: one robot in lockstep runs several times faster than real time on an idle
     # machine, and after SIGINT the recorder drains for up to 5 s; the world must still be running
-    run = record_run(tmp_path, ros_env, robots=1, duration=60.0, kill_recorder_after=3.0, kill_signal=signal.SIGINT,
-                     record_args=["--images", "none"])
+    run = record_run(
+        tmp_path,
+        ros_env,
+        robots=1,
+        duration=60.0,
+        kill_recorder_after=3.0,
+        kill_signal=signal.SIGINT,
+        record_args=["--images", "none"],
+    )
     assert run.recorder_rc == 0, run.recorder_err[-3000:]
     assert "swarm_record:" in run.recorder_out and "Traceback" not in run.recorder_err
     bag = run.bag
@@ -323,7 +372,9 @@ def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
 
 
 def test_sigkill_of_the_recorder_leaves_a_readable_file(tmp_path, ros_env):
-    run = record_run(tmp_path, ros_env, robots=1, duration=8.0, kill_recorder_after=3.0, record_args=["--images", "none"])
+    run = record_run(
+        tmp_path, ros_env, robots=1, duration=8.0, kill_recorder_after=3.0, record_args=["--images", "none"]
+    )
     assert run.recorder_rc == -signal.SIGKILL
     bag = run.bag
     assert not (bag / "metadata.yaml").exists()

@@ -160,7 +160,7 @@ def test_recovers_quickly_after_a_stall(stall_ticks):
     for anti_windup in (True, False):
         pid = WheelPid(anti_windup=anti_windup)
         speeds, torques = run_closed_loop(pid, OmniPlant(), setpoint, ticks=stall[1] + 60, stall=stall)
-        after = speeds[stall[1]:]
+        after = speeds[stall[1] :]
         recovery[anti_windup] = settling_time(after, setpoint, 0.5)
         assert np.abs(torques).max() <= MAX_TORQUE
         if anti_windup:
@@ -237,7 +237,9 @@ def test_wheel_setpoints_rejects_non_finite():
 
 
 def test_from_robot_config_matches_the_defaults():
-    robot = dict(mass=11.0, inertia=0.0176, wheel_radius=0.04, wheel_distance=0.135, max_torque=0.5, wheel_friction=0.002)
+    robot = dict(
+        mass=11.0, inertia=0.0176, wheel_radius=0.04, wheel_distance=0.135, max_torque=0.5, wheel_friction=0.002
+    )
     built, default = WheelPid.from_robot_config(robot), WheelPid()
     np.testing.assert_allclose(built.wheel_inertia, default.wheel_inertia)
     assert built.max_torque == default.max_torque and built.gain_scale == default.gain_scale

@@ -26,15 +26,28 @@ ARENA = (8.0, 8.0, 0.5)
 RED, BLUE = appearance_rgb("red"), appearance_rgb("blue")
 
 
-def view(robots, targets=(), target_radius=0.15, colours=None, viewer=0, camera=CAM, noise=0.0, rng=None,
-         height=HEIGHT, **kw):
+def view(
+    robots, targets=(), target_radius=0.15, colours=None, viewer=0, camera=CAM, noise=0.0, rng=None, height=HEIGHT, **kw
+):
     """Render robot ``viewer``'s image; robots are (x, y, theta), targets (x, y)."""
     robots = np.asarray(robots, float).reshape(-1, 3)
     targets = np.asarray(targets, float).reshape(-1, 2)
     colours = colours or [RED] * len(targets)
-    return cr.render_view(camera, viewer, robots[:, :2], robots[:, 2], RADIUS, height, targets,
-                          np.full(len(targets), target_radius), colours, ARENA, rng or np.random.default_rng(0),
-                          pixel_noise_std=noise, **kw)
+    return cr.render_view(
+        camera,
+        viewer,
+        robots[:, :2],
+        robots[:, 2],
+        RADIUS,
+        height,
+        targets,
+        np.full(len(targets), target_radius),
+        colours,
+        ARENA,
+        rng or np.random.default_rng(0),
+        pixel_noise_std=noise,
+        **kw,
+    )
 
 
 def colour_mask(image, rgb):
@@ -185,16 +198,50 @@ def test_render_views_matches_render_view():
     rng = np.random.default_rng(2)
     robots = np.column_stack([rng.uniform(1, 7, (6, 2)), rng.uniform(-3, 3, 6)])
     targets = np.array([[4.0, 4.0], [2.0, 6.0]])
-    images = cr.render_views(CAM, robots[:, :2], robots[:, 2], RADIUS, HEIGHT, targets, [0.15, 0.15], [RED, BLUE],
-                             ARENA, np.random.default_rng(0))
+    images = cr.render_views(
+        CAM,
+        robots[:, :2],
+        robots[:, 2],
+        RADIUS,
+        HEIGHT,
+        targets,
+        [0.15, 0.15],
+        [RED, BLUE],
+        ARENA,
+        np.random.default_rng(0),
+    )
     assert len(images) == 6
     for i, image in enumerate(images):
         assert np.array_equal(image, view(robots, targets, colours=[RED, BLUE], viewer=i))
-    some = cr.render_views(CAM, robots[:, :2], robots[:, 2], RADIUS, HEIGHT, targets, [0.15, 0.15], [RED, BLUE],
-                           ARENA, np.random.default_rng(0), viewers=[3])
+    some = cr.render_views(
+        CAM,
+        robots[:, :2],
+        robots[:, 2],
+        RADIUS,
+        HEIGHT,
+        targets,
+        [0.15, 0.15],
+        [RED, BLUE],
+        ARENA,
+        np.random.default_rng(0),
+        viewers=[3],
+    )
     assert len(some) == 1 and np.array_equal(some[0], images[3])
     # With noise: view by view from the same rng state.
-    noisy = cr.render_views(CAM, robots[:, :2], robots[:, 2], RADIUS, HEIGHT, targets, [0.15, 0.15], [RED, BLUE],
-                            ARENA, np.random.default_rng(5), pixel_noise_std=2.0, viewers=[2])
-    assert np.array_equal(noisy[0], view(robots, targets, colours=[RED, BLUE], viewer=2, noise=2.0,
-                                         rng=np.random.default_rng(5)))
+    noisy = cr.render_views(
+        CAM,
+        robots[:, :2],
+        robots[:, 2],
+        RADIUS,
+        HEIGHT,
+        targets,
+        [0.15, 0.15],
+        [RED, BLUE],
+        ARENA,
+        np.random.default_rng(5),
+        pixel_noise_std=2.0,
+        viewers=[2],
+    )
+    assert np.array_equal(
+        noisy[0], view(robots, targets, colours=[RED, BLUE], viewer=2, noise=2.0, rng=np.random.default_rng(5))
+    )

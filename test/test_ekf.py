@@ -160,8 +160,13 @@ def test_gate_rejects_outliers_then_reinitialises_on_a_persistent_jump():
 
 
 states = st.tuples(
-    st.floats(-5, 5), st.floats(-5, 5), st.floats(-math.pi, math.pi),
-    st.floats(-5, 5), st.floats(-5, 5), st.floats(-1, 1), st.floats(-1, 1),
+    st.floats(-5, 5),
+    st.floats(-5, 5),
+    st.floats(-math.pi, math.pi),
+    st.floats(-5, 5),
+    st.floats(-5, 5),
+    st.floats(-1, 1),
+    st.floats(-1, 1),
 ).map(np.array)
 wheels = st.tuples(*[st.floats(-20, 20)] * 3).map(np.array)
 

@@ -8,19 +8,17 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
-
 from rosproc import executable, start, stop
+
 from swarm_tracking.core.scenario import load_scenario
 from swarm_tracking.launcher.plan import ROBOT_NODES, Isolation, plan_children, process_count, robot_parameters
 from swarm_tracking.launcher.progress import milestones_passed, progress_line
-
 
 # ---------------------------------------------------------------------------------------------
 # The plan, without processes
@@ -39,8 +37,15 @@ def test_isolation_parses_the_three_layouts_and_rejects_others():
 def test_plan_starts_every_robot_once_in_the_layout(tmp_path, layout, robot_processes):
     scenario = load_scenario("default", {"robots.count": 5})
     isolation = Isolation.parse(layout)
-    children = plan_children(scenario, isolation, tmp_path / "s.yaml", tmp_path / "p.yaml", tmp_path / "summary.json",
-                             record_dir=tmp_path / "bag", search_dirs=[])
+    children = plan_children(
+        scenario,
+        isolation,
+        tmp_path / "s.yaml",
+        tmp_path / "p.yaml",
+        tmp_path / "summary.json",
+        record_dir=tmp_path / "bag",
+        search_dirs=[],
+    )
     robots = [c for c in children if c.role == "robot"]
     assert len(robots) == robot_processes == process_count(5, isolation)
     hosted = sorted(ns for c in robots for ns in c.namespaces)
@@ -71,7 +76,9 @@ def test_progress_line_shows_time_fraction_and_real_time_factor():
 
 
 def launch(args: list[str], env: dict, timeout: float = 240.0) -> subprocess.CompletedProcess:
-    return subprocess.run([executable("swarm_launch"), "--quiet", *args], env=env, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [executable("swarm_launch"), "--quiet", *args], env=env, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_bad_options_and_scenario_keys_are_named(tmp_path, ros_env):
@@ -95,15 +102,32 @@ def test_process_layouts_give_the_same_lockstep_trajectories(tmp_path, ros_env):
     poses = {}
     for layout in ("node", "robot", "group:2"):
         run_dir = tmp_path / layout.replace(":", "_")
-        result = launch(["--robots", "2", "--duration", "4", "--seed", "3", "--isolation", layout,
-                         "--set", "lockstep_timeout=60", "--log-dir", str(run_dir)], ros_env)
+        result = launch(
+            [
+                "--robots",
+                "2",
+                "--duration",
+                "4",
+                "--seed",
+                "3",
+                "--isolation",
+                layout,
+                "--set",
+                "lockstep_timeout=60",
+                "--log-dir",
+                str(run_dir),
+            ],
+            ros_env,
+        )
         assert result.returncode == 0, result.stderr[-3000:]
         summary = json.loads((run_dir / "summary.json").read_text())
         assert summary["ticks"] == 80 and all(r["late_ticks"] == 0 and r["commands"] == 80 for r in summary["robots"])
         poses[layout] = final_poses(run_dir)
         assert "world_sim: scenario 'default'" in result.stdout  # the summary table
     assert poses["node"] == poses["robot"] == poses["group:2"]
-    travelled = [r["distance_travelled"] for r in json.loads((tmp_path / "robot" / "summary.json").read_text())["robots"]]
+    travelled = [
+        r["distance_travelled"] for r in json.loads((tmp_path / "robot" / "summary.json").read_text())["robots"]
+    ]
     assert min(travelled) > 0.05  # the robots did move: equal trajectories are not equal stillness
 
 
@@ -135,7 +159,10 @@ def wait_for_ticks(run_dir: Path, proc: subprocess.Popen, timeout: float = 90.0)
 
 def test_a_dead_robot_stops_the_run_and_says_which(tmp_path, ros_env):
     run_dir = tmp_path / "run"
-    proc = start([executable("swarm_launch"), "--quiet", "--robots", "2", "--duration", "60", "--log-dir", str(run_dir)], env=ros_env)
+    proc = start(
+        [executable("swarm_launch"), "--quiet", "--robots", "2", "--duration", "60", "--log-dir", str(run_dir)],
+        env=ros_env,
+    )
     try:
         wait_for_ticks(run_dir, proc)
         victim = next(c["pid"] for c in children_of(run_dir) if c["name"] == "robot_1")
@@ -158,8 +185,21 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
     import rclpy
 
     run_dir = tmp_path / "run"
-    proc = start([executable("swarm_launch"), "--quiet", "--robots", "3", "--isolation", "group:2", "--duration", "120",
-                  "--record", str(run_dir)], env=ros_env)
+    proc = start(
+        [
+            executable("swarm_launch"),
+            "--quiet",
+            "--robots",
+            "3",
+            "--isolation",
+            "group:2",
+            "--duration",
+            "120",
+            "--record",
+            str(run_dir),
+        ],
+        env=ros_env,
+    )
     rclpy.init()
     node = rclpy.create_node("graph_auditor")
     try:
@@ -169,7 +209,13 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
         while time.monotonic() < deadline:
             # a set: a participant SIGKILLed by an earlier test stays in the graph until its lease
             # expires, and may carry the same names
-            robot_nodes = sorted({(n, ns) for n, ns in node.get_node_names_and_namespaces() if ns in ("/robot_0", "/robot_1", "/robot_2")})
+            robot_nodes = sorted(
+                {
+                    (n, ns)
+                    for n, ns in node.get_node_names_and_namespaces()
+                    if ns in ("/robot_0", "/robot_1", "/robot_2")
+                }
+            )
             if len(robot_nodes) == 3 * len(ROBOT_NODES):
                 break
             time.sleep(0.2)
@@ -182,7 +228,13 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
                 seen_inputs.add(topic.replace(ns, "/robot_i"))
             for topic, _ in node.get_publisher_names_and_types_by_node(name, ns):
                 assert topic.startswith(ns + "/") or topic in allowed_out, f"{ns}/{name} publishes {topic}"
-        assert {"/robot_i/ir/sweep", "/robot_i/camera/image_raw", "/robot_i/wheels/state", "/robot_i/cmd_vel", "/clock"} <= seen_inputs
+        assert {
+            "/robot_i/ir/sweep",
+            "/robot_i/camera/image_raw",
+            "/robot_i/wheels/state",
+            "/robot_i/cmd_vel",
+            "/clock",
+        } <= seen_inputs
         from rosgraph_msgs.msg import Clock
 
         ticks = []

@@ -52,8 +52,13 @@ def test_filter_is_consistent_without_mismatch():
     measurements inform) over 8 seeded runs of the no-mismatch case, with the filter given the
     simulation's noise: its run average lies in the two-sided 95 % band, and so does the
     per-tick average on most ticks."""
-    noise = EkfNoise(wheel_speed_std=0.02 / math.sqrt(2.0), pose_drift_std=(1e-4, 1e-4, 1e-4), target_accel_std=0.002,
-                     range_std=0.05, bearing_std=0.02)
+    noise = EkfNoise(
+        wheel_speed_std=0.02 / math.sqrt(2.0),
+        pose_drift_std=(1e-4, 1e-4, 1e-4),
+        target_accel_std=0.002,
+        range_std=0.05,
+        bearing_std=0.02,
+    )
     runs, dim = 8, 4
     nees = []
     for seed in range(runs):
@@ -108,8 +113,15 @@ def test_no_learning_from_still_wheels_and_no_target():
 
 
 weights = st.lists(st.floats(-1.0, 1.0), min_size=48, max_size=48).map(np.array)
-states = st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-math.pi, math.pi), st.floats(-4, 4), st.floats(-4, 4),
-                   st.floats(-1, 1), st.floats(-1, 1)).map(np.array)
+states = st.tuples(
+    st.floats(-5, 5),
+    st.floats(-5, 5),
+    st.floats(-math.pi, math.pi),
+    st.floats(-4, 4),
+    st.floats(-4, 4),
+    st.floats(-1, 1),
+    st.floats(-1, 1),
+).map(np.array)
 wheel_speeds = st.tuples(*[st.floats(-15, 15)] * 3).map(np.array)
 
 
@@ -138,8 +150,13 @@ def test_prediction_jacobian_with_autograd_matches_finite_differences(x7, w, u):
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(st.tuples(wheel_speeds, st.floats(0.3, 6.0), st.floats(-4, 4), st.booleans(), st.floats(0.01, 0.2)),
-                min_size=1, max_size=40))
+@given(
+    st.lists(
+        st.tuples(wheel_speeds, st.floats(0.3, 6.0), st.floats(-4, 4), st.booleans(), st.floats(0.01, 0.2)),
+        min_size=1,
+        max_size=40,
+    )
+)
 def test_covariance_stays_symmetric_positive_definite_and_heading_wrapped(sequence):
     nekf = NeuralEkf()
     for u, rho, bearing, observe, dt in sequence:
@@ -162,6 +179,7 @@ def test_evidence_gate_stays_closed_without_mismatch_and_opens_under_it():
     """Evidence-gated Q_w (core.nekf): with a consistent model the wheel block's learnt
     correction stays within its uncertainty of zero (gate closed nearly always, correction
     under 1 %); a 10 % wheel-radius error opens the wheel gate on a good part of the run."""
+
     def gate_log(case):
         nekf, gates = NeuralEkf(), []
         run = simulate(case, 0, CaseSettings(duration=20.0))

@@ -18,17 +18,15 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
-import swarm_tracking.bag  # noqa: F401  (zstd for mcap)
+from bag_run import record_command, record_run, replay_command, wait_for_line
 from geometry_msgs.msg import Twist
 from rclpy.serialization import deserialize_message
+from rosproc import executable, start, stop
 from sensor_msgs.msg import JointState
 
+import swarm_tracking.bag  # noqa: F401  (zstd for mcap)
 from swarm_tracking.bag.reader import BagReader, read_messages
 from swarm_tracking.bag.topics import SENSOR_TOPICS
-
-from bag_run import record_command, record_run, replay_command, wait_for_line
-from rosproc import executable, start, stop
 
 TICKS = 60  # 3 simulated s at 20 Hz
 NS = "/robot_0"
@@ -38,8 +36,9 @@ OUTPUTS = [f"{NS}/cmd_vel", f"{NS}/wheels/command"]
 
 @pytest.fixture(scope="module")
 def original(tmp_path_factory, ros_env):
-    run = record_run(tmp_path_factory.mktemp("original"), ros_env, robots=2, duration=TICKS / 20.0,
-                     record_args=["--images", "all"])
+    run = record_run(
+        tmp_path_factory.mktemp("original"), ros_env, robots=2, duration=TICKS / 20.0, record_args=["--images", "all"]
+    )
     assert run.recorder_rc == 0, run.recorder_err[-3000:]
     assert run.summary["ticks"] == TICKS and all(r["late_ticks"] == 0 for r in run.summary["robots"])
     return run
@@ -57,8 +56,15 @@ def _commands(bag: Path) -> list[tuple]:
     out = []
     for m in BagReader(bag).messages([f"{NS}/wheels/command"]):
         j = deserialize_message(m.data, JointState)
-        out.append((j.header.stamp.sec * 1_000_000_000 + j.header.stamp.nanosec, tuple(j.name),
-                    tuple(j.position), tuple(j.velocity), tuple(j.effort)))
+        out.append(
+            (
+                j.header.stamp.sec * 1_000_000_000 + j.header.stamp.nanosec,
+                tuple(j.name),
+                tuple(j.position),
+                tuple(j.velocity),
+                tuple(j.effort),
+            )
+        )
     return sorted(out)  # by header stamp: the tick
 
 
@@ -74,13 +80,40 @@ def test_replayed_sensors_reproduce_the_recorded_commands_tick_for_tick(original
     # replay starts, and a lockstep replay of a few seconds can be over before the capture's
     # next graph poll. The capture still follows /clock for its log times; the comparison
     # is by order (cmd_vel: reliable, one per tick) and by header stamp (wheels/command).
-    capture = start([*record_command(), "--output", str(tmp_path / "rerun"), "--topics", *OUTPUTS,
-                     "--ready-topic", "", "--ready-delay", "0.2"], env=ros_env)
+    capture = start(
+        [
+            *record_command(),
+            "--output",
+            str(tmp_path / "rerun"),
+            "--topics",
+            *OUTPUTS,
+            "--ready-topic",
+            "",
+            "--ready-delay",
+            "0.2",
+        ],
+        env=ros_env,
+    )
     player = None
     try:
         wait_for_line(capture, "recorder: ready", 90.0)
-        player = start([*replay_command(), str(original.bag), "--topics", *SENSORS, "--rate", "0", "--lockstep", NS,
-                        "--lockstep-timeout", "30", "--start-timeout", "90"], env=ros_env)
+        player = start(
+            [
+                *replay_command(),
+                str(original.bag),
+                "--topics",
+                *SENSORS,
+                "--rate",
+                "0",
+                "--lockstep",
+                NS,
+                "--lockstep-timeout",
+                "30",
+                "--start-timeout",
+                "90",
+            ],
+            env=ros_env,
+        )
         out, err = player.communicate(timeout=240)
         assert player.returncode == 0, err[-3000:]
         result = json.loads(out.strip().splitlines()[-1])
@@ -104,11 +137,42 @@ def test_topic_selection_and_remapping(original, tmp_path, ros_env):
     """Replay two topics of the bag under other names at 4x speed; the capture gets exactly
     the recorded bytes, in order, on the new names, and the generated /clock."""
     sweep, info = f"{NS}/ir/sweep", f"{NS}/camera/camera_info"
-    capture = start([*record_command(), "--output", str(tmp_path / "remapped"), "--topics", "/replayed/sweep",
-                     "/replayed/info", "/clock", "--ready-topic", "", "--ready-timeout", "0"], env=ros_env)
-    player = start([*replay_command(), str(original.bag), "--topics", sweep, info, "--rate", "4",
-                    "--remap", f"{sweep}:=/replayed/sweep", f"{info}:=/replayed/info", "--wait-subscribers",
-                    "--start-timeout", "60", "--delay", "1.0"], env=ros_env)
+    capture = start(
+        [
+            *record_command(),
+            "--output",
+            str(tmp_path / "remapped"),
+            "--topics",
+            "/replayed/sweep",
+            "/replayed/info",
+            "/clock",
+            "--ready-topic",
+            "",
+            "--ready-timeout",
+            "0",
+        ],
+        env=ros_env,
+    )
+    player = start(
+        [
+            *replay_command(),
+            str(original.bag),
+            "--topics",
+            sweep,
+            info,
+            "--rate",
+            "4",
+            "--remap",
+            f"{sweep}:=/replayed/sweep",
+            f"{info}:=/replayed/info",
+            "--wait-subscribers",
+            "--start-timeout",
+            "60",
+            "--delay",
+            "1.0",
+        ],
+        env=ros_env,
+    )
     try:
         # the capture subscribes once it sees the player's publishers; the player waits for a
         # subscriber on each of them (--wait-subscribers), then --delay s, before its first message
@@ -134,8 +198,10 @@ def test_topic_selection_and_remapping(original, tmp_path, ros_env):
 
 
 def test_lockstep_without_a_robot_fails_clearly(original, ros_env):
-    player = start([*replay_command(), str(original.bag), "--topics", *SENSORS, "--lockstep", "/robot_9",
-                    "--start-timeout", "2"], env=ros_env)
+    player = start(
+        [*replay_command(), str(original.bag), "--topics", *SENSORS, "--lockstep", "/robot_9", "--start-timeout", "2"],
+        env=ros_env,
+    )
     _, err = player.communicate(timeout=60)
     assert player.returncode == 3 and "/robot_9 did not connect within 2.0 s" in err
 
@@ -145,8 +211,23 @@ def test_lockstep_ticks_the_robot_cannot_answer_time_out_clearly(original, ros_e
     every tick times out, the player says so and exits 4."""
     robot = start([executable("robot"), "--namespace", NS], env=ros_env)
     try:
-        player = start([*replay_command(), str(original.bag), "--topics", f"{NS}/camera/camera_info", "--rate", "0",
-                        "--lockstep", NS, "--lockstep-timeout", "0.1", "--start-timeout", "90"], env=ros_env)
+        player = start(
+            [
+                *replay_command(),
+                str(original.bag),
+                "--topics",
+                f"{NS}/camera/camera_info",
+                "--rate",
+                "0",
+                "--lockstep",
+                NS,
+                "--lockstep-timeout",
+                "0.1",
+                "--start-timeout",
+                "90",
+            ],
+            env=ros_env,
+        )
         out, err = player.communicate(timeout=180)
     finally:
         stop(robot)
@@ -159,9 +240,11 @@ def test_lockstep_ticks_the_robot_cannot_answer_time_out_clearly(original, ros_e
 
 def test_bad_arguments_are_refused(original, tmp_path, ros_env):
     for args in (["--remap", "no-arrow"], ["--rate", "-1"]):
-        proc = subprocess.run([*replay_command(), str(original.bag), *args], env=ros_env, capture_output=True, text=True,
-                              timeout=60)
+        proc = subprocess.run(
+            [*replay_command(), str(original.bag), *args], env=ros_env, capture_output=True, text=True, timeout=60
+        )
         assert proc.returncode == 2 and "swarm_replay:" in proc.stderr, args
-    proc = subprocess.run([*replay_command(), str(tmp_path / "nothing")], env=ros_env, capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run(
+        [*replay_command(), str(tmp_path / "nothing")], env=ros_env, capture_output=True, text=True, timeout=60
+    )
     assert proc.returncode == 2 and "no .mcap file" in proc.stderr

@@ -56,9 +56,8 @@ def test_triangle_follows_the_papers_s1_s2_rule_within_the_sensing_boundary():
     assert nb[4].tolist() == [5, -1] and nb[5].tolist() == [4, -1]
     errors, counts = m.lattice_errors(xy, d_u=1.0, d_max=2.5)
     assert counts.tolist() == [2, 2, 2, 2, 1, 1]
-    assert errors[0] == pytest.approx(math.sqrt((0.0 + 0.7 ** 2 + 0.3 ** 2) / 3))  # sides 1, 0.3, 1.3
+    assert errors[0] == pytest.approx(math.sqrt((0.0 + 0.7**2 + 0.3**2) / 3))  # sides 1, 0.3, 1.3
     assert errors[4] == pytest.approx(0.5) and errors[5] == pytest.approx(0.5)  # single link 1.5 m: |1.5 - 1| / 1
-
 
     # beyond d_max nobody is a neighbour: isolated, NaN, left out of the statistics
     errors, counts = m.lattice_errors(np.array([[0.0, 0.0], [3.0, 0.0]]), d_u=1.0, d_max=2.5)
@@ -82,8 +81,12 @@ def test_a_perfect_lattice_patch_scores_zero_for_every_robot(d_u, centre, angle)
     np.testing.assert_allclose(errors, 0.0, atol=1e-6)
 
 
-@given(st.lists(st.tuples(coords, coords), min_size=3, max_size=8, unique=True), st.floats(-math.pi, math.pi),
-       st.tuples(coords, coords), st.floats(0.2, 5.0))
+@given(
+    st.lists(st.tuples(coords, coords), min_size=3, max_size=8, unique=True),
+    st.floats(-math.pi, math.pi),
+    st.tuples(coords, coords),
+    st.floats(0.2, 5.0),
+)
 def test_lattice_error_is_invariant_under_rigid_motion_and_scale(points, angle, shift, scale):
     xy = np.array(points, float)
     d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
@@ -142,7 +145,9 @@ def test_tracking_assignment_centroid_and_coverage():
 def test_clearances_and_collision_counting():
     # two robots (radius 0.2) closing in, overlapping for two ticks, apart, overlapping again
     gaps = np.array([1.0, 0.5, 0.39, 0.3, 0.6, 0.35])
-    robots = np.stack([np.column_stack([np.full(6, 2.0), np.full(6, 2.0)]), np.column_stack([2.0 + gaps, np.full(6, 2.0)])], axis=1)
+    robots = np.stack(
+        [np.column_stack([np.full(6, 2.0), np.full(6, 2.0)]), np.column_stack([2.0 + gaps, np.full(6, 2.0)])], axis=1
+    )
     targets = np.array([[[5.0, 2.0]]] * 6)
     cl = m.clearances(robots, targets, 0.2, [0.15], (8.0, 4.0))
     np.testing.assert_allclose(cl["robot_robot"][:, 0], gaps - 0.4)
@@ -189,8 +194,12 @@ def test_odom_and_target_estimate_errors_hand_values():
     assert m.rmse(pe) == pytest.approx(0.05)
     # robot at (1, 1) facing +y; target at (1, 3) moving +x at 1 m/s: in base_link (2, 0), (0, -1)
     pos_err, vel_err, which = m.target_estimate_errors(
-        np.array([[1.0, 1.0, math.pi / 2]]), np.array([[2.0, 0.1]]), np.array([[0.0, -0.8]]),
-        np.array([[[9.0, 9.0], [1.0, 3.0]]]), np.array([[[0.0, 0.0], [1.0, 0.0]]]))
+        np.array([[1.0, 1.0, math.pi / 2]]),
+        np.array([[2.0, 0.1]]),
+        np.array([[0.0, -0.8]]),
+        np.array([[[9.0, 9.0], [1.0, 3.0]]]),
+        np.array([[[0.0, 0.0], [1.0, 0.0]]]),
+    )
     assert which.tolist() == [1]
     np.testing.assert_allclose(pos_err, [[0.0, 0.1]], atol=1e-12)
     np.testing.assert_allclose(vel_err, [[0.0, 0.2]], atol=1e-12)
@@ -198,7 +207,9 @@ def test_odom_and_target_estimate_errors_hand_values():
 
 def test_compute_figures():
     assert m.real_time_factor(np.array([0, 10e9]), np.array([5e9, 9e9])) == pytest.approx(2.5)
-    lat = m.latencies(np.array([0, 50, 100]), np.array([10, 60, 110]), np.array([50, 100, 150]), np.array([90, 150, 200]))
+    lat = m.latencies(
+        np.array([0, 50, 100]), np.array([10, 60, 110]), np.array([50, 100, 150]), np.array([90, 150, 200])
+    )
     np.testing.assert_allclose(lat, [30e-9, 40e-9])
 
 
@@ -229,36 +240,59 @@ def swarm_truth():
 def _writer_helpers(ts):
     T = ts.types
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    Point, Quat, Pose, Vec = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Vector3"]
+    Point, Quat, Pose, Vec = (
+        T["geometry_msgs/msg/Point"],
+        T["geometry_msgs/msg/Quaternion"],
+        T["geometry_msgs/msg/Pose"],
+        T["geometry_msgs/msg/Vector3"],
+    )
 
     def header(ns, frame="world"):
         return Header(stamp=Time(sec=int(ns // 10**9), nanosec=int(ns % 10**9)), frame_id=frame)
 
     def pose(x, y, yaw, z=0.0):
-        return Pose(position=Point(x=float(x), y=float(y), z=float(z)),
-                    orientation=Quat(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
+        return Pose(
+            position=Point(x=float(x), y=float(y), z=float(z)),
+            orientation=Quat(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+        )
 
     def pose_array(ns, rows, frame="world"):
         return T["geometry_msgs/msg/PoseArray"](header=header(ns, frame), poses=[pose(*r) for r in rows])
 
     def odometry(ns, xyyaw, vel, child):
-        twist = T["geometry_msgs/msg/Twist"](linear=Vec(x=float(vel[0]), y=float(vel[1]), z=0.0), angular=Vec(x=0.0, y=0.0, z=0.0))
+        twist = T["geometry_msgs/msg/Twist"](
+            linear=Vec(x=float(vel[0]), y=float(vel[1]), z=0.0), angular=Vec(x=0.0, y=0.0, z=0.0)
+        )
         return T["nav_msgs/msg/Odometry"](
-            header=header(ns, "robot/odom"), child_frame_id=child,
+            header=header(ns, "robot/odom"),
+            child_frame_id=child,
             pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose(*xyyaw), covariance=np.zeros(36)),
-            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
+        )
 
     def joint(ns, velocity, effort):
-        return T["sensor_msgs/msg/JointState"](header=header(ns, ""), name=["wheel_0", "wheel_1", "wheel_2"],
-                                               position=np.zeros(3), velocity=np.asarray(velocity, float), effort=np.asarray(effort, float))
+        return T["sensor_msgs/msg/JointState"](
+            header=header(ns, ""),
+            name=["wheel_0", "wheel_1", "wheel_2"],
+            position=np.zeros(3),
+            velocity=np.asarray(velocity, float),
+            effort=np.asarray(effort, float),
+        )
 
     def twist(v):
-        return T["geometry_msgs/msg/Twist"](linear=Vec(x=float(v[0]), y=float(v[1]), z=0.0), angular=Vec(x=0.0, y=0.0, z=float(v[2])))
+        return T["geometry_msgs/msg/Twist"](
+            linear=Vec(x=float(v[0]), y=float(v[1]), z=0.0), angular=Vec(x=0.0, y=0.0, z=float(v[2]))
+        )
 
     def diagnostics(ns, rtf):
         KV, DS = T["diagnostic_msgs/msg/KeyValue"], T["diagnostic_msgs/msg/DiagnosticStatus"]
-        world = DS(level=0, name="world_sim", message="lockstep", hardware_id="world_sim",
-                   values=[KV(key="tick", value=str(ns // 50_000_000)), KV(key="real_time_factor", value=f"{rtf:.3f}")])
+        world = DS(
+            level=0,
+            name="world_sim",
+            message="lockstep",
+            hardware_id="world_sim",
+            values=[KV(key="tick", value=str(ns // 50_000_000)), KV(key="real_time_factor", value=f"{rtf:.3f}")],
+        )
         return T["diagnostic_msgs/msg/DiagnosticArray"](header=header(ns, ""), status=[world])
 
     def clock(ns):
@@ -267,9 +301,18 @@ def _writer_helpers(ts):
     def servo_status(ns, mode, error_px, cmd):
         """hybrid_servo's servo/status (numbers as decimal strings, "nan" when unknown)."""
         KV, DS = T["diagnostic_msgs/msg/KeyValue"], T["diagnostic_msgs/msg/DiagnosticStatus"]
-        status = DS(level=0, name="hybrid_servo", message=mode, hardware_id="robot_0",
-                    values=[KV(key="mode", value=mode), KV(key="feature_error_px", value=error_px), KV(key="feedforward", value="true")]
-                    + [KV(key=k, value=f"{v:.6g}") for k, v in zip(("cmd_vx", "cmd_vy", "cmd_wz"), cmd)])
+        status = DS(
+            level=0,
+            name="hybrid_servo",
+            message=mode,
+            hardware_id="robot_0",
+            values=[
+                KV(key="mode", value=mode),
+                KV(key="feature_error_px", value=error_px),
+                KV(key="feedforward", value="true"),
+            ]
+            + [KV(key=k, value=f"{v:.6g}") for k, v in zip(("cmd_vx", "cmd_vy", "cmd_wz"), cmd)],
+        )
         return T["diagnostic_msgs/msg/DiagnosticArray"](header=header(ns, ""), status=[status])
 
     def features(ns, rows):
@@ -278,12 +321,27 @@ def _writer_helpers(ts):
         names = ("u", "v", "radius", "class_id")
         data = np.asarray(rows, "<f4").reshape(-1, len(names))
         return T["sensor_msgs/msg/PointCloud2"](
-            header=header(ns, "camera"), height=1, width=len(data),
+            header=header(ns, "camera"),
+            height=1,
+            width=len(data),
             fields=[PF(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate(names)],
-            is_bigendian=False, point_step=16, row_step=16 * len(data), data=np.frombuffer(data.tobytes(), np.uint8), is_dense=True)
+            is_bigendian=False,
+            point_step=16,
+            row_step=16 * len(data),
+            data=np.frombuffer(data.tobytes(), np.uint8),
+            is_dense=True,
+        )
 
-    return dict(pose_array=pose_array, odometry=odometry, joint=joint, twist=twist, diagnostics=diagnostics, clock=clock,
-                servo_status=servo_status, features=features)
+    return dict(
+        pose_array=pose_array,
+        odometry=odometry,
+        joint=joint,
+        twist=twist,
+        diagnostics=diagnostics,
+        clock=clock,
+        servo_status=servo_status,
+        features=features,
+    )
 
 
 def write_synthetic_bag(path: Path, scenario_yaml: bool = True) -> dict:
@@ -312,7 +370,12 @@ def write_synthetic_bag(path: Path, scenario_yaml: bool = True) -> dict:
         for k, ns in enumerate(stamps):
             put("/clock", "rosgraph_msgs/msg/Clock", h["clock"](ns), 7 * 10**9 + 2 * ns)
             put("/world/robots", "geometry_msgs/msg/PoseArray", h["pose_array"](ns, robots[k]), ns)
-            put("/world/targets", "geometry_msgs/msg/PoseArray", h["pose_array"](ns, np.column_stack([targets[k], [0.0, 0.0]])), ns)
+            put(
+                "/world/targets",
+                "geometry_msgs/msg/PoseArray",
+                h["pose_array"](ns, np.column_stack([targets[k], [0.0, 0.0]])),
+                ns,
+            )
             if k % 20 == 0:
                 put("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", h["diagnostics"](ns, 2.5), ns)
             if k == len(stamps) - 1:
@@ -320,8 +383,18 @@ def write_synthetic_bag(path: Path, scenario_yaml: bool = True) -> dict:
             for i in range(3):
                 p = f"/robot_{i}/"
                 phase = 0.3 * i + t[k]
-                put(p + "wheels/state", "sensor_msgs/msg/JointState", h["joint"](ns, [math.sin(phase)] * 3, [0.1 * math.cos(phase)] * 3), ns + ms)
-                put(p + "wheels/command", "sensor_msgs/msg/JointState", h["joint"](ns, [], [0.1 * math.cos(phase)] * 3), ns + 4 * ms)
+                put(
+                    p + "wheels/state",
+                    "sensor_msgs/msg/JointState",
+                    h["joint"](ns, [math.sin(phase)] * 3, [0.1 * math.cos(phase)] * 3),
+                    ns + ms,
+                )
+                put(
+                    p + "wheels/command",
+                    "sensor_msgs/msg/JointState",
+                    h["joint"](ns, [], [0.1 * math.cos(phase)] * 3),
+                    ns + 4 * ms,
+                )
                 v = (robots[k + 1, i, :2] - robots[k, i, :2]) / TICK
                 desired = [v[0], v[1] + (0.02 if i == 2 else 0.0), 0.0]
                 if i == 0 and k == 7:
@@ -338,18 +411,40 @@ def write_synthetic_bag(path: Path, scenario_yaml: bool = True) -> dict:
                 rel_target = targets[k, 0] - robots[k, i, :2]
                 vel = [0.1 + (0.02 if i == 0 else 0.0), 0.0]
                 child = "target" if k >= 10 else ""  # no estimate during the first 10 ticks
-                put(p + "tracking/target_estimate", "nav_msgs/msg/Odometry", h["odometry"](ns, [*rel_target, 0.0], vel, child), ns + 3 * ms)
+                put(
+                    p + "tracking/target_estimate",
+                    "nav_msgs/msg/Odometry",
+                    h["odometry"](ns, [*rel_target, 0.0], vel, child),
+                    ns + 3 * ms,
+                )
                 if i == 0:  # the servo's status and the camera features, for the generic decoders
                     mode, err = ("search", "nan") if k < 5 else ("ibvs", f"{10.0 / (k + 1):.6g}")
-                    cmd = [desired[0] + (0.1 if k == 20 else 0.0), desired[1], desired[2]]  # one tick disagrees with cmd_vel
-                    put(p + "servo/status", "diagnostic_msgs/msg/DiagnosticArray", h["servo_status"](ns, mode, err, cmd), ns + 2 * ms)
-                    put(p + "camera/features", "sensor_msgs/msg/PointCloud2", h["features"](ns, [[float(k), -2.0, 5.0, 1.0]] * (k % 3)),
-                        ns + ms)
+                    cmd = [
+                        desired[0] + (0.1 if k == 20 else 0.0),
+                        desired[1],
+                        desired[2],
+                    ]  # one tick disagrees with cmd_vel
+                    put(
+                        p + "servo/status",
+                        "diagnostic_msgs/msg/DiagnosticArray",
+                        h["servo_status"](ns, mode, err, cmd),
+                        ns + 2 * ms,
+                    )
+                    put(
+                        p + "camera/features",
+                        "sensor_msgs/msg/PointCloud2",
+                        h["features"](ns, [[float(k), -2.0, 5.0, 1.0]] * (k % 3)),
+                        ns + ms,
+                    )
                 others = [j for j in range(3) if j != i]
                 s1 = robots[k, others[0], :2] - robots[k, i, :2]
                 s2 = robots[k, others[1], :2] - robots[k, i, :2]
-                put(p + "tracking/neighbors", "geometry_msgs/msg/PoseArray",
-                    h["pose_array"](ns, [[*s1, 0.0, 0.0], [*s2, 0.0, 0.0]], "base_link"), ns + 2 * ms)
+                put(
+                    p + "tracking/neighbors",
+                    "geometry_msgs/msg/PoseArray",
+                    h["pose_array"](ns, [[*s1, 0.0, 0.0], [*s2, 0.0, 0.0]], "base_link"),
+                    ns + 2 * ms,
+                )
     if scenario_yaml:
         (path / "scenario.yaml").write_text("name: synthetic\nrobots:\n  count: 3\n")
     return {"t": t, "robots": robots, "targets": targets}
@@ -363,8 +458,13 @@ def synthetic_bag(tmp_path_factory):
 
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "swarm_tracking.report.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=120, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "swarm_tracking.report.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=cwd,
+    )
 
 
 def test_loader_reads_ground_truth_and_robot_series(synthetic_bag):
@@ -392,14 +492,21 @@ def test_loader_exposes_any_recorded_topic_generically(synthetic_bag):
     assert err.dtype == float and np.isnan(err[:5]).all()
     np.testing.assert_allclose(err[5:], [float(f"{10.0 / (k + 1):.6g}") for k in range(5, 200)])
     assert status["hybrid_servo/feature_error_px"] is err
-    assert list(status["mode"][:6]) == ["search"] * 5 + ["ibvs"] and list(status["hybrid_servo/message"][4:6]) == ["search", "ibvs"]
+    assert list(status["mode"][:6]) == ["search"] * 5 + ["ibvs"] and list(status["hybrid_servo/message"][4:6]) == [
+        "search",
+        "ibvs",
+    ]
     assert list(status["feedforward"][:2]) == ["true", "true"]  # booleans stay words
     world = run.topic("/diagnostics")
     np.testing.assert_allclose(world["world_sim/real_time_factor"], 2.5)
     features = run.robot[0]["camera/features"]
     assert [len(p) for p in features["points"][:4]] == [0, 1, 2, 0]
     pts = features["points"][5]
-    assert pts.dtype.names == ("u", "v", "radius", "class_id") and pts["u"].tolist() == [5.0, 5.0] and pts["radius"][0] == 5.0
+    assert (
+        pts.dtype.names == ("u", "v", "radius", "class_id")
+        and pts["u"].tolist() == [5.0, 5.0]
+        and pts["radius"][0] == 5.0
+    )
 
 
 def test_report_end_to_end_through_the_command_line(synthetic_bag, tmp_path):
@@ -429,10 +536,14 @@ def test_report_end_to_end_through_the_command_line(synthetic_bag, tmp_path):
     assert headline["target_coverage"] == [1.0, 0.0] and headline["target_coverage_min"] == 0.0
     assert sf["min_clearance"]["robot_robot"] == pytest.approx(1.0 - 2 * RADIUS)
     xy = truth["robots"][..., :2]
-    expected_wall = np.min(np.minimum(np.minimum(xy[..., 0], 8 - xy[..., 0]), np.minimum(xy[..., 1], 8 - xy[..., 1]))) - RADIUS
+    expected_wall = (
+        np.min(np.minimum(np.minimum(xy[..., 0], 8 - xy[..., 0]), np.minimum(xy[..., 1], 8 - xy[..., 1]))) - RADIUS
+    )
     assert sf["min_clearance"]["robot_wall"] == pytest.approx(expected_wall)
     est = report["estimation"]
-    assert est["odom"]["robot_0"]["position_rmse"] < 1e-9 and est["odom"]["robot_1"]["position_rmse"] == pytest.approx(0.01)
+    assert est["odom"]["robot_0"]["position_rmse"] < 1e-9 and est["odom"]["robot_1"]["position_rmse"] == pytest.approx(
+        0.01
+    )
     assert "robot_2" not in est["odom"]
     assert est["target"]["robot_0"]["velocity_rmse"] == pytest.approx(0.02, abs=1e-9)
     assert est["target"]["robot_1"]["velocity_rmse"] < 1e-9  # central differences of a constant velocity
@@ -441,15 +552,29 @@ def test_report_end_to_end_through_the_command_line(synthetic_bag, tmp_path):
     assert sv["robot_2"]["vy"] == pytest.approx(0.02, abs=1e-9) and sv["robot_1"]["vx"] < 1e-9
     assert sv["robot_0"]["samples"] == 199  # the garbage message is not a tick
     # cmd_vel's ticks (from log times) checked against the stamped copy in servo/status
-    assert report["servo"]["cmd_vel_tick_check"]["ticks"] == 199 and report["servo"]["cmd_vel_tick_check"]["mismatched"] == 1
+    assert (
+        report["servo"]["cmd_vel_tick_check"]["ticks"] == 199
+        and report["servo"]["cmd_vel_tick_check"]["mismatched"] == 1
+    )
     cp = report["compute"]
     assert cp["real_time_factor"] == 2.5 and "/diagnostics" in cp["real_time_factor_source"]
-    assert cp["latency_sensor_to_command_s"]["p50"] == pytest.approx(0.003) and cp["latency_sensor_to_command_s"]["max"] == pytest.approx(0.003)
+    assert cp["latency_sensor_to_command_s"]["p50"] == pytest.approx(0.003) and cp["latency_sensor_to_command_s"][
+        "max"
+    ] == pytest.approx(0.003)
     assert report["scenario"]["source"].endswith("scenario.yaml") and report["scenario"]["name"] == "synthetic"
     assert report["dropped"] == {"/robot_0/cmd_vel": {"undecodable": 1}, "/robot_0/odom": {"not_finite": 1}}
-    expected_plots = {"trajectories.png", "lattice_error.png", "tracking.png", "fig09_neighbour_distance.png", "fig10_wheel_torques.png",
-                      "fig11_velocity_x.png", "fig12_velocity_y.png", "fig13_wheel_speeds.png", "fig14_velocity_errors.png",
-                      "fig16_trajectory.png"}
+    expected_plots = {
+        "trajectories.png",
+        "lattice_error.png",
+        "tracking.png",
+        "fig09_neighbour_distance.png",
+        "fig10_wheel_torques.png",
+        "fig11_velocity_x.png",
+        "fig12_velocity_y.png",
+        "fig13_wheel_speeds.png",
+        "fig14_velocity_errors.png",
+        "fig16_trajectory.png",
+    }
     assert expected_plots <= set(report["plots"])
     for name in expected_plots:
         data = (out / name).read_bytes()
@@ -460,7 +585,9 @@ def test_report_end_to_end_through_the_command_line(synthetic_bag, tmp_path):
     assert report["left_out"]["known"] is False and "not recorded in the bag" in proc.stdout
 
 
-def write_truth_mcap(path: Path, ticks: int, chunk_size: int = 1024 * 1024, metadata: dict | None = None, targets: bool = False) -> None:
+def write_truth_mcap(
+    path: Path, ticks: int, chunk_size: int = 1024 * 1024, metadata: dict | None = None, targets: bool = False
+) -> None:
     """A bare .mcap of ground truth written with the mcap library (an independent writer)."""
     from mcap.writer import Writer
     from rosbags.typesys import Stores, get_typestore
@@ -477,10 +604,14 @@ def write_truth_mcap(path: Path, ticks: int, chunk_size: int = 1024 * 1024, meta
         tchan = w.register_channel("/world/targets", "cdr", schema) if targets else None
         for k in range(ticks):
             ns = int(round(t[k] * 1e9))
-            w.add_message(chan, ns, bytes(ts.serialize_cdr(h["pose_array"](ns, robots[k]), "geometry_msgs/msg/PoseArray")), ns)
+            w.add_message(
+                chan, ns, bytes(ts.serialize_cdr(h["pose_array"](ns, robots[k]), "geometry_msgs/msg/PoseArray")), ns
+            )
             if tchan is not None:
                 rows = np.column_stack([target_xy[k], [0.0, 0.0]])
-                w.add_message(tchan, ns, bytes(ts.serialize_cdr(h["pose_array"](ns, rows), "geometry_msgs/msg/PoseArray")), ns)
+                w.add_message(
+                    tchan, ns, bytes(ts.serialize_cdr(h["pose_array"](ns, rows), "geometry_msgs/msg/PoseArray")), ns
+                )
         if metadata:
             w.add_metadata("swarm_tracking", metadata)
         w.finish()
@@ -492,12 +623,25 @@ def test_missing_topics_degrade_and_say_so(tmp_path):
     bag = tmp_path / "truth_only.mcap"
     # as swarm_record writes it (swarm_tracking.bag.writer: non-string values JSON-encoded)
     left_out = {"/robot_0/camera/image_raw": 180, "/robot_1/camera/image_raw": 180}
-    write_truth_mcap(bag, 40, metadata={"images": "every:10", "left_out": json.dumps(left_out), "left_out_total": "360",
-                                        "skipped_topics": "[]"})
+    write_truth_mcap(
+        bag,
+        40,
+        metadata={
+            "images": "every:10",
+            "left_out": json.dumps(left_out),
+            "left_out_total": "360",
+            "skipped_topics": "[]",
+        },
+    )
     proc = run_cli(bag, "--no-plots", "--json-only")
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(proc.stdout)
-    assert report["recorder"] == {"images": "every:10", "left_out": left_out, "left_out_total": 360, "skipped_topics": []}
+    assert report["recorder"] == {
+        "images": "every:10",
+        "left_out": left_out,
+        "left_out_total": 360,
+        "skipped_topics": [],
+    }
     assert report["left_out"]["known"] and report["left_out"]["total"] == 360
     assert report["left_out"]["grouped"] == {"/robot_*/camera/image_raw": {"messages": 360, "topics": 2}}
     assert report["scenario"]["source"].startswith("default scenario")
@@ -508,7 +652,10 @@ def test_missing_topics_degrade_and_say_so(tmp_path):
     assert report["plots"] == []
     # the table shows the recorder's note
     proc = run_cli(bag, "--no-plots", "--out", tmp_path / "r")
-    assert "left out of the bag: images every:10: left out 360 messages: 360 of /robot_*/camera/image_raw (2 topics)" in proc.stdout
+    assert (
+        "left out of the bag: images every:10: left out 360 messages: 360 of /robot_*/camera/image_raw (2 topics)"
+        in proc.stdout
+    )
 
 
 def test_a_truncated_bag_is_read_up_to_the_cut(tmp_path):
@@ -539,9 +686,11 @@ def test_not_a_bag_exits_2_with_one_line(tmp_path):
 
 def test_metrics_do_not_import_the_controllers():
     """DESIGN §7: the judge does not share the controllers' internals."""
-    code = ("import sys; import swarm_tracking.report.cli, swarm_tracking.report.compute, swarm_tracking.report.plots; "
-            "bad = [n for n in ('interaction', 'tracking', 'observation', 'servo', 'ekf', 'nekf') "
-            "if 'swarm_tracking.core.' + n in sys.modules]; print(bad)")
+    code = (
+        "import sys; import swarm_tracking.report.cli, swarm_tracking.report.compute, swarm_tracking.report.plots; "
+        "bad = [n for n in ('interaction', 'tracking', 'observation', 'servo', 'ekf', 'nekf') "
+        "if 'swarm_tracking.core.' + n in sys.modules]; print(bad)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
@@ -564,14 +713,22 @@ def test_latency_from_wall_clock_publish_times_and_process_figures_beside_the_ba
         w = Writer(f)
         w.start(profile="ros2", library="test")
         chans = {}
-        for topic, type_name in (("/world/robots", "geometry_msgs/msg/PoseArray"), ("/robot_0/wheels/state", "sensor_msgs/msg/JointState"),
-                                 ("/robot_0/wheels/command", "sensor_msgs/msg/JointState")):
+        for topic, type_name in (
+            ("/world/robots", "geometry_msgs/msg/PoseArray"),
+            ("/robot_0/wheels/state", "sensor_msgs/msg/JointState"),
+            ("/robot_0/wheels/command", "sensor_msgs/msg/JointState"),
+        ):
             msgdef, _ = ts.generate_msgdef(type_name, ros_version=2)
-            chans[topic] = (w.register_channel(topic, "cdr", w.register_schema(type_name, "ros2msg", msgdef.encode())), type_name)
+            chans[topic] = (
+                w.register_channel(topic, "cdr", w.register_schema(type_name, "ros2msg", msgdef.encode())),
+                type_name,
+            )
 
         def put(topic, msg, log_ns, pub_ns):
             chan, type_name = chans[topic]
-            w.add_message(chan, log_time=int(log_ns), data=bytes(ts.serialize_cdr(msg, type_name)), publish_time=int(pub_ns))
+            w.add_message(
+                chan, log_time=int(log_ns), data=bytes(ts.serialize_cdr(msg, type_name)), publish_time=int(pub_ns)
+            )
 
         for k in range(20):
             ns = int(round(t[k] * 1e9))
@@ -580,13 +737,30 @@ def test_latency_from_wall_clock_publish_times_and_process_figures_beside_the_ba
             put("/robot_0/wheels/state", h["joint"](ns, [0.0] * 3, [0.0] * 3), ns, wall + ms)
             put("/robot_0/wheels/command", h["joint"](ns, [], [0.0] * 3), ns, wall + ms + (5 + k % 2) * ms)  # 5 or 6 ms
         w.finish()
-    (bag / "summary.json").write_text(json.dumps({"real_time_factor": 0.25, "wall_time": 4.0, "sim_time": 1.0, "ticks": 20,
-                                                  "min_clearance": {"robot_robot": 0.6}, "robots": [{"name": "/robot_0", "contacts": {"robot": 0},
-                                                                                                    "late_ticks": 0}]}))
-    (bag / "launch.json").write_text(json.dumps({"wall_time": 6.5, "children": [
-        {"name": "world_sim", "role": "world", "cpu_seconds": 2.0, "max_rss_mb": 100.0},
-        {"name": "robot_0", "role": "robot", "cpu_seconds": 3.0, "max_rss_mb": 180.0},
-        {"name": "robot_1", "role": "robot", "cpu_seconds": 5.0, "max_rss_mb": 190.0}]}))
+    (bag / "summary.json").write_text(
+        json.dumps(
+            {
+                "real_time_factor": 0.25,
+                "wall_time": 4.0,
+                "sim_time": 1.0,
+                "ticks": 20,
+                "min_clearance": {"robot_robot": 0.6},
+                "robots": [{"name": "/robot_0", "contacts": {"robot": 0}, "late_ticks": 0}],
+            }
+        )
+    )
+    (bag / "launch.json").write_text(
+        json.dumps(
+            {
+                "wall_time": 6.5,
+                "children": [
+                    {"name": "world_sim", "role": "world", "cpu_seconds": 2.0, "max_rss_mb": 100.0},
+                    {"name": "robot_0", "role": "robot", "cpu_seconds": 3.0, "max_rss_mb": 180.0},
+                    {"name": "robot_1", "role": "robot", "cpu_seconds": 5.0, "max_rss_mb": 190.0},
+                ],
+            }
+        )
+    )
     proc = run_cli(bag, "--no-plots", "--json-only")
     assert proc.returncode == 0, proc.stderr[-3000:]
     cp = json.loads(proc.stdout)["compute"]

@@ -16,6 +16,7 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from rosproc import executable, start, stop
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan, PointCloud2
 
 from swarm_tracking.core.scenario import load_scenario
@@ -23,9 +24,16 @@ from swarm_tracking.core.world import World
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.qos import RELIABLE
 
-from rosproc import executable, start, stop
-
-NODES = ["ir_scanner", "camera", "observation", "target_tracker", "local_interaction", "nekf_estimator", "hybrid_servo", "base_driver"]
+NODES = [
+    "ir_scanner",
+    "camera",
+    "observation",
+    "target_tracker",
+    "local_interaction",
+    "nekf_estimator",
+    "hybrid_servo",
+    "base_driver",
+]
 NAMESPACE = {name: f"/robot_{20 + i}" for i, name in enumerate(NODES)}
 TICK_NS = 50_000_000
 
@@ -42,7 +50,9 @@ def world_frame():
 
 @pytest.fixture(scope="module")
 def node_processes(ros_env):
-    procs = {name: start([executable(name), "--ros-args", "-r", f"__ns:={NAMESPACE[name]}"], env=ros_env) for name in NODES}
+    procs = {
+        name: start([executable(name), "--ros-args", "-r", f"__ns:={NAMESPACE[name]}"], env=ros_env) for name in NODES
+    }
     yield procs
     for proc in procs.values():
         if proc.poll() is None:
@@ -92,8 +102,13 @@ class Harness:
         for topic, msg_type in outputs.items():
             self.listen(msg_type, topic)
         pubs = {topic: self.publisher(msg_type, topic) for topic, msg_type in inputs.items()}
-        ok = self.wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
-                       and all(self.node.count_publishers(t) > 0 for t in outputs), timeout)
+        ok = self.wait(
+            lambda: (
+                all(p.get_subscription_count() > 0 for p in pubs.values())
+                and all(self.node.count_publishers(t) > 0 for t in outputs)
+            ),
+            timeout,
+        )
         assert ok, f"node did not connect: inputs {list(inputs)}, outputs {list(outputs)}"
         return pubs
 
@@ -126,9 +141,14 @@ def tick_inputs(harness, pubs, messages: dict, tick: int):
 
 
 def outputs_for(harness, topic, tick, count=1, timeout=20.0):
-    ok = harness.wait(lambda: sum(convert.ns_from_stamp(m.header.stamp) == tick * TICK_NS for m in harness.received[topic]) >= count,
-                      timeout)
-    assert ok, f"no {topic} stamped tick {tick}; got stamps {[convert.ns_from_stamp(m.header.stamp) for m in harness.received[topic]]}"
+    ok = harness.wait(
+        lambda: sum(convert.ns_from_stamp(m.header.stamp) == tick * TICK_NS for m in harness.received[topic]) >= count,
+        timeout,
+    )
+    assert ok, (
+        f"no {topic} stamped tick {tick}; got stamps "
+        f"{[convert.ns_from_stamp(m.header.stamp) for m in harness.received[topic]]}"
+    )
     return [m for m in harness.received[topic] if convert.ns_from_stamp(m.header.stamp) == tick * TICK_NS]
 
 
@@ -165,7 +185,10 @@ def test_ir_scanner_updates_the_sweep_and_survives_bad_scans(harness, world_fram
 def test_camera_detects_the_target_and_rejects_bad_images(harness, world_frame, node_processes):
     ns = NAMESPACE["camera"]
     world, frame = world_frame
-    pubs = harness.connect({f"{ns}/camera/image_raw": Image, f"{ns}/camera/camera_info": CameraInfo}, {f"{ns}/camera/features": PointCloud2})
+    pubs = harness.connect(
+        {f"{ns}/camera/image_raw": Image, f"{ns}/camera/camera_info": CameraInfo},
+        {f"{ns}/camera/features": PointCloud2},
+    )
     image = convert.image_rgb8(frame.images[0], stamp(1), "cam")
     info = convert.camera_info(world.camera, stamp(1), "cam")
     tick_inputs(harness, pubs, {f"{ns}/camera/camera_info": info, f"{ns}/camera/image_raw": image}, 1)
@@ -190,12 +213,21 @@ def test_camera_detects_the_target_and_rejects_bad_images(harness, world_frame, 
 def test_observation_finds_neighbours_and_the_target(harness, world_frame):
     ns = NAMESPACE["observation"]
     world, frame = world_frame
-    pubs = harness.connect({f"{ns}/ir/scan": LaserScan, f"{ns}/camera/features": PointCloud2},
-                           {f"{ns}/observation/neighbors": PoseArray, f"{ns}/observation/targets": PoseArray})
+    pubs = harness.connect(
+        {f"{ns}/ir/scan": LaserScan, f"{ns}/camera/features": PointCloud2},
+        {f"{ns}/observation/neighbors": PoseArray, f"{ns}/observation/targets": PoseArray},
+    )
     features = np.zeros(1, convert.FEATURE_DTYPE)
     features["class_id"], features["x"], features["y"], features["radius"] = 0, 1.5, 0.0, 8.0
-    tick_inputs(harness, pubs, {f"{ns}/ir/scan": sweep_msg(frame.ir_ranges[0], 1),
-                                f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "cam")}, 1)
+    tick_inputs(
+        harness,
+        pubs,
+        {
+            f"{ns}/ir/scan": sweep_msg(frame.ir_ranges[0], 1),
+            f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "cam"),
+        },
+        1,
+    )
     (neighbours,) = outputs_for(harness, f"{ns}/observation/neighbors", 1)
     (targets,) = outputs_for(harness, f"{ns}/observation/targets", 1)
     centres = convert.points_from_pose_array(neighbours)[:, :2]
@@ -208,12 +240,19 @@ def test_observation_finds_neighbours_and_the_target(harness, world_frame):
 
 def test_target_tracker_follows_the_nearest_target(harness):
     ns = NAMESPACE["target_tracker"]
-    pubs = harness.connect({f"{ns}/observation/neighbors": PoseArray, f"{ns}/observation/targets": PoseArray, f"{ns}/odom": Odometry},
-                           {f"{ns}/tracking/neighbors": PoseArray, f"{ns}/tracking/target": PointStamped})
+    pubs = harness.connect(
+        {f"{ns}/observation/neighbors": PoseArray, f"{ns}/observation/targets": PoseArray, f"{ns}/odom": Odometry},
+        {f"{ns}/tracking/neighbors": PoseArray, f"{ns}/tracking/target": PointStamped},
+    )
     neighbours = convert.points_pose_array(np.array([[0.5, 0.87], [-1.0, 0.0]]), stamp(1), "b")
     targets = convert.points_pose_array(np.array([[3.0, 0.0], [1.2, 0.5]]), stamp(1), "b", z=np.array([0.0, 2.0]))
     odom = convert.odometry(stamp(1), "odom", "base_link", [0, 0, 0], [0, 0, 0])
-    tick_inputs(harness, pubs, {f"{ns}/observation/neighbors": neighbours, f"{ns}/observation/targets": targets, f"{ns}/odom": odom}, 1)
+    tick_inputs(
+        harness,
+        pubs,
+        {f"{ns}/observation/neighbors": neighbours, f"{ns}/observation/targets": targets, f"{ns}/odom": odom},
+        1,
+    )
     (target,) = outputs_for(harness, f"{ns}/tracking/target", 1)
     (chosen,) = outputs_for(harness, f"{ns}/tracking/neighbors", 1)
     assert (target.point.x, target.point.y, target.point.z) == pytest.approx((1.2, 0.5, 2.0))
@@ -223,13 +262,25 @@ def test_target_tracker_follows_the_nearest_target(harness):
 
 def test_local_interaction_holds_an_equilateral_triangle(harness):
     ns = NAMESPACE["local_interaction"]
-    pubs = harness.connect({f"{ns}/tracking/neighbors": PoseArray, f"{ns}/tracking/target": PointStamped, f"{ns}/ir/scan": LaserScan},
-                           {f"{ns}/interaction/goal": PointStamped})
-    s1, s2 = np.array([math.cos(math.pi / 6), math.sin(math.pi / 6)]), np.array([math.cos(math.pi / 6), -math.sin(math.pi / 6)])
+    pubs = harness.connect(
+        {f"{ns}/tracking/neighbors": PoseArray, f"{ns}/tracking/target": PointStamped, f"{ns}/ir/scan": LaserScan},
+        {f"{ns}/interaction/goal": PointStamped},
+    )
+    s1, s2 = (
+        np.array([math.cos(math.pi / 6), math.sin(math.pi / 6)]),
+        np.array([math.cos(math.pi / 6), -math.sin(math.pi / 6)]),
+    )
     for tick, (points, scale) in enumerate([((s1, s2), 1.0), ((s1 * 1.3, s2 * 1.3), 1.3)], start=1):
-        tick_inputs(harness, pubs, {f"{ns}/tracking/neighbors": convert.points_pose_array(np.array(points), stamp(tick), "b"),
-                                    f"{ns}/tracking/target": convert.point_stamped(None, stamp(tick), "b"),
-                                    f"{ns}/ir/scan": sweep_msg(np.zeros(180), tick)}, tick)
+        tick_inputs(
+            harness,
+            pubs,
+            {
+                f"{ns}/tracking/neighbors": convert.points_pose_array(np.array(points), stamp(tick), "b"),
+                f"{ns}/tracking/target": convert.point_stamped(None, stamp(tick), "b"),
+                f"{ns}/ir/scan": sweep_msg(np.zeros(180), tick),
+            },
+            tick,
+        )
         (goal,) = outputs_for(harness, f"{ns}/interaction/goal", tick)
         if scale == 1.0:  # side 1 = d_u: a fixed point
             assert math.hypot(goal.point.x, goal.point.y) < 1e-6
@@ -239,12 +290,22 @@ def test_local_interaction_holds_an_equilateral_triangle(harness):
 
 def test_nekf_estimator_publishes_odometry_and_a_target_estimate(harness):
     ns = NAMESPACE["nekf_estimator"]
-    pubs = harness.connect({f"{ns}/wheels/state": JointState, f"{ns}/observation/targets": PoseArray},
-                           {f"{ns}/odom": Odometry, f"{ns}/tracking/target_estimate": Odometry})
+    pubs = harness.connect(
+        {f"{ns}/wheels/state": JointState, f"{ns}/observation/targets": PoseArray},
+        {f"{ns}/odom": Odometry, f"{ns}/tracking/target_estimate": Odometry},
+    )
     for tick in range(1, 6):
-        tick_inputs(harness, pubs, {f"{ns}/wheels/state": convert.joint_state(stamp(tick), velocity=[0.0, 0.0, 0.0]),
-                                    f"{ns}/observation/targets": convert.points_pose_array(np.array([[2.0, 0.5]]), stamp(tick), "b",
-                                                                                           z=np.array([1.0]))}, tick)
+        tick_inputs(
+            harness,
+            pubs,
+            {
+                f"{ns}/wheels/state": convert.joint_state(stamp(tick), velocity=[0.0, 0.0, 0.0]),
+                f"{ns}/observation/targets": convert.points_pose_array(
+                    np.array([[2.0, 0.5]]), stamp(tick), "b", z=np.array([1.0])
+                ),
+            },
+            tick,
+        )
         outputs_for(harness, f"{ns}/odom", tick)
     (estimate,) = outputs_for(harness, f"{ns}/tracking/target_estimate", 5)
     assert estimate.child_frame_id.endswith("target")
@@ -254,8 +315,14 @@ def test_nekf_estimator_publishes_odometry_and_a_target_estimate(harness):
 def test_hybrid_servo_commands_a_velocity(harness, world_frame):
     ns = NAMESPACE["hybrid_servo"]
     world, _ = world_frame
-    inputs = {f"{ns}/interaction/goal": PointStamped, f"{ns}/tracking/target": PointStamped, f"{ns}/tracking/target_estimate": Odometry,
-              f"{ns}/camera/features": PointCloud2, f"{ns}/odom": Odometry, f"{ns}/camera/camera_info": CameraInfo}
+    inputs = {
+        f"{ns}/interaction/goal": PointStamped,
+        f"{ns}/tracking/target": PointStamped,
+        f"{ns}/tracking/target_estimate": Odometry,
+        f"{ns}/camera/features": PointCloud2,
+        f"{ns}/odom": Odometry,
+        f"{ns}/camera/camera_info": CameraInfo,
+    }
     pubs = harness.connect(inputs, {f"{ns}/cmd_vel": Twist})
     features = np.zeros(1, convert.FEATURE_DTYPE)
     features["u"], features["class_id"], features["x"], features["y"], features["radius"] = 20.0, 0, 2.0, -0.5, 6.0
@@ -263,7 +330,9 @@ def test_hybrid_servo_commands_a_velocity(harness, world_frame):
     messages = {
         f"{ns}/interaction/goal": convert.point_stamped([0.4, 0.0], stamp(1), "b"),
         f"{ns}/tracking/target": convert.point_stamped([2.0, -0.5], stamp(1), "b", tag=0.0),
-        f"{ns}/tracking/target_estimate": convert.odometry(stamp(1), "b", NAMESPACE["hybrid_servo"] + "/target", [2.0, -0.5, 0], [0, 0, 0]),
+        f"{ns}/tracking/target_estimate": convert.odometry(
+            stamp(1), "b", NAMESPACE["hybrid_servo"] + "/target", [2.0, -0.5, 0], [0, 0, 0]
+        ),
         f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "cam"),
         f"{ns}/odom": convert.odometry(stamp(1), "odom", "b", [0, 0, 0], [0, 0, 0]),
         f"{ns}/camera/camera_info": convert.camera_info(world.camera, stamp(1), "cam"),
@@ -278,7 +347,9 @@ def test_hybrid_servo_commands_a_velocity(harness, world_frame):
 
 def test_base_driver_turns_cmd_vel_into_wheel_torques(harness):
     ns = NAMESPACE["base_driver"]
-    pubs = harness.connect({f"{ns}/wheels/state": JointState, f"{ns}/cmd_vel": Twist}, {f"{ns}/wheels/command": JointState})
+    pubs = harness.connect(
+        {f"{ns}/wheels/state": JointState, f"{ns}/cmd_vel": Twist}, {f"{ns}/wheels/command": JointState}
+    )
     harness.clock.publish(Clock(clock=stamp(1)))
     pubs[f"{ns}/wheels/state"].publish(convert.joint_state(stamp(1), position=[0, 0, 0], velocity=[0.0, 0.0, 0.0]))
     time.sleep(0.3)  # lockstep pairs cmd_vel with the latest wheels/state
@@ -316,6 +387,10 @@ def test_dropped_inputs_are_logged_once_per_kind(harness, node_processes):
         logs[name] = err
         assert "Traceback" not in err, f"{name}:\n{err[-2000:]}"
     scanner = logs["ir_scanner"]
-    assert scanner.count("kind 'not_finite'") == 1 and scanner.count("kind 'empty'") == 1 and scanner.count("kind 'future'") == 1
+    assert (
+        scanner.count("kind 'not_finite'") == 1
+        and scanner.count("kind 'empty'") == 1
+        and scanner.count("kind 'future'") == 1
+    )
     assert logs["camera"].count("kind 'encoding'") == 1 and logs["camera"].count("kind 'size'") == 1
     assert logs["base_driver"].count("kind 'not_finite'") == 1

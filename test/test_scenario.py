@@ -55,25 +55,95 @@ def test_partial_file_merges_over_default(tmp_path):
         ({"robots": {"count": 2.5}}, "robots.count", "must be an integer"),
         ({"mode": "fast"}, "mode", "lockstep"),
         ({"robot": 3}, "robot", "must be a mapping"),
-        ({"targets": [{"appearance": "red", "radius": 0.1, "trajectory": {"type": "line", "start": [2, 2], "velocity": [0.6, 0.0]}}]},
-         "targets[0].trajectory", "below the robots' speed"),
-        ({"targets": [{"appearance": "red", "radius": 0.1, "trajectory": {"type": "circle", "center": [4, 4], "radius": 1.0, "speed": 0.5}}]},
-         "targets[0].trajectory", "below the robots' speed"),
-        ({"targets": [{"appearance": "mauve", "radius": 0.1, "trajectory": {"type": "line", "start": [2, 2], "velocity": [0, 0]}}]},
-         "targets[0].appearance", "unknown appearance"),
-        ({"targets": [{"appearance": "red", "radius": -1.0, "trajectory": {"type": "line", "start": [2, 2], "velocity": [0, 0]}}]},
-         "targets[0].radius", "must be > 0"),
-        ({"targets": [{"appearance": "red", "radius": 0.1, "trajectory": {"type": "spiral"}}]}, "targets[0].trajectory.type", "one of"),
-        ({"targets": [{"appearance": "red", "radius": 0.1, "trajectory": {"type": "line", "start": [2, 2]}}]},
-         "targets[0].trajectory.velocity", "missing"),
-        ({"targets": [{"appearance": "red", "radius": 0.1, "trajectory": {"type": "line", "start": [20, 2], "velocity": [0, 0]}}]},
-         "targets[0].trajectory.start", "outside the arena"),
+        (
+            {
+                "targets": [
+                    {
+                        "appearance": "red",
+                        "radius": 0.1,
+                        "trajectory": {"type": "line", "start": [2, 2], "velocity": [0.6, 0.0]},
+                    }
+                ]
+            },
+            "targets[0].trajectory",
+            "below the robots' speed",
+        ),
+        (
+            {
+                "targets": [
+                    {
+                        "appearance": "red",
+                        "radius": 0.1,
+                        "trajectory": {"type": "circle", "center": [4, 4], "radius": 1.0, "speed": 0.5},
+                    }
+                ]
+            },
+            "targets[0].trajectory",
+            "below the robots' speed",
+        ),
+        (
+            {
+                "targets": [
+                    {
+                        "appearance": "mauve",
+                        "radius": 0.1,
+                        "trajectory": {"type": "line", "start": [2, 2], "velocity": [0, 0]},
+                    }
+                ]
+            },
+            "targets[0].appearance",
+            "unknown appearance",
+        ),
+        (
+            {
+                "targets": [
+                    {
+                        "appearance": "red",
+                        "radius": -1.0,
+                        "trajectory": {"type": "line", "start": [2, 2], "velocity": [0, 0]},
+                    }
+                ]
+            },
+            "targets[0].radius",
+            "must be > 0",
+        ),
+        (
+            {"targets": [{"appearance": "red", "radius": 0.1, "trajectory": {"type": "spiral"}}]},
+            "targets[0].trajectory.type",
+            "one of",
+        ),
+        (
+            {"targets": [{"appearance": "red", "radius": 0.1, "trajectory": {"type": "line", "start": [2, 2]}}]},
+            "targets[0].trajectory.velocity",
+            "missing",
+        ),
+        (
+            {
+                "targets": [
+                    {
+                        "appearance": "red",
+                        "radius": 0.1,
+                        "trajectory": {"type": "line", "start": [20, 2], "velocity": [0, 0]},
+                    }
+                ]
+            },
+            "targets[0].trajectory.start",
+            "outside the arena",
+        ),
         ({"robots": {"count": 200}}, "robots.count", "cannot place 200 robots"),
         ({"robots": {"placement_box": [1, 1, 20, 4]}}, "robots.placement_box", "not inside the arena"),
         ({"robot": {"max_speed": 2.0}}, "robot.max_speed", "exceeds what the wheels reach"),
         ({"ir": {"d_min": 3.0}}, "ir.d_min", "below ir.d_max"),
-        ({"robots": {"placement": "explicit", "count": 2, "poses": [[1, 1, 0]]}}, "robots.poses", "needs robots.count = 2"),
-        ({"robots": {"placement": "explicit", "count": 2, "poses": [[1, 1, 0], [1.1, 1, 0]]}}, "robots.poses[1]", "overlaps"),
+        (
+            {"robots": {"placement": "explicit", "count": 2, "poses": [[1, 1, 0]]}},
+            "robots.poses",
+            "needs robots.count = 2",
+        ),
+        (
+            {"robots": {"placement": "explicit", "count": 2, "poses": [[1, 1, 0], [1.1, 1, 0]]}},
+            "robots.poses[1]",
+            "overlaps",
+        ),
     ],
 )
 def test_each_problem_names_file_and_key(tmp_path, data, key, words):

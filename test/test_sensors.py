@@ -39,12 +39,35 @@ def brute_force_ranges(robot_xy, robot_theta, disc_xy, disc_radius, arena, cells
     return out
 
 
-def sweep(robot_xy, robot_theta, disc_xy, disc_radius, rng=None, arena=ARENA, cells=K, d_min=0.05, d_max=2.5,
-          noise=0.0, dropout=0.0, self_index=None):
+def sweep(
+    robot_xy,
+    robot_theta,
+    disc_xy,
+    disc_radius,
+    rng=None,
+    arena=ARENA,
+    cells=K,
+    d_min=0.05,
+    d_max=2.5,
+    noise=0.0,
+    dropout=0.0,
+    self_index=None,
+):
     rng = rng or np.random.default_rng(0)
-    return sensors.ir_sweep(np.asarray(robot_xy, float), np.asarray(robot_theta, float), np.asarray(disc_xy, float),
-                            np.asarray(disc_radius, float), arena, cells, d_min, d_max, noise, dropout, rng,
-                            self_index=self_index)
+    return sensors.ir_sweep(
+        np.asarray(robot_xy, float),
+        np.asarray(robot_theta, float),
+        np.asarray(disc_xy, float),
+        np.asarray(disc_radius, float),
+        arena,
+        cells,
+        d_min,
+        d_max,
+        noise,
+        dropout,
+        rng,
+        self_index=self_index,
+    )
 
 
 def test_ray_angles_follow_laserscan_convention():
@@ -163,8 +186,17 @@ def test_noise_dropout_statistics():
     theta = rng.uniform(-math.pi, math.pi, n)
     arena = (2.0, 2.0)
     exact = sensors.true_ranges(robot_xy, theta, np.zeros((0, 2)), np.zeros(0), arena, K, self_index=np.full(n, -1))
-    ranges = sweep(robot_xy, theta, np.zeros((0, 2)), np.zeros(0), rng=rng, arena=arena, noise=0.01, dropout=0.1,
-                   self_index=np.full(n, -1))
+    ranges = sweep(
+        robot_xy,
+        theta,
+        np.zeros((0, 2)),
+        np.zeros(0),
+        rng=rng,
+        arena=arena,
+        noise=0.01,
+        dropout=0.1,
+        self_index=np.full(n, -1),
+    )
     dropped = ranges == 0.0
     cells = dropped.size
     assert abs(dropped.mean() - 0.1) < 4 * math.sqrt(0.1 * 0.9 / cells)
@@ -178,8 +210,16 @@ def test_noisy_values_outside_limits_read_zero():
     # and must read 0; the neighbouring cells are truly out of range (1/cos(2 deg) m).
     n = 400
     robot_xy = np.tile([1.0, 4.0], (n, 1))
-    ranges = sweep(robot_xy, np.full(n, math.pi), np.zeros((0, 2)), np.zeros(0), rng=np.random.default_rng(5),
-                   d_max=1.0, noise=0.01, self_index=np.full(n, -1))
+    ranges = sweep(
+        robot_xy,
+        np.full(n, math.pi),
+        np.zeros((0, 2)),
+        np.zeros(0),
+        rng=np.random.default_rng(5),
+        d_max=1.0,
+        noise=0.01,
+        self_index=np.full(n, -1),
+    )
     assert ranges.max() <= 1.0
     ahead = ranges[:, K // 2]
     assert abs((ahead == 0.0).mean() - 0.5) < 4 * 0.5 / math.sqrt(n)

@@ -192,8 +192,20 @@ def test_servo_reports_depth_source_and_prefers_ir():
 # --- closed loop on the projection -----------------------------------------------------------
 
 
-def simulate(servo, pose, target, goal_world=None, ticks=100, pixel_noise=0.0, dropout=0.0, with_estimate=False, seed=0,
-             target_velocity=(0.0, 0.0), hidden=None, goal_from_target=None):
+def simulate(
+    servo,
+    pose,
+    target,
+    goal_world=None,
+    ticks=100,
+    pixel_noise=0.0,
+    dropout=0.0,
+    with_estimate=False,
+    seed=0,
+    target_velocity=(0.0, 0.0),
+    hidden=None,
+    goal_from_target=None,
+):
     """Kinematic robot (twist applied exactly) looking at a target (static, or moving at a constant
     world velocity); ``hidden(k)`` True hides the feature at tick k; ``goal_from_target`` = d puts
     the goal d short of the (true) target. Returns the history [(mode, true u error, twist, out)]."""
@@ -216,8 +228,15 @@ def simulate(servo, pose, target, goal_world=None, ticks=100, pixel_noise=0.0, d
             goal = rel[:2] - goal_from_target * rel[:2] / np.linalg.norm(rel[:2])
         out = servo.step(goal, feature, estimate, TICK)
         true_feature = feature_from_point(rel, CAMERA, TARGET_RADIUS)
-        history.append((out.mode, math.nan if true_feature is None else true_feature[0], out.twist, out,
-                        math.nan if true_feature is None else true_feature[1]))
+        history.append(
+            (
+                out.mode,
+                math.nan if true_feature is None else true_feature[0],
+                out.twist,
+                out,
+                math.nan if true_feature is None else true_feature[1],
+            )
+        )
         pose = integrate(pose, out.twist, TICK)
         target[:2] += velocity * TICK
     return history, pose
@@ -268,8 +287,15 @@ def test_feed_forward_removes_the_lag_on_a_moving_target(strategy):
     lags = {}
     for ff in (False, True):
         servo = HybridServo(strategy=strategy, feedforward=ff, translation_feedforward=ff)
-        history, _ = simulate(servo, np.zeros(3), [1.0, 0.0, TARGET_HEIGHT], ticks=300, with_estimate=True,
-                              target_velocity=(0.05, 0.15), goal_from_target=1.0 if strategy == "hybrid" else None)
+        history, _ = simulate(
+            servo,
+            np.zeros(3),
+            [1.0, 0.0, TARGET_HEIGHT],
+            ticks=300,
+            with_estimate=True,
+            target_velocity=(0.05, 0.15),
+            goal_from_target=1.0 if strategy == "hybrid" else None,
+        )
         assert [h[0] for h in history[-100:]] == [strategy] * 100
         lags[ff] = abs(np.mean([h[1] for h in history[-100:]]))
     assert lags[False] > 1.0  # px
@@ -385,8 +411,18 @@ def test_lost_target_switches_to_pbvs_on_the_estimate_and_back(seed):
     flicker = {int(k) for k in 70 + 3 * np.arange(20) + rng.integers(0, 2, 20) if not 78 <= k < 122}  # isolated misses
     hidden = lambda k: 80 <= k < 120 or k in flicker  # noqa: E731
     servo = HybridServo()
-    history, _ = simulate(servo, np.zeros(3), [1.2, 0.2, TARGET_HEIGHT], ticks=220, with_estimate=True, pixel_noise=0.5,
-                          seed=seed, target_velocity=(0.03, 0.12), hidden=hidden, goal_from_target=1.0)
+    history, _ = simulate(
+        servo,
+        np.zeros(3),
+        [1.2, 0.2, TARGET_HEIGHT],
+        ticks=220,
+        with_estimate=True,
+        pixel_noise=0.5,
+        seed=seed,
+        target_velocity=(0.03, 0.12),
+        hidden=hidden,
+        goal_from_target=1.0,
+    )
     modes = [h[0] for h in history]
     assert modes[60] == "hybrid" and modes[-1] == "hybrid"
     assert set(modes[85:120]) == {"pbvs"}
@@ -431,9 +467,9 @@ def servo_node(ros_env):
     from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
+    from rosproc import executable, start, stop
     from sensor_msgs.msg import CameraInfo, PointCloud2
 
-    from rosproc import executable, start, stop
     from swarm_tracking.ros.qos import RELIABLE
 
     proc = start([executable("hybrid_servo"), "--ros-args", "-r", f"__ns:={NODE_NS}"], env=ros_env)
@@ -445,8 +481,14 @@ def servo_node(ros_env):
     received = {"cmd_vel": [], "servo/status": []}
     node.create_subscription(Twist, f"{NODE_NS}/cmd_vel", received["cmd_vel"].append, RELIABLE)
     node.create_subscription(DiagnosticArray, f"{NODE_NS}/servo/status", received["servo/status"].append, RELIABLE)
-    types = {"interaction/goal": PointStamped, "tracking/target": PointStamped, "tracking/target_estimate": Odometry,
-             "camera/features": PointCloud2, "odom": Odometry, "camera/camera_info": CameraInfo}
+    types = {
+        "interaction/goal": PointStamped,
+        "tracking/target": PointStamped,
+        "tracking/target_estimate": Odometry,
+        "camera/features": PointCloud2,
+        "odom": Odometry,
+        "camera/camera_info": CameraInfo,
+    }
     pubs = {topic: node.create_publisher(t, f"{NODE_NS}/{topic}", RELIABLE) for topic, t in types.items()}
     clock = node.create_publisher(Clock, "/clock", RELIABLE)
     running = True
@@ -466,8 +508,13 @@ def servo_node(ros_env):
             time.sleep(0.02)
         return False
 
-    connected = wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
-                     and node.count_publishers(f"{NODE_NS}/cmd_vel") > 0 and node.count_publishers(f"{NODE_NS}/servo/status") > 0)
+    connected = wait(
+        lambda: (
+            all(p.get_subscription_count() > 0 for p in pubs.values())
+            and node.count_publishers(f"{NODE_NS}/cmd_vel") > 0
+            and node.count_publishers(f"{NODE_NS}/servo/status") > 0
+        )
+    )
     assert connected, "hybrid_servo did not connect"
     harness = dict(proc=proc, pubs=pubs, clock=clock, received=received, wait=wait, Clock=Clock, logs={})
     yield harness
@@ -491,7 +538,9 @@ def _node_messages(tick, feature_u=20.0, target_xy=(1.6, -0.2), ir=True, velocit
     return {
         "interaction/goal": convert.point_stamped([0.3, 0.0], stamp, "b"),
         "tracking/target": convert.point_stamped(list(target_xy), stamp, "b", tag=0.0),
-        "tracking/target_estimate": convert.odometry(stamp, "b", f"{NODE_NS}/target", [*target_xy, 0.0], [*velocity, 0.0]),
+        "tracking/target_estimate": convert.odometry(
+            stamp, "b", f"{NODE_NS}/target", [*target_xy, 0.0], [*velocity, 0.0]
+        ),
         "camera/features": convert.features_cloud(features, stamp, "cam"),
         "odom": convert.odometry(stamp, "odom", "b", [0, 0, 0], [0, 0, 0]),
         "camera/camera_info": convert.camera_info(PinholeCamera(), stamp, "cam"),
@@ -504,9 +553,13 @@ def _send_tick(h, tick, messages):
     h["clock"].publish(h["Clock"](clock=convert.stamp_from_ns(tick * NODE_TICK_NS)))
     for topic, msg in messages.items():
         h["pubs"][topic].publish(msg)
-    ok = h["wait"](lambda: any(convert.ns_from_stamp(m.header.stamp) == tick * NODE_TICK_NS for m in h["received"]["servo/status"]))
+    ok = h["wait"](
+        lambda: any(convert.ns_from_stamp(m.header.stamp) == tick * NODE_TICK_NS for m in h["received"]["servo/status"])
+    )
     assert ok, f"no servo/status for tick {tick}"
-    (status,) = [m for m in h["received"]["servo/status"] if convert.ns_from_stamp(m.header.stamp) == tick * NODE_TICK_NS]
+    (status,) = [
+        m for m in h["received"]["servo/status"] if convert.ns_from_stamp(m.header.stamp) == tick * NODE_TICK_NS
+    ]
     assert len(status.status) == 1 and status.status[0].name == "hybrid_servo"
     return {kv.key: kv.value for kv in status.status[0].values}
 
@@ -577,31 +630,78 @@ def write_servo_bag(path, with_status=True):
 
     def poses(rows):
         Point, Quat, Pose = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Pose"]
-        return [Pose(position=Point(x=float(x), y=float(y), z=0.0), orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0)) for x, y in rows]
+        return [
+            Pose(position=Point(x=float(x), y=float(y), z=0.0), orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0))
+            for x, y in rows
+        ]
 
     ticks, v_d = 100, 80.0 * 0.15 / 2.0
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         robots = w.add_connection("/world/robots", "geometry_msgs/msg/PoseArray", typestore=ts)
         targets = w.add_connection("/world/targets", "geometry_msgs/msg/PoseArray", typestore=ts)
-        status = w.add_connection("/robot_0/servo/status", "diagnostic_msgs/msg/DiagnosticArray", typestore=ts) if with_status else None
+        status = (
+            w.add_connection("/robot_0/servo/status", "diagnostic_msgs/msg/DiagnosticArray", typestore=ts)
+            if with_status
+            else None
+        )
         for k in range(ticks):
             ns = k * 50_000_000
             y = -0.2 + 0.1 * k * TICK
-            w.write(robots, ns, ts.serialize_cdr(T["geometry_msgs/msg/PoseArray"](header=header(ns), poses=poses([(0.0, 0.0)])),
-                                                 "geometry_msgs/msg/PoseArray"))
-            w.write(targets, ns, ts.serialize_cdr(T["geometry_msgs/msg/PoseArray"](header=header(ns), poses=poses([(2.15, y), (-3.0, 1.0)])),
-                                                  "geometry_msgs/msg/PoseArray"))
+            w.write(
+                robots,
+                ns,
+                ts.serialize_cdr(
+                    T["geometry_msgs/msg/PoseArray"](header=header(ns), poses=poses([(0.0, 0.0)])),
+                    "geometry_msgs/msg/PoseArray",
+                ),
+            )
+            w.write(
+                targets,
+                ns,
+                ts.serialize_cdr(
+                    T["geometry_msgs/msg/PoseArray"](header=header(ns), poses=poses([(2.15, y), (-3.0, 1.0)])),
+                    "geometry_msgs/msg/PoseArray",
+                ),
+            )
             if status is None:
                 continue
             u = -40.0 * y
-            values = dict(mode="search", feature_u_err_px="nan", feature_v_err_px="nan", feature_error_px="nan", vp_img_u_hat="nan",
-                          vp_img_v_hat="nan", vp_hat_x="0", vp_hat_y="0", switches="0", desired_v_px=f"{v_d}")
+            values = dict(
+                mode="search",
+                feature_u_err_px="nan",
+                feature_v_err_px="nan",
+                feature_error_px="nan",
+                vp_img_u_hat="nan",
+                vp_img_v_hat="nan",
+                vp_hat_x="0",
+                vp_hat_y="0",
+                switches="0",
+                desired_v_px=f"{v_d}",
+            )
             if k >= 10:
-                values.update(mode="hybrid", feature_u_err_px=f"{u:.6g}", feature_v_err_px="0", feature_error_px=f"{abs(u):.6g}",
-                              vp_img_u_hat="-3.5", vp_img_v_hat="0", vp_hat_x="0", vp_hat_y="0.1", switches="1")
-            msg = T["diagnostic_msgs/msg/DiagnosticArray"](header=header(ns), status=[
-                DS(level=0, name="hybrid_servo", message=values["mode"], hardware_id="robot_0",
-                   values=[KV(key=key, value=value) for key, value in values.items()])])
+                values.update(
+                    mode="hybrid",
+                    feature_u_err_px=f"{u:.6g}",
+                    feature_v_err_px="0",
+                    feature_error_px=f"{abs(u):.6g}",
+                    vp_img_u_hat="-3.5",
+                    vp_img_v_hat="0",
+                    vp_hat_x="0",
+                    vp_hat_y="0.1",
+                    switches="1",
+                )
+            msg = T["diagnostic_msgs/msg/DiagnosticArray"](
+                header=header(ns),
+                status=[
+                    DS(
+                        level=0,
+                        name="hybrid_servo",
+                        message=values["mode"],
+                        hardware_id="robot_0",
+                        values=[KV(key=key, value=value) for key, value in values.items()],
+                    )
+                ],
+            )
             w.write(status, ns + 1_000_000, ts.serialize_cdr(msg, "diagnostic_msgs/msg/DiagnosticArray"))
     return {"u": [-40.0 * (-0.2 + 0.1 * k * TICK) for k in range(10, ticks)]}
 
@@ -623,7 +723,9 @@ def test_report_draws_fig_15_and_the_feature_error_from_servo_status(tmp_path):
     error = servo["image_feature_error"]["robots"]["robot_0"]
     assert error["samples"] == 90 and error["mean"] == pytest.approx(np.mean(np.abs(truth["u"])), rel=1e-4)
     assert error["mode_fraction"] == {"hybrid": 0.9, "search": 0.1} and error["switches"] == 1
-    assert error["true"]["samples"] == 89 and error["true"]["mean"] == pytest.approx(np.mean(np.abs(truth["u"][:-1])), rel=1e-4)
+    assert error["true"]["samples"] == 89 and error["true"]["mean"] == pytest.approx(
+        np.mean(np.abs(truth["u"][:-1])), rel=1e-4
+    )
     saved = json.loads((tmp_path / "out" / "report.json").read_text())
     assert saved["servo"]["image_feature_error"]["robots"]["robot_0"]["samples"] == 90
 
@@ -649,7 +751,10 @@ def test_bench_chain_feed_forward_cuts_the_steady_lag_tenfold():
     spec = importlib.util.spec_from_file_location("bench_servo", Path(__file__).parents[1] / "bench" / "bench_servo.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    results = {ff: bench.metrics(bench.run("line", "ibvs", ff, duration=15.0), desired_range=1.0, steady=5.0) for ff in (False, True)}
+    results = {
+        ff: bench.metrics(bench.run("line", "ibvs", ff, duration=15.0), desired_range=1.0, steady=5.0)
+        for ff in (False, True)
+    }
     assert results[False]["lag_px"] > 10 * results[True]["lag_px"], results
     assert results[True]["lag_px"] < 0.1 and abs(results[True]["range_err_m"]) < 0.01
     assert results[True]["main_mode"] == "ibvs" and results[True]["seen"] == 1.0

@@ -6,8 +6,8 @@ import itertools
 
 import numpy as np
 import pytest
-
 from swarm_run import run_swarm
+
 from swarm_tracking.core.scenario import load_scenario
 from swarm_tracking.core.world import World
 
@@ -36,8 +36,12 @@ def test_seven_robots_follow_a_slow_target_in_a_connected_lattice(tmp_path, ros_
     others keep the lattice with them. So the swarm closes in on the target and follows it as
     one lattice (it trails a moving target rather than surrounds it: only the front is pulled,
     see local_interaction). Start: the target 3.5 m on average from the robots."""
-    summary = run_swarm(tmp_path, ros_env, 7, ["-p", "duration:=60.0", "-p", "seed:=2", "-p", "scenario:=one_slow_target",
-                                                "-p", "targets.count:=1"])
+    summary = run_swarm(
+        tmp_path,
+        ros_env,
+        7,
+        ["-p", "duration:=60.0", "-p", "seed:=2", "-p", "scenario:=one_slow_target", "-p", "targets.count:=1"],
+    )
     scenario = load_scenario("one_slow_target", {"seed": 2})
     start_xy = World.from_scenario(scenario).position
     target_start = np.array(scenario["targets"][0]["trajectory"]["start"])
@@ -46,7 +50,9 @@ def test_seven_robots_follow_a_slow_target_in_a_connected_lattice(tmp_path, ros_
     distances = np.linalg.norm(poses - target_xy, axis=1)
     start_distances = np.linalg.norm(start_xy - target_start, axis=1)
     assert distances.min() < 1.2, f"nobody caught up with the target: {distances}"
-    assert distances.mean() < 0.85 * start_distances.mean(), f"{start_distances.mean():.2f} m -> {distances.mean():.2f} m"
+    assert distances.mean() < 0.85 * start_distances.mean(), (
+        f"{start_distances.mean():.2f} m -> {distances.mean():.2f} m"
+    )
     nearest_neighbour = [np.delete(np.linalg.norm(poses - p, axis=1), i).min() for i, p in enumerate(poses)]
     assert max(nearest_neighbour) < 1.25, f"a robot lost the lattice: nearest neighbours {nearest_neighbour}"
     assert summary["min_clearance"]["robot_robot"] > 0.0

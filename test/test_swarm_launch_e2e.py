@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import json
 import subprocess
-from pathlib import Path
 
 import pytest
 import yaml
 from mcap.reader import make_reader
-
 from rosproc import executable
 
 DURATION = 60.0

@@ -133,6 +133,7 @@ def test_decision_rotates_with_the_frame(theta, points, targets):
         if np.min(np.abs(neighbours @ direction)) / np.linalg.norm(direction) < 1e-6:
             return
     b = choose_neighbours(neighbours @ rot.T, goals @ rot.T, heading=rot @ [1.0, 0.0], sensing_range=SB)
+
     def summary(decision):
         return decision.mode, decision.target_index, decision.s1_index, decision.s1_is_virtual
 
@@ -163,13 +164,21 @@ def test_only_robots_at_the_front_are_pulled_by_their_target():
 
     from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
 
-    p = SimpleNamespace(d_u=D_U, attraction_gain=0.5, attraction_stop=0.0, attraction_robots="front",
-                        safety_distance=0.5, avoidance_gain=1.0)
+    p = SimpleNamespace(
+        d_u=D_U,
+        attraction_gain=0.5,
+        attraction_stop=0.0,
+        attraction_robots="front",
+        safety_distance=0.5,
+        avoidance_gain=1.0,
+    )
     target = np.array([3.0, 0.0, 0.0])
     no_obstacles = np.zeros((0, 2))
     # an equilateral triangle with real s1 and s2: a fixed point, and no pull
     follower = np.array([[D_U * 0.5, D_U * np.sqrt(3) / 2, 0.0], [D_U, 0.0, 0.0]])
-    np.testing.assert_allclose(interaction_goal_with_avoidance(follower, target, no_obstacles, p), [0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(
+        interaction_goal_with_avoidance(follower, target, no_obstacles, p), [0.0, 0.0], atol=1e-12
+    )
     # s1 virtual (flag 1.0): the lattice goal plus the pull towards the target
     front = np.array([[D_U, 0.0, 1.0], [D_U * 0.5, D_U * np.sqrt(3) / 2, 0.0]])
     goal = interaction_goal_with_avoidance(front, target, no_obstacles, p)
@@ -190,8 +199,9 @@ def lattice_choice_flips(rotation: float, tie_tolerance: float, rng, trials: int
     chosen = set()
     for _ in range(trials):
         noisy = ring + rng.normal(0.0, 0.005, ring.shape)  # the IR's range noise
-        decision = choose_neighbours(noisy, np.zeros((0, 2)), heading=(1.0, 0.0), d_u=D_U, sensing_range=SB,
-                                     tie_tolerance=tie_tolerance)
+        decision = choose_neighbours(
+            noisy, np.zeros((0, 2)), heading=(1.0, 0.0), d_u=D_U, sensing_range=SB, tie_tolerance=tie_tolerance
+        )
         chosen.add((decision.s1_index, decision.s2_index))
     return len(chosen) > 1
 

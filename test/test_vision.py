@@ -29,8 +29,20 @@ def render(robots, targets, names, rng, noise=2.0, viewer=0):
     robots = np.asarray(robots, float).reshape(-1, 3)
     targets = np.asarray(targets, float).reshape(-1, 2)
     colours = [TARGET_APPEARANCES[n][1] for n in names]
-    return cr.render_view(CAM, viewer, robots[:, :2], robots[:, 2], RADIUS, HEIGHT, targets,
-                          np.full(len(targets), BALL), colours, ARENA, rng, pixel_noise_std=noise)
+    return cr.render_view(
+        CAM,
+        viewer,
+        robots[:, :2],
+        robots[:, 2],
+        RADIUS,
+        HEIGHT,
+        targets,
+        np.full(len(targets), BALL),
+        colours,
+        ARENA,
+        rng,
+        pixel_noise_std=noise,
+    )
 
 
 def truth(robot, target_xy):
@@ -111,7 +123,7 @@ def test_ball_partly_hidden_by_a_robot():
     target = (5.0, 4.1)
     u, v, radius = truth(viewer, target)
     image = render([viewer, (3.5, 4.05, 0.0)], [target], ["red"], rng)
-    d, = vision.detect_targets(image, CAM)
+    (d,) = vision.detect_targets(image, CAM)
     assert d.occluded and d.area < 0.8 * math.pi * radius**2  # its lower part is hidden
     assert math.hypot(d.u - u, d.v - v) < 0.75
     assert d.radius == pytest.approx(radius, rel=0.10)
@@ -126,8 +138,9 @@ def test_two_colours_and_two_balls_of_one_colour():
     assert sorted(d.class_id for d in detections) == sorted(TARGET_APPEARANCES[n][0] for n in names)
     for target, name in zip(targets, names):
         u, v, radius = truth(robot, target)
-        match = [d for d in detections
-                 if d.class_id == TARGET_APPEARANCES[name][0] and math.hypot(d.u - u, d.v - v) < 0.5]
+        match = [
+            d for d in detections if d.class_id == TARGET_APPEARANCES[name][0] and math.hypot(d.u - u, d.v - v) < 0.5
+        ]
         assert len(match) == 1 and match[0].radius == pytest.approx(radius, rel=0.1)
     table = vision.detections_to_array(detections)
     assert table.dtype == vision.DETECTION_DTYPE and len(table) == 3
@@ -175,7 +188,7 @@ def test_detected_feature_gives_the_ball_position():
     rng = np.random.default_rng(4)
     robot = (2.0, 2.0, 0.7)
     target = place(robot, 1.8, 0.35)
-    d, = vision.detect_targets(render([robot], [target], ["cyan"], rng), CAM)
+    (d,) = vision.detect_targets(render([robot], [target], ["cyan"], rng), CAM)
     centre = vision.target_position_from_feature(d.u, d.v, d.radius, BALL, CAM)
     want = cr.world_to_robot([[target[0], target[1], BALL]], robot[:2], robot[2])[0]
     assert np.linalg.norm(centre - want) < 0.05

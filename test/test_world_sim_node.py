@@ -15,14 +15,13 @@ from geometry_msgs.msg import PoseArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from rosproc import executable, start, stop
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
 from visualization_msgs.msg import MarkerArray
 
 from swarm_tracking.executables import EXECUTABLES
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
-
-from rosproc import executable, start, stop
 
 
 class RobotStandIn(Node):
@@ -33,18 +32,31 @@ class RobotStandIn(Node):
         super().__init__("robot_stand_in")
         qos = sensor_qos(mode)
         self.torques, self.answer, self.bad = np.asarray(torques, float), answer, bad
-        self.received: dict[str, list] = {k: [] for k in ("sweep", "image", "info", "wheels", "clock", "robots", "targets", "markers", "diag")}
+        self.received: dict[str, list] = {
+            k: [] for k in ("sweep", "image", "info", "wheels", "clock", "robots", "targets", "markers", "diag")
+        }
         self.command_pub = self.create_publisher(JointState, "/robot_0/wheels/command", RELIABLE)
         subs = [
-            (LaserScan, "/robot_0/ir/sweep", "sweep"), (Image, "/robot_0/camera/image_raw", "image"),
-            (CameraInfo, "/robot_0/camera/camera_info", "info"), (JointState, "/robot_0/wheels/state", "wheels"),
-            (Clock, "/clock", "clock"), (PoseArray, "/world/robots", "robots"), (PoseArray, "/world/targets", "targets"),
-            (MarkerArray, "/world/markers", "markers"), (DiagnosticArray, "/diagnostics", "diag"),
+            (LaserScan, "/robot_0/ir/sweep", "sweep"),
+            (Image, "/robot_0/camera/image_raw", "image"),
+            (CameraInfo, "/robot_0/camera/camera_info", "info"),
+            (JointState, "/robot_0/wheels/state", "wheels"),
+            (Clock, "/clock", "clock"),
+            (PoseArray, "/world/robots", "robots"),
+            (PoseArray, "/world/targets", "targets"),
+            (MarkerArray, "/world/markers", "markers"),
+            (DiagnosticArray, "/diagnostics", "diag"),
         ]
         for kind, topic, key in subs:
-            self.create_subscription(kind, topic, lambda msg, key=key: self._on(key, msg), qos if "robot_" in topic else RELIABLE)
+            self.create_subscription(
+                kind, topic, lambda msg, key=key: self._on(key, msg), qos if "robot_" in topic else RELIABLE
+            )
         # world_sim waits for a subscription on robot_1's sensors too; robot_1 never commands
-        for kind, topic in ((LaserScan, "/robot_1/ir/sweep"), (Image, "/robot_1/camera/image_raw"), (JointState, "/robot_1/wheels/state")):
+        for kind, topic in (
+            (LaserScan, "/robot_1/ir/sweep"),
+            (Image, "/robot_1/camera/image_raw"),
+            (JointState, "/robot_1/wheels/state"),
+        ):
             self.create_subscription(kind, topic, lambda msg: None, qos)
 
     def _on(self, key, msg):
@@ -64,13 +76,26 @@ def ros_context():
 
 def run_world_with(stand_in: Node, params: list[str], tmp_path, ros_env) -> tuple[dict, str, str]:
     summary_path = tmp_path / "summary.json"
-    args = [executable("world_sim"), "--ros-args", "-p", "robots.count:=2", "-p", "wait_for_robots:=1", "-p", "startup_timeout:=20.0",
-            "-p", f"summary_path:={summary_path}", *params]
+    args = [
+        executable("world_sim"),
+        "--ros-args",
+        "-p",
+        "robots.count:=2",
+        "-p",
+        "wait_for_robots:=1",
+        "-p",
+        "startup_timeout:=20.0",
+        "-p",
+        f"summary_path:={summary_path}",
+        *params,
+    ]
     executor = SingleThreadedExecutor()
     executor.add_node(stand_in)
     spinning = threading.Event()
     spinning.set()
-    thread = threading.Thread(target=lambda: [executor.spin_once(timeout_sec=0.05) for _ in iter(spinning.is_set, False)], daemon=True)
+    thread = threading.Thread(
+        target=lambda: [executor.spin_once(timeout_sec=0.05) for _ in iter(spinning.is_set, False)], daemon=True
+    )
     thread.start()
     proc = start(args, env=ros_env)
     try:
@@ -97,7 +122,12 @@ def test_lockstep_run_publishes_sensors_and_obeys_commands(ros_context, tmp_path
     ticks = 20
     assert summary["ticks"] == ticks
     # one sensor message per tick, stamped with the tick time; /clock from 0 to the end
-    assert len(got["sweep"]) == ticks and len(got["image"]) == ticks and len(got["info"]) == ticks and len(got["wheels"]) == ticks
+    assert (
+        len(got["sweep"]) == ticks
+        and len(got["image"]) == ticks
+        and len(got["info"]) == ticks
+        and len(got["wheels"]) == ticks
+    )
     stamps = [convert.ns_from_stamp(m.header.stamp) for m in got["sweep"]]
     assert stamps == [k * 50_000_000 for k in range(ticks)]
     assert convert.ns_from_stamp(got["clock"][-1].clock) == ticks * 50_000_000
@@ -135,8 +165,9 @@ def test_bad_commands_are_dropped_and_counted(ros_context, tmp_path, ros_env):
     def bad(tick, torques):
         return {3: [np.nan, 0.0, 0.0], 5: [0.1, 0.2]}.get(tick, torques)
 
-    summary, _, err = run_world_with(RobotStandIn(FORWARD, bad=bad), ["-p", "duration:=0.5", "-p", "lockstep_timeout:=0.2"],
-                                     tmp_path, ros_env)
+    summary, _, err = run_world_with(
+        RobotStandIn(FORWARD, bad=bad), ["-p", "duration:=0.5", "-p", "lockstep_timeout:=0.2"], tmp_path, ros_env
+    )
     dropped = summary["robots"][0]["dropped_commands"]
     assert dropped == {"not_finite": 1, "wrong_length": 1}
     assert summary["robots"][0]["late_ticks"] == 2  # the two ticks without a valid command
@@ -145,14 +176,19 @@ def test_bad_commands_are_dropped_and_counted(ros_context, tmp_path, ros_env):
 
 
 def test_silent_robot_is_counted_late_and_the_world_goes_on(ros_context, tmp_path, ros_env):
-    summary, _, _ = run_world_with(RobotStandIn(FORWARD, answer=False), ["-p", "duration:=0.3", "-p", "lockstep_timeout:=0.05"],
-                                   tmp_path, ros_env)
+    summary, _, _ = run_world_with(
+        RobotStandIn(FORWARD, answer=False), ["-p", "duration:=0.3", "-p", "lockstep_timeout:=0.05"], tmp_path, ros_env
+    )
     assert summary["ticks"] == 6 and summary["robots"][0]["late_ticks"] == 6
 
 
 def test_realtime_mode_paces_to_wall_time(ros_context, tmp_path, ros_env):
-    summary, _, _ = run_world_with(RobotStandIn(FORWARD, mode="realtime"), ["-p", "duration:=1.0", "-p", "mode:=realtime", "-p", "real_time_factor:=2.0"],
-                                   tmp_path, ros_env)
+    summary, _, _ = run_world_with(
+        RobotStandIn(FORWARD, mode="realtime"),
+        ["-p", "duration:=1.0", "-p", "mode:=realtime", "-p", "real_time_factor:=2.0"],
+        tmp_path,
+        ros_env,
+    )
     assert summary["ticks"] == 20
     assert summary["wall_time"] == pytest.approx(0.5, abs=0.25)
     assert summary["robots"][0]["distance_travelled"] > 0.0
@@ -167,7 +203,9 @@ def test_realtime_mode_paces_to_wall_time(ros_context, tmp_path, ros_env):
     ],
 )
 def test_scenario_errors_stop_before_anything_starts(params, words, ros_env):
-    proc = subprocess.run([executable("world_sim"), "--ros-args", *params], env=ros_env, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [executable("world_sim"), "--ros-args", *params], env=ros_env, capture_output=True, text=True, timeout=60
+    )
     assert proc.returncode == 2
     assert words in proc.stderr
     assert "Traceback" not in proc.stderr

@@ -36,14 +36,13 @@ import time
 from collections import Counter
 from itertools import groupby
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
-
 import rclpy
 import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from swarm_tracking.bag.reader import BagReader, BagMessage
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from swarm_tracking.bag.reader import BagMessage, BagReader
 from swarm_tracking.bag.topics import cdr_stamp_ns, message_class, normalise_topic
 from swarm_tracking.ros.qos import RELIABLE
 
@@ -89,17 +88,23 @@ def qos_from_offered(text: str) -> QoSProfile:
     reliable = all(int(p.get("reliability", 1)) == 1 for p in profiles)
     transient = all(int(p.get("durability", 2)) == 1 for p in profiles)
     depth = max([10] + [int(p.get("depth", 10)) for p in profiles])
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+    )
 
 
 def select_messages(reader: BagReader, topics: list[str] | None, exclude: str | None) -> list[BagMessage]:
     """The bag's messages to replay, in log-time order (stable: ties keep file order)."""
     wanted = {normalise_topic(t) for t in topics} if topics else None
     pattern = re.compile(exclude) if exclude else None
-    out = [m for m in reader.messages()
-           if m.topic != "/clock" and (wanted is None or m.topic in wanted) and not (pattern and pattern.search(m.topic))]
+    out = [
+        m
+        for m in reader.messages()
+        if m.topic != "/clock" and (wanted is None or m.topic in wanted) and not (pattern and pattern.search(m.topic))
+    ]
     out.sort(key=lambda m: m.log_time)
     return out
 
@@ -194,10 +199,16 @@ class Player:
                 self.executor.spin_once(timeout_sec=0.0)
         wall = time.monotonic() - wall0
         sim = (self.messages[-1].log_time - t0) * 1e-9 if self.messages else 0.0
-        return {"messages": sum(self.published.values()), "topics": len(self.published), "ticks": ticks,
-                "late_ticks": self.late_ticks, "wall_time": round(wall, 3), "sim_time": round(sim, 3),
-                "real_time_factor": round(sim / wall, 3) if wall > 0 else None,
-                "messages_per_second": round(sum(self.published.values()) / wall, 1) if wall > 0 else None}
+        return {
+            "messages": sum(self.published.values()),
+            "topics": len(self.published),
+            "ticks": ticks,
+            "late_ticks": self.late_ticks,
+            "wall_time": round(wall, 3),
+            "sim_time": round(sim, 3),
+            "real_time_factor": round(sim / wall, 3) if wall > 0 else None,
+            "messages_per_second": round(sum(self.published.values()) / wall, 1) if wall > 0 else None,
+        }
 
     def _await_command(self, stamp: int, stop) -> None:
         deadline = time.monotonic() + self.options.lockstep_timeout
@@ -205,27 +216,41 @@ class Player:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or stop():
                 self.late_ticks += 1
-                self.node.get_logger().warning(f"no {self.command_topic} stamped {stamp * 1e-9:.3f} s within "
-                                               f"{self.options.lockstep_timeout} s; going on", throttle_duration_sec=5.0)
+                self.node.get_logger().warning(
+                    f"no {self.command_topic} stamped {stamp * 1e-9:.3f} s within "
+                    f"{self.options.lockstep_timeout} s; going on",
+                    throttle_duration_sec=5.0,
+                )
                 return
             self.executor.spin_once(timeout_sec=min(remaining, 0.05))
         self.command_stamps = {s for s in self.command_stamps if s > stamp}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swarm_replay", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="swarm_replay", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("bag", help="bag directory (or .mcap file)")
     parser.add_argument("--rate", type=float, default=1.0, help="x recorded speed (0 = as fast as possible; default 1)")
     parser.add_argument("--topics", nargs="+", metavar="T", help="replay only these topics (default: all)")
     parser.add_argument("--exclude", metavar="REGEX", help="do not replay topics whose name matches (re.search)")
     parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish topic FROM as TO")
     parser.add_argument("--lockstep", metavar="NS", help="wait for NS/wheels/command of each tick (a robot namespace)")
-    parser.add_argument("--lockstep-timeout", type=float, default=5.0, help="s to wait for a tick's command (default 5)")
-    parser.add_argument("--start-timeout", type=float, default=60.0, help="lockstep: s to wait for the robot to connect")
-    parser.add_argument("--delay", type=float, default=1.0, help="without lockstep: s for discovery before the first message")
-    parser.add_argument("--wait-subscribers", action="store_true",
-                        help="without lockstep: before the first message wait (--start-timeout) until every replayed "
-                             "topic and /clock has a subscriber")
+    parser.add_argument(
+        "--lockstep-timeout", type=float, default=5.0, help="s to wait for a tick's command (default 5)"
+    )
+    parser.add_argument(
+        "--start-timeout", type=float, default=60.0, help="lockstep: s to wait for the robot to connect"
+    )
+    parser.add_argument(
+        "--delay", type=float, default=1.0, help="without lockstep: s for discovery before the first message"
+    )
+    parser.add_argument(
+        "--wait-subscribers",
+        action="store_true",
+        help="without lockstep: before the first message wait (--start-timeout) until every replayed "
+        "topic and /clock has a subscriber",
+    )
     parser.add_argument("--no-clock", dest="clock", action="store_false", help="do not publish /clock")
     return parser
 
@@ -245,7 +270,10 @@ def main(argv=None) -> int:
         print(f"swarm_replay: {err}", file=sys.stderr)
         return 2
     if reader.truncated:
-        print(f"swarm_replay: {reader.file} was not finalised; replaying its {len(messages)} complete messages", file=sys.stderr)
+        print(
+            f"swarm_replay: {reader.file} was not finalised; replaying its {len(messages)} complete messages",
+            file=sys.stderr,
+        )
     stopping = []
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, lambda *_: stopping.append(True))
@@ -267,13 +295,20 @@ def main(argv=None) -> int:
         else:
             result = player.run(lambda: bool(stopping))
             player.spin_for(0.2)  # let the last messages go out before the publishers go away
-            print(f"swarm_replay: {result['messages']} messages on {result['topics']} topics, {result['ticks']} ticks "
-                  f"({result['sim_time']} s) in {result['wall_time']} s wall (x{result['real_time_factor']}), "
-                  f"{result['late_ticks']} late", flush=True)
+            print(
+                f"swarm_replay: {result['messages']} messages on {result['topics']} topics, {result['ticks']} ticks "
+                f"({result['sim_time']} s) in {result['wall_time']} s wall (x{result['real_time_factor']}), "
+                f"{result['late_ticks']} late",
+                flush=True,
+            )
             print(json.dumps(result), flush=True)
             if result["late_ticks"]:
-                print(f"swarm_replay: {result['late_ticks']} of {result['ticks']} ticks timed out: no {player.command_topic} "
-                      f"within {options.lockstep_timeout} s (the re-run is not a faithful replay)", file=sys.stderr)
+                print(
+                    f"swarm_replay: {result['late_ticks']} of {result['ticks']} ticks timed out: no "
+                    f"{player.command_topic} "
+                    f"within {options.lockstep_timeout} s (the re-run is not a faithful replay)",
+                    file=sys.stderr,
+                )
                 status = 4
     finally:
         node.destroy_node()

@@ -16,15 +16,15 @@ import json
 import shutil
 import sys
 from collections import Counter
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import yaml
-
-from swarm_tracking.bag import _zstd  # noqa: F401
 from mcap.records import Channel, Footer, Message, Metadata, Schema, Statistics
 from mcap.stream_reader import StreamReader
+
+from swarm_tracking.bag import _zstd  # noqa: F401
 
 
 @dataclass(frozen=True)
@@ -109,10 +109,17 @@ class BagReader:
                 channel = self.channels.get(record.channel_id)
                 if channel is None or (wanted is not None and channel.topic not in wanted):
                     continue
-                yield BagMessage(channel.topic, self.type_of(record.channel_id), record.log_time, record.publish_time,
-                                 record.sequence, bytes(record.data), record.channel_id)
+                yield BagMessage(
+                    channel.topic,
+                    self.type_of(record.channel_id),
+                    record.log_time,
+                    record.publish_time,
+                    record.sequence,
+                    bytes(record.data),
+                    record.channel_id,
+                )
 
-    def scan(self) -> "BagReader":
+    def scan(self) -> BagReader:
         for _ in self.records():
             pass
         return self
@@ -157,20 +164,31 @@ def recover(path: str | Path, output: str | Path | None = None) -> Path:
                 schema = reader.schemas.get(channel.schema_id)
                 meta = dict(channel.metadata)
                 mapping[record.channel_id] = writer.add_topic(
-                    channel.topic, schema.name, meta.get("offered_qos_profiles", ""),
-                    msgdef=schema.data.decode(), type_description_hash=meta.get("topic_type_hash", ""))
-            writer.write(mapping[record.channel_id], record.log_time, bytes(record.data), record.publish_time, record.sequence)
+                    channel.topic,
+                    schema.name,
+                    meta.get("offered_qos_profiles", ""),
+                    msgdef=schema.data.decode(),
+                    type_description_hash=meta.get("topic_type_hash", ""),
+                )
+            writer.write(
+                mapping[record.channel_id], record.log_time, bytes(record.data), record.publish_time, record.sequence
+            )
             recovered += 1
     for name, data in reader.metadata.items():
         if name != "rosbag2":
             writer.add_metadata(name, data)
     previous = {}
     if (src.parent / "metadata.yaml").exists():
-        previous = yaml.safe_load((src.parent / "metadata.yaml").read_text())["rosbag2_bagfile_information"].get("custom_data") or {}
+        previous = (
+            yaml.safe_load((src.parent / "metadata.yaml").read_text())["rosbag2_bagfile_information"].get("custom_data")
+            or {}
+        )
     for key, value in previous.items():
         writer.set_custom_data(key, value)
-    writer.set_custom_data("recovered", {"from": src.name, "messages": recovered, "was_finalised": reader.finalised,
-                                         "was_truncated": reader.truncated})
+    writer.set_custom_data(
+        "recovered",
+        {"from": src.name, "messages": recovered, "was_finalised": reader.finalised, "was_truncated": reader.truncated},
+    )
     writer.close()
     bag_dir.mkdir(parents=True, exist_ok=True)
     new_file = tmp_dir / writer.file_name
@@ -189,14 +207,22 @@ def info(path: str | Path) -> dict:
     reader = BagReader(path)
     counts = reader.counts()
     types = reader.topic_types()
-    return {"file": str(reader.file), "finalised": reader.finalised, "truncated": reader.truncated,
-            "messages": sum(counts.values()), "topics": {t: {"type": types[t], "count": counts.get(t, 0)} for t in sorted(types)},
-            "metadata": reader.metadata.get("swarm_tracking", {})}
+    return {
+        "file": str(reader.file),
+        "finalised": reader.finalised,
+        "truncated": reader.truncated,
+        "messages": sum(counts.values()),
+        "topics": {t: {"type": types[t], "count": counts.get(t, 0)} for t in sorted(types)},
+        "metadata": reader.metadata.get("swarm_tracking", {}),
+    }
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarm_tracking.bag.reader", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m swarm_tracking.bag.reader",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     p_info = sub.add_parser("info", help="topics, types and message counts of a bag (crashed ones too)")
     p_info.add_argument("bag")

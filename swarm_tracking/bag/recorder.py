@@ -40,11 +40,8 @@ from __future__ import annotations
 
 import argparse
 import bisect
-import json
-import os
 import queue
 import re
-import resource
 import signal
 import sys
 import threading
@@ -53,16 +50,21 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
-
 import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-from swarm_tracking.bag.topics import (IMAGE_TYPE, cdr_stamp_ns, expected_topics, message_class, normalise_topic,
-                                       typestore)
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from swarm_tracking.bag.topics import (
+    IMAGE_TYPE,
+    cdr_stamp_ns,
+    expected_topics,
+    message_class,
+    normalise_topic,
+    typestore,
+)
 from swarm_tracking.bag.writer import BagWriter, existing_bag_files, qos_dict
 
 STAMP_TOLERANCE_NS = 1_000_000_000
@@ -77,7 +79,7 @@ class ImagePolicy:
     every: int  # 1 = all, 0 = none, K = one in K
 
     @classmethod
-    def parse(cls, text: str) -> "ImagePolicy":
+    def parse(cls, text: str) -> ImagePolicy:
         text = text.strip().lower()
         if text == "all":
             return cls(1)
@@ -230,7 +232,9 @@ class Recorder:
         self.options = options
         self.images = ImagePolicy.parse(options.images)
         self.ready_topic = normalise_topic(options.ready_topic) if options.ready_topic else ""
-        self.select = TopicSelection(options.topics, options.exclude, own=(self.ready_topic,) if self.ready_topic else ())
+        self.select = TopicSelection(
+            options.topics, options.exclude, own=(self.ready_topic,) if self.ready_topic else ()
+        )
         table = expected_topics(options.robots)
         if self.select.explicit is None:
             self.expected = {name: spec for name, spec in table.items() if self.select(name)}
@@ -256,7 +260,9 @@ class Recorder:
         self.cpu_start = time.process_time()
         self.cpu_ready = None
         self.clock_at_ready = None
-        ready_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        ready_qos = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         from std_msgs.msg import Empty
 
         self._empty = Empty
@@ -290,7 +296,9 @@ class Recorder:
         spec = self.expected.get(topic)
         typename = graph_types[0] if graph_types else (spec.type if spec else "")
         if spec is not None and spec.type != typename:
-            self.node.get_logger().warning(f"{topic}: the graph says {typename}, the topic table {spec.type}; recording {typename}")
+            self.node.get_logger().warning(
+                f"{topic}: the graph says {typename}, the topic table {spec.type}; recording {typename}"
+            )
         try:
             cls = message_class(typename)
             channel = self.writer_add_topic(topic, typename, [qos_dict(i.qos_profile) for i in infos])
@@ -300,9 +308,12 @@ class Recorder:
             return
         reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         transient = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.options.queue_depth,
-                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.options.queue_depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+        )
         callback = self._callback(topic, typename, channel)
         self.subscriptions[topic] = self.node.create_subscription(cls, topic, callback, qos, raw=True)
         self.types[topic] = typename
@@ -389,8 +400,10 @@ class Recorder:
                 self.ready_at = now + self.options.ready_delay
             elif self.options.ready_timeout > 0 and now - self.start_wall > self.options.ready_timeout:
                 missing = self.missing()
-                self.node.get_logger().warning(f"{len(missing)} expected topics still missing after {self.options.ready_timeout} s "
-                                               f"(e.g. {', '.join(missing[:5])}); saying ready anyway")
+                self.node.get_logger().warning(
+                    f"{len(missing)} expected topics still missing after {self.options.ready_timeout} s "
+                    f"(e.g. {', '.join(missing[:5])}); saying ready anyway"
+                )
                 self.ready_at = now
         if self.ready_at is not None and now >= self.ready_at:
             self.ready = True
@@ -451,8 +464,9 @@ class Recorder:
             "received": dict(sorted(self.received.items())),
             "skipped_topics": self.skipped_topics,
             "unreadable_stamps": dict(self.unreadable_stamps),
-            "log_time": "header stamp (or /clock value) when the type starts with std_msgs/Header, else the /clock value "
-                        "current at the message's DDS source timestamp",
+            "log_time": "header stamp (or /clock value) when the type starts with std_msgs/Header, else the "
+            "/clock value "
+            "current at the message's DDS source timestamp",
             "cpu_seconds": round(cpu, 3),
             "cpu_per_tick_ms": round(1e3 * cpu_run / ticks_run, 4) if cpu_run is not None and ticks_run > 0 else None,
             "ticks": ticks,
@@ -469,19 +483,35 @@ class Recorder:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swarm_record", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--output", "-o", required=True, help="bag directory (created if missing; may hold other files, but no bag yet)")
-    parser.add_argument("--robots", type=int, default=0, help="robots in the run: the expected topic table (default 0: world topics)")
+    parser = argparse.ArgumentParser(
+        prog="swarm_record", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--output", "-o", required=True, help="bag directory (created if missing; may hold other files, but no bag yet)"
+    )
+    parser.add_argument(
+        "--robots", type=int, default=0, help="robots in the run: the expected topic table (default 0: world topics)"
+    )
     parser.add_argument("--topics", nargs="+", metavar="T", help="record only these topics (default: all)")
     parser.add_argument("--exclude", metavar="REGEX", help="do not record topics whose name matches (re.search)")
     parser.add_argument("--images", default=DEFAULT_IMAGES, help=f"all | none | every:K (default {DEFAULT_IMAGES})")
-    parser.add_argument("--ready-topic", default="/recorder/ready", help="std_msgs/Empty published once ready ('' = none)")
-    parser.add_argument("--ready-delay", type=float, default=0.5, help="s to wait after every expected topic is matched")
-    parser.add_argument("--ready-timeout", type=float, default=60.0, help="say ready anyway after this many s (0 = never)")
+    parser.add_argument(
+        "--ready-topic", default="/recorder/ready", help="std_msgs/Empty published once ready ('' = none)"
+    )
+    parser.add_argument(
+        "--ready-delay", type=float, default=0.5, help="s to wait after every expected topic is matched"
+    )
+    parser.add_argument(
+        "--ready-timeout", type=float, default=60.0, help="say ready anyway after this many s (0 = never)"
+    )
     parser.add_argument("--poll-period", type=float, default=1.0, help="s between graph polls for new topics")
     parser.add_argument("--queue-depth", type=int, default=1000, help="depth of each subscription's queue")
-    parser.add_argument("--drain-quiet", type=float, default=0.5,
-                        help="on SIGINT: keep taking messages until none arrived for this many s (default 0.5)")
+    parser.add_argument(
+        "--drain-quiet",
+        type=float,
+        default=0.5,
+        help="on SIGINT: keep taking messages until none arrived for this many s (default 0.5)",
+    )
     parser.add_argument("--drain-max", type=float, default=5.0, help="on SIGINT: drain at most this many s (default 5)")
     parser.add_argument("--flush-period", type=float, default=1.0, help="close a chunk at least every this many wall s")
     return parser
@@ -499,8 +529,11 @@ def main(argv=None) -> int:
         return 2
     output = Path(options.output)
     if output.exists() and (not output.is_dir() or existing_bag_files(output)):
-        print(f"swarm_record: {output} is not a directory or already holds a bag "
-              f"({', '.join(existing_bag_files(output))})", file=sys.stderr)
+        print(
+            f"swarm_record: {output} is not a directory or already holds a bag "
+            f"({', '.join(existing_bag_files(output))})",
+            file=sys.stderr,
+        )
         return 2
     stop = threading.Event()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -525,10 +558,13 @@ def main(argv=None) -> int:
     finally:
         if recorder is not None:
             report = recorder.finish()
-            print(f"swarm_record: {report['messages']} messages on {len(report['received'])} topics, "
-                  f"{report['bytes'] / 1e6:.2f} MB in {output}; images {report['images']}, "
-                  f"{report['left_out_total']} left out; cpu {report['cpu_seconds']} s"
-                  + (f" ({report['cpu_per_tick_ms']} ms per tick)" if report["cpu_per_tick_ms"] else ""), flush=True)
+            print(
+                f"swarm_record: {report['messages']} messages on {len(report['received'])} topics, "
+                f"{report['bytes'] / 1e6:.2f} MB in {output}; images {report['images']}, "
+                f"{report['left_out_total']} left out; cpu {report['cpu_seconds']} s"
+                + (f" ({report['cpu_per_tick_ms']} ms per tick)" if report["cpu_per_tick_ms"] else ""),
+                flush=True,
+            )
         node.destroy_node()
         executor.shutdown()
         if rclpy.ok():

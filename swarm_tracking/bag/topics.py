@@ -108,8 +108,18 @@ def _ensure_type(typename: str) -> None:
 
 def _msg_field_type(ftype: str) -> str:
     """rosidl python field type (``sequence<geometry_msgs/Point>``, ``double[3]``) to .msg syntax."""
-    names = {"double": "float64", "float": "float32", "long": "int32", "unsigned long": "uint32", "long long": "int64",
-             "unsigned long long": "uint64", "short": "int16", "unsigned short": "uint16", "octet": "byte", "boolean": "bool"}
+    names = {
+        "double": "float64",
+        "float": "float32",
+        "long": "int32",
+        "unsigned long": "uint32",
+        "long long": "int64",
+        "unsigned long long": "uint64",
+        "short": "int16",
+        "unsigned short": "uint16",
+        "octet": "byte",
+        "boolean": "bool",
+    }
     match = re.match(r"^sequence<(.*?)(?:, (\d+))?>$", ftype)
     if match:
         inner, bound = match.groups()
@@ -122,7 +132,7 @@ def _msg_field_type(ftype: str) -> str:
     return names.get(ftype, ftype)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(typename: str) -> str:
     """The full ros2msg definition text (the type's own fields, then every nested type after a
     ``MSG: pkg/Type`` separator), as rosbag2 stores it in an MCAP schema."""
@@ -130,14 +140,14 @@ def message_definition(typename: str) -> str:
     return typestore().generate_msgdef(typename, ros_version=2)[0]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_hash(typename: str) -> str:
     """The type's RIHS01 hash (REP-2011), rosbag2's ``type_description_hash``."""
     _ensure_type(typename)
     return typestore().hash_rihs01(typename)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def stamped(typename: str) -> bool:
     """True when the message's first field is a ``std_msgs/Header`` or a ``builtin_interfaces/Time``
     (e.g. rosgraph_msgs/Clock): its stamp is then the first 8 bytes of the CDR payload."""

@@ -22,14 +22,15 @@ import json
 import os
 import time
 from collections import defaultdict
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import yaml
+from mcap.writer import CompressionType, Writer
 
 from swarm_tracking.bag import _zstd  # noqa: F401
 from swarm_tracking.bag.topics import message_definition, type_hash
-from mcap.writer import CompressionType, Writer
 
 METADATA_VERSION = 8
 ROS_DISTRO = "jazzy"
@@ -37,9 +38,14 @@ LIBRARY = "swarm_tracking.bag"
 
 #: rosbag2 v8 default when a publisher's QoS is unknown: reliable, volatile, keep last 10
 DEFAULT_QOS = {
-    "history": 1, "depth": 10, "reliability": 1, "durability": 2,
-    "deadline": {"sec": 9223372036, "nsec": 854775807}, "lifespan": {"sec": 9223372036, "nsec": 854775807},
-    "liveliness": 1, "liveliness_lease_duration": {"sec": 9223372036, "nsec": 854775807},
+    "history": 1,
+    "depth": 10,
+    "reliability": 1,
+    "durability": 2,
+    "deadline": {"sec": 9223372036, "nsec": 854775807},
+    "lifespan": {"sec": 9223372036, "nsec": 854775807},
+    "liveliness": 1,
+    "liveliness_lease_duration": {"sec": 9223372036, "nsec": 854775807},
     "avoid_ros_namespace_conventions": False,
 }
 
@@ -93,9 +99,12 @@ def qos_dict(profile) -> dict:
         return {"sec": int(sec), "nsec": int(nsec)}
 
     return {
-        "history": int(profile.history.value), "depth": int(profile.depth),
-        "reliability": int(profile.reliability.value), "durability": int(profile.durability.value),
-        "deadline": duration(profile.deadline), "lifespan": duration(profile.lifespan),
+        "history": int(profile.history.value),
+        "depth": int(profile.depth),
+        "reliability": int(profile.reliability.value),
+        "durability": int(profile.durability.value),
+        "deadline": duration(profile.deadline),
+        "lifespan": duration(profile.lifespan),
         "liveliness": int(profile.liveliness.value),
         "liveliness_lease_duration": duration(profile.liveliness_lease_duration),
         "avoid_ros_namespace_conventions": bool(profile.avoid_ros_namespace_conventions),
@@ -121,8 +130,15 @@ class BagWriter:
     >>> bag.close()
     """
 
-    def __init__(self, path: str | Path, chunk_size: int = 1024 * 1024, compression: str = "zstd",
-                 flush_period: float | None = 1.0, overwrite: bool = False, file_name: str | None = None):
+    def __init__(
+        self,
+        path: str | Path,
+        chunk_size: int = 1024 * 1024,
+        compression: str = "zstd",
+        flush_period: float | None = 1.0,
+        overwrite: bool = False,
+        file_name: str | None = None,
+    ):
         self.path = Path(path)
         if self.path.exists() and not overwrite and (held := existing_bag_files(self.path)):
             raise FileExistsError(f"{self.path} already holds a bag ({', '.join(held)})")
@@ -133,7 +149,12 @@ class BagWriter:
             for old in (self.mcap_path, self.path / "metadata.yaml"):
                 old.unlink(missing_ok=True)
         self._file = _KernelFile(self.mcap_path)
-        kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE, "": CompressionType.NONE}
+        kinds = {
+            "zstd": CompressionType.ZSTD,
+            "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE,
+            "": CompressionType.NONE,
+        }
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=kinds[compression])
         self._writer.start(profile="ros2", library=LIBRARY)
         self.flush_period = flush_period
@@ -147,8 +168,14 @@ class BagWriter:
         self.closed = False
 
     # ------------------------------------------------------------------ structure
-    def add_topic(self, topic: str, typename: str, offered_qos_profiles: Iterable[Mapping] | str | None = None,
-                  msgdef: str | None = None, type_description_hash: str | None = None) -> int:
+    def add_topic(
+        self,
+        topic: str,
+        typename: str,
+        offered_qos_profiles: Iterable[Mapping] | str | None = None,
+        msgdef: str | None = None,
+        type_description_hash: str | None = None,
+    ) -> int:
         """Register a topic (a schema for its type once, one channel); return its channel id."""
         if typename not in self._schemas:
             text = msgdef if msgdef is not None else message_definition(typename)
@@ -156,9 +183,15 @@ class BagWriter:
         digest = type_description_hash if type_description_hash is not None else type_hash(typename)
         qos = qos_yaml(offered_qos_profiles)
         channel_id = self._writer.register_channel(
-            topic, "cdr", self._schemas[typename], {"offered_qos_profiles": qos, "topic_type_hash": digest})
-        self.topics[channel_id] = {"name": topic, "type": typename, "serialization_format": "cdr",
-                                   "offered_qos_profiles": qos, "type_description_hash": digest}
+            topic, "cdr", self._schemas[typename], {"offered_qos_profiles": qos, "topic_type_hash": digest}
+        )
+        self.topics[channel_id] = {
+            "name": topic,
+            "type": typename,
+            "serialization_format": "cdr",
+            "offered_qos_profiles": qos,
+            "type_description_hash": digest,
+        }
         return channel_id
 
     def set_custom_data(self, key: str, value: Any) -> None:
@@ -167,12 +200,21 @@ class BagWriter:
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """An MCAP metadata record (string values; others are JSON-encoded)."""
-        self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True) for k, v in data.items()})
+        self._writer.add_metadata(
+            name, {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True) for k, v in data.items()}
+        )
 
     # ------------------------------------------------------------------ messages
-    def write(self, channel_id: int, log_time: int, data: bytes, publish_time: int | None = None, sequence: int = 0) -> None:
-        self._writer.add_message(channel_id, log_time=int(log_time), data=data,
-                                 publish_time=int(log_time if publish_time is None else publish_time), sequence=sequence)
+    def write(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int | None = None, sequence: int = 0
+    ) -> None:
+        self._writer.add_message(
+            channel_id,
+            log_time=int(log_time),
+            data=data,
+            publish_time=int(log_time if publish_time is None else publish_time),
+            sequence=sequence,
+        )
         self.counts[channel_id] += 1
         self.start_ns = log_time if self.start_ns is None else min(self.start_ns, log_time)
         self.end_ns = log_time if self.end_ns is None else max(self.end_ns, log_time)
@@ -202,8 +244,14 @@ class BagWriter:
             "compression_format": "",
             "compression_mode": "",
             "relative_file_paths": [self.file_name],
-            "files": [{"path": self.file_name, "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration}, "message_count": total}],
+            "files": [
+                {
+                    "path": self.file_name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": duration},
+                    "message_count": total,
+                }
+            ],
             "custom_data": dict(self.custom_data),
             "ros_distro": ROS_DISTRO,
         }
@@ -213,10 +261,13 @@ class BagWriter:
         if self.closed:
             return self.metadata()
         info = self.metadata()
-        self._writer.add_metadata("rosbag2", {
-            "serialized_metadata": yaml.safe_dump(info, default_flow_style=False, sort_keys=False),
-            "ros_distro": ROS_DISTRO,
-        })
+        self._writer.add_metadata(
+            "rosbag2",
+            {
+                "serialized_metadata": yaml.safe_dump(info, default_flow_style=False, sort_keys=False),
+                "ros_distro": ROS_DISTRO,
+            },
+        )
         self._writer.finish()
         self._file.close()
         tmp = self.path / "metadata.yaml.tmp"
@@ -225,7 +276,7 @@ class BagWriter:
         self.closed = True
         return info
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -144,9 +144,13 @@ class WheelPid:
     @classmethod
     def from_robot_config(cls, robot: dict, geometry: OmniGeometry | None = None, **overrides) -> WheelPid:
         """Build from the scenario's ``robot`` section (mass, inertia, max_torque, wheel_friction)."""
-        geometry = geometry if geometry is not None else OmniGeometry(
-            wheel_radius=float(robot.get("wheel_radius", 0.04)),
-            wheel_distance=float(robot.get("wheel_distance", 0.135)),
+        geometry = (
+            geometry
+            if geometry is not None
+            else OmniGeometry(
+                wheel_radius=float(robot.get("wheel_radius", 0.04)),
+                wheel_distance=float(robot.get("wheel_distance", 0.135)),
+            )
         )
         kwargs = dict(
             max_torque=float(robot.get("max_torque", 0.5)),
@@ -235,9 +239,7 @@ class WheelPid:
         budget = self.ff_torque_fraction * self.max_torque
         room = np.where(step_torque > 0.0, budget - hold, budget + hold)
         with np.errstate(divide="ignore", invalid="ignore"):
-            limits = np.where(
-                np.abs(step_torque) > 1e-12, np.maximum(room, 0.0) / np.abs(step_torque), np.inf
-            )
+            limits = np.where(np.abs(step_torque) > 1e-12, np.maximum(room, 0.0) / np.abs(step_torque), np.inf)
         fraction = float(min(1.0, limits.min()))
         next_reference = reference + fraction * (setpoint - reference)
         # (+ friction of the speed gained during the tick, at its mean)

@@ -65,7 +65,7 @@ class PinholeCamera:
     near: float = 0.01  # near clipping plane, m
 
     @classmethod
-    def from_config(cls, config: Mapping) -> "PinholeCamera":
+    def from_config(cls, config: Mapping) -> PinholeCamera:
         """From the scenario's ``camera:`` section; keys it does not know (pixel_noise_std) are ignored."""
         names = ("width", "height", "hfov", "mount_x", "mount_z", "max_range", "near")
         kwargs = {name: config[name] for name in names if name in config}
@@ -365,8 +365,9 @@ def _prepare(robot_xy, robot_theta, target_xy, target_radius, camera, max_range)
     target_xy = np.asarray(target_xy, dtype=float).reshape(-1, 2)
     target_radius = np.broadcast_to(np.asarray(target_radius, dtype=float), (len(target_xy),))
     if max_range is not None and float(max_range) != camera.max_range:
-        camera = PinholeCamera(camera.width, camera.height, camera.hfov, camera.mount_x, camera.mount_z,
-                               float(max_range), camera.near)
+        camera = PinholeCamera(
+            camera.width, camera.height, camera.hfov, camera.mount_x, camera.mount_z, float(max_range), camera.near
+        )
     return robot_xy, robot_theta, target_xy, target_radius, camera
 
 
@@ -393,10 +394,22 @@ def render_view(
     per channel, clipped to 0..255, drawn from rng.
     """
     robot_xy, robot_theta, target_xy, target_radius, camera = _prepare(
-        robot_xy, robot_theta, target_xy, target_radius, camera, max_range)
+        robot_xy, robot_theta, target_xy, target_radius, camera, max_range
+    )
     image = np.empty((camera.height, camera.width, 3), dtype=np.uint8)
-    _render_into(image, camera, int(viewer_index), robot_xy, robot_theta, robot_radius, robot_height,
-                 target_xy, target_radius, target_rgb, _wall_corners(arena))
+    _render_into(
+        image,
+        camera,
+        int(viewer_index),
+        robot_xy,
+        robot_theta,
+        robot_radius,
+        robot_height,
+        target_xy,
+        target_radius,
+        target_rgb,
+        _wall_corners(arena),
+    )
     return add_pixel_noise(image, pixel_noise_std, rng)
 
 
@@ -421,13 +434,25 @@ def render_views(
     ``render_views(..., viewers=[i])`` equals ``render_view(i, ...)`` for the same rng state.
     """
     robot_xy, robot_theta, target_xy, target_radius, camera = _prepare(
-        robot_xy, robot_theta, target_xy, target_radius, camera, max_range)
+        robot_xy, robot_theta, target_xy, target_radius, camera, max_range
+    )
     viewers = range(len(robot_xy)) if viewers is None else [int(v) for v in viewers]
     walls = _wall_corners(arena)
     images = np.empty((len(viewers), camera.height, camera.width, 3), dtype=np.uint8)
     for slot, viewer in enumerate(viewers):
-        _render_into(images[slot], camera, viewer, robot_xy, robot_theta, robot_radius, robot_height,
-                     target_xy, target_radius, target_rgb, walls)
+        _render_into(
+            images[slot],
+            camera,
+            viewer,
+            robot_xy,
+            robot_theta,
+            robot_radius,
+            robot_height,
+            target_xy,
+            target_radius,
+            target_rgb,
+            walls,
+        )
         # Noise view by view (cache-friendly: measured faster than one draw for all views).
         images[slot] = add_pixel_noise(images[slot], pixel_noise_std, rng)
     return list(images)

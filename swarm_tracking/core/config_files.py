@@ -62,7 +62,9 @@ def description_and_range(comment: str) -> tuple[str, tuple[float, float] | None
     return comment, (as_number(low), as_number(high))
 
 
-def node_parameter_defaults(node_name: str, file_name: str = "robot.yaml") -> dict[str, tuple[object, str, tuple | None]]:
+def node_parameter_defaults(
+    node_name: str, file_name: str = "robot.yaml"
+) -> dict[str, tuple[object, str, tuple | None]]:
     """A node's parameters from a --params-file YAML in config/: the ``/**`` section merged with
     the node's own. name -> (default, description, range or None)."""
     path = config_dir() / file_name

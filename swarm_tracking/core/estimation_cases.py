@@ -108,7 +108,9 @@ def _controller(pose, target_xy, t, params):
     radial = offset / distance
     tangential = np.array([-radial[1], radial[0]])
     desired_distance = dist0 + dist_amp * math.sin(0.31 * t + phase)
-    velocity_world = -0.8 * (distance - desired_distance) * radial + orbit_rate * math.sin(0.13 * t + phase) * tangential
+    velocity_world = (
+        -0.8 * (distance - desired_distance) * radial + orbit_rate * math.sin(0.13 * t + phase) * tangential
+    )
     speed = float(np.linalg.norm(velocity_world))
     return velocity_world, speed, math.atan2(-offset[1], -offset[0]) + wobble_amp * math.sin(wobble_rate * t + phase)
 
@@ -120,11 +122,19 @@ def simulate(case: str, seed: int, settings: CaseSettings | None = None) -> Case
     settings = settings or CaseSettings()
     rng = np.random.default_rng([seed, CASES.index(case)])
     nominal = OmniGeometry(settings.nominal_wheel_radius)
-    true_radius = settings.nominal_wheel_radius * (1.0 + (settings.wheel_radius_error if case == "wheel_radius" else 0.0))
+    true_radius = settings.nominal_wheel_radius * (
+        1.0 + (settings.wheel_radius_error if case == "wheel_radius" else 0.0)
+    )
     truth = OmniGeometry(true_radius, nominal.wheel_distance, nominal.wheel_angles)
     target_at = _target_trajectory(case, settings, rng)
-    params = (rng.uniform(1.2, 1.6), rng.uniform(0.2, 0.5), rng.uniform(0.15, 0.35), rng.uniform(0.3, 0.6),
-              rng.uniform(0.4, 0.9), rng.uniform(0, 2 * math.pi))
+    params = (
+        rng.uniform(1.2, 1.6),
+        rng.uniform(0.2, 0.5),
+        rng.uniform(0.15, 0.35),
+        rng.uniform(0.3, 0.6),
+        rng.uniform(0.4, 0.9),
+        rng.uniform(0, 2 * math.pi),
+    )
 
     ticks = int(round(settings.duration / settings.tick)) + 1
     pose = np.zeros(3)  # world = odom at the start (the start pose is the origin)
@@ -142,8 +152,10 @@ def simulate(case: str, seed: int, settings: CaseSettings | None = None) -> Case
         r_t = _rotation(pose[2]).T
         rel, rel_v = r_t @ (target_xy - pose[:2]), r_t @ target_v
         true_base[k] = np.r_[rel, rel_v]
-        measurements[k] = (math.hypot(*rel) + settings.range_std * rng.standard_normal(),
-                           float(_wrap(math.atan2(rel[1], rel[0]) + settings.bearing_std * rng.standard_normal())))
+        measurements[k] = (
+            math.hypot(*rel) + settings.range_std * rng.standard_normal(),
+            float(_wrap(math.atan2(rel[1], rel[0]) + settings.bearing_std * rng.standard_normal())),
+        )
         if k == ticks - 1:
             break
         # twist held over the tick (zero-order hold, as the base driver's command)

@@ -37,8 +37,8 @@ second, 4 seeds x 60 s: wheel prior 0.03 gave pose 0.95x the EKF without mismatc
 under the wheel-radius error; 0.15 gave 0.126x under the error but 1.95x without). So the prior
 is small (per output weight; hidden layer a tenth of that, so the model is
 nearly linear in the weights that learn and the EKF's linearisation of ``W2 tanh(W1 x)`` nearly
-exact; defaults 0.06 wheel, 0.1 target) and the weights' process noise is opened by evidence: per block, the Wald statistic of the
-learnt function at fixed reference inputs against the filter's own weight covariance
+exact; defaults 0.06 wheel, 0.1 target) and the weights' process noise is opened by evidence: per
+block, the Wald statistic of the learnt function at fixed reference inputs against the filter's own weight covariance
 (:meth:`NeuralEkf.block_significance`: "is the correction learnt so far distinguishable from
 zero?"); above ``evidence_threshold`` the block's Q_w grows linearly to ``evidence_noise`` (per
 second, times its prior variance) at twice the threshold. With a consistent model the posterior
@@ -106,7 +106,9 @@ class NekfConfig:
     wheel_correction_scale: float = 2.0  # rad/s of wheel speed per unit network output
     acceleration_scale: float = 0.2  # m/s^2 per unit network output
     freeze: bool = False  # no learning: the network's weights get no covariance and no noise
-    evidence_noise: float = 30.0  # evidence-gated Q_w (module docstring): extra random-walk variance per second (times the prior variance) per unit evidence
+    # evidence-gated Q_w (module docstring): extra random-walk variance per second (times the prior
+    # variance) per unit evidence
+    evidence_noise: float = 30.0
     evidence_threshold: float = 2.0  # Wald statistic of the wheel block below which its gated Q_w is off
     target_evidence_threshold: float = 4.0  # the same for the target block
 
@@ -152,7 +154,9 @@ class CorrectionMlp:
         generator = torch.Generator().manual_seed(int(seed))
         w = torch.zeros(self.size, dtype=torch.float64)
         w[0:h] = (torch.rand(h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * np.sqrt(6.0 / (1 + h))
-        w[2 * h:4 * h] = (torch.rand(2 * h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * np.sqrt(6.0 / (2 + h))
+        w[2 * h : 4 * h] = (torch.rand(2 * h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * np.sqrt(
+            6.0 / (2 + h)
+        )
         return w.numpy().copy()
 
     def prior_std(self, wheel: float, target: float, first_layer: float) -> np.ndarray:
@@ -165,18 +169,20 @@ class CorrectionMlp:
     def forward(self, w: torch.Tensor, wheels: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
         """Batched: w (B, n_w), wheels (B, 3), velocity (B, 2) -> (B, 5) (normalised units)."""
         h = self.hidden
-        w1, w2 = w[:, 0:h], w[:, h:2 * h]
+        w1, w2 = w[:, 0:h], w[:, h : 2 * h]
         wheel_out = (torch.tanh(wheels.unsqueeze(2) * w1.unsqueeze(1)) * w2.unsqueeze(1)).sum(2)  # (B, 3)
-        w1t = w[:, 2 * h:4 * h].reshape(-1, h, 2)
-        w2t = w[:, 4 * h:6 * h].reshape(-1, 2, h)
+        w1t = w[:, 2 * h : 4 * h].reshape(-1, h, 2)
+        w2t = w[:, 4 * h : 6 * h].reshape(-1, 2, h)
         target_out = torch.bmm(w2t, torch.tanh(torch.bmm(w1t, velocity.unsqueeze(2)))).squeeze(2)  # (B, 2)
         return torch.cat([wheel_out, target_out], dim=1)
 
     def output(self, w: np.ndarray, wheels: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            out = self.forward(torch.as_tensor(np.asarray(w, float)).unsqueeze(0),
-                               torch.as_tensor(np.asarray(wheels, float)).unsqueeze(0),
-                               torch.as_tensor(np.asarray(velocity, float)).unsqueeze(0))
+            out = self.forward(
+                torch.as_tensor(np.asarray(w, float)).unsqueeze(0),
+                torch.as_tensor(np.asarray(wheels, float)).unsqueeze(0),
+                torch.as_tensor(np.asarray(velocity, float)).unsqueeze(0),
+            )
         return out[0].numpy().copy()
 
     def evaluate(self, w: np.ndarray, wheels: np.ndarray, velocity: np.ndarray):
@@ -202,8 +208,13 @@ def _wald(o: np.ndarray, J: np.ndarray, P: np.ndarray) -> float:
 class NeuralEkf(TargetTrackingEkf):
     """EKF of core.ekf with the MLP's weights as extra states (paper §6, eqs. 3-5)."""
 
-    def __init__(self, geometry: OmniGeometry | None = None, noise: EkfNoise | None = None, config: NekfConfig | None = None,
-                 **ekf_kwargs):
+    def __init__(
+        self,
+        geometry: OmniGeometry | None = None,
+        noise: EkfNoise | None = None,
+        config: NekfConfig | None = None,
+        **ekf_kwargs,
+    ):
         torch.set_num_threads(1)  # 2 cores shared by many processes; also keeps runs reproducible
         self.config = config if config is not None else NekfConfig()
         self.net = CorrectionMlp(self.config.hidden)
@@ -231,7 +242,9 @@ class NeuralEkf(TargetTrackingEkf):
 
     def wheel_speed_correction(self, wheel_speeds) -> np.ndarray:
         """The learnt ``dw`` (rad/s) for these encoder wheel speeds (no target involved)."""
-        out = self.net.output(self.weights, np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale, np.zeros(2))
+        out = self.net.output(
+            self.weights, np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale, np.zeros(2)
+        )
         return out[:3] * self.config.wheel_correction_scale
 
     def corrected_twist(self, wheel_speeds) -> np.ndarray:
@@ -254,8 +267,9 @@ class NeuralEkf(TargetTrackingEkf):
         n = len(x)
         twist = self._twist_per_wheel_speed @ wheel_speeds
         velocity = x[TARGET_VELOCITY] if self.has_target else np.zeros(2)
-        out, d_out_d_w, d_out_d_v = self.net.evaluate(x[self.weights_slice], wheel_speeds / c.wheel_speed_scale,
-                                                      velocity / c.target_velocity_scale)
+        out, d_out_d_w, d_out_d_v = self.net.evaluate(
+            x[self.weights_slice], wheel_speeds / c.wheel_speed_scale, velocity / c.target_velocity_scale
+        )
         if not self.has_target:  # no target state to correct (its covariance is a placeholder)
             out[3:], d_out_d_w[3:], d_out_d_v[3:] = 0.0, 0.0, 0.0
         self.last_correction = out.copy()
@@ -300,14 +314,16 @@ class NeuralEkf(TargetTrackingEkf):
         x, P = self._kf.x[self.weights_slice], self._kf.P[self.weights_slice, self.weights_slice]
         stats = np.zeros(2)
         # wheel block at normalised wheel speeds REFERENCE_WHEEL: out_j = sum_i w2_i tanh(w1_i u_j)
-        w1, w2 = x[0:h], x[h:2 * h]
+        w1, w2 = x[0:h], x[h : 2 * h]
         t = np.tanh(np.outer(REFERENCE_WHEEL, w1))  # (3, h)
         J = np.hstack([w2 * (1.0 - t * t) * REFERENCE_WHEEL[:, None], t])
         stats[0] = _wald(t @ w2, J, P[self.net.wheel_block, self.net.wheel_block])
         # target block at normalised velocity REFERENCE_VELOCITY: a = W2t tanh(W1t v)
-        w1t, w2t = x[2 * h:4 * h].reshape(h, 2), x[4 * h:6 * h].reshape(2, h)
+        w1t, w2t = x[2 * h : 4 * h].reshape(h, 2), x[4 * h : 6 * h].reshape(2, h)
         tt = np.tanh(w1t @ REFERENCE_VELOCITY)  # (h,)
-        d_first = (w2t * (1.0 - tt * tt))[:, :, None] * REFERENCE_VELOCITY[None, None, :]  # (2, h, 2): d a_r / d W1t[i, k]
+        d_first = (w2t * (1.0 - tt * tt))[:, :, None] * REFERENCE_VELOCITY[
+            None, None, :
+        ]  # (2, h, 2): d a_r / d W1t[i, k]
         J = np.hstack([d_first.reshape(2, 2 * h), np.kron(np.eye(2), tt)])
         stats[1] = _wald(w2t @ tt, J, P[self.net.target_block, self.net.target_block])
         return stats
@@ -319,4 +335,6 @@ class NeuralEkf(TargetTrackingEkf):
         if c.evidence_noise <= 0.0 or c.freeze:
             return
         stats = self.block_significance()
-        self.evidence_blocks = np.clip(stats / np.array([c.evidence_threshold, c.target_evidence_threshold]) - 1.0, 0.0, 1.0)
+        self.evidence_blocks = np.clip(
+            stats / np.array([c.evidence_threshold, c.target_evidence_threshold]) - 1.0, 0.0, 1.0
+        )

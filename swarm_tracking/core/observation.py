@@ -42,9 +42,9 @@ in rare sweeps whose long segments need splitting).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -110,7 +110,7 @@ class ObservationParams:
     target_cell_tolerance: float = 0.04
 
     @classmethod
-    def from_scenario(cls, scenario: dict, **overrides) -> "ObservationParams":
+    def from_scenario(cls, scenario: dict, **overrides) -> ObservationParams:
         """Parameters from a scenario mapping (config/default.yaml layout: robot.*, ir.*).
 
         Optional keys ir.calibration_offset / ir.calibration_scale (scalar or per-cell list) are
@@ -153,7 +153,7 @@ class IrMeasurement:
     distances: np.ndarray
     angles: np.ndarray
     valid: np.ndarray
-    returned: Optional[np.ndarray] = None
+    returned: np.ndarray | None = None
 
     @property
     def had_return(self) -> np.ndarray:
@@ -199,7 +199,7 @@ def update_measurement(
     calibration_scale: float | Sequence[float] = 1.0,
     d_min: float = 0.0,
     d_max: float = np.inf,
-    dropout_fill_tolerance: float = 0.15
+    dropout_fill_tolerance: float = 0.15,
 ) -> IrMeasurement:
     """Update step (ALGORITHMS A.2, paper §3.1 "corrected in the update step according to a
     reference value"): calibration, then dropout filling, then isolated-return removal.
@@ -484,8 +484,8 @@ class Segment:
 
     cells: np.ndarray
     kind: str
-    centre: Optional[np.ndarray] = None
-    endpoints: Optional[np.ndarray] = None
+    centre: np.ndarray | None = None
+    endpoints: np.ndarray | None = None
     chord: float = 0.0
     rms: float = float("inf")
 
@@ -501,7 +501,7 @@ def _fits(points, distances, angles, params: ObservationParams):
     return chord, line, circle
 
 
-def classify_segment(cells, measurement: IrMeasurement, params: ObservationParams) -> Optional[Segment]:
+def classify_segment(cells, measurement: IrMeasurement, params: ObservationParams) -> Segment | None:
     """A.4 for one segment: 'robot', 'border', 'unknown', or None = split it (fits neither).
 
     Rule (choice, argued in the module docstring): line fits and circle does not -> border;
@@ -865,7 +865,7 @@ class ObservationResult:
 def recognise(
     measurement: IrMeasurement,
     params: ObservationParams = ObservationParams(),
-    targets: Optional[TargetObservation] = None,
+    targets: TargetObservation | None = None,
 ) -> ObservationResult:
     """Segmentation and recognition of an UPDATED sweep (ALGORITHMS A.3-A.4, with A.5 cells removed).
 

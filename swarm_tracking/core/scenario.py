@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 import yaml
@@ -22,6 +23,7 @@ import yaml
 from swarm_tracking.core.appearance import TARGET_APPEARANCES
 from swarm_tracking.core.config_files import config_dir, yaml_key_comments
 from swarm_tracking.core.omni import OmniGeometry, max_speed_all_directions
+
 
 class ScenarioError(ValueError):
     """A scenario problem: ``<file>: <key>: <what is wrong>``."""
@@ -223,13 +225,20 @@ def _with_target_count(scenario: dict, count: Any, source: str) -> list:
     speed = 0.5 * float(scenario["robot"]["max_speed"])
     while len(targets) < count:
         radius = 0.15
-        start = [float(rng.uniform(radius + 0.5, width - radius - 0.5)), float(rng.uniform(radius + 0.5, height - radius - 0.5))]
+        start = [
+            float(rng.uniform(radius + 0.5, width - radius - 0.5)),
+            float(rng.uniform(radius + 0.5, height - radius - 0.5)),
+        ]
         heading = rng.uniform(-math.pi, math.pi)
         targets.append(
             {
                 "appearance": names[len(targets) % len(names)],
                 "radius": radius,
-                "trajectory": {"type": "line", "start": start, "velocity": [speed * math.cos(heading), speed * math.sin(heading)]},
+                "trajectory": {
+                    "type": "line",
+                    "start": start,
+                    "velocity": [speed * math.cos(heading), speed * math.sin(heading)],
+                },
             }
         )
     return targets
@@ -290,9 +299,14 @@ def _type_ok(value: Any, expected: type) -> bool:
 
 
 def _type_name(expected: type) -> str:
-    return {float: "a number", int: "an integer", str: "a string", bool: "true or false", list: "a list", dict: "a mapping"}[
-        expected
-    ]
+    return {
+        float: "a number",
+        int: "an integer",
+        str: "a string",
+        bool: "true or false",
+        list: "a list",
+        dict: "a mapping",
+    }[expected]
 
 
 def _check_type(source: str, key: str, value: Any, expected: type) -> None:
@@ -340,9 +354,13 @@ def validate(scenario: dict, source: str) -> None:
         raise ScenarioError(source, "camera.mount_x", "must be inside the robot disc (< robot.radius)")
     box = _check_point(source, "robots.placement_box", scenario["robots"]["placement_box"], 4)
     if not (box[0] < box[2] and box[1] < box[3]):
-        raise ScenarioError(source, "robots.placement_box", f"must be [xmin, ymin, xmax, ymax] with min < max, got {box.tolist()}")
+        raise ScenarioError(
+            source, "robots.placement_box", f"must be [xmin, ymin, xmax, ymax] with min < max, got {box.tolist()}"
+        )
     if box[0] < 0 or box[1] < 0 or box[2] > arena_w or box[3] > arena_h:
-        raise ScenarioError(source, "robots.placement_box", f"{box.tolist()} is not inside the arena {arena_w} x {arena_h}")
+        raise ScenarioError(
+            source, "robots.placement_box", f"{box.tolist()} is not inside the arena {arena_w} x {arena_h}"
+        )
     targets = scenario.get("targets")
     if not isinstance(targets, list):
         raise ScenarioError(source, "targets", f"must be a list of targets, got {targets!r}")
@@ -354,7 +372,9 @@ def validate(scenario: dict, source: str) -> None:
             _check_point(source, f"robots.poses[{index}]", pose, 3)
         if len(poses) != scenario["robots"]["count"]:
             raise ScenarioError(
-                source, "robots.poses", f"explicit placement needs robots.count = {scenario['robots']['count']} poses, got {len(poses)}"
+                source,
+                "robots.poses",
+                f"explicit placement needs robots.count = {scenario['robots']['count']} poses, got {len(poses)}",
             )
     # Placement is part of validation: a scenario whose robots cannot be placed must fail early.
     initial_robot_poses(scenario, source)
@@ -371,19 +391,33 @@ def _validate_target(source: str, key: str, target: Any, scenario: dict) -> None
             raise ScenarioError(source, f"{key}.{name}", "missing")
         _check_type(source, f"{key}.{name}", target[name], expected)
     if target["appearance"] not in TARGET_APPEARANCES:
-        raise ScenarioError(source, f"{key}.appearance", f"unknown appearance {target['appearance']!r} (known: {', '.join(TARGET_APPEARANCES)})")
+        raise ScenarioError(
+            source,
+            f"{key}.appearance",
+            f"unknown appearance {target['appearance']!r} (known: {', '.join(TARGET_APPEARANCES)})",
+        )
     if target["radius"] <= 0:
         raise ScenarioError(source, f"{key}.radius", f"must be > 0, got {target['radius']!r}")
     traj = target["trajectory"]
     kind = traj.get("type")
     if kind not in TRAJECTORY_KEYS:
-        raise ScenarioError(source, f"{key}.trajectory.type", f"must be one of {', '.join(TRAJECTORY_KEYS)}, got {kind!r}")
+        raise ScenarioError(
+            source, f"{key}.trajectory.type", f"must be one of {', '.join(TRAJECTORY_KEYS)}, got {kind!r}"
+        )
     for name in traj:
         if name not in TRAJECTORY_KEYS[kind]:
-            raise ScenarioError(source, f"{key}.trajectory.{name}", f"unknown key for a {kind} trajectory" + _did_you_mean(name, TRAJECTORY_KEYS[kind]))
+            raise ScenarioError(
+                source,
+                f"{key}.trajectory.{name}",
+                f"unknown key for a {kind} trajectory" + _did_you_mean(name, TRAJECTORY_KEYS[kind]),
+            )
     for name in TRAJECTORY_REQUIRED[kind]:
         if name not in traj:
-            raise ScenarioError(source, f"{key}.trajectory.{name}", f"missing (a {kind} trajectory needs {', '.join(sorted(TRAJECTORY_REQUIRED[kind]))})")
+            raise ScenarioError(
+                source,
+                f"{key}.trajectory.{name}",
+                f"missing (a {kind} trajectory needs {', '.join(sorted(TRAJECTORY_REQUIRED[kind]))})",
+            )
     for name, value in traj.items():
         _check_type(source, f"{key}.trajectory.{name}", value, TRAJECTORY_KEYS[kind][name])
     trajectory = make_trajectory(traj, target["radius"], scenario, source, key)
@@ -392,7 +426,8 @@ def _validate_target(source: str, key: str, target: Any, scenario: dict) -> None
         raise ScenarioError(
             source,
             f"{key}.trajectory",
-            f"target speed {trajectory.speed:.3f} m/s must be below the robots' speed robot.max_speed = {max_speed} m/s "
+            f"target speed {trajectory.speed:.3f} m/s must be below the robots' speed robot.max_speed = "
+            f"{max_speed} m/s "
             "(the tracking condition of the paper)",
         )
 
@@ -420,7 +455,9 @@ def _fold(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np
     return np.where(inside, lo + phase, hi - (phase - span)), np.where(inside, 1.0, -1.0)
 
 
-def make_trajectory(spec: dict, target_radius: float, scenario: dict, source: str = "scenario", key: str = "target") -> Trajectory:
+def make_trajectory(
+    spec: dict, target_radius: float, scenario: dict, source: str = "scenario", key: str = "target"
+) -> Trajectory:
     """Build a target trajectory (straight line reflected at the walls, circle, or waypoints)."""
     width, height = scenario["arena"]["width"], scenario["arena"]["height"]
     lo = np.array([target_radius, target_radius])
@@ -428,7 +465,11 @@ def make_trajectory(spec: dict, target_radius: float, scenario: dict, source: st
 
     def inside(point: np.ndarray, name: str) -> None:
         if np.any(point < lo - 1e-9) or np.any(point > hi + 1e-9):
-            raise ScenarioError(source, f"{key}.trajectory.{name}", f"{point.tolist()} puts the target (radius {target_radius}) outside the arena")
+            raise ScenarioError(
+                source,
+                f"{key}.trajectory.{name}",
+                f"{point.tolist()} puts the target (radius {target_radius}) outside the arena",
+            )
 
     kind = spec["type"]
     if kind == "line":
@@ -449,7 +490,11 @@ def make_trajectory(spec: dict, target_radius: float, scenario: dict, source: st
         if speed < 0:
             raise ScenarioError(source, f"{key}.trajectory.speed", f"must be >= 0, got {speed}")
         if np.any(center - radius < lo - 1e-9) or np.any(center + radius > hi + 1e-9):
-            raise ScenarioError(source, f"{key}.trajectory.radius", f"a circle of radius {radius} about {center.tolist()} leaves the arena")
+            raise ScenarioError(
+                source,
+                f"{key}.trajectory.radius",
+                f"a circle of radius {radius} about {center.tolist()} leaves the arena",
+            )
         phase0 = float(spec.get("phase", 0.0))
         direction = -1.0 if spec.get("clockwise", False) else 1.0
         omega = direction * speed / radius
@@ -521,7 +566,9 @@ def initial_robot_poses(scenario: dict, source: str = "scenario", attempts: int 
         placed: list[np.ndarray] = []
         for index, pose in enumerate(poses):
             if not clear(pose[:2], placed):
-                raise ScenarioError(source, f"robots.poses[{index}]", f"{pose.tolist()} overlaps a wall, a target or another robot")
+                raise ScenarioError(
+                    source, f"robots.poses[{index}]", f"{pose.tolist()} overlaps a wall, a target or another robot"
+                )
             placed.append(pose[:2])
         return poses
     rng = np.random.default_rng([int(scenario["seed"]), 1])
@@ -537,8 +584,10 @@ def initial_robot_poses(scenario: dict, source: str = "scenario", attempts: int 
         raise ScenarioError(
             source,
             "robots.count",
-            f"cannot place {count} robots of radius {radius} m at least {max(robots['min_separation'], 2 * radius)} m apart "
-            f"inside robots.placement_box {list(robots['placement_box'])} (placed {len(placed)}); enlarge the box or lower the count",
+            f"cannot place {count} robots of radius {radius} m at least "
+            f"{max(robots['min_separation'], 2 * radius)} m apart "
+            f"inside robots.placement_box {list(robots['placement_box'])} (placed {len(placed)}); enlarge the "
+            "box or lower the count",
         )
     headings = rng.uniform(-math.pi, math.pi, size=count)
     return np.column_stack([np.array(placed).reshape(-1, 2), headings])
@@ -546,4 +595,8 @@ def initial_robot_poses(scenario: dict, source: str = "scenario", attempts: int 
 
 def flat_parameters(scenario: dict) -> dict[str, Any]:
     """Scalar leaves of a scenario by dotted key (what world_sim declares as ROS parameters)."""
-    return {k: v for k, v in _leaves({k: v for k, v in scenario.items() if not k.startswith("_") and k != "targets"}) if not isinstance(v, list)}
+    return {
+        k: v
+        for k, v in _leaves({k: v for k, v in scenario.items() if not k.startswith("_") and k != "targets"})
+        if not isinstance(v, list)
+    }

@@ -54,8 +54,7 @@ def _own_disc_index(n_robots: int, n_discs: int, self_index) -> np.ndarray:
     """Disc index of each robot's own body (-1 = none). Default: disc i is robot i."""
     if self_index is None:
         if n_discs < n_robots:
-            raise ValueError(f"self_index=None needs the first {n_robots} discs to be the robots, "
-                             f"got {n_discs} discs")
+            raise ValueError(f"self_index=None needs the first {n_robots} discs to be the robots, got {n_discs} discs")
         return np.arange(n_robots)
     own = np.asarray(self_index, dtype=int).reshape(n_robots)
     if np.any(own >= n_discs):
@@ -170,8 +169,7 @@ def ir_sweep(
     0. The rng always draws one normal and one uniform per cell (N*K each, in that order), so the
     noise stream does not depend on what the robots see.
     """
-    exact = true_ranges(robot_xy, robot_theta, disc_xy, disc_radius, arena_size, cells, self_index,
-                        max_range=d_max)
+    exact = true_ranges(robot_xy, robot_theta, disc_xy, disc_radius, arena_size, cells, self_index, max_range=d_max)
     shape = exact.shape
     noise = rng.normal(0.0, 1.0, shape) * float(range_noise_std)
     dropped = rng.random(shape) < float(dropout_prob)

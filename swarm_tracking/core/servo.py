@@ -241,8 +241,15 @@ class DepthObserver:
     restarts the filter on it (a different target). ``source`` names what set Z this tick.
     """
 
-    def __init__(self, process_std: float = 0.1, ir_std: float = 0.03, radius_std_px: float = 0.3,
-                 estimate_std: float = 0.08, reset_sigma: float = 6.0, forget_after: float = 4.0):
+    def __init__(
+        self,
+        process_std: float = 0.1,
+        ir_std: float = 0.03,
+        radius_std_px: float = 0.3,
+        estimate_std: float = 0.08,
+        reset_sigma: float = 6.0,
+        forget_after: float = 4.0,
+    ):
         self.process_std = float(process_std)
         self.ir_std = float(ir_std)
         self.radius_std_px = float(radius_std_px)
@@ -277,8 +284,9 @@ class DepthObserver:
             self.variance *= 1.0 - k
         self._since_measured = 0.0
 
-    def step(self, dt, twist, target_velocity, x, ir_depth=None, size_depth=None, size_radius_px=None,
-             estimate_depth=None) -> tuple[float | None, str]:
+    def step(
+        self, dt, twist, target_velocity, x, ir_depth=None, size_depth=None, size_radius_px=None, estimate_depth=None
+    ) -> tuple[float | None, str]:
         """Predict over ``dt`` with the last ``twist``, then fuse this tick's measurements."""
         z = self.depth
         if z is not None:
@@ -457,9 +465,12 @@ class HybridServo:
         if measured is not None:
             error_u, error_v = measured[0], measured[1] - f * self.desired_y
             error_px = math.hypot(error_u, error_v) if self.mode == "ibvs" else abs(error_u)
-            vp_image = f * feature_velocity_of_target(measured[0] / f, measured[1] / f, depth, self.camera.mount_x, vp_hat)
-        return ServoOutput(twist, self.mode, error_u, error_v, error_px, depth, depth_source, gain, vp_hat, vp_image,
-                           self.feedforward)
+            vp_image = f * feature_velocity_of_target(
+                measured[0] / f, measured[1] / f, depth, self.camera.mount_x, vp_hat
+            )
+        return ServoOutput(
+            twist, self.mode, error_u, error_v, error_px, depth, depth_source, gain, vp_hat, vp_image, self.feedforward
+        )
 
     def _gain(self, error_normalised: np.ndarray, dt: float) -> float:
         """lambda(||e||_inf), never past deadbeat (lambda dt <= 1) if ticks stretch."""
@@ -536,8 +547,16 @@ class HybridServo:
         if estimate is not None and estimate[0] - self.camera.mount_x > 0.05:
             estimate_depth = float(estimate[0] - self.camera.mount_x)
         x = feature[0] / self.camera.fx if feature is not None else None
-        depth, source = self.depth_observer.step(dt, self._last_twist, vp_hat, x, ir_depth if measured is not None else None,
-                                                 size_depth, size_radius, estimate_depth)
+        depth, source = self.depth_observer.step(
+            dt,
+            self._last_twist,
+            vp_hat,
+            x,
+            ir_depth if measured is not None else None,
+            size_depth,
+            size_radius,
+            estimate_depth,
+        )
         if depth is None:
             return self.default_depth, "default"
         return depth, source

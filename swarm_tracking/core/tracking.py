@@ -19,7 +19,6 @@ Decision order (C.1-C.4):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -46,17 +45,17 @@ class TrackingDecision:
     """
 
     mode: str
-    target_index: Optional[int]
-    target_position: Optional[np.ndarray]
-    force: Optional[np.ndarray]
-    s1: Optional[np.ndarray]
-    s1_index: Optional[int]
+    target_index: int | None
+    target_position: np.ndarray | None
+    force: np.ndarray | None
+    s1: np.ndarray | None
+    s1_index: int | None
     s1_is_virtual: bool
-    s2: Optional[np.ndarray]
-    s2_index: Optional[int]
+    s2: np.ndarray | None
+    s2_index: int | None
 
 
-def gravitational_preference(targets) -> tuple[np.ndarray, Optional[int]]:
+def gravitational_preference(targets) -> tuple[np.ndarray, int | None]:
     """Preference vectors f_k = (1 / d_k^2) unit(g_k - r_i) (ALGORITHMS C.1, paper §4.2 Fig. 5a).
 
     targets (m, 2) in the robot frame. Returns (f (m, 2), index of the largest |f_k| or None if
@@ -103,8 +102,9 @@ def _counter_clockwise_first(candidates: np.ndarray, points: np.ndarray, directi
     return int(candidates[np.argmin(angle)])
 
 
-def _tie_break(candidates: np.ndarray, cost: np.ndarray, points: np.ndarray, direction, tolerance: float,
-               rule: str = "aligned") -> int:
+def _tie_break(
+    candidates: np.ndarray, cost: np.ndarray, points: np.ndarray, direction, tolerance: float, rule: str = "aligned"
+) -> int:
     """Among the candidates whose cost is within ``tolerance`` of the least: with rule 'aligned'
     the one closest in bearing to ``direction`` (mirror images about it, equal to _ALIGNMENT_TIE:
     the first counter-clockwise), with rule 'ccw' the first counter-clockwise from it; the plain
@@ -135,7 +135,7 @@ def _tie_break(candidates: np.ndarray, cost: np.ndarray, points: np.ndarray, dir
     return int(aligned[0]) if len(aligned) == 1 else _counter_clockwise_first(aligned, points, d)
 
 
-def _nearest(points: np.ndarray, mask: np.ndarray, direction=None, tolerance: float = 0.0) -> Optional[int]:
+def _nearest(points: np.ndarray, mask: np.ndarray, direction=None, tolerance: float = 0.0) -> int | None:
     """Index of the nearest point to the origin among mask (ties within ``tolerance`` broken
     towards ``direction``, :func:`_tie_break`), or None."""
     if not np.any(mask):
@@ -144,7 +144,7 @@ def _nearest(points: np.ndarray, mask: np.ndarray, direction=None, tolerance: fl
     return _tie_break(np.nonzero(mask)[0], distance, points, direction, tolerance)
 
 
-def second_neighbour(neighbours, s1, exclude: Optional[int] = None, tolerance: float = 0.0) -> Optional[int]:
+def second_neighbour(neighbours, s1, exclude: int | None = None, tolerance: float = 0.0) -> int | None:
     """s2 = argmin_j |r_s1 - r_j| + |r_j - r_i| over neighbours j != exclude (ALGORITHMS C.4).
 
     The shortest path r_i -> r_j -> r_s1 picks the neighbour that closes the tightest triangle
@@ -166,7 +166,7 @@ def choose_neighbours(
     heading=(1.0, 0.0),
     d_u: float = 1.0,
     sensing_range: float = 2.5,
-    virtual_distance: Optional[float] = None,
+    virtual_distance: float | None = None,
     target_half_angle: float = np.pi / 2,
     tie_tolerance: float = 0.0,
 ) -> TrackingDecision:
@@ -187,15 +187,19 @@ def choose_neighbours(
     in_boundary = np.linalg.norm(neighbours, axis=1) <= sensing_range
     forces, target_index = gravitational_preference(targets)
 
-    s1_index: Optional[int] = None
-    s1: Optional[np.ndarray] = None
+    s1_index: int | None = None
+    s1: np.ndarray | None = None
     target_position = force = None
     if target_index is not None:
         mode = "target"
         force = forces[target_index]
         target_position = targets[target_index].copy()
-        s1_index = _nearest(neighbours, in_boundary & half_disc_mask(neighbours, force, sensing_range, target_half_angle),
-                            force, tie_tolerance)
+        s1_index = _nearest(
+            neighbours,
+            in_boundary & half_disc_mask(neighbours, force, sensing_range, target_half_angle),
+            force,
+            tie_tolerance,
+        )
         if s1_index is None:  # nobody ahead: the virtual point r_v pulls the triangle forward
             d_v = d_u if virtual_distance is None else float(virtual_distance)
             norm = np.linalg.norm(force)
@@ -203,7 +207,9 @@ def choose_neighbours(
             s1 = d_v * unit_force
     else:
         mode = "heading"
-        s1_index = _nearest(neighbours, in_boundary & half_disc_mask(neighbours, heading, sensing_range), heading, tie_tolerance)
+        s1_index = _nearest(
+            neighbours, in_boundary & half_disc_mask(neighbours, heading, sensing_range), heading, tie_tolerance
+        )
         if s1_index is None:
             mode = "nearest"
             s1_index = _nearest(neighbours, in_boundary, heading, tie_tolerance)
@@ -233,7 +239,7 @@ def choose_neighbours(
     )
 
 
-def tracking_goal(decision: TrackingDecision, d_u: float, target_position=None) -> Optional[np.ndarray]:
+def tracking_goal(decision: TrackingDecision, d_u: float, target_position=None) -> np.ndarray | None:
     """Next position r_ti (2,) for a decision (ALGORITHMS C.5 -> B), or None in 'search'.
 
     - s1 and s2: the local interaction goal of B (with r_v as s1 the triangle drifts to the target).

@@ -67,7 +67,7 @@ class CameraIntrinsics:
     cy: float
 
     @classmethod
-    def from_camera_info(cls, k: Sequence[float]) -> "CameraIntrinsics":
+    def from_camera_info(cls, k: Sequence[float]) -> CameraIntrinsics:
         """From sensor_msgs/CameraInfo.k (3x3 row-major)."""
         return cls(float(k[0]), float(k[4]), float(k[2]), float(k[5]))
 
@@ -88,8 +88,16 @@ class Detection:
 
 #: Structured dtype of detections, e.g. for a PointCloud2 of camera/features.
 DETECTION_DTYPE = np.dtype(
-    [("u", "f4"), ("v", "f4"), ("radius", "f4"), ("class_id", "i4"), ("area", "f4"),
-     ("touches_border", "u1"), ("occluded", "u1"), ("fit", "u1")]
+    [
+        ("u", "f4"),
+        ("v", "f4"),
+        ("radius", "f4"),
+        ("class_id", "i4"),
+        ("area", "f4"),
+        ("touches_border", "u1"),
+        ("occluded", "u1"),
+        ("fit", "u1"),
+    ]
 )
 
 
@@ -195,7 +203,7 @@ def _outline(blob_pad: np.ndarray, kind_pad: np.ndarray, x0: int, y0: int) -> tu
     h, w = inner.shape
     points, kinds = [], []
     for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-        beyond = blob_pad[1 + dr:h + 1 + dr, 1 + dc:w + 1 + dc]
+        beyond = blob_pad[1 + dr : h + 1 + dr, 1 + dc : w + 1 + dc]
         rows, cols = np.nonzero(inner & ~beyond)
         pts = np.empty((len(rows), 2))
         pts[:, 0] = cols + (x0 + 0.5 * dc)
@@ -242,9 +250,10 @@ def detect_targets(
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
         # Label only the class's bounding box (+ ring): OpenCV's labelling costs ~55 us a full frame.
         r_off, c_off = rows[0] - 1, cols[0] - 1
-        crop = mask[r_off:rows[-1] + 2, c_off:cols[-1] + 2]
+        crop = mask[r_off : rows[-1] + 2, c_off : cols[-1] + 2]
         n_blobs, blobs, stats, centroids = cv2.connectedComponentsWithStats(
-            crop.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+            crop.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
+        )
         found = []
         for k in range(1, n_blobs):
             x, y, w, h, area = (int(s) for s in stats[k])
@@ -252,8 +261,9 @@ def detect_targets(
                 continue
             x0, y0 = c_off + x - 1, r_off + y - 1  # image coordinates of the blob's box
             touches = x0 == 0 or y0 == 0 or x0 + w == width or y0 + h == height
-            points, kinds = _outline(blobs[y - 1:y + h + 1, x - 1:x + w + 1] == k,
-                                     kind_pad[y0:y0 + h + 2, x0:x0 + w + 2], x0, y0)
+            points, kinds = _outline(
+                blobs[y - 1 : y + h + 1, x - 1 : x + w + 1] == k, kind_pad[y0 : y0 + h + 2, x0 : x0 + w + 2], x0, y0
+            )
             occluded = bool(np.any(kinds == _OCCLUDER))
             result = None
             for fit, usable in ((FIT_OUTLINE, kinds == _SCENERY), (FIT_ALL_EDGES, kinds != _OUTSIDE)):
@@ -270,8 +280,18 @@ def detect_targets(
                 cu, cv = centroids[k] + (c_off - 1, r_off - 1)
                 result = (cu - camera.cx, cv - camera.cy, math.sqrt(area / math.pi), FIT_MOMENTS)
             u, v, radius, fit = result
-            found.append(Detection(classes.class_ids[c], float(u), float(v), float(radius), float(area),
-                                   bool(touches), occluded, int(fit)))
+            found.append(
+                Detection(
+                    classes.class_ids[c],
+                    float(u),
+                    float(v),
+                    float(radius),
+                    float(area),
+                    bool(touches),
+                    occluded,
+                    int(fit),
+                )
+            )
         detections.extend(sorted(found, key=lambda d: -d.area))
     return sorted(detections, key=lambda d: d.class_id)
 

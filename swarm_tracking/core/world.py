@@ -87,11 +87,15 @@ class World:
         n = len(self.position)
         self.contacts = ContactCounts(np.zeros(n, int), np.zeros(n, int), np.zeros(n, int))
         self.distance_travelled = np.zeros(n)
-        self._in_contact = {"rr": np.zeros((n, n), bool), "rw": np.zeros(n, bool), "rt": np.zeros((n, len(self.target_radius)), bool)}
+        self._in_contact = {
+            "rr": np.zeros((n, n), bool),
+            "rw": np.zeros(n, bool),
+            "rt": np.zeros((n, len(self.target_radius)), bool),
+        }
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_scenario(cls, scenario: dict) -> "World":
+    def from_scenario(cls, scenario: dict) -> World:
         robot = scenario["robot"]
         poses = initial_robot_poses(scenario)
         n = len(poses)
@@ -257,15 +261,33 @@ class World:
         target_ir_radius = sensors.sphere_section_radius(self.target_radius, self.target_radius, ir["height"])
         discs_r = np.concatenate([np.full(self.robot_count, robot["radius"]), target_ir_radius])
         ranges = sensors.ir_sweep(
-            self.position, self.heading, discs_xy, discs_r, self.arena_size, ir["cells"], ir["d_min"], ir["d_max"],
-            ir["range_noise_std"], ir["dropout_prob"], self.rng_ir,
+            self.position,
+            self.heading,
+            discs_xy,
+            discs_r,
+            self.arena_size,
+            ir["cells"],
+            ir["d_min"],
+            ir["d_max"],
+            ir["range_noise_std"],
+            ir["dropout_prob"],
+            self.rng_ir,
         )
         images = []
         if render_camera:
             images = camera_render.render_views(
-                self.camera, self.position, self.heading, robot["radius"], robot["height"], target_xy.reshape(-1, 2),
-                self.target_radius, self.target_rgb, (*self.arena_size, self.scenario["arena"]["wall_height"]),
-                self.rng_camera, pixel_noise_std=cam["pixel_noise_std"], max_range=cam["max_range"],
+                self.camera,
+                self.position,
+                self.heading,
+                robot["radius"],
+                robot["height"],
+                target_xy.reshape(-1, 2),
+                self.target_radius,
+                self.target_rgb,
+                (*self.arena_size, self.scenario["arena"]["wall_height"]),
+                self.rng_camera,
+                pixel_noise_std=cam["pixel_noise_std"],
+                max_range=cam["max_range"],
             )
         speeds = sensors.noisy_wheel_speeds(self.wheel_speeds(), enc["speed_noise_std"], self.rng_encoders)
         return SensorFrame(ranges, images, self.wheel_positions.copy(), speeds, self.applied_torque.copy())

@@ -29,7 +29,11 @@ def process_resources(pid: int) -> dict:
     try:
         stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         cpu = (int(stat[11]) + int(stat[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
-        hwm = next(int(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("VmHWM:"))
+        hwm = next(
+            int(line.split()[1])
+            for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+            if line.startswith("VmHWM:")
+        )
         return {"cpu_seconds": round(cpu, 3), "max_rss_mb": round(hwm / 1024, 1)}
     except (OSError, StopIteration, ValueError, IndexError):
         return {}
@@ -77,8 +81,15 @@ def start_child(spec: ChildSpec, log_dir: Path, env: dict) -> Child:
     with open(log_path, "w") as log:
         log.write("$ " + " ".join(spec.argv) + "\n")
         log.flush()
-        proc = subprocess.Popen(spec.argv, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True, preexec_fn=_die_with_parent)
+        proc = subprocess.Popen(
+            spec.argv,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            preexec_fn=_die_with_parent,
+        )
     return Child(spec, proc, log_path, time.monotonic())
 
 

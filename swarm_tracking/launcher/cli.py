@@ -51,23 +51,67 @@ EXIT_OK, EXIT_CHILD_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarm_launch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="swarm_launch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--robots", type=int, metavar="N", help="number of robots (scenario key robots.count)")
-    p.add_argument("--targets", type=int, metavar="M", help="number of targets: the scenario's first M, or more added at random (seeded)")
-    p.add_argument("--scenario", default="default", metavar="FILE", help="scenario name in config/ or path to a scenario YAML (default: default)")
+    p.add_argument(
+        "--targets",
+        type=int,
+        metavar="M",
+        help="number of targets: the scenario's first M, or more added at random (seeded)",
+    )
+    p.add_argument(
+        "--scenario",
+        default="default",
+        metavar="FILE",
+        help="scenario name in config/ or path to a scenario YAML (default: default)",
+    )
     p.add_argument("--seed", type=int, metavar="S", help="seed of every random choice of the run (placement, noise)")
-    p.add_argument("--duration", type=float, metavar="T", help="simulated seconds (default: the scenario's; 60 s in the default scenario run by this launcher)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), help="lockstep: deterministic, as fast as the slowest robot; realtime: paced to wall time")
-    p.add_argument("--isolation", default="robot", metavar="node|robot|group:K",
-                   help="process layout: one process per node, per robot (default), or K robots per process")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="any scenario key by its dotted name, value in YAML (repeatable), e.g. --set ir.dropout_prob=0.05")
-    p.add_argument("--record", type=Path, metavar="DIR", help="record a rosbag2 (MCAP) bag into DIR, which must not hold a bag yet")
-    p.add_argument("--images", metavar="MODE", help="camera images in the bag: all, none or every:K (default: the recorder's thinning)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="T",
+        help="simulated seconds (default: the scenario's; 60 s in the default scenario run by this launcher)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("lockstep", "realtime"),
+        help="lockstep: deterministic, as fast as the slowest robot; realtime: paced to wall time",
+    )
+    p.add_argument(
+        "--isolation",
+        default="robot",
+        metavar="node|robot|group:K",
+        help="process layout: one process per node, per robot (default), or K robots per process",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any scenario key by its dotted name, value in YAML (repeatable), e.g. --set ir.dropout_prob=0.05",
+    )
+    p.add_argument(
+        "--record", type=Path, metavar="DIR", help="record a rosbag2 (MCAP) bag into DIR, which must not hold a bag yet"
+    )
+    p.add_argument(
+        "--images",
+        metavar="MODE",
+        help="camera images in the bag: all, none or every:K (default: the recorder's thinning)",
+    )
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="record only these topics (default: all)")
-    p.add_argument("--report", action="store_true", help="after the run, compute the metrics and plots of the bag (needs --record)")
+    p.add_argument(
+        "--report", action="store_true", help="after the run, compute the metrics and plots of the bag (needs --record)"
+    )
     p.add_argument("--log-dir", type=Path, metavar="DIR", help="where the run's logs go without --record")
-    p.add_argument("--startup-timeout", type=float, default=90.0, metavar="S", help="wall seconds to wait for every process to connect (default 90)")
+    p.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=90.0,
+        metavar="S",
+        help="wall seconds to wait for every process to connect (default 90)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--dry-run", action="store_true", help="print the command line of every child and exit")
     return p
@@ -80,8 +124,13 @@ def scenario_overrides(options: argparse.Namespace) -> dict:
         if not sep or not key:
             raise ScenarioError("--set", item, "expected KEY=VALUE, e.g. --set robots.count=5")
         overrides[key.strip()] = yaml.safe_load(text)
-    for key, value in (("robots.count", options.robots), ("targets.count", options.targets), ("seed", options.seed),
-                       ("duration", options.duration), ("mode", options.mode)):
+    for key, value in (
+        ("robots.count", options.robots),
+        ("targets.count", options.targets),
+        ("seed", options.seed),
+        ("duration", options.duration),
+        ("mode", options.mode),
+    ):
         if value is not None:
             overrides[key] = value
     if options.duration is None and options.scenario == "default" and "duration" not in overrides:
@@ -123,17 +172,31 @@ class Launch:
 
     # ------------------------------------------------------------------ the run
     def specs(self) -> list[ChildSpec]:
-        sc_file = write_yaml(self.run_dir / "scenario.yaml", scenario_for_file(self.scenario),
-                             "# the resolved scenario of this run (swarm_launch): load_scenario() reads it back")
-        params = write_yaml(self.run_dir / "robot_params.yaml", robot_parameters(self.scenario),
-                            "# robot parameters this run's scenario fixes (over config/robot.yaml)")
+        sc_file = write_yaml(
+            self.run_dir / "scenario.yaml",
+            scenario_for_file(self.scenario),
+            "# the resolved scenario of this run (swarm_launch): load_scenario() reads it back",
+        )
+        params = write_yaml(
+            self.run_dir / "robot_params.yaml",
+            robot_parameters(self.scenario),
+            "# robot parameters this run's scenario fixes (over config/robot.yaml)",
+        )
         record_args = []
         if self.options.images:
             record_args += ["--images", self.options.images]
         if self.options.topics:
             record_args += ["--topics", *self.options.topics]
-        return plan_children(self.scenario, self.isolation, sc_file, params, self.run_dir / "summary.json",
-                             record_dir=self.options.record, record_args=record_args, startup_timeout=self.options.startup_timeout)
+        return plan_children(
+            self.scenario,
+            self.isolation,
+            sc_file,
+            params,
+            self.run_dir / "summary.json",
+            record_dir=self.options.record,
+            record_args=record_args,
+            startup_timeout=self.options.startup_timeout,
+        )
 
     def start(self, specs: list[ChildSpec]) -> None:
         env = child_env()
@@ -148,23 +211,26 @@ class Launch:
                 continue
             if child.spec.role == "world" and world_may_end and code == 0:
                 continue
-            self.failure = (f"{child.name} (pid {child.proc.pid}) exited with status {code} "
-                            f"after {time.monotonic() - child.started:.1f} s; the end of {child.log_path}:\n{child.log_tail()}")
+            self.failure = (
+                f"{child.name} (pid {child.proc.pid}) exited with status {code} "
+                f"after {time.monotonic() - child.started:.1f} s; the end of {child.log_path}:\n{child.log_tail()}"
+            )
             return False
         return True
 
     def make_node(self):
         import rclpy
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Empty
 
-        from rclpy.signals import SignalHandlerOptions
-
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("swarm_launch")
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         self.gate_pub = node.create_publisher(Empty, START_GATE, latched)
         self.recorder_ready = False
 
@@ -187,7 +253,9 @@ class Launch:
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         for i in range(int(self.scenario["robots"]["count"])):
             node.create_subscription(DiagnosticArray, f"/robot_{i}/diagnostics", on_robot_diagnostics, reliable)
-        node.create_subscription(Clock, "/clock", on_clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(
+            Clock, "/clock", on_clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        )
         from swarm_tracking.nodes import make_executor
 
         self.executor = make_executor()
@@ -204,7 +272,9 @@ class Launch:
         connected = [name for name, ok in self.node_connection.items() if ok]
         if len(connected) < 8 * count:
             waiting = sorted(name for name, ok in self.node_connection.items() if not ok)
-            return False, f"{len(connected)} of {8 * count} robot nodes connected" + (f" (waiting: {', '.join(waiting[:4])})" if waiting else "")
+            return False, f"{len(connected)} of {8 * count} robot nodes connected" + (
+                f" (waiting: {', '.join(waiting[:4])})" if waiting else ""
+            )
         return True, "connected"
 
     def connect(self) -> bool:
@@ -272,10 +342,24 @@ class Launch:
 
     def write_record(self, status: int, wall: float) -> None:
         record = {
-            "argv": sys.argv, "status": status, "interrupted": bool(self.interrupted), "failure": self.failure,
-            "isolation": str(self.isolation), "wall_time": wall,
-            "children": [{"name": c.name, "role": c.spec.role, "pid": c.proc.pid, "argv": c.spec.argv,
-                          "exit_code": c.proc.poll(), "log": str(c.log_path), **c.resources} for c in self.children],
+            "argv": sys.argv,
+            "status": status,
+            "interrupted": bool(self.interrupted),
+            "failure": self.failure,
+            "isolation": str(self.isolation),
+            "wall_time": wall,
+            "children": [
+                {
+                    "name": c.name,
+                    "role": c.spec.role,
+                    "pid": c.proc.pid,
+                    "argv": c.spec.argv,
+                    "exit_code": c.proc.poll(),
+                    "log": str(c.log_path),
+                    **c.resources,
+                }
+                for c in self.children
+            ],
         }
         (self.run_dir / "launch.json").write_text(json.dumps(record, indent=2))
 
@@ -308,9 +392,12 @@ def main(argv: list[str] | None = None) -> int:
         for spec in specs:
             print(" ".join(spec.argv))
         return EXIT_OK
-    print(f"swarm_launch: scenario {scenario['name']!r}, {robots} robots, {len(scenario['targets'])} targets, "
-          f"{scenario['duration']} s {scenario['mode']}, seed {scenario['seed']}; isolation {isolation} "
-          f"({process_count(robots, isolation)} robot processes); run dir {run_dir}", flush=True)
+    print(
+        f"swarm_launch: scenario {scenario['name']!r}, {robots} robots, {len(scenario['targets'])} targets, "
+        f"{scenario['duration']} s {scenario['mode']}, seed {scenario['seed']}; isolation {isolation} "
+        f"({process_count(robots, isolation)} robot processes); run dir {run_dir}",
+        flush=True,
+    )
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, launch.on_signal)
     started = time.monotonic()
@@ -325,12 +412,18 @@ def main(argv: list[str] | None = None) -> int:
         launch.finish()
         launch.write_record(status, time.monotonic() - started)
     if launch.interrupted:
-        print("swarm_launch: interrupted; every child stopped" + (f", bag finalised in {options.record}" if options.record else ""),
-              file=sys.stderr)
+        print(
+            "swarm_launch: interrupted; every child stopped"
+            + (f", bag finalised in {options.record}" if options.record else ""),
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     if status != EXIT_OK:
-        print(f"swarm_launch: {launch.failure}\nswarm_launch: stopped the other children"
-              + (f"; the bag in {options.record} is finalised" if options.record else ""), file=sys.stderr)
+        print(
+            f"swarm_launch: {launch.failure}\nswarm_launch: stopped the other children"
+            + (f"; the bag in {options.record} is finalised" if options.record else ""),
+            file=sys.stderr,
+        )
         return status
     summary_path = run_dir / "summary.json"
     if summary_path.exists():
@@ -339,7 +432,10 @@ def main(argv: list[str] | None = None) -> int:
         print(format_summary(json.loads(summary_path.read_text())), flush=True)
     recorder = next((c for c in launch.children if c.spec.role == "recorder"), None)
     if recorder is not None and recorder.proc.returncode != 0:
-        print(f"swarm_launch: the recorder exited with status {recorder.proc.returncode}; see {recorder.log_path}", file=sys.stderr)
+        print(
+            f"swarm_launch: the recorder exited with status {recorder.proc.returncode}; see {recorder.log_path}",
+            file=sys.stderr,
+        )
         return EXIT_CHILD_FAILED
     if options.report:
         return EXIT_CHILD_FAILED if run_report(options.record) != 0 else EXIT_OK

@@ -22,8 +22,16 @@ from swarm_tracking.executables import EXECUTABLES
 
 #: The eight nodes of a robot, downstream first (each subscription exists before its publisher
 #: starts sending), as in the ``robot`` host.
-ROBOT_NODES = ("base_driver", "hybrid_servo", "local_interaction", "target_tracker", "nekf_estimator", "observation", "camera",
-               "ir_scanner")
+ROBOT_NODES = (
+    "base_driver",
+    "hybrid_servo",
+    "local_interaction",
+    "target_tracker",
+    "nekf_estimator",
+    "observation",
+    "camera",
+    "ir_scanner",
+)
 
 START_GATE = "/swarm_launch/start"
 RECORDER_READY = "/recorder/ready"
@@ -37,7 +45,7 @@ class Isolation:
     robots_per_process: int = 1
 
     @staticmethod
-    def parse(text: str) -> "Isolation":
+    def parse(text: str) -> Isolation:
         if text in ("node", "robot"):
             return Isolation(text)
         match = re.fullmatch(r"group:(\d+)", text)
@@ -93,10 +101,16 @@ def robot_parameters(scenario: dict) -> dict:
     return {
         "/**": {"ros__parameters": common},
         "target_tracker": {"ros__parameters": {"sensing_range": float(scenario["ir"]["d_max"])}},
-        "base_driver": {"ros__parameters": {
-            "mass": float(robot["mass"]), "inertia": float(robot["inertia"]), "max_torque": float(robot["max_torque"]),
-            "wheel_distance": float(robot["wheel_distance"]), "max_wheel_speed": float(robot["max_wheel_speed"]),
-            "tick_rate": float(scenario["tick_rate"])}},
+        "base_driver": {
+            "ros__parameters": {
+                "mass": float(robot["mass"]),
+                "inertia": float(robot["inertia"]),
+                "max_torque": float(robot["max_torque"]),
+                "wheel_distance": float(robot["wheel_distance"]),
+                "max_wheel_speed": float(robot["max_wheel_speed"]),
+                "tick_rate": float(scenario["tick_rate"]),
+            }
+        },
     }
 
 
@@ -111,34 +125,85 @@ def write_yaml(path: Path, data: dict, header: str = "") -> Path:
     return path
 
 
-def plan_children(scenario: dict, isolation: Isolation, scenario_file: Path, robot_params_file: Path, summary_path: Path,
-                  record_dir: Path | None = None, record_args: list[str] | None = None, startup_timeout: float = 60.0,
-                  search_dirs: list[Path] | None = None) -> list[ChildSpec]:
+def plan_children(
+    scenario: dict,
+    isolation: Isolation,
+    scenario_file: Path,
+    robot_params_file: Path,
+    summary_path: Path,
+    record_dir: Path | None = None,
+    record_args: list[str] | None = None,
+    startup_timeout: float = 60.0,
+    search_dirs: list[Path] | None = None,
+) -> list[ChildSpec]:
     """The children of one run, in start order: recorder, robots, world last (it waits for them)."""
     count = int(scenario["robots"]["count"])
     namespaces = [f"/robot_{i}" for i in range(count)]
     children: list[ChildSpec] = []
     if record_dir is not None:
-        children.append(ChildSpec("recorder", [*executable_argv("swarm_record", search_dirs), "--output", str(record_dir),
-                                               "--robots", str(count), "--ready-topic", RECORDER_READY, *(record_args or [])],
-                                  "recorder"))
+        children.append(
+            ChildSpec(
+                "recorder",
+                [
+                    *executable_argv("swarm_record", search_dirs),
+                    "--output",
+                    str(record_dir),
+                    "--robots",
+                    str(count),
+                    "--ready-topic",
+                    RECORDER_READY,
+                    *(record_args or []),
+                ],
+                "recorder",
+            )
+        )
     params = ["--params-file", str(robot_params_file)]
     if isolation.kind == "node":
         for ns in namespaces:
             for node in ROBOT_NODES:
-                children.append(ChildSpec(f"{ns[1:]}/{node}", [*executable_argv(node, search_dirs), "--ros-args", "-r", f"__ns:={ns}",
-                                                               *params], "robot", [ns]))
+                children.append(
+                    ChildSpec(
+                        f"{ns[1:]}/{node}",
+                        [*executable_argv(node, search_dirs), "--ros-args", "-r", f"__ns:={ns}", *params],
+                        "robot",
+                        [ns],
+                    )
+                )
     else:
         size = 1 if isolation.kind == "robot" else isolation.robots_per_process
         for start in range(0, count, size):
-            group = namespaces[start:start + size]
+            group = namespaces[start : start + size]
             name = group[0][1:] if len(group) == 1 else f"{group[0][1:]}..{group[-1].rsplit('_', 1)[1]}"
-            children.append(ChildSpec(name, [*executable_argv("robot", search_dirs), "--namespace", *group, "--ros-args", *params],
-                                      "robot", group))
-    children.append(ChildSpec("world_sim", [*executable_argv("world_sim", search_dirs), "--ros-args",
-                                            "-p", f"scenario:={scenario_file}", "-p", f"wait_for_robots:={count}",
-                                            "-p", f"startup_timeout:={float(startup_timeout)}", "-p", f"start_gate:={START_GATE}",
-                                            "-p", f"summary_path:={summary_path}", "-p", "print_summary:=false"], "world"))
+            children.append(
+                ChildSpec(
+                    name,
+                    [*executable_argv("robot", search_dirs), "--namespace", *group, "--ros-args", *params],
+                    "robot",
+                    group,
+                )
+            )
+    children.append(
+        ChildSpec(
+            "world_sim",
+            [
+                *executable_argv("world_sim", search_dirs),
+                "--ros-args",
+                "-p",
+                f"scenario:={scenario_file}",
+                "-p",
+                f"wait_for_robots:={count}",
+                "-p",
+                f"startup_timeout:={float(startup_timeout)}",
+                "-p",
+                f"start_gate:={START_GATE}",
+                "-p",
+                f"summary_path:={summary_path}",
+                "-p",
+                "print_summary:=false",
+            ],
+            "world",
+        )
+    )
     return children
 
 

@@ -14,8 +14,10 @@ def progress_line(sim_time: float, duration: float, wall_elapsed: float, width: 
     rtf = sim_time / wall_elapsed if wall_elapsed > 0 else 0.0
     eta = (duration - sim_time) / rtf if rtf > 0 else float("inf")
     eta_text = f"{eta:4.0f} s" if eta != float("inf") else "   - "
-    return (f"sim {sim_time:6.1f} / {duration:.1f} s [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:3.0f} %"
-            f"  RTF {rtf:5.2f}  ETA {eta_text}")
+    return (
+        f"sim {sim_time:6.1f} / {duration:.1f} s [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:3.0f} %"
+        f"  RTF {rtf:5.2f}  ETA {eta_text}"
+    )
 
 
 def milestones_passed(previous: float, current: float, duration: float, step: float = 0.1) -> bool:

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
-
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 
 
 def spin_until_shutdown(executor, context=None) -> None:

@@ -7,8 +7,8 @@ the next tick only after this command, so there is at most one), and the command
 with that state's stamp. The two arrive in either order: the state comes straight from
 world_sim, the cmd_vel through the robot's whole chain, and under load the chain can win (then
 the cmd_vel waits for its state; pairing it with the previous tick's state instead would stamp
-the command with an old tick and stall the lockstep barrier for the whole timeout). In realtime the PID runs on each wheels/state with the latest
-cmd_vel.
+the command with an old tick and stall the lockstep barrier for the whole timeout).
+In realtime the PID runs on each wheels/state with the latest cmd_vel.
 
 Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effort = torques).
 
@@ -16,8 +16,6 @@ Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effo
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from geometry_msgs.msg import Twist
@@ -39,9 +37,17 @@ class BaseDriver(RobotNode):
         super().__init__("base_driver", **node_kwargs)
         p = self.params
         self.geometry = OmniGeometry(p.wheel_radius, p.wheel_distance)
-        self.pid = WheelPid(kp=p.kp, ki=p.ki, kd=p.kd, gain_scale=p.gain_scale, max_torque=p.max_torque, wheel_friction=p.wheel_friction,
-                            wheel_inertia=wheel_inertia_matrix(p.mass, p.inertia, self.geometry), geometry=self.geometry,
-                            feedforward=p.feedforward)
+        self.pid = WheelPid(
+            kp=p.kp,
+            ki=p.ki,
+            kd=p.kd,
+            gain_scale=p.gain_scale,
+            max_torque=p.max_torque,
+            wheel_friction=p.wheel_friction,
+            wheel_inertia=wheel_inertia_matrix(p.mass, p.inertia, self.geometry),
+            geometry=self.geometry,
+            feedforward=p.feedforward,
+        )
         self.command_pub = None
         self.state: tuple[int, np.ndarray] | None = None  # (stamp_ns, wheel speeds) of the latest wheels/state
         self.last_command_stamp: int | None = None
@@ -92,7 +98,9 @@ class BaseDriver(RobotNode):
         torques = self.pid.step(setpoints, speeds, dt)
         self.last_command_stamp = stamp_ns
         if self.command_pub is not None:
-            self.command_pub.publish(convert.joint_state(convert.stamp_from_ns(stamp_ns), velocity=setpoints, effort=torques))
+            self.command_pub.publish(
+                convert.joint_state(convert.stamp_from_ns(stamp_ns), velocity=setpoints, effort=torques)
+            )
         self.ticks += 1
         if self.ticks % self.DIAGNOSTICS_EVERY == 0:
             self.publish_diagnostics(stamp_ns)

@@ -23,8 +23,16 @@ from swarm_tracking.ros.robot_node import RobotNode
 def camera_model(info: CameraInfo, mount_x: float, mount_z: float) -> SimpleNamespace:
     """Intrinsics from CameraInfo plus the mounting: what core.vision needs."""
     k = info.k
-    return SimpleNamespace(fx=float(k[0]), fy=float(k[4]), cx=float(k[2]), cy=float(k[5]), width=int(info.width),
-                           height=int(info.height), mount_x=mount_x, mount_z=mount_z)
+    return SimpleNamespace(
+        fx=float(k[0]),
+        fy=float(k[4]),
+        cx=float(k[2]),
+        cy=float(k[5]),
+        width=int(info.width),
+        height=int(info.height),
+        mount_x=mount_x,
+        mount_z=mount_z,
+    )
 
 
 def features_of(detections, camera, target_radius: float) -> np.ndarray:
@@ -34,7 +42,9 @@ def features_of(detections, camera, target_radius: float) -> np.ndarray:
         rows[name] = table[name]
     rows["xn"], rows["yn"] = rows["u"] / camera.fx, rows["v"] / camera.fy
     if len(rows):
-        centre = vision.target_position_from_feature(table["u"], table["v"], np.maximum(table["radius"], 1e-3), target_radius, camera)
+        centre = vision.target_position_from_feature(
+            table["u"], table["v"], np.maximum(table["radius"], 1e-3), target_radius, camera
+        )
         rows["x"], rows["y"] = centre[:, 0], centre[:, 1]
     return rows
 
@@ -53,14 +63,18 @@ class Camera(RobotNode):
         if image is not None and info is not None:
             msg, pixels = image
             if (info.width, info.height) != (msg.width, msg.height):
-                self.drop("size", f"image {msg.width}x{msg.height} does not match camera_info {info.width}x{info.height}")
+                self.drop(
+                    "size", f"image {msg.width}x{msg.height} does not match camera_info {info.width}x{info.height}"
+                )
             else:
                 camera = camera_model(info, self.params.camera_mount_x, self.params.camera_mount_z)
                 detections = vision.detect_targets(pixels, camera, min_area_px=self.params.min_area_px)
                 rows = features_of(detections, camera, self.params.target_radius)
         elif image is not None and self.mode != "lockstep":
             return  # realtime, before the first camera_info
-        self.features_pub.publish(convert.features_cloud(rows, convert.stamp_from_ns(stamp_ns), self.frame("camera_optical_frame")))
+        self.features_pub.publish(
+            convert.features_cloud(rows, convert.stamp_from_ns(stamp_ns), self.frame("camera_optical_frame"))
+        )
 
 
 def main(args=None) -> int:

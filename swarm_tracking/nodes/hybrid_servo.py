@@ -56,9 +56,26 @@ from swarm_tracking.ros.robot_node import DropInput, RobotNode
 IR_RANGE_TOLERANCE = 1e-5
 
 #: KeyValue keys of servo/status, in order (the contract of the report's decoder).
-STATUS_KEYS = ("mode", "strategy", "feature_u_err_px", "feature_v_err_px", "feature_error_px", "depth_m", "depth_source", "gain",
-               "vp_hat_x", "vp_hat_y", "vp_img_u_hat", "vp_img_v_hat", "feedforward", "cmd_vx", "cmd_vy", "cmd_wz", "switches",
-               "desired_v_px")
+STATUS_KEYS = (
+    "mode",
+    "strategy",
+    "feature_u_err_px",
+    "feature_v_err_px",
+    "feature_error_px",
+    "depth_m",
+    "depth_source",
+    "gain",
+    "vp_hat_x",
+    "vp_hat_y",
+    "vp_img_u_hat",
+    "vp_img_v_hat",
+    "feedforward",
+    "cmd_vx",
+    "cmd_vy",
+    "cmd_wz",
+    "switches",
+    "desired_v_px",
+)
 
 
 def target_estimate(msg: Odometry):
@@ -99,19 +116,46 @@ def _fmt(value) -> str:
     return "nan" if not math.isfinite(value) else f"{value:.6g}"
 
 
-def status_message(stamp_ns: int, hardware_id: str, out: ServoOutput | None, strategy: str, switches: int,
-                   desired_v_px: float = math.nan) -> DiagnosticArray:
+def status_message(
+    stamp_ns: int,
+    hardware_id: str,
+    out: ServoOutput | None,
+    strategy: str,
+    switches: int,
+    desired_v_px: float = math.nan,
+) -> DiagnosticArray:
     """servo/status of one tick (keys: STATUS_KEYS; out None = idle, nothing to servo with)."""
     status = DiagnosticStatus(name="hybrid_servo", hardware_id=hardware_id)
     if out is None:
-        values = dict(mode="idle", strategy=strategy, depth_source="default", feedforward=False, switches=switches,
-                      desired_v_px=desired_v_px)
+        values = dict(
+            mode="idle",
+            strategy=strategy,
+            depth_source="default",
+            feedforward=False,
+            switches=switches,
+            desired_v_px=desired_v_px,
+        )
     else:
-        values = dict(mode=out.mode, strategy=strategy, feature_u_err_px=out.error_u, feature_v_err_px=out.error_v,
-                      feature_error_px=out.error_px, depth_m=out.depth, depth_source=out.depth_source, gain=out.gain,
-                      vp_hat_x=out.vp_hat[0], vp_hat_y=out.vp_hat[1], vp_img_u_hat=out.vp_image_hat[0],
-                      vp_img_v_hat=out.vp_image_hat[1], feedforward=out.feedforward, cmd_vx=out.twist[0], cmd_vy=out.twist[1],
-                      cmd_wz=out.twist[2], switches=switches, desired_v_px=desired_v_px)
+        values = dict(
+            mode=out.mode,
+            strategy=strategy,
+            feature_u_err_px=out.error_u,
+            feature_v_err_px=out.error_v,
+            feature_error_px=out.error_px,
+            depth_m=out.depth,
+            depth_source=out.depth_source,
+            gain=out.gain,
+            vp_hat_x=out.vp_hat[0],
+            vp_hat_y=out.vp_hat[1],
+            vp_img_u_hat=out.vp_image_hat[0],
+            vp_img_v_hat=out.vp_image_hat[1],
+            feedforward=out.feedforward,
+            cmd_vx=out.twist[0],
+            cmd_vy=out.twist[1],
+            cmd_wz=out.twist[2],
+            switches=switches,
+            desired_v_px=desired_v_px,
+        )
     status.values = [KeyValue(key=key, value=_fmt(values.get(key, math.nan))) for key in STATUS_KEYS]
     status.level = DiagnosticStatus.OK if values["mode"] in ("ibvs", "hybrid", "pbvs") else DiagnosticStatus.WARN
     status.message = values["mode"]
@@ -152,17 +196,37 @@ class HybridServoNode(RobotNode):
         size = (info.width, info.height, info.k[0])
         if self.servo is None or size != self.camera_size:
             p = self.params
-            camera = CameraMount(width=int(info.width), height=int(info.height), hfov=2.0 * math.atan(info.width / 2.0 / info.k[0]),
-                                 mount_x=p.camera_mount_x, mount_z=p.camera_mount_z)
-            observer = DepthObserver(process_std=p.depth_process_std, ir_std=p.depth_ir_std, radius_std_px=p.depth_radius_std_px)
+            camera = CameraMount(
+                width=int(info.width),
+                height=int(info.height),
+                hfov=2.0 * math.atan(info.width / 2.0 / info.k[0]),
+                mount_x=p.camera_mount_x,
+                mount_z=p.camera_mount_z,
+            )
+            observer = DepthObserver(
+                process_std=p.depth_process_std, ir_std=p.depth_ir_std, radius_std_px=p.depth_radius_std_px
+            )
             self.servo = HybridServo(
-                camera, position_gain=p.position_gain, max_speed=p.max_speed, ibvs_gain=p.ibvs_gain, bearing_gain=p.bearing_gain,
-                max_yaw_rate=p.max_yaw_rate, search_yaw_rate=p.search_yaw_rate, margin_enter_px=p.margin_enter_px,
-                margin_exit_px=p.margin_exit_px, min_dwell_ticks=p.min_dwell_ticks, lost_after_ticks=p.lost_after_ticks,
-                memory_ticks=p.memory_ticks, target_radius=p.target_radius, strategy=p.strategy, feedforward=p.feedforward,
-                translation_feedforward=p.translation_feedforward, desired_range=p.desired_range,
+                camera,
+                position_gain=p.position_gain,
+                max_speed=p.max_speed,
+                ibvs_gain=p.ibvs_gain,
+                bearing_gain=p.bearing_gain,
+                max_yaw_rate=p.max_yaw_rate,
+                search_yaw_rate=p.search_yaw_rate,
+                margin_enter_px=p.margin_enter_px,
+                margin_exit_px=p.margin_exit_px,
+                min_dwell_ticks=p.min_dwell_ticks,
+                lost_after_ticks=p.lost_after_ticks,
+                memory_ticks=p.memory_ticks,
+                target_radius=p.target_radius,
+                strategy=p.strategy,
+                feedforward=p.feedforward,
+                translation_feedforward=p.translation_feedforward,
+                desired_range=p.desired_range,
                 gain_at_infinity=p.ibvs_gain_at_infinity if p.ibvs_gain_at_infinity >= 0.0 else None,
-                gain_slope=p.ibvs_gain_slope, depth_observer=observer,
+                gain_slope=p.ibvs_gain_slope,
+                depth_observer=observer,
             )
             self.camera_size = size
         return self.servo
@@ -174,7 +238,11 @@ class HybridServoNode(RobotNode):
             self.status_pub.publish(status_message(stamp_ns, hardware_id, None, self.params.strategy, 0))
             return
         servo = self.servo if inputs["info"] is None else self._servo_for(inputs["info"])
-        dt = (stamp_ns - self.last_stamp_ns) * 1e-9 if self.last_stamp_ns is not None and stamp_ns > self.last_stamp_ns else 0.05
+        dt = (
+            (stamp_ns - self.last_stamp_ns) * 1e-9
+            if self.last_stamp_ns is not None and stamp_ns > self.last_stamp_ns
+            else 0.05
+        )
         self.last_stamp_ns = stamp_ns
         goal = inputs["goal"][:2] if inputs["goal"] is not None else None
         estimate = inputs["estimate"][1] if inputs["estimate"] is not None else None
@@ -186,8 +254,11 @@ class HybridServoNode(RobotNode):
         cmd = Twist()
         cmd.linear.x, cmd.linear.y, cmd.angular.z = (float(v) for v in out.twist)
         self.cmd_pub.publish(cmd)
-        self.status_pub.publish(status_message(stamp_ns, hardware_id, out, servo.strategy, servo.switch_count,
-                                               servo.camera.fx * servo.desired_y))
+        self.status_pub.publish(
+            status_message(
+                stamp_ns, hardware_id, out, servo.strategy, servo.switch_count, servo.camera.fx * servo.desired_y
+            )
+        )
 
 
 def main(args=None) -> int:

@@ -18,8 +18,8 @@ from sensor_msgs.msg import LaserScan
 from swarm_tracking.core.observation import edge_gradient, measurement_arrays, update_measurement
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert
-from swarm_tracking.ros.robot_node import RobotNode
 from swarm_tracking.ros.parse import sweep_ranges
+from swarm_tracking.ros.robot_node import RobotNode
 
 
 class IrScanner(RobotNode):
@@ -37,16 +37,32 @@ class IrScanner(RobotNode):
                 return
             cells, range_min, range_max = self.last_geometry
             ranges = np.zeros(cells)
-            msg = convert.laser_scan(ranges, convert.stamp_from_ns(stamp_ns), self.frame("ir_link"), range_min, range_max, 0.0)
+            msg = convert.laser_scan(
+                ranges, convert.stamp_from_ns(stamp_ns), self.frame("ir_link"), range_min, range_max, 0.0
+            )
         else:
             msg, ranges = inputs["sweep"]
             self.last_geometry = (len(ranges), msg.range_min, msg.range_max)
         measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
-        updated = update_measurement(measurement, p.calibration_offset, p.calibration_scale, msg.range_min, msg.range_max,
-                                     p.dropout_fill_tolerance)
+        updated = update_measurement(
+            measurement,
+            p.calibration_offset,
+            p.calibration_scale,
+            msg.range_min,
+            msg.range_max,
+            p.dropout_fill_tolerance,
+        )
         _, gradient = edge_gradient(updated.distances, updated.valid)
-        out = LaserScan(header=msg.header, angle_min=msg.angle_min, angle_max=msg.angle_max, angle_increment=msg.angle_increment,
-                        time_increment=msg.time_increment, scan_time=msg.scan_time, range_min=msg.range_min, range_max=msg.range_max)
+        out = LaserScan(
+            header=msg.header,
+            angle_min=msg.angle_min,
+            angle_max=msg.angle_max,
+            angle_increment=msg.angle_increment,
+            time_increment=msg.time_increment,
+            scan_time=msg.scan_time,
+            range_min=msg.range_min,
+            range_max=msg.range_max,
+        )
         out.ranges = array.array("f", np.where(updated.valid, updated.distances, 0.0).astype(np.float32).tobytes())
         out.intensities = array.array("f", np.abs(gradient).astype(np.float32).tobytes())
         self.scan_pub.publish(out)

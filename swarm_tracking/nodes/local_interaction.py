@@ -72,7 +72,10 @@ class LocalInteraction(RobotNode):
     def __init__(self, **node_kwargs):
         super().__init__("local_interaction", **node_kwargs)
         if self.params.attraction_robots not in ATTRACTION_ROBOTS:
-            raise ValueError(f"attraction_robots: must be one of {', '.join(ATTRACTION_ROBOTS)}, got {self.params.attraction_robots!r}")
+            raise ValueError(
+                f"attraction_robots: must be one of {', '.join(ATTRACTION_ROBOTS)}, got "
+                f"{self.params.attraction_robots!r}"
+            )
         self.goal_pub = self.create_output(PointStamped, "interaction/goal")
         self.join = self.make_join(["neighbors", "target", "scan"], self.on_tick, trigger="neighbors")
         self.subscribe_input(PoseArray, "tracking/neighbors", parse.points, self.join, "neighbors")

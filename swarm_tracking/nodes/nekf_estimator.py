@@ -42,15 +42,24 @@ class NekfEstimator(RobotNode):
         super().__init__("nekf_estimator", **node_kwargs)
         p = self.params
         self.geometry = OmniGeometry(p.wheel_radius, p.wheel_distance)
-        noise = EkfNoise(wheel_speed_std=p.wheel_speed_std, target_accel_std=p.target_accel_std, range_std=p.range_std,
-                         bearing_std=p.bearing_std)
+        noise = EkfNoise(
+            wheel_speed_std=p.wheel_speed_std,
+            target_accel_std=p.target_accel_std,
+            range_std=p.range_std,
+            bearing_std=p.bearing_std,
+        )
         if p.filter not in FILTERS:
             raise ValueError(f"parameter filter must be one of {', '.join(FILTERS)}, got {p.filter!r}")
         if p.filter == "nekf":
             from swarm_tracking.core.nekf import NekfConfig, NeuralEkf  # imports torch
 
-            config = NekfConfig(hidden=p.hidden, weight_noise=p.weight_noise, wheel_weight_std=p.wheel_weight_std,
-                                target_weight_std=p.target_weight_std, seed=p.network_seed)
+            config = NekfConfig(
+                hidden=p.hidden,
+                weight_noise=p.weight_noise,
+                wheel_weight_std=p.wheel_weight_std,
+                target_weight_std=p.target_weight_std,
+                seed=p.network_seed,
+            )
             self.filter = NeuralEkf(self.geometry, noise, config, reinit_after=p.lost_after)
         else:
             self.filter = TargetTrackingEkf(self.geometry, noise, reinit_after=p.lost_after)
@@ -80,17 +89,29 @@ class NekfEstimator(RobotNode):
     def publish(self, stamp_ns: int, wheel_speeds: np.ndarray) -> None:
         stamp = convert.stamp_from_ns(stamp_ns)
         corrected_twist = getattr(self.filter, "corrected_twist", None)
-        twist = corrected_twist(wheel_speeds) if corrected_twist else twist_from_wheel_speeds(wheel_speeds, self.geometry)
-        self.odom_pub.publish(convert.odometry(stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose, twist,
-                                               self.filter.pose_covariance))
+        twist = (
+            corrected_twist(wheel_speeds) if corrected_twist else twist_from_wheel_speeds(wheel_speeds, self.geometry)
+        )
+        self.odom_pub.publish(
+            convert.odometry(
+                stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose, twist, self.filter.pose_covariance
+            )
+        )
         if self.filter.has_target:
             estimate, cov = self.filter.target_in_robot_frame()
             position_cov = np.zeros((3, 3))
             position_cov[:2, :2] = cov[:2, :2]
             velocity_cov = np.zeros((3, 3))
             velocity_cov[:2, :2] = cov[2:, 2:]
-            msg = convert.odometry(stamp, self.frame("base_link"), self.frame("target"), [estimate[0], estimate[1], 0.0],
-                                   [estimate[2], estimate[3], 0.0], position_cov, velocity_cov)
+            msg = convert.odometry(
+                stamp,
+                self.frame("base_link"),
+                self.frame("target"),
+                [estimate[0], estimate[1], 0.0],
+                [estimate[2], estimate[3], 0.0],
+                position_cov,
+                velocity_cov,
+            )
         else:
             msg = convert.odometry(stamp, self.frame("base_link"), NO_ESTIMATE, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         self.estimate_pub.publish(msg)

@@ -29,9 +29,15 @@ class Observation(RobotNode):
         super().__init__("observation", **node_kwargs)
         p = self.params
         self.observation_params = ObservationParams(
-            robot_radius=p.robot_radius, edge_threshold=p.edge_threshold, edge_threshold_rel=p.edge_threshold_rel,
-            fit_tolerance=p.fit_tolerance, chord_tolerance=p.chord_tolerance, min_segment_cells=p.min_segment_cells,
-            target_radius=p.target_ir_radius, target_range_tolerance=p.target_range_tolerance, target_cell_tolerance=p.target_cell_tolerance,
+            robot_radius=p.robot_radius,
+            edge_threshold=p.edge_threshold,
+            edge_threshold_rel=p.edge_threshold_rel,
+            fit_tolerance=p.fit_tolerance,
+            chord_tolerance=p.chord_tolerance,
+            min_segment_cells=p.min_segment_cells,
+            target_radius=p.target_ir_radius,
+            target_range_tolerance=p.target_range_tolerance,
+            target_cell_tolerance=p.target_cell_tolerance,
         )
         self.neighbors_pub = self.create_output(PoseArray, "observation/neighbors")
         self.targets_pub = self.create_output(PoseArray, "observation/targets")
@@ -53,8 +59,16 @@ class Observation(RobotNode):
             measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
             bearings = np.arctan2(features["y"], features["x"])
             size_ranges = np.hypot(features["x"], features["y"])
-            located = locate_targets(bearings, size_ranges, measurement.distances, measurement.angles,
-                                     features["class_id"].astype(int), p.target_radius, p.target_range_tolerance, p.target_cell_tolerance)
+            located = locate_targets(
+                bearings,
+                size_ranges,
+                measurement.distances,
+                measurement.angles,
+                features["class_id"].astype(int),
+                p.target_radius,
+                p.target_range_tolerance,
+                p.target_cell_tolerance,
+            )
             result = recognise(measurement, p, located)
             centres, targets, class_ids = result.robot_centres, located.positions, located.class_ids
         self.neighbors_pub.publish(convert.points_pose_array(centres, stamp, frame))

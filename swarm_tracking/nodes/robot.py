@@ -14,11 +14,10 @@ import argparse
 import sys
 import time
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
-
 import rclpy
 from rclpy.utilities import remove_ros_args
 
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 from swarm_tracking.nodes import make_executor, spin_until_shutdown
 
 
@@ -72,11 +71,23 @@ def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
 
 def main(argv=None) -> int:
     argv = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(prog="robot", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--namespace", "-n", nargs="+", type=normalise_namespace, required=True,
-                        help="namespace(s) of the robot(s) this process hosts, e.g. /robot_0")
-    parser.add_argument("--connect-timeout", type=float, default=30.0,
-                        help="seconds to wait for the internal topics to connect before commanding (default 30)")
+    parser = argparse.ArgumentParser(
+        prog="robot", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--namespace",
+        "-n",
+        nargs="+",
+        type=normalise_namespace,
+        required=True,
+        help="namespace(s) of the robot(s) this process hosts, e.g. /robot_0",
+    )
+    parser.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=30.0,
+        help="seconds to wait for the internal topics to connect before commanding (default 30)",
+    )
     options = parser.parse_args(remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
     nodes = []

@@ -49,9 +49,14 @@ class TargetTracker(RobotNode):
         neighbours = inputs["neighbors"] if inputs["neighbors"] is not None else np.zeros((0, 3))
         targets = inputs["targets"] if inputs["targets"] is not None else np.zeros((0, 3))
         decision = choose_neighbours(
-            neighbours[:, :2], targets[:, :2], heading=heading_from_odometry(inputs["odom"], p.moving_speed), d_u=p.d_u,
-            sensing_range=p.sensing_range, virtual_distance=p.virtual_distance or None,
-            target_half_angle=p.target_half_angle, tie_tolerance=p.tie_tolerance,
+            neighbours[:, :2],
+            targets[:, :2],
+            heading=heading_from_odometry(inputs["odom"], p.moving_speed),
+            d_u=p.d_u,
+            sensing_range=p.sensing_range,
+            virtual_distance=p.virtual_distance or None,
+            target_half_angle=p.target_half_angle,
+            tie_tolerance=p.tie_tolerance,
         )
         stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
         chosen, tags = [], []
@@ -61,11 +66,15 @@ class TargetTracker(RobotNode):
         if decision.s2 is not None:
             chosen.append(decision.s2)
             tags.append(0.0)
-        self.neighbors_pub.publish(convert.points_pose_array(np.array(chosen).reshape(-1, 2), stamp, frame, z=np.array(tags)))
+        self.neighbors_pub.publish(
+            convert.points_pose_array(np.array(chosen).reshape(-1, 2), stamp, frame, z=np.array(tags))
+        )
         if decision.target_index is None:
             self.target_pub.publish(convert.point_stamped(None, stamp, frame))
         else:
-            self.target_pub.publish(convert.point_stamped(decision.target_position, stamp, frame, tag=targets[decision.target_index, 2]))
+            self.target_pub.publish(
+                convert.point_stamped(decision.target_position, stamp, frame, tag=targets[decision.target_index, 2])
+            )
 
 
 def main(args=None) -> int:

@@ -21,21 +21,20 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import swarm_tracking  # noqa: F401  (sets the localhost discovery default before rclpy)
-
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PoseArray
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Empty
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
+from std_msgs.msg import Empty
 from visualization_msgs.msg import Marker, MarkerArray
-from geometry_msgs.msg import PoseArray, Point
 
+import swarm_tracking  # noqa: F401  (sets the localhost discovery default before rclpy)
 from swarm_tracking.core.scenario import (
     PARAMETER_RANGES,
     ScenarioError,
@@ -45,10 +44,10 @@ from swarm_tracking.core.scenario import (
     resolve_scenario_path,
 )
 from swarm_tracking.core.world import World
+from swarm_tracking.nodes import make_executor
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
-from swarm_tracking.nodes import make_executor
 
 
 class StartGateTimeout(RuntimeError):
@@ -108,23 +107,40 @@ class WorldSim(Node):
             self.info_pubs.append(self.create_publisher(CameraInfo, f"{ns}/camera/camera_info", qos))
             self.wheel_pubs.append(self.create_publisher(JointState, f"{ns}/wheels/state", qos))
             self.command_topics.append(f"{ns}/wheels/command")
-            self.create_subscription(JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE)
+            self.create_subscription(
+                JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE
+            )
         self.executor_ = make_executor(context=self.context)
         self.executor_.add_node(self)
         self.get_logger().info(
-            f"scenario {sc['name']!r} from {sc['_source']}: {self.world.robot_count} robots, {len(sc['targets'])} targets, "
+            f"scenario {sc['name']!r} from {sc['_source']}: {self.world.robot_count} robots, "
+            f"{len(sc['targets'])} targets, "
             f"{sc['duration']} s at {sc['tick_rate']} Hz, {self.mode}"
         )
 
     # ------------------------------------------------------------------ parameters
     def _load_scenario_from_parameters(self) -> dict:
-        self.declare_parameter("scenario", "default", descriptor("scenario", "scenario name in config/ or path to a scenario YAML"))
-        self.declare_parameter("markers_period", 0.1, descriptor("markers_period", "sim seconds between /world/markers", (0.0, 60.0)))
-        self.declare_parameter("summary_path", "", descriptor("summary_path", "write the end-of-run summary as JSON here ('' = no file)"))
-        self.declare_parameter("print_summary", True, descriptor("print_summary", "print the end-of-run summary table on stdout"))
-        self.declare_parameter("start_gate", "", descriptor(
-            "start_gate", "topic (std_msgs/Empty, transient local) to wait for before the first tick ('' = none); "
-            "swarm_launch opens it once robots and recorder are connected"))
+        self.declare_parameter(
+            "scenario", "default", descriptor("scenario", "scenario name in config/ or path to a scenario YAML")
+        )
+        self.declare_parameter(
+            "markers_period", 0.1, descriptor("markers_period", "sim seconds between /world/markers", (0.0, 60.0))
+        )
+        self.declare_parameter(
+            "summary_path", "", descriptor("summary_path", "write the end-of-run summary as JSON here ('' = no file)")
+        )
+        self.declare_parameter(
+            "print_summary", True, descriptor("print_summary", "print the end-of-run summary table on stdout")
+        )
+        self.declare_parameter(
+            "start_gate",
+            "",
+            descriptor(
+                "start_gate",
+                "topic (std_msgs/Empty, transient local) to wait for before the first tick ('' = none); "
+                "swarm_launch opens it once robots and recorder are connected",
+            ),
+        )
         path = resolve_scenario_path(self.get_parameter("scenario").value)
         file_scenario = load_scenario(path)
         defaults = flat_parameters(file_scenario)
@@ -143,7 +159,9 @@ class WorldSim(Node):
         slot.dropped[kind] = slot.dropped.get(kind, 0) + 1
         if kind not in self._warned:  # once per kind, not per message
             self._warned.add(kind)
-            self.get_logger().warning(f"dropping wheel command of {robot_namespace(index)}: {detail} (counted; logged once per kind)")
+            self.get_logger().warning(
+                f"dropping wheel command of {robot_namespace(index)}: {detail} (counted; logged once per kind)"
+            )
 
     def _on_command(self, index: int, msg: JointState) -> None:
         effort = np.frombuffer(memoryview(msg.effort), dtype=np.float64) if len(msg.effort) else np.zeros(0)
@@ -155,7 +173,9 @@ class WorldSim(Node):
             return
         stamp = convert.ns_from_stamp(msg.header.stamp)
         if self.mode == "lockstep" and stamp > self.time_ns:
-            self._drop(index, "future", f"stamp {stamp * 1e-9:.3f} s is ahead of the world ({self.time_ns * 1e-9:.3f} s)")
+            self._drop(
+                index, "future", f"stamp {stamp * 1e-9:.3f} s is ahead of the world ({self.time_ns * 1e-9:.3f} s)"
+            )
             return
         slot = self.commands[index]
         slot.torques = effort.copy()
@@ -174,7 +194,9 @@ class WorldSim(Node):
         for i in range(self.world.robot_count):
             ns = robot_namespace(i)
             self.sweep_pubs[i].publish(
-                convert.laser_scan(frame.ir_ranges[i], stamp, f"{ns}/ir_link", sc["ir"]["d_min"], sc["ir"]["d_max"], self.dt)
+                convert.laser_scan(
+                    frame.ir_ranges[i], stamp, f"{ns}/ir_link", sc["ir"]["d_min"], sc["ir"]["d_max"], self.dt
+                )
             )
             self.image_pubs[i].publish(convert.image_rgb8(frame.images[i], stamp, f"{ns}/camera_optical_frame"))
             self.info_pubs[i].publish(convert.camera_info(self.world.camera, stamp, f"{ns}/camera_optical_frame"))
@@ -191,7 +213,9 @@ class WorldSim(Node):
         self.robots_pub.publish(convert.pose_array(self.world.poses(), stamp, "world"))
         target_xy, target_v = self.world.targets_at()
         yaw = np.arctan2(target_v[:, 1], target_v[:, 0]) if len(target_v) else np.zeros(0)
-        self.targets_pub.publish(convert.pose_array(np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3)), stamp, "world"))
+        self.targets_pub.publish(
+            convert.pose_array(np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3)), stamp, "world")
+        )
 
     def markers(self, stamp) -> MarkerArray:
         """Arena, robots (with heading) and targets for Foxglove/RViz, frame `world`."""
@@ -221,7 +245,12 @@ class WorldSim(Node):
             arrow = marker("headings", i, Marker.ARROW)
             arrow.pose.position.x, arrow.pose.position.y, arrow.pose.position.z = float(x), float(y), robot_h + 0.02
             qx, qy, qz, qw = convert.yaw_quaternion(float(yaw))
-            arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z, arrow.pose.orientation.w = qx, qy, qz, qw
+            arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z, arrow.pose.orientation.w = (
+                qx,
+                qy,
+                qz,
+                qw,
+            )
             arrow.scale.x, arrow.scale.y, arrow.scale.z = radius * 1.5, 0.04, 0.04
             arrow.color.r, arrow.color.g, arrow.color.b = 1.0, 1.0, 1.0
             label = marker("labels", i, Marker.TEXT_VIEW_FACING)
@@ -243,18 +272,29 @@ class WorldSim(Node):
         arr.header.stamp = stamp
         wall = time.monotonic() - self.wall_run_start
         rtf = (self.time_ns * 1e-9) / wall if wall > 0 else 0.0
-        world = DiagnosticStatus(name="world_sim", hardware_id="world_sim", level=DiagnosticStatus.OK, message=self.mode)
-        world.values = [KeyValue(key="tick", value=str(self.ticks_done)), KeyValue(key="sim_time", value=f"{self.time_ns * 1e-9:.3f}"),
-                        KeyValue(key="real_time_factor", value=f"{rtf:.3f}")]
+        world = DiagnosticStatus(
+            name="world_sim", hardware_id="world_sim", level=DiagnosticStatus.OK, message=self.mode
+        )
+        world.values = [
+            KeyValue(key="tick", value=str(self.ticks_done)),
+            KeyValue(key="sim_time", value=f"{self.time_ns * 1e-9:.3f}"),
+            KeyValue(key="real_time_factor", value=f"{rtf:.3f}"),
+        ]
         arr.status.append(world)
         for i, slot in enumerate(self.commands):
             late = slot.late_ticks > 0 or bool(slot.dropped)
-            status = DiagnosticStatus(name=f"world_sim: {robot_namespace(i)}", hardware_id=robot_namespace(i),
-                                      level=DiagnosticStatus.WARN if late else DiagnosticStatus.OK,
-                                      message="late or dropped commands" if late else "ok")
-            status.values = [KeyValue(key="late_ticks", value=str(slot.late_ticks)), KeyValue(key="commands", value=str(slot.received)),
-                             KeyValue(key="contacts", value=str(int(self.world.contacts.total[i]))),
-                             KeyValue(key="dropped", value=json.dumps(slot.dropped))]
+            status = DiagnosticStatus(
+                name=f"world_sim: {robot_namespace(i)}",
+                hardware_id=robot_namespace(i),
+                level=DiagnosticStatus.WARN if late else DiagnosticStatus.OK,
+                message="late or dropped commands" if late else "ok",
+            )
+            status.values = [
+                KeyValue(key="late_ticks", value=str(slot.late_ticks)),
+                KeyValue(key="commands", value=str(slot.received)),
+                KeyValue(key="contacts", value=str(int(self.world.contacts.total[i]))),
+                KeyValue(key="dropped", value=json.dumps(slot.dropped)),
+            ]
             arr.status.append(status)
         return arr
 
@@ -267,16 +307,22 @@ class WorldSim(Node):
         deadline = time.monotonic() + self.scenario["startup_timeout"]
 
         def ready(i: int) -> bool:
-            return (self.count_publishers(self.command_topics[i]) > 0 and self.sweep_pubs[i].get_subscription_count() > 0
-                    and self.wheel_pubs[i].get_subscription_count() > 0 and self.image_pubs[i].get_subscription_count() > 0)
+            return (
+                self.count_publishers(self.command_topics[i]) > 0
+                and self.sweep_pubs[i].get_subscription_count() > 0
+                and self.wheel_pubs[i].get_subscription_count() > 0
+                and self.image_pubs[i].get_subscription_count() > 0
+            )
 
         while time.monotonic() < deadline:
             if sum(ready(i) for i in range(self.world.robot_count)) >= expected:
                 self.get_logger().info(f"{expected} robots connected; starting")
                 return
             self.executor_.spin_once(timeout_sec=0.05)
-        self.get_logger().warning(f"only {sum(ready(i) for i in range(self.world.robot_count))} of {expected} robots connected "
-                                  f"after {self.scenario['startup_timeout']} s; starting anyway")
+        self.get_logger().warning(
+            f"only {sum(ready(i) for i in range(self.world.robot_count))} of {expected} robots connected "
+            f"after {self.scenario['startup_timeout']} s; starting anyway"
+        )
 
     def wait_for_start_gate(self) -> bool:
         """Hold tick 0 until someone (swarm_launch) says every process is connected: the world
@@ -285,7 +331,9 @@ class WorldSim(Node):
         if not topic:
             return True
         opened = []
-        gate_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        gate_qos = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         sub = self.create_subscription(Empty, topic, lambda _msg: opened.append(True), gate_qos)
         deadline = time.monotonic() + self.scenario["startup_timeout"]
         while not opened and time.monotonic() < deadline and rclpy.ok(context=self.context):
@@ -306,9 +354,11 @@ class WorldSim(Node):
             if remaining <= 0:
                 for i in pending:
                     self.commands[i].late_ticks += 1
-                self.get_logger().warning(f"tick {self.ticks_done}: no command from {', '.join(map(robot_namespace, pending))} "
-                                          f"within {self.scenario['lockstep_timeout']} s; keeping their last command",
-                                          throttle_duration_sec=5.0)
+                self.get_logger().warning(
+                    f"tick {self.ticks_done}: no command from {', '.join(map(robot_namespace, pending))} "
+                    f"within {self.scenario['lockstep_timeout']} s; keeping their last command",
+                    throttle_duration_sec=5.0,
+                )
                 return
             self.executor_.spin_once(timeout_sec=min(remaining, 0.05))
 
@@ -367,16 +417,21 @@ class WorldSim(Node):
                     "name": robot_namespace(i),
                     "final_pose": [round(float(v), 4) for v in self.world.poses()[i]],
                     "distance_travelled": float(self.world.distance_travelled[i]),
-                    "contacts": {"robot": int(self.world.contacts.robot_robot[i]), "wall": int(self.world.contacts.robot_wall[i]),
-                                 "target": int(self.world.contacts.robot_target[i])},
+                    "contacts": {
+                        "robot": int(self.world.contacts.robot_robot[i]),
+                        "wall": int(self.world.contacts.robot_wall[i]),
+                        "target": int(self.world.contacts.robot_target[i]),
+                    },
                     "commands": self.commands[i].received,
                     "late_ticks": self.commands[i].late_ticks,
                     "dropped_commands": dict(self.commands[i].dropped),
                 }
                 for i in range(self.world.robot_count)
             ],
-            "targets": [{"appearance": t["appearance"], "final_position": [round(float(v), 4) for v in xy]}
-                        for t, xy in zip(self.scenario["targets"], target_xy)],
+            "targets": [
+                {"appearance": t["appearance"], "final_position": [round(float(v), 4) for v in xy]}
+                for t, xy in zip(self.scenario["targets"], target_xy)
+            ],
         }
 
 
@@ -390,13 +445,16 @@ def format_summary(summary: dict) -> str:
         + (f" (real-time factor {rtf:.1f})" if rtf else ""),
         f"min clearance (m): robot-robot {fmt(clear['robot_robot'])}, robot-wall {fmt(clear['robot_wall'])}, "
         f"robot-target {fmt(clear['robot_target'])}",
-        f"{'robot':<10} {'x':>7} {'y':>7} {'yaw':>7} {'travel m':>9} {'contacts':>9} {'commands':>9} {'late':>5} {'dropped':>8}",
+        f"{'robot':<10} {'x':>7} {'y':>7} {'yaw':>7} {'travel m':>9} {'contacts':>9} {'commands':>9} "
+        f"{'late':>5} {'dropped':>8}",
     ]
     for r in summary["robots"]:
         x, y, yaw = r["final_pose"]
         contacts = sum(r["contacts"].values())
-        lines.append(f"{r['name']:<10} {x:7.3f} {y:7.3f} {yaw:7.3f} {r['distance_travelled']:9.3f} {contacts:9d} "
-                     f"{r['commands']:9d} {r['late_ticks']:5d} {sum(r['dropped_commands'].values()):8d}")
+        lines.append(
+            f"{r['name']:<10} {x:7.3f} {y:7.3f} {yaw:7.3f} {r['distance_travelled']:9.3f} {contacts:9d} "
+            f"{r['commands']:9d} {r['late_ticks']:5d} {sum(r['dropped_commands'].values()):8d}"
+        )
     for j, t in enumerate(summary["targets"]):
         lines.append(f"target {j} ({t['appearance']}): final position {t['final_position']}")
     return "\n".join(lines)

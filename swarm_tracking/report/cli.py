@@ -23,8 +23,14 @@ from swarm_tracking.report import compute as comp
 from swarm_tracking.report.load import BagError, load_run
 
 
-def make_report(bag: str | Path, out: str | Path | None = None, plots: bool = True, scenario: str | None = None,
-                settle: float | None = None, max_panels: int = 9) -> dict:
+def make_report(
+    bag: str | Path,
+    out: str | Path | None = None,
+    plots: bool = True,
+    scenario: str | None = None,
+    settle: float | None = None,
+    max_panels: int = 9,
+) -> dict:
     """Load the bag, compute the metrics, write report.json (and the figures) into ``out``
     (default bag/report/); return the report dict."""
     started = time.perf_counter()
@@ -41,7 +47,9 @@ def make_report(bag: str | Path, out: str | Path | None = None, plots: bool = Tr
         from swarm_tracking.report import plots as plotting
 
         sv = comp.scenario_values(scen)
-        sv["target_radius"] = (sv["target_radius"] + [0.15] * run.target_count)[: max(run.target_count, len(sv["target_radius"]))]
+        sv["target_radius"] = (sv["target_radius"] + [0.15] * run.target_count)[
+            : max(run.target_count, len(sv["target_radius"]))
+        ]
         written = plotting.all_plots(run, derived, report, sv, out_dir, max_panels)
         written += servo_figures(run, derived, report, out_dir)
         report["plots"] = [p.name for p in written]
@@ -52,8 +60,11 @@ def make_report(bag: str | Path, out: str | Path | None = None, plots: bool = Tr
             servo_module.summarize(run, report)
         except ImportError:
             pass
-    report["timing_s"] = {"load": round(loaded - started, 3), "metrics": round(computed - loaded, 3),
-                          "plots": round(time.perf_counter() - computed, 3)}
+    report["timing_s"] = {
+        "load": round(loaded - started, 3),
+        "metrics": round(computed - loaded, 3),
+        "plots": round(time.perf_counter() - computed, 3),
+    }
     (out_dir / "report.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")
     report["out"] = str(out_dir)
     return report
@@ -106,76 +117,137 @@ def _f(value, fmt: str = ".3f", unit: str = "") -> str:
 def format_table(report: dict) -> str:
     """The short human-readable summary."""
     r, sc = report["run"], report["scenario"]
-    lines = [f"swarm_report: {report['bag']}",
-             f"  {r['ticks']} ticks, {r['sim_time']:.2f} s simulated, {r['robots']} robots, {r['targets']} targets"
-             + (" (bag truncated: read up to the cut)" if r["truncated"] else ""),
-             f"  scenario {sc['name']!r} from {sc['source']}: d_u {sc['d_u']:g} m, sensing boundary {sc['d_max']:g} m"]
+    lines = [
+        f"swarm_report: {report['bag']}",
+        f"  {r['ticks']} ticks, {r['sim_time']:.2f} s simulated, {r['robots']} robots, {r['targets']} targets"
+        + (" (bag truncated: read up to the cut)" if r["truncated"] else ""),
+        f"  scenario {sc['name']!r} from {sc['source']}: d_u {sc['d_u']:g} m, sensing boundary {sc['d_max']:g} m",
+    ]
     if report.get("left_out"):
         lines.append(f"  left out of the bag: {report['left_out']['text']}")
     lat = report.get("lattice")
     if lat:
         a = lat["after"]
-        conv = f"converged at {lat['convergence_time']:.2f} s" if lat["convergence_time"] is not None else "never converged"
-        lines += ["", "lattice error sqrt(D_i/3)/d_u (eq. 1)",
-                  f"  {conv} (mean < {lat['threshold']:g} to the end); {lat['window']}:",
-                  f"  mean {_f(a['mean'])}  p95 {_f(a['p95'])}  max per-tick p95 {_f(a['p95_max'])}   "
-                  f"final mean {_f(lat['final']['mean'])} p95 {_f(lat['final']['p95'])}"]
+        conv = (
+            f"converged at {lat['convergence_time']:.2f} s"
+            if lat["convergence_time"] is not None
+            else "never converged"
+        )
+        lines += [
+            "",
+            "lattice error sqrt(D_i/3)/d_u (eq. 1)",
+            f"  {conv} (mean < {lat['threshold']:g} to the end); {lat['window']}:",
+            f"  mean {_f(a['mean'])}  p95 {_f(a['p95'])}  max per-tick p95 {_f(a['p95_max'])}   "
+            f"final mean {_f(lat['final']['mean'])} p95 {_f(lat['final']['p95'])}",
+        ]
         if lat["isolated_robot_ticks"] or lat["single_link_robot_ticks"]:
-            lines.append(f"  robot-ticks with one neighbour in range {lat['single_link_robot_ticks']}, with none {lat['isolated_robot_ticks']}")
+            lines.append(
+                f"  robot-ticks with one neighbour in range {lat['single_link_robot_ticks']}, with none "
+                f"{lat['isolated_robot_ticks']}"
+            )
     tr = report.get("tracking")
     if tr:
-        lines += ["", f"tracking ({tr['assignment']})", f"  {'target':<16} {'covered':>8} {'after':>7} {'centroid m':>11} {'p95':>7} {'final':>7} {'robots':>7}"]
+        lines += [
+            "",
+            f"tracking ({tr['assignment']})",
+            f"  {'target':<16} {'covered':>8} {'after':>7} {'centroid m':>11} {'p95':>7} {'final':>7} {'robots':>7}",
+        ]
         for t in tr["targets"]:
             cd = t["centroid_distance"]
-            lines.append(f"  {str(t['index']) + ' ' + t['appearance']:<16} {_f(t['coverage'], '.1%'):>8} {_f(t['coverage_after'], '.1%'):>7} "
-                         f"{_f(cd['mean'], '.3f'):>11} {_f(cd['p95'], '.3f'):>7} {_f(t['centroid_distance_final'], '.3f'):>7} "
-                         f"{t['robots_assigned_mean']:7.2f}")
+            lines.append(
+                f"  {str(t['index']) + ' ' + t['appearance']:<16} {_f(t['coverage'], '.1%'):>8} "
+                f"{_f(t['coverage_after'], '.1%'):>7} "
+                f"{_f(cd['mean'], '.3f'):>11} {_f(cd['p95'], '.3f'):>7} {_f(t['centroid_distance_final'], '.3f'):>7} "
+                f"{t['robots_assigned_mean']:7.2f}"
+            )
         if tr.get("declared_agreement") is not None:
-            lines.append(f"  robots' own target choice (tracking/target) agrees with ground truth {tr['declared_agreement']:.1%}")
+            lines.append(
+                f"  robots' own target choice (tracking/target) agrees with ground truth {tr['declared_agreement']:.1%}"
+            )
     sf = report.get("safety")
     if sf:
         mc = sf["min_clearance"]
-        lines += ["", f"safety: min clearance robot-robot {_f(mc['robot_robot'], '.3f', ' m')}, robot-wall "
-                  f"{_f(mc['robot_wall'], '.3f', ' m')}, robot-target {_f(mc['robot_target'], '.3f', ' m')}; collisions {sf['collisions']}"
-                  + (f" {sf['collision_events']}" if sf["collisions"] else "") + f"; robot-target contacts {sf['target_contacts']}"]
+        lines += [
+            "",
+            f"safety: min clearance robot-robot {_f(mc['robot_robot'], '.3f', ' m')}, robot-wall "
+            f"{_f(mc['robot_wall'], '.3f', ' m')}, robot-target {_f(mc['robot_target'], '.3f', ' m')}; "
+            f"collisions {sf['collisions']}"
+            + (f" {sf['collision_events']}" if sf["collisions"] else "")
+            + f"; robot-target contacts {sf['target_contacts']}",
+        ]
         wc = sf.get("world_contacts")
         if wc:
-            lines.append("  world_sim's own contact counters (every substep): "
-                         + ", ".join(f"{k.replace('_', '-')} {v}" for k, v in wc.items() if k != "source"))
+            lines.append(
+                "  world_sim's own contact counters (every substep): "
+                + ", ".join(f"{k.replace('_', '-')} {v}" for k, v in wc.items() if k != "source")
+            )
     est = report.get("estimation")
     if est:
-        lines += ["", "estimation: odom RMSE position " + _f(est.get("odom_position_rmse"), ".4f", " m") + ", yaw "
-                  + _f(est.get("odom_yaw_rmse"), ".4f", " rad") + "; target velocity RMSE "
-                  + _f(est.get("target_velocity_rmse"), ".4f", " m/s") + ", position " + _f(est.get("target_position_rmse"), ".3f", " m")]
+        lines += [
+            "",
+            "estimation: odom RMSE position "
+            + _f(est.get("odom_position_rmse"), ".4f", " m")
+            + ", yaw "
+            + _f(est.get("odom_yaw_rmse"), ".4f", " rad")
+            + "; target velocity RMSE "
+            + _f(est.get("target_velocity_rmse"), ".4f", " m/s")
+            + ", position "
+            + _f(est.get("target_position_rmse"), ".3f", " m"),
+        ]
     sv = report.get("servo", {}).get("rmse")
     if sv:
-        lines.append(f"servo: velocity error RMSE (actual - cmd_vel) vx {sv['vx']:.4f} m/s, vy {sv['vy']:.4f} m/s, wz {sv['wz']:.4f} rad/s")
+        lines.append(
+            f"servo: velocity error RMSE (actual - cmd_vel) vx {sv['vx']:.4f} m/s, vy {sv['vy']:.4f} m/s, wz "
+            f"{sv['wz']:.4f} rad/s"
+        )
         chk = report["servo"].get("cmd_vel_tick_check")
         if chk:
             lines.append(f"  cmd_vel ticks checked against servo/status: {chk['mismatched']} of {chk['ticks']} differ")
     ife = (report.get("servo", {}).get("image_feature_error") or {}).get("all")
     if ife and ife.get("samples"):
         fv = (report["servo"].get("feature_velocity") or {}).get("all") or {}
-        lines.append(f"servo: image feature error (servo/status) p50 {ife['p50']:.2f} px, p95 {ife['p95']:.2f} px"
-                     + (f"; Fig. 15 v_p estimate RMSE u {fv['rmse_u_px_s']:.2f}, v {fv['rmse_v_px_s']:.2f} px/s" if fv.get("samples") else ""))
+        lines.append(
+            f"servo: image feature error (servo/status) p50 {ife['p50']:.2f} px, p95 {ife['p95']:.2f} px"
+            + (
+                f"; Fig. 15 v_p estimate RMSE u {fv['rmse_u_px_s']:.2f}, v {fv['rmse_v_px_s']:.2f} px/s"
+                if fv.get("samples")
+                else ""
+            )
+        )
     cp = report.get("compute", {})
     if cp:
         lat_s = cp.get("latency_sensor_to_command_s")
-        lines.append("compute: real-time factor " + _f(cp.get("real_time_factor"), ".2f") + f" ({cp.get('real_time_factor_source', '-')})"
-                     + (f"; latency sensor -> wheels/command p50 {lat_s['p50'] * 1e3:.1f} ms, p95 {lat_s['p95'] * 1e3:.1f} ms" if lat_s else ""))
+        lines.append(
+            "compute: real-time factor "
+            + _f(cp.get("real_time_factor"), ".2f")
+            + f" ({cp.get('real_time_factor_source', '-')})"
+            + (
+                f"; latency sensor -> wheels/command p50 {lat_s['p50'] * 1e3:.1f} ms, p95 {lat_s['p95'] * 1e3:.1f} ms"
+                if lat_s
+                else ""
+            )
+        )
         ws = cp.get("world_summary")
         if ws and ws.get("real_time_factor") is not None:
-            lines.append(f"  world_sim summary: real-time factor {ws['real_time_factor']:.3f} over {_f(ws.get('wall_time'), '.1f', ' s')} wall")
+            lines.append(
+                f"  world_sim summary: real-time factor {ws['real_time_factor']:.3f} over "
+                f"{_f(ws.get('wall_time'), '.1f', ' s')} wall"
+            )
         pr = cp.get("per_robot_process")
         if pr:
-            lines.append(f"  per robot process ({pr['processes']}): CPU {_f(pr['cpu_seconds_mean'], '.1f', ' s')} "
-                         f"({_f(pr['cpu_ms_per_tick_mean'], '.2f', ' ms/tick')}), peak RSS {_f(pr['max_rss_mb_mean'], '.0f', ' MB')} mean, "
-                         f"{_f(pr['max_rss_mb_max'], '.0f', ' MB')} max")
+            lines.append(
+                f"  per robot process ({pr['processes']}): CPU {_f(pr['cpu_seconds_mean'], '.1f', ' s')} "
+                f"({_f(pr['cpu_ms_per_tick_mean'], '.2f', ' ms/tick')}), peak RSS "
+                f"{_f(pr['max_rss_mb_mean'], '.0f', ' MB')} mean, "
+                f"{_f(pr['max_rss_mb_max'], '.0f', ' MB')} max"
+            )
         robots = cp.get("world_diagnostics", {}).get("robots", {})
         late = sum(int(v.get("late_ticks", 0)) for v in robots.values() if isinstance(v.get("late_ticks", 0), int))
         if robots:
-            lines.append(f"  world_sim at {cp['world_diagnostics']['stamp']:.1f} s: late ticks {late}, contacts "
-                         f"{sum(int(v.get('contacts', 0)) for v in robots.values() if isinstance(v.get('contacts', 0), int))}")
+            lines.append(
+                f"  world_sim at {cp['world_diagnostics']['stamp']:.1f} s: late ticks {late}, contacts "
+                f"{sum(int(v.get('contacts', 0)) for v in robots.values() if isinstance(v.get('contacts', 0), int))}"
+            )
     if report.get("dropped"):
         lines.append("dropped messages: " + ", ".join(f"{k} {v}" for k, v in report["dropped"].items()))
     for note in report.get("notes", []):
@@ -188,14 +260,24 @@ def format_table(report: dict) -> str:
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="swarm_report", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    p = argparse.ArgumentParser(
+        prog="swarm_report",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1],
+    )
     p.add_argument("bag", help="bag directory (or .mcap file)")
     p.add_argument("--out", "-o", default=None, help="output directory (default: DIR/report)")
     p.add_argument("--no-plots", action="store_true", help="metrics only, no PNG figures")
-    p.add_argument("--scenario", default=None, help="scenario file or name (default: DIR/scenario.yaml, else the default scenario)")
-    p.add_argument("--settle", type=float, default=None,
-                   help="s after which the lattice is judged when it never converges (default: half the run)")
+    p.add_argument(
+        "--scenario", default=None, help="scenario file or name (default: DIR/scenario.yaml, else the default scenario)"
+    )
+    p.add_argument(
+        "--settle",
+        type=float,
+        default=None,
+        help="s after which the lattice is judged when it never converges (default: half the run)",
+    )
     p.add_argument("--max-panels", type=int, default=9, help="robots drawn in the per-robot figures (default 9)")
     p.add_argument("--json-only", action="store_true", help="print the report JSON instead of the table")
     return p.parse_args(argv)
@@ -204,8 +286,14 @@ def parse_args(argv):
 def main(argv=None) -> int:
     options = parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        report = make_report(options.bag, options.out, plots=not options.no_plots, scenario=options.scenario,
-                             settle=options.settle, max_panels=max(1, options.max_panels))
+        report = make_report(
+            options.bag,
+            options.out,
+            plots=not options.no_plots,
+            scenario=options.scenario,
+            settle=options.settle,
+            max_panels=max(1, options.max_panels),
+        )
     except BagError as err:
         print(f"swarm_report: {err}", file=sys.stderr)
         return 2

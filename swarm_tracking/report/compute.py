@@ -76,20 +76,34 @@ def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None
     report: dict = {
         "bag": str(run.path),
         "files": [p.name for p in run.files],
-        "scenario": {"name": scenario.get("name"), "source": scenario_source, "d_u": sv["d_u"], "d_max": sv["d_max"],
-                     "robot_radius": sv["robot_radius"], "arena": list(sv["arena"]), "tick_rate": sv["tick_rate"]},
+        "scenario": {
+            "name": scenario.get("name"),
+            "source": scenario_source,
+            "d_u": sv["d_u"],
+            "d_max": sv["d_max"],
+            "robot_radius": sv["robot_radius"],
+            "arena": list(sv["arena"]),
+            "tick_rate": sv["tick_rate"],
+        },
         "recorder": run.recorder_metadata,
         "left_out": left_out_summary(run),
-        "run": {"ticks": int(len(t)), "sim_time": float(t[-1] - t[0]) if len(t) else 0.0, "robots": N, "targets": M,
-                "truncated": run.truncated},
+        "run": {
+            "ticks": int(len(t)),
+            "sim_time": float(t[-1] - t[0]) if len(t) else 0.0,
+            "robots": N,
+            "targets": M,
+            "truncated": run.truncated,
+        },
         "notes": list(run.notes),
         "topics": {k: v["count"] for k, v in sorted(run.topics.items())},
         "dropped": {k: dict(v) for k, v in sorted(run.dropped.items())},
         "skipped": skipped,
     }
     if M and len(sv["target_radius"]) != M:
-        run.notes.append(f"the bag has {M} targets, the scenario {len(sv['target_radius'])}: target radii "
-                         f"{'padded with the last' if sv['target_radius'] else 'taken as 0.15 m'}")
+        run.notes.append(
+            f"the bag has {M} targets, the scenario {len(sv['target_radius'])}: target radii "
+            f"{'padded with the last' if sv['target_radius'] else 'taken as 0.15 m'}"
+        )
         radii = (sv["target_radius"] or [0.15]) + [(sv["target_radius"] or [0.15])[-1]] * M
         sv["target_radius"] = radii[:M]
         report["notes"] = list(run.notes)
@@ -112,17 +126,21 @@ def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None
         d.lattice_errors, d.lattice_mean, d.lattice_p95, d.convergence_time = errors, mean, p95, t_conv
         d.window_start = float(t[window][0]) if window.any() else None
         report["lattice"] = {
-            "definition": "sqrt(D_i/3)/d_u, eq. (1); T_i = robot i, s1 = its nearest robot within d_max, s2 = the robot j within "
-                          "d_max minimising |r_s1 - r_j| + |r_j - r_i| (the paper's rule, on ground truth); "
-                          "one robot in range: |d - d_u|/d_u; none: isolated (left out)",
+            "definition": "sqrt(D_i/3)/d_u, eq. (1); T_i = robot i, s1 = its nearest robot within d_max, s2 = "
+            "the robot j within "
+            "d_max minimising |r_s1 - r_j| + |r_j - r_i| (the paper's rule, on ground truth); "
+            "one robot in range: |d - d_u|/d_u; none: isolated (left out)",
             "threshold": m.CONVERGENCE_THRESHOLD,
             "convergence_time": t_conv,
             "converged": t_conv is not None,
             "convergence_on": "per-tick mean over robots",
             "window": label,
             "window_start": d.window_start,
-            "after": {**m.window_stats(errors[window]), "p95_max": m.window_stats(p95[window])["max"],
-                      "mean_of_means": m.window_stats(mean[window])["mean"]},
+            "after": {
+                **m.window_stats(errors[window]),
+                "p95_max": m.window_stats(p95[window])["max"],
+                "mean_of_means": m.window_stats(mean[window])["mean"],
+            },
             "overall": m.window_stats(errors),
             "final": {"mean": m.finite_or_none(mean[-1]), "p95": m.finite_or_none(p95[-1])},
             "isolated_robot_ticks": int((counts == 0).sum()),
@@ -142,19 +160,26 @@ def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None
         window = (t >= d.window_start) if d.window_start is not None else np.ones(len(t), bool)
         targets = []
         for j in range(M):
-            targets.append({
-                "index": j, "appearance": names[j],
-                "coverage": m.fraction(cover[:, j]),
-                "coverage_after": m.fraction(cover[window, j]),
-                "centroid_distance": m.window_stats(cdist[:, j]),
-                "centroid_distance_final": m.finite_or_none(cdist[-1, j]),
-                "robots_assigned_mean": float(ccount[:, j].mean()),
-                "robots_assigned_final": int(ccount[-1, j]),
-            })
-        report["tracking"] = {"assignment": "nearest target within d_max, from ground truth", "targets": targets,
-                              "coverage_min": min(x["coverage"] for x in targets),
-                              "coverage_after_min": min((x["coverage_after"] for x in targets if x["coverage_after"] is not None),
-                                                        default=None)}
+            targets.append(
+                {
+                    "index": j,
+                    "appearance": names[j],
+                    "coverage": m.fraction(cover[:, j]),
+                    "coverage_after": m.fraction(cover[window, j]),
+                    "centroid_distance": m.window_stats(cdist[:, j]),
+                    "centroid_distance_final": m.finite_or_none(cdist[-1, j]),
+                    "robots_assigned_mean": float(ccount[:, j].mean()),
+                    "robots_assigned_final": int(ccount[-1, j]),
+                }
+            )
+        report["tracking"] = {
+            "assignment": "nearest target within d_max, from ground truth",
+            "targets": targets,
+            "coverage_min": min(x["coverage"] for x in targets),
+            "coverage_after_min": min(
+                (x["coverage_after"] for x in targets if x["coverage_after"] is not None), default=None
+            ),
+        }
         declared = _declared_assignment_agreement(run, assign, names)
         if declared is not None:
             report["tracking"]["declared_agreement"] = declared
@@ -170,9 +195,10 @@ def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None
         "collision_ticks": {k: v[1] for k, v in counts_by_kind.items()},
         "collisions": int(counts_by_kind["robot_robot"][0] + counts_by_kind["robot_wall"][0]),
         "target_contacts": int(counts_by_kind["robot_target"][0]),
-        "definition": f"clearance = surface gap (m) at the recorded ticks; a collision is a robot-robot or robot-wall contact "
-                      f"beginning (DESIGN §7: clearance < 0; world_sim resolves overlaps, so a contact shows as clearance 0: "
-                      f"counted below {m.CONTACT_TOLERANCE:g} m); robot-target contacts are counted apart",
+        "definition": f"clearance = surface gap (m) at the recorded ticks; a collision is a robot-robot or "
+        "robot-wall contact "
+        f"beginning (DESIGN §7: clearance < 0; world_sim resolves overlaps, so a contact shows as clearance 0: "
+        f"counted below {m.CONTACT_TOLERANCE:g} m); robot-target contacts are counted apart",
     }
     world = _world_contacts(run)
     if world is not None:
@@ -204,8 +230,11 @@ def _world_contacts(run: Run) -> dict | None:
         return {**totals, "source": "summary.json (world_sim)"}
     if run.diagnostics:
         last = run.diagnostics[-1][1]
-        total = sum(int(kv.get("contacts", 0)) for name, kv in last.items() if name.startswith("world_sim: ")
-                    and str(kv.get("contacts", "0")).isdigit())
+        total = sum(
+            int(kv.get("contacts", 0))
+            for name, kv in last.items()
+            if name.startswith("world_sim: ") and str(kv.get("contacts", "0")).isdigit()
+        )
         return {"all_kinds": total, "source": "/diagnostics (world_sim, last report; all kinds)"}
     return None
 
@@ -253,12 +282,25 @@ def left_out_summary(run: Run) -> dict:
     total = _number(rec.get("left_out_total"))
     total = int(total) if total is not None else sum(per_topic.values())
     skipped_topics = rec.get("skipped_topics") or []
-    parts = [f"{n['messages']} of {key}" + (f" ({n['topics']} topics)" if n["topics"] > 1 else "") for key, n in grouped.items()]
-    text = (f"images {rec.get('images', '?')}: left out {total} messages" + (": " + ", ".join(parts) if parts else "")
-            + (f"; topics not subscribed: {skipped_topics}" if skipped_topics else ""))
-    return {"known": True, "images": rec.get("images"), "total": total, "per_topic": per_topic, "grouped": grouped,
-            "received_total": int(sum(v for v in received.values() if _number(v) is not None)) if received else None,
-            "skipped_topics": skipped_topics, "text": text}
+    parts = [
+        f"{n['messages']} of {key}" + (f" ({n['topics']} topics)" if n["topics"] > 1 else "")
+        for key, n in grouped.items()
+    ]
+    text = (
+        f"images {rec.get('images', '?')}: left out {total} messages"
+        + (": " + ", ".join(parts) if parts else "")
+        + (f"; topics not subscribed: {skipped_topics}" if skipped_topics else "")
+    )
+    return {
+        "known": True,
+        "images": rec.get("images"),
+        "total": total,
+        "per_topic": per_topic,
+        "grouped": grouped,
+        "received_total": int(sum(v for v in received.values() if _number(v) is not None)) if received else None,
+        "skipped_topics": skipped_topics,
+        "text": text,
+    }
 
 
 def _robot(run: Run, i: int) -> dict[str, Series]:
@@ -344,8 +386,12 @@ def _estimation(run: Run, skipped: list[str]) -> dict:
             pe, ye = m.odom_errors(truth_ns, run.robots[:, i], odom.stamp, odom["pose"], origin)
             pos_err_all.append(pe)
             yaw_err_all.append(ye)
-            out["odom"][f"robot_{i}"] = {"position_rmse": m.rmse(pe), "yaw_rmse": m.rmse(ye), "final_position_error": m.finite_or_none(
-                np.hypot(*pe[-1])) if len(pe) else None, "samples": int(len(pe))}
+            out["odom"][f"robot_{i}"] = {
+                "position_rmse": m.rmse(pe),
+                "yaw_rmse": m.rmse(ye),
+                "final_position_error": m.finite_or_none(np.hypot(*pe[-1])) if len(pe) else None,
+                "samples": int(len(pe)),
+            }
         est = topics.get("tracking/target_estimate")
         if est is not None and len(est) and targets_v is not None:
             valid = est["valid"].astype(bool)
@@ -353,26 +399,39 @@ def _estimation(run: Run, skipped: list[str]) -> dict:
             keep = valid[ib]
             ia, ib = ia[keep], ib[keep]
             if len(ia):
-                pe, ve, _ = m.target_estimate_errors(run.robots[ia, i], est["pose"][ib, :2], est["twist"][ib, :2],
-                                                     run.targets[ia, :, :2], targets_v[ia])
+                pe, ve, _ = m.target_estimate_errors(
+                    run.robots[ia, i], est["pose"][ib, :2], est["twist"][ib, :2], run.targets[ia, :, :2], targets_v[ia]
+                )
                 tv_all.append(ve)
                 tp_all.append(pe)
-                out["target"][f"robot_{i}"] = {"velocity_rmse": m.rmse(ve), "position_rmse": m.rmse(pe), "samples": int(len(ia)),
-                                               "estimate_fraction": float(keep.mean()) if len(keep) else None}
+                out["target"][f"robot_{i}"] = {
+                    "velocity_rmse": m.rmse(ve),
+                    "position_rmse": m.rmse(pe),
+                    "samples": int(len(ia)),
+                    "estimate_fraction": float(keep.mean()) if len(keep) else None,
+                }
     if pos_err_all:
         out["odom_position_rmse"] = m.rmse(np.concatenate(pos_err_all))
         out["odom_yaw_rmse"] = m.rmse(np.concatenate(yaw_err_all))
-        out["odom_frame"] = "start pose in world (first ground truth at t = 0)" if start_is_t0 else \
-            "anchored at the first odom message (recording began after the start)"
+        out["odom_frame"] = (
+            "start pose in world (first ground truth at t = 0)"
+            if start_is_t0
+            else "anchored at the first odom message (recording began after the start)"
+        )
     else:
         skipped.append("odom RMSE: no odom topic")
     if tv_all:
         out["target_velocity_rmse"] = m.rmse(np.concatenate(tv_all))
         out["target_position_rmse"] = m.rmse(np.concatenate(tp_all))
-        out["target_truth"] = "the true target nearest the estimated position; velocity by central differences of /world/targets"
+        out["target_truth"] = (
+            "the true target nearest the estimated position; velocity by central differences of /world/targets"
+        )
     else:
-        skipped.append("target-velocity RMSE: no tracking/target_estimate with an estimate" if run.target_count
-                       else "target-velocity RMSE: no targets")
+        skipped.append(
+            "target-velocity RMSE: no tracking/target_estimate with an estimate"
+            if run.target_count
+            else "target-velocity RMSE: no targets"
+        )
     out["plain_ekf_baseline"] = None  # DESIGN §7 "beside a plain EKF": needs a replay run with the plain filter
     return out
 
@@ -384,8 +443,11 @@ def _inverse(pose: np.ndarray) -> np.ndarray:
 def _servo(run: Run, d: Derived, skipped: list[str]) -> dict:
     """Fig. 11, 12, 14: desired (cmd_vel) against actual (ground-truth body twist over the tick)."""
     t, truth_ns = run.truth_t, run.truth_ns
-    out: dict = {"velocity_error_rmse": {}, "definition": "e = actual - desired; actual = ground-truth body twist over [t_k, t_k+1], "
-                 "desired = cmd_vel of tick k"}
+    out: dict = {
+        "velocity_error_rmse": {},
+        "definition": "e = actual - desired; actual = ground-truth body twist over [t_k, t_k+1], "
+        "desired = cmd_vel of tick k",
+    }
     if len(t) < 2:
         skipped.append("velocity errors: fewer than two ground-truth ticks")
         return out
@@ -408,8 +470,12 @@ def _servo(run: Run, d: Derived, skipped: list[str]) -> dict:
         err = actual[ia, i] - twist[ib]
         d.velocity_error[i] = (t[ia], err)
         all_err.append(err)
-        out["velocity_error_rmse"][f"robot_{i}"] = {"vx": m.rmse(err[:, 0]), "vy": m.rmse(err[:, 1]), "wz": m.rmse(err[:, 2]),
-                                                    "samples": int(len(ia))}
+        out["velocity_error_rmse"][f"robot_{i}"] = {
+            "vx": m.rmse(err[:, 0]),
+            "vy": m.rmse(err[:, 1]),
+            "wz": m.rmse(err[:, 2]),
+            "samples": int(len(ia)),
+        }
         # Fig. 16: the desired trajectory = the start pose plus the commanded velocities integrated
         # with the actual heading (choice: the paper's desired line x = V_xd t, y = V_yd t)
         dt = np.diff(t)[ia]
@@ -461,8 +527,12 @@ def _compute_metrics(run: Run, skipped: list[str]) -> dict:
         out["real_time_factor"] = m.real_time_factor(run.clock.stamp, run.clock.log)
         out["real_time_factor_source"] = "/clock sim time against the bag's log time (wall)"
     elif not rtf and _number(rec.get("wall_seconds")) and run.clock is not None and len(run.clock) >= 2:
-        out["real_time_factor"] = float((run.clock.stamp[-1] - run.clock.stamp[0]) * 1e-9 / _number(rec["wall_seconds"]))
-        out["real_time_factor_source"] = "recorded sim time over the recorder's wall seconds (includes its start-up wait)"
+        out["real_time_factor"] = float(
+            (run.clock.stamp[-1] - run.clock.stamp[0]) * 1e-9 / _number(rec["wall_seconds"])
+        )
+        out["real_time_factor_source"] = (
+            "recorded sim time over the recorder's wall seconds (includes its start-up wait)"
+        )
     elif not rtf:
         skipped.append("real-time factor: no /diagnostics, and the bag has no wall clock")
     if clock_is_wall:
@@ -492,8 +562,10 @@ def _compute_metrics(run: Run, skipped: list[str]) -> dict:
         out["latency_per_robot_s"] = per_robot
         out["latency_clock"] = latency_clock
     else:
-        skipped.append("latency sensor -> wheels/command: the bag holds simulated time only (log time = header stamp, publish "
-                       "time = sim time at receipt); needs a receive clock (e.g. wall-clock publish time) to measure")
+        skipped.append(
+            "latency sensor -> wheels/command: the bag holds simulated time only (log time = header stamp, publish "
+            "time = sim time at receipt); needs a receive clock (e.g. wall-clock publish time) to measure"
+        )
     if _number(rec.get("cpu_per_tick_ms")) is not None:
         out["recorder_cpu_per_tick_ms"] = _number(rec["cpu_per_tick_ms"])
     if run.diagnostics:
@@ -531,8 +603,11 @@ def _beside_the_bag(run: Run, skipped: list[str]) -> dict:
     if isinstance(summary, dict):
         robots = summary.get("robots") or []
         out["world_summary"] = {
-            "real_time_factor": summary.get("real_time_factor"), "wall_time": summary.get("wall_time"),
-            "sim_time": summary.get("sim_time"), "ticks": summary.get("ticks"), "min_clearance": summary.get("min_clearance"),
+            "real_time_factor": summary.get("real_time_factor"),
+            "wall_time": summary.get("wall_time"),
+            "sim_time": summary.get("sim_time"),
+            "ticks": summary.get("ticks"),
+            "min_clearance": summary.get("min_clearance"),
             "contacts": {r.get("name", str(k)): r.get("contacts") for k, r in enumerate(robots)},
             "late_ticks": {r.get("name", str(k)): r.get("late_ticks") for k, r in enumerate(robots)},
         }
@@ -541,8 +616,11 @@ def _beside_the_bag(run: Run, skipped: list[str]) -> dict:
     if isinstance(launch, dict):
         for child in launch.get("children") or []:
             if _number(child.get("cpu_seconds")) is not None or _number(child.get("max_rss_mb")) is not None:
-                per_process[str(child.get("name"))] = {"role": child.get("role"), "cpu_seconds": _number(child.get("cpu_seconds")),
-                                                        "max_rss_mb": _number(child.get("max_rss_mb"))}
+                per_process[str(child.get("name"))] = {
+                    "role": child.get("role"),
+                    "cpu_seconds": _number(child.get("cpu_seconds")),
+                    "max_rss_mb": _number(child.get("max_rss_mb")),
+                }
         if _number(launch.get("wall_time")) is not None:
             out["launch_wall_time"] = _number(launch["wall_time"])
     if per_process:
@@ -552,12 +630,17 @@ def _beside_the_bag(run: Run, skipped: list[str]) -> dict:
         cpu = [v["cpu_seconds"] for v in robots if v["cpu_seconds"] is not None]
         rss = [v["max_rss_mb"] for v in robots if v["max_rss_mb"] is not None]
         if cpu or rss:
-            out["per_robot_process"] = {"processes": len(robots), "cpu_seconds_mean": float(np.mean(cpu)) if cpu else None,
-                                        "cpu_ms_per_tick_mean": float(np.mean(cpu)) * 1e3 / ticks if cpu and ticks else None,
-                                        "max_rss_mb_mean": float(np.mean(rss)) if rss else None,
-                                        "max_rss_mb_max": float(np.max(rss)) if rss else None}
+            out["per_robot_process"] = {
+                "processes": len(robots),
+                "cpu_seconds_mean": float(np.mean(cpu)) if cpu else None,
+                "cpu_ms_per_tick_mean": float(np.mean(cpu)) * 1e3 / ticks if cpu and ticks else None,
+                "max_rss_mb_mean": float(np.mean(rss)) if rss else None,
+                "max_rss_mb_max": float(np.max(rss)) if rss else None,
+            }
     else:
-        skipped.append("CPU and memory per robot: not in the bag; launch.json has no per-child cpu_seconds / max_rss_mb")
+        skipped.append(
+            "CPU and memory per robot: not in the bag; launch.json has no per-child cpu_seconds / max_rss_mb"
+        )
     return out
 
 

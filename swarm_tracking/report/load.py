@@ -27,13 +27,14 @@ import importlib
 import math
 import re
 from collections import Counter, defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
-
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy is imported)
+from typing import Any
 
 import numpy as np
+
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy is imported)
 
 #: the recorder's mcap metadata record naming what it left out (thinned images, ...)
 RECORDER_METADATA = "swarm_tracking"
@@ -129,7 +130,9 @@ def _finite(*values) -> None:
 
 
 def _pose_array(msg):
-    poses = np.array([[p.position.x, p.position.y, p.position.z, _yaw(p.orientation)] for p in msg.poses], float).reshape(-1, 4)
+    poses = np.array(
+        [[p.position.x, p.position.y, p.position.z, _yaw(p.orientation)] for p in msg.poses], float
+    ).reshape(-1, 4)
     _finite(poses)
     return _stamp(msg), {"poses": poses}
 
@@ -243,7 +246,8 @@ def bag_files(path: Path) -> list[Path]:
 
 def _read_raw(files: list[Path]):
     """Yield ("file", path) / ("channel", channel, schema_name) / ("message", msg) /
-    ("metadata", rec) from the files, streaming (channel ids are per file); a truncated tail ends the file's stream (flagged with ("truncated", path))."""
+    ("metadata", rec) from the files, streaming (channel ids are per file); a truncated tail ends
+    the file's stream (flagged with ("truncated", path))."""
     from mcap.records import Channel, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
@@ -325,15 +329,32 @@ def load_run(path: str | Path) -> Run:
         m = ROBOT_TOPIC.match(topic)
         if m:
             robot[int(m.group(1))][m.group(2)] = s
-    for index, topics_of in robot.items():
+    for topics_of in robot.values():
         if "cmd_vel" in topics_of:
             reference = topics_of.get("wheels/state") or topics_of.get("wheels/command")
             assign_ticks(topics_of["cmd_vel"], reference)
     diag = series.get("/diagnostics")
-    diagnostics = [(int(st), table) for st, table in zip(diag.stamp, diag.values["table"])] if diag is not None and len(diag) else []
-    return Run(path=path, files=files, topics=topics, truth_ns=truth_ns, robots=robots, targets=targets, robot=dict(robot),
-               diagnostics=diagnostics, clock=series.get("/clock"), recorder_metadata=metadata,
-               dropped={k: v for k, v in dropped.items()}, truncated=truncated, notes=notes, series=series)
+    diagnostics = (
+        [(int(st), table) for st, table in zip(diag.stamp, diag.values["table"])]
+        if diag is not None and len(diag)
+        else []
+    )
+    return Run(
+        path=path,
+        files=files,
+        topics=topics,
+        truth_ns=truth_ns,
+        robots=robots,
+        targets=targets,
+        robot=dict(robot),
+        diagnostics=diagnostics,
+        clock=series.get("/clock"),
+        recorder_metadata=metadata,
+        dropped={k: v for k, v in dropped.items()},
+        truncated=truncated,
+        notes=notes,
+        series=series,
+    )
 
 
 def decode_metadata(values) -> dict:
@@ -422,7 +443,11 @@ def _series(rows: list) -> Series:
     stamps = np.array([-1 if r[0] is None else r[0] for r in rows], np.int64)
     logs = np.array([r[1] for r in rows], np.int64)
     pubs = np.array([r[3] for r in rows], np.int64)
-    order = np.argsort(np.where(stamps >= 0, stamps, logs), kind="stable") if (stamps >= 0).all() else np.argsort(logs, kind="stable")
+    order = (
+        np.argsort(np.where(stamps >= 0, stamps, logs), kind="stable")
+        if (stamps >= 0).all()
+        else np.argsort(logs, kind="stable")
+    )
     values: dict[str, np.ndarray] = {}
     if rows:
         for key in rows[0][2]:

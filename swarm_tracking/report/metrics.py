@@ -130,8 +130,13 @@ def window_stats(values: np.ndarray) -> dict:
     v = v[np.isfinite(v)]
     if not len(v):
         return {"mean": None, "p50": None, "p95": None, "max": None, "samples": 0}
-    return {"mean": float(v.mean()), "p50": float(np.percentile(v, 50)), "p95": float(np.percentile(v, 95)),
-            "max": float(v.max()), "samples": int(len(v))}
+    return {
+        "mean": float(v.mean()),
+        "p50": float(np.percentile(v, 50)),
+        "p95": float(np.percentile(v, 95)),
+        "max": float(v.max()),
+        "samples": int(len(v)),
+    }
 
 
 def settled_window(t: np.ndarray, t_conv: float | None, settle: float) -> tuple[np.ndarray, str]:
@@ -162,7 +167,9 @@ def target_assignment(robots_xy: np.ndarray, targets_xy: np.ndarray, d_max: floa
     return np.where(within, nearest, -1)
 
 
-def centroid_distances(robots_xy: np.ndarray, targets_xy: np.ndarray, assignment: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def centroid_distances(
+    robots_xy: np.ndarray, targets_xy: np.ndarray, assignment: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(T, M) distance from each target to the centroid of the robots assigned to it (NaN when
     none is), and (T, M) the number of robots assigned."""
     r, g = np.asarray(robots_xy, float), np.asarray(targets_xy, float)
@@ -192,7 +199,9 @@ def coverage(robots_xy: np.ndarray, targets_xy: np.ndarray, d_max: float) -> np.
 # Safety
 
 
-def clearances(robots_xy: np.ndarray, targets_xy: np.ndarray, robot_radius: float, target_radius, arena: tuple[float, float]) -> dict:
+def clearances(
+    robots_xy: np.ndarray, targets_xy: np.ndarray, robot_radius: float, target_radius, arena: tuple[float, float]
+) -> dict:
     """Surface clearances per tick (negative = overlap): ``robot_robot`` (T, P) over the robot
     pairs (i < j), ``robot_wall`` (T, N) to the nearest wall of the [0, w] x [0, h] arena,
     ``robot_target`` (T, N, M)."""
@@ -204,7 +213,11 @@ def clearances(robots_xy: np.ndarray, targets_xy: np.ndarray, robot_radius: floa
     x, y = r[..., 0], r[..., 1]
     rw = np.minimum(np.minimum(x, w - x), np.minimum(y, h - y)) - robot_radius
     tr = np.asarray(target_radius, float).reshape(-1)
-    rt = np.linalg.norm(r[:, :, None] - g[:, None], axis=-1) - robot_radius - tr[None, None, :] if g.shape[1] else np.zeros((T, N, 0))
+    rt = (
+        np.linalg.norm(r[:, :, None] - g[:, None], axis=-1) - robot_radius - tr[None, None, :]
+        if g.shape[1]
+        else np.zeros((T, N, 0))
+    )
     return {"robot_robot": rr, "robot_wall": rw, "robot_target": rt}
 
 
@@ -285,9 +298,9 @@ def rmse(errors: np.ndarray, axis=None) -> float | np.ndarray | None:
     for 1-D input. NaN rows are left out; None when nothing is left."""
     e = np.asarray(errors, float)
     if e.ndim >= 2:
-        sq = (e ** 2).sum(axis=-1)
+        sq = (e**2).sum(axis=-1)
     else:
-        sq = e ** 2
+        sq = e**2
     sq = sq[np.isfinite(sq)]
     return float(np.sqrt(sq.mean())) if sq.size else None
 
@@ -303,8 +316,13 @@ def match_stamps(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # Estimation
 
 
-def odom_errors(truth_stamps: np.ndarray, truth_poses: np.ndarray, odom_stamps: np.ndarray, odom_poses: np.ndarray,
-                origin: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def odom_errors(
+    truth_stamps: np.ndarray,
+    truth_poses: np.ndarray,
+    odom_stamps: np.ndarray,
+    odom_poses: np.ndarray,
+    origin: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Odometry pose error against ground truth for one robot: (K, 2) position error (m) and
     (K,) heading error (rad) at the stamps both have. The odom frame is the robot's start pose in
     the world (``origin``; default: the ground-truth pose at the first truth stamp)."""
@@ -316,8 +334,13 @@ def odom_errors(truth_stamps: np.ndarray, truth_poses: np.ndarray, odom_stamps: 
     return est[:, :2] - expected[:, :2], wrap(est[:, 2] - expected[:, 2])
 
 
-def target_estimate_errors(robot_pose: np.ndarray, est_position: np.ndarray, est_velocity: np.ndarray, targets_xy: np.ndarray,
-                           targets_v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def target_estimate_errors(
+    robot_pose: np.ndarray,
+    est_position: np.ndarray,
+    est_velocity: np.ndarray,
+    targets_xy: np.ndarray,
+    targets_v: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Errors of a robot's target estimate (relative position and velocity over the floor, both
     in base_link axes) against the true target it is nearest to, at K ticks.
 

@@ -47,8 +47,14 @@ def _grid(indices: list[int], max_panels: int, title: str, panel_w=4.6, panel_h=
     n = len(shown)
     cols = min(3, n)
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(panel_w * cols + 0.4, panel_h * rows + 0.9), sharex=sharex, squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(panel_w * cols + 0.4, panel_h * rows + 0.9),
+        sharex=sharex,
+        squeeze=False,
+        constrained_layout=True,
+    )
     for ax in axes.ravel()[n:]:
         ax.set_visible(False)
     for ax in axes.ravel()[:n]:  # shared x: a panel above a hidden one still needs its tick labels
@@ -66,7 +72,9 @@ def _panel_label(ax, k: int, i: int) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def trajectories(run: Run, names: list[str], radius: float, arena: tuple[float, float], target_radius: list[float], path: Path) -> Path | None:
+def trajectories(
+    run: Run, names: list[str], radius: float, arena: tuple[float, float], target_radius: list[float], path: Path
+) -> Path | None:
     if not len(run.truth_t) or run.robot_count == 0:
         return None
     w, h = arena
@@ -79,7 +87,12 @@ def trajectories(run: Run, names: list[str], radius: float, arena: tuple[float, 
         ax.plot(xy[0, 0], xy[0, 1], "o", mfc="none", mec=c, ms=6)
         ax.add_patch(Circle(tuple(xy[-1]), radius, color=c, alpha=0.55))
         yaw = run.robots[-1, i, 2]
-        ax.plot([xy[-1, 0], xy[-1, 0] + radius * math.cos(yaw)], [xy[-1, 1], xy[-1, 1] + radius * math.sin(yaw)], color="k", lw=1)
+        ax.plot(
+            [xy[-1, 0], xy[-1, 0] + radius * math.cos(yaw)],
+            [xy[-1, 1], xy[-1, 1] + radius * math.sin(yaw)],
+            color="k",
+            lw=1,
+        )
     for j in range(run.target_count):
         g = run.targets[:, j, :2]
         name = names[j] if j < len(names) else f"target {j}"
@@ -99,7 +112,12 @@ def trajectories(run: Run, names: list[str], radius: float, arena: tuple[float, 
     ax.set_ylabel("y (m, world)")
     ax.set_title(f"Arena trajectories of robots and targets, {run.truth_t[-1] - run.truth_t[0]:.1f} s")
     ax.grid(True, alpha=0.25)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, ncol=1 if run.robot_count + run.target_count < 20 else 2)
+    ax.legend(
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        fontsize=8,
+        ncol=1 if run.robot_count + run.target_count < 20 else 2,
+    )
     return _save(fig, path)
 
 
@@ -110,15 +128,29 @@ def lattice_error(d: Derived, threshold: float, path: Path) -> Path | None:
     n = d.lattice_errors.shape[1]
     for i in range(n):  # one thin colour per robot (as in the other figures); grey beyond 20
         colour = robot_colour(i) if n <= 20 else "0.6"
-        ax.plot(d.t, d.lattice_errors[:, i], color=colour, lw=0.7, alpha=0.55,
-                label=(f"robot_{i}" if n <= 20 else ("per robot" if i == 0 else None)))
+        ax.plot(
+            d.t,
+            d.lattice_errors[:, i],
+            color=colour,
+            lw=0.7,
+            alpha=0.55,
+            label=(f"robot_{i}" if n <= 20 else ("per robot" if i == 0 else None)),
+        )
     ax.plot(d.t, d.lattice_mean, color="k", lw=2.0, label="mean over robots")
     ax.plot(d.t, d.lattice_p95, color="k", ls="--", lw=1.5, label="95th percentile over robots")
     ax.axhline(threshold, color="tab:green", ls="-.", lw=1.4, label=f"convergence threshold {threshold:g}")
     if d.convergence_time is not None:
-        ax.axvline(d.convergence_time, color="tab:blue", ls=":", lw=1.5, label=f"converged at {d.convergence_time:.2f} s")
+        ax.axvline(
+            d.convergence_time, color="tab:blue", ls=":", lw=1.5, label=f"converged at {d.convergence_time:.2f} s"
+        )
     elif d.window_start is not None:
-        ax.axvline(d.window_start, color="tab:purple", ls=":", lw=1.5, label=f"never converged; judged from {d.window_start:.1f} s")
+        ax.axvline(
+            d.window_start,
+            color="tab:purple",
+            ls=":",
+            lw=1.5,
+            label=f"never converged; judged from {d.window_start:.1f} s",
+        )
     finite = d.lattice_errors[np.isfinite(d.lattice_errors)]
     top = float(finite.max()) if finite.size else 1.0
     ax.set_ylim(0, min(max(top * 1.05, 2 * threshold), 2.0))
@@ -158,15 +190,22 @@ def tracking(d: Derived, names: list[str], d_max: float, report: dict, path: Pat
         name = names[j] if j < len(names) else f"target {j}"
         c = target_colour(name)
         cov = targets[j]["coverage"] if j < len(targets) and targets[j].get("coverage") is not None else None
-        a.plot(d.t, d.nearest_robot_distance[:, j], color=c, lw=1.3,
-               label=f"target {j} ({name})" + (f": covered {cov:.0%} of the time" if cov is not None else ""))
+        a.plot(
+            d.t,
+            d.nearest_robot_distance[:, j],
+            color=c,
+            lw=1.3,
+            label=f"target {j} ({name})" + (f": covered {cov:.0%} of the time" if cov is not None else ""),
+        )
         b.plot(d.t, d.centroid_distance[:, j], color=c, lw=1.3, label=f"target {j} ({name})")
     a.axhline(d_max, color="k", ls="--", lw=1.2, label=f"sensing boundary d_max = {d_max:g} m")
     a.set_ylabel("target to nearest robot (m)")
     a.set_title("Tracking: is each target within some robot's sensing boundary?", fontsize=11)
     b.set_ylabel("target to centroid of\nits robots (m)")
     b.set_xlabel("time (s)")
-    b.set_title("Distance from each target to the centroid of the robots assigned to it (gaps: no robot assigned)", fontsize=11)
+    b.set_title(
+        "Distance from each target to the centroid of the robots assigned to it (gaps: no robot assigned)", fontsize=11
+    )
     for ax in (a, b):
         ax.grid(True, alpha=0.3)
         ax.set_ylim(bottom=0)
@@ -194,7 +233,9 @@ def torques(d: Derived, path: Path, max_panels: int = 9) -> Path | None:
 
 
 def wheel_speeds(d: Derived, path: Path, max_panels: int = 9) -> Path | None:
-    return _wheel_figure(d.wheel_speeds, "Fig. 13: wheel speeds (wheels/state)", "wheel speed (rad/s)", path, max_panels)
+    return _wheel_figure(
+        d.wheel_speeds, "Fig. 13: wheel speeds (wheels/state)", "wheel speed (rad/s)", path, max_panels
+    )
 
 
 def velocity_component(d: Derived, axis: int, path: Path, max_panels: int = 9) -> Path | None:
@@ -204,7 +245,9 @@ def velocity_component(d: Derived, axis: int, path: Path, max_panels: int = 9) -
     if not keys:
         return None
     comp = "xy"[axis]
-    fig, axes, shown = _grid(keys, max_panels, f"Fig. {11 + axis}: desired and actual velocity along {comp} (base_link)")
+    fig, axes, shown = _grid(
+        keys, max_panels, f"Fig. {11 + axis}: desired and actual velocity along {comp} (base_link)"
+    )
     for k, (ax, i) in enumerate(zip(axes, shown)):
         ta, va = d.actual[i]
         td, vd = d.desired[i]
@@ -238,8 +281,14 @@ def desired_trajectory(run: Run, d: Derived, path: Path, max_panels: int = 9) ->
     keys = sorted(d.desired_path)
     if not keys:
         return None
-    fig, axes, shown = _grid(keys, max_panels, "Fig. 16: desired (cmd_vel integrated) and actual trajectory", panel_w=4.2,
-                             panel_h=4.0, sharex=False)
+    fig, axes, shown = _grid(
+        keys,
+        max_panels,
+        "Fig. 16: desired (cmd_vel integrated) and actual trajectory",
+        panel_w=4.2,
+        panel_h=4.0,
+        sharex=False,
+    )
     for k, (ax, i) in enumerate(zip(axes, shown)):
         actual = run.robots[:, i, :2]
         desired = d.desired_path[i]

@@ -115,7 +115,9 @@ def _read_status_from_bag(files) -> dict[int, tuple[list, list]]:
                             msg = cls[1](record.data, cls[0])
                         except Exception:  # noqa: BLE001 - a malformed message is left out
                             continue
-                        table = next(({kv.key: kv.value for kv in s.values} for s in msg.status if s.name == STATUS_NAME), None)
+                        table = next(
+                            ({kv.key: kv.value for kv in s.values} for s in msg.status if s.name == STATUS_NAME), None
+                        )
                         if table is None:
                             continue
                         stamps, tables = rows.setdefault(channels[record.channel_id], ([], []))
@@ -134,8 +136,13 @@ def camera_of(scenario: dict) -> dict:
     cam = dict(scenario.get("camera", {}))
     width = float(cam.get("width", 160))
     hfov = float(cam.get("hfov", math.pi / 2))
-    return {"width": width, "height": float(cam.get("height", 120)), "fx": (width / 2.0) / math.tan(hfov / 2.0),
-            "mount_x": float(cam.get("mount_x", 0.15)), "mount_z": float(cam.get("mount_z", 0.30))}
+    return {
+        "width": width,
+        "height": float(cam.get("height", 120)),
+        "fx": (width / 2.0) / math.tan(hfov / 2.0),
+        "mount_x": float(cam.get("mount_x", 0.15)),
+        "mount_z": float(cam.get("mount_z", 0.30)),
+    }
 
 
 def project(rel: np.ndarray, height: np.ndarray, cam: dict) -> np.ndarray:
@@ -171,7 +178,12 @@ def true_feature_velocity(run, i: int, status: dict, cam: dict, target_height: n
     t = run.truth_t
     for row, stamp in enumerate(status["stamp"]):
         k = index.get(int(stamp))
-        if k is None or k == 0 or k >= len(truth_ns) - 1 or not (math.isfinite(u_meas[row]) and math.isfinite(v_meas[row])):
+        if (
+            k is None
+            or k == 0
+            or k >= len(truth_ns) - 1
+            or not (math.isfinite(u_meas[row]) and math.isfinite(v_meas[row]))
+        ):
             continue
         pose = run.robots[k, i]
         now = project(_to_body(pose, run.targets[k, :, :2]), target_height, cam)
@@ -231,7 +243,9 @@ def plot_feature_velocity(path: Path, panels: list[dict], title: str) -> Path:
     velocity_hat (N, 2)])."""
     with_velocity = any(p.get("velocity_true") is not None for p in panels)
     cols = 2 if with_velocity else 1
-    fig, axes = plt.subplots(len(panels), cols, figsize=(6.2 * cols, 3.1 * len(panels) + 0.8), squeeze=False, constrained_layout=True)
+    fig, axes = plt.subplots(
+        len(panels), cols, figsize=(6.2 * cols, 3.1 * len(panels) + 0.8), squeeze=False, constrained_layout=True
+    )
     fig.suptitle(title, fontsize=12)
     for r, p in enumerate(panels):
         ax = axes[r, 0]
@@ -239,7 +253,11 @@ def plot_feature_velocity(path: Path, panels: list[dict], title: str) -> Path:
             ax.plot(p["t"], p["vp_true"][:, c], color=colour, lw=1.6, label=f"v_p,{name} true (ground truth)")
             ax.plot(p["t"], p["vp_hat"][:, c], color=colour, lw=1.2, ls="--", label=f"v_p,{name} estimate (servo)")
         ax.set_ylabel("point feature velocity (px/s)")
-        ax.set_title(f"({chr(ord('a') + cols * r)}) {p['label']}: image velocity v_p caused by the target", fontsize=10, loc="left")
+        ax.set_title(
+            f"({chr(ord('a') + cols * r)}) {p['label']}: image velocity v_p caused by the target",
+            fontsize=10,
+            loc="left",
+        )
         _limit(ax, np.r_[p["vp_true"].ravel(), p["vp_hat"].ravel()])
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7.5, loc="upper right", ncol=2)
@@ -249,10 +267,21 @@ def plot_feature_velocity(path: Path, panels: list[dict], title: str) -> Path:
             if p.get("velocity_true") is not None:
                 for c, (name, colour) in enumerate((("x", "tab:green"), ("y", "tab:red"))):
                     ax.plot(tv, p["velocity_true"][:, c], color=colour, lw=1.6, label=f"v_t,{name} true")
-                    ax.plot(tv, p["velocity_hat"][:, c], color=colour, lw=1.2, ls="--", label=f"v_t,{name} estimate (target_estimate)")
+                    ax.plot(
+                        tv,
+                        p["velocity_hat"][:, c],
+                        color=colour,
+                        lw=1.2,
+                        ls="--",
+                        label=f"v_t,{name} estimate (target_estimate)",
+                    )
                 _limit(ax, np.r_[p["velocity_true"].ravel(), p["velocity_hat"].ravel()])
             ax.set_ylabel("target velocity, base_link (m/s)")
-            ax.set_title(f"({chr(ord('a') + cols * r + 1)}) {p['label']}: target velocity v_p_hat fed forward", fontsize=10, loc="left")
+            ax.set_title(
+                f"({chr(ord('a') + cols * r + 1)}) {p['label']}: target velocity v_p_hat fed forward",
+                fontsize=10,
+                loc="left",
+            )
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=7.5, loc="upper right", ncol=2)
     for ax in axes[-1]:
@@ -271,20 +300,29 @@ def _limit(ax, values: np.ndarray) -> None:
     ax.set_ylim(lo - pad, hi + pad)
 
 
-def plot_feature_error(path: Path, panels: list[dict], title: str, ylabel: str = "image feature error |s - s_d| (px)") -> Path:
+def plot_feature_error(
+    path: Path, panels: list[dict], title: str, ylabel: str = "image feature error |s - s_d| (px)"
+) -> Path:
     """Image feature error over time, log scale (values below ``FLOOR_PX`` drawn at it). A panel: dict(label, t,
     errors {name: (N,)}, [colours {name: colour}], [styles {name: line style}], [modes (N,) str:
     shaded in the background])."""
-    fig, axes = plt.subplots(len(panels), 1, figsize=(10, 2.9 * len(panels) + 0.9), squeeze=False, sharex=True,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(
+        len(panels), 1, figsize=(10, 2.9 * len(panels) + 0.9), squeeze=False, sharex=True, constrained_layout=True
+    )
     fig.suptitle(title, fontsize=12)
     for r, p in enumerate(panels):
         ax = axes[r, 0]
         handles = _shade_modes(ax, p["t"], p.get("modes"))
         for name, err in p["errors"].items():
             err = np.asarray(err, float)
-            ax.plot(p["t"], np.maximum(err, FLOOR_PX), lw=1.1, label=name, color=p.get("colours", {}).get(name),
-                    ls=p.get("styles", {}).get(name, "-"))
+            ax.plot(
+                p["t"],
+                np.maximum(err, FLOOR_PX),
+                lw=1.1,
+                label=name,
+                color=p.get("colours", {}).get(name),
+                ls=p.get("styles", {}).get(name, "-"),
+            )
         ax.axhline(1.0, color="k", ls=":", lw=1.0, label="1 px")
         ax.set_yscale("log")
         finite = np.concatenate([np.asarray(e, float) for e in p["errors"].values()])
@@ -295,8 +333,13 @@ def plot_feature_error(path: Path, panels: list[dict], title: str, ylabel: str =
         ax.set_title(f"({chr(ord('a') + r)}) {p['label']}", fontsize=10, loc="left")
         ax.grid(True, which="both", alpha=0.25)
         lines, labels = ax.get_legend_handles_labels()
-        ax.legend(lines + handles, labels + [h.get_label() for h in handles], fontsize=7.5, loc="upper left",
-                  bbox_to_anchor=(1.005, 1.0))
+        ax.legend(
+            lines + handles,
+            labels + [h.get_label() for h in handles],
+            fontsize=7.5,
+            loc="upper left",
+            bbox_to_anchor=(1.005, 1.0),
+        )
     axes[-1, 0].set_xlabel("time (s)")
     return _save(fig, path)
 
@@ -325,8 +368,14 @@ def _stats(values: np.ndarray) -> dict:
     v = v[np.isfinite(v)]
     if not len(v):
         return {"mean": None, "rms": None, "p50": None, "p95": None, "max": None, "samples": 0}
-    return {"mean": float(v.mean()), "rms": float(np.sqrt(np.mean(v * v))), "p50": float(np.percentile(v, 50)),
-            "p95": float(np.percentile(v, 95)), "max": float(v.max()), "samples": int(len(v))}
+    return {
+        "mean": float(v.mean()),
+        "rms": float(np.sqrt(np.mean(v * v))),
+        "p50": float(np.percentile(v, 50)),
+        "p95": float(np.percentile(v, 95)),
+        "max": float(v.max()),
+        "samples": int(len(v)),
+    }
 
 
 MEASURED = "measured by the robot (servo/status)"
@@ -346,14 +395,32 @@ def plot(run, derived, report: dict, out_dir: Path, max_robots: int = 3) -> list
     out_dir = Path(out_dir)
     written = []
     shown = _most(errors, "seen", 2 * max_robots)
-    note = f"  ({len(shown)} of {len(errors)} robots: most ticks with the target in view)" if len(shown) < len(errors) else ""
-    written.append(plot_feature_error(out_dir / "servo_feature_error.png", shown,
-                                      "Image feature error over time (servoed error; background: servo mode)" + note))
+    note = (
+        f"  ({len(shown)} of {len(errors)} robots: most ticks with the target in view)"
+        if len(shown) < len(errors)
+        else ""
+    )
+    written.append(
+        plot_feature_error(
+            out_dir / "servo_feature_error.png",
+            shown,
+            "Image feature error over time (servoed error; background: servo mode)" + note,
+        )
+    )
     chosen = _most([p for p in fig15 if p["samples"]], "samples", max_robots)
     if chosen:
-        note = f"  ({len(chosen)} of {len(fig15)} robots: most ticks with a matched target)" if len(chosen) < len(fig15) else ""
-        written.append(plot_feature_velocity(out_dir / "fig15_feature_velocity.png", chosen,
-                                             "Fig. 15: point feature velocity v_p (ground truth) and its estimate v_p_hat" + note))
+        note = (
+            f"  ({len(chosen)} of {len(fig15)} robots: most ticks with a matched target)"
+            if len(chosen) < len(fig15)
+            else ""
+        )
+        written.append(
+            plot_feature_velocity(
+                out_dir / "fig15_feature_velocity.png",
+                chosen,
+                "Fig. 15: point feature velocity v_p (ground truth) and its estimate v_p_hat" + note,
+            )
+        )
     return written
 
 
@@ -377,13 +444,18 @@ def _analyse(run, report: dict):
     heights = np.array((radii + [radii[-1] if radii else 0.15] * run.target_count)[: run.target_count], float)
     have_truth = len(run.truth_ns) >= 3 and run.target_count > 0
 
-    summary: dict = {"definition": "feature_error_px of servo/status: the servoed image error the robot measured "
-                                   "(u and v in ibvs, u alone in hybrid / pbvs) on ticks with a measured feature; "
-                                   "true_*: the same error of the ground-truth projection of the matched target",
-                     "robots": {}}
-    velocity: dict = {"definition": "v_p = image velocity of the tracked target's centre caused by its own motion; truth: "
-                                    "central difference of its ground-truth projection with the robot pose held; estimate: "
-                                    "servo/status vp_img_*_hat", "robots": {}}
+    summary: dict = {
+        "definition": "feature_error_px of servo/status: the servoed image error the robot measured "
+        "(u and v in ibvs, u alone in hybrid / pbvs) on ticks with a measured feature; "
+        "true_*: the same error of the ground-truth projection of the matched target",
+        "robots": {},
+    }
+    velocity: dict = {
+        "definition": "v_p = image velocity of the tracked target's centre caused by its own motion; truth: "
+        "central difference of its ground-truth projection with the robot pose held; estimate: "
+        "servo/status vp_img_*_hat",
+        "robots": {},
+    }
     all_err, all_true, all_vp = [], [], []
     fig15, errors = [], []
     for i, s in status.items():
@@ -392,10 +464,19 @@ def _analyse(run, report: dict):
         err = s.get("feature_error_px", nan)
         modes = s.get("mode", np.array([""] * n, dtype=object)).astype(str)
         kinds, counts = np.unique(modes, return_counts=True)
-        entry = {**_stats(err), "mode_fraction": {k: float(c / n) for k, c in zip(kinds, counts)},
-                 "switches": int(np.nanmax(s["switches"])) if "switches" in s and np.isfinite(s["switches"]).any() else None}
-        panel = {"label": f"robot_{i}", "t": s["t"], "errors": {MEASURED: err}, "modes": modes,
-                 "colours": {MEASURED: "tab:blue", TRUE: "tab:red"}, "seen": int(np.isfinite(err).sum())}
+        entry = {
+            **_stats(err),
+            "mode_fraction": {k: float(c / n) for k, c in zip(kinds, counts)},
+            "switches": int(np.nanmax(s["switches"])) if "switches" in s and np.isfinite(s["switches"]).any() else None,
+        }
+        panel = {
+            "label": f"robot_{i}",
+            "t": s["t"],
+            "errors": {MEASURED: err},
+            "modes": modes,
+            "colours": {MEASURED: "tab:blue", TRUE: "tab:red"},
+            "seen": int(np.isfinite(err).sum()),
+        }
         all_err.append(err)
         if have_truth and run.robot_count > i:
             truth = true_feature_velocity(run, i, s, cam, heights)
@@ -407,13 +488,24 @@ def _analyse(run, report: dict):
             hat = np.column_stack([s.get("vp_img_u_hat", nan), s.get("vp_img_v_hat", nan)])
             diff = truth["vp"] - hat
             ok = np.isfinite(diff).all(axis=1)
-            velocity["robots"][f"robot_{i}"] = {"rmse_u_px_s": _rmse(diff[ok, 0]), "rmse_v_px_s": _rmse(diff[ok, 1]),
-                                                "samples": int(ok.sum())}
+            velocity["robots"][f"robot_{i}"] = {
+                "rmse_u_px_s": _rmse(diff[ok, 0]),
+                "rmse_v_px_s": _rmse(diff[ok, 1]),
+                "samples": int(ok.sum()),
+            }
             all_vp.append(diff[ok])
             vel_hat = np.column_stack([s.get("vp_hat_x", nan), s.get("vp_hat_y", nan)])
-            fig15.append({"label": f"robot_{i}", "t": s["t"], "vp_true": np.where(ok[:, None], truth["vp"], np.nan),
-                          "vp_hat": np.where(ok[:, None], hat, np.nan), "velocity_true": np.where(ok[:, None], truth["velocity"], np.nan),
-                          "velocity_hat": np.where(ok[:, None], vel_hat, np.nan), "samples": int(ok.sum())})
+            fig15.append(
+                {
+                    "label": f"robot_{i}",
+                    "t": s["t"],
+                    "vp_true": np.where(ok[:, None], truth["vp"], np.nan),
+                    "vp_hat": np.where(ok[:, None], hat, np.nan),
+                    "velocity_true": np.where(ok[:, None], truth["velocity"], np.nan),
+                    "velocity_hat": np.where(ok[:, None], vel_hat, np.nan),
+                    "samples": int(ok.sum()),
+                }
+            )
         summary["robots"][f"robot_{i}"] = entry
         errors.append(panel)
     if all_err:

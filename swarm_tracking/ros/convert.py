@@ -23,7 +23,9 @@ def ns_from_stamp(stamp: Time) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def laser_scan(ranges: np.ndarray, stamp: Time, frame_id: str, range_min: float, range_max: float, scan_time: float) -> LaserScan:
+def laser_scan(
+    ranges: np.ndarray, stamp: Time, frame_id: str, range_min: float, range_max: float, scan_time: float
+) -> LaserScan:
     """A 360 deg sweep, cell k at -pi + k * 2pi/K (sensors.ray_angles); 0 = no return."""
     cells = len(ranges)
     msg = LaserScan()
@@ -90,7 +92,9 @@ def pose_array(xy_yaw: np.ndarray, stamp: Time, frame_id: str) -> PoseArray:
 
 
 def xy_yaw_from_pose_array(msg: PoseArray) -> np.ndarray:
-    return np.array([[p.position.x, p.position.y, yaw_from_quaternion(p.orientation)] for p in msg.poses], float).reshape(-1, 3)
+    return np.array(
+        [[p.position.x, p.position.y, yaw_from_quaternion(p.orientation)] for p in msg.poses], float
+    ).reshape(-1, 3)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -113,7 +117,9 @@ def features_cloud(features: np.ndarray, stamp: Time, frame_id: str) -> PointClo
     msg = PointCloud2()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
     msg.height, msg.width = 1, len(rows)
-    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate(FEATURE_FIELDS)]
+    msg.fields = [
+        PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate(FEATURE_FIELDS)
+    ]
     msg.is_bigendian, msg.point_step = False, FEATURE_DTYPE.itemsize
     msg.row_step, msg.is_dense = FEATURE_DTYPE.itemsize * len(rows), True
     msg.data = rows.tobytes()
@@ -133,12 +139,13 @@ def features_from_cloud(msg: PointCloud2) -> np.ndarray:
     out = np.zeros(count, FEATURE_DTYPE)
     for name in FEATURE_FIELDS:
         if name in offsets:
-            out[name] = raw[:, offsets[name]: offsets[name] + 4].copy().view("<f4").ravel()
+            out[name] = raw[:, offsets[name] : offsets[name] + 4].copy().view("<f4").ravel()
     return out
 
 
 # ---------------------------------------------------------------------------------------------
 # point sets and points in a robot's own frame
+
 
 def points_pose_array(points: np.ndarray, stamp: Time, frame_id: str, z: np.ndarray | None = None) -> PoseArray:
     """(n, 2) points as a PoseArray; position.z carries a per-point tag where a topic needs one
@@ -174,15 +181,27 @@ def point_stamped(xy, stamp: Time, frame_id: str, tag: float = 0.0) -> PointStam
     return msg
 
 
-def odometry(stamp: Time, frame_id: str, child_frame_id: str, xy_yaw, twist_xyw, pose_cov3: np.ndarray | None = None,
-             twist_cov3: np.ndarray | None = None) -> Odometry:
+def odometry(
+    stamp: Time,
+    frame_id: str,
+    child_frame_id: str,
+    xy_yaw,
+    twist_xyw,
+    pose_cov3: np.ndarray | None = None,
+    twist_cov3: np.ndarray | None = None,
+) -> Odometry:
     """nav_msgs/Odometry of a planar state; 3x3 covariances over (x, y, yaw) spread into the 6x6."""
     msg = Odometry()
     msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, frame_id, child_frame_id
     x, y, yaw = (float(v) for v in xy_yaw)
     msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
     q = yaw_quaternion(yaw)
-    msg.pose.pose.orientation.x, msg.pose.pose.orientation.y, msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = q
+    (
+        msg.pose.pose.orientation.x,
+        msg.pose.pose.orientation.y,
+        msg.pose.pose.orientation.z,
+        msg.pose.pose.orientation.w,
+    ) = q
     vx, vy, wz = (float(v) for v in twist_xyw)
     msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.angular.z = vx, vy, wz
     msg.pose.covariance = _planar_covariance(pose_cov3)

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
 
-def descriptor(name: str, description: str, value_range: tuple[float, float] | None = None, dynamic: bool = False) -> ParameterDescriptor:
+def descriptor(
+    name: str, description: str, value_range: tuple[float, float] | None = None, dynamic: bool = False
+) -> ParameterDescriptor:
     """A ParameterDescriptor with a description and, for numbers, an inclusive range."""
     desc = ParameterDescriptor(name=name, description=description, dynamic_typing=dynamic)
     if value_range is not None:
@@ -20,13 +23,21 @@ def descriptor(name: str, description: str, value_range: tuple[float, float] | N
     return desc
 
 
-def declare_all(node, defaults: Mapping[str, Any], descriptions: Mapping[str, str], ranges: Mapping[str, tuple] | None = None,
-                dynamic: bool = False) -> dict[str, Any]:
+def declare_all(
+    node,
+    defaults: Mapping[str, Any],
+    descriptions: Mapping[str, str],
+    ranges: Mapping[str, tuple] | None = None,
+    dynamic: bool = False,
+) -> dict[str, Any]:
     """Declare every default as a parameter (overridable with --ros-args -p / --params-file);
     return the resulting values by name."""
     ranges = ranges or {}
     node.declare_parameters(
         "",
-        [(name, value, descriptor(name, descriptions.get(name, name), ranges.get(name), dynamic)) for name, value in defaults.items()],
+        [
+            (name, value, descriptor(name, descriptions.get(name, name), ranges.get(name), dynamic))
+            for name, value in defaults.items()
+        ],
     )
     return {name: node.get_parameter(name).value for name in defaults}

@@ -20,9 +20,14 @@ def sweep_ranges(msg):
     if not np.all(np.isfinite(ranges)):
         raise DropInput("not_finite", "scan ranges contain NaN or inf")
     expected = 2 * math.pi / ranges.size
-    if not math.isclose(msg.angle_increment, expected, rel_tol=1e-3) or not math.isclose(msg.angle_min, -math.pi, abs_tol=1e-3):
-        raise DropInput("geometry", f"scan of {ranges.size} cells is not a 360 deg sweep from -pi "
-                        f"(angle_min {msg.angle_min:.4f}, increment {msg.angle_increment:.5f})")
+    if not math.isclose(msg.angle_increment, expected, rel_tol=1e-3) or not math.isclose(
+        msg.angle_min, -math.pi, abs_tol=1e-3
+    ):
+        raise DropInput(
+            "geometry",
+            f"scan of {ranges.size} cells is not a 360 deg sweep from -pi "
+            f"(angle_min {msg.angle_min:.4f}, increment {msg.angle_increment:.5f})",
+        )
     if not (0 <= msg.range_min < msg.range_max and math.isfinite(msg.range_max)):
         raise DropInput("geometry", f"scan range limits [{msg.range_min}, {msg.range_max}] are not usable")
     return msg, ranges
@@ -35,8 +40,14 @@ def rgb_image(msg):
     if msg.width == 0 or msg.height == 0:
         raise DropInput("empty", "image has no pixels")
     if msg.step < msg.width * 3 or len(msg.data) != msg.step * msg.height:
-        raise DropInput("size", f"image {msg.width}x{msg.height} step {msg.step} does not match its {len(msg.data)} bytes")
-    pixels = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)[:, : msg.width * 3].reshape(msg.height, msg.width, 3)
+        raise DropInput(
+            "size", f"image {msg.width}x{msg.height} step {msg.step} does not match its {len(msg.data)} bytes"
+        )
+    pixels = (
+        np.frombuffer(bytes(msg.data), np.uint8)
+        .reshape(msg.height, msg.step)[:, : msg.width * 3]
+        .reshape(msg.height, msg.width, 3)
+    )
     return pixels[:, :, ::-1] if msg.encoding == "bgr8" else pixels
 
 
@@ -79,7 +90,9 @@ def point(msg):
 def odometry(msg):
     """(x, y, yaw, vx, vy, wz, pose covariance 3x3)."""
     p, t = msg.pose.pose, msg.twist.twist
-    values = np.array([p.position.x, p.position.y, convert.yaw_from_quaternion(p.orientation), t.linear.x, t.linear.y, t.angular.z])
+    values = np.array(
+        [p.position.x, p.position.y, convert.yaw_from_quaternion(p.orientation), t.linear.x, t.linear.y, t.angular.z]
+    )
     if not np.all(np.isfinite(values)):
         raise DropInput("not_finite", "odometry contains NaN or inf")
     return values, convert.planar_covariance(msg.pose.covariance)

@@ -12,16 +12,16 @@
 from __future__ import annotations
 
 from collections import Counter, OrderedDict
+from collections.abc import Callable, Sequence
 from types import SimpleNamespace
-from typing import Any, Callable, Sequence
-
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all
@@ -45,13 +45,19 @@ class StampJoin:
     key (None for keys never received).
     """
 
-    def __init__(self, keys: Sequence[str], callback: Callable[[int, dict], None], mode: str, trigger: str | None = None,
-                 max_pending: int = 64):
+    def __init__(
+        self,
+        keys: Sequence[str],
+        callback: Callable[[int, dict], None],
+        mode: str,
+        trigger: str | None = None,
+        max_pending: int = 64,
+    ):
         self.keys = tuple(keys)
         self.callback, self.mode = callback, mode
         self.trigger = trigger or self.keys[0]
         self.max_pending = max_pending
-        self.pending: "OrderedDict[int, dict]" = OrderedDict()
+        self.pending: OrderedDict[int, dict] = OrderedDict()
         self.latest: dict[str, Any] = {}
         self.incomplete_ticks = 0
         self.last_emitted = -1
@@ -109,11 +115,15 @@ class RobotNode(Node):
         # output is matched, so that a launcher can open the lockstep world only when nothing
         # of tick 0 can be lost, whatever the process layout. Wall-clock timer: there is no
         # /clock yet, and it is gone before the control chain runs.
-        self._connection_timer = self.create_timer(0.25, self._report_connection, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._connection_timer = self.create_timer(
+            0.25, self._report_connection, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
 
     def create_subscription(self, *args, **kwargs):
         subscription = super().create_subscription(*args, **kwargs)
-        self.__dict__.setdefault("input_subscriptions", []).append(subscription)  # also /clock, made inside Node.__init__
+        self.__dict__.setdefault("input_subscriptions", []).append(
+            subscription
+        )  # also /clock, made inside Node.__init__
         return subscription
 
     def unmatched_topics(self) -> list[str]:
@@ -126,9 +136,12 @@ class RobotNode(Node):
             self.destroy_timer(self._connection_timer)
             return
         unmatched = self.unmatched_topics()
-        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: connection", hardware_id=self.get_namespace().strip("/"),
-                                  level=DiagnosticStatus.OK if not unmatched else DiagnosticStatus.WARN,
-                                  message="connected" if not unmatched else "waiting for " + ", ".join(unmatched))
+        status = DiagnosticStatus(
+            name=f"{self.get_fully_qualified_name()}: connection",
+            hardware_id=self.get_namespace().strip("/"),
+            level=DiagnosticStatus.OK if not unmatched else DiagnosticStatus.WARN,
+            message="connected" if not unmatched else "waiting for " + ", ".join(unmatched),
+        )
         self._diagnostics_pub.publish(DiagnosticArray(status=[status]))
 
     def create_output(self, msg_type, topic: str):
@@ -157,12 +170,16 @@ class RobotNode(Node):
             raise DropInput("future", f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the clock ({now_ns * 1e-9:.3f} s)")
         return stamp_ns
 
-    def make_join(self, keys: Sequence[str], callback: Callable[[int, dict], None], trigger: str | None = None) -> StampJoin:
+    def make_join(
+        self, keys: Sequence[str], callback: Callable[[int, dict], None], trigger: str | None = None
+    ) -> StampJoin:
         join = StampJoin(keys, self._guarded(callback), self.mode, trigger)
         self._joins.append(join)
         return join
 
-    def subscribe_input(self, msg_type, topic: str, parse: Callable[[Any], Any], join: StampJoin, key: str, qos=None) -> None:
+    def subscribe_input(
+        self, msg_type, topic: str, parse: Callable[[Any], Any], join: StampJoin, key: str, qos=None
+    ) -> None:
         """Subscribe ``topic``; each message goes through ``parse`` (which may raise DropInput)
         into ``join`` under ``key``.
 
@@ -199,11 +216,16 @@ class RobotNode(Node):
         return run
 
     def publish_diagnostics(self, stamp_ns: int) -> None:
-        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id=self.get_namespace().strip("/") or "robot")
+        status = DiagnosticStatus(
+            name=self.get_fully_qualified_name(), hardware_id=self.get_namespace().strip("/") or "robot"
+        )
         incomplete = sum(j.incomplete_ticks for j in self._joins)
         status.level = DiagnosticStatus.WARN if (self.drops or incomplete) else DiagnosticStatus.OK
         status.message = "dropped inputs" if self.drops else ("incomplete ticks" if incomplete else "ok")
-        status.values = [KeyValue(key="ticks", value=str(self.ticks)), KeyValue(key="incomplete_ticks", value=str(incomplete))]
+        status.values = [
+            KeyValue(key="ticks", value=str(self.ticks)),
+            KeyValue(key="incomplete_ticks", value=str(incomplete)),
+        ]
         status.values += [KeyValue(key=f"dropped.{k}", value=str(v)) for k, v in sorted(self.drops.items())]
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = convert.stamp_from_ns(stamp_ns)
