@@ -1,4 +1,4 @@
-"""Benchmark: NEKF against the plain EKF and dead reckoning (issue 6; paper §6; ALGORITHMS E).
+"""Benchmark: NEKF against the plain EKF and dead reckoning (issue 6; paper §6; docs/algorithms.md E).
 
 Seeded core-only runs (no ROS) of the four cases of core.estimation_cases: no model mismatch,
 wheel radius 10 % off, wheel slip, a target on a circle. For each case and estimator:

@@ -1,4 +1,4 @@
-"""Servo benchmark (issue 5; paper §5, eq. 2, Figs. 14-15; ALGORITHMS D): one robot, one target.
+"""Servo benchmark (issue 5; paper §5, eq. 2, Figs. 14-15; docs/algorithms.md D): one robot, one target.
 
 A core-only closed loop, no ROS: the simulated world (core.world: Table 1 dynamics, wheel
 torques, noisy IR and encoders, rendered camera images) -> target detection in the pixels

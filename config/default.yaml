@@ -1,4 +1,4 @@
-# swarm_tracking scenario: everything one run depends on (DESIGN.md §6).
+# swarm_tracking scenario: everything one run depends on (docs/architecture.md §6).
 # Units SI, angles rad. Any scalar key can be overridden as a world_sim ROS parameter by its
 # dotted path, e.g.  --ros-args -p robots.count:=3 -p seed:=7 -p duration:=20.0
 name: default             # shown in logs and reports
@@ -23,7 +23,7 @@ robot:
   mass: 11.0              # Table 1
   inertia: 0.0176         # Table 1, kg m^2
   wheel_radius: 0.04      # Table 1, true radius in the world
-  wheel_distance: 0.135   # centre to wheel, m (ALGORITHMS F)
+  wheel_distance: 0.135   # centre to wheel, m (docs/algorithms.md F)
   max_wheel_speed: 20.0   # rad/s -> 0.8 m/s top speed in every direction
   max_speed: 0.5          # m/s, the controllers' speed limit; targets must be slower
   max_torque: 0.5         # N m per wheel
@@ -55,7 +55,7 @@ targets:
       clockwise: false
 
 ir:
-  cells: 180              # one servo sweep, 2 deg a cell (ALGORITHMS A.1)
+  cells: 180              # one servo sweep, 2 deg a cell (docs/algorithms.md A.1)
   height: 0.05            # IR sensor height above the floor, m
   d_min: 0.05             # measured from the robot centre, m
   d_max: 2.5              # sensing boundary: returns beyond read 0, m

@@ -14,7 +14,7 @@
 
 ir_scanner:
   ros__parameters:
-    calibration_offset: 0.0        # [-1.0, 1.0] m, update step: corrected = scale * raw + offset (ALGORITHMS A.2)
+    calibration_offset: 0.0        # [-1.0, 1.0] m, update step: corrected = scale * raw + offset (docs/algorithms.md A.2)
     calibration_scale: 1.0         # [0.5, 2.0] update step scale
     dropout_fill_tolerance: 0.15   # [0.0, 1.0] m, a single missing cell between returns this close is filled
 
@@ -35,15 +35,15 @@ observation:
 
 target_tracker:
   ros__parameters:
-    sensing_range: 2.5             # [0.1, 100.0] m, the sensing boundary SB (ALGORITHMS C)
-    virtual_distance: 0.0          # [0.0, 10.0] m, distance of the virtual point r_v (0 = d_u, ALGORITHMS C.2)
+    sensing_range: 2.5             # [0.1, 100.0] m, the sensing boundary SB (docs/algorithms.md C)
+    virtual_distance: 0.0          # [0.0, 10.0] m, distance of the virtual point r_v (0 = d_u, docs/algorithms.md C.2)
     target_half_angle: 1.5708      # [0.05, 1.5708] rad, half-angle of A(f_max) (pi/2 = the paper's half disc)
     tie_tolerance: 0.05            # [0.0, 1.0] m, s1 / s2 candidates this close to the best are tied: the one nearest in bearing to f_max (or h) wins
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
 
 local_interaction:
   ros__parameters:
-    safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (ALGORITHMS B)
+    safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (docs/algorithms.md B)
     attraction_gain: 0.5           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction)
     attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
     attraction_stop: 0.6           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); 0.6 ~ d_u / sqrt(3), a lattice cell's centre
@@ -52,7 +52,7 @@ local_interaction:
 hybrid_servo:
   ros__parameters:
     strategy: hybrid               # hybrid | ibvs | pbvs: the product (PBVS translation + IBVS rotation), pure eq. 2, or pure PBVS
-    position_gain: 1.0             # [0.0, 20.0] 1/s, PBVS translation gain towards r_ti (ALGORITHMS B, D)
+    position_gain: 1.0             # [0.0, 20.0] 1/s, PBVS translation gain towards r_ti (docs/algorithms.md B, D)
     ibvs_gain: 2.5                 # [0.0, 20.0] 1/s, IBVS lambda of eq. 2 (at zero error if adaptive)
     ibvs_gain_at_infinity: -1.0    # [-1.0, 20.0] 1/s, adaptive gain (ViSP vpAdaptiveGain) at large error; < 0 = constant gain
     ibvs_gain_slope: 0.0           # [0.0, 1000.0] d lambda / d |e|_inf at zero error (normalised image units), adaptive gain only

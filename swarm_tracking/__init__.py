@@ -1,7 +1,7 @@
 """swarm_tracking: a swarm of omni robots tracking moving targets by hybrid visual servoing.
 
 Importing the package makes DDS discovery stay on this host unless the user chose otherwise
-(DESIGN.md §8): every executable imports it before rclpy, so the default holds everywhere.
+(docs/architecture.md §8): every executable imports it before rclpy, so the default holds everywhere.
 """
 
 import os

@@ -1,4 +1,4 @@
-"""The executables of DESIGN.md §1, one table for setup.py and the tests.
+"""The executables of docs/architecture.md §1, one table for setup.py and the tests.
 
 name -> "module:function" (setup.py's console scripts, the colcon install's lib/swarm_tracking/).
 """

@@ -1,6 +1,6 @@
 """Start a short recorded run for the bag tests: swarm_record, N `robot` processes and world_sim
 (lockstep), world_sim held at its start gate until the recorder says ready. Real processes,
-real DDS. Also: clean the Fast DDS shared-memory files a SIGKILLed process leaves (NOTES.md)."""
+real DDS. Also: clean the Fast DDS shared-memory files a SIGKILLed process leaves (docs/dependency-costs.md)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""The bag tools (DESIGN.md §5): writer and reader units, then real recorded runs (world_sim +
+"""The bag tools (docs/architecture.md §5): writer and reader units, then real recorded runs (world_sim +
 robots + swarm_record as real processes): the bag opens with the mcap reader and with rosbags,
-has every topic of DESIGN.md §2 with its type, its counts match what the nodes published, SIGINT
+has every topic of docs/architecture.md §2 with its type, its counts match what the nodes published, SIGINT
 finalises it, SIGKILL leaves it readable up to the last complete chunk, and recover() makes it
 open everywhere."""
 
@@ -322,7 +322,7 @@ def test_counts_match_what_the_nodes_published(recorded):
             "tracking/target_estimate",
             "cmd_vel",
         ):
-            assert counts[f"{ns}/{rel}"] == ticks, rel  # one output per tick (DESIGN.md §4)
+            assert counts[f"{ns}/{rel}"] == ticks, rel  # one output per tick (docs/architecture.md §4)
         # each of the eight nodes reports its counters every 20 ticks (among other statuses)
         reports = Counter()
         for m in BagReader(recorded.bag).messages([f"{ns}/diagnostics"]):

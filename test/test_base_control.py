@@ -1,4 +1,4 @@
-"""Wheel PID and inverse kinematics (ALGORITHMS F) on a Table 1 plant at the scenario's rates.
+"""Wheel PID and inverse kinematics (docs/algorithms.md F) on a Table 1 plant at the scenario's rates.
 
 The plant below does what the world does (swarm_tracking/core/world.py): torques clipped and
 held over a 50 ms tick, 10 semi-implicit Euler substeps, body wrench from omni.py, m dv/dt =

@@ -1,4 +1,4 @@
-"""Plain EKF of pose + tracked target (ALGORITHMS E without the NN)."""
+"""Plain EKF of pose + tracked target (docs/algorithms.md E without the NN)."""
 
 from __future__ import annotations
 

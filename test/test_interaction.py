@@ -1,4 +1,4 @@
-"""Local interaction (ALGORITHMS B): fixed point, Lyapunov decrease, degenerate inputs, commands."""
+"""Local interaction (docs/algorithms.md B): fixed point, Lyapunov decrease, degenerate inputs, commands."""
 
 import numpy as np
 import pytest

@@ -1,6 +1,6 @@
 """swarm_launch: the plan it makes (no processes), and real runs through it: process layouts give
 the same lockstep trajectories, a dead child stops the run, Ctrl-C leaves nothing behind, and
-the live graph keeps every robot inside its own namespace (DESIGN.md §2)."""
+the live graph keeps every robot inside its own namespace (docs/architecture.md §2)."""
 
 from __future__ import annotations
 
@@ -97,7 +97,7 @@ def final_poses(run_dir: Path) -> list:
 
 
 def test_process_layouts_give_the_same_lockstep_trajectories(tmp_path, ros_env):
-    """DESIGN.md §4: a lockstep run is a pure function of (scenario, seed), whatever the layout.
+    """docs/architecture.md §4: a lockstep run is a pure function of (scenario, seed), whatever the layout.
     (A generous barrier timeout: a loaded 2-core machine must not turn a slow tick into a late one.)"""
     poses = {}
     for layout in ("node", "robot", "group:2"):
@@ -177,7 +177,7 @@ def test_a_dead_robot_stops_the_run_and_says_which(tmp_path, ros_env):
 
 
 def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_all(tmp_path, ros_env):
-    """DESIGN.md §2, audited on the live graph of a run in which two robots share one process
+    """docs/architecture.md §2, audited on the live graph of a run in which two robots share one process
     (the layout most likely to leak): a robot's nodes subscribe only to their own namespace and
     /clock, and publish only into it (plus /rosout and /parameter_events). Then SIGINT to the
     launcher mid-run leaves no process of the run alive and a finalised bag that both the mcap

@@ -1,4 +1,4 @@
-"""Neural-network EKF (core.nekf; paper §6, eqs. 3-5; ALGORITHMS E) on the seeded cases of
+"""Neural-network EKF (core.nekf; paper §6, eqs. 3-5; docs/algorithms.md E) on the seeded cases of
 core.estimation_cases. Real torch, no mocks."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Observation function (ALGORITHMS A): synthetic sweeps from sensors.ir_sweep and hand-made arrays."""
+"""Observation function (docs/algorithms.md A): synthetic sweeps from sensors.ir_sweep and hand-made arrays."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""swarm_replay (DESIGN.md §5): one robot's nodes re-run on a recorded sensor stream.
+"""swarm_replay (docs/architecture.md §5): one robot's nodes re-run on a recorded sensor stream.
 
 A lockstep run of 2 robots is recorded with every camera frame (``--images all``). Then a fresh
 ``robot --namespace /robot_0`` process gets only robot_0's sensor topics (ir/sweep,
@@ -6,7 +6,7 @@ camera/image_raw, camera/camera_info, wheels/state) and the /clock that swarm_re
 from the bag, in lockstep (tick k+1 only once the robot answered tick k on wheels/command). A
 second swarm_record captures what the re-run robot commands. The re-run must reproduce the
 recorded ``cmd_vel`` and ``wheels/command`` streams exactly: same values, tick for tick (the
-system is a pure function of its inputs in lockstep, DESIGN.md §4). Also: the player's topic
+system is a pure function of its inputs in lockstep, docs/architecture.md §4). Also: the player's topic
 selection and remapping, and its clear failure when the robot never connects. Real processes,
 real DDS, real bag files.
 """
@@ -190,7 +190,7 @@ def test_topic_selection_and_remapping(original, tmp_path, ros_env):
     for new, old in by_topic.items():
         sent = [m.data for m in original_msgs if m.topic == old]
         received = [m.data for m in got if m.topic == new]
-        # best-effort sensor QoS: loss is allowed by DESIGN.md §2, but what arrives is the
+        # best-effort sensor QoS: loss is allowed by docs/architecture.md §2, but what arrives is the
         # recorded bytes in the recorded order
         assert received and all(r in sent for r in received), new
         assert [sent.index(r) for r in received] == sorted(sent.index(r) for r in received)

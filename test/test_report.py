@@ -685,7 +685,7 @@ def test_not_a_bag_exits_2_with_one_line(tmp_path):
 
 
 def test_metrics_do_not_import_the_controllers():
-    """DESIGN §7: the judge does not share the controllers' internals."""
+    """docs/architecture.md §7: the judge does not share the controllers' internals."""
     code = (
         "import sys; import swarm_tracking.report.cli, swarm_tracking.report.compute, swarm_tracking.report.plots; "
         "bad = [n for n in ('interaction', 'tracking', 'observation', 'servo', 'ekf', 'nekf') "

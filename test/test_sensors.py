@@ -1,4 +1,4 @@
-"""IR sweep and encoder models (core.sensors, ALGORITHMS A.1)."""
+"""IR sweep and encoder models (core.sensors, docs/algorithms.md A.1)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Hybrid visual servo (ALGORITHMS D, eq. 2): interaction matrix, IBVS convergence, feed-forward,
+"""Hybrid visual servo (docs/algorithms.md D, eq. 2): interaction matrix, IBVS convergence, feed-forward,
 depth, mode switching; and the hybrid_servo node as a real process (cmd_vel + servo/status)."""
 
 from __future__ import annotations
@@ -101,7 +101,7 @@ def test_moving_target_feature_velocity_is_the_jacobian_with_target_motion(point
     st.tuples(*[st.floats(-1, 1)] * 6),
 )
 def test_point_interaction_matrix_is_the_jacobian_for_a_free_camera(point_camera, camera_twist):
-    """The 6-dof rows of ALGORITHMS D: a static point seen by a camera moving with (v, w)."""
+    """The 6-dof rows of docs/algorithms.md D: a static point seen by a camera moving with (v, w)."""
     p, (v, w) = np.array(point_camera), (np.array(camera_twist[:3]), np.array(camera_twist[3:]))
     h = 1e-6
 

@@ -32,7 +32,7 @@ def test_three_robots_form_an_equilateral_triangle_without_collisions(tmp_path, 
 
 
 def test_seven_robots_follow_a_slow_target_in_a_connected_lattice(tmp_path, ros_env):
-    """ALGORITHMS C: the robots at the front (nobody in A(f_max)) are drawn to the target, the
+    """docs/algorithms.md C: the robots at the front (nobody in A(f_max)) are drawn to the target, the
     others keep the lattice with them. So the swarm closes in on the target and follows it as
     one lattice (it trails a moving target rather than surrounds it: only the front is pulled,
     see local_interaction). Start: the target 3.5 m on average from the robots."""

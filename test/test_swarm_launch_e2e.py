@@ -1,6 +1,6 @@
 """End-to-end through swarm_launch (issue 4): the main job itself. The default scenario (7 robots,
 2 moving targets, lockstep, 60 simulated seconds), recorded and reported in one command, judged
-by the report's ground-truth metrics (DESIGN.md §7): after convergence the lattice error p95
+by the report's ground-truth metrics (docs/architecture.md §7): after convergence the lattice error p95
 stays below 0.10, no collisions, each target within some robot's sensing boundary at least 90 %
 of the time. Real processes, real DDS, one run shared by the tests of this module."""
 

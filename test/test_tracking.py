@@ -1,4 +1,4 @@
-"""Target tracking (ALGORITHMS C): preference, areas, choice of s1 / virtual point / s2, search."""
+"""Target tracking (docs/algorithms.md C): preference, areas, choice of s1 / virtual point / s2, search."""
 
 import numpy as np
 import pytest

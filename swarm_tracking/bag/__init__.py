@@ -1,6 +1,6 @@
-"""Recording and replay of runs as rosbag2-compatible MCAP bags (DESIGN.md §5).
+"""Recording and replay of runs as rosbag2-compatible MCAP bags (docs/architecture.md §5).
 
-- :mod:`.topics`: the topic table of DESIGN.md §2 (names and types per robot count);
+- :mod:`.topics`: the topic table of docs/architecture.md §2 (names and types per robot count);
 - :mod:`.writer`: a rosbag2-layout bag writer over ``mcap.writer.Writer``;
 - :mod:`.reader`: reading a bag (finalised or crashed) and ``recover``;
 - :mod:`.recorder`: the ``swarm_record`` node (raw CDR subscriptions, no decoding);

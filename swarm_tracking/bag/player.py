@@ -1,4 +1,4 @@
-"""swarm_replay: publish a bag's messages back on their topics under its /clock (DESIGN.md §5).
+"""swarm_replay: publish a bag's messages back on their topics under its /clock (docs/architecture.md §5).
 
     swarm_replay DIR [--rate F] [--topics T ...] [--exclude REGEX] [--remap FROM:=TO ...]
                  [--lockstep NS] [--wait-subscribers] [--ros-args ...]
@@ -15,7 +15,7 @@ Before the first message the player waits ``--delay`` s for discovery, and with
 
 ``--lockstep /robot_k``: after each group that has a message in that namespace, wait (up to
 ``--lockstep-timeout`` s) for ``/robot_k/wheels/command`` stamped with the group's time before
-going on — world_sim's lockstep barrier (DESIGN.md §4), so that a fresh ``robot`` process gets
+going on — world_sim's lockstep barrier (docs/architecture.md §4), so that a fresh ``robot`` process gets
 every tick exactly. Before the first message the player waits (``--start-timeout``) until that
 robot's command publisher exists and every replayed topic in its namespace is matched.
 

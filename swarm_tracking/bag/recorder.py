@@ -1,11 +1,11 @@
-"""swarm_record: record a run into a rosbag2-compatible MCAP bag (DESIGN.md §5).
+"""swarm_record: record a run into a rosbag2-compatible MCAP bag (docs/architecture.md §5).
 
     swarm_record --output DIR [--robots N] [--topics T ...] [--exclude REGEX] [--images MODE]
                  [--ready-topic /recorder/ready] [--ros-args ...]
 
 Subscriptions are raw (``raw=True``): the CDR bytes go to disk undecoded, through a queue to a
 writer thread (the compression of a chunk never blocks the callbacks). All topics by default:
-the DESIGN.md §2 table for N robots, plus any other topic that appears later (the graph is polled
+the docs/architecture.md §2 table for N robots, plus any other topic that appears later (the graph is polled
 every ``--poll-period`` s). A topic is subscribed as soon as it has a publisher, with a QoS
 compatible with what is offered (reliable when every publisher is reliable, transient local when
 every one is) and a deep queue (``--queue-depth``), so that a lockstep run loses nothing.
@@ -14,7 +14,7 @@ Readiness: once every required topic of the table has a publisher and each of th
 by our subscription, the recorder waits ``--ready-delay`` s more, publishes one std_msgs/Empty on
 ``--ready-topic`` (reliable, transient local, depth 1) and prints ``recorder: ready``.
 
-Log time (our choice; ALGORITHMS.md is silent): the header stamp, read from the raw CDR, for
+Log time (our choice; docs/algorithms.md is silent): the header stamp, read from the raw CDR, for
 messages whose type starts with a std_msgs/Header, and the clock value for /clock; for a type
 without a header (cmd_vel), the simulated time at which it was published: the /clock value
 current at its DDS source timestamp (:class:`PublishTimeMap`; exact in lockstep, where the sim
@@ -138,7 +138,7 @@ class PublishTimeMap:
     """The simulated time at which an unstamped message (cmd_vel: geometry_msgs/Twist) was
     published, from its DDS source timestamp (the publisher's wall clock at write time).
 
-    Our choice (ALGORITHMS.md is silent): the /clock value current at that wall time, i.e. that
+    Our choice (docs/algorithms.md is silent): the /clock value current at that wall time, i.e. that
     of the last /clock whose own source timestamp is not later. In lockstep this is exact: tick
     k's cmd_vel is written after world_sim wrote /clock t_k (its inputs are tick k's sensors)
     and before /clock t_k+1 (which waits for the wheels/command that follows it), whatever order

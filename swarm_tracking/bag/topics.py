@@ -1,4 +1,4 @@
-"""The topics of a run (DESIGN.md §2) with their message types, and what the bag tools need to
+"""The topics of a run (docs/architecture.md §2) with their message types, and what the bag tools need to
 know about a type: its message definition, its RIHS01 hash, where its stamp lies in the CDR.
 
 The types were checked against the publishers in ``swarm_tracking/nodes/*.py``.
@@ -64,7 +64,7 @@ def robot_namespace(index: int) -> str:
 
 
 def expected_topics(robots: int) -> dict[str, TopicSpec]:
-    """Every topic of a run with ``robots`` robots (DESIGN.md §2), by name."""
+    """Every topic of a run with ``robots`` robots (docs/architecture.md §2), by name."""
     table = {name: TopicSpec(name, typ) for name, typ in WORLD_TOPICS.items()}
     for i in range(robots):
         ns = robot_namespace(i)

@@ -1,4 +1,4 @@
-"""A rosbag2-compatible bag writer (DESIGN.md §5) over ``mcap.writer.Writer``.
+"""A rosbag2-compatible bag writer (docs/architecture.md §5) over ``mcap.writer.Writer``.
 
 Layout, as ``ros2 bag record -s mcap`` (Jazzy) writes it:
 
@@ -11,7 +11,7 @@ Layout, as ``ros2 bag record -s mcap`` (Jazzy) writes it:
 - zstd-compressed chunks, message indexes, statistics and summary; a ``rosbag2`` metadata
   record (``serialized_metadata``, ``ros_distro``) like rosbag2's own.
 
-Crash safety (our choice; ALGORITHMS.md is silent): every record goes to the kernel as soon as
+Crash safety (our choice; docs/algorithms.md is silent): every record goes to the kernel as soon as
 mcap produces it (no user-space buffer), and a chunk is closed at least every ``flush_period``
 wall seconds, so a SIGKILL loses at most the chunk in progress.
 """

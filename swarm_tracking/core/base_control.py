@@ -1,6 +1,6 @@
 """Wheel-speed control of the 3-wheel omni base: inverse kinematics and the per-wheel PID.
 
-ALGORITHMS.md F (paper §7-8, Table 1: Kp = 500, Ki = 900, Kd = 100, output = wheel torque).
+docs/algorithms.md F (paper §7-8, Table 1: Kp = 500, Ki = 900, Kd = 100, output = wheel torque).
 Kinematics and the torque -> wrench map come from :mod:`swarm_tracking.core.omni`.
 
 Why the Table 1 gains cannot be used as N m per rad/s here
@@ -20,7 +20,7 @@ limit is s^2 + (Kp/Kd) s + Ki/Kd = s^2 + 5 s + 9 (w_n = 3 rad/s, zeta = 0.83), a
 -0.9 +- 1.5j rad/s. (In the paper's continuous Simulink model the derivative acted on the
 error, and huge gains then make T(s) ~ 1; at a 50 ms hold that is not available.)
 
-What this module does instead (choice, to be carried into ALGORITHMS.md F):
+What this module does instead (choice, to be carried into docs/algorithms.md F):
 
 1. Explicit units. The PID with the Table 1 gains, times a dimensionless ``gain_scale``,
    produces a wheel *angular acceleration* demand in rad/s^2 (Kp' = gain_scale*Kp in 1/s,
@@ -77,7 +77,7 @@ TABLE1_KD = 100.0
 
 
 def wheel_setpoints(cmd_twist: np.ndarray, geometry: OmniGeometry, max_wheel_speed: float) -> np.ndarray:
-    """Wheel speed setpoints (rad/s, (3,)) for a body twist (vx, vy, wz) (ALGORITHMS F).
+    """Wheel speed setpoints (rad/s, (3,)) for a body twist (vx, vy, wz) (docs/algorithms.md F).
 
     Inverse kinematics through omni.py; if any wheel would exceed ``max_wheel_speed`` all three
     are scaled by the same factor, so the robot still moves in the commanded direction (and
@@ -106,7 +106,7 @@ def wheel_inertia_matrix(mass: float, yaw_inertia: float, geometry: OmniGeometry
 
 
 class WheelPid:
-    """Per-wheel speed PID -> torque, vectorised over the 3 wheels (ALGORITHMS F, Table 1).
+    """Per-wheel speed PID -> torque, vectorised over the 3 wheels (docs/algorithms.md F, Table 1).
 
     See the module docstring for why the gains act on wheel acceleration through ``M_w`` with
     ``gain_scale`` and why a feed-forward is added. Call :meth:`step` once per control tick.

@@ -1,13 +1,13 @@
 """Monocular camera model and a small renderer of the arena as each robot's camera sees it.
 
-ALGORITHMS.md A.5 and D (paper §5): the camera is what tells targets from robots (appearance)
+docs/algorithms.md A.5 and D (paper §5): the camera is what tells targets from robots (appearance)
 and gives the point feature of the tracked target for visual servoing. world_sim renders the
 images with this module; the camera node (core.vision) reads them with the same intrinsics.
 
-Camera (conventions fixed in DESIGN.md §3; published as sensor_msgs/CameraInfo):
+Camera (conventions fixed in docs/architecture.md §3; published as sensor_msgs/CameraInfo):
 - Level pinhole camera, optical axis along robot +x, mounted ``mount_x`` ahead of the robot
   centre at height ``mount_z`` (above the target centres, so the image y row of the interaction
-  matrix does not vanish, ALGORITHMS D).
+  matrix does not vanish, docs/algorithms.md D).
 - Optical frame: X right (= -y_robot), Y down (= -z_robot), Z forward (= x_robot).
 - Square pixels: fx = fy = (width / 2) / tan(hfov / 2); principal point cx = width / 2,
   cy = height / 2 (choice). Pixel coordinates follow OpenCV / ROS: the pixel in column c, row r

@@ -1,10 +1,10 @@
-"""EKF of the robot's own pose and the tracked target (plain form of ALGORITHMS.md E).
+"""EKF of the robot's own pose and the tracked target (plain form of docs/algorithms.md E).
 
 Paper §6, eqs. 3 and 5, without the neural network (core.nekf adds it; see
 :meth:`TargetTrackingEkf.prediction_correction`, the term eq. 3 adds to f_true).
 
 State (7, choice): ``[x, y, theta, qx, qy, vx, vy]``: the robot pose in its own odom frame,
-and the tracked target *relative to the robot* as ALGORITHMS E says: ``q`` its centre in
+and the tracked target *relative to the robot* as docs/algorithms.md E says: ``q`` its centre in
 base_link, ``v`` its velocity over the floor in base_link axes (what the servo's feed-forward
 needs). Why robot-centric: the measurement (range and bearing) is then a function of ``q`` alone
 and never touches the pose, which nothing here observes. An earlier version kept the target in
@@ -105,7 +105,7 @@ class _Filter(ExtendedKalmanFilter):
 
 
 class TargetTrackingEkf:
-    """Robot pose + tracked target EKF (ALGORITHMS E without the NN; paper §6, eqs. 3, 5).
+    """Robot pose + tracked target EKF (docs/algorithms.md E without the NN; paper §6, eqs. 3, 5).
 
     Subclasses may append states after the first seven (the NEKF's network weights): they set
     :attr:`extra_states`, override :meth:`prediction_correction` (full-state delta and Jacobian)

@@ -1,4 +1,4 @@
-"""Seeded estimation runs for the NEKF benchmark and tests (ALGORITHMS E: "the point of the NN").
+"""Seeded estimation runs for the NEKF benchmark and tests (docs/algorithms.md E: "the point of the NN").
 
 A small, self-contained simulator, simpler than core.world on purpose: only what the estimator
 sees matters here (wheel encoder speeds and the tracked target's range and bearing), and the

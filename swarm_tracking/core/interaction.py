@@ -1,6 +1,6 @@
 """Local interaction: the move that makes a robot and its two neighbours an equilateral triangle.
 
-ALGORITHMS.md B (paper §4.1, Fig. 4, eq. (1)). Everything is in the robot's own frame
+docs/algorithms.md B (paper §4.1, Fig. 4, eq. (1)). Everything is in the robot's own frame
 (REP-103, x forward, y left) with the robot at the origin, r_i = 0, so no common frame, identity
 or communication is needed: a robot only uses the two neighbour positions N_i = {r_s1, r_s2} it
 observed itself.
@@ -8,11 +8,11 @@ observed itself.
 All geometry functions broadcast over leading axes: positions are (..., 2) arrays, so one call
 can evaluate many robots (e.g. a whole swarm in a test or a metric) at once.
 
-Degenerate triangles (ALGORITHMS B leaves them open; never NaN here, always the same answer):
+Degenerate triangles (docs/algorithms.md B leaves them open; never NaN here, always the same answer):
 
 - r_i on the line s1s2 (collinear, including r_i == s1 or s2): n is the LEFT normal of the
   directed line s1 -> s2 (s1 rotated towards s2 by +90 deg). s1 and s2 are labelled (s1 is the
-  tracking function's first neighbour, ALGORITHMS C.2), so this is deterministic.
+  tracking function's first neighbour, docs/algorithms.md C.2), so this is deterministic.
 - s1 == s2 (the line is undefined): the line is taken perpendicular to r_i - s1, i.e.
   n = unit(r_i - s1): the robot backs away from the double point.
 - s1 == s2 == r_i: n = +x (the robot's forward axis).
@@ -43,7 +43,7 @@ def _unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
 
 
 def side_normal(r_s1, r_s2, r_i=(0.0, 0.0)) -> np.ndarray:
-    """Unit normal n (..., 2) of the line s1s2 pointing to the side of r_i (ALGORITHMS B).
+    """Unit normal n (..., 2) of the line s1s2 pointing to the side of r_i (docs/algorithms.md B).
 
     Degenerate cases follow the module rules (collinear -> left normal of s1 -> s2; s1 == s2 ->
     unit(r_i - s1); all three equal -> +x).
@@ -59,7 +59,7 @@ def side_normal(r_s1, r_s2, r_i=(0.0, 0.0)) -> np.ndarray:
 
 
 def interaction_goal(r_s1, r_s2, d_u: float, r_i=(0.0, 0.0)) -> np.ndarray:
-    """Next position r_ti (..., 2) of robot i: r_tc + d_c * n (ALGORITHMS B, paper §4.1, Fig. 4b).
+    """Next position r_ti (..., 2) of robot i: r_tc + d_c * n (docs/algorithms.md B, paper §4.1, Fig. 4b).
 
     r_tc is the centroid of <r_i r_s1 r_s2>, n the unit normal of s1s2 on r_i's side and
     d_c = d_u / sqrt(3) the circumradius of the equilateral triangle of side d_u. In the robot's
@@ -71,7 +71,7 @@ def interaction_goal(r_s1, r_s2, d_u: float, r_i=(0.0, 0.0)) -> np.ndarray:
 
 
 def triangle_polar(r_s1, r_s2, r_i=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
-    """The two control parameters of Fig. 4a: (d_i, alpha_i) (ALGORITHMS B "polar form").
+    """The two control parameters of Fig. 4a: (d_i, alpha_i) (docs/algorithms.md B "polar form").
 
     d_i = |r_i - r_tc|; alpha_i = signed angle (rad, in (-pi, pi]) from n to r_i - r_tc. The
     interaction drives d_i -> d_c = d_u / sqrt(3) and alpha_i -> 0. alpha_i = 0 when d_i = 0.
@@ -87,7 +87,7 @@ def triangle_polar(r_s1, r_s2, r_i=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
 
 
 def lyapunov(r_i, r_s1, r_s2, d_u: float) -> np.ndarray:
-    """V_i = ((d_i - d_c)^2 + alpha_i^2) / 2 (ALGORITHMS B; paper §4.1 / abstract).
+    """V_i = ((d_i - d_c)^2 + alpha_i^2) / 2 (docs/algorithms.md B; paper §4.1 / abstract).
 
     Zero exactly at the equilateral configuration of side d_u. For three robots with fixed
     neighbours, sum_i V_i does not increase under :func:`motion_command` (tested).
@@ -104,14 +104,14 @@ def distance_changes(r_i, r_s1, r_s2, d_u: float) -> np.ndarray:
 
 
 def lattice_error(r_i, r_s1, r_s2, d_u: float) -> np.ndarray:
-    """Dimensionless lattice error sqrt(D_i / 3) / d_u (DESIGN.md §7, eq. (1)): RMS side error / d_u."""
+    """Dimensionless lattice error sqrt(D_i / 3) / d_u (docs/architecture.md §7, eq. (1)): RMS side error / d_u."""
     return np.sqrt(distance_changes(r_i, r_s1, r_s2, d_u) / 3.0) / d_u
 
 
 def motion_command(goal, gain: float = 1.0, v_max: float = 0.8) -> np.ndarray:
-    """Saturated proportional velocity v_i = sat_vmax(k (r_ti - r_i)) with r_i = 0 (ALGORITHMS B).
+    """Saturated proportional velocity v_i = sat_vmax(k (r_ti - r_i)) with r_i = 0 (docs/algorithms.md B).
 
-    (choice, ALGORITHMS B: k = 1 /s.) Saturation scales the whole vector, so the direction to
+    (choice, docs/algorithms.md B: k = 1 /s.) Saturation scales the whole vector, so the direction to
     the goal is kept: this is what keeps the Lyapunov function non-increasing under saturation.
     """
     velocity = gain * np.asarray(goal, dtype=float)
@@ -121,10 +121,10 @@ def motion_command(goal, gain: float = 1.0, v_max: float = 0.8) -> np.ndarray:
 
 
 def collision_avoidance(points, safety_distance: float, gain: float = 1.0) -> np.ndarray:
-    """Repulsive velocity (2,) away from IR returns closer than safety_distance (ALGORITHMS B last bullet).
+    """Repulsive velocity (2,) away from IR returns closer than safety_distance (docs/algorithms.md B last bullet).
 
     points (n, 2) are IR return points in the robot frame (measured from the robot centre, so a
-    body touching ours returns at |p| = rho; ALGORITHMS B's choice 2 rho + margin therefore keeps
+    body touching ours returns at |p| = rho; docs/algorithms.md B's choice 2 rho + margin therefore keeps
     a gap of about rho + margin). Each point closer than the safety distance has penetration
     w = safety_distance - |p| and pushes along -unit(p).
 
@@ -147,7 +147,7 @@ def collision_avoidance(points, safety_distance: float, gain: float = 1.0) -> np
 
 def single_neighbour_goal(r_s1, d_u: float) -> np.ndarray:
     """Goal (2,) when only one real neighbour s1 is known: the point at distance d_u from s1 on
-    the line s1 -> r_i (r_i = 0). (choice; ALGORITHMS B needs two neighbours: holding the one
+    the line s1 -> r_i (r_i = 0). (choice; docs/algorithms.md B needs two neighbours: holding the one
     link at d_u is the part of the triangle that is still defined.) If r_s1 == r_i the robot
     backs off along -x.
     """

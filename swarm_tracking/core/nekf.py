@@ -1,4 +1,4 @@
-"""Neural-network extended Kalman filter (paper §6, eqs. 3-5; ALGORITHMS E; Kramer & Stubberud).
+"""Neural-network extended Kalman filter (paper §6, eqs. 3-5; docs/algorithms.md E; Kramer & Stubberud).
 
 The state of :class:`TargetTrackingEkf` (robot pose in odom; the tracked target's position and
 velocity relative to the robot, in base_link; see core.ekf) is joined by the weights ``w`` of a
@@ -26,7 +26,7 @@ Update (eq. 5): the EKF update of core.ekf (range and bearing, residual wrapped)
 filterpy; the measurement does not depend on the weights, so they are corrected through their
 cross-covariance with the relative target built up by the prediction Jacobian ``d NN / d w``
 (and ``d NN / d x``), which torch autograd provides (one backward pass for all output rows, see
-:class:`CorrectionMlp`). The weights are thus trained by the filter itself, online (ALGORITHMS
+:class:`CorrectionMlp`). The weights are thus trained by the filter itself, online (docs/algorithms.md
 E's main form); the pose follows through its cross-covariance with the weights.
 
 Priors and Q_w: evidence-gated learning (choice, measured with bench/bench_nekf.py). The

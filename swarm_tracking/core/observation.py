@@ -1,6 +1,6 @@
 """The observation function: IR sweep -> neighbour robot centres, arena border, located targets.
 
-ALGORITHMS.md A (paper §3.1, Fig. 3). Everything is in the robot's own frame (REP-103: x
+docs/algorithms.md A (paper §3.1, Fig. 3). Everything is in the robot's own frame (REP-103: x
 forward, y left, robot centre at the origin). A sweep is K ranges; cell k looks along
 ``-pi + k 2 pi / K`` (the LaserScan convention of :mod:`swarm_tracking.core.sensors`) and holds
 the distance from the robot centre to the first surface, 0 = no return.
@@ -18,7 +18,7 @@ Pipeline (each step a plain function, :func:`observe` runs them all):
 - A.5 :func:`locate_targets` - camera bearing + IR (or size-based) range; the IR cells of a
   target the camera sees are taken out before recognition, so it is not counted as a robot.
 
-Choices beyond ALGORITHMS.md are argued in the docstrings where they are made; the main one:
+Choices beyond docs/algorithms.md are argued in the docstrings where they are made; the main one:
 A.4's "chord > reference diameter -> border, else robot" becomes a shape test, because a
 segment covering two touching robots also has a chord above the diameter. Walls are straight
 lines, robots are arcs of known radius rho: a segment is border if a line fits it and a circle
@@ -143,7 +143,7 @@ class ObservationParams:
 
 @dataclass(frozen=True)
 class IrMeasurement:
-    """One sweep (ALGORITHMS A.1): distances D (K,), angles Theta (K,), valid (K,) bool.
+    """One sweep (docs/algorithms.md A.1): distances D (K,), angles Theta (K,), valid (K,) bool.
 
     Invalid cells hold distance 0 (the paper's "no return"). returned (K,) bool marks the cells
     that had an in-range return before the update step dropped any (isolated returns): evidence
@@ -175,7 +175,7 @@ def cell_angles(cells: int) -> np.ndarray:
 
 
 def measurement_arrays(ranges, d_min: float, d_max: float, angles=None) -> IrMeasurement:
-    """Distance and angle arrays of one sweep (ALGORITHMS A.1, paper §3.1 "measurement step").
+    """Distance and angle arrays of one sweep (docs/algorithms.md A.1, paper §3.1 "measurement step").
 
     ranges (K,) as the sensor gives them (0, inf or NaN = no return); cells outside
     [d_min, d_max] are invalid and set to 0. angles default to :func:`cell_angles`.
@@ -201,12 +201,12 @@ def update_measurement(
     d_max: float = np.inf,
     dropout_fill_tolerance: float = 0.15,
 ) -> IrMeasurement:
-    """Update step (ALGORITHMS A.2, paper §3.1 "corrected in the update step according to a
+    """Update step (docs/algorithms.md A.2, paper §3.1 "corrected in the update step according to a
     reference value"): calibration, then dropout filling, then isolated-return removal.
 
     1. Calibration (choice: a linear per-cell table): D' = scale[k] * D[k] + offset[k] on valid
        cells; scalars apply to every cell. Cells leaving [d_min, d_max] become invalid.
-    2. (choice, beyond ALGORITHMS) A single invalid cell between two valid cells whose ranges
+    2. (choice, beyond docs/algorithms.md) A single invalid cell between two valid cells whose ranges
        differ by at most dropout_fill_tolerance is filled with their mean: the sensor drops
        ~1 % of cells, and an unfilled hole would cut one robot's arc into two segments.
     3. A valid cell whose two circular neighbours are both invalid is dropped (an isolated
@@ -235,7 +235,7 @@ def update_measurement(
 
 
 def edge_gradient(distances, valid) -> tuple[np.ndarray, np.ndarray]:
-    """Circular 1-D Sobel of the distance array (ALGORITHMS A.3, paper §3.1 "Sobel edge detection").
+    """Circular 1-D Sobel of the distance array (docs/algorithms.md A.3, paper §3.1 "Sobel edge detection").
 
     Smoothing S = [1 2 1]/4 * D, derivative G = [-1 0 1]/2 * S (so G ~ dD/dk in m per cell), both
     circular (cell K-1 neighbours cell 0, across +-pi). At the ends of a run of valid cells the
@@ -669,7 +669,7 @@ def _absorb_into_robots(pieces: list[Segment], measurement: IrMeasurement, param
 def _merge_duplicate_robots(
     segments: list[Segment], measurement: IrMeasurement, params: ObservationParams
 ) -> list[Segment]:
-    """Merge robot segments whose centres are closer than rho (choice, beyond ALGORITHMS).
+    """Merge robot segments whose centres are closer than rho (choice, beyond docs/algorithms.md).
 
     Two real robots are at least 2 rho apart, so two centres within rho are one disc whose arc
     was cut (a dropped cell, a split in the wrong place); the union is refitted.
@@ -703,7 +703,7 @@ def _merge_duplicate_robots(
 
 @dataclass(frozen=True)
 class TargetObservation:
-    """Located targets (ALGORITHMS A.5), robot frame.
+    """Located targets (docs/algorithms.md A.5), robot frame.
 
     positions (m, 2); ranges (m,) centre distances; bearings (m,); class_ids (m,) int;
     from_ir (m,) bool: range from the IR (else from the apparent size); cells (K,) bool: the
@@ -733,7 +733,7 @@ def locate_targets(
     cell_tolerance: float = 0.04,
     continuity_margin: float = 0.06,
 ) -> TargetObservation:
-    """Target positions from camera bearings and IR / size ranges (ALGORITHMS A.5, paper §3, §4.2).
+    """Target positions from camera bearings and IR / size ranges (docs/algorithms.md A.5, paper §3, §4.2).
 
     bearings (m,) rad from the camera (image column), ranges_from_size (m,) centre distances
     from the apparent size; sweep (K,) updated IR distances (0 = no return) at angles (K,).
@@ -841,7 +841,7 @@ def _no_targets(cells: int) -> TargetObservation:
 
 @dataclass(frozen=True)
 class ObservationResult:
-    """Output O_i of the observation function (ALGORITHMS A), robot frame.
+    """Output O_i of the observation function (docs/algorithms.md A), robot frame.
 
     robot_centres (n, 2); border_points (p, 2) all border returns; border_segments (b, 2, 2)
     ends of the fitted wall lines; cell_labels (K,) int8 (CELL_*); segments: every recognised
@@ -867,7 +867,7 @@ def recognise(
     params: ObservationParams = ObservationParams(),
     targets: TargetObservation | None = None,
 ) -> ObservationResult:
-    """Segmentation and recognition of an UPDATED sweep (ALGORITHMS A.3-A.4, with A.5 cells removed).
+    """Segmentation and recognition of an UPDATED sweep (docs/algorithms.md A.3-A.4, with A.5 cells removed).
 
     Target cells are treated as "no return" for segmentation, so the robot or wall next to a
     target is cut cleanly at the target's edge. Safety net: a robot centre closer than rho to an
@@ -917,7 +917,7 @@ def observe(
     target_class_ids=None,
     angles=None,
 ) -> ObservationResult:
-    """The whole observation function (ALGORITHMS A.1-A.5) on one RAW sweep (K,).
+    """The whole observation function (docs/algorithms.md A.1-A.5) on one RAW sweep (K,).
 
     Targets come from the camera (bearing, size-based range, class id); their IR returns are
     located and removed before robot recognition. Use :func:`recognise` on a sweep that has

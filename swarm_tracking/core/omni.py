@@ -1,8 +1,8 @@
 """Three-wheel omnidirectional base: kinematics and rigid-body dynamics.
 
-ALGORITHMS.md F (paper §7-8, Table 1). Wheels sit at angles ``t_j`` around the centre at
+docs/algorithms.md F (paper §7-8, Table 1). Wheels sit at angles ``t_j`` around the centre at
 distance ``L``; wheel ``j`` drives along ``e_j = (-sin t_j, cos t_j)`` in the body frame
-(REP-103: x forward, y left). Inverse kinematics (ALGORITHMS F):
+(REP-103: x forward, y left). Inverse kinematics (docs/algorithms.md F):
 
     w_j = (-sin t_j * vx + cos t_j * vy + L * wz) / r
 
@@ -28,7 +28,7 @@ class OmniGeometry:
     """Geometry of a 3-wheel omni base (Table 1: wheel radius 0.04 m)."""
 
     wheel_radius: float = 0.04
-    wheel_distance: float = 0.135  # L, centre to wheel contact (choice, ALGORITHMS F)
+    wheel_distance: float = 0.135  # L, centre to wheel contact (choice, docs/algorithms.md F)
     wheel_angles: tuple[float, float, float] = DEFAULT_WHEEL_ANGLES
 
     @property
@@ -39,7 +39,7 @@ class OmniGeometry:
 
 
 def wheel_speeds_from_twist(twist: np.ndarray, geometry: OmniGeometry) -> np.ndarray:
-    """Inverse kinematics (ALGORITHMS F): body twist (..., 3) -> wheel speeds (..., 3) in rad/s."""
+    """Inverse kinematics (docs/algorithms.md F): body twist (..., 3) -> wheel speeds (..., 3) in rad/s."""
     return np.asarray(twist, dtype=float) @ geometry.jacobian.T / geometry.wheel_radius
 
 

@@ -1,4 +1,4 @@
-"""Scenario files: load, merge, override and validate (DESIGN.md §6).
+"""Scenario files: load, merge, override and validate (docs/architecture.md §6).
 
 A scenario is a YAML mapping. ``config/default.yaml`` is the reference: it lists every key,
 its type (taken from the default value) and, in its trailing comments, what it means. A user

@@ -1,10 +1,10 @@
 """Sensor models of the world: the servo IR sweep and the wheel encoders.
 
-ALGORITHMS.md A.1 (paper §3, "measurement step"): one servo sweep of K cells gives a distance
+docs/algorithms.md A.1 (paper §3, "measurement step"): one servo sweep of K cells gives a distance
 array D[k] at angles Theta[k]; a cell without return holds 0, valid cells have
 d_min <= D[k] <= d_max.
 
-Conventions (DESIGN.md §3, shared with ir_scanner and the LaserScan conversion):
+Conventions (docs/architecture.md §3, shared with ir_scanner and the LaserScan conversion):
 - World frame: the arena is [0, width] x [0, height] with walls on its four sides.
 - Robot frame REP-103 (x forward, y left). Cell k looks along ``-pi + k * 2 pi / K`` in the
   robot frame, i.e. LaserScan ``angle_min = -pi``, ``angle_increment = 2 pi / K``.
@@ -157,7 +157,7 @@ def ir_sweep(
     rng: np.random.Generator,
     self_index=None,
 ) -> np.ndarray:
-    """One noisy IR sweep per robot (ALGORITHMS A.1): ranges (N, K) float32, 0 = no return.
+    """One noisy IR sweep per robot (docs/algorithms.md A.1): ranges (N, K) float32, 0 = no return.
 
     robot_xy (N, 2), robot_theta (N,) in the world; disc_xy (D, 2), disc_radius (D,) are every
     body in the IR plane. By default the first N discs are the robots themselves (disc i is

@@ -1,9 +1,9 @@
 """Hybrid visual servoing: IBVS of eq. 2 with target-velocity feed-forward, PBVS, switching.
 
-ALGORITHMS.md D (paper §5, eq. 2, Algorithm 1; Chaumette & Hutchinson point-feature interaction
+docs/algorithms.md D (paper §5, eq. 2, Algorithm 1; Chaumette & Hutchinson point-feature interaction
 matrix; Shahriari et al. 2013 for the feed-forward of a moving target).
 
-Camera (choice, DESIGN.md §3 / config ``camera``): optical axis along robot x, camera centre at
+Camera (choice, docs/architecture.md §3 / config ``camera``): optical axis along robot x, camera centre at
 (mount_x, 0, mount_z) in base_link, optical frame X right = -y_robot, Y down = -z_robot,
 Z forward = x_robot. A feature is (u, v) pixels about the principal point (u right, v down,
 as in the image) and an apparent radius fx R / Z in pixels (core.vision); normalised
@@ -21,7 +21,7 @@ matrix of a point, L_r = L_6(x, y, Z) @ T (``robot_interaction_matrix``):
                                          [wz]
 
 The camera is mounted above the target centres (mount_z > target height, choice of
-ALGORITHMS D), so y = (mount_z - h_t) / Z != 0 and L_r has rank 2: the second row sees range.
+docs/algorithms.md D), so y = (mount_z - h_t) / Z != 0 and L_r has rank 2: the second row sees range.
 A target moving over the floor with velocity v_t (base_link axes) seen from a robot moving with
 (v, wz) is a static point seen from a robot moving with (v - v_t, wz), so
 
@@ -42,7 +42,7 @@ Control laws (``HybridServo``)
   range d* from the robot centre:  twist = -lambda L_r^+(s, Z_hat) (s - s_d) + [v_p_hat; 0],
   v_p_hat = the estimator's target velocity (feed-forward), L_r^+ the Moore-Penrose
   pseudo-inverse (min-norm over the 3 robot velocities for the 2 feature rows).
-- 'hybrid' (ALGORITHMS D): translation by PBVS towards the swarm goal r_ti,
+- 'hybrid' (docs/algorithms.md D): translation by PBVS towards the swarm goal r_ti,
   v = sat(k r_ti) (+ v_p_hat with ``translation_feedforward``); rotation by IBVS on x with the
   translation as known motion and the target's motion fed forward:
   wz = (-lambda x - L_x[vx, vy] . (v - v_p_hat)) / L_x[wz] (the pseudo-inverse of the wz column).
@@ -54,7 +54,7 @@ Control laws (``HybridServo``)
 Gain lambda: constant, or adaptive as ViSP's vpAdaptiveGain (``AdaptiveGain``):
 lambda(e) = (l0 - linf) exp(-l0' e / (l0 - linf)) + linf with e = ||s - s_d||_inf.
 
-Switching (choice; ALGORITHMS D "switch back with hysteresis"): the feature counts as *inside*
+Switching (choice; docs/algorithms.md D "switch back with hysteresis"): the feature counts as *inside*
 after its distance to the image border exceeds ``margin_exit_px`` and as *at the margin* once
 it drops below ``margin_enter_px``; it counts as lost only after ``lost_after_ticks`` ticks
 without a detection (meanwhile the last feature, propagated through L_r with our own twist and
@@ -123,7 +123,7 @@ def distance_to_image_border(u_px: float, v_px: float, camera) -> float:
 
 
 def point_interaction_matrix(x: float, y: float, depth: float) -> np.ndarray:
-    """L (2x6) of a point feature for the camera twist (vx, vy, vz, wx, wy, wz) (ALGORITHMS D)."""
+    """L (2x6) of a point feature for the camera twist (vx, vy, vz, wx, wy, wz) (docs/algorithms.md D)."""
     inv_z = 1.0 / depth
     return np.array(
         [
@@ -230,7 +230,7 @@ class AdaptiveGain:
 
 
 class DepthObserver:
-    """Camera depth Z of the tracked target: a scalar Kalman filter (choice, ALGORITHMS D leaves
+    """Camera depth Z of the tracked target: a scalar Kalman filter (choice, docs/algorithms.md D leaves
     the observer open; eq. 2's Z_hat "from the depth observer").
 
     Prediction: Z_dot = -(vx - v_tx) - wz x Z (depth row of the moving point's kinematics, the
@@ -330,12 +330,12 @@ class ServoOutput:
 
 
 class HybridServo:
-    """Hybrid IBVS/PBVS controller of one robot (module docstring; ALGORITHMS D, eq. 2)."""
+    """Hybrid IBVS/PBVS controller of one robot (module docstring; docs/algorithms.md D, eq. 2)."""
 
     def __init__(
         self,
         camera: CameraMount | None = None,
-        position_gain: float = 1.0,  # 1/s, ALGORITHMS B (choice)
+        position_gain: float = 1.0,  # 1/s, docs/algorithms.md B (choice)
         max_speed: float = 0.5,  # m/s; leaves wheel speed for turning (0.8 m/s is the limit)
         ibvs_gain: float = 2.5,  # lambda (at zero error), 1/s; lambda * dt = 0.125 at 20 Hz
         bearing_gain: float = 2.5,  # 1/s; = ibvs_gain: both laws agree near the image centre

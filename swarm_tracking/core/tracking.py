@@ -1,8 +1,8 @@
 """Target tracking: which target a robot follows and which two neighbours it forms its triangle with.
 
-ALGORITHMS.md C (paper §4.2, Fig. 5). Everything is in the robot's own frame (REP-103, robot at
+docs/algorithms.md C (paper §4.2, Fig. 5). Everything is in the robot's own frame (REP-103, robot at
 the origin r_i = 0, heading h = +x unless the caller says otherwise). Inputs are what the
-observation function (ALGORITHMS A) returns: neighbour centres and located targets.
+observation function (docs/algorithms.md A) returns: neighbour centres and located targets.
 
 Decision order (C.1-C.4):
 
@@ -12,7 +12,7 @@ Decision order (C.1-C.4):
    sensing boundary ('nearest'), else nothing ('search');
 3. s2 = argmin over the other neighbours j of |r_s1 - r_j| + |r_j - r_i|.
 
-:func:`tracking_goal` turns the decision into the next position r_ti (ALGORITHMS C.5 / B) and
+:func:`tracking_goal` turns the decision into the next position r_ti (docs/algorithms.md C.5 / B) and
 :func:`search_velocity` is the 'search' behaviour.
 """
 
@@ -34,7 +34,7 @@ MODES = ("target", "heading", "nearest", "search")
 
 @dataclass(frozen=True)
 class TrackingDecision:
-    """One tick's choice (ALGORITHMS C). Positions are (2,) arrays in the robot frame.
+    """One tick's choice (docs/algorithms.md C). Positions are (2,) arrays in the robot frame.
 
     mode: 'target' | 'heading' | 'nearest' | 'search' (see module docstring).
     target_index / target_position: the followed target (index into the targets given), or None.
@@ -56,7 +56,7 @@ class TrackingDecision:
 
 
 def gravitational_preference(targets) -> tuple[np.ndarray, int | None]:
-    """Preference vectors f_k = (1 / d_k^2) unit(g_k - r_i) (ALGORITHMS C.1, paper §4.2 Fig. 5a).
+    """Preference vectors f_k = (1 / d_k^2) unit(g_k - r_i) (docs/algorithms.md C.1, paper §4.2 Fig. 5a).
 
     targets (m, 2) in the robot frame. Returns (f (m, 2), index of the largest |f_k| or None if
     m = 0). |f_k| = 1/d_k^2 is largest for the nearest target; ties go to the lower index
@@ -79,7 +79,7 @@ def gravitational_preference(targets) -> tuple[np.ndarray, int | None]:
 def half_disc_mask(points, direction, sensing_range: float = np.inf, half_angle: float = np.pi / 2) -> np.ndarray:
     """Which points (n,) lie in A(direction): the part of the sensing disc facing ``direction``.
 
-    ALGORITHMS C.2/C.3 (paper §4.2 Fig. 5b, 5c: "SB unified with the upper half plane in the
+    docs/algorithms.md C.2/C.3 (paper §4.2 Fig. 5b, 5c: "SB unified with the upper half plane in the
     direction of f_max / h"). A point is in A if the angle between p and direction is below
     ``half_angle`` (pi/2: the half disc, p . direction > 0 strictly, so a neighbour exactly
     abeam is not ahead) and |p| <= sensing_range. A zero direction gives an empty area.
@@ -145,7 +145,7 @@ def _nearest(points: np.ndarray, mask: np.ndarray, direction=None, tolerance: fl
 
 
 def second_neighbour(neighbours, s1, exclude: int | None = None, tolerance: float = 0.0) -> int | None:
-    """s2 = argmin_j |r_s1 - r_j| + |r_j - r_i| over neighbours j != exclude (ALGORITHMS C.4).
+    """s2 = argmin_j |r_s1 - r_j| + |r_j - r_i| over neighbours j != exclude (docs/algorithms.md C.4).
 
     The shortest path r_i -> r_j -> r_s1 picks the neighbour that closes the tightest triangle
     with r_i and s1 (ties within ``tolerance``: the first counter-clockwise from s1, :func:`_tie_break`).
@@ -170,7 +170,7 @@ def choose_neighbours(
     target_half_angle: float = np.pi / 2,
     tie_tolerance: float = 0.0,
 ) -> TrackingDecision:
-    """The tracking function's choice of target, s1 and s2 for one tick (ALGORITHMS C.1-C.4).
+    """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
     target_half_angle: half-angle of A(f_max); pi/2 is the paper's half disc (default).
     tie_tolerance (m): neighbours this close to the nearest (and s2 candidates this close to the
@@ -180,7 +180,7 @@ def choose_neighbours(
     neighbours (n, 2): observed robot centres; targets (m, 2): located targets, both in the robot
     frame. Neighbours beyond sensing_range (the sensing boundary SB) are ignored. Targets are
     not range-filtered here: what is visible is the observation function's call (the camera
-    sees farther than the IR SB). virtual_distance d_v defaults to d_u (ALGORITHMS C.2 choice).
+    sees farther than the IR SB). virtual_distance d_v defaults to d_u (docs/algorithms.md C.2 choice).
     """
     neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
@@ -240,7 +240,7 @@ def choose_neighbours(
 
 
 def tracking_goal(decision: TrackingDecision, d_u: float, target_position=None) -> np.ndarray | None:
-    """Next position r_ti (2,) for a decision (ALGORITHMS C.5 -> B), or None in 'search'.
+    """Next position r_ti (2,) for a decision (docs/algorithms.md C.5 -> B), or None in 'search'.
 
     - s1 and s2: the local interaction goal of B (with r_v as s1 the triangle drifts to the target).
     - only a virtual s1 (no neighbour at all, a target in view): (choice; the B rule is undefined
@@ -269,7 +269,7 @@ def tracking_goal(decision: TrackingDecision, d_u: float, target_position=None) 
 def target_attraction(target_position, gain: float, stop_distance: float) -> np.ndarray:
     """Gravitation-like pull (2,) towards the followed target, added to the interaction goal.
 
-    (choice, beyond ALGORITHMS C.5) With the virtual point alone the lattice does not reach a
+    (choice, beyond docs/algorithms.md C.5) With the virtual point alone the lattice does not reach a
     target: a front robot whose s1 is r_v and whose s2 sits 60 deg off the target direction at
     d_u is already in an equilateral triangle with them and stops, and with the half disc two
     front robots can also take each other as s1 (measured: 7 robots stalled 3.4 m short of a
@@ -293,7 +293,7 @@ def search_velocity(
     forward_speed: float = 0.2,
     rotate_turns: float = 1.0,
 ) -> tuple[np.ndarray, float]:
-    """The 'search' behaviour (ALGORITHMS C.3): rotate in place, then move along the heading.
+    """The 'search' behaviour (docs/algorithms.md C.3): rotate in place, then move along the heading.
 
     A pure function of the time since the robot last saw anything (s), so the caller keeps the
     only state (when it lost sight). For the first ``rotate_turns`` full turns (2 pi rotate_turns /

@@ -1,4 +1,4 @@
-"""Target detection in the camera image: the camera node's core (ALGORITHMS.md A.5 and D).
+"""Target detection in the camera image: the camera node's core (docs/algorithms.md A.5 and D).
 
 Targets are balls of saturated colour (core.appearance); floor, walls, ceiling and robots are
 grey. So: convert to HSV, keep saturated pixels, give each the class whose hue is nearest
@@ -7,7 +7,7 @@ grey. So: convert to HSV, keep saturated pixels, give each the class whose hue i
 
 What a detection reports (conventions shared with camera_render and camera/features):
 - ``u, v``: the image of the ball's CENTRE in pixels about the principal point (u - cx, v - cy;
-  u right, v down). This is the point feature s of IBVS (ALGORITHMS D), s = (u / fx, v / fy).
+  u right, v down). This is the point feature s of IBVS (docs/algorithms.md D), s = (u / fx, v / fy).
   It is not the blob centroid: a ball off the optical axis images as an ellipse stretched away
   from the principal point, whose centroid lies up to ~1 px farther out than the centre's image.
 - ``radius``: fx * R / Z, with Z the depth of the ball's centre along the optical axis: close to

@@ -1,6 +1,6 @@
 """The simulated world: a walled arena, N omni robots driven by wheel torques, M moving targets.
 
-ALGORITHMS.md F (paper §7-8, Table 1) for the robot dynamics; DESIGN.md §2 and §4 for what the
+docs/algorithms.md F (paper §7-8, Table 1) for the robot dynamics; docs/architecture.md §2 and §4 for what the
 world exposes. Vectorised over robots with numpy; no ROS here (world_sim is the thin shell).
 
 Dynamics per robot, integrated with semi-implicit Euler in ``physics_substeps`` steps per tick,

@@ -1,1 +1,1 @@
-"""swarm_launch: plan, start, watch and stop a swarm run (DESIGN.md §5)."""
+"""swarm_launch: plan, start, watch and stop a swarm run (docs/architecture.md §5)."""

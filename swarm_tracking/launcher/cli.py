@@ -140,7 +140,7 @@ def scenario_overrides(options: argparse.Namespace) -> dict:
 
 def child_env() -> dict:
     env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # DESIGN.md §8
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # docs/architecture.md §8
     env["PYTHONUNBUFFERED"] = "1"
     return env
 

@@ -1,6 +1,6 @@
 """What swarm_launch starts: the child processes of a run, as plain data (no processes, no rclpy).
 
-DESIGN.md §5: one process per node (what ``ros2 run`` gives), one per robot (default: the
+docs/architecture.md §5: one process per node (what ``ros2 run`` gives), one per robot (default: the
 ``robot`` executable), or K robots per process. Every child gets its namespace and parameters
 on the command line the way a ROS 2 user would type them, so each line of ``swarm_launch
 --dry-run`` can be pasted into a shell.

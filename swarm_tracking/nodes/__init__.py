@@ -10,7 +10,7 @@ import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 
 
 def spin_until_shutdown(executor, context=None) -> None:
-    """Spin by spin_once so that Ctrl-C and shutdown are noticed promptly (NOTES.md: plain
+    """Spin by spin_once so that Ctrl-C and shutdown are noticed promptly (docs/dependency-costs.md: plain
     spin() of some executors ignores signals)."""
     try:
         while rclpy.ok(context=context):
@@ -28,7 +28,7 @@ def make_executor(context=None):
     """The executor of our processes: SingleThreadedExecutor, or rclpy's EventsExecutor with
     SWARM_EXECUTOR=events.
 
-    The EventsExecutor is ~4x cheaper per message (NOTES.md; world_sim + 3 robots, 600 lockstep
+    The EventsExecutor is ~4x cheaper per message (docs/dependency-costs.md; world_sim + 3 robots, 600 lockstep
     ticks: 15.3 s wall against 24.4 s) but in this rclpy it now and then sits on a received
     message until the next one arrives on the same subscription (seen as a robot missing the
     lockstep barrier for the whole lockstep_timeout: 1 run in 4 of 2 robots x 80 ticks in one

@@ -1,6 +1,6 @@
 """base_driver: cmd_vel -> wheel torques by omni inverse kinematics and per-wheel PID.
 
-Paper §7-8, Table 1; ALGORITHMS F; core.base_control (Table 1 gains with an explicit unit
+Paper §7-8, Table 1; docs/algorithms.md F; core.base_control (Table 1 gains with an explicit unit
 scale and an inverse-dynamics feed-forward, argued there). ``cmd_vel`` (Twist) has no stamp:
 in lockstep each cmd_vel answers the one ``wheels/state`` not answered yet (world_sim publishes
 the next tick only after this command, so there is at most one), and the command is stamped

@@ -1,6 +1,6 @@
 """camera: detects the targets in the robot's image and publishes their point features.
 
-ALGORITHMS A.5 and D: colour segmentation per appearance class, ball-centre fit with sub-pixel
+docs/algorithms.md A.5 and D: colour segmentation per appearance class, ball-centre fit with sub-pixel
 accuracy and apparent radius (core.vision). Publishes ``camera/features`` (PointCloud2, one
 point per detection, float32 fields of convert.FEATURE_FIELDS), one per image, even when empty.
 

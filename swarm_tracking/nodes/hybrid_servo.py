@@ -1,6 +1,6 @@
 """hybrid_servo: the robot's velocity command by hybrid visual servoing.
 
-Paper §5, eq. 2, Algorithm 1; ALGORITHMS D (core.servo.HybridServo): translation by PBVS
+Paper §5, eq. 2, Algorithm 1; docs/algorithms.md D (core.servo.HybridServo): translation by PBVS
 towards the swarm goal r_ti (interaction/goal); rotation by IBVS keeping the tracked target's
 point feature centred, with the target-velocity feed-forward v_p_hat of eq. 2 taken from
 tracking/target_estimate; PBVS on the estimator's predicted target when the feature is lost or
@@ -14,7 +14,7 @@ camera/camera_info (image size and focal length for the interaction matrix).
 Depth Z of the interaction matrix (core.servo.DepthObserver): the IR range when the IR has a
 return at the target's bearing, else the apparent size, else the observer's prediction. The
 observation function puts the IR range into the target's position when it has one and the
-size range otherwise (ALGORITHMS A.5); the feature carries the size-based position, so (choice)
+size range otherwise (docs/algorithms.md A.5); the feature carries the size-based position, so (choice)
 the tracked target's range differing from the feature's own size range by more than 1e-5 m
 means "IR" (the same float32 numbers give the same range to ~1e-7 m otherwise).
 

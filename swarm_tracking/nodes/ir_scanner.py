@@ -1,6 +1,6 @@
 """ir_scanner: one servo IR sweep -> the updated distance array with its edge strength.
 
-Paper §3.1 / ALGORITHMS A.1-A.3: measurement arrays, update step (calibration, dropout filling,
+Paper §3.1 / docs/algorithms.md A.1-A.3: measurement arrays, update step (calibration, dropout filling,
 isolated returns dropped), circular Sobel edge enhancement. Publishes ``ir/scan`` (LaserScan):
 ``ranges`` = updated distances (0 = no return), ``intensities`` = |G|, the Sobel edge strength
 in m per cell (the paper's "estimated distance ... recorded as an integer value of intensity").

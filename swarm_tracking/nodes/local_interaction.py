@@ -1,13 +1,13 @@
 """local_interaction: the interaction function phi, the next position r_ti (paper §4.1).
 
-ALGORITHMS B: from r_i = 0 and N_i = {s1, s2}: centroid r_tc, normal n of s1s2 on r_i's side,
+docs/algorithms.md B: from r_i = 0 and N_i = {s1, s2}: centroid r_tc, normal n of s1s2 on r_i's side,
 r_ti = r_tc + d_u / sqrt(3) n (C.5 for the single-neighbour and virtual-point cases). Collision
 avoidance from the IR (B, last bullet: "by avoiding collision leads to motion"): returns closer
 than ``safety_distance`` push the goal away from them. It therefore also subscribes ``ir/scan``,
-the robot's own sensor (DESIGN.md §2 lists tracking/neighbors; the IR is needed for avoidance),
+the robot's own sensor (docs/architecture.md §2 lists tracking/neighbors; the IR is needed for avoidance),
 and ``tracking/target``.
 
-Tracking (ALGORITHMS C, paper §4.2): the followed target (``tracking/target``) adds its
+Tracking (docs/algorithms.md C, paper §4.2): the followed target (``tracking/target``) adds its
 gravitation-like pull to the goal (core.tracking.target_attraction, argued there) of the robots
 at the front, those with nobody in A(f_max) (s1 = the virtual point r_v) or with no neighbour at
 all (``attraction_robots: front``, default); the others follow through the lattice. (choice)

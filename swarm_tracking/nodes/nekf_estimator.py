@@ -1,13 +1,13 @@
 """nekf_estimator: the robot's own motion and the tracked target's position and velocity.
 
-Paper §6, ALGORITHMS E. Parameter ``filter``: ``nekf`` (default) runs the neural-network EKF
+Paper §6, docs/algorithms.md E. Parameter ``filter``: ``nekf`` (default) runs the neural-network EKF
 (core.nekf.NeuralEkf: f_true plus a small torch MLP whose weights are filter states, trained
 online by the filter), ``ekf`` the plain EKF (core.ekf.TargetTrackingEkf) for comparison runs.
 Both predict from the wheel encoders through the omni forward kinematics (f_true) and a
 constant-velocity target, and update with the target's range and bearing from the observation
 function. The target followed is the one the tracker follows: the largest 1/d^2 preference
 (core.tracking.gravitational_preference); its class id is the filter's target identity.
-torch is imported only when ``filter`` is ``nekf`` (NOTES.md: ~1 s and ~210 MB per process).
+torch is imported only when ``filter`` is ``nekf`` (docs/dependency-costs.md: ~1 s and ~210 MB per process).
 
 Publishes ``odom`` (nav_msgs/Odometry, frame robot_i/odom, child robot_i/base_link, body
 twist from the encoders, with the NEKF's learnt wheel correction) and

@@ -1,4 +1,4 @@
-"""observation: the observation function O_i (paper §3, ALGORITHMS A.3-A.5).
+"""observation: the observation function O_i (paper §3, docs/algorithms.md A.3-A.5).
 
 Joins the updated IR scan and the camera's target features of one tick: targets are located by
 camera bearing and IR (or apparent-size) range, their IR cells taken out, and the rest of the

@@ -1,4 +1,4 @@
-"""robot: the eight nodes of one robot (or of several robots) in one process (DESIGN.md §5).
+"""robot: the eight nodes of one robot (or of several robots) in one process (docs/architecture.md §5).
 
 One process per robot is the default layout of the launcher: the eight nodes share one rclpy
 context and one DDS participant. For large swarms several robots share a process (Fast DDS
@@ -59,7 +59,7 @@ def create_robot_nodes(namespaces: list[str], context=None) -> list:
 def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
     """Spin until every input and every chain output of the robots' nodes is matched, and
     only then let base_driver offer its command: world_sim counts a robot as live from its
-    command publisher on, so the chain must be complete by then (NOTES.md: discovery takes
+    command publisher on, so the chain must be complete by then (docs/dependency-costs.md: discovery takes
     up to seconds)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -1,6 +1,6 @@
 """target_tracker: which target this robot follows and which two neighbours form its triangle.
 
-Paper §4.2, ALGORITHMS C: gravitational preference 1/d_k^2, A(f_max) / A(h) half discs, s1 (or
+Paper §4.2, docs/algorithms.md C: gravitational preference 1/d_k^2, A(f_max) / A(h) half discs, s1 (or
 the virtual point r_v), s2 = argmin |r_s1 - r_j| + |r_j - r_i|. The heading h is the robot's
 direction of motion from ``odom`` when it moves faster than ``moving_speed``, else +x.
 

@@ -1,4 +1,4 @@
-"""world_sim: the simulated world as a ROS 2 node (DESIGN.md §2, §4, §6).
+"""world_sim: the simulated world as a ROS 2 node (docs/architecture.md §2, §4, §6).
 
 Owns time (/clock), integrates the physics of core.world, publishes every robot's sensors into
 its namespace and the ground truth for evaluation, and takes every robot's wheel torques.
@@ -300,7 +300,7 @@ class WorldSim(Node):
 
     # ------------------------------------------------------------------ the loop
     def wait_for_robots(self) -> None:
-        """Lockstep must not tick before the robots are matched (NOTES.md: discovery 0.05-2.6 s)."""
+        """Lockstep must not tick before the robots are matched (docs/dependency-costs.md: discovery 0.05-2.6 s)."""
         expected = min(int(self.scenario["wait_for_robots"]), self.world.robot_count)
         if expected == 0:
             return

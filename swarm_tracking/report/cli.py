@@ -1,4 +1,4 @@
-"""swarm_report: the metrics and figures of a recorded run (DESIGN.md §7).
+"""swarm_report: the metrics and figures of a recorded run (docs/architecture.md §7).
 
     swarm_report DIR [--out OUT] [--no-plots] [--scenario FILE] [--settle S] [--max-panels K] [--json-only]
 

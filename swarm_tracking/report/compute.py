@@ -1,5 +1,5 @@
 """From a loaded bag (:class:`load.Run`) and its scenario to the report: every metric of
-DESIGN.md §7 the bag supports, as a JSON-ready dict, plus the derived time series the plots draw.
+docs/architecture.md §7 the bag supports, as a JSON-ready dict, plus the derived time series the plots draw.
 
 What a bag lacks is skipped and said (``report["skipped"]``), never guessed.
 
@@ -197,7 +197,8 @@ def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None
         "target_contacts": int(counts_by_kind["robot_target"][0]),
         "definition": f"clearance = surface gap (m) at the recorded ticks; a collision is a robot-robot or "
         "robot-wall contact "
-        f"beginning (DESIGN §7: clearance < 0; world_sim resolves overlaps, so a contact shows as clearance 0: "
+        f"beginning (docs/architecture.md §7: clearance < 0; world_sim resolves overlaps, so a contact shows as "
+        "clearance 0: "
         f"counted below {m.CONTACT_TOLERANCE:g} m); robot-target contacts are counted apart",
     }
     world = _world_contacts(run)
@@ -432,7 +433,8 @@ def _estimation(run: Run, skipped: list[str]) -> dict:
             if run.target_count
             else "target-velocity RMSE: no targets"
         )
-    out["plain_ekf_baseline"] = None  # DESIGN §7 "beside a plain EKF": needs a replay run with the plain filter
+    # docs/architecture.md §7 "beside a plain EKF": needs a replay run with the plain filter
+    out["plain_ekf_baseline"] = None
     return out
 
 

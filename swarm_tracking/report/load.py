@@ -1,12 +1,12 @@
-"""A recorded bag -> numpy time series (DESIGN.md §5, §7).
+"""A recorded bag -> numpy time series (docs/architecture.md §5, §7).
 
 Reads a rosbag2 directory (``metadata.yaml`` + one or more ``.mcap`` files, profile ros2,
 ``ros2msg`` schemas, ``cdr`` messages) or a bare ``.mcap`` file with the ``mcap`` library's
 streaming reader, in one pass. The streaming reader is used on purpose: it also reads a file
-whose writer was killed (no summary, no end magic) up to the truncation (NOTES.md), and it sees
+whose writer was killed (no summary, no end magic) up to the truncation (docs/dependency-costs.md), and it sees
 the recorder's metadata records wherever they are (metadata.yaml's ``custom_data`` is the
 fallback). Every topic of a type in :data:`EXTRACTORS` is decoded, whatever its name (with
-rclpy's C deserializer, NOTES.md: twice as fast as mcap_ros2's), so figures written outside the
+rclpy's C deserializer, docs/dependency-costs.md: twice as fast as mcap_ros2's), so figures written outside the
 report find any recorded topic in ``Run.series`` / ``Run.topic(name)``; images, IR sweeps,
 camera_info and markers are counted, never decoded.
 
@@ -18,7 +18,7 @@ named fields (``["points"][k]["u"]``), PoseArray poses (K, 4) x, y, z, yaw array
 Bad input: a message that does not deserialize, or carries NaN/inf where a number is needed, is
 dropped and counted per topic and reason (``Run.dropped``), never a crash.
 
-Nothing here imports the controllers (DESIGN.md §7).
+Nothing here imports the controllers (docs/architecture.md §7).
 """
 
 from __future__ import annotations

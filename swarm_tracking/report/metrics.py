@@ -1,8 +1,8 @@
-"""The measures a run is judged by (DESIGN.md §7), as plain numpy functions over arrays.
+"""The measures a run is judged by (docs/architecture.md §7), as plain numpy functions over arrays.
 
 Everything here works on ground truth arrays (world frame, SI units) and recorded series; it does
 not import the controllers (core.interaction, tracking, observation, servo, ekf), so the judge
-does not share the judged code's internals (DESIGN §7). Shapes: T ticks, N robots, M targets.
+does not share the judged code's internals (docs/architecture.md §7). Shapes: T ticks, N robots, M targets.
 NaN means "not defined at this tick" (e.g. a robot with no neighbour within the sensing
 boundary) and is left out of means and percentiles, never counted as zero.
 """
@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-CONVERGENCE_THRESHOLD = 0.05  # DESIGN §7: lattice error below which the lattice has converged
+CONVERGENCE_THRESHOLD = 0.05  # docs/architecture.md §7: lattice error below which the lattice has converged
 
 
 def wrap(angle):
@@ -29,10 +29,10 @@ def lattice_neighbours(xy: np.ndarray, d_max: float) -> np.ndarray:
     """(N, 2) indices of each robot's triangle neighbours (s1, s2) within the sensing boundary
     (centre distance <= d_max), -1 where there are fewer than two.
 
-    The triangle T_i = {r_i, r_s1, r_s2} is chosen by the paper's rule (§4, ALGORITHMS.md C.2
+    The triangle T_i = {r_i, r_s1, r_s2} is chosen by the paper's rule (§4, docs/algorithms.md C.2
     and C.4) applied to ground truth: s1 = the nearest robot within d_max, s2 = the other robot
     j within d_max minimising |r_s1 - r_j| + |r_j - r_i|.
-    (choice: ALGORITHMS.md leaves the judge's triangle open. Taking it from ground truth, not
+    (choice: docs/algorithms.md leaves the judge's triangle open. Taking it from ground truth, not
     from the robots' own s1/s2, keeps the measure independent of the tracker; the paper's s2
     rule, rather than "the two nearest", makes a perfect triangular lattice score 0 everywhere:
     in a hexagonal patch a robot has up to six neighbours at d_u, and two of them taken at
@@ -68,7 +68,7 @@ def distance_changes(points: np.ndarray, d_u: float) -> np.ndarray:
 
 
 def lattice_errors(xy: np.ndarray, d_u: float, d_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per robot and tick: sqrt(D_i / 3) / d_u (DESIGN §7) with T_i = i and its s1, s2 within
+    """Per robot and tick: sqrt(D_i / 3) / d_u (docs/architecture.md §7) with T_i = i and its s1, s2 within
     d_max (:func:`lattice_neighbours`); and the number of neighbours used (0, 1 or 2).
 
     ``xy`` (T, N, 2) or (N, 2) -> errors of the same leading shape, and counts.
@@ -113,7 +113,7 @@ def per_tick_stats(errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def convergence_time(t: np.ndarray, values: np.ndarray, threshold: float = CONVERGENCE_THRESHOLD) -> float | None:
     """First time after which ``values`` stays below ``threshold`` to the end of the run
-    (DESIGN §7); None when the last value is not below it. NaN counts as not below."""
+    (docs/architecture.md §7); None when the last value is not below it. NaN counts as not below."""
     t, values = np.asarray(t, float), np.asarray(values, float)
     if not len(values):
         return None
@@ -221,7 +221,7 @@ def clearances(
     return {"robot_robot": rr, "robot_wall": rw, "robot_target": rt}
 
 
-#: clearance (m) below which two bodies are in contact (choice: DESIGN §7 says a collision is
+#: clearance (m) below which two bodies are in contact (choice: docs/architecture.md §7 says a collision is
 #: clearance < 0, but world_sim projects every overlap out after each substep, so a recorded
 #: pose shows a contact as a clearance of 0 up to round-off (e.g. -4e-16 m or +1e-12 m), never
 #: as an overlap; world_sim itself counts overlap > -1e-9 m as touching. 1 um is far below

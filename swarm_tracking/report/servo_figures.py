@@ -1,6 +1,6 @@
 """Servo figures of a recorded run: the paper's Fig. 15 and the image feature error over time.
 
-Issue 5 / DESIGN.md §7 ("servo: image feature error and velocity errors, the paper's Fig. 14
+Issue 5 / docs/architecture.md §7 ("servo: image feature error and velocity errors, the paper's Fig. 14
 and 15"). Called by ``swarm_report`` (``report.cli.servo_figures``) as
 ``plot(run, derived, report, out_dir) -> list[Path]``; the bench (``bench/bench_servo.py``)
 draws its own runs with :func:`plot_feature_velocity` and :func:`plot_feature_error`.
@@ -14,7 +14,7 @@ Sources in the bag:
   files with the same streaming mcap reader and rclpy deserializer; when ``run.robot[i]`` has a
   decoded ``servo/status`` series, that is used instead.
 - ground truth (``/world/robots``, ``/world/targets``) for the *true* point-feature velocity of
-  Fig. 15. As for every metric (DESIGN.md §7) this does not use the controller's code: the true
+  Fig. 15. As for every metric (docs/architecture.md §7) this does not use the controller's code: the true
   target centre is projected with the scenario's pinhole camera (``camera`` section: width,
   hfov, mount_x, mount_z; target centre at its radius above the floor), and v_p is the central
   difference over one tick of that projection with the robot's pose held at tick k, i.e. the

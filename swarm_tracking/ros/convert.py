@@ -1,4 +1,4 @@
-"""numpy <-> ROS message conversion, the fast way (NOTES.md: array.array / bytes, never lists
+"""numpy <-> ROS message conversion, the fast way (docs/dependency-costs.md: array.array / bytes, never lists
 or numpy arrays assigned to sequence fields)."""
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def xy_yaw_from_pose_array(msg: PoseArray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# camera/features: one PointCloud2 point per detected target, all fields float32 (DESIGN.md §2)
+# camera/features: one PointCloud2 point per detected target, all fields float32 (docs/architecture.md §2)
 
 #: u, v: pixels about the principal point (right, down); radius: px; class_id: appearance class;
 #: area: blob pixels; touches_border, occluded, fit: detection flags (core.vision); xn, yn: normalised

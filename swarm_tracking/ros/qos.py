@@ -1,4 +1,4 @@
-"""QoS profiles (DESIGN.md §2): reliable for everything the lockstep barrier depends on,
+"""QoS profiles (docs/architecture.md §2): reliable for everything the lockstep barrier depends on,
 sensor-data QoS for sensor streams in realtime mode where a lost frame is acceptable."""
 
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data

@@ -1,4 +1,4 @@
-"""The shell shared by a robot's eight nodes (DESIGN.md §2, §4, §5).
+"""The shell shared by a robot's eight nodes (docs/architecture.md §2, §4, §5).
 
 - parameters declared from ``config/robot.yaml`` (its ``/**`` section and the node's own), with
   descriptions and ranges from the file's comments; ``--params-file`` / ``-p`` override them;
