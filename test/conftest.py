@@ -1,5 +1,19 @@
-"""Test-wide settings. DDS must never leave this host (hard rule): the discovery range is set
-here, before anything imports rclpy, and each test run gets its own ROS_DOMAIN_ID."""
+"""Test-wide settings and the test tiers.
+
+DDS must never leave this host (hard rule): the discovery range is set here, before anything
+imports rclpy, and each test run gets its own ROS_DOMAIN_ID.
+
+Tiers (one per test, assigned here, selected with ``-m`` or ``--tier``):
+
+- ``unit``: the pure core and tools, no rclpy, no child process;
+- ``ros``: real rclpy nodes inside the test process (quick);
+- ``proc``: real processes exchanging real messages (node executables, world_sim, recorder);
+- ``e2e``: whole runs through ``swarm_launch`` or a full swarm.
+
+``scripts/test --fast`` runs ``unit`` and ``ros``. A module's tier is :data:`MODULE_TIERS`; in a
+module of several tiers a test that starts processes (it asks for one of :data:`PROCESS_FIXTURES`)
+is ``proc``, and a test may carry its own tier mark, which wins.
+"""
 
 import os
 import random
@@ -13,6 +27,87 @@ from hypothesis import settings  # noqa: E402
 
 settings.register_profile("swarm", deadline=None, max_examples=60)
 settings.load_profile("swarm")
+
+TIERS = ("unit", "ros", "proc", "e2e")
+
+#: Default tier of each test module (file stem). A module missing here is an error, so a new
+#: test file has to choose.
+MODULE_TIERS = {
+    "test_bag": "unit",
+    "test_base_control": "unit",
+    "test_camera_render": "unit",
+    "test_ekf": "unit",
+    "test_interaction": "unit",
+    "test_launch": "unit",
+    "test_nekf": "unit",
+    "test_observation": "unit",
+    "test_replay": "proc",
+    "test_report": "unit",
+    "test_robot_nodes": "proc",
+    "test_scenario": "unit",
+    "test_sensors": "unit",
+    "test_servo": "unit",
+    "test_swarm_e2e": "e2e",
+    "test_swarm_launch_e2e": "e2e",
+    "test_tracking": "unit",
+    "test_vision": "unit",
+    "test_world": "unit",
+    "test_world_sim_node": "proc",
+}
+
+#: Fixtures that start real processes: a test asking for one is at least ``proc``.
+PROCESS_FIXTURES = frozenset({"ros_env", "servo_node", "node_processes", "harness", "recorded", "original", "ros_context"})
+
+#: Tests of a ``unit`` module that start a process without a process fixture (``subprocess.run``
+#: of an executable or of a crashing writer).
+PROCESS_TESTS = frozenset(
+    {
+        "test_report_end_to_end_through_the_command_line",
+        "test_not_a_bag_exits_2_with_one_line",
+        "test_metrics_do_not_import_the_controllers",
+        "test_sigkilled_writer_leaves_complete_chunks_and_recover_finalises",
+        "test_bench_chain_feed_forward_cuts_the_steady_lag_tenfold",
+    }
+)
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--tier", default="", help="comma-separated tiers to run (unit, ros, proc, e2e); default all")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    for tier in TIERS:
+        config.addinivalue_line("markers", f"{tier}: test tier (see test/conftest.py)")
+
+
+def tier_of(item: pytest.Item) -> str:
+    own = [m.name for m in item.iter_markers() if m.name in TIERS]
+    if own:
+        return own[0]  # the closest mark: the test's own, then its module's
+    module = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
+    if module not in MODULE_TIERS:
+        raise pytest.UsageError(f"{item.nodeid}: module {module!r} has no tier in test/conftest.py MODULE_TIERS")
+    tier = MODULE_TIERS[module]
+    name = getattr(item, "originalname", item.name)
+    if tier in ("unit", "ros") and (PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())) or name in PROCESS_TESTS):
+        tier = "proc"
+    return tier
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    wanted = {t for t in config.getoption("--tier").split(",") if t}
+    unknown = wanted - set(TIERS)
+    if unknown:
+        raise pytest.UsageError(f"--tier: unknown tier(s) {sorted(unknown)}; choose from {', '.join(TIERS)}")
+    selected, deselected = [], []
+    for item in items:
+        tier = tier_of(item)
+        if not any(m.name == tier for m in item.iter_markers()):
+            item.add_marker(getattr(pytest.mark, tier))
+        (selected if not wanted or tier in wanted else deselected).append(item)
+    if deselected:
+        config.hook.pytest_deselected(items=deselected)
+        items[:] = selected
 
 
 @pytest.fixture(scope="session")

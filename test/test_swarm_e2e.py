@@ -12,7 +12,7 @@ from swarm_tracking.core.scenario import load_scenario
 from swarm_tracking.core.world import World
 
 # 60 simulated seconds of 7 robots take 2-5 wall minutes on 2 cores, more when loaded
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(1500)]
+pytestmark = [pytest.mark.timeout(1500)]
 
 
 def side_errors(poses: np.ndarray, d_u: float) -> np.ndarray:

@@ -17,7 +17,7 @@ from rosproc import executable
 DURATION = 60.0
 
 # the shared run (60 simulated seconds of 7 robots, recorded and reported) takes 3-6 wall minutes
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(1800)]
+pytestmark = [pytest.mark.timeout(1800)]
 
 
 @pytest.fixture(scope="module")
