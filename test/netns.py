@@ -31,7 +31,8 @@ def unavailable_reason() -> str | None:
     try:
         for kind in ("bridge", "veth"):
             extra = ["peer", "name", "probe1"] if kind == "veth" else []
-            done = subprocess.run(["ip", "-n", probe, "link", "add", "probe0", "type", kind, *extra], capture_output=True)
+            add = ["ip", "-n", probe, "link", "add", "probe0", "type", kind, *extra]
+            done = subprocess.run(add, capture_output=True)
             if done.returncode != 0:
                 return f"cannot create a {kind} link in a network namespace: {done.stderr.decode().strip()}"
             subprocess.run(["ip", "-n", probe, "link", "del", "probe0"], capture_output=True)
