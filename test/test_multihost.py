@@ -13,6 +13,7 @@ mapped a shared-memory segment.
 Lockstep is a pure function of scenario and seed, so the same run on one host (all processes in
 the machine's own namespace, LOCALHOST discovery, shared memory) must give the same ground truth:
 the same final poses and distances travelled, bit for bit; and the three robots form their lattice.
+A second test drops multicast at the bridge: there ROS_STATIC_PEERS joins the hosts, SUBNET alone does not.
 """
 
 from __future__ import annotations
