@@ -57,7 +57,9 @@ MODULE_TIERS = {
 }
 
 #: Fixtures that start real processes: a test asking for one is at least ``proc``.
-PROCESS_FIXTURES = frozenset({"ros_env", "servo_node", "node_processes", "harness", "recorded", "original", "ros_context"})
+PROCESS_FIXTURES = frozenset(
+    {"ros_env", "servo_node", "node_processes", "harness", "recorded", "original", "ros_context"}
+)
 
 #: Tests of a ``unit`` module that start a process without a process fixture (``subprocess.run``
 #: of an executable or of a crashing writer).
