@@ -16,7 +16,22 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
-    install_requires=["setuptools", "numpy", "pyyaml", "opencv-python-headless"],
+    # what the package imports at run time (package.xml's exec_depends name the same for rosdep);
+    # rclpy and the message packages come from the ROS install (or the ros-jazzy-* wheels of
+    # requirements.txt), tf2_msgs only from a ROS install (ros.tf)
+    install_requires=[
+        "setuptools",
+        "numpy",
+        "pyyaml",
+        "opencv-python-headless",
+        "filterpy",
+        "torch",
+        "mcap",
+        "zstandard",
+        "rosbags",
+        "matplotlib",
+    ],
+    extras_require={"test": ["pytest", "pytest-timeout", "hypothesis", "scipy"]},
     zip_safe=True,
     maintainer="swarm_tracking developers",
     maintainer_email="swarm-tracking@example.org",

@@ -3,14 +3,14 @@
 # dotted path, e.g.  --ros-args -p robots.count:=3 -p seed:=7 -p duration:=20.0
 name: default             # shown in logs and reports
 seed: 1                   # every random choice of the run (placement, sensor noise) derives from it
-duration: 20.0            # simulated seconds
+duration: 60.0            # simulated seconds (the paper's runs are a minute; swarm_launch's default run)
 mode: lockstep            # lockstep | realtime
 real_time_factor: 1.0     # realtime mode only: simulated seconds per wall second
 tick_rate: 20.0           # Hz: sensors, commands and the lockstep barrier run at this rate
 physics_substeps: 10      # integration steps per tick
 lockstep_timeout: 2.0     # wall seconds a tick waits for the robots' wheel commands
-wait_for_robots: 0        # lockstep: wait (up to startup_timeout) until this many robots command
-startup_timeout: 30.0     # wall seconds
+wait_for_robots: 0        # wait (up to startup_timeout) until this many robots are connected before the first tick; 0 = all robots.count
+startup_timeout: 30.0     # wall seconds (0 = start at once, whoever is connected)
 
 arena:
   width: 8.0              # x extent, m (world frame origin at the lower-left corner)

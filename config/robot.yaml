@@ -1,4 +1,6 @@
-# Parameters of one robot's eight nodes (ROS 2 --params-file format; namespaces match any robot).
+# Parameters of one robot's eight nodes (ROS 2 --params-file format). `/**` is every node in any
+# namespace, `/**/target_tracker` the target_tracker of any robot (a plain `target_tracker:` key
+# would match only a node named /target_tracker, never /robot_0/target_tracker).
 # The comment after a value is the parameter's description; a leading [lo, hi] is its range.
 # Defaults match config/default.yaml's robot model; the launcher passes a scenario's values.
 /**:
@@ -12,17 +14,18 @@
     camera_mount_x: 0.15           # [0.0, 1.0] m, camera ahead of the robot centre
     camera_mount_z: 0.30           # [0.01, 2.0] m, camera above the floor
 
-ir_scanner:
+/**/ir_scanner:
   ros__parameters:
     calibration_offset: 0.0        # [-1.0, 1.0] m, update step: corrected = scale * raw + offset (docs/algorithms.md A.2)
     calibration_scale: 1.0         # [0.5, 2.0] update step scale
     dropout_fill_tolerance: 0.15   # [0.0, 1.0] m, a single missing cell between returns this close is filled
+    ir_mount_z: 0.05               # [0.0, 2.0] m, IR sensor height above the floor: the static TF base_link -> ir_link
 
-camera:
+/**/camera:
   ros__parameters:
     min_area_px: 6                 # [1, 100000] px, smaller colour blobs are ignored
 
-observation:
+/**/observation:
   ros__parameters:
     target_ir_radius: 0.11         # [0.0, 5.0] m, a target ball's section in the IR plane (0.15 m ball at 0.05 m)
     edge_threshold: 0.02           # [0.0, 1.0] m/cell, Sobel |G| above this (+ relative part) cuts a segment (A.3)
@@ -33,7 +36,7 @@ observation:
     target_range_tolerance: 0.3    # [0.0, 1.0] IR range accepted for a target within this fraction of the size range
     target_cell_tolerance: 0.04    # [0.0, 1.0] m, IR returns this close to a target's disc belong to it
 
-target_tracker:
+/**/target_tracker:
   ros__parameters:
     sensing_range: 2.5             # [0.1, 100.0] m, the sensing boundary SB (docs/algorithms.md C)
     virtual_distance: 0.0          # [0.0, 10.0] m, distance of the virtual point r_v (0 = d_u, docs/algorithms.md C.2)
@@ -41,7 +44,7 @@ target_tracker:
     tie_tolerance: 0.05            # [0.0, 1.0] m, s1 / s2 candidates this close to the best are tied: the one nearest in bearing to f_max (or h) wins
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
 
-local_interaction:
+/**/local_interaction:
   ros__parameters:
     safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (docs/algorithms.md B)
     attraction_gain: 0.5           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction)
@@ -49,7 +52,7 @@ local_interaction:
     attraction_stop: 0.6           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); 0.6 ~ d_u / sqrt(3), a lattice cell's centre
     avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them
 
-hybrid_servo:
+/**/hybrid_servo:
   ros__parameters:
     strategy: hybrid               # hybrid | ibvs | pbvs: the product (PBVS translation + IBVS rotation), pure eq. 2, or pure PBVS
     position_gain: 1.0             # [0.0, 20.0] 1/s, PBVS translation gain towards r_ti (docs/algorithms.md B, D)
@@ -71,7 +74,7 @@ hybrid_servo:
     depth_radius_std_px: 0.3       # [0.001, 100.0] px, depth observer: noise of the apparent radius (size-based depth)
     depth_process_std: 0.1         # [0.0, 10.0] m/sqrt(s), depth observer: random walk of the depth prediction
 
-nekf_estimator:
+/**/nekf_estimator:
   ros__parameters:
     filter: nekf                   # nekf | ekf: the neural-network EKF (paper §6, core.nekf) or the plain EKF (comparison runs)
     wheel_radius: 0.04             # [0.001, 1.0] m, nominal (Table 1); the world's true value may differ
@@ -87,7 +90,7 @@ nekf_estimator:
     target_weight_std: 0.1         # [0.0, 10.0] NEKF: prior std of the target block's output weights (hidden layer: 0.1 of it)
     network_seed: 0                # [0, 1000000] NEKF: seed of the hidden layer's initial weights
 
-base_driver:
+/**/base_driver:
   ros__parameters:
     wheel_radius: 0.04             # [0.001, 1.0] m, nominal (Table 1)
     wheel_distance: 0.135          # [0.001, 2.0] m, centre to wheel

@@ -36,6 +36,7 @@ MODULE_TIERS = {
     "test_bag": "unit",
     "test_base_control": "unit",
     "test_camera_render": "unit",
+    "test_conventions": "proc",
     "test_ekf": "unit",
     "test_interaction": "unit",
     "test_launch": "unit",

@@ -134,7 +134,10 @@ def test_message_definitions_cover_every_table_type():
     )
     table = expected_topics(3)
     assert len(table) == len(WORLD_TOPICS) + 3 * len(ROBOT_TOPICS)
-    assert table["/robot_2/cmd_vel"].type == "geometry_msgs/msg/Twist" and not table["/robot_2/servo/status"].required
+    assert (
+        table["/robot_2/cmd_vel"].type == "geometry_msgs/msg/TwistStamped"
+        and not table["/robot_2/servo/status"].required
+    )
 
 
 def test_stamps_are_read_from_raw_cdr_and_bad_ones_fall_back_to_the_clock():
@@ -302,7 +305,11 @@ def test_counts_match_what_the_nodes_published(recorded):
     # world_sim: /clock and ground truth once per tick plus the final state, markers every 0.1 s,
     # /diagnostics every simulated second
     assert counts["/clock"] == counts["/world/robots"] == counts["/world/targets"] == ticks + 1
-    assert counts["/world/markers"] == math.ceil(ticks / 2) and counts["/diagnostics"] == math.ceil(ticks / 20)
+    world_reports = sum(
+        any(s.hardware_id == "world_sim" for s in deserialize_message(m.data, DiagnosticArray).status)
+        for m in BagReader(recorded.bag).messages(["/diagnostics"])  # the robots' nodes report there too
+    )
+    assert counts["/world/markers"] == math.ceil(ticks / 2) and world_reports == math.ceil(ticks / 20)
     every = ImagePolicy.parse("every:10").every
     for i, robot in enumerate(summary["robots"]):
         ns = f"/robot_{i}"
@@ -325,9 +332,9 @@ def test_counts_match_what_the_nodes_published(recorded):
             assert counts[f"{ns}/{rel}"] == ticks, rel  # one output per tick (docs/architecture.md §4)
         # each of the eight nodes reports its counters every 20 ticks (among other statuses)
         reports = Counter()
-        for m in BagReader(recorded.bag).messages([f"{ns}/diagnostics"]):
+        for m in BagReader(recorded.bag).messages(["/diagnostics"]):  # the standard topic, by hardware_id
             for status in deserialize_message(m.data, DiagnosticArray).status:
-                if any(v.key == "ticks" for v in status.values):
+                if status.hardware_id == ns[1:] and any(v.key == "ticks" for v in status.values):
                     reports[status.name] += 1
         assert len(reports) == 8 and set(reports.values()) == {ticks // 20}, reports
     left_out = yaml.safe_load(meta["custom_data"]["swarm_tracking"])["left_out"]

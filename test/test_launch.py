@@ -61,7 +61,8 @@ def test_robot_parameters_come_from_the_scenario():
     params = robot_parameters(scenario)
     common = params["/**"]["ros__parameters"]
     assert common["d_u"] == 1.4 and common["robot_radius"] == 0.2 and common["mode"] == "realtime"
-    assert params["target_tracker"]["ros__parameters"]["sensing_range"] == 3.0
+    assert params["/**/target_tracker"]["ros__parameters"]["sensing_range"] == 3.0
+    assert params["/**/base_driver"]["ros__parameters"]["mass"] == scenario["robot"]["mass"]
     assert "wheel_radius" not in json.dumps(params)  # the world's true radius stays unknown to the robot
 
 
@@ -179,7 +180,8 @@ def test_a_dead_robot_stops_the_run_and_says_which(tmp_path, ros_env):
 def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_all(tmp_path, ros_env):
     """docs/architecture.md §2, audited on the live graph of a run in which two robots share one process
     (the layout most likely to leak): a robot's nodes subscribe only to their own namespace and
-    /clock, and publish only into it (plus /rosout and /parameter_events). Then SIGINT to the
+    /clock, and publish only into it (plus /rosout, /parameter_events and their health on the
+    standard /diagnostics, to which no robot node subscribes). Then SIGINT to the
     launcher mid-run leaves no process of the run alive and a finalised bag that both the mcap
     reader and rosbags open."""
     import rclpy
@@ -220,7 +222,8 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
                 break
             time.sleep(0.2)
         assert len(robot_nodes) == 3 * len(ROBOT_NODES), robot_nodes
-        allowed_in, allowed_out = {"/clock", "/parameter_events"}, {"/rosout", "/parameter_events"}
+        allowed_in, allowed_out = {"/clock", "/parameter_events"}, {"/rosout", "/parameter_events", "/diagnostics"}
+        seen_outputs = set()
         seen_inputs = set()
         for name, ns in robot_nodes:
             for topic, _ in node.get_subscriber_names_and_types_by_node(name, ns):
@@ -228,6 +231,7 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
                 seen_inputs.add(topic.replace(ns, "/robot_i"))
             for topic, _ in node.get_publisher_names_and_types_by_node(name, ns):
                 assert topic.startswith(ns + "/") or topic in allowed_out, f"{ns}/{name} publishes {topic}"
+                seen_outputs.add(topic.replace(ns, "/robot_i"))
         assert {
             "/robot_i/ir/sweep",
             "/robot_i/camera/image_raw",
@@ -235,6 +239,7 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
             "/robot_i/cmd_vel",
             "/clock",
         } <= seen_inputs
+        assert {"/diagnostics", "/robot_i/tf", "/robot_i/tf_static", "/robot_i/cmd_vel"} <= seen_outputs
         from rosgraph_msgs.msg import Clock
 
         ticks = []

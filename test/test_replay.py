@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 from bag_run import record_command, record_run, replay_command, wait_for_line
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import TwistStamped
 from rclpy.serialization import deserialize_message
 from rosproc import executable, start, stop
 from sensor_msgs.msg import JointState
@@ -47,7 +47,7 @@ def original(tmp_path_factory, ros_env):
 def _twists(bag: Path) -> list[tuple[float, ...]]:
     out = []
     for m in BagReader(bag).messages([f"{NS}/cmd_vel"]):  # receipt order
-        t = deserialize_message(m.data, Twist)
+        t = deserialize_message(m.data, TwistStamped).twist
         out.append((t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z))
     return out
 

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from geometry_msgs.msg import PointStamped, PoseArray, Twist
+from geometry_msgs.msg import PointStamped, PoseArray, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -163,14 +163,17 @@ def test_ir_scanner_updates_the_sweep_and_survives_bad_scans(harness, world_fram
     tick_inputs(harness, pubs, {f"{ns}/ir/sweep": sweep_msg(sweep, 1)}, 1)
     (scan,) = outputs_for(harness, f"{ns}/ir/scan", 1)
     assert len(scan.ranges) == 180 and len(scan.intensities) == 180
-    assert np.count_nonzero(np.array(scan.ranges)) >= np.count_nonzero(sweep) - 3
+    returns = np.isfinite(np.array(scan.ranges))
+    assert returns.sum() >= np.count_nonzero(sweep) - 3
+    assert np.all(np.isposinf(np.array(scan.ranges)[~returns]))  # no return is +inf (REP-117), never 0
+    assert np.all(np.isposinf(np.array(sweep_msg(sweep, 1).ranges)[sweep == 0]))  # world_sim's sweep too
     assert max(scan.intensities) > 0.02  # the Sobel edge strength marks the neighbours' edges
     # malformed sweeps are dropped and counted, the tick still gets an answer ("no returns")
     bad = sweep_msg(sweep, 2)
     bad.ranges[10] = math.nan
     tick_inputs(harness, pubs, {f"{ns}/ir/sweep": bad}, 2)
     (empty,) = outputs_for(harness, f"{ns}/ir/scan", 2)
-    assert not np.any(np.array(empty.ranges))
+    assert np.all(np.isposinf(np.array(empty.ranges)))
     empty_scan = sweep_msg(sweep, 3)
     empty_scan.ranges = []
     tick_inputs(harness, pubs, {f"{ns}/ir/sweep": empty_scan}, 3)
@@ -323,7 +326,7 @@ def test_hybrid_servo_commands_a_velocity(harness, world_frame):
         f"{ns}/odom": Odometry,
         f"{ns}/camera/camera_info": CameraInfo,
     }
-    pubs = harness.connect(inputs, {f"{ns}/cmd_vel": Twist})
+    pubs = harness.connect(inputs, {f"{ns}/cmd_vel": TwistStamped})
     features = np.zeros(1, convert.FEATURE_DTYPE)
     features["u"], features["class_id"], features["x"], features["y"], features["radius"] = 20.0, 0, 2.0, -0.5, 6.0
     harness.clock.publish(Clock(clock=stamp(1)))
@@ -340,7 +343,10 @@ def test_hybrid_servo_commands_a_velocity(harness, world_frame):
     before = len(harness.received[f"{ns}/cmd_vel"])
     tick_inputs(harness, pubs, messages, 1)
     assert harness.wait(lambda: len(harness.received[f"{ns}/cmd_vel"]) > before)
-    cmd = harness.received[f"{ns}/cmd_vel"][-1]
+    stamped = harness.received[f"{ns}/cmd_vel"][-1]
+    assert convert.ns_from_stamp(stamped.header.stamp) == convert.ns_from_stamp(stamp(1))  # stamped with its tick
+    assert stamped.header.frame_id == f"{ns[1:]}/base_link"
+    cmd = stamped.twist
     assert cmd.linear.x > 0.1  # towards the goal
     assert cmd.angular.z < 0  # the target is right of centre (u > 0): turn right
 
@@ -348,20 +354,18 @@ def test_hybrid_servo_commands_a_velocity(harness, world_frame):
 def test_base_driver_turns_cmd_vel_into_wheel_torques(harness):
     ns = NAMESPACE["base_driver"]
     pubs = harness.connect(
-        {f"{ns}/wheels/state": JointState, f"{ns}/cmd_vel": Twist}, {f"{ns}/wheels/command": JointState}
+        {f"{ns}/wheels/state": JointState, f"{ns}/cmd_vel": TwistStamped}, {f"{ns}/wheels/command": JointState}
     )
     harness.clock.publish(Clock(clock=stamp(1)))
     pubs[f"{ns}/wheels/state"].publish(convert.joint_state(stamp(1), position=[0, 0, 0], velocity=[0.0, 0.0, 0.0]))
     time.sleep(0.3)  # lockstep pairs cmd_vel with the latest wheels/state
-    forward = Twist()
-    forward.linear.x = 0.3
+    forward = convert.twist_stamped((0.3, 0.0, 0.0), stamp(1), "robot/base_link")
     pubs[f"{ns}/cmd_vel"].publish(forward)
     (command,) = outputs_for(harness, f"{ns}/wheels/command", 1)
     effort = np.array(command.effort)
     assert effort.shape == (3,) and np.all(np.abs(effort) <= 0.5 + 1e-9)
     assert effort[0] < 0 < effort[2] and abs(effort[1]) < 1e-6  # wheels 0 and 2 drive +x, wheel 1 idles
-    nan = Twist()
-    nan.linear.x = math.nan
+    nan = convert.twist_stamped((math.nan, 0.0, 0.0), stamp(2), "robot/base_link")
     harness.clock.publish(Clock(clock=stamp(2)))
     pubs[f"{ns}/wheels/state"].publish(convert.joint_state(stamp(2), position=[0, 0, 0], velocity=[0.0, 0.0, 0.0]))
     time.sleep(0.3)

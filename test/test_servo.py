@@ -463,7 +463,7 @@ def servo_node(ros_env):
 
     rclpy = pytest.importorskip("rclpy")
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PointStamped, Twist
+    from geometry_msgs.msg import PointStamped, TwistStamped
     from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
@@ -479,7 +479,7 @@ def servo_node(ros_env):
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     received = {"cmd_vel": [], "servo/status": []}
-    node.create_subscription(Twist, f"{NODE_NS}/cmd_vel", received["cmd_vel"].append, RELIABLE)
+    node.create_subscription(TwistStamped, f"{NODE_NS}/cmd_vel", received["cmd_vel"].append, RELIABLE)
     node.create_subscription(DiagnosticArray, f"{NODE_NS}/servo/status", received["servo/status"].append, RELIABLE)
     types = {
         "interaction/goal": PointStamped,
@@ -582,7 +582,7 @@ def test_node_answers_every_tick_with_one_command_and_one_status(servo_node):
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in h["received"]["servo/status"]]
     assert sorted(stamps) == [t * NODE_TICK_NS for t in range(1, 7)]  # one status per tick
     assert len(h["received"]["cmd_vel"]) == 6  # one command per tick
-    cmd = h["received"]["cmd_vel"][-1]
+    cmd = h["received"]["cmd_vel"][-1].twist
     assert cmd.angular.z < 0.0 and cmd.linear.x > 0.1
 
 

@@ -36,10 +36,9 @@ ROBOT_TOPICS: dict[str, str] = {
     "interaction/goal": "geometry_msgs/msg/PointStamped",
     "odom": "nav_msgs/msg/Odometry",
     "tracking/target_estimate": "nav_msgs/msg/Odometry",
-    "cmd_vel": "geometry_msgs/msg/Twist",
+    "cmd_vel": "geometry_msgs/msg/TwistStamped",
     "wheels/state": "sensor_msgs/msg/JointState",
     "wheels/command": "sensor_msgs/msg/JointState",
-    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "servo/status": "diagnostic_msgs/msg/DiagnosticArray",
 }
 

@@ -62,16 +62,23 @@ def description_and_range(comment: str) -> tuple[str, tuple[float, float] | None
     return comment, (as_number(low), as_number(high))
 
 
+def node_section(node_name: str) -> str:
+    """The params-file key of a node in any namespace: ``/**/target_tracker``. rclpy matches a
+    plain ``target_tracker:`` key against the full name only, never ``/robot_0/target_tracker``."""
+    return f"/**/{node_name}"
+
+
 def node_parameter_defaults(
     node_name: str, file_name: str = "robot.yaml"
 ) -> dict[str, tuple[object, str, tuple | None]]:
     """A node's parameters from a --params-file YAML in config/: the ``/**`` section merged with
-    the node's own. name -> (default, description, range or None)."""
+    the node's own (``/**/node_name``, or a plain ``node_name``). name -> (default, description,
+    range or None)."""
     path = config_dir() / file_name
     data = yaml.safe_load(path.read_text()) or {}
     comments = yaml_key_comments(path)
     result: dict[str, tuple[object, str, tuple | None]] = {}
-    for section in ("/**", node_name):
+    for section in ("/**", node_name, node_section(node_name)):
         params = (data.get(section) or {}).get("ros__parameters") or {}
         for name, value in params.items():
             description, value_range = description_and_range(comments.get(f"{section}.ros__parameters.{name}", name))

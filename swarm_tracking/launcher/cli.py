@@ -30,7 +30,7 @@ from pathlib import Path
 
 import yaml
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from swarm_tracking import localhost_discovery_default
 from swarm_tracking.core.scenario import ScenarioError, load_scenario
 from swarm_tracking.launcher.children import Child, process_resources, start_child, stop_children
 from swarm_tracking.launcher.plan import (
@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--duration",
         type=float,
         metavar="T",
-        help="simulated seconds (default: the scenario's; 60 s in the default scenario run by this launcher)",
+        help="simulated seconds (default: the scenario's; 60 s in config/default.yaml)",
     )
     p.add_argument(
         "--mode",
@@ -133,8 +133,6 @@ def scenario_overrides(options: argparse.Namespace) -> dict:
     ):
         if value is not None:
             overrides[key] = value
-    if options.duration is None and options.scenario == "default" and "duration" not in overrides:
-        overrides["duration"] = 60.0  # the main job: the paper's runs are a minute (README)
     return overrides
 
 
@@ -250,9 +248,9 @@ class Launch:
                 if status.name.endswith(": connection"):
                     self.node_connection[status.name[: -len(": connection")]] = status.message == "connected"
 
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        for i in range(int(self.scenario["robots"]["count"])):
-            node.create_subscription(DiagnosticArray, f"/robot_{i}/diagnostics", on_robot_diagnostics, reliable)
+        # every robot node reports on /diagnostics (hardware_id = its robot); world_sim too
+        reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_robot_diagnostics, reliable)
         node.create_subscription(
             Clock, "/clock", on_clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         )
@@ -265,7 +263,7 @@ class Launch:
         return node
 
     def robots_connected(self) -> tuple[bool, str]:
-        """Every node of every robot has said on its ``diagnostics`` that all its inputs and chain
+        """Every node of every robot has said on ``/diagnostics`` that all its inputs and chain
         outputs are matched (ros.robot_node), which holds for any process layout; the launcher's
         own view of the graph would not do: DDS matches each pair of processes separately."""
         count = int(self.scenario["robots"]["count"])
@@ -371,6 +369,7 @@ def run_report(bag: Path) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     options = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    localhost_discovery_default()  # the launcher's own node, and (child_env) every child
     try:
         isolation = Isolation.parse(options.isolation)
         if options.report and options.record is None:

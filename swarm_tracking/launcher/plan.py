@@ -18,6 +18,7 @@ from pathlib import Path
 
 import yaml
 
+from swarm_tracking.core.config_files import node_section
 from swarm_tracking.executables import EXECUTABLES
 
 #: The eight nodes of a robot, downstream first (each subscription exists before its publisher
@@ -82,7 +83,8 @@ def executable_argv(name: str, search_dirs: list[Path] | None = None) -> list[st
 
 
 def robot_parameters(scenario: dict) -> dict:
-    """The robot parameters a scenario fixes (ROS --params-file layout, ``/**`` for every node).
+    """The robot parameters a scenario fixes (ROS --params-file layout: ``/**`` for every node,
+    ``/**/<node>`` for one node in every namespace; a plain ``<node>`` key would miss /robot_i/<node>).
 
     The nominal wheel radius is deliberately *not* passed: the scenario's ``robot.wheel_radius``
     is the world's true value, which the robot's model may not know (the NEKF's mismatch case).
@@ -100,8 +102,9 @@ def robot_parameters(scenario: dict) -> dict:
         common["target_radius"] = float(scenario["targets"][0]["radius"])
     return {
         "/**": {"ros__parameters": common},
-        "target_tracker": {"ros__parameters": {"sensing_range": float(scenario["ir"]["d_max"])}},
-        "base_driver": {
+        node_section("ir_scanner"): {"ros__parameters": {"ir_mount_z": float(scenario["ir"]["height"])}},
+        node_section("target_tracker"): {"ros__parameters": {"sensing_range": float(scenario["ir"]["d_max"])}},
+        node_section("base_driver"): {
             "ros__parameters": {
                 "mass": float(robot["mass"]),
                 "inertia": float(robot["inertia"]),

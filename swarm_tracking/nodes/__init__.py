@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import sys
+
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from swarm_tracking import localhost_discovery_default
 
 
 def spin_until_shutdown(executor, context=None) -> None:
@@ -44,7 +46,14 @@ def make_executor(context=None):
 
 
 def run_node(node_class, args=None) -> int:
-    """main() of a single-node executable (what `ros2 run swarm_tracking <node>` starts)."""
+    """main() of a single-node executable (what `ros2 run swarm_tracking <node>` starts);
+    ``--help`` / ``-h`` print its usage and parameters without starting rclpy."""
+    from swarm_tracking.ros.usage import help_requested, node_usage
+
+    if help_requested(sys.argv if args is None else args):
+        print(node_usage(node_class))
+        return 0
+    localhost_discovery_default()
     rclpy.init(args=args)
     node = None
     try:

@@ -1,8 +1,9 @@
 """base_driver: cmd_vel -> wheel torques by omni inverse kinematics and per-wheel PID.
 
 Paper §7-8, Table 1; docs/algorithms.md F; core.base_control (Table 1 gains with an explicit unit
-scale and an inverse-dynamics feed-forward, argued there). ``cmd_vel`` (Twist) has no stamp:
-in lockstep each cmd_vel answers the one ``wheels/state`` not answered yet (world_sim publishes
+scale and an inverse-dynamics feed-forward, argued there). ``cmd_vel`` (TwistStamped, stamped
+with its tick by hybrid_servo; the pairing below does not rely on the stamp, so an unstamped
+publisher works too): in lockstep each cmd_vel answers the one ``wheels/state`` not answered yet (world_sim publishes
 the next tick only after this command, so there is at most one), and the command is stamped
 with that state's stamp. The two arrive in either order: the state comes straight from
 world_sim, the cmd_vel through the robot's whole chain, and under load the chain can win (then
@@ -18,7 +19,7 @@ Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effo
 from __future__ import annotations
 
 import numpy as np
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 
 from swarm_tracking.core.base_control import WheelPid, wheel_inertia_matrix, wheel_setpoints
@@ -30,6 +31,8 @@ from swarm_tracking.ros.robot_node import DropInput, RobotNode
 
 
 class BaseDriver(RobotNode):
+    #: the PID and the omni geometry are built at start-up; these two are read on every command
+    DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {"max_wheel_speed", "tick_rate"}
     #: The robot host creates the command publisher only once the robot's chain is connected.
     DEFERRED_ACTIVATION = True
 
@@ -53,7 +56,7 @@ class BaseDriver(RobotNode):
         self.last_command_stamp: int | None = None
         self.twist_waiting = False  # lockstep: a cmd_vel arrived before its tick's wheels/state
         self.twist = np.zeros(3)
-        self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
+        self.create_subscription(TwistStamped, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
         self.create_subscription(JointState, "wheels/state", self.on_wheel_state, self.sensor_qos)
         if activate_now:
             self.activate()
@@ -77,8 +80,8 @@ class BaseDriver(RobotNode):
             self.twist_waiting = False
             self.command(stamp_ns, speeds)
 
-    def on_cmd_vel(self, msg: Twist) -> None:
-        twist = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
+    def on_cmd_vel(self, msg: TwistStamped) -> None:
+        twist = convert.twist_from_stamped(msg)
         if not np.all(np.isfinite(twist)):
             self.drop("not_finite", "cmd_vel: NaN or inf; this tick stops the wheels")
             twist = np.zeros(3)

@@ -2,7 +2,9 @@
 
 docs/algorithms.md A.5 and D: colour segmentation per appearance class, ball-centre fit with sub-pixel
 accuracy and apparent radius (core.vision). Publishes ``camera/features`` (PointCloud2, one
-point per detection, float32 fields of convert.FEATURE_FIELDS), one per image, even when empty.
+point per detection, float32 fields of convert.FEATURE_FIELDS), one per image, even when empty,
+and the static TF ``robot_i/base_link -> robot_i/camera_optical_frame`` (camera_mount_x, 0,
+camera_mount_z; optical axes) on ``tf_static`` (ros.tf), again whenever the mount parameters change.
 
     ros2 run swarm_tracking camera --ros-args -r __ns:=/robot_3
 """
@@ -18,6 +20,7 @@ from swarm_tracking.core import vision
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
+from swarm_tracking.ros.tf import TfBroadcaster
 
 
 def camera_model(info: CameraInfo, mount_x: float, mount_z: float) -> SimpleNamespace:
@@ -50,12 +53,36 @@ def features_of(detections, camera, target_radius: float) -> np.ndarray:
 
 
 class Camera(RobotNode):
+    DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {
+        "camera_mount_x",
+        "camera_mount_z",
+        "min_area_px",
+        "target_radius",
+    }
+
     def __init__(self, **node_kwargs):
         super().__init__("camera", **node_kwargs)
         self.features_pub = self.create_output(PointCloud2, "camera/features")
+        self.tf_static = TfBroadcaster(self, static=True)
+        self.parameters_changed("camera_mount_x")
         self.join = self.make_join(["image", "info"], self.on_tick, trigger="image")
         self.subscribe_input(Image, "camera/image_raw", lambda m: (m, parse.rgb_image(m)), self.join, "image")
         self.subscribe_input(CameraInfo, "camera/camera_info", parse.camera_intrinsics, self.join, "info")
+
+    def parameters_changed(self, name: str) -> None:
+        if name in ("camera_mount_x", "camera_mount_z"):
+            mount = (self.params.camera_mount_x, 0.0, self.params.camera_mount_z)
+            self.tf_static.send(
+                [
+                    convert.transform_stamped(
+                        self.get_clock().now().to_msg(),
+                        self.frame("base_link"),
+                        self.frame("camera_optical_frame"),
+                        mount,
+                        convert.OPTICAL_ROTATION,
+                    )
+                ]
+            )
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         info, image = inputs["info"], inputs["image"]

@@ -19,7 +19,8 @@ the tracked target's range differing from the feature's own size range by more t
 means "IR" (the same float32 numbers give the same range to ~1e-7 m otherwise).
 
 Publishes, one of each per input tick, stamped with the tick:
-- ``cmd_vel`` (geometry_msgs/Twist in base_link: linear.x, linear.y, angular.z);
+- ``cmd_vel`` (geometry_msgs/TwistStamped, frame robot_i/base_link: twist.linear.x, twist.linear.y,
+  twist.angular.z; stamped with the tick, as ros2_controllers take it from jazzy on);
 - ``servo/status`` (diagnostic_msgs/DiagnosticArray, reliable): one DiagnosticStatus named
   ``hybrid_servo`` (hardware_id = the robot's namespace, level OK, WARN while searching,
   message = the mode) with KeyValues (numbers as decimal strings, "nan" when unknown):
@@ -42,7 +43,7 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped, Twist
+from geometry_msgs.msg import PointStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, PointCloud2
 
@@ -165,15 +166,16 @@ def status_message(
 
 
 class HybridServoNode(RobotNode):
+    #: the servo is built from its parameters at the first camera_info: all read_only
+    CHOICES = {**RobotNode.CHOICES, "strategy": tuple(STRATEGIES)}
+
     def __init__(self, **node_kwargs):
         super().__init__("hybrid_servo", **node_kwargs)
-        if self.params.strategy not in STRATEGIES:
-            raise ValueError(f"parameter strategy must be one of {', '.join(STRATEGIES)}, got {self.params.strategy!r}")
         self.servo: HybridServo | None = None
         self.camera_size: tuple | None = None
         self.last_stamp_ns: int | None = None
         self.last_output: ServoOutput | None = None
-        self.cmd_pub = self.create_output(Twist, "cmd_vel")
+        self.cmd_pub = self.create_output(TwistStamped, "cmd_vel")
         # not part of the robot's chain (nobody inside the robot listens): a plain reliable publisher
         self.status_pub = self.create_publisher(DiagnosticArray, "servo/status", RELIABLE)
         keys = ["goal", "target", "estimate", "features", "odom", "info"]
@@ -234,7 +236,9 @@ class HybridServoNode(RobotNode):
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         hardware_id = self.get_namespace().strip("/") or "robot"
         if inputs["info"] is None and self.servo is None:  # nothing to servo with yet: stand still this tick
-            self.cmd_pub.publish(Twist())
+            self.cmd_pub.publish(
+                convert.twist_stamped((0.0, 0.0, 0.0), convert.stamp_from_ns(stamp_ns), self.frame("base_link"))
+            )
             self.status_pub.publish(status_message(stamp_ns, hardware_id, None, self.params.strategy, 0))
             return
         servo = self.servo if inputs["info"] is None else self._servo_for(inputs["info"])
@@ -251,9 +255,7 @@ class HybridServoNode(RobotNode):
         ir_depth = ir_depth_of(inputs["target"], row, servo.camera.mount_x)
         out = servo.step(goal, feature, estimate, dt, ir_depth=ir_depth)
         self.last_output = out
-        cmd = Twist()
-        cmd.linear.x, cmd.linear.y, cmd.angular.z = (float(v) for v in out.twist)
-        self.cmd_pub.publish(cmd)
+        self.cmd_pub.publish(convert.twist_stamped(out.twist, convert.stamp_from_ns(stamp_ns), self.frame("base_link")))
         self.status_pub.publish(
             status_message(
                 stamp_ns, hardware_id, out, servo.strategy, servo.switch_count, servo.camera.fx * servo.desired_y

@@ -2,8 +2,9 @@
 
 Paper §3.1 / docs/algorithms.md A.1-A.3: measurement arrays, update step (calibration, dropout filling,
 isolated returns dropped), circular Sobel edge enhancement. Publishes ``ir/scan`` (LaserScan):
-``ranges`` = updated distances (0 = no return), ``intensities`` = |G|, the Sobel edge strength
+``ranges`` = updated distances (+inf = no return, REP-117), ``intensities`` = |G|, the Sobel edge strength
 in m per cell (the paper's "estimated distance ... recorded as an integer value of intensity").
+Also the static TF ``robot_i/base_link -> robot_i/ir_link`` (0, 0, ir_mount_z) on ``tf_static`` (ros.tf).
 
     ros2 run swarm_tracking ir_scanner --ros-args -r __ns:=/robot_3
 """
@@ -20,12 +21,30 @@ from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.parse import sweep_ranges
 from swarm_tracking.ros.robot_node import RobotNode
+from swarm_tracking.ros.tf import TfBroadcaster
 
 
 class IrScanner(RobotNode):
+    DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {
+        "calibration_offset",
+        "calibration_scale",
+        "dropout_fill_tolerance",
+    }
+
     def __init__(self, **node_kwargs):
         super().__init__("ir_scanner", **node_kwargs)
         self.scan_pub = self.create_output(LaserScan, "ir/scan")
+        self.tf_static = TfBroadcaster(self, static=True)
+        self.tf_static.send(
+            [
+                convert.transform_stamped(
+                    self.get_clock().now().to_msg(),
+                    self.frame("base_link"),
+                    self.frame("ir_link"),
+                    (0.0, 0.0, self.params.ir_mount_z),
+                )
+            ]
+        )
         self.join = self.make_join(["sweep"], self.on_tick)
         self.subscribe_input(LaserScan, "ir/sweep", sweep_ranges, self.join, "sweep")
         self.last_geometry = None  # (cells, range_min, range_max) of the last good sweep
@@ -63,7 +82,7 @@ class IrScanner(RobotNode):
             range_min=msg.range_min,
             range_max=msg.range_max,
         )
-        out.ranges = array.array("f", np.where(updated.valid, updated.distances, 0.0).astype(np.float32).tobytes())
+        out.ranges = array.array("f", np.where(updated.valid, updated.distances, np.inf).astype(np.float32).tobytes())
         out.intensities = array.array("f", np.abs(gradient).astype(np.float32).tobytes())
         self.scan_pub.publish(out)
 

@@ -69,13 +69,18 @@ def interaction_goal_with_avoidance(neighbours: np.ndarray, target, obstacle_poi
 
 
 class LocalInteraction(RobotNode):
+    DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {
+        "d_u",
+        "safety_distance",
+        "attraction_gain",
+        "attraction_robots",
+        "attraction_stop",
+        "avoidance_gain",
+    }
+    CHOICES = {**RobotNode.CHOICES, "attraction_robots": ATTRACTION_ROBOTS}
+
     def __init__(self, **node_kwargs):
         super().__init__("local_interaction", **node_kwargs)
-        if self.params.attraction_robots not in ATTRACTION_ROBOTS:
-            raise ValueError(
-                f"attraction_robots: must be one of {', '.join(ATTRACTION_ROBOTS)}, got "
-                f"{self.params.attraction_robots!r}"
-            )
         self.goal_pub = self.create_output(PointStamped, "interaction/goal")
         self.join = self.make_join(["neighbors", "target", "scan"], self.on_tick, trigger="neighbors")
         self.subscribe_input(PoseArray, "tracking/neighbors", parse.points, self.join, "neighbors")

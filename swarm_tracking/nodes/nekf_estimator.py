@@ -10,7 +10,8 @@ function. The target followed is the one the tracker follows: the largest 1/d^2 
 torch is imported only when ``filter`` is ``nekf`` (docs/dependency-costs.md: ~1 s and ~210 MB per process).
 
 Publishes ``odom`` (nav_msgs/Odometry, frame robot_i/odom, child robot_i/base_link, body
-twist from the encoders, with the NEKF's learnt wheel correction) and
+twist from the encoders, with the NEKF's learnt wheel correction), the same pose as the
+TF ``robot_i/odom -> robot_i/base_link`` on ``tf`` (ros.tf, REP-105), and
 ``tracking/target_estimate`` (Odometry in robot_i/base_link: the target centre relative to the
 robot, its velocity over the floor in base_link axes, with covariances; child_frame_id
 ``robot_i/target`` when there is an estimate, "" when there is none). The velocity is the
@@ -32,12 +33,16 @@ from swarm_tracking.core.tracking import gravitational_preference
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
+from swarm_tracking.ros.tf import TfBroadcaster
 
 FILTERS = ("nekf", "ekf")
 NO_ESTIMATE = ""  # child_frame_id of a target estimate that does not exist
 
 
 class NekfEstimator(RobotNode):
+    #: the filter is built from its parameters at start-up: all read_only
+    CHOICES = {**RobotNode.CHOICES, "filter": FILTERS}
+
     def __init__(self, **node_kwargs):
         super().__init__("nekf_estimator", **node_kwargs)
         p = self.params
@@ -48,8 +53,6 @@ class NekfEstimator(RobotNode):
             range_std=p.range_std,
             bearing_std=p.bearing_std,
         )
-        if p.filter not in FILTERS:
-            raise ValueError(f"parameter filter must be one of {', '.join(FILTERS)}, got {p.filter!r}")
         if p.filter == "nekf":
             from swarm_tracking.core.nekf import NekfConfig, NeuralEkf  # imports torch
 
@@ -66,6 +69,7 @@ class NekfEstimator(RobotNode):
         self.last_stamp_ns: int | None = None
         self.last_wheel_speeds = np.zeros(3)
         self.odom_pub = self.create_output(Odometry, "odom")
+        self.tf = TfBroadcaster(self)  # not in the chain: nobody inside the robot listens
         self.estimate_pub = self.create_output(Odometry, "tracking/target_estimate")
         self.join = self.make_join(["wheels", "targets"], self.on_tick, trigger="wheels")
         self.subscribe_input(JointState, "wheels/state", parse.wheel_state, self.join, "wheels")
@@ -97,6 +101,7 @@ class NekfEstimator(RobotNode):
                 stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose, twist, self.filter.pose_covariance
             )
         )
+        self.tf.send([convert.planar_transform(stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose)])
         if self.filter.has_target:
             estimate, cov = self.filter.target_in_robot_frame()
             position_cov = np.zeros((3, 3))

@@ -25,8 +25,28 @@ from swarm_tracking.ros.robot_node import RobotNode
 
 
 class Observation(RobotNode):
+    DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {
+        "robot_radius",
+        "edge_threshold",
+        "edge_threshold_rel",
+        "fit_tolerance",
+        "chord_tolerance",
+        "min_segment_cells",
+        "target_ir_radius",
+        "target_range_tolerance",
+        "target_cell_tolerance",
+    }
+
     def __init__(self, **node_kwargs):
         super().__init__("observation", **node_kwargs)
+        self.parameters_changed("")
+        self.neighbors_pub = self.create_output(PoseArray, "observation/neighbors")
+        self.targets_pub = self.create_output(PoseArray, "observation/targets")
+        self.join = self.make_join(["scan", "features"], self.on_tick, trigger="scan")
+        self.subscribe_input(LaserScan, "ir/scan", parse.sweep_ranges, self.join, "scan")
+        self.subscribe_input(PointCloud2, "camera/features", parse.features, self.join, "features")
+
+    def parameters_changed(self, name: str) -> None:
         p = self.params
         self.observation_params = ObservationParams(
             robot_radius=p.robot_radius,
@@ -39,11 +59,6 @@ class Observation(RobotNode):
             target_range_tolerance=p.target_range_tolerance,
             target_cell_tolerance=p.target_cell_tolerance,
         )
-        self.neighbors_pub = self.create_output(PoseArray, "observation/neighbors")
-        self.targets_pub = self.create_output(PoseArray, "observation/targets")
-        self.join = self.make_join(["scan", "features"], self.on_tick, trigger="scan")
-        self.subscribe_input(LaserScan, "ir/scan", parse.sweep_ranges, self.join, "scan")
-        self.subscribe_input(PointCloud2, "camera/features", parse.features, self.join, "features")
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")

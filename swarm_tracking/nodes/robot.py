@@ -17,8 +17,18 @@ import time
 import rclpy
 from rclpy.utilities import remove_ros_args
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from swarm_tracking import localhost_discovery_default
 from swarm_tracking.nodes import make_executor, spin_until_shutdown
+
+ROBOT_EPILOG = """parameters: those of the eight nodes (config/robot.yaml: /** for all of them, /**/<node>
+for one, e.g. /**/target_tracker); `<node> --help` lists each node's with default, range and
+whether it is read_only or dynamic.
+
+ROS arguments (after --ros-args):
+  -p NAME:=VALUE           a parameter of every node of the process
+  --params-file FILE       parameters from a YAML file (config/robot.yaml's layout)
+  -r FROM:=TO              remap a topic, e.g. -r tf:=/tf -r tf_static:=/tf_static
+(the namespace comes from --namespace, not from -r __ns)"""
 
 
 def node_classes() -> list:
@@ -72,7 +82,12 @@ def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
 def main(argv=None) -> int:
     argv = sys.argv if argv is None else argv
     parser = argparse.ArgumentParser(
-        prog="robot", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="robot",
+        usage="robot [-h] --namespace NS [NS ...] [--connect-timeout S] [--ros-args [-p NAME:=VALUE ...] "
+        "[--params-file FILE]]",
+        description=__doc__,
+        epilog=ROBOT_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument(
         "--namespace",
@@ -89,6 +104,7 @@ def main(argv=None) -> int:
         help="seconds to wait for the internal topics to connect before commanding (default 30)",
     )
     options = parser.parse_args(remove_ros_args(argv)[1:])
+    localhost_discovery_default()
     rclpy.init(args=argv)
     nodes = []
     try:

@@ -35,6 +35,15 @@ def heading_from_odometry(odom, moving_speed: float) -> np.ndarray:
 
 
 class TargetTracker(RobotNode):
+    DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {
+        "sensing_range",
+        "virtual_distance",
+        "target_half_angle",
+        "tie_tolerance",
+        "moving_speed",
+        "d_u",
+    }
+
     def __init__(self, **node_kwargs):
         super().__init__("target_tracker", **node_kwargs)
         self.neighbors_pub = self.create_output(PoseArray, "tracking/neighbors")

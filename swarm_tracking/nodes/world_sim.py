@@ -10,6 +10,14 @@ late. Then the physics advances to t_k+1. Realtime: ticks paced to wall time x r
 the latest command of each robot is used.
 
     ros2 run swarm_tracking world_sim --ros-args -p scenario:=default -p robots.count:=3
+
+Started alone (the ``ros2 run`` workflow) it waits up to ``startup_timeout`` wall seconds for
+``wait_for_robots`` robots (0, the default: all ``robots.count``) before its first tick, so the
+robots can be started in other terminals:
+
+    ros2 run swarm_tracking robot --namespace /robot_0      # or the eight nodes with -r __ns:=/robot_0
+
+Every parameter is read_only: the world is built from them at start-up.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
 from std_msgs.msg import Empty
 from visualization_msgs.msg import Marker, MarkerArray
 
-import swarm_tracking  # noqa: F401  (sets the localhost discovery default before rclpy)
+from swarm_tracking import localhost_discovery_default
 from swarm_tracking.core.scenario import (
     PARAMETER_RANGES,
     ScenarioError,
@@ -48,6 +56,20 @@ from swarm_tracking.nodes import make_executor
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+
+#: world_sim's own parameters (besides the scenario keys): name -> (default, description)
+OWN_PARAMETERS = {
+    "scenario": ("default", "scenario name in config/ or path to a scenario YAML"),
+    "markers_period": (0.1, "sim seconds between /world/markers"),
+    "summary_path": ("", "write the end-of-run summary as JSON here ('' = no file)"),
+    "print_summary": (True, "print the end-of-run summary table on stdout"),
+    "start_gate": (
+        "",
+        "topic (std_msgs/Empty, transient local) to wait for before the first tick ('' = none); "
+        "swarm_launch opens it once robots and recorder are connected",
+    ),
+}
+OWN_RANGES = {"markers_period": (0.0, 60.0)}
 
 
 class StartGateTimeout(RuntimeError):
@@ -120,27 +142,8 @@ class WorldSim(Node):
 
     # ------------------------------------------------------------------ parameters
     def _load_scenario_from_parameters(self) -> dict:
-        self.declare_parameter(
-            "scenario", "default", descriptor("scenario", "scenario name in config/ or path to a scenario YAML")
-        )
-        self.declare_parameter(
-            "markers_period", 0.1, descriptor("markers_period", "sim seconds between /world/markers", (0.0, 60.0))
-        )
-        self.declare_parameter(
-            "summary_path", "", descriptor("summary_path", "write the end-of-run summary as JSON here ('' = no file)")
-        )
-        self.declare_parameter(
-            "print_summary", True, descriptor("print_summary", "print the end-of-run summary table on stdout")
-        )
-        self.declare_parameter(
-            "start_gate",
-            "",
-            descriptor(
-                "start_gate",
-                "topic (std_msgs/Empty, transient local) to wait for before the first tick ('' = none); "
-                "swarm_launch opens it once robots and recorder are connected",
-            ),
-        )
+        for name, (value, description) in OWN_PARAMETERS.items():
+            self.declare_parameter(name, value, descriptor(name, description, OWN_RANGES.get(name), read_only=True))
         path = resolve_scenario_path(self.get_parameter("scenario").value)
         file_scenario = load_scenario(path)
         defaults = flat_parameters(file_scenario)
@@ -149,7 +152,7 @@ class WorldSim(Node):
         descriptions["targets.count"] = "number of targets: the scenario's first M, or more added at random (seeded)"
         # dynamic typing: `-p duration:=20` (an integer) must work for a float key; the scenario
         # validator checks types and ranges with messages that name the key.
-        values = declare_all(self, defaults, descriptions, PARAMETER_RANGES, dynamic=True)
+        values = declare_all(self, defaults, descriptions, PARAMETER_RANGES, dynamic=True, changeable=())
         overrides = {k: v for k, v in values.items() if v != defaults[k] or type(v) is not type(defaults[k])}
         return load_scenario(path, overrides) if overrides else file_scenario
 
@@ -301,7 +304,8 @@ class WorldSim(Node):
     # ------------------------------------------------------------------ the loop
     def wait_for_robots(self) -> None:
         """Lockstep must not tick before the robots are matched (docs/dependency-costs.md: discovery 0.05-2.6 s)."""
-        expected = min(int(self.scenario["wait_for_robots"]), self.world.robot_count)
+        wanted = int(self.scenario["wait_for_robots"])
+        expected = self.world.robot_count if wanted == 0 else min(wanted, self.world.robot_count)
         if expected == 0:
             return
         deadline = time.monotonic() + self.scenario["startup_timeout"]
@@ -461,6 +465,12 @@ def format_summary(summary: dict) -> str:
 
 
 def main(args=None) -> int:
+    from swarm_tracking.ros.usage import help_requested, world_sim_usage
+
+    if help_requested(sys.argv if args is None else args):
+        print(world_sim_usage(__doc__, OWN_PARAMETERS))
+        return 0
+    localhost_discovery_default()
     rclpy.init(args=args)
     node = None
     summary = None

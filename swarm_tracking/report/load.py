@@ -152,6 +152,11 @@ def _twist(msg):
     return None, {"twist": v}
 
 
+def _twist_stamped(msg):
+    """cmd_vel since it is a TwistStamped: its own stamp is the tick it answers."""
+    return _stamp(msg), _twist(msg.twist)[1]
+
+
 def _odometry(msg):
     p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
     pose = np.array([p.x, p.y, _yaw(q)], float)
@@ -209,6 +214,7 @@ EXTRACTORS: dict[str, Callable] = {
     "geometry_msgs/msg/PoseArray": _pose_array,
     "sensor_msgs/msg/JointState": _joint_state,
     "geometry_msgs/msg/Twist": _twist,
+    "geometry_msgs/msg/TwistStamped": _twist_stamped,
     "nav_msgs/msg/Odometry": _odometry,
     "geometry_msgs/msg/PointStamped": _point,
     "diagnostic_msgs/msg/DiagnosticArray": _diagnostics,
@@ -330,12 +336,12 @@ def load_run(path: str | Path) -> Run:
         if m:
             robot[int(m.group(1))][m.group(2)] = s
     for topics_of in robot.values():
-        if "cmd_vel" in topics_of:
+        if "cmd_vel" in topics_of and np.all(topics_of["cmd_vel"].stamp < 0):  # an old bag's Twist
             reference = topics_of.get("wheels/state") or topics_of.get("wheels/command")
             assign_ticks(topics_of["cmd_vel"], reference)
     diag = series.get("/diagnostics")
-    diagnostics = (
-        [(int(st), table) for st, table in zip(diag.stamp, diag.values["table"])]
+    diagnostics = (  # world_sim's reports (the robots' nodes report on /diagnostics too)
+        [(int(st), table) for st, table in zip(diag.stamp, diag.values["table"]) if "world_sim" in table]
         if diag is not None and len(diag)
         else []
     )

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan, PointCloud2, PointField
 
@@ -26,7 +26,10 @@ def ns_from_stamp(stamp: Time) -> int:
 def laser_scan(
     ranges: np.ndarray, stamp: Time, frame_id: str, range_min: float, range_max: float, scan_time: float
 ) -> LaserScan:
-    """A 360 deg sweep, cell k at -pi + k * 2pi/K (sensors.ray_angles); 0 = no return."""
+    """A 360 deg sweep, cell k at -pi + k * 2pi/K (sensors.ray_angles).
+
+    ``ranges`` uses 0 (or any value <= 0) for no return, as core.sensors does; the message
+    carries +inf there (REP-117). parse.sweep_ranges maps it back to 0."""
     cells = len(ranges)
     msg = LaserScan()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
@@ -36,8 +39,42 @@ def laser_scan(
     msg.scan_time = float(scan_time)
     msg.time_increment = float(scan_time) / cells
     msg.range_min, msg.range_max = float(range_min), float(range_max)
-    msg.ranges = array.array("f", np.asarray(ranges, np.float32).tobytes())
+    ranges = np.asarray(ranges, np.float32)
+    msg.ranges = array.array("f", np.where(ranges > 0, ranges, np.float32(np.inf)).astype(np.float32).tobytes())
     return msg
+
+
+#: base_link -> an optical frame (z forward, x right, y down; REP-103): roll -pi/2, yaw -pi/2
+OPTICAL_ROTATION = (-0.5, 0.5, -0.5, 0.5)
+
+
+def transform_stamped(stamp: Time, parent: str, child: str, xyz, quaternion=(0.0, 0.0, 0.0, 1.0)) -> TransformStamped:
+    """parent -> child: the child frame's origin ``xyz`` and orientation (x, y, z, w) in the parent."""
+    msg = TransformStamped()
+    msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, parent, child
+    t, q = msg.transform.translation, msg.transform.rotation
+    t.x, t.y, t.z = (float(v) for v in xyz)
+    q.x, q.y, q.z, q.w = (float(v) for v in quaternion)
+    return msg
+
+
+def planar_transform(stamp: Time, parent: str, child: str, pose) -> TransformStamped:
+    """parent -> child of a planar pose (x, y, yaw): odom -> base_link from the estimator."""
+    return transform_stamped(stamp, parent, child, (pose[0], pose[1], 0.0), yaw_quaternion(float(pose[2])))
+
+
+def twist_stamped(twist, stamp: Time, frame_id: str) -> TwistStamped:
+    """cmd_vel: (vx, vy, wz) in ``frame_id`` (the robot's base_link), stamped with its tick."""
+    msg = TwistStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z = (float(v) for v in twist)
+    return msg
+
+
+def twist_from_stamped(msg: TwistStamped) -> np.ndarray:
+    """(vx, vy, wz) of a cmd_vel (TwistStamped)."""
+    t = msg.twist
+    return np.array([t.linear.x, t.linear.y, t.angular.z])
 
 
 def image_rgb8(pixels: np.ndarray, stamp: Time, frame_id: str) -> Image:

@@ -13,12 +13,19 @@ from swarm_tracking.ros.robot_node import DropInput
 
 
 def sweep_ranges(msg):
-    """(msg, ranges (K,) float64) of a 360 deg LaserScan; 0 = no return, as world_sim sends."""
+    """(msg, ranges (K,) float64) of a 360 deg LaserScan; 0 = no return in what it returns.
+
+    No return is +inf on the wire (REP-117; -inf, "too close", also counts as none); 0 is still
+    read as no return, as bags recorded before the change carry it. NaN (an erroneous
+    measurement) drops the scan."""
     ranges = np.asarray(msg.ranges, dtype=np.float64)
     if ranges.size == 0:
         raise DropInput("empty", "scan has no ranges")
-    if not np.all(np.isfinite(ranges)):
-        raise DropInput("not_finite", "scan ranges contain NaN or inf")
+    if np.any(np.isnan(ranges)):
+        raise DropInput("not_finite", "scan ranges contain NaN")
+    infinite = np.isinf(ranges)
+    if infinite.any():
+        ranges = np.where(infinite, 0.0, ranges)
     expected = 2 * math.pi / ranges.size
     if not math.isclose(msg.angle_increment, expected, rel_tol=1e-3) or not math.isclose(
         msg.angle_min, -math.pi, abs_tol=1e-3

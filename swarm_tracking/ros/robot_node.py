@@ -1,7 +1,9 @@
 """The shell shared by a robot's eight nodes (docs/architecture.md §2, §4, §5).
 
-- parameters declared from ``config/robot.yaml`` (its ``/**`` section and the node's own), with
-  descriptions and ranges from the file's comments; ``--params-file`` / ``-p`` override them;
+- parameters declared from ``config/robot.yaml`` (its ``/**`` section and the node's own
+  ``/**/<node>`` one), with descriptions and ranges from the file's comments; ``--params-file`` /
+  ``-p`` override them; those a node builds something from once are read_only, the node's
+  DYNAMIC_PARAMETERS take effect on the next tick through the set-parameters callback;
 - simulated time (``use_sim_time`` true unless the command line says otherwise);
 - input hygiene: a message with NaN, the wrong size or encoding, or a stamp from the future is
   dropped, counted by kind, logged once per kind, and the node keeps going;
@@ -21,10 +23,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import convert
-from swarm_tracking.ros.params import declare_all
+from swarm_tracking.ros.params import declare_all, watch_parameters
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
 
 
@@ -88,8 +89,13 @@ class StampJoin:
 class RobotNode(Node):
     """Base class of the per-robot nodes. Subclasses declare inputs with :meth:`subscribe_input`."""
 
-    #: Publish the node's counters on ``diagnostics`` every this many processed ticks.
+    #: Publish the node's counters on ``/diagnostics`` every this many processed ticks.
     DIAGNOSTICS_EVERY = 20
+    #: Parameters that may change at run time (read from self.params on every tick); all
+    #: others are declared read_only. Subclasses add theirs.
+    DYNAMIC_PARAMETERS: frozenset[str] = frozenset({"future_tolerance"})
+    #: Allowed values of string parameters, checked on start-up and on every change.
+    CHOICES: dict[str, tuple[str, ...]] = {"mode": ("lockstep", "realtime")}
 
     def __init__(self, name: str, **node_kwargs):
         super().__init__(name, **node_kwargs)
@@ -101,23 +107,46 @@ class RobotNode(Node):
             {k: v for k, (v, _, _) in spec.items()},
             {k: d for k, (_, d, _) in spec.items()},
             {k: r for k, (_, _, r) in spec.items() if r is not None},
+            changeable=self.DYNAMIC_PARAMETERS,
         )
+        for name, value in values.items():
+            reason = self._check_parameter(name, value)
+            if reason:
+                raise ValueError(f"parameter {name}: {reason}")
         self.params = SimpleNamespace(**values)
+        watch_parameters(self, self._apply_parameter, self._check_parameter)
         self.mode = self.params.mode
         self.sensor_qos = sensor_qos(self.mode)
         self.drops: Counter = Counter()
         self._logged_kinds: set[str] = set()
         self.ticks = 0
         self._joins: list[StampJoin] = []
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", RELIABLE)
+        # health on the standard, absolute /diagnostics (what diagnostic_aggregator reads), the
+        # robot named by hardware_id; nobody inside a robot subscribes to it
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self.hardware_id = self.get_namespace().strip("/") or "robot"
         self.internal_publishers: list = []  # the robot's chain: the robot host waits until all are matched
-        # Until its first tick, a node says on `diagnostics` whether every input and chain
+        # Until its first tick, a node says on /diagnostics whether every input and chain
         # output is matched, so that a launcher can open the lockstep world only when nothing
         # of tick 0 can be lost, whatever the process layout. Wall-clock timer: there is no
         # /clock yet, and it is gone before the control chain runs.
         self._connection_timer = self.create_timer(
             0.25, self._report_connection, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
+
+    def _check_parameter(self, name: str, value) -> str | None:
+        choices = self.CHOICES.get(name)
+        if choices is not None and value not in choices:
+            return f"must be one of {', '.join(choices)}, got {value!r}"
+        return None
+
+    def _apply_parameter(self, name: str, value) -> None:
+        if name in self.DYNAMIC_PARAMETERS and hasattr(self, "params"):
+            setattr(self.params, name, value)
+            self.parameters_changed(name)
+
+    def parameters_changed(self, name: str) -> None:
+        """A dynamic parameter got a new value (self.params holds it): rebuild what depends on it."""
 
     def create_subscription(self, *args, **kwargs):
         subscription = super().create_subscription(*args, **kwargs)
@@ -138,11 +167,13 @@ class RobotNode(Node):
         unmatched = self.unmatched_topics()
         status = DiagnosticStatus(
             name=f"{self.get_fully_qualified_name()}: connection",
-            hardware_id=self.get_namespace().strip("/"),
+            hardware_id=self.hardware_id,
             level=DiagnosticStatus.OK if not unmatched else DiagnosticStatus.WARN,
             message="connected" if not unmatched else "waiting for " + ", ".join(unmatched),
         )
-        self._diagnostics_pub.publish(DiagnosticArray(status=[status]))
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()  # simulated time: 0 until the first /clock
+        self._diagnostics_pub.publish(arr)
 
     def create_output(self, msg_type, topic: str):
         """A publisher of the robot's internal chain (sensor QoS of the mode)."""
@@ -216,9 +247,7 @@ class RobotNode(Node):
         return run
 
     def publish_diagnostics(self, stamp_ns: int) -> None:
-        status = DiagnosticStatus(
-            name=self.get_fully_qualified_name(), hardware_id=self.get_namespace().strip("/") or "robot"
-        )
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id=self.hardware_id)
         incomplete = sum(j.incomplete_ticks for j in self._joins)
         status.level = DiagnosticStatus.WARN if (self.drops or incomplete) else DiagnosticStatus.OK
         status.message = "dropped inputs" if self.drops else ("incomplete ticks" if incomplete else "ok")

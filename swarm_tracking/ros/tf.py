@@ -1,0 +1,52 @@
+"""TF as REP-105 asks: each robot broadcasts ``robot_i/odom -> robot_i/base_link`` (nekf_estimator,
+from its estimate) on its own relative ``tf``, and the static mounts ``base_link -> ir_link``
+(ir_scanner) and ``base_link -> camera_optical_frame`` (camera) on its ``tf_static``; both
+namespaced, so ``-r tf:=/tf -r tf_static:=/tf_static`` puts a robot on the global tree.
+
+tf2_ros is not used (not on PyPI): the nodes publish tf2_msgs/TFMessage themselves with tf2's
+QoS (tf: reliable, depth 100; tf_static: reliable, transient local, depth 1, one message with all
+of a publisher's static transforms). tf2_msgs comes with a ROS install (rosdep key
+``tf2_msgs``, apt ``ros-jazzy-tf2-msgs``); it is not on PyPI either, so a pip-only install has
+no TF: the node says so once in its log and everything else runs unchanged.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pip-only install: no tf2_msgs wheel exists
+    TFMessage = None
+
+#: tf2_ros.TransformBroadcaster's QoS
+TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: tf2_ros.StaticTransformBroadcaster's QoS: late joiners get the mounts
+TF_STATIC_QOS = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+TF_AVAILABLE = TFMessage is not None
+
+
+class TfBroadcaster:
+    """Publishes geometry_msgs/TransformStamped lists on the node's relative ``tf`` (or
+    ``tf_static``, where every call replaces the publisher's whole static set)."""
+
+    def __init__(self, node, static: bool = False):
+        self.static = static
+        self.publisher = None
+        if TFMessage is None:
+            node.get_logger().info(
+                "tf2_msgs is not installed (rosdep key tf2_msgs, apt ros-jazzy-tf2-msgs): no TF from this node"
+            )
+            return
+        topic, qos = ("tf_static", TF_STATIC_QOS) if static else ("tf", TF_QOS)
+        self.publisher = node.create_publisher(TFMessage, topic, qos)
+
+    def send(self, transforms: list) -> None:
+        if self.publisher is not None:
+            self.publisher.publish(TFMessage(transforms=list(transforms)))
