@@ -135,7 +135,8 @@ def test_lockstep_run_publishes_sensors_and_obeys_commands(ros_context, tmp_path
     assert len(sweep.ranges) == 180 and sweep.header.frame_id == "robot_0/ir_link"
     assert sweep.angle_min == pytest.approx(-np.pi) and sweep.angle_increment == pytest.approx(2 * np.pi / 180)
     ranges = np.array(sweep.ranges)
-    assert np.all((ranges == 0) | ((ranges >= sweep.range_min) & (ranges <= sweep.range_max)))
+    assert np.all(np.isposinf(ranges) | ((ranges >= sweep.range_min) & (ranges <= sweep.range_max)))  # REP-117
+    assert np.isposinf(ranges).any() and not (ranges == 0).any()
     image = got["image"][0]
     assert (image.width, image.height, image.encoding, len(image.data)) == (160, 120, "rgb8", 160 * 120 * 3)
     info = got["info"][0]
