@@ -239,7 +239,10 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
             "/robot_i/cmd_vel",
             "/clock",
         } <= seen_inputs
-        assert {"/diagnostics", "/robot_i/tf", "/robot_i/tf_static", "/robot_i/cmd_vel"} <= seen_outputs
+        from swarm_tracking.ros.tf import TF_AVAILABLE
+
+        tf = {"/robot_i/tf", "/robot_i/tf_static"} if TF_AVAILABLE else set()  # tf2_msgs: a ROS install only
+        assert {"/diagnostics", "/robot_i/cmd_vel", *tf} <= seen_outputs
         from rosgraph_msgs.msg import Clock
 
         ticks = []
