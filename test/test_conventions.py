@@ -375,5 +375,17 @@ def test_robot_yaml_documents_every_parameter_the_launcher_sets():
         assert set(names) <= set(known), (section, set(names) - set(known))
 
 
+def test_launcher_fallback_command_line_runs_the_executable(tmp_path):
+    """Without an installed script next to swarm_launch or on PATH, a child is started as
+    `python -c ...`; its own argv must still be what the executable expects."""
+    from swarm_tracking.launcher.plan import executable_argv
+
+    argv = executable_argv("robot", search_dirs=[tmp_path])
+    if argv[0] != sys.executable:
+        pytest.skip(f"robot is on PATH here ({argv[0]}): the fallback is not used")
+    result = subprocess.run([*argv, "--help"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and result.stdout.startswith("usage: robot"), result.stderr[-2000:]
+
+
 if __name__ == "__main__":
     sys.exit(pytest.main([os.path.abspath(__file__), "-q"]))

@@ -79,7 +79,9 @@ def executable_argv(name: str, search_dirs: list[Path] | None = None) -> list[st
     if found:
         return [found]
     module, function = EXECUTABLES[name].split(":")
-    return [sys.executable, "-c", f"import sys; from {module} import {function}; sys.exit({function}())", name]
+    # `python -c CODE ARGS...` gives sys.argv == ["-c", *ARGS]: the name goes into argv[0], not after CODE
+    code = f"import sys; sys.argv[0] = {name!r}; from {module} import {function}; sys.exit({function}())"
+    return [sys.executable, "-c", code]
 
 
 def robot_parameters(scenario: dict) -> dict:
