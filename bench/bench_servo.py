@@ -47,7 +47,13 @@ from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf, range_bearing
 from swarm_tracking.core.observation import locate_targets, measurement_arrays, update_measurement
 from swarm_tracking.core.scenario import load_scenario
-from swarm_tracking.core.servo import DepthObserver, HybridServo, feature_velocity_of_target, project_point
+from swarm_tracking.core.servo import (
+    DepthObserver,
+    HybridServo,
+    ServoConfig,
+    feature_velocity_of_target,
+    project_point,
+)
 from swarm_tracking.core.world import World
 
 TARGETS = {
@@ -79,7 +85,7 @@ def make_servo(camera, strategy: str, feedforward: bool, desired_range: float) -
     observer = DepthObserver(
         process_std=p["depth_process_std"], ir_std=p["depth_ir_std"], radius_std_px=p["depth_radius_std_px"]
     )
-    return HybridServo(
+    config = ServoConfig(
         camera,
         position_gain=p["position_gain"],
         max_speed=p["max_speed"],
@@ -99,8 +105,8 @@ def make_servo(camera, strategy: str, feedforward: bool, desired_range: float) -
         desired_range=desired_range,
         gain_at_infinity=p["ibvs_gain_at_infinity"] if p["ibvs_gain_at_infinity"] >= 0 else None,
         gain_slope=p["ibvs_gain_slope"],
-        depth_observer=observer,
     )
+    return HybridServo(config, depth_observer=observer)
 
 
 def run(

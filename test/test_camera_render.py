@@ -18,9 +18,12 @@ from swarm_tracking.core.appearance import (
     WALL_RGB,
     appearance_rgb,
 )
+from swarm_tracking.core.camera import PinholeCamera
+from swarm_tracking.core.geometry import world_to_body
+from swarm_tracking.core.scene import Scene
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "default.yaml"
-CAM = cr.PinholeCamera()
+CAM = PinholeCamera()
 RADIUS, HEIGHT = 0.185, 0.21
 ARENA = (8.0, 8.0, 0.5)
 RED, BLUE = appearance_rgb("red"), appearance_rgb("blue")
@@ -33,21 +36,10 @@ def view(
     robots = np.asarray(robots, float).reshape(-1, 3)
     targets = np.asarray(targets, float).reshape(-1, 2)
     colours = colours or [RED] * len(targets)
-    return cr.render_view(
-        camera,
-        viewer,
-        robots[:, :2],
-        robots[:, 2],
-        RADIUS,
-        height,
-        targets,
-        np.full(len(targets), target_radius),
-        colours,
-        ARENA,
-        rng or np.random.default_rng(0),
-        pixel_noise_std=noise,
-        **kw,
+    scene = Scene(
+        robots[:, :2], robots[:, 2], RADIUS, height, targets, np.full(len(targets), target_radius), colours, ARENA
     )
+    return cr.render_view(camera, scene, viewer, rng or np.random.default_rng(0), pixel_noise_std=noise, **kw)
 
 
 def colour_mask(image, rgb):
@@ -56,14 +48,14 @@ def colour_mask(image, rgb):
 
 def projected(robot, target_xy, target_radius=0.15):
     """(u, v, Z) of a ball centre in the image of the robot at (x, y, theta)."""
-    p = cr.world_to_robot([[target_xy[0], target_xy[1], target_radius]], robot[:2], robot[2])
+    p = world_to_body([[target_xy[0], target_xy[1], target_radius]], robot[:2], robot[2])
     u, v, z = CAM.project(p)
     return u[0], v[0], z[0]
 
 
 def test_intrinsics_and_camera_info():
     config = yaml.safe_load(CONFIG.read_text())["camera"]
-    cam = cr.PinholeCamera.from_config(config)
+    cam = PinholeCamera.from_config(config)
     assert (cam.width, cam.height) == (config["width"], config["height"])
     assert cam.mount_x == config["mount_x"] and cam.mount_z == config["mount_z"]
     assert cam.max_range == config["max_range"]
@@ -101,7 +93,7 @@ def test_background_walls_and_no_own_body():
 
 
 def test_walls_beyond_max_range_are_not_drawn():
-    image = view([(4.0, 4.0, 0.0)], camera=cr.PinholeCamera(max_range=3.0))
+    image = view([(4.0, 4.0, 0.0)], camera=PinholeCamera(max_range=3.0))
     assert not colour_mask(image, WALL_RGB)[int(CAM.cy), int(CAM.cx)]
     # The same through the render_view override used by world_sim.
     image = view([(4.0, 4.0, 0.0)], max_range=3.0)
@@ -162,7 +154,7 @@ def test_objects_behind_the_camera_or_outside_the_fov_are_not_drawn():
     assert np.array_equal(behind, empty)
     beside = view([(4.0, 4.0, 0.0), (4.0, 5.5, 0.0)], [(4.3, 2.5)])  # 90 deg off the axis
     assert np.array_equal(beside, empty)
-    far = view([(1.0, 4.0, 0.0)], [(7.5, 4.0)], camera=cr.PinholeCamera(max_range=5.0))  # 6.35 m deep
+    far = view([(1.0, 4.0, 0.0)], [(7.5, 4.0)], camera=PinholeCamera(max_range=5.0))  # 6.35 m deep
     assert not colour_mask(far, RED).any()
 
 
@@ -198,16 +190,10 @@ def test_render_views_matches_render_view():
     rng = np.random.default_rng(2)
     robots = np.column_stack([rng.uniform(1, 7, (6, 2)), rng.uniform(-3, 3, 6)])
     targets = np.array([[4.0, 4.0], [2.0, 6.0]])
+    scene = Scene(robots[:, :2], robots[:, 2], RADIUS, HEIGHT, targets, [0.15, 0.15], [RED, BLUE], ARENA)
     images = cr.render_views(
         CAM,
-        robots[:, :2],
-        robots[:, 2],
-        RADIUS,
-        HEIGHT,
-        targets,
-        [0.15, 0.15],
-        [RED, BLUE],
-        ARENA,
+        scene,
         np.random.default_rng(0),
     )
     assert len(images) == 6
@@ -215,14 +201,7 @@ def test_render_views_matches_render_view():
         assert np.array_equal(image, view(robots, targets, colours=[RED, BLUE], viewer=i))
     some = cr.render_views(
         CAM,
-        robots[:, :2],
-        robots[:, 2],
-        RADIUS,
-        HEIGHT,
-        targets,
-        [0.15, 0.15],
-        [RED, BLUE],
-        ARENA,
+        scene,
         np.random.default_rng(0),
         viewers=[3],
     )
@@ -230,14 +209,7 @@ def test_render_views_matches_render_view():
     # With noise: view by view from the same rng state.
     noisy = cr.render_views(
         CAM,
-        robots[:, :2],
-        robots[:, 2],
-        RADIUS,
-        HEIGHT,
-        targets,
-        [0.15, 0.15],
-        [RED, BLUE],
-        ARENA,
+        scene,
         np.random.default_rng(5),
         pixel_noise_std=2.0,
         viewers=[2],

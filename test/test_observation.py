@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from swarm_tracking.core import observation as ob
+from swarm_tracking.core.scene import Scene
 from swarm_tracking.core.sensors import ir_sweep, ray_angles
 
 RHO = 0.185  # config/default.yaml robot.radius
@@ -24,12 +25,11 @@ def sweep_from(me, theta, neighbours_rel, seed, targets_rel=(), noise=NOISE, dro
     targets = np.asarray(targets_rel, dtype=float).reshape(-1, 2)
     world = me + rel @ rotation(theta).T
     target_world = me + targets @ rotation(theta).T
-    discs = np.vstack([me, world, target_world])
-    radii = np.r_[np.full(1 + len(rel), RHO), np.full(len(targets), TARGET_RADIUS)]
-    rng = np.random.default_rng(seed)
-    sweep = ir_sweep(
-        me[None], np.array([theta]), discs, radii, ARENA, CELLS, D_MIN, D_MAX, noise, dropout, rng, self_index=[0]
+    scene = Scene(
+        np.vstack([me, world]), np.full(1 + len(rel), theta), RHO, 0.0, target_world, TARGET_RADIUS, (), ARENA
     )
+    rng = np.random.default_rng(seed)
+    sweep = ir_sweep(scene, CELLS, D_MIN, D_MAX, noise, dropout, rng, viewers=[0])
     return sweep[0]
 
 

@@ -8,6 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from swarm_tracking.core import sensors
+from swarm_tracking.core.scene import Scene
 
 K = 180
 ARENA = (8.0, 8.0)
@@ -54,20 +55,17 @@ def sweep(
     self_index=None,
 ):
     rng = rng or np.random.default_rng(0)
-    return sensors.ir_sweep(
+    exact = sensors.true_ranges(
         np.asarray(robot_xy, float),
         np.asarray(robot_theta, float),
         np.asarray(disc_xy, float),
         np.asarray(disc_radius, float),
         arena,
         cells,
-        d_min,
-        d_max,
-        noise,
-        dropout,
-        rng,
-        self_index=self_index,
+        self_index,
+        max_range=d_max,
     )
+    return sensors.noisy_ranges(exact, d_min, d_max, noise, dropout, rng)
 
 
 def test_ray_angles_follow_laserscan_convention():
@@ -252,3 +250,28 @@ def test_sphere_section_radius():
     assert sensors.sphere_section_radius(0.15, 0.15, 0.15) == pytest.approx(0.15)
     assert sensors.sphere_section_radius(0.15, 0.15, 0.05) == pytest.approx(math.sqrt(0.15**2 - 0.1**2))
     assert sensors.sphere_section_radius(0.15, 0.15, 0.4) == 0.0
+
+
+def test_ir_sweep_of_a_scene_is_the_disc_model_with_the_ir_plane_cut_and_own_discs_left_out():
+    """ir_sweep(Scene): robots are discs of robot_radius, targets discs cut at the IR plane, each
+    robot's own disc left out; viewers picks rows (the same noise stream as the disc-level calls)."""
+    rng = np.random.default_rng(4)
+    robot_xy = rng.uniform(0.5, 7.5, (5, 2))
+    theta = rng.uniform(-math.pi, math.pi, 5)
+    target_xy, target_r = rng.uniform(0.5, 7.5, (3, 2)), np.array([0.15, 0.1, 0.2])
+    scene = Scene(robot_xy, theta, 0.185, 0.21, target_xy, target_r, (), ARENA)
+    got = sensors.ir_sweep(scene, K, 0.05, 2.5, 0.005, 0.05, np.random.default_rng(9), plane_height=0.05)
+    cut = sensors.sphere_section_radius(target_r, target_r, 0.05)
+    assert np.all(cut < target_r)
+    discs, radii = np.vstack([robot_xy, target_xy]), np.r_[np.full(5, 0.185), cut]
+    exact = sensors.true_ranges(robot_xy, theta, discs, radii, ARENA, K, max_range=2.5)
+    want = sensors.noisy_ranges(exact, 0.05, 2.5, 0.005, 0.05, np.random.default_rng(9))
+    assert got.dtype == np.float32 and np.array_equal(got, want)
+    some = sensors.ir_sweep(scene, K, 0.05, 2.5, 0.0, 0.0, np.random.default_rng(0), viewers=[3, 1])
+    full = sensors.true_ranges(
+        robot_xy, theta, np.vstack([robot_xy, target_xy]), np.r_[np.full(5, 0.185), target_r], ARENA, K
+    )
+    for row, i in enumerate([3, 1]):
+        valid = (full[i] >= 0.05) & (full[i] <= 2.5)
+        np.testing.assert_allclose(some[row][valid], full[i][valid], atol=1e-5)
+        assert np.all(some[row][~valid] == 0.0)

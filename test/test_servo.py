@@ -11,11 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from swarm_tracking.core.camera import PinholeCamera
 from swarm_tracking.core.servo import (
     AdaptiveGain,
-    CameraMount,
     DepthObserver,
     HybridServo,
+    ServoConfig,
     desired_feature_y,
     feature_from_point,
     feature_velocity_of_target,
@@ -24,7 +25,7 @@ from swarm_tracking.core.servo import (
     robot_interaction_matrix,
 )
 
-CAMERA = CameraMount()  # config/default.yaml: 160x120, 90 deg, 0.15 m ahead, 0.30 m up
+CAMERA = PinholeCamera()  # config/default.yaml: 160x120, 90 deg, 0.15 m ahead, 0.30 m up
 TARGET_HEIGHT = 0.15  # target centre above the floor (radius 0.15)
 TARGET_RADIUS = 0.15
 TICK = 0.05
@@ -53,7 +54,7 @@ def integrate(pose, twist, dt, substeps=10):
 
 points = st.tuples(st.floats(0.5, 6.0), st.floats(-3.0, 3.0), st.floats(0.0, 0.28))
 twists = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-2, 2))
-mounts = st.builds(CameraMount, mount_x=st.floats(0.0, 0.4), mount_z=st.floats(0.29, 0.6))
+mounts = st.builds(PinholeCamera, mount_x=st.floats(0.0, 0.4), mount_z=st.floats(0.29, 0.6))
 
 
 @settings(max_examples=200, deadline=None)
@@ -117,7 +118,7 @@ def test_point_interaction_matrix_is_the_jacobian_for_a_free_camera(point_camera
 def test_camera_above_the_target_gives_rank_two():
     x, y, depth = project_point(np.array([1.5, 0.2, TARGET_HEIGHT]), CAMERA)
     assert np.linalg.matrix_rank(robot_interaction_matrix(x, y, depth, CAMERA.mount_x)) == 2
-    level = CameraMount(mount_z=TARGET_HEIGHT)  # camera at the target's height: the y row vanishes
+    level = PinholeCamera(mount_z=TARGET_HEIGHT)  # camera at the target's height: the y row vanishes
     x, y, depth = project_point(np.array([1.5, 0.2, TARGET_HEIGHT]), level)
     assert np.linalg.matrix_rank(robot_interaction_matrix(x, y, depth, level.mount_x)) == 1
 
@@ -134,15 +135,14 @@ def test_projection_conventions():
 
 
 def test_conventions_agree_with_the_renderer():
-    """Same pixels as core.camera_render.PinholeCamera, which the servo also accepts."""
-    camera_render = pytest.importorskip("swarm_tracking.core.camera_render")
-    pinhole = camera_render.PinholeCamera()
+    """The servo's project_point gives the pixels of PinholeCamera.project, which the renderer draws with."""
+    pinhole = PinholeCamera()
     pts = np.array([[2.0, 0.3, 0.15], [1.0, -0.4, 0.0], [4.0, 1.0, 0.25]])
     u, v, depth = pinhole.project(pts)
     for point, ui, vi, zi in zip(pts, u, v, depth):
         x, y, z = project_point(point, CAMERA)
         np.testing.assert_allclose([CAMERA.fx * x, CAMERA.fx * y, z], [ui - pinhole.cx, vi - pinhole.cy, zi])
-    out = HybridServo(camera=pinhole).step(None, (5.0, 10.0, 6.0), None, TICK)
+    out = HybridServo(ServoConfig(camera=pinhole)).step(None, (5.0, 10.0, 6.0), None, TICK)
     assert out.mode == "hybrid" and out.twist[2] < 0.0
 
 
@@ -179,10 +179,10 @@ def test_depth_from_ir_then_size_then_observer():
 
 
 def test_servo_reports_depth_source_and_prefers_ir():
-    servo = HybridServo(min_dwell_ticks=1)
+    servo = HybridServo(ServoConfig(min_dwell_ticks=1))
     out = servo.step(None, (0.0, 12.0, 80 * 0.15 / 1.2), None, TICK, ir_depth=1.0)
     assert out.depth_source == "ir" and out.depth == pytest.approx(1.0, abs=0.02)
-    servo = HybridServo(min_dwell_ticks=1)
+    servo = HybridServo(ServoConfig(min_dwell_ticks=1))
     out = servo.step(None, (0.0, 12.0, 80 * 0.15 / 1.2), None, TICK)
     assert out.depth_source == "size" and out.depth == pytest.approx(1.2)
     out = servo.step(None, None, (2.15, 0.0, 0.0, 0.0), TICK)
@@ -271,7 +271,7 @@ def test_ibvs_drives_the_feature_error_below_one_pixel_from_random_poses(distanc
     target = np.array([distance * math.cos(bearing), distance * math.sin(bearing), TARGET_HEIGHT])
     if feature_from_point(in_robot_frame(target, np.array([0.0, 0.0, offset])), CAMERA, TARGET_RADIUS) is None:
         offset = 0.0
-    servo = HybridServo(strategy="ibvs", desired_range=desired)
+    servo = HybridServo(ServoConfig(strategy="ibvs", desired_range=desired))
     history, pose = simulate(servo, np.array([0.0, 0.0, offset]), target, ticks=160)
     assert history[-1][0] == "ibvs"
     u_err = np.array([h[1] for h in history[-20:]])
@@ -286,7 +286,7 @@ def test_feed_forward_removes_the_lag_on_a_moving_target(strategy):
     |v_p| / lambda remains; with it the error goes to zero (eq. 2)."""
     lags = {}
     for ff in (False, True):
-        servo = HybridServo(strategy=strategy, feedforward=ff, translation_feedforward=ff)
+        servo = HybridServo(ServoConfig(strategy=strategy, feedforward=ff, translation_feedforward=ff))
         history, _ = simulate(
             servo,
             np.zeros(3),
@@ -337,25 +337,31 @@ def test_search_turns_until_the_target_appears():
 
 
 def test_mode_selection():
-    servo = HybridServo(min_dwell_ticks=1)
+    servo = HybridServo(ServoConfig(min_dwell_ticks=1))
     assert servo.step(None, None, None, TICK).mode == "search"
     assert servo.step(None, None, (2.0, 3.0, 0.0, 0.0), TICK).mode == "pbvs"
     out = servo.step(None, (10.0, 20.0, 6.0), (2.0, 0.1, 0.0, 0.0), TICK)
     assert out.mode == "hybrid" and out.error_u == 10.0 and out.error_px == 10.0
     assert out.twist[2] < 0.0  # feature right of centre -> turn right
-    assert HybridServo(strategy="pbvs", min_dwell_ticks=1).step(None, (10.0, 20.0, 6.0), None, TICK).mode == "pbvs"
-    assert HybridServo(strategy="ibvs", min_dwell_ticks=1).step(None, (10.0, 20.0, 6.0), None, TICK).mode == "ibvs"
+    assert (
+        HybridServo(ServoConfig(strategy="pbvs", min_dwell_ticks=1)).step(None, (10.0, 20.0, 6.0), None, TICK).mode
+        == "pbvs"
+    )
+    assert (
+        HybridServo(ServoConfig(strategy="ibvs", min_dwell_ticks=1)).step(None, (10.0, 20.0, 6.0), None, TICK).mode
+        == "ibvs"
+    )
     with pytest.raises(ValueError):
-        HybridServo(strategy="visp")
+        HybridServo(ServoConfig(strategy="visp"))
 
 
 def test_feature_at_the_margin_is_pbvs():
-    servo = HybridServo(min_dwell_ticks=1)
+    servo = HybridServo(ServoConfig(min_dwell_ticks=1))
     assert servo.step(None, (78.0, 0.0, 6.0), (2.0, -1.8, 0.0, 0.0), TICK).mode == "pbvs"
 
 
 def test_status_values_of_a_tick():
-    servo = HybridServo(min_dwell_ticks=1, feedforward=True)
+    servo = HybridServo(ServoConfig(min_dwell_ticks=1, feedforward=True))
     out = servo.step(None, (10.0, 20.0, 12.0), (1.15, -0.1, 0.1, -0.2), TICK)
     assert out.vp_hat == pytest.approx([0.1, -0.2])
     x, y, depth = 10.0 / 80.0, 20.0 / 80.0, out.depth
@@ -398,7 +404,7 @@ def test_no_chattering_near_the_margin(seed):
 
 def test_without_hysteresis_the_same_input_chatters():
     """The switching test can see chattering: no band, no dwell, no loss debounce."""
-    naive = HybridServo(margin_enter_px=8.0, margin_exit_px=8.0, min_dwell_ticks=1, lost_after_ticks=1)
+    naive = HybridServo(ServoConfig(margin_enter_px=8.0, margin_exit_px=8.0, min_dwell_ticks=1, lost_after_ticks=1))
     switches = [count_switches(sweep_out_and_back(naive, noise_px=3.0, seed=s)) for s in range(5)]
     assert min(switches) > 10
 
@@ -440,7 +446,7 @@ def test_lost_target_switches_to_pbvs_on_the_estimate_and_back(seed):
     st.one_of(st.none(), st.floats(-1.0, 8.0)),
 )
 def test_output_is_saturated_and_finite(goal, feature, estimate, strategy, ir_depth):
-    servo = HybridServo(strategy=strategy, translation_feedforward=True)
+    servo = HybridServo(ServoConfig(strategy=strategy, translation_feedforward=True))
     for _ in range(3):
         out = servo.step(goal, feature, estimate, TICK, ir_depth=ir_depth)
         assert out.mode in ("ibvs", "hybrid", "pbvs", "search")
@@ -527,7 +533,6 @@ def servo_node(ros_env):
 
 
 def _node_messages(tick, feature_u=20.0, target_xy=(1.6, -0.2), ir=True, velocity=(0.1, -0.05), radius=8.0):
-    from swarm_tracking.core.camera_render import PinholeCamera
     from swarm_tracking.ros import convert
 
     stamp = convert.stamp_from_ns(tick * NODE_TICK_NS)

@@ -18,8 +18,11 @@ from swarm_tracking.core.appearance import (
     TARGET_APPEARANCES,
     WALL_RGB,
 )
+from swarm_tracking.core.camera import CameraIntrinsics, PinholeCamera
+from swarm_tracking.core.geometry import world_to_body
+from swarm_tracking.core.scene import Scene
 
-CAM = cr.PinholeCamera()
+CAM = PinholeCamera()
 RADIUS, HEIGHT, BALL = 0.185, 0.21, 0.15
 ARENA = (8.0, 8.0, 0.5)
 NAMES = list(TARGET_APPEARANCES)
@@ -29,25 +32,13 @@ def render(robots, targets, names, rng, noise=2.0, viewer=0):
     robots = np.asarray(robots, float).reshape(-1, 3)
     targets = np.asarray(targets, float).reshape(-1, 2)
     colours = [TARGET_APPEARANCES[n][1] for n in names]
-    return cr.render_view(
-        CAM,
-        viewer,
-        robots[:, :2],
-        robots[:, 2],
-        RADIUS,
-        HEIGHT,
-        targets,
-        np.full(len(targets), BALL),
-        colours,
-        ARENA,
-        rng,
-        pixel_noise_std=noise,
-    )
+    scene = Scene(robots[:, :2], robots[:, 2], RADIUS, HEIGHT, targets, np.full(len(targets), BALL), colours, ARENA)
+    return cr.render_view(CAM, scene, viewer, rng, pixel_noise_std=noise)
 
 
 def truth(robot, target_xy):
     """Projected ball centre about the principal point and fx R / Z, for the robot at (x, y, theta)."""
-    p = cr.world_to_robot([[target_xy[0], target_xy[1], BALL]], robot[:2], robot[2])
+    p = world_to_body([[target_xy[0], target_xy[1], BALL]], robot[:2], robot[2])
     u, v, z = CAM.project(p)
     return u[0] - CAM.cx, v[0] - CAM.cy, CAM.fx * BALL / z[0]
 
@@ -167,7 +158,7 @@ def test_intrinsics_from_camera_info_give_the_same_detections():
     rng = np.random.default_rng(2)
     robot = (2.0, 3.0, 0.4)
     image = render([robot], [place(robot, 2.0, 0.2)], ["magenta"], rng)
-    from_info = vision.CameraIntrinsics.from_camera_info(CAM.K)
+    from_info = CameraIntrinsics.from_camera_info(CAM.K)
     assert vision.detect_targets(image, from_info) == vision.detect_targets(image, CAM)
 
 
@@ -180,7 +171,7 @@ def test_bearing_and_range_round_trip(distance, bearing):
     depth = distance * math.cos(bearing)  # along the optical axis
     assert vision.range_from_radius(radius, BALL, CAM) == pytest.approx(depth)
     centre = vision.target_position_from_feature(u, v, radius, BALL, CAM)
-    want = cr.world_to_robot([[target[0], target[1], BALL]], robot[:2], robot[2])[0]
+    want = world_to_body([[target[0], target[1], BALL]], robot[:2], robot[2])[0]
     assert np.allclose(centre, want)
 
 
@@ -190,6 +181,6 @@ def test_detected_feature_gives_the_ball_position():
     target = place(robot, 1.8, 0.35)
     (d,) = vision.detect_targets(render([robot], [target], ["cyan"], rng), CAM)
     centre = vision.target_position_from_feature(d.u, d.v, d.radius, BALL, CAM)
-    want = cr.world_to_robot([[target[0], target[1], BALL]], robot[:2], robot[2])[0]
+    want = world_to_body([[target[0], target[1], BALL]], robot[:2], robot[2])[0]
     assert np.linalg.norm(centre - want) < 0.05
     assert vision.bearing_from_feature(d.u, CAM) == pytest.approx(0.35, abs=0.01)

@@ -1,23 +1,13 @@
-"""Monocular camera model and a small renderer of the arena as each robot's camera sees it.
+"""A small renderer of the arena as each robot's camera sees it.
 
 docs/algorithms.md A.5 and D (paper §5): the camera is what tells targets from robots (appearance)
 and gives the point feature of the tracked target for visual servoing. world_sim renders the
-images with this module; the camera node (core.vision) reads them with the same intrinsics.
+images with this module; the camera node (core.vision) reads them with the same intrinsics. The
+camera model itself (intrinsics, mounting, projection; docs/architecture.md §3) is
+core.camera.PinholeCamera.
 
-Camera (conventions fixed in docs/architecture.md §3; published as sensor_msgs/CameraInfo):
-- Level pinhole camera, optical axis along robot +x, mounted ``mount_x`` ahead of the robot
-  centre at height ``mount_z`` (above the target centres, so the image y row of the interaction
-  matrix does not vanish, docs/algorithms.md D).
-- Optical frame: X right (= -y_robot), Y down (= -z_robot), Z forward (= x_robot).
-- Square pixels: fx = fy = (width / 2) / tan(hfov / 2); principal point cx = width / 2,
-  cy = height / 2 (choice). Pixel coordinates follow OpenCV / ROS: the pixel in column c, row r
-  has its centre at (u, v) = (c, r), so the principal point lies half a pixel right of and below
-  the geometric image centre ((width - 1) / 2, (height - 1) / 2) and the left half-FOV is half a
-  pixel wider than the right one. K and P carry exactly this, so any ROS consumer agrees.
-- u = cx + fx X / Z, v = cy + fy Y / Z.
-
-Scene: floor, ceiling, four walls of ``wall_height``, robots as vertical cylinders (dark grey,
-lighter top), targets as spheres resting on the floor in their appearance colour
+Scene (core.scene.Scene): floor, ceiling, four walls of ``wall_height``, robots as vertical
+cylinders (dark grey, lighter top), targets as spheres resting on the floor in their appearance colour
 (core.appearance). Occlusion by the painter's algorithm: walls first (the arena is convex and
 the camera inside it, so every wall lies behind everything in the arena and no two walls
 overlap in the image), then robots and targets farthest first by the horizontal distance of their
@@ -36,107 +26,23 @@ true perspective ellipse, which core.vision measures to sub-pixel accuracy.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from functools import lru_cache
 
 import cv2
 import numpy as np
 
 from swarm_tracking.core.appearance import CEILING_RGB, FLOOR_RGB, ROBOT_RGB, ROBOT_TOP_RGB, WALL_RGB
+from swarm_tracking.core.camera import PinholeCamera
+from swarm_tracking.core.scene import Scene
+
+__all__ = ["PinholeCamera", "Scene", "add_pixel_noise", "render_view", "render_views"]
 
 #: Fractional bits of the fixed-point polygon vertices handed to OpenCV (1/16 pixel).
 _SHIFT = 4
 #: Vertices of the polygon approximating a robot's top and bottom circles.
 _RING_POINTS = 24
 _RING = np.exp(1j * np.linspace(0.0, 2.0 * np.pi, _RING_POINTS, endpoint=False))
-
-
-@dataclass(frozen=True)
-class PinholeCamera:
-    """Level pinhole camera on a robot (conventions in the module docstring)."""
-
-    width: int = 160
-    height: int = 120
-    hfov: float = math.pi / 2.0  # horizontal field of view, rad
-    mount_x: float = 0.15  # ahead of the robot centre, m
-    mount_z: float = 0.30  # above the floor, m
-    max_range: float = 6.0  # nothing drawn at a greater depth, m
-    near: float = 0.01  # near clipping plane, m
-
-    @classmethod
-    def from_config(cls, config: Mapping) -> PinholeCamera:
-        """From the scenario's ``camera:`` section; keys it does not know (pixel_noise_std) are ignored."""
-        names = ("width", "height", "hfov", "mount_x", "mount_z", "max_range", "near")
-        kwargs = {name: config[name] for name in names if name in config}
-        for name in ("width", "height"):
-            if name in kwargs:
-                kwargs[name] = int(kwargs[name])
-        for name in ("hfov", "mount_x", "mount_z", "max_range", "near"):
-            if name in kwargs:
-                kwargs[name] = float(kwargs[name])
-        return cls(**kwargs)
-
-    @property
-    def fx(self) -> float:
-        return (self.width / 2.0) / math.tan(self.hfov / 2.0)
-
-    @property
-    def fy(self) -> float:
-        return self.fx
-
-    @property
-    def cx(self) -> float:
-        return self.width / 2.0
-
-    @property
-    def cy(self) -> float:
-        return self.height / 2.0
-
-    @property
-    def K(self) -> tuple[float, ...]:
-        """CameraInfo.k: 3x3 intrinsic matrix, row-major."""
-        return (self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
-
-    @property
-    def P(self) -> tuple[float, ...]:
-        """CameraInfo.p: 3x4 projection matrix, row-major (monocular: no translation)."""
-        return (self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0)
-
-    @property
-    def R(self) -> tuple[float, ...]:
-        """CameraInfo.r: identity (monocular)."""
-        return (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-
-    @property
-    def D(self) -> tuple[float, ...]:
-        """CameraInfo.d for distortion_model "plumb_bob": no distortion."""
-        return (0.0, 0.0, 0.0, 0.0, 0.0)
-
-    def robot_to_optical(self, points_robot: np.ndarray) -> np.ndarray:
-        """Points (n, 3) in the robot frame (x fwd, y left, z up from the floor) -> optical frame."""
-        p = np.asarray(points_robot, dtype=float).reshape(-1, 3)
-        return np.column_stack([-p[:, 1], self.mount_z - p[:, 2], p[:, 0] - self.mount_x])
-
-    def project(self, points_robot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pixel coordinates (u, v) and depth Z of robot-frame points (n, 3); u, v are nan where Z <= 0."""
-        q = self.robot_to_optical(points_robot)
-        z = q[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.where(z > 0.0, self.cx + self.fx * q[:, 0] / z, np.nan)
-            v = np.where(z > 0.0, self.cy + self.fy * q[:, 1] / z, np.nan)
-        return u, v, z
-
-
-def world_to_robot(points_world: np.ndarray, robot_xy: Sequence[float], robot_theta: float) -> np.ndarray:
-    """World points (n, 2) or (n, 3) -> the frame of a robot at (x, y, theta) (z passes through)."""
-    p = np.array(points_world, dtype=float, ndmin=2)
-    c, s = math.cos(robot_theta), math.sin(robot_theta)
-    dx, dy = p[:, 0] - robot_xy[0], p[:, 1] - robot_xy[1]
-    out = p.copy()
-    out[:, 0] = c * dx + s * dy
-    out[:, 1] = -s * dx + c * dy
-    return out
 
 
 # --------------------------------------------------------------------------- drawing helpers
@@ -303,21 +209,10 @@ def _wall_corners(arena: Sequence[float]) -> np.ndarray:
     return np.asarray(quads)
 
 
-def _render_into(
-    image: np.ndarray,
-    camera: PinholeCamera,
-    viewer: int,
-    robot_xy: np.ndarray,
-    robot_theta: np.ndarray,
-    robot_radius: float,
-    robot_height: float,
-    target_xy: np.ndarray,
-    target_radius: np.ndarray,
-    target_rgb: Sequence[Sequence[int]],
-    walls_world: np.ndarray,
-) -> None:
+def _render_into(image: np.ndarray, camera: PinholeCamera, viewer: int, scene: Scene, walls_world: np.ndarray) -> None:
     """Draw viewer's noise-free view into image (H, W, 3) uint8."""
-    theta = float(robot_theta[viewer])
+    robot_xy, target_xy = scene.robot_xy, scene.target_xy
+    theta = float(scene.robot_theta[viewer])
     c, s = math.cos(theta), math.sin(theta)
     cam_xy = robot_xy[viewer] + camera.mount_x * np.array([c, s])
 
@@ -340,7 +235,7 @@ def _render_into(
     if n_robots + n_targets == 0:
         return
     centres = np.vstack([robot_xy[others].reshape(-1, 2), target_xy.reshape(-1, 2)])
-    radii = np.concatenate([np.full(n_robots, float(robot_radius)), np.asarray(target_radius, float).reshape(-1)])
+    radii = np.concatenate([np.full(n_robots, scene.robot_radius), scene.target_radius.reshape(-1)])
     X, Z = to_optical_xz(centres)
     # Cull: beyond max_range, wholly behind the near plane, or wholly outside the horizontal FOV
     # (the left edge u = -0.5 is the wider half-angle: use it on both sides).
@@ -349,80 +244,45 @@ def _render_into(
     visible = (Z <= camera.max_range) & (Z + radii > camera.near) & (np.abs(X) * ch - Z * sh < radii)
     order = np.nonzero(visible)[0]
     order = order[np.argsort(-(X[order] ** 2 + Z[order] ** 2), kind="stable")]  # farthest first
-    with_top = camera.mount_z > robot_height
+    with_top = camera.mount_z > scene.robot_height
     for j in order:
         if j < n_robots:
-            _draw_cylinder(image, camera, (X[j], Z[j]), radii[j], robot_height, with_top)
+            _draw_cylinder(image, camera, (X[j], Z[j]), radii[j], scene.robot_height, with_top)
         else:
-            t = j - n_robots
             centre = np.array([X[j], camera.mount_z - radii[j], Z[j]])  # resting on the floor
-            _draw_sphere(image, camera, centre, radii[j], tuple(int(x) for x in target_rgb[t]))
+            _draw_sphere(image, camera, centre, radii[j], scene.target_rgb[j - n_robots])
 
 
-def _prepare(robot_xy, robot_theta, target_xy, target_radius, camera, max_range):
-    robot_xy = np.asarray(robot_xy, dtype=float).reshape(-1, 2)
-    robot_theta = np.asarray(robot_theta, dtype=float).reshape(-1)
-    target_xy = np.asarray(target_xy, dtype=float).reshape(-1, 2)
-    target_radius = np.broadcast_to(np.asarray(target_radius, dtype=float), (len(target_xy),))
+def _checked(camera: PinholeCamera, scene: Scene, max_range: float | None) -> PinholeCamera:
+    if len(scene.target_rgb) != scene.target_count:
+        raise ValueError(f"Scene has {scene.target_count} targets but {len(scene.target_rgb)} target colours")
     if max_range is not None and float(max_range) != camera.max_range:
-        camera = PinholeCamera(
-            camera.width, camera.height, camera.hfov, camera.mount_x, camera.mount_z, float(max_range), camera.near
-        )
-    return robot_xy, robot_theta, target_xy, target_radius, camera
+        return camera.with_max_range(float(max_range))
+    return camera
 
 
 def render_view(
     camera: PinholeCamera,
+    scene: Scene,
     viewer_index: int,
-    robot_xy: np.ndarray,
-    robot_theta: np.ndarray,
-    robot_radius: float,
-    robot_height: float,
-    target_xy: np.ndarray,
-    target_radius: np.ndarray,
-    target_rgb: Sequence[Sequence[int]],
-    arena: Sequence[float],
     rng: np.random.Generator,
     pixel_noise_std: float = 0.0,
     max_range: float | None = None,
 ) -> np.ndarray:
-    """The rgb8 image (H, W, 3) uint8 of robot ``viewer_index``'s camera.
+    """The rgb8 image (H, W, 3) uint8 of robot ``viewer_index``'s camera in ``scene``.
 
-    robot_xy (N, 2), robot_theta (N,) world poses; target_xy (M, 2) ball centres on the floor,
-    target_radius (M,), target_rgb M RGB triples; arena (width, height, wall_height).
     ``max_range`` overrides camera.max_range. Noise: rounded N(0, pixel_noise_std) grey levels
     per channel, clipped to 0..255, drawn from rng.
     """
-    robot_xy, robot_theta, target_xy, target_radius, camera = _prepare(
-        robot_xy, robot_theta, target_xy, target_radius, camera, max_range
-    )
+    camera = _checked(camera, scene, max_range)
     image = np.empty((camera.height, camera.width, 3), dtype=np.uint8)
-    _render_into(
-        image,
-        camera,
-        int(viewer_index),
-        robot_xy,
-        robot_theta,
-        robot_radius,
-        robot_height,
-        target_xy,
-        target_radius,
-        target_rgb,
-        _wall_corners(arena),
-    )
+    _render_into(image, camera, int(viewer_index), scene, _wall_corners(scene.arena))
     return add_pixel_noise(image, pixel_noise_std, rng)
 
 
 def render_views(
     camera: PinholeCamera,
-    robot_xy: np.ndarray,
-    robot_theta: np.ndarray,
-    robot_radius: float,
-    robot_height: float,
-    target_xy: np.ndarray,
-    target_radius: np.ndarray,
-    target_rgb: Sequence[Sequence[int]],
-    arena: Sequence[float],
+    scene: Scene,
     rng: np.random.Generator,
     pixel_noise_std: float = 0.0,
     max_range: float | None = None,
@@ -430,29 +290,15 @@ def render_views(
 ) -> list[np.ndarray]:
     """Every robot's image (or those in ``viewers``), as a list of (H, W, 3) uint8 arrays.
 
-    Same scene and arguments as :func:`render_view`; the noise is drawn view after view, so
-    ``render_views(..., viewers=[i])`` equals ``render_view(i, ...)`` for the same rng state.
+    Same arguments as :func:`render_view`; the noise is drawn view after view, so
+    ``render_views(..., viewers=[i])`` equals ``render_view(camera, scene, i, ...)`` for the same rng state.
     """
-    robot_xy, robot_theta, target_xy, target_radius, camera = _prepare(
-        robot_xy, robot_theta, target_xy, target_radius, camera, max_range
-    )
-    viewers = range(len(robot_xy)) if viewers is None else [int(v) for v in viewers]
-    walls = _wall_corners(arena)
-    images = np.empty((len(viewers), camera.height, camera.width, 3), dtype=np.uint8)
-    for slot, viewer in enumerate(viewers):
-        _render_into(
-            images[slot],
-            camera,
-            viewer,
-            robot_xy,
-            robot_theta,
-            robot_radius,
-            robot_height,
-            target_xy,
-            target_radius,
-            target_rgb,
-            walls,
-        )
+    camera = _checked(camera, scene, max_range)
+    chosen = range(scene.robot_count) if viewers is None else [int(v) for v in viewers]
+    walls = _wall_corners(scene.arena)
+    images = np.empty((len(chosen), camera.height, camera.width, 3), dtype=np.uint8)
+    for slot, viewer in enumerate(chosen):
+        _render_into(images[slot], camera, viewer, scene, walls)
         # Noise view by view (cache-friendly: measured faster than one draw for all views).
         images[slot] = add_pixel_noise(images[slot], pixel_noise_std, rng)
     return list(images)

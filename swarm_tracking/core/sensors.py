@@ -19,7 +19,11 @@ Nothing here knows about ROS.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+
+from swarm_tracking.core.scene import Scene
 
 
 def ray_angles(cells: int) -> np.ndarray:
@@ -143,39 +147,68 @@ def true_ranges(
     return ranges
 
 
-def ir_sweep(
-    robot_xy: np.ndarray,
-    robot_theta: np.ndarray,
-    disc_xy: np.ndarray,
-    disc_radius: np.ndarray,
-    arena_size: tuple[float, float],
-    cells: int,
+def scene_discs(scene: Scene, plane_height: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Every body of ``scene`` in the IR plane: centres (N + M, 2) and radii (N + M,), robots first.
+
+    Targets are balls resting on the floor: the plane at ``plane_height`` cuts them below their
+    full radius (:func:`sphere_section_radius`); None takes their full radius.
+    """
+    target_r = scene.target_radius
+    if plane_height is not None:
+        target_r = sphere_section_radius(scene.target_radius, scene.target_radius, plane_height)
+    discs_xy = np.vstack([scene.robot_xy, scene.target_xy.reshape(-1, 2)])
+    discs_r = np.concatenate([np.full(scene.robot_count, scene.robot_radius), target_r])
+    return discs_xy, discs_r
+
+
+def noisy_ranges(
+    exact: np.ndarray,
     d_min: float,
     d_max: float,
     range_noise_std: float,
     dropout_prob: float,
     rng: np.random.Generator,
-    self_index=None,
 ) -> np.ndarray:
-    """One noisy IR sweep per robot (docs/algorithms.md A.1): ranges (N, K) float32, 0 = no return.
+    """The IR noise model on true ranges (N, K): ranges (N, K) float32, 0 = no return (docs/algorithms.md A.1).
 
-    robot_xy (N, 2), robot_theta (N,) in the world; disc_xy (D, 2), disc_radius (D,) are every
-    body in the IR plane. By default the first N discs are the robots themselves (disc i is
-    robot i and is left out of robot i's sweep); otherwise ``self_index`` (N,) gives each robot's
-    own disc index (-1 = none).
-
-    Model: true range r outside [d_min, d_max] -> 0; else r + N(0, range_noise_std), then each cell
+    True range r outside [d_min, d_max] -> 0; else r + N(0, range_noise_std), then each cell
     is dropped to 0 with probability dropout_prob, and a noisy value outside [d_min, d_max] reads
     0. The rng always draws one normal and one uniform per cell (N*K each, in that order), so the
     noise stream does not depend on what the robots see.
     """
-    exact = true_ranges(robot_xy, robot_theta, disc_xy, disc_radius, arena_size, cells, self_index, max_range=d_max)
     shape = exact.shape
     noise = rng.normal(0.0, 1.0, shape) * float(range_noise_std)
     dropped = rng.random(shape) < float(dropout_prob)
     noisy = exact + noise
     valid = (exact >= d_min) & (exact <= d_max) & ~dropped & (noisy >= d_min) & (noisy <= d_max)
     return np.where(valid, noisy, 0.0).astype(np.float32)
+
+
+def ir_sweep(
+    scene: Scene,
+    cells: int,
+    d_min: float,
+    d_max: float,
+    range_noise_std: float,
+    dropout_prob: float,
+    rng: np.random.Generator,
+    plane_height: float | None = None,
+    viewers: Sequence[int] | None = None,
+) -> np.ndarray:
+    """One noisy IR sweep per robot of ``scene`` (docs/algorithms.md A.1): ranges (N, K) float32, 0 = no return.
+
+    Every robot disc and every target (cut by the IR plane at ``plane_height``, :func:`scene_discs`)
+    is an obstacle; a robot's own disc is left out of its sweep. ``viewers`` picks the robots that
+    sweep (default all, in order; the result has one row each). Noise: :func:`noisy_ranges`.
+    """
+    discs_xy, discs_r = scene_discs(scene, plane_height)
+    if viewers is None:
+        robot_xy, robot_theta, own = scene.robot_xy, scene.robot_theta, None
+    else:
+        own = np.asarray(viewers, dtype=int).reshape(-1)
+        robot_xy, robot_theta = scene.robot_xy[own], scene.robot_theta[own]
+    exact = true_ranges(robot_xy, robot_theta, discs_xy, discs_r, scene.arena_size, cells, own, max_range=d_max)
+    return noisy_ranges(exact, d_min, d_max, range_noise_std, dropout_prob, rng)
 
 
 def noisy_wheel_speeds(true_speeds: np.ndarray, noise_std: float, rng: np.random.Generator) -> np.ndarray:

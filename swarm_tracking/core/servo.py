@@ -7,7 +7,8 @@ Camera (choice, docs/architecture.md §3 / config ``camera``): optical axis alon
 (mount_x, 0, mount_z) in base_link, optical frame X right = -y_robot, Y down = -z_robot,
 Z forward = x_robot. A feature is (u, v) pixels about the principal point (u right, v down,
 as in the image) and an apparent radius fx R / Z in pixels (core.vision); normalised
-coordinates are x = u / fx, y = v / fx with fx = (width / 2) / tan(hfov / 2) (core.camera_render).
+coordinates are x = u / fx, y = v / fx with fx = (width / 2) / tan(hfov / 2) (core.camera.PinholeCamera;
+its projection helpers ``project_point``, ``feature_from_point``, ``distance_to_image_border`` are re-exported here).
 
 Interaction matrix on the robot twist
 -------------------------------------
@@ -70,56 +71,38 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swarm_tracking.core.camera import (
+    MountedCamera,
+    PinholeCamera,
+    distance_to_image_border,
+    feature_from_point,
+    project_point,
+)
+from swarm_tracking.core.geometry import wrap_angle
+
+__all__ = [
+    "DEPTH_SOURCES",
+    "MODES",
+    "STRATEGIES",
+    "AdaptiveGain",
+    "DepthObserver",
+    "HybridServo",
+    "ServoConfig",
+    "ServoOutput",
+    "camera_twist_from_robot_twist",
+    "desired_feature_y",
+    "distance_to_image_border",
+    "feature_from_point",
+    "feature_velocity_of_target",
+    "point_interaction_matrix",
+    "project_point",
+    "robot_interaction_matrix",
+    "saturate_norm",
+]
+
 MODES = ("ibvs", "hybrid", "pbvs", "search")
 STRATEGIES = ("hybrid", "ibvs", "pbvs")
 DEPTH_SOURCES = ("ir", "size", "estimate", "observer", "default")
-
-
-@dataclass(frozen=True)
-class CameraMount:
-    """Pinhole intrinsics and mounting of the robot's camera (config ``camera``).
-
-    Same conventions and attribute names as ``camera_render.PinholeCamera`` (fx = fy,
-    principal point (width / 2, height / 2), pixel centres at integer coordinates), which can be
-    passed instead; this small copy keeps OpenCV out of the servo's process.
-    """
-
-    width: int = 160
-    height: int = 120
-    hfov: float = math.pi / 2.0
-    mount_x: float = 0.15  # ahead of the robot centre, m
-    mount_z: float = 0.30  # above the floor, m
-
-    @property
-    def fx(self) -> float:
-        return (self.width / 2.0) / math.tan(self.hfov / 2.0)
-
-    @property
-    def cx(self) -> float:
-        return self.width / 2.0
-
-    @property
-    def cy(self) -> float:
-        return self.height / 2.0
-
-    @classmethod
-    def from_config(cls, camera: dict) -> CameraMount:
-        return cls(
-            width=int(camera.get("width", 160)),
-            height=int(camera.get("height", 120)),
-            hfov=float(camera.get("hfov", math.pi / 2.0)),
-            mount_x=float(camera.get("mount_x", 0.15)),
-            mount_z=float(camera.get("mount_z", 0.30)),
-        )
-
-
-def distance_to_image_border(u_px: float, v_px: float, camera) -> float:
-    """Pixels from a feature (about the principal point) to the nearest image edge (< 0: outside).
-
-    Pixel centres sit at integer coordinates, so the image spans -0.5 .. width - 0.5.
-    """
-    column, row = camera.cx + u_px, camera.cy + v_px
-    return min(column + 0.5, camera.width - 0.5 - column, row + 0.5, camera.height - 0.5 - row)
 
 
 def point_interaction_matrix(x: float, y: float, depth: float) -> np.ndarray:
@@ -162,38 +145,9 @@ def feature_velocity_of_target(x: float, y: float, depth: float, mount_x: float,
     return -robot_interaction_matrix(x, y, depth, mount_x)[:, :2] @ v_t
 
 
-def project_point(point_robot: np.ndarray, camera: CameraMount) -> tuple[float, float, float]:
-    """Normalised image coordinates (x, y) and camera depth Z of a base_link point (Z <= 0: behind)."""
-    px, py, pz = np.asarray(point_robot, dtype=float).reshape(3)
-    depth = px - camera.mount_x
-    if depth <= 1e-9:
-        return math.nan, math.nan, depth
-    return -py / depth, (camera.mount_z - pz) / depth, depth
-
-
-def feature_from_point(point_robot: np.ndarray, camera: CameraMount, target_radius: float):
-    """(u_px, v_px, radius_px) a camera would report for a target centred at ``point_robot``.
-
-    None when the point is behind the camera or its centre falls outside the image. (Used by
-    the tests; the camera node measures features from pixels.)
-    """
-    x, y, depth = project_point(point_robot, camera)
-    if not depth > 1e-9:
-        return None
-    u, v = camera.fx * x, camera.fx * y
-    if distance_to_image_border(u, v, camera) < 0.0:
-        return None
-    return u, v, camera.fx * target_radius / depth
-
-
-def desired_feature_y(camera, desired_range: float, target_height: float) -> float:
+def desired_feature_y(camera: MountedCamera, desired_range: float, target_height: float) -> float:
     """y_d: normalised image row of a target centre ``desired_range`` straight ahead of the robot."""
     return (camera.mount_z - target_height) / max(desired_range - camera.mount_x, 1e-3)
-
-
-def wrap_angle(angle: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def saturate_norm(vector: np.ndarray, limit: float) -> np.ndarray:
@@ -329,58 +283,94 @@ class ServoOutput:
     feedforward: bool = True
 
 
-class HybridServo:
-    """Hybrid IBVS/PBVS controller of one robot (module docstring; docs/algorithms.md D, eq. 2)."""
+@dataclass(frozen=True)
+class ServoConfig:
+    """Everything :class:`HybridServo` is configured with (docs/algorithms.md D; config ``servo``).
 
-    def __init__(
-        self,
-        camera: CameraMount | None = None,
-        position_gain: float = 1.0,  # 1/s, docs/algorithms.md B (choice)
-        max_speed: float = 0.5,  # m/s; leaves wheel speed for turning (0.8 m/s is the limit)
-        ibvs_gain: float = 2.5,  # lambda (at zero error), 1/s; lambda * dt = 0.125 at 20 Hz
-        bearing_gain: float = 2.5,  # 1/s; = ibvs_gain: both laws agree near the image centre
-        max_yaw_rate: float = 2.0,  # rad/s
-        search_yaw_rate: float = 0.8,  # rad/s
-        margin_enter_px: float = 8.0,
-        margin_exit_px: float = 20.0,
-        min_dwell_ticks: int = 5,
-        lost_after_ticks: int = 3,
-        memory_ticks: int = 40,  # how long a remembered bearing still counts as known (2 s)
-        target_radius: float = 0.15,  # m, for depth from apparent size
-        default_depth: float = 2.0,  # m, when nothing better is known
-        strategy: str = "hybrid",
-        feedforward: bool = True,  # eq. 2's [v_p_hat; 0] (and its share in the hybrid rotation)
-        translation_feedforward: bool = False,  # v_p_hat added to the PBVS translation too
-        desired_range: float = 1.0,  # m, target centre from the robot centre in 'ibvs' (s_d)
-        target_height: float | None = None,  # m, target centre above the floor (default: radius)
-        gain_at_infinity: float | None = None,  # adaptive gain (vpAdaptiveGain); None: constant
-        gain_slope: float = 0.0,  # d lambda / d ||e||_inf at 0
-        depth_observer: DepthObserver | None = None,
-    ) -> None:
-        if margin_exit_px < margin_enter_px:
+    Attributes
+    ----------
+    camera : the robot's camera (core.camera.PinholeCamera)
+    position_gain : k of the PBVS translation v = sat(k r_ti), 1/s (docs/algorithms.md B, choice)
+    max_speed : translation saturation, m/s; leaves wheel speed for turning (0.8 m/s is the limit)
+    ibvs_gain : lambda (at zero error), 1/s; lambda * dt = 0.125 at 20 Hz
+    bearing_gain : k_b of the PBVS rotation, 1/s; = ibvs_gain: both laws agree near the image centre
+    max_yaw_rate, search_yaw_rate : rad/s
+    margin_enter_px, margin_exit_px : switching hysteresis (module docstring), pixels
+    min_dwell_ticks : a mode is kept at least this many ticks
+    lost_after_ticks : ticks without a detection before the feature counts as lost
+    memory_ticks : how long a remembered bearing still counts as known (40 ticks = 2 s)
+    target_radius : m, for depth from apparent size
+    default_depth : m, when nothing better is known
+    strategy : 'hybrid', 'ibvs' or 'pbvs' (STRATEGIES)
+    feedforward : eq. 2's [v_p_hat; 0] (and its share in the hybrid rotation)
+    translation_feedforward : v_p_hat added to the PBVS translation too
+    desired_range : m, target centre from the robot centre in 'ibvs' (s_d)
+    target_height : m, target centre above the floor (None: target_radius)
+    gain_at_infinity : adaptive gain (vpAdaptiveGain); None: constant
+    gain_slope : d lambda / d ||e||_inf at 0
+    """
+
+    camera: PinholeCamera = field(default_factory=PinholeCamera)
+    position_gain: float = 1.0
+    max_speed: float = 0.5
+    ibvs_gain: float = 2.5
+    bearing_gain: float = 2.5
+    max_yaw_rate: float = 2.0
+    search_yaw_rate: float = 0.8
+    margin_enter_px: float = 8.0
+    margin_exit_px: float = 20.0
+    min_dwell_ticks: int = 5
+    lost_after_ticks: int = 3
+    memory_ticks: int = 40
+    target_radius: float = 0.15
+    default_depth: float = 2.0
+    strategy: str = "hybrid"
+    feedforward: bool = True
+    translation_feedforward: bool = False
+    desired_range: float = 1.0
+    target_height: float | None = None
+    gain_at_infinity: float | None = None
+    gain_slope: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.margin_exit_px < self.margin_enter_px:
             raise ValueError("margin_exit_px must be >= margin_enter_px (hysteresis)")
-        if strategy not in STRATEGIES:
-            raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
-        self.camera = camera if camera is not None else CameraMount()
-        self.position_gain = float(position_gain)
-        self.max_speed = float(max_speed)
-        self.ibvs_gain = float(ibvs_gain)
-        self.gain = AdaptiveGain(ibvs_gain, gain_at_infinity, gain_slope)
-        self.bearing_gain = float(bearing_gain)
-        self.max_yaw_rate = float(max_yaw_rate)
-        self.search_yaw_rate = float(search_yaw_rate)
-        self.margin_enter_px = float(margin_enter_px)
-        self.margin_exit_px = float(margin_exit_px)
-        self.min_dwell_ticks = int(min_dwell_ticks)
-        self.lost_after_ticks = int(lost_after_ticks)
-        self.memory_ticks = int(memory_ticks)
-        self.target_radius = float(target_radius)
-        self.default_depth = float(default_depth)
-        self.strategy = strategy
-        self.feedforward = bool(feedforward)
-        self.translation_feedforward = bool(translation_feedforward)
-        self.desired_range = float(desired_range)
-        self.target_height = self.target_radius if target_height is None else float(target_height)
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
+
+
+class HybridServo:
+    """Hybrid IBVS/PBVS controller of one robot (module docstring; docs/algorithms.md D, eq. 2).
+
+    Parameters
+    ----------
+    config : ServoConfig (defaults: config/default.yaml)
+    depth_observer : the depth observer to use (default: a DepthObserver with its defaults)
+    """
+
+    def __init__(self, config: ServoConfig | None = None, *, depth_observer: DepthObserver | None = None) -> None:
+        config = ServoConfig() if config is None else config
+        self.config = config
+        self.camera: MountedCamera = config.camera
+        self.position_gain = float(config.position_gain)
+        self.max_speed = float(config.max_speed)
+        self.ibvs_gain = float(config.ibvs_gain)
+        self.gain = AdaptiveGain(config.ibvs_gain, config.gain_at_infinity, config.gain_slope)
+        self.bearing_gain = float(config.bearing_gain)
+        self.max_yaw_rate = float(config.max_yaw_rate)
+        self.search_yaw_rate = float(config.search_yaw_rate)
+        self.margin_enter_px = float(config.margin_enter_px)
+        self.margin_exit_px = float(config.margin_exit_px)
+        self.min_dwell_ticks = int(config.min_dwell_ticks)
+        self.lost_after_ticks = int(config.lost_after_ticks)
+        self.memory_ticks = int(config.memory_ticks)
+        self.target_radius = float(config.target_radius)
+        self.default_depth = float(config.default_depth)
+        self.strategy = config.strategy
+        self.feedforward = bool(config.feedforward)
+        self.translation_feedforward = bool(config.translation_feedforward)
+        self.desired_range = float(config.desired_range)
+        self.target_height = self.target_radius if config.target_height is None else float(config.target_height)
         self.depth_observer = depth_observer if depth_observer is not None else DepthObserver()
         self.reset()
 
@@ -389,9 +379,9 @@ class HybridServo:
         self._ticks_in_mode = self.min_dwell_ticks  # the first decision is free
         self._missed_ticks = self.lost_after_ticks  # nothing seen yet
         self._feature_inside = False
-        self._last_bearing = None  # rad, robot frame, of the last feature or estimate
+        self._last_bearing: float | None = None  # rad, robot frame, of the last feature or estimate
         self._ticks_since_known = self.memory_ticks  # since the last feature or estimate
-        self._held_feature = None  # (u, v, radius) predicted for this tick
+        self._held_feature: tuple[float, ...] | None = None  # (u, v, radius) predicted for this tick
         self._last_twist = np.zeros(3)
         self.depth_observer.reset()
         self.switch_count = 0
@@ -539,7 +529,8 @@ class HybridServo:
     def _depth(self, measured, feature, estimate, vp_hat, dt, ir_depth) -> tuple[float, str]:
         """Z_hat by the DepthObserver: IR range, else apparent size, else the estimate, else
         prediction alone; ``default_depth`` when nothing was ever known."""
-        size_depth = size_radius = None
+        size_depth: float | None = None
+        size_radius: float | None = None
         if measured is not None and len(measured) > 2 and measured[2] > 0.5:
             size_radius = measured[2]
             size_depth = self.camera.fx * self.target_radius / size_radius

@@ -5,7 +5,7 @@ grey. So: convert to HSV, keep saturated pixels, give each the class whose hue i
 (thresholds derived from the appearance table, :func:`colour_classes`), and take every
 8-connected blob of one class above ``min_area_px`` as a target.
 
-What a detection reports (conventions shared with camera_render and camera/features):
+What a detection reports (conventions of core.camera, shared with camera_render and camera/features):
 - ``u, v``: the image of the ball's CENTRE in pixels about the principal point (u - cx, v - cy;
   u right, v down). This is the point feature s of IBVS (docs/algorithms.md D), s = (u / fx, v / fy).
   It is not the blob centroid: a ball off the optical axis images as an ellipse stretched away
@@ -46,6 +46,7 @@ from swarm_tracking.core.appearance import (
     TARGET_APPEARANCES,
     WALL_RGB,
 )
+from swarm_tracking.core.camera import Intrinsics, MountedCamera
 
 #: How a detection's centre and radius were obtained (Detection.fit).
 FIT_OUTLINE = 0  # cone fit on the outline against scenery only (the normal case)
@@ -55,21 +56,6 @@ FIT_MOMENTS = 2  # moment centroid and sqrt(area / pi) (too little outline for a
 # Outline neighbour kinds (index into the padded neighbour map).
 _SCENERY, _OCCLUDER, _OUTSIDE = 0, 1, 2
 _NO_CLASS = 255
-
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """The pinhole intrinsics detection needs; core.camera_render.PinholeCamera fits as well."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    @classmethod
-    def from_camera_info(cls, k: Sequence[float]) -> CameraIntrinsics:
-        """From sensor_msgs/CameraInfo.k (3x3 row-major)."""
-        return cls(float(k[0]), float(k[4]), float(k[2]), float(k[5]))
 
 
 @dataclass(frozen=True)
@@ -169,7 +155,7 @@ def _build_colour_classes(table, max_hue_window) -> ColourClasses:
 # --------------------------------------------------------------------------- the fit
 
 
-def _cone_fit(points_uv: np.ndarray, camera) -> tuple[float, float, float] | None:
+def _cone_fit(points_uv: np.ndarray, camera: Intrinsics) -> tuple[float, float, float] | None:
     """Sphere outline points (n, 2) in pixels -> (u, v about the principal point, fx R / Z) or None."""
     x = (points_uv[:, 0] - camera.cx) / camera.fx
     y = (points_uv[:, 1] - camera.cy) / camera.fy
@@ -215,14 +201,14 @@ def _outline(blob_pad: np.ndarray, kind_pad: np.ndarray, x0: int, y0: int) -> tu
 
 def detect_targets(
     image_rgb: np.ndarray,
-    camera,
+    camera: Intrinsics,
     min_area_px: int = 6,
     min_arc: float = math.pi / 2.0,
     classes: ColourClasses | None = None,
 ) -> list[Detection]:
     """All target blobs in an rgb8 image (H, W, 3) uint8 (see the module docstring).
 
-    camera: anything with fx, fy, cx, cy (PinholeCamera, CameraIntrinsics). min_area_px: smaller
+    camera: anything with fx, fy, cx, cy (core.camera: PinholeCamera, CameraIntrinsics). min_area_px: smaller
     blobs are ignored. min_arc: outline arc (rad) a cone fit needs. Sorted by class, then area
     (largest first).
     """
@@ -299,7 +285,7 @@ def detect_targets(
 # --------------------------------------------------------------------------- geometry of a feature
 
 
-def bearing_from_feature(u, camera) -> np.ndarray:
+def bearing_from_feature(u, camera: Intrinsics) -> np.ndarray:
     """Bearing (rad) of image column u (pixels about the principal point) seen from the camera.
 
     Robot-frame convention: positive to the left (u < 0), 0 straight ahead.
@@ -307,7 +293,7 @@ def bearing_from_feature(u, camera) -> np.ndarray:
     return np.arctan2(-np.asarray(u, dtype=float), camera.fx)
 
 
-def range_from_radius(radius_px, target_radius_m, camera) -> np.ndarray:
+def range_from_radius(radius_px, target_radius_m, camera: Intrinsics) -> np.ndarray:
     """Depth Z (m) of a ball's centre along the optical axis from its Detection.radius: fx R / radius.
 
     Exact for the radius detect_targets reports, anywhere in the image. The distance from the
@@ -317,10 +303,10 @@ def range_from_radius(radius_px, target_radius_m, camera) -> np.ndarray:
     return camera.fx * np.asarray(target_radius_m, dtype=float) / np.asarray(radius_px, dtype=float)
 
 
-def target_position_from_feature(u, v, radius_px, target_radius_m, camera) -> np.ndarray:
+def target_position_from_feature(u, v, radius_px, target_radius_m, camera: MountedCamera) -> np.ndarray:
     """Ball centre (..., 3) in the robot frame (x fwd, y left, z up) from a detection.
 
-    camera needs the mounting too (PinholeCamera): optical axis along robot x, mount_x ahead of
+    camera needs the mounting too (core.camera.MountedCamera): optical axis along robot x, mount_x ahead of
     the centre, mount_z above the floor.
     """
     z = range_from_radius(radius_px, target_radius_m, camera)

@@ -24,14 +24,11 @@ import numpy as np
 
 from swarm_tracking.core import camera_render, sensors
 from swarm_tracking.core.appearance import appearance_id, appearance_rgb
+from swarm_tracking.core.camera import PinholeCamera
+from swarm_tracking.core.geometry import rotations, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, body_wrench_from_torques, wheel_speeds_from_twist
 from swarm_tracking.core.scenario import initial_robot_poses, target_trajectories
-
-
-def rotation(theta: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 2, 2) from body to world."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+from swarm_tracking.core.scene import Scene
 
 
 @dataclass
@@ -64,7 +61,7 @@ class World:
 
     scenario: dict
     geometry: OmniGeometry
-    camera: camera_render.PinholeCamera
+    camera: PinholeCamera
     position: np.ndarray  # (N, 2) world, m
     heading: np.ndarray  # (N,) rad
     velocity: np.ndarray  # (N, 2) world, m/s
@@ -104,7 +101,7 @@ class World:
         return cls(
             scenario=scenario,
             geometry=OmniGeometry(robot["wheel_radius"], robot["wheel_distance"]),
-            camera=camera_render.PinholeCamera.from_config(scenario["camera"]),
+            camera=PinholeCamera.from_config(scenario["camera"]),
             position=poses[:, :2].copy(),
             heading=poses[:, 2].copy(),
             velocity=np.zeros((n, 2)),
@@ -162,13 +159,13 @@ class World:
             wheel_speeds = self.wheel_speeds()
             applied = commanded - robot["wheel_friction"] * wheel_speeds
             wrench = body_wrench_from_torques(applied, self.geometry)
-            force_world = np.einsum("nij,nj->ni", rotation(self.heading), wrench[:, :2])
+            force_world = np.einsum("nij,nj->ni", rotations(self.heading), wrench[:, :2])
             self.velocity += h * force_world / robot["mass"]
             self.yaw_rate += h * wrench[:, 2] / robot["inertia"]
             self._limit_wheel_speeds(robot["max_wheel_speed"])
             old = self.position.copy()
             self.position += h * self.velocity
-            self.heading = np.mod(self.heading + h * self.yaw_rate + np.pi, 2 * np.pi) - np.pi
+            self.heading = wrap_angle(self.heading + h * self.yaw_rate)
             self.time += h
             self._resolve_contacts()
             self.distance_travelled += np.linalg.norm(self.position - old, axis=1)
@@ -251,43 +248,40 @@ class World:
         return rr, rw, rt
 
     # ------------------------------------------------------------------ sensors
+    def scene(self) -> Scene:
+        """What the sensors see now: robots, targets (at the current time) and the arena."""
+        robot = self.scenario["robot"]
+        target_xy, _ = self.targets_at()
+        return Scene(
+            self.position,
+            self.heading,
+            robot["radius"],
+            robot["height"],
+            target_xy.reshape(-1, 2),
+            self.target_radius,
+            self.target_rgb,
+            (*self.arena_size, self.scenario["arena"]["wall_height"]),
+        )
+
     def sense(self, render_camera: bool = True) -> SensorFrame:
         """Every robot's noisy sensor readings at the current time."""
         ir, cam, enc = self.scenario["ir"], self.scenario["camera"], self.scenario["encoders"]
-        robot = self.scenario["robot"]
-        target_xy, _ = self.targets_at()
-        discs_xy = np.vstack([self.position, target_xy.reshape(-1, 2)])
+        scene = self.scene()
         # targets are balls resting on the floor: the IR plane cuts them below their full radius
-        target_ir_radius = sensors.sphere_section_radius(self.target_radius, self.target_radius, ir["height"])
-        discs_r = np.concatenate([np.full(self.robot_count, robot["radius"]), target_ir_radius])
         ranges = sensors.ir_sweep(
-            self.position,
-            self.heading,
-            discs_xy,
-            discs_r,
-            self.arena_size,
+            scene,
             ir["cells"],
             ir["d_min"],
             ir["d_max"],
             ir["range_noise_std"],
             ir["dropout_prob"],
             self.rng_ir,
+            plane_height=ir["height"],
         )
         images = []
         if render_camera:
             images = camera_render.render_views(
-                self.camera,
-                self.position,
-                self.heading,
-                robot["radius"],
-                robot["height"],
-                target_xy.reshape(-1, 2),
-                self.target_radius,
-                self.target_rgb,
-                (*self.arena_size, self.scenario["arena"]["wall_height"]),
-                self.rng_camera,
-                pixel_noise_std=cam["pixel_noise_std"],
-                max_range=cam["max_range"],
+                self.camera, scene, self.rng_camera, pixel_noise_std=cam["pixel_noise_std"], max_range=cam["max_range"]
             )
         speeds = sensors.noisy_wheel_speeds(self.wheel_speeds(), enc["speed_noise_std"], self.rng_encoders)
         return SensorFrame(ranges, images, self.wheel_positions.copy(), speeds, self.applied_torque.copy())

@@ -11,31 +11,20 @@ camera_mount_z; optical axes) on ``tf_static`` (ros.tf), again whenever the moun
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from swarm_tracking.core import vision
+from swarm_tracking.core.camera import CameraIntrinsics
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
 from swarm_tracking.ros.tf import TfBroadcaster
 
 
-def camera_model(info: CameraInfo, mount_x: float, mount_z: float) -> SimpleNamespace:
+def camera_model(info: CameraInfo, mount_x: float, mount_z: float) -> CameraIntrinsics:
     """Intrinsics from CameraInfo plus the mounting: what core.vision needs."""
-    k = info.k
-    return SimpleNamespace(
-        fx=float(k[0]),
-        fy=float(k[4]),
-        cx=float(k[2]),
-        cy=float(k[5]),
-        width=int(info.width),
-        height=int(info.height),
-        mount_x=mount_x,
-        mount_z=mount_z,
-    )
+    return CameraIntrinsics.from_camera_info(info.k, info.width, info.height, mount_x, mount_z)
 
 
 def features_of(detections, camera, target_radius: float) -> np.ndarray:

@@ -47,7 +47,8 @@ from geometry_msgs.msg import PointStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, PointCloud2
 
-from swarm_tracking.core.servo import STRATEGIES, CameraMount, DepthObserver, HybridServo, ServoOutput
+from swarm_tracking.core.camera import PinholeCamera
+from swarm_tracking.core.servo import STRATEGIES, DepthObserver, HybridServo, ServoConfig, ServoOutput
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.qos import RELIABLE
@@ -198,17 +199,13 @@ class HybridServoNode(RobotNode):
         size = (info.width, info.height, info.k[0])
         if self.servo is None or size != self.camera_size:
             p = self.params
-            camera = CameraMount(
-                width=int(info.width),
-                height=int(info.height),
-                hfov=2.0 * math.atan(info.width / 2.0 / info.k[0]),
-                mount_x=p.camera_mount_x,
-                mount_z=p.camera_mount_z,
+            camera = PinholeCamera.from_focal_length(
+                info.width, info.height, info.k[0], p.camera_mount_x, p.camera_mount_z
             )
             observer = DepthObserver(
                 process_std=p.depth_process_std, ir_std=p.depth_ir_std, radius_std_px=p.depth_radius_std_px
             )
-            self.servo = HybridServo(
+            config = ServoConfig(
                 camera,
                 position_gain=p.position_gain,
                 max_speed=p.max_speed,
@@ -228,8 +225,8 @@ class HybridServoNode(RobotNode):
                 desired_range=p.desired_range,
                 gain_at_infinity=p.ibvs_gain_at_infinity if p.ibvs_gain_at_infinity >= 0.0 else None,
                 gain_slope=p.ibvs_gain_slope,
-                depth_observer=observer,
             )
+            self.servo = HybridServo(config, depth_observer=observer)
             self.camera_size = size
         return self.servo
 
