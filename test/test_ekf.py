@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_tracking.core import omni
-from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf, range_bearing, wrap_angle
+from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf, range_bearing
+from swarm_tracking.core.geometry import wrap_angle
 
 GEOMETRY = omni.OmniGeometry()
 TICK = 0.05

@@ -45,6 +45,7 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import ExtendedKalmanFilter
 
+from swarm_tracking.core.geometry import rotation, rotation_derivative, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
 
 POSE = slice(0, 3)
@@ -52,22 +53,6 @@ TARGET_POSITION = slice(3, 5)
 TARGET_VELOCITY = slice(5, 7)
 TARGET = slice(3, 7)
 STATE_DIM = 7
-
-
-def wrap_angle(angle):
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def rotation(theta: float) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s], [s, c]])
-
-
-def rotation_derivative(theta: float) -> np.ndarray:
-    """d R(theta) / d theta."""
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[-s, -c], [c, -s]])
 
 
 def range_bearing(target_xy_robot) -> tuple[float, float]:

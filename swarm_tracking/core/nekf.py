@@ -84,8 +84,8 @@ from swarm_tracking.core.ekf import (
     TARGET_VELOCITY,
     EkfNoise,
     TargetTrackingEkf,
-    wrap_angle,
 )
+from swarm_tracking.core.geometry import wrap_angle
 from swarm_tracking.core.omni import OmniGeometry
 
 N_OUTPUTS = 5  # wheel speed corrections (3), target acceleration (2)

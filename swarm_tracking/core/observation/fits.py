@@ -1,0 +1,149 @@
+"""A.4 recognition, the model fits of a segment (docs/algorithms.md A.4): chord by the law of cosines,
+total-least-squares line (border), circle of known radius rho (robot), free-radius circle (size check),
+the A.4 centre point and the visibility contradictions of a disc hypothesis."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_tracking.core.geometry import wrap_angle_unit_circle
+from swarm_tracking.core.observation.measurement import IrMeasurement
+
+
+@dataclass(frozen=True)
+class LineFit:
+    """Total-least-squares line: a point on it, unit direction, RMS perpendicular residual (m)."""
+
+    point: np.ndarray
+    direction: np.ndarray
+    rms: float
+
+
+@dataclass(frozen=True)
+class CircleFit:
+    """Circle of known radius: centre (2,), RMS radial residual (m); rms = inf if it failed."""
+
+    centre: np.ndarray
+    rms: float
+
+
+def fit_line(points) -> LineFit:
+    """Total least squares line through points (n, 2) (principal axis of their scatter)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    mean = points.mean(axis=0)
+    centred = points - mean
+    eigenvalues, eigenvectors = np.linalg.eigh(centred.T @ centred / len(points))
+    return LineFit(mean, eigenvectors[:, 1], float(np.sqrt(max(eigenvalues[0], 0.0))))
+
+
+def fit_circle_known_radius(points, radius: float, initial_centre, iterations: int = 20) -> CircleFit:
+    """Least-squares centre of a circle of known radius through points (n, 2) (choice for A.4).
+
+    Minimises sum_j (|p_j - c| - radius)^2 by Gauss-Newton from ``initial_centre`` (the A.4
+    point (c_dis + rho) u(c_ang), which lies behind the surface; GN stays on that side). With the
+    radius known, two parameters remain, so even a short, partly occluded arc fixes the centre.
+    The fit is rejected (rms = inf) if the centre ends up nearer to the sensor than the surface
+    it explains (a circle seen from inside is not a robot).
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    centre = np.asarray(initial_centre, dtype=float).reshape(2).copy()
+    for _ in range(iterations):
+        offset = points - centre
+        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-12)
+        residual = distance - radius
+        jacobian = -offset / distance[:, None]
+        step = np.linalg.lstsq(jacobian, -residual, rcond=None)[0]
+        centre += step
+        if np.linalg.norm(step) < 1e-7:
+            break
+    residual = np.linalg.norm(points - centre, axis=1) - radius
+    rms = float(np.sqrt(np.mean(residual**2)))
+    if np.linalg.norm(centre) <= np.linalg.norm(points, axis=1).min() or not np.isfinite(rms):
+        rms = np.inf
+    return CircleFit(centre, rms)
+
+
+def disc_contradictions(
+    centre,
+    radius: float,
+    measurement: IrMeasurement,
+    tolerance: float,
+    d_max: float,
+    segment_cells=None,
+) -> tuple[int, int, int]:
+    """How many rays contradict a disc (centre, radius): (seen through, unseen, unseen next to the segment).
+
+    A ray that crosses the disc with its near surface at r_hit <= d_max must return at most
+    r_hit (+ tolerance): a return farther than that looked through the disc ("seen through"); no
+    return at all is "unseen" (the disc is not there, or the cell was dropped). Unseen rays right
+    next to the ends of ``segment_cells`` are counted apart (third value, not in the second): a
+    dropped edge cell looks exactly like that. Used by A.4 to reject circles fitted to things
+    that are not discs of that radius (an arena corner, a wall at a grazing angle, a target).
+    """
+    centre = np.asarray(centre, dtype=float).reshape(2)
+    ray = np.column_stack([np.cos(measurement.angles), np.sin(measurement.angles)])
+    along = ray @ centre
+    radicand = along**2 - centre @ centre + radius**2
+    crosses = (radicand > 0.0) & (along > 0.0)
+    r_hit = along - np.sqrt(np.where(crosses, radicand, 0.0))
+    judged = crosses & (r_hit <= d_max) & (r_hit > 0.0)
+    seen_through = judged & measurement.valid & (measurement.distances > r_hit + tolerance)
+    unseen = judged & ~measurement.had_return
+    next_to_ends = np.zeros(measurement.cells, dtype=bool)
+    if segment_cells is not None and len(segment_cells):
+        next_to_ends[[(segment_cells[0] - 1) % measurement.cells, (segment_cells[-1] + 1) % measurement.cells]] = True
+    return int(seen_through.sum()), int((unseen & ~next_to_ends).sum()), int((unseen & next_to_ends).sum())
+
+
+def fit_circle_free_radius(
+    points,
+    initial_centre,
+    initial_radius: float,
+    noise_floor: float = 0.005,
+    iterations: int = 30,
+) -> tuple[np.ndarray, float, float]:
+    """Least-squares circle with free radius: (centre (2,), radius, standard error of the radius).
+
+    Gauss-Newton on (cx, cy, r); the standard error uses the residual variance, floored at the
+    sensor noise. A fit that runs away (nearly straight points) returns radius inf, s.e. inf.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    x = np.r_[np.asarray(initial_centre, dtype=float).reshape(2), float(initial_radius)]
+    for _ in range(iterations):
+        offset = points - x[:2]
+        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-12)
+        jacobian = np.column_stack([-offset / distance[:, None], -np.ones(len(points))])
+        step = np.linalg.lstsq(jacobian, -(distance - x[2]), rcond=None)[0]
+        x += step
+        if not np.all(np.isfinite(x)) or abs(x[2]) > 100.0:
+            return x[:2], np.inf, np.inf
+        if np.linalg.norm(step) < 1e-8:
+            break
+    offset = points - x[:2]
+    distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-12)
+    jacobian = np.column_stack([-offset / distance[:, None], -np.ones(len(points))])
+    residual = distance - x[2]
+    variance = max(float(residual @ residual) / max(len(points) - 3, 1), noise_floor**2)
+    covariance = variance * np.linalg.pinv(jacobian.T @ jacobian)
+    return x[:2], abs(float(x[2])), float(np.sqrt(max(covariance[2, 2], 0.0)))
+
+
+def chord_length(distances, angles) -> float:
+    """dist(r_min, r_max) by the law of cosines between a segment's end cells (A.4)."""
+    d_a, d_b = float(distances[0]), float(distances[-1])
+    return float(np.sqrt(max(d_a**2 + d_b**2 - 2.0 * d_a * d_b * np.cos(angles[-1] - angles[0]), 0.0)))
+
+
+def central_cell(angles) -> int:
+    """A.4 c_ang: position of the cell whose angle is nearest the segment's (circular) mean angle."""
+    angles = np.asarray(angles, dtype=float)
+    mean = np.arctan2(np.sin(angles).sum(), np.cos(angles).sum())
+    return int(np.argmin(np.abs(wrap_angle_unit_circle(angles - mean))))
+
+
+def paper_centre(distances, angles, radius: float) -> np.ndarray:
+    """A.4 robot centre: (c_dis + rho) (cos c_ang, sin c_ang), c_ang the central cell's angle."""
+    c = central_cell(angles)
+    return (float(distances[c]) + radius) * np.array([np.cos(angles[c]), np.sin(angles[c])])

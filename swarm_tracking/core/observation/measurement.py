@@ -1,0 +1,99 @@
+"""A.1 measurement and A.2 update of one IR sweep (docs/algorithms.md A.1-A.2, paper §3.1).
+
+A sweep is K ranges; cell k looks along ``-pi + k 2 pi / K`` (the LaserScan convention of
+:mod:`swarm_tracking.core.sensors`) and holds the distance from the robot centre to the first
+surface, 0 = no return.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class IrMeasurement:
+    """One sweep (docs/algorithms.md A.1): distances D (K,), angles Theta (K,), valid (K,) bool.
+
+    Invalid cells hold distance 0 (the paper's "no return"). returned (K,) bool marks the cells
+    that had an in-range return before the update step dropped any (isolated returns): evidence
+    that the ray hit something, used by the visibility check of A.4. None = same as valid.
+    """
+
+    distances: np.ndarray
+    angles: np.ndarray
+    valid: np.ndarray
+    returned: np.ndarray | None = None
+
+    @property
+    def had_return(self) -> np.ndarray:
+        return self.valid if self.returned is None else self.returned | self.valid
+
+    @property
+    def cells(self) -> int:
+        return len(self.distances)
+
+    @cached_property
+    def points(self) -> np.ndarray:
+        """Return points (K, 2) in the robot frame; (0, 0) for invalid cells (computed once)."""
+        return self.distances[:, None] * np.column_stack([np.cos(self.angles), np.sin(self.angles)])
+
+
+def cell_angles(cells: int) -> np.ndarray:
+    """Cell angles (K,): ``-pi + k 2 pi / K`` (same convention as sensors.ray_angles)."""
+    return -np.pi + np.arange(cells) * (2.0 * np.pi / cells)
+
+
+def measurement_arrays(ranges, d_min: float, d_max: float, angles=None) -> IrMeasurement:
+    """Distance and angle arrays of one sweep (docs/algorithms.md A.1, paper §3.1 "measurement step").
+
+    ranges (K,) as the sensor gives them (0, inf or NaN = no return); cells outside
+    [d_min, d_max] are invalid and set to 0. angles default to :func:`cell_angles`.
+    """
+    distances = np.asarray(ranges, dtype=float).reshape(-1)
+    angles = cell_angles(len(distances)) if angles is None else np.asarray(angles, dtype=float).reshape(-1)
+    if len(angles) != len(distances):
+        raise ValueError(f"{len(distances)} ranges but {len(angles)} angles")
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(distances) & (distances >= d_min) & (distances <= d_max)
+    return IrMeasurement(np.where(valid, distances, 0.0), angles, valid)
+
+
+def update_measurement(
+    measurement: IrMeasurement,
+    calibration_offset: float | Sequence[float] = 0.0,
+    calibration_scale: float | Sequence[float] = 1.0,
+    d_min: float = 0.0,
+    d_max: float = np.inf,
+    dropout_fill_tolerance: float = 0.15,
+) -> IrMeasurement:
+    """Update step (docs/algorithms.md A.2, paper §3.1 "corrected in the update step according to a
+    reference value"): calibration, then dropout filling, then isolated-return removal.
+
+    1. Calibration (choice: a linear per-cell table): D' = scale[k] * D[k] + offset[k] on valid
+       cells; scalars apply to every cell. Cells leaving [d_min, d_max] become invalid.
+    2. (choice, beyond docs/algorithms.md) A single invalid cell between two valid cells whose ranges
+       differ by at most dropout_fill_tolerance is filled with their mean: the sensor drops
+       ~1 % of cells, and an unfilled hole would cut one robot's arc into two segments.
+    3. A valid cell whose two circular neighbours are both invalid is dropped (an isolated
+       single-cell return: a spurious reading, or a surface too small to recognise).
+    """
+    cells = measurement.cells
+    offset = np.broadcast_to(np.asarray(calibration_offset, dtype=float), (cells,))
+    scale = np.broadcast_to(np.asarray(calibration_scale, dtype=float), (cells,))
+    distances = np.where(measurement.valid, scale * measurement.distances + offset, 0.0)
+    valid = measurement.valid & (distances >= d_min) & (distances <= d_max)
+
+    prev_d, next_d = np.roll(distances, 1), np.roll(distances, -1)
+    prev_v, next_v = np.roll(valid, 1), np.roll(valid, -1)
+    hole = ~valid & prev_v & next_v & (np.abs(next_d - prev_d) <= dropout_fill_tolerance)
+    distances = np.where(hole, 0.5 * (prev_d + next_d), distances)
+    valid = valid | hole
+
+    isolated = valid & ~np.roll(valid, 1) & ~np.roll(valid, -1)
+    returned = valid.copy()
+    valid = valid & ~isolated
+    return IrMeasurement(np.where(valid, distances, 0.0), measurement.angles, valid, returned)
