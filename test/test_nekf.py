@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from scipy.stats import chi2
 
 from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf
-from swarm_tracking.core.geometry import wrap_angle
 from swarm_tracking.core.estimation_cases import CaseSettings, simulate
+from swarm_tracking.core.geometry import wrap_angle
 from swarm_tracking.core.nekf import NekfConfig, NeuralEkf
 
 TICK = 0.05
