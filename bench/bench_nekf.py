@@ -1,6 +1,6 @@
 """Benchmark: NEKF against the plain EKF and dead reckoning (issue 6; paper §6; docs/algorithms.md E).
 
-Seeded core-only runs (no ROS) of the four cases of core.estimation_cases: no model mismatch,
+Seeded core-only runs (no ROS) of the four cases of bench/estimation_cases.py: no model mismatch,
 wheel radius 10 % off, wheel slip, a target on a circle. For each case and estimator:
 
 - pose RMSE: robot position error (m) in the odom frame against the truth (the world pose
@@ -34,29 +34,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from dataclasses import replace
 
 import numpy as np
+from estimation_cases import CASES, CaseSettings, simulate  # bench/estimation_cases.py, beside this script
 
 from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf
-from swarm_tracking.core.estimation_cases import CASES, CaseSettings, simulate
+from swarm_tracking.core.geometry import rotation, wrap_angle
 from swarm_tracking.core.nekf import NekfConfig, NeuralEkf
 from swarm_tracking.core.omni import OmniGeometry
 
 SETTLE = 2.0  # s before the target velocity counts
 DR_WINDOW = 1.0  # s of the dead-reckoning velocity difference
-
-
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-
-
-def _rot(theta):
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s], [s, c]])
 
 
 def run_filter(filt, run, predict_only=False):
@@ -88,13 +79,13 @@ def dead_reckoning_velocity(poses, run):
     out = np.full((len(poses), 4), np.nan)
     for k in range(lag, len(poses)):
         v = (world[k] - world[k - lag]) / DR_WINDOW
-        out[k, 2:] = _rot(poses[k, 2]).T @ v
+        out[k, 2:] = rotation(poses[k, 2]).T @ v
     return out
 
 
 def errors(poses, targets, run):
     pose_rmse = float(np.sqrt(np.mean(np.sum((poses[:, :2] - run.true_pose[:, :2]) ** 2, axis=1))))
-    heading_rmse = float(np.sqrt(np.mean(_wrap(poses[:, 2] - run.true_pose[:, 2]) ** 2)))
+    heading_rmse = float(np.sqrt(np.mean(wrap_angle(poses[:, 2] - run.true_pose[:, 2]) ** 2)))
     settle = int(round(SETTLE / run.tick))
     dv = targets[settle:, 2:] - run.true_target_base[settle:, 2:]
     velocity_rmse = float(np.sqrt(np.nanmean(np.sum(dv**2, axis=1))))

@@ -1,9 +1,11 @@
 """Neural-network EKF (core.nekf; paper §6, eqs. 3-5; docs/algorithms.md E) on the seeded cases of
-core.estimation_cases. Real torch, no mocks."""
+bench/estimation_cases.py. Real torch, no mocks."""
 
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,9 +14,12 @@ from hypothesis import strategies as st
 from scipy.stats import chi2
 
 from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf
-from swarm_tracking.core.estimation_cases import CaseSettings, simulate
 from swarm_tracking.core.geometry import wrap_angle
 from swarm_tracking.core.nekf import NekfConfig, NeuralEkf
+
+# The benchmark's simulator lives with the benchmarks (bench/estimation_cases.py).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from estimation_cases import CaseSettings, simulate  # noqa: E402
 
 TICK = 0.05
 

@@ -10,7 +10,7 @@ needs). Why robot-centric: the measurement (range and bearing) is then a functio
 and never touches the pose, which nothing here observes. An earlier version kept the target in
 odom coordinates; there the pose's heading and position enter h(x), and the EKF, linearising at
 its own changing estimates, gained spurious information about them (the EKF-SLAM
-inconsistency). Measured on core.estimation_cases (seed 0, 60 s): pose RMSE 0.048 m without
+inconsistency). Measured on bench/estimation_cases.py (seed 0, 60 s): pose RMSE 0.048 m without
 any model mismatch and 0.37 m on the manoeuvring target in odom coordinates, 0.014 m and
 0.048 m robot-centric (dead reckoning: ~0.011 m and ~0.006 m); the NEKF's weights had learnt
 from that spurious information. The constant-velocity

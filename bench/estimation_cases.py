@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_tracking.core.geometry import rotation, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, wheel_speeds_from_twist
 
 CASES = ("none", "wheel_radius", "slip", "manoeuvre")
@@ -69,15 +70,6 @@ class CaseRun:
     true_pose: np.ndarray  # (K, 3) x, y, theta in odom (world relative to the start pose)
     true_target: np.ndarray  # (K, 4) target x, y, vx, vy in odom axes
     true_target_base: np.ndarray  # (K, 4) target relative position and velocity in base_link axes
-
-
-def _rotation(theta: float) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s], [s, c]])
-
-
-def _wrap(angle):
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _target_trajectory(case: str, settings: CaseSettings, rng: np.random.Generator):
@@ -149,12 +141,12 @@ def simulate(case: str, seed: int, settings: CaseSettings | None = None) -> Case
         target_xy, target_v = target_at(t)
         true_pose[k] = pose
         true_target[k] = np.r_[target_xy, target_v]
-        r_t = _rotation(pose[2]).T
+        r_t = rotation(pose[2]).T
         rel, rel_v = r_t @ (target_xy - pose[:2]), r_t @ target_v
         true_base[k] = np.r_[rel, rel_v]
         measurements[k] = (
             math.hypot(*rel) + settings.range_std * rng.standard_normal(),
-            float(_wrap(math.atan2(rel[1], rel[0]) + settings.bearing_std * rng.standard_normal())),
+            float(wrap_angle(math.atan2(rel[1], rel[0]) + settings.bearing_std * rng.standard_normal())),
         )
         if k == ticks - 1:
             break
@@ -162,8 +154,10 @@ def simulate(case: str, seed: int, settings: CaseSettings | None = None) -> Case
         velocity_world, speed, heading_goal = _controller(pose, target_xy, t, params)
         if speed > settings.max_speed:
             velocity_world = velocity_world * settings.max_speed / speed
-        body_v = _rotation(pose[2]).T @ velocity_world
-        yaw_rate = float(np.clip(2.0 * _wrap(heading_goal - pose[2]), -settings.max_yaw_rate, settings.max_yaw_rate))
+        body_v = rotation(pose[2]).T @ velocity_world
+        yaw_rate = float(
+            np.clip(2.0 * wrap_angle(heading_goal - pose[2]), -settings.max_yaw_rate, settings.max_yaw_rate)
+        )
         twist = np.array([body_v[0], body_v[1], yaw_rate])
         rolling = wheel_speeds_from_twist(twist, truth)  # what the floor sees
         if case == "slip":
@@ -171,8 +165,8 @@ def simulate(case: str, seed: int, settings: CaseSettings | None = None) -> Case
         else:
             encoder_true = rolling
         for _ in range(settings.substeps):
-            pose[:2] += _rotation(pose[2] + 0.5 * yaw_rate * h) @ body_v * h
-            pose[2] = float(_wrap(pose[2] + yaw_rate * h))
+            pose[:2] += rotation(pose[2] + 0.5 * yaw_rate * h) @ body_v * h
+            pose[2] = float(wrap_angle(pose[2] + yaw_rate * h))
         # the mean of two encoder readings of the speed held over the tick
         wheel_means[k + 1] = encoder_true + settings.encoder_std / math.sqrt(2.0) * rng.standard_normal(3)
     return CaseRun(case, seed, settings.tick, wheel_means, measurements, true_pose, true_target, true_base)
