@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy is imported)
+from swarm_tracking.core.geometry import yaw_from_quaternion
 
 #: the recorder's mcap metadata record naming what it left out (thinned images, ...)
 RECORDER_METADATA = "swarm_tracking"
@@ -119,10 +119,6 @@ def _stamp(msg) -> int:
     return int(s.sec) * 1_000_000_000 + int(s.nanosec)
 
 
-def _yaw(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 def _finite(*values) -> None:
     for v in values:
         if not np.all(np.isfinite(v)):
@@ -131,7 +127,7 @@ def _finite(*values) -> None:
 
 def _pose_array(msg):
     poses = np.array(
-        [[p.position.x, p.position.y, p.position.z, _yaw(p.orientation)] for p in msg.poses], float
+        [[p.position.x, p.position.y, p.position.z, yaw_from_quaternion(p.orientation)] for p in msg.poses], float
     ).reshape(-1, 4)
     _finite(poses)
     return _stamp(msg), {"poses": poses}
@@ -159,7 +155,7 @@ def _twist_stamped(msg):
 
 def _odometry(msg):
     p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-    pose = np.array([p.x, p.y, _yaw(q)], float)
+    pose = np.array([p.x, p.y, yaw_from_quaternion(q)], float)
     twist = np.array([tw.linear.x, tw.linear.y, tw.angular.z], float)
     valid = bool(msg.child_frame_id)
     if valid:

@@ -13,12 +13,10 @@ import math
 
 import numpy as np
 
+from swarm_tracking.core.geometry import rotate
+from swarm_tracking.core.geometry import wrap_angle as wrap
+
 CONVERGENCE_THRESHOLD = 0.05  # docs/architecture.md §7: lattice error below which the lattice has converged
-
-
-def wrap(angle):
-    """Angle(s) into [-pi, pi)."""
-    return (np.asarray(angle, float) + np.pi) % (2 * np.pi) - np.pi
 
 
 # ---------------------------------------------------------------------------------------------
@@ -249,13 +247,6 @@ def min_or_none(values) -> float | None:
 
 # ---------------------------------------------------------------------------------------------
 # Frames and kinematics
-
-
-def rotate(vectors: np.ndarray, angle) -> np.ndarray:
-    """Rotate 2-D vectors (..., 2) by angle(s) (...,) counter-clockwise."""
-    v, a = np.asarray(vectors, float), np.asarray(angle, float)
-    c, s = np.cos(a), np.sin(a)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
 def relative_pose(origin: np.ndarray, pose: np.ndarray) -> np.ndarray:

@@ -37,6 +37,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from swarm_tracking.core.camera import PinholeCamera, project_floor_points  # noqa: E402
+from swarm_tracking.core.geometry import world_to_body  # noqa: E402
+
 DPI = 110
 #: a measured feature is matched to the true target projecting within this many pixels
 MATCH_PX = 12.0
@@ -132,36 +135,22 @@ def _read_status_from_bag(files) -> dict[int, tuple[list, list]]:
 # ground truth: the point-feature velocity caused by the target's motion
 
 
-def camera_of(scenario: dict) -> dict:
-    cam = dict(scenario.get("camera", {}))
-    width = float(cam.get("width", 160))
-    hfov = float(cam.get("hfov", math.pi / 2))
-    return {
-        "width": width,
-        "height": float(cam.get("height", 120)),
-        "fx": (width / 2.0) / math.tan(hfov / 2.0),
-        "mount_x": float(cam.get("mount_x", 0.15)),
-        "mount_z": float(cam.get("mount_z", 0.30)),
-    }
+def camera_of(scenario: dict) -> PinholeCamera:
+    return PinholeCamera.from_config(scenario.get("camera", {}))
 
 
-def project(rel: np.ndarray, height: np.ndarray, cam: dict) -> np.ndarray:
+def project(rel: np.ndarray, height: np.ndarray, cam: PinholeCamera) -> np.ndarray:
     """(..., 2) base_link points at ``height`` above the floor -> (..., 2) pixels (u right, v down,
     about the principal point); NaN behind the camera (< 5 cm)."""
-    depth = rel[..., 0] - cam["mount_x"]
-    ok = depth > 0.05
-    z = np.where(ok, depth, np.nan)
-    return np.stack([-cam["fx"] * rel[..., 1] / z, cam["fx"] * (cam["mount_z"] - height) / z], axis=-1)
+    return project_floor_points(rel, height, cam)
 
 
 def _to_body(pose: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """World points (M, 2) into the frame of a robot at ``pose`` (x, y, yaw)."""
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    d = xy - pose[:2]
-    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+    return world_to_body(xy, pose[:2], pose[2])
 
 
-def true_feature_velocity(run, i: int, status: dict, cam: dict, target_height: np.ndarray) -> dict:
+def true_feature_velocity(run, i: int, status: dict, cam: PinholeCamera, target_height: np.ndarray) -> dict:
     """Per status tick: the matched true target's v_p (px/s), velocity in base_link (m/s) and
     image position (px, about the principal point)."""
     n = len(status["stamp"])
@@ -196,8 +185,7 @@ def true_feature_velocity(run, i: int, status: dict, cam: dict, target_height: n
         span = t[k + 1] - t[k - 1]
         vp[row] = (ahead - behind) / span
         world_v = (run.targets[k + 1, j, :2] - run.targets[k - 1, j, :2]) / span
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        vel[row] = [c * world_v[0] + s * world_v[1], -s * world_v[0] + c * world_v[1]]
+        vel[row] = world_to_body(world_v, (0.0, 0.0), pose[2])[0]
         matched[row] = j
         feature[row] = now[j]
     return {"vp": vp, "velocity": vel, "target": matched, "feature": feature}

@@ -12,6 +12,8 @@ from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, TransformSta
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan, PointCloud2, PointField
 
+from swarm_tracking.core.geometry import yaw_from_quaternion, yaw_quaternion
+
 WHEEL_NAMES = ["wheel_0", "wheel_1", "wheel_2"]
 
 
@@ -106,15 +108,6 @@ def joint_state(stamp: Time, position=None, velocity=None, effort=None, names=WH
         if values is not None:
             setattr(msg, field, array.array("d", np.asarray(values, np.float64).tobytes()))
     return msg
-
-
-def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation by yaw about z."""
-    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
-
-
-def yaw_from_quaternion(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
 def pose_array(xy_yaw: np.ndarray, stamp: Time, frame_id: str) -> PoseArray:
