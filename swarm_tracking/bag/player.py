@@ -41,7 +41,6 @@ import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 from swarm_tracking.bag.reader import BagMessage, BagReader
 from swarm_tracking.bag.topics import cdr_stamp_ns, message_class, normalise_topic
 from swarm_tracking.ros.qos import RELIABLE

@@ -56,7 +56,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 from swarm_tracking.bag.topics import (
     IMAGE_TYPE,
     cdr_stamp_ns,

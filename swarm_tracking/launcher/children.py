@@ -112,16 +112,3 @@ def stop_children(children: list[Child], grace: float = 5.0, term_grace: float =
         except subprocess.TimeoutExpired:
             pass
         child.signal_group(signal.SIGKILL)  # stragglers of the group (grandchildren), if any
-
-
-def group_members(pgid: int) -> list[int]:
-    """PIDs whose process group is ``pgid`` (from /proc; empty elsewhere)."""
-    members = []
-    for entry in Path("/proc").glob("[0-9]*"):
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == pgid:
-            members.append(int(entry.name))
-    return members

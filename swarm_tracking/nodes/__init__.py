@@ -5,7 +5,6 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from swarm_tracking import localhost_discovery_default
@@ -19,7 +18,7 @@ def spin_until_shutdown(executor, context=None) -> None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
+    except RuntimeError:  # rclpy's RCLError (private module) is a RuntimeError
         # SIGINT's handler may shut the context down between the ok() check and the wait set
         # (seen once in CI at the end of a run): that is a normal stop, anything else is not
         if rclpy.ok(context=context):

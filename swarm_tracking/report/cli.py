@@ -54,12 +54,9 @@ def make_report(
         written += servo_figures(run, derived, report, out_dir)
         report["plots"] = [p.name for p in written]
     else:  # the servo figures' numbers without drawing them
-        try:
-            from swarm_tracking.report import servo_figures as servo_module
+        from swarm_tracking.report import servo_figures as servo_module
 
-            servo_module.summarize(run, report)
-        except ImportError:
-            pass
+        servo_module.summarize(run, report)
     report["timing_s"] = {
         "load": round(loaded - started, 3),
         "metrics": round(computed - loaded, 3),
@@ -71,20 +68,13 @@ def make_report(
 
 
 def servo_figures(run, derived, report: dict, out_dir: Path) -> list[Path]:
-    """Fig. 15 and the image feature error: drawn by ``swarm_tracking.report.servo_figures``
-    (written separately) when it is present. Its contract: ``plot(run, derived, report, out_dir)
-    -> list[Path]``, free to add its figures to ``report["servo"]`` (e.g. ``image_feature_error``)."""
+    """Fig. 15 and the image feature error: drawn by ``swarm_tracking.report.servo_figures.plot(run,
+    derived, report, out_dir) -> list[Path]``, free to add its figures to ``report["servo"]`` (e.g.
+    ``image_feature_error``)."""
+    from swarm_tracking.report import servo_figures as module
+
     try:
-        from swarm_tracking.report import servo_figures as module
-    except ImportError:
-        report["skipped"].append("Fig. 15 / image feature error: swarm_tracking.report.servo_figures not present")
-        return []
-    plot = getattr(module, "plot", None)
-    if plot is None:
-        report["skipped"].append("Fig. 15 / image feature error: servo_figures has no plot()")
-        return []
-    try:
-        return [Path(p) for p in (plot(run, derived, report, out_dir) or [])]
+        return [Path(p) for p in (module.plot(run, derived, report, out_dir) or [])]
     except Exception as err:  # noqa: BLE001 - one broken figure must not lose the rest of the report
         report["skipped"].append(f"Fig. 15 / image feature error: servo_figures failed: {type(err).__name__}: {err}")
         return []
