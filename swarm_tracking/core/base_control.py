@@ -61,6 +61,8 @@ rad/s) is weaker than the friction itself (0.002 N m s/rad); model it in the fee
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from swarm_tracking.core.omni import (
@@ -152,7 +154,7 @@ class WheelPid:
                 wheel_distance=float(robot.get("wheel_distance", 0.135)),
             )
         )
-        kwargs = dict(
+        kwargs: dict[str, Any] = dict(
             max_torque=float(robot.get("max_torque", 0.5)),
             wheel_friction=float(robot.get("wheel_friction", 0.002)),
             wheel_inertia=wheel_inertia_matrix(
@@ -166,8 +168,8 @@ class WheelPid:
     def reset(self) -> None:
         """Forget integrator, derivative memory and reference (next step starts from the measurement)."""
         self.integral = np.zeros(3)  # integral of the speed error, rad
-        self.reference = None  # w_ref at the current tick, rad/s
-        self._previous_deviation = None
+        self.reference: np.ndarray | None = None  # w_ref (3,) at the current tick, rad/s
+        self._previous_deviation: np.ndarray | None = None
         self.last_feedforward = np.zeros(3)
         self.last_feedback = np.zeros(3)
         self.saturated = np.zeros(3, dtype=bool)
@@ -229,6 +231,7 @@ class WheelPid:
         Returns (feed-forward torque, w_ref for the next tick).
         """
         reference = self.reference
+        assert reference is not None  # step() sets it before asking for the feed-forward
         # Torque needed to *hold* the reference: viscous friction and, because body-frame
         # velocities rotate with the robot (d v_body/dt = F/m - w x v), the centripetal term.
         vx, vy, wz = twist_from_wheel_speeds(reference, self.geometry)

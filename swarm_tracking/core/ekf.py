@@ -137,7 +137,7 @@ class TargetTrackingEkf:
         self.target_id = None
         self.time_since_target_update = math.inf
         self.gate_misses = 0
-        self.last_innovation = None
+        self.last_innovation: np.ndarray | None = None  # (2,) range, bearing of the last fused measurement
 
     def reset_extra_states(self) -> None:
         """Initial value and covariance of the appended states (none here)."""

@@ -192,7 +192,9 @@ class CorrectionMlp:
         wheels_rep = torch.as_tensor(np.asarray(wheels, float)).expand(N_OUTPUTS, 3)
         out = self.forward(w_rep, wheels_rep, v_rep)
         (out * self._eye).sum().backward()
-        return out[0].detach().numpy().copy(), w_rep.grad.numpy().copy(), v_rep.grad.numpy().copy()
+        w_grad, v_grad = w_rep.grad, v_rep.grad
+        assert w_grad is not None and v_grad is not None  # both require grad and reach the output
+        return out[0].detach().numpy().copy(), w_grad.numpy().copy(), v_grad.numpy().copy()
 
 
 REFERENCE_WHEEL = np.array([0.3, 0.6, 1.0])  # normalised wheel speeds (3, 6, 10 rad/s) at which the gate looks
