@@ -40,6 +40,7 @@ MODULE_TIERS = {
     "test_ekf": "unit",
     "test_interaction": "unit",
     "test_launch": "unit",
+    "test_layers": "unit",
     "test_multihost": "e2e",
     "test_nekf": "unit",
     "test_observation": "unit",
