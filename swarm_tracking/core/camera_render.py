@@ -36,7 +36,7 @@ from swarm_tracking.core.appearance import CEILING_RGB, FLOOR_RGB, ROBOT_RGB, RO
 from swarm_tracking.core.camera import PinholeCamera
 from swarm_tracking.core.scene import Scene
 
-__all__ = ["PinholeCamera", "Scene", "add_pixel_noise", "render_view", "render_views"]
+__all__ = ["add_pixel_noise", "render_view", "render_views"]
 
 #: Fractional bits of the fixed-point polygon vertices handed to OpenCV (1/16 pixel).
 _SHIFT = 4
