@@ -10,7 +10,7 @@ needs). Why robot-centric: the measurement (range and bearing) is then a functio
 and never touches the pose, which nothing here observes. An earlier version kept the target in
 odom coordinates; there the pose's heading and position enter h(x), and the EKF, linearising at
 its own changing estimates, gained spurious information about them (the EKF-SLAM
-inconsistency). Measured on core.estimation_cases (seed 0, 60 s): pose RMSE 0.048 m without
+inconsistency). Measured on bench/estimation_cases.py (seed 0, 60 s): pose RMSE 0.048 m without
 any model mismatch and 0.37 m on the manoeuvring target in odom coordinates, 0.014 m and
 0.048 m robot-centric (dead reckoning: ~0.011 m and ~0.006 m); the NEKF's weights had learnt
 from that spurious information. The constant-velocity
@@ -45,6 +45,7 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import ExtendedKalmanFilter
 
+from swarm_tracking.core.geometry import rotation, rotation_derivative, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
 
 POSE = slice(0, 3)
@@ -52,22 +53,6 @@ TARGET_POSITION = slice(3, 5)
 TARGET_VELOCITY = slice(5, 7)
 TARGET = slice(3, 7)
 STATE_DIM = 7
-
-
-def wrap_angle(angle):
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def rotation(theta: float) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s], [s, c]])
-
-
-def rotation_derivative(theta: float) -> np.ndarray:
-    """d R(theta) / d theta."""
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[-s, -c], [c, -s]])
 
 
 def range_bearing(target_xy_robot) -> tuple[float, float]:
@@ -152,7 +137,7 @@ class TargetTrackingEkf:
         self.target_id = None
         self.time_since_target_update = math.inf
         self.gate_misses = 0
-        self.last_innovation = None
+        self.last_innovation: np.ndarray | None = None  # (2,) range, bearing of the last fused measurement
 
     def reset_extra_states(self) -> None:
         """Initial value and covariance of the appended states (none here)."""
