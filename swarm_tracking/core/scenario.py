@@ -155,12 +155,12 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "ir.cells": (8, 3600),
 }
 
-TRAJECTORY_KEYS = {
+TRAJECTORY_KEYS: dict[str, dict[str, type]] = {
     "line": {"type": str, "start": list, "velocity": list},
     "circle": {"type": str, "center": list, "radius": float, "speed": float, "phase": float, "clockwise": bool},
     "waypoints": {"type": str, "points": list, "speed": float, "loop": bool},
 }
-TRAJECTORY_REQUIRED = {
+TRAJECTORY_REQUIRED: dict[str, set[str]] = {
     "line": {"start", "velocity"},
     "circle": {"center", "radius", "speed"},
     "waypoints": {"points", "speed"},
