@@ -33,10 +33,12 @@ TIERS = ("unit", "ros", "proc", "e2e")
 #: Default tier of each test module (file stem). A module missing here is an error, so a new
 #: test file has to choose.
 MODULE_TIERS = {
+    "test_bad_input": "proc",
     "test_bag": "unit",
     "test_base_control": "unit",
     "test_camera_render": "unit",
     "test_ekf": "unit",
+    "test_fuzz_nodes": "ros",
     "test_interaction": "unit",
     "test_launch": "unit",
     "test_nekf": "unit",

@@ -131,7 +131,7 @@ def stamp(tick: int):
 
 
 def sweep_msg(ranges, tick):
-    return convert.laser_scan(ranges, stamp(tick), "robot/ir_link", 0.05, 2.5, 0.05)
+    return convert.laser_scan(ranges, stamp(tick), "ir_link", 0.05, 2.5, 0.05)
 
 
 def tick_inputs(harness, pubs, messages: dict, tick: int):
@@ -189,8 +189,8 @@ def test_camera_detects_the_target_and_rejects_bad_images(harness, world_frame, 
         {f"{ns}/camera/image_raw": Image, f"{ns}/camera/camera_info": CameraInfo},
         {f"{ns}/camera/features": PointCloud2},
     )
-    image = convert.image_rgb8(frame.images[0], stamp(1), "cam")
-    info = convert.camera_info(world.camera, stamp(1), "cam")
+    image = convert.image_rgb8(frame.images[0], stamp(1), "camera_optical_frame")
+    info = convert.camera_info(world.camera, stamp(1), "camera_optical_frame")
     tick_inputs(harness, pubs, {f"{ns}/camera/camera_info": info, f"{ns}/camera/image_raw": image}, 1)
     (cloud,) = outputs_for(harness, f"{ns}/camera/features", 1)
     features = convert.features_from_cloud(cloud)
@@ -198,9 +198,9 @@ def test_camera_detects_the_target_and_rejects_bad_images(harness, world_frame, 
     assert abs(features["u"][0]) < 2.0  # straight ahead
     assert features["x"][0] == pytest.approx(1.5, abs=0.15) and abs(features["y"][0]) < 0.05
     # wrong encoding, truncated data: dropped, counted, the tick answered with no features
-    wrong = convert.image_rgb8(frame.images[0], stamp(2), "cam")
+    wrong = convert.image_rgb8(frame.images[0], stamp(2), "camera_optical_frame")
     wrong.encoding = "mono16"
-    truncated = convert.image_rgb8(frame.images[0], stamp(3), "cam")
+    truncated = convert.image_rgb8(frame.images[0], stamp(3), "camera_optical_frame")
     truncated.data = bytes(truncated.data[:1000])
     for tick, bad in ((2, wrong), (3, truncated)):
         info.header.stamp = stamp(tick)
@@ -224,7 +224,7 @@ def test_observation_finds_neighbours_and_the_target(harness, world_frame):
         pubs,
         {
             f"{ns}/ir/scan": sweep_msg(frame.ir_ranges[0], 1),
-            f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "cam"),
+            f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "camera_optical_frame"),
         },
         1,
     )
@@ -244,8 +244,10 @@ def test_target_tracker_follows_the_nearest_target(harness):
         {f"{ns}/observation/neighbors": PoseArray, f"{ns}/observation/targets": PoseArray, f"{ns}/odom": Odometry},
         {f"{ns}/tracking/neighbors": PoseArray, f"{ns}/tracking/target": PointStamped},
     )
-    neighbours = convert.points_pose_array(np.array([[0.5, 0.87], [-1.0, 0.0]]), stamp(1), "b")
-    targets = convert.points_pose_array(np.array([[3.0, 0.0], [1.2, 0.5]]), stamp(1), "b", z=np.array([0.0, 2.0]))
+    neighbours = convert.points_pose_array(np.array([[0.5, 0.87], [-1.0, 0.0]]), stamp(1), "base_link")
+    targets = convert.points_pose_array(
+        np.array([[3.0, 0.0], [1.2, 0.5]]), stamp(1), "base_link", z=np.array([0.0, 2.0])
+    )
     odom = convert.odometry(stamp(1), "odom", "base_link", [0, 0, 0], [0, 0, 0])
     tick_inputs(
         harness,
@@ -275,8 +277,8 @@ def test_local_interaction_holds_an_equilateral_triangle(harness):
             harness,
             pubs,
             {
-                f"{ns}/tracking/neighbors": convert.points_pose_array(np.array(points), stamp(tick), "b"),
-                f"{ns}/tracking/target": convert.point_stamped(None, stamp(tick), "b"),
+                f"{ns}/tracking/neighbors": convert.points_pose_array(np.array(points), stamp(tick), "base_link"),
+                f"{ns}/tracking/target": convert.point_stamped(None, stamp(tick), "base_link"),
                 f"{ns}/ir/scan": sweep_msg(np.zeros(180), tick),
             },
             tick,
@@ -301,7 +303,7 @@ def test_nekf_estimator_publishes_odometry_and_a_target_estimate(harness):
             {
                 f"{ns}/wheels/state": convert.joint_state(stamp(tick), velocity=[0.0, 0.0, 0.0]),
                 f"{ns}/observation/targets": convert.points_pose_array(
-                    np.array([[2.0, 0.5]]), stamp(tick), "b", z=np.array([1.0])
+                    np.array([[2.0, 0.5]]), stamp(tick), "base_link", z=np.array([1.0])
                 ),
             },
             tick,
@@ -328,14 +330,14 @@ def test_hybrid_servo_commands_a_velocity(harness, world_frame):
     features["u"], features["class_id"], features["x"], features["y"], features["radius"] = 20.0, 0, 2.0, -0.5, 6.0
     harness.clock.publish(Clock(clock=stamp(1)))
     messages = {
-        f"{ns}/interaction/goal": convert.point_stamped([0.4, 0.0], stamp(1), "b"),
-        f"{ns}/tracking/target": convert.point_stamped([2.0, -0.5], stamp(1), "b", tag=0.0),
+        f"{ns}/interaction/goal": convert.point_stamped([0.4, 0.0], stamp(1), "base_link"),
+        f"{ns}/tracking/target": convert.point_stamped([2.0, -0.5], stamp(1), "base_link", tag=0.0),
         f"{ns}/tracking/target_estimate": convert.odometry(
-            stamp(1), "b", NAMESPACE["hybrid_servo"] + "/target", [2.0, -0.5, 0], [0, 0, 0]
+            stamp(1), "base_link", NAMESPACE["hybrid_servo"] + "/target", [2.0, -0.5, 0], [0, 0, 0]
         ),
-        f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "cam"),
-        f"{ns}/odom": convert.odometry(stamp(1), "odom", "b", [0, 0, 0], [0, 0, 0]),
-        f"{ns}/camera/camera_info": convert.camera_info(world.camera, stamp(1), "cam"),
+        f"{ns}/camera/features": convert.features_cloud(features, stamp(1), "camera_optical_frame"),
+        f"{ns}/odom": convert.odometry(stamp(1), "odom", "base_link", [0, 0, 0], [0, 0, 0]),
+        f"{ns}/camera/camera_info": convert.camera_info(world.camera, stamp(1), "camera_optical_frame"),
     }
     before = len(harness.received[f"{ns}/cmd_vel"])
     tick_inputs(harness, pubs, messages, 1)

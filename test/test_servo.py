@@ -536,14 +536,14 @@ def _node_messages(tick, feature_u=20.0, target_xy=(1.6, -0.2), ir=True, velocit
     features["u"], features["v"], features["radius"], features["class_id"] = feature_u, 12.0, radius, 0
     features["x"], features["y"] = size_xy
     return {
-        "interaction/goal": convert.point_stamped([0.3, 0.0], stamp, "b"),
-        "tracking/target": convert.point_stamped(list(target_xy), stamp, "b", tag=0.0),
+        "interaction/goal": convert.point_stamped([0.3, 0.0], stamp, "base_link"),
+        "tracking/target": convert.point_stamped(list(target_xy), stamp, "base_link", tag=0.0),
         "tracking/target_estimate": convert.odometry(
-            stamp, "b", f"{NODE_NS}/target", [*target_xy, 0.0], [*velocity, 0.0]
+            stamp, "base_link", f"{NODE_NS}/target", [*target_xy, 0.0], [*velocity, 0.0]
         ),
-        "camera/features": convert.features_cloud(features, stamp, "cam"),
-        "odom": convert.odometry(stamp, "odom", "b", [0, 0, 0], [0, 0, 0]),
-        "camera/camera_info": convert.camera_info(PinholeCamera(), stamp, "cam"),
+        "camera/features": convert.features_cloud(features, stamp, "camera_optical_frame"),
+        "odom": convert.odometry(stamp, "odom", "base_link", [0, 0, 0], [0, 0, 0]),
+        "camera/camera_info": convert.camera_info(PinholeCamera(), stamp, "camera_optical_frame"),
     }
 
 

@@ -66,10 +66,18 @@ class BaseDriver(RobotNode):
     def on_wheel_state(self, msg: JointState) -> None:
         try:
             stamp_ns = self.check_stamp(msg.header.stamp)
-            _, speeds = parse.wheel_state(msg)
+            if self.state is not None and stamp_ns <= self.state[0]:
+                raise DropInput("past", f"stamp {stamp_ns * 1e-9:.3f} s is not after the last state's")
         except DropInput as drop:
             self.drop(drop.kind, f"wheels/state: {drop.detail}")
             return
+        try:
+            _, speeds = parse.wheel_state(msg)
+        except DropInput as drop:
+            self.drop(drop.kind, f"wheels/state: {drop.detail}")
+            if self.mode != "lockstep" or self.state is None:
+                return
+            speeds = self.state[1]  # lockstep: the tick is still answered, from the last good speeds
         self.state = (stamp_ns, speeds)
         if self.mode != "lockstep":
             self.command(stamp_ns, speeds)

@@ -178,6 +178,9 @@ class WorldSim(Node):
             )
             return
         slot = self.commands[index]
+        if stamp < slot.stamp_ns:  # out of order: never replace a newer command by an older one
+            self._drop(index, "past", f"stamp {stamp * 1e-9:.3f} s is older than the last ({slot.stamp_ns * 1e-9:.3f})")
+            return
         slot.torques = effort.copy()
         slot.stamp_ns = stamp
         slot.received += 1

@@ -65,7 +65,7 @@ def features(msg):
         rows = convert.features_from_cloud(msg)
     except ValueError as err:
         raise DropInput("malformed", str(err)) from None
-    for name in ("u", "v", "radius", "class_id"):
+    for name in convert.FEATURE_FIELDS:  # x, y too: observation and hybrid_servo use them
         if not np.all(np.isfinite(rows[name])):
             raise DropInput("not_finite", f"feature field {name} contains NaN or inf")
     return rows
@@ -93,7 +93,8 @@ def odometry(msg):
     values = np.array(
         [p.position.x, p.position.y, convert.yaw_from_quaternion(p.orientation), t.linear.x, t.linear.y, t.angular.z]
     )
-    if not np.all(np.isfinite(values)):
+    q = p.orientation  # an inf in the quaternion can still give a finite yaw
+    if not np.all(np.isfinite(values)) or not np.all(np.isfinite([q.x, q.y, q.z, q.w])):
         raise DropInput("not_finite", "odometry contains NaN or inf")
     return values, convert.planar_covariance(msg.pose.covariance)
 

@@ -3,7 +3,7 @@
 - parameters declared from ``config/robot.yaml`` (its ``/**`` section and the node's own), with
   descriptions and ranges from the file's comments; ``--params-file`` / ``-p`` override them;
 - simulated time (``use_sim_time`` true unless the command line says otherwise);
-- input hygiene: a message with NaN, the wrong size or encoding, or a stamp from the future is
+- input hygiene: a message with NaN, the wrong size, encoding or frame, or a stamp from the future is
   dropped, counted by kind, logged once per kind, and the node keeps going;
 - joining several inputs: by exact stamp in lockstep (one output per tick once all inputs of
   that tick are in, older incomplete ticks discarded and counted), by latest value in realtime.
@@ -26,6 +26,32 @@ from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+
+#: The frame of each input topic's header.frame_id, after the robot prefix (``robot_3/base_link``):
+#: a message in another frame (the wrong link, empty, garbage) is dropped, kind ``frame``. The
+#: prefix is not checked, so a bag of one robot replayed into another's namespace still works.
+#: Topics not listed (wheels/state: joint space) carry no frame.
+INPUT_FRAMES = {
+    "ir/sweep": "ir_link",
+    "ir/scan": "ir_link",
+    "camera/image_raw": "camera_optical_frame",
+    "camera/camera_info": "camera_optical_frame",
+    "camera/features": "camera_optical_frame",
+    "observation/neighbors": "base_link",
+    "observation/targets": "base_link",
+    "tracking/neighbors": "base_link",
+    "tracking/target": "base_link",
+    "tracking/target_estimate": "base_link",
+    "interaction/goal": "base_link",
+    "odom": "odom",
+}
+
+
+def check_frame(topic: str, frame_id: str) -> None:
+    """Raise DropInput (kind ``frame``) when ``frame_id`` is not the frame of ``topic``."""
+    link = INPUT_FRAMES.get(topic)
+    if link is not None and frame_id.rsplit("/", 1)[-1] != link:
+        raise DropInput("frame", f"frame {frame_id!r} is not the {link} frame")
 
 
 class DropInput(Exception):
@@ -196,6 +222,7 @@ class RobotNode(Node):
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
                 return
             try:
+                check_frame(topic, msg.header.frame_id)
                 parsed = parse(msg)
             except DropInput as drop:
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
