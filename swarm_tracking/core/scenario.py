@@ -207,6 +207,10 @@ def apply_overrides(scenario: dict, overrides: Mapping[str, Any], source: str, r
             if not isinstance(ref, dict) or part not in ref:
                 raise ScenarioError(source, dotted, "unknown key" + _did_you_mean(part, ref))
             if i == len(parts) - 1:
+                if isinstance(ref[part], dict) and not isinstance(value, dict):
+                    raise ScenarioError(
+                        source, dotted, f"is a group of keys ({', '.join(ref[part])}), got {value!r}; set one of them"
+                    )
                 node[part] = value
             else:
                 node, ref = node.setdefault(part, {}), ref[part]

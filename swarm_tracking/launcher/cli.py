@@ -31,6 +31,7 @@ from pathlib import Path
 import yaml
 
 import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from swarm_tracking.bag.recorder import ImagePolicy
 from swarm_tracking.core.scenario import ScenarioError, load_scenario
 from swarm_tracking.launcher.children import Child, process_resources, start_child, stop_children
 from swarm_tracking.launcher.plan import (
@@ -50,10 +51,14 @@ from swarm_tracking.launcher.progress import milestones_passed, progress_line
 EXIT_OK, EXIT_CHILD_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):
+        """A bad option value: one line naming it (no usage block), exit 2."""
+        self.exit(EXIT_USAGE, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="swarm_launch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = _Parser(prog="swarm_launch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--robots", type=int, metavar="N", help="number of robots (scenario key robots.count)")
     p.add_argument(
         "--targets",
@@ -123,7 +128,10 @@ def scenario_overrides(options: argparse.Namespace) -> dict:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ScenarioError("--set", item, "expected KEY=VALUE, e.g. --set robots.count=5")
-        overrides[key.strip()] = yaml.safe_load(text)
+        try:
+            overrides[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            raise ScenarioError("--set", key.strip(), f"value {text!r} is not valid YAML ({err.problem})") from None
     for key, value in (
         ("robots.count", options.robots),
         ("targets.count", options.targets),
@@ -373,6 +381,10 @@ def main(argv: list[str] | None = None) -> int:
     options = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
         isolation = Isolation.parse(options.isolation)
+        if not options.startup_timeout > 0:
+            raise ValueError(f"--startup-timeout must be > 0 seconds, got {options.startup_timeout}")
+        if options.images is not None:
+            ImagePolicy.parse(options.images)  # the recorder's check, before anything starts
         if options.report and options.record is None:
             raise ValueError("--report needs --record DIR (the report is computed from the bag)")
         if options.record is not None and any(options.record.glob("*.mcap")):

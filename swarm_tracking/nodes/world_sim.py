@@ -14,6 +14,7 @@ the latest command of each robot is used.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import sys
@@ -26,6 +27,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseArray
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -150,6 +152,11 @@ class WorldSim(Node):
         # dynamic typing: `-p duration:=20` (an integer) must work for a float key; the scenario
         # validator checks types and ranges with messages that name the key.
         values = declare_all(self, defaults, descriptions, PARAMETER_RANGES, dynamic=True)
+        unknown = sorted(k for k in self._parameter_overrides if not self.has_parameter(k))
+        if unknown:  # rclpy ignores an override of an undeclared parameter: a typo would go unnoticed
+            close = difflib.get_close_matches(unknown[0], list(defaults), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ScenarioError("--ros-args", unknown[0], "unknown key" + hint)
         overrides = {k: v for k, v in values.items() if v != defaults[k] or type(v) is not type(defaults[k])}
         return load_scenario(path, overrides) if overrides else file_scenario
 
@@ -473,6 +480,9 @@ def main(args=None) -> int:
         summary = node.run()
     except ScenarioError as err:
         print(f"world_sim: scenario error: {err}", file=sys.stderr)
+        status = 2
+    except ParameterException as err:  # a -p value outside its declared range or of the wrong type
+        print(f"world_sim: parameter error: {err}", file=sys.stderr)
         status = 2
     except StartGateTimeout as err:
         print(f"world_sim: start gate {err} was not opened; not starting", file=sys.stderr)
