@@ -86,6 +86,8 @@ def half_disc_mask(points, direction, sensing_range: float = np.inf, half_angle:
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     direction = np.asarray(direction, dtype=float).reshape(2)
+    if not np.all(np.isfinite(direction)):  # the infinite preference of a target at the robot: its axis
+        direction = np.where(np.isinf(direction), np.sign(direction), 0.0)
     norm = np.linalg.norm(direction)
     if norm <= _TINY:
         return np.zeros(len(points), dtype=bool)

@@ -212,12 +212,17 @@ class RobotNode(Node):
         A message dropped for its content (NaN, size, encoding) still ends its tick in lockstep:
         the join gets None for it, so the node answers that tick with "no data" instead of
         stalling its robot's whole chain. A message from the future has no trustworthy stamp
-        and is simply dropped.
+        and is simply dropped; so is, in realtime, one not newer than the last taken on its topic
+        (in lockstep the join counts a stale stamp as an incomplete tick).
         """
+
+        newest = [None]  # realtime: the newest stamp taken on this topic (lockstep: the join judges)
 
         def on_message(msg) -> None:
             try:
                 stamp_ns = self.check_stamp(msg.header.stamp)
+                if self.mode != "lockstep" and newest[0] is not None and stamp_ns <= newest[0]:
+                    raise DropInput("past", f"stamp {stamp_ns * 1e-9:.3f} s is not after the last one taken")
             except DropInput as drop:
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
                 return
@@ -229,6 +234,7 @@ class RobotNode(Node):
                 if self.mode == "lockstep":
                     join.add(key, stamp_ns, None)
                 return
+            newest[0] = stamp_ns
             join.add(key, stamp_ns, parsed)
 
         self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
