@@ -5,6 +5,8 @@ The eight robot nodes and world_sim are created in this process as their executa
 messages went through real CDR serialisation and into the nodes' real subscription callbacks,
 one of them malformed: NaN and inf; empty, oversized and wrong-size arrays; wrong encodings and
 image sizes; stamps from the past and the future; wrong frame ids. Then a valid tick follows.
+Lockstep (the default mode) gets 200 cases per node, realtime 50 more; world_sim's command input
+200, each followed by a physics step and the next tick's publication.
 
 For every case: no exception escapes the callbacks; a malformed message is dropped and counted
 (RobotNode.drops by kind, a stale stamp as one of StampJoin's incomplete ticks, world_sim's
@@ -26,7 +28,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, PoseArray, Twist
+from geometry_msgs.msg import PointStamped, PoseArray, Twist, TwistStamped
 from hypothesis import HealthCheck, given, note, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry
@@ -61,6 +63,7 @@ TOPIC_TYPES = {
     "wheels/command": JointState,
     "servo/status": DiagnosticArray,
 }
+assert TOPIC_TYPES["cmd_vel"] in (Twist, TwistStamped)  # twist_message() and twist_of() build and read both
 
 #: node -> the outputs a valid tick must produce.
 NODE_OUTPUTS = {
