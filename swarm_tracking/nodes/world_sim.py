@@ -22,6 +22,7 @@ Every parameter is read_only: the world is built from them at start-up.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import sys
@@ -34,6 +35,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseArray
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -153,6 +155,11 @@ class WorldSim(Node):
         # dynamic typing: `-p duration:=20` (an integer) must work for a float key; the scenario
         # validator checks types and ranges with messages that name the key.
         values = declare_all(self, defaults, descriptions, PARAMETER_RANGES, dynamic=True, changeable=())
+        unknown = sorted(k for k in self._parameter_overrides if not self.has_parameter(k))
+        if unknown:  # rclpy ignores an override of an undeclared parameter: a typo would go unnoticed
+            close = difflib.get_close_matches(unknown[0], list(defaults), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ScenarioError("--ros-args", unknown[0], "unknown key" + hint)
         overrides = {k: v for k, v in values.items() if v != defaults[k] or type(v) is not type(defaults[k])}
         return load_scenario(path, overrides) if overrides else file_scenario
 
@@ -181,6 +188,9 @@ class WorldSim(Node):
             )
             return
         slot = self.commands[index]
+        if stamp < slot.stamp_ns:  # out of order: never replace a newer command by an older one
+            self._drop(index, "past", f"stamp {stamp * 1e-9:.3f} s is older than the last ({slot.stamp_ns * 1e-9:.3f})")
+            return
         slot.torques = effort.copy()
         slot.stamp_ns = stamp
         slot.received += 1
@@ -480,6 +490,9 @@ def main(args=None) -> int:
         summary = node.run()
     except ScenarioError as err:
         print(f"world_sim: scenario error: {err}", file=sys.stderr)
+        status = 2
+    except ParameterException as err:  # a -p value outside its declared range or of the wrong type
+        print(f"world_sim: parameter error: {err}", file=sys.stderr)
         status = 2
     except StartGateTimeout as err:
         print(f"world_sim: start gate {err} was not opened; not starting", file=sys.stderr)

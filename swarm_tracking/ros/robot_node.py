@@ -5,7 +5,7 @@
   ``-p`` override them; those a node builds something from once are read_only, the node's
   DYNAMIC_PARAMETERS take effect on the next tick through the set-parameters callback;
 - simulated time (``use_sim_time`` true unless the command line says otherwise);
-- input hygiene: a message with NaN, the wrong size or encoding, or a stamp from the future is
+- input hygiene: a message with NaN, the wrong size, encoding or frame, or a stamp from the future is
   dropped, counted by kind, logged once per kind, and the node keeps going;
 - joining several inputs: by exact stamp in lockstep (one output per tick once all inputs of
   that tick are in, older incomplete ticks discarded and counted), by latest value in realtime.
@@ -27,6 +27,32 @@ from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all, watch_parameters
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+
+#: The frame of each input topic's header.frame_id, after the robot prefix (``robot_3/base_link``):
+#: a message in another frame (the wrong link, empty, garbage) is dropped, kind ``frame``. The
+#: prefix is not checked, so a bag of one robot replayed into another's namespace still works.
+#: Topics not listed (wheels/state: joint space) carry no frame.
+INPUT_FRAMES = {
+    "ir/sweep": "ir_link",
+    "ir/scan": "ir_link",
+    "camera/image_raw": "camera_optical_frame",
+    "camera/camera_info": "camera_optical_frame",
+    "camera/features": "camera_optical_frame",
+    "observation/neighbors": "base_link",
+    "observation/targets": "base_link",
+    "tracking/neighbors": "base_link",
+    "tracking/target": "base_link",
+    "tracking/target_estimate": "base_link",
+    "interaction/goal": "base_link",
+    "odom": "odom",
+}
+
+
+def check_frame(topic: str, frame_id: str) -> None:
+    """Raise DropInput (kind ``frame``) when ``frame_id`` is not the frame of ``topic``."""
+    link = INPUT_FRAMES.get(topic)
+    if link is not None and frame_id.rsplit("/", 1)[-1] != link:
+        raise DropInput("frame", f"frame {frame_id!r} is not the {link} frame")
 
 
 class DropInput(Exception):
@@ -217,22 +243,29 @@ class RobotNode(Node):
         A message dropped for its content (NaN, size, encoding) still ends its tick in lockstep:
         the join gets None for it, so the node answers that tick with "no data" instead of
         stalling its robot's whole chain. A message from the future has no trustworthy stamp
-        and is simply dropped.
+        and is simply dropped; so is, in realtime, one not newer than the last taken on its topic
+        (in lockstep the join counts a stale stamp as an incomplete tick).
         """
+
+        newest = [None]  # realtime: the newest stamp taken on this topic (lockstep: the join judges)
 
         def on_message(msg) -> None:
             try:
                 stamp_ns = self.check_stamp(msg.header.stamp)
+                if self.mode != "lockstep" and newest[0] is not None and stamp_ns <= newest[0]:
+                    raise DropInput("past", f"stamp {stamp_ns * 1e-9:.3f} s is not after the last one taken")
             except DropInput as drop:
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
                 return
             try:
+                check_frame(topic, msg.header.frame_id)
                 parsed = parse(msg)
             except DropInput as drop:
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
                 if self.mode == "lockstep":
                     join.add(key, stamp_ns, None)
                 return
+            newest[0] = stamp_ns
             join.add(key, stamp_ns, parsed)
 
         self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
