@@ -14,6 +14,7 @@ the latest command of each robot is used.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import sys
@@ -89,6 +90,9 @@ class WorldSim(Node):
         self.min_clearance = {"robot_robot": math.inf, "robot_wall": math.inf, "robot_target": math.inf}
         self.wall_start = time.monotonic()
         self.wall_run_start = self.wall_start
+        # sha256 of the ground-truth stream (robot poses then target poses of every tick, float64
+        # bytes): a lockstep run is a pure function of scenario and seed, so this proves it
+        self.ground_truth_hash = hashlib.sha256()
 
         qos = sensor_qos(self.mode)
         self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE)
@@ -210,12 +214,14 @@ class WorldSim(Node):
             self.diag_pub.publish(self.diagnostics(stamp))
 
     def publish_ground_truth(self, stamp) -> None:
-        self.robots_pub.publish(convert.pose_array(self.world.poses(), stamp, "world"))
+        robots = self.world.poses()
         target_xy, target_v = self.world.targets_at()
         yaw = np.arctan2(target_v[:, 1], target_v[:, 0]) if len(target_v) else np.zeros(0)
-        self.targets_pub.publish(
-            convert.pose_array(np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3)), stamp, "world")
-        )
+        targets = np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3))
+        self.ground_truth_hash.update(np.ascontiguousarray(robots, dtype=np.float64).tobytes())
+        self.ground_truth_hash.update(np.ascontiguousarray(targets, dtype=np.float64).tobytes())
+        self.robots_pub.publish(convert.pose_array(robots, stamp, "world"))
+        self.targets_pub.publish(convert.pose_array(targets, stamp, "world"))
 
     def markers(self, stamp) -> MarkerArray:
         """Arena, robots (with heading) and targets for Foxglove/RViz, frame `world`."""
@@ -411,6 +417,7 @@ class WorldSim(Node):
             "sim_time": self.time_ns * 1e-9,
             "wall_time": wall,
             "real_time_factor": (self.time_ns * 1e-9) / wall if wall > 0 else None,
+            "ground_truth_sha256": self.ground_truth_hash.hexdigest(),
             "min_clearance": {k: (None if math.isinf(v) else v) for k, v in self.min_clearance.items()},
             "robots": [
                 {
@@ -445,6 +452,7 @@ def format_summary(summary: dict) -> str:
         + (f" (real-time factor {rtf:.1f})" if rtf else ""),
         f"min clearance (m): robot-robot {fmt(clear['robot_robot'])}, robot-wall {fmt(clear['robot_wall'])}, "
         f"robot-target {fmt(clear['robot_target'])}",
+        f"ground truth sha256 {summary.get('ground_truth_sha256', '-')}",
         f"{'robot':<10} {'x':>7} {'y':>7} {'yaw':>7} {'travel m':>9} {'contacts':>9} {'commands':>9} "
         f"{'late':>5} {'dropped':>8}",
     ]

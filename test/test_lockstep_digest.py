@@ -1,0 +1,33 @@
+"""Lockstep is a pure function of scenario and seed (hard rule): a short run of world_sim and three
+robot processes, real DDS, must reproduce the ground truth recorded before any speed work.
+
+world_sim hashes its ground-truth stream (robot poses then target poses of every tick, float64
+bytes, sha256) into its summary. GROUND_TRUTH_SHA256 was recorded on main before the speed work
+of issue 9 (d122df1). A change that is meant to change behaviour (physics, controllers, sensor
+models, the scenario) must update the constant on purpose and say so in its commit; a speed change
+must leave it alone.
+"""
+
+from __future__ import annotations
+
+import pytest
+from swarm_run import run_swarm
+
+pytestmark = [pytest.mark.timeout(600)]
+
+ROBOTS, SEED, DURATION = 3, 5, 3.0
+
+#: sha256 of the ground truth of 3 robots, seed 5, 3 s (60 ticks) of the default scenario.
+GROUND_TRUTH_SHA256 = "d873b6cf845b628902730a73e6e6526a82a79add9d2cc7c3e2e8a25dcebbb65f"
+
+
+def test_short_lockstep_run_reproduces_the_recorded_ground_truth(tmp_path, ros_env):
+    summary = run_swarm(
+        tmp_path, ros_env, ROBOTS, ["-p", f"duration:={DURATION}", "-p", f"seed:={SEED}"], timeout=300.0
+    )
+    assert summary["ticks"] == int(DURATION * 20)
+    late = {r["name"]: r["late_ticks"] for r in summary["robots"] if r["late_ticks"]}
+    assert not late, f"late ticks {late}: a late tick makes the run depend on timing"
+    # the digest covers the closed loop: every robot moved under its own commands
+    assert all(r["distance_travelled"] > 0.01 and r["commands"] == summary["ticks"] for r in summary["robots"])
+    assert summary["ground_truth_sha256"] == GROUND_TRUTH_SHA256
