@@ -256,7 +256,7 @@ class Launch:
         node.create_subscription(
             Clock, "/clock", on_clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         )
-        from swarm_tracking.nodes import make_executor
+        from swarm_tracking.ros.runtime import make_executor
 
         self.executor = make_executor()
         self.executor.add_node(node)

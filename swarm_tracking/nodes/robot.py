@@ -14,11 +14,10 @@ import argparse
 import sys
 import time
 
-import rclpy
 from rclpy.utilities import remove_ros_args
 
 import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
-from swarm_tracking.nodes import make_executor, spin_until_shutdown
+from swarm_tracking.ros.runtime import ProcessRuntime
 
 
 def node_classes() -> list:
@@ -89,28 +88,15 @@ def main(argv=None) -> int:
         help="seconds to wait for the internal topics to connect before commanding (default 30)",
     )
     options = parser.parse_args(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    nodes = []
-    try:
-        nodes = create_robot_nodes(options.namespace)
-        executor = make_executor()
-        for node in nodes:
-            executor.add_node(node)
-        if not wait_until_connected(nodes, executor, options.connect_timeout):
+    with ProcessRuntime(argv) as runtime:
+        nodes = [runtime.add(node) for node in create_robot_nodes(options.namespace)]
+        if not wait_until_connected(nodes, runtime.executor, options.connect_timeout):
             nodes[0].get_logger().warning("internal topics not all connected; starting anyway")
         for node in nodes:
             if hasattr(node, "activate"):
                 node.activate()
-        spin_until_shutdown(executor)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        runtime.spin()
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
