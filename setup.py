@@ -11,6 +11,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
+    package_data={package_name: ["ros/fastdds_profile.xml"]},  # the Fast DDS transport profile (issue 9)
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -36,6 +36,7 @@ MODULE_TIERS = {
     "test_bag": "unit",
     "test_base_control": "unit",
     "test_camera_render": "unit",
+    "test_dds_profile": "unit",
     "test_ekf": "unit",
     "test_interaction": "unit",
     "test_launch": "unit",
@@ -68,6 +69,7 @@ PROCESS_TESTS = frozenset(
         "test_metrics_do_not_import_the_controllers",
         "test_sigkilled_writer_leaves_complete_chunks_and_recover_finalises",
         "test_bench_chain_feed_forward_cuts_the_steady_lag_tenfold",
+        "test_the_launcher_gives_its_children_the_profile",
     }
 )
 

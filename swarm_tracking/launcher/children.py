@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm_tracking.launcher.plan import ChildSpec
+from swarm_tracking.ros.transport import apply_dds_defaults
 
 _PR_SET_PDEATHSIG = 1
 
@@ -76,6 +77,9 @@ class Child:
 
 
 def start_child(spec: ChildSpec, log_dir: Path, env: dict) -> Child:
+    """Start one child; its environment gets the project's DDS defaults (the Fast DDS profile)
+    where ``env`` does not choose its own."""
+    env = apply_dds_defaults(dict(env))
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / (spec.name.replace("/", "__").replace("..", "-") + ".log")
     with open(log_path, "w") as log:

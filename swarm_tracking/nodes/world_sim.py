@@ -45,10 +45,10 @@ from swarm_tracking.core.scenario import (
     resolve_scenario_path,
 )
 from swarm_tracking.core.world import World
-from swarm_tracking.nodes import make_executor
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+from swarm_tracking.ros.runtime import make_executor
 
 
 class StartGateTimeout(RuntimeError):
@@ -90,6 +90,7 @@ class WorldSim(Node):
         self.min_clearance = {"robot_robot": math.inf, "robot_wall": math.inf, "robot_target": math.inf}
         self.wall_start = time.monotonic()
         self.wall_run_start = self.wall_start
+        self.cpu_run_start = time.process_time()
         # sha256 of the ground-truth stream (robot poses then target poses of every tick, float64
         # bytes): a lockstep run is a pure function of scenario and seed, so this proves it
         self.ground_truth_hash = hashlib.sha256()
@@ -379,6 +380,7 @@ class WorldSim(Node):
         if not self.wait_for_start_gate():
             raise StartGateTimeout(self.get_parameter("start_gate").value)
         self.wall_run_start = time.monotonic()
+        self.cpu_run_start = time.process_time()
         while self.ticks_done < self.tick_count and rclpy.ok(context=self.context):
             self.publish_tick()
             if self.mode == "lockstep":
@@ -417,6 +419,7 @@ class WorldSim(Node):
             "sim_time": self.time_ns * 1e-9,
             "wall_time": wall,
             "real_time_factor": (self.time_ns * 1e-9) / wall if wall > 0 else None,
+            "cpu_seconds": time.process_time() - self.cpu_run_start,  # this process, all threads, since tick 0
             "ground_truth_sha256": self.ground_truth_hash.hexdigest(),
             "min_clearance": {k: (None if math.isinf(v) else v) for k, v in self.min_clearance.items()},
             "robots": [

@@ -1,0 +1,150 @@
+"""Speed benchmark (issue 9): the default scenario in lockstep, recorded, through swarm_launch.
+
+Runs ``swarm_launch --record`` on the default scenario (7 robots unless ``--robots``), and
+measures, over the ticking part of the run only (from the first /clock message, received by a
+node of this process, to the end; the startup's imports and discovery are not counted):
+
+- RTF: simulated seconds over wall seconds (world_sim's summary);
+- CPU ms per tick of each robot's chain: the CPU of every robot process (all threads, /proc)
+  over ticks and robots, so the figure holds for any ``--isolation``;
+- the recorder's and world_sim's CPU ms per tick;
+- late robot-ticks (world_sim's summary) and the ground-truth digest (lockstep must not change).
+
+    python bench/bench_speed.py [--robots 7] [--duration 20] [--isolation robot] [--seed 1]
+
+Timings on a shared machine are noisy: compare runs made side by side (A/B), not absolute figures.
+Last line: one JSON object {"rtf_7": .., "robot_cpu_ms_per_tick": .., "recorder_cpu_ms_per_tick": ..,
+"world_cpu_ms_per_tick": .., "late_ticks": .., "ticks": .., "wall_s": .., "ground_truth_sha256": ..}
+(``rtf_<N>`` with N the robot count).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # DDS stays on this host
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 101)))
+
+import swarm_tracking  # noqa: E402,F401  (the project's DDS defaults before rclpy)
+from swarm_tracking.launcher.children import process_resources  # noqa: E402
+
+
+def launcher() -> str:
+    path = Path(sys.executable).parent / "swarm_launch"
+    if not path.exists():
+        raise SystemExit(f"{path} missing: run scripts/setup first")
+    return str(path)
+
+
+def run(robots: int, duration: float, isolation: str, seed: int | None, out: Path) -> dict:
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    from swarm_tracking.ros.runtime import make_executor
+
+    bag = out / "bag"
+    argv = [launcher(), "--robots", str(robots), "--duration", str(duration), "--isolation", isolation]
+    argv += ["--record", str(bag), "--quiet"] + (["--seed", str(seed)] if seed is not None else [])
+    rclpy.init()
+    node = rclpy.create_node("bench_speed")
+    first_tick: list[float] = []
+    node.create_subscription(
+        Clock,
+        "/clock",
+        lambda _msg: first_tick.append(time.monotonic()) if not first_tick else None,
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    )
+    executor = make_executor()
+    executor.add_node(node)
+    log = open(out / "launch.log", "w")
+    proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    at_first_tick: dict[int, float] = {}
+    try:
+        while proc.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+            if first_tick and not at_first_tick:
+                record = json.loads((bag / "launch.json").read_text())
+                for child in record["children"]:
+                    at_first_tick[child["pid"]] = process_resources(child["pid"]).get("cpu_seconds", 0.0)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, 9)
+        proc.wait()
+        log.close()
+        node.destroy_node()
+        rclpy.shutdown()
+    if proc.returncode != 0:
+        raise SystemExit(f"swarm_launch exited {proc.returncode}; see {out / 'launch.log'}")
+    record = json.loads((bag / "launch.json").read_text())
+    summary = json.loads((bag / "summary.json").read_text())
+    ticks = summary["ticks"]
+
+    def run_cpu(role: str) -> float:
+        children = [c for c in record["children"] if c["role"] == role]
+        return sum(c.get("cpu_seconds", 0.0) - at_first_tick.get(c["pid"], 0.0) for c in children)
+
+    return {
+        "robots": robots,
+        "isolation": isolation,
+        "ticks": ticks,
+        "wall_s": summary["wall_time"],
+        "rtf": summary["real_time_factor"],
+        "robot_cpu_ms_per_tick": 1e3 * run_cpu("robot") / ticks / robots,
+        "recorder_cpu_ms_per_tick": 1e3 * run_cpu("recorder") / ticks,
+        "world_cpu_ms_per_tick": 1e3 * summary.get("cpu_seconds", float("nan")) / ticks,
+        "late_ticks": sum(r["late_ticks"] for r in summary["robots"]),
+        "commands": sum(r["commands"] for r in summary["robots"]),
+        "peak_rss_mb": max((c.get("max_rss_mb", 0.0) for c in record["children"]), default=0.0),
+        "ground_truth_sha256": summary.get("ground_truth_sha256"),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--robots", type=int, default=7)
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
+    parser.add_argument("--isolation", default="robot", help="node | robot | group:K (default robot)")
+    parser.add_argument("--seed", type=int, default=None, help="the scenario's seed unless given")
+    parser.add_argument("--keep", type=Path, default=None, help="keep the run (bag, logs) in this new directory")
+    options = parser.parse_args()
+    if options.keep is not None:
+        options.keep.mkdir(parents=True)
+        result = run(options.robots, options.duration, options.isolation, options.seed, options.keep)
+    else:
+        with tempfile.TemporaryDirectory(prefix="bench_speed_") as tmp:
+            result = run(options.robots, options.duration, options.isolation, options.seed, Path(tmp))
+    rows = [
+        ("robots / isolation", f"{result['robots']} / {result['isolation']}"),
+        ("ticks", f"{result['ticks']}"),
+        ("wall s (ticking)", f"{result['wall_s']:.1f}"),
+        ("RTF", f"{result['rtf']:.3f}"),
+        ("robot chain CPU ms / tick / robot", f"{result['robot_cpu_ms_per_tick']:.1f}"),
+        ("recorder CPU ms / tick", f"{result['recorder_cpu_ms_per_tick']:.1f}"),
+        ("world_sim CPU ms / tick", f"{result['world_cpu_ms_per_tick']:.1f}"),
+        ("late robot-ticks", f"{result['late_ticks']}"),
+        ("peak RSS MB (largest process)", f"{result['peak_rss_mb']:.0f}"),
+        ("ground truth sha256", f"{result['ground_truth_sha256']}"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"{key:<{width}}  {value}")
+    out = {f"rtf_{result['robots']}": round(result["rtf"], 4)}
+    out.update({k: (round(v, 3) if isinstance(v, float) else v) for k, v in result.items() if k != "rtf"})
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
