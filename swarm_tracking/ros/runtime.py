@@ -13,11 +13,19 @@ A process that starts nodes does::
 
 from __future__ import annotations
 
+import inspect
 import os
+import threading
+import time
+from contextlib import ExitStack
 
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
+from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
+from rclpy.utilities import timeout_sec_to_nsec
+from rclpy.waitable import NumberOfEntities
 
 from swarm_tracking.ros.transport import apply_dds_defaults
 
@@ -39,21 +47,235 @@ def spin_until_shutdown(executor, context=None) -> None:
             raise
 
 
+def _is_in(entity, ready: set) -> bool:
+    """The entity is among the ready ones of the last wait (False once a callback destroyed it)."""
+    try:
+        return entity.handle.pointer in ready
+    except InvalidHandle:
+        return False
+
+
+def _timer_ready(timer) -> bool:
+    try:
+        return timer.handle.is_timer_ready()  # rcl may report a cancelled timer
+    except InvalidHandle:
+        return False
+
+
+class LeanExecutor(SingleThreadedExecutor):
+    """A single-threaded executor that keeps its wait set (docs/dependency-costs.md, issue 9).
+
+    rclpy's SingleThreadedExecutor rebuilds its wait set on every wake-up (a Python pass over
+    every subscription, service, timer and QoS event handler of every node, each entered
+    through an ExitStack) and wraps each callback in a Task that triggers its guard condition,
+    so each message costs about two full rebuilds. Here:
+
+    - the entities are collected, and their handles entered (kept alive), once, and again only
+      when a node adds or destroys one (``Node._wake_executor`` -> :meth:`wake`);
+    - one wait runs every ready callback, in a fixed order (node by node as added: timers,
+      subscriptions, guard conditions, clients, services);
+    - a subscription's message is taken and its callback called directly (our callbacks are
+      plain functions; a coroutine callback is run to its end as rclpy would);
+    - timers, services, clients and guard conditions go through rclpy's own handlers;
+    - QoS event handlers (incompatible QoS warnings, nothing our lockstep waits for) are in the
+      wait set once every :attr:`EVENTS_PERIOD` wall seconds; their status stays set until taken.
+
+    Lockstep results do not depend on the order callbacks run in: each node joins its inputs by
+    stamp (ros.robot_node.StampJoin), and the ground-truth digest test guards that.
+    """
+
+    EVENTS_PERIOD = 0.5
+
+    def __init__(self, *, context=None):
+        super().__init__(context=context)
+        self._order: list = []  # nodes in the order added
+        self._held: ExitStack | None = None
+        self._dirty = True
+        self._thread = None
+        self._next_events = 0.0
+
+    # ------------------------------------------------------------------ entities
+    def add_node(self, node) -> bool:
+        added = super().add_node(node)
+        if added:
+            self._order.append(node)
+            self.wake()
+        return added
+
+    def remove_node(self, node) -> None:
+        super().remove_node(node)
+        if node in self._order:
+            self._order.remove(node)
+        self.wake()
+
+    def wake(self) -> None:
+        """An entity was created or destroyed: release the handles (from the spinning thread; from
+        another one the release waits for the next spin_once) and rebuild before the next wait."""
+        self._dirty = True
+        if self._held is not None and (self._thread is None or self._thread == threading.get_ident()):
+            self._release()
+        super().wake()
+
+    def _release(self) -> None:
+        held, self._held = self._held, None
+        if held is not None:
+            held.close()
+
+    def shutdown(self, timeout_sec=None) -> bool:
+        self._release()
+        return super().shutdown(timeout_sec)
+
+    def _rebuild(self) -> None:
+        self._release()
+        stack = ExitStack()
+        nodes = [n for n in self._order if n in self.get_nodes()]
+
+        def entered(entities, handle=lambda e: e.handle):
+            kept = []
+            for entity in entities:
+                try:
+                    stack.enter_context(handle(entity))
+                except InvalidHandle:
+                    continue
+                kept.append(entity)
+            return kept
+
+        self._timers = entered([t for n in nodes for t in n.timers])
+        self._subs = entered([s for n in nodes for s in n.subscriptions])
+        self._guards = entered([g for n in nodes for g in n.guards])
+        self._clients = entered([c for n in nodes for c in n.clients])
+        self._services = entered([v for n in nodes for v in n.services])
+        self._own_guards = entered([g for g in (self._guard, self._sigint_gc) if g is not None])
+        self._waitables = entered([w for n in nodes for w in n.waitables], handle=lambda w: w)
+        self._node_of = {
+            id(e): n
+            for n in nodes
+            for e in (*n.timers, *n.subscriptions, *n.guards, *n.clients, *n.services, *n.waitables)
+        }
+        stack.enter_context(self._context.handle)
+        events = NumberOfEntities()
+        for waitable in self._waitables:
+            events += waitable.get_num_entities()
+        self._wait_set = _rclpy.WaitSet(
+            len(self._subs) + events.num_subscriptions,
+            len(self._guards) + len(self._own_guards) + events.num_guard_conditions,
+            len(self._timers) + events.num_timers,
+            len(self._clients) + events.num_clients,
+            len(self._services) + events.num_services,
+            events.num_events,
+            self._context.handle,
+        )
+        self._held, self._dirty = stack, False
+
+    # ------------------------------------------------------------------ spinning
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        self._thread = threading.get_ident()
+        self._run_pending_tasks()
+        if self._dirty or self._held is None:
+            self._rebuild()
+        ws = self._wait_set
+        ws.clear_entities()
+        for sub in self._subs:
+            ws.add_subscription(sub.handle)
+        for tmr in self._timers:
+            ws.add_timer(tmr.handle)
+        for gc in self._guards:
+            ws.add_guard_condition(gc.handle)
+        for gc in self._own_guards:
+            ws.add_guard_condition(gc.handle)
+        for cli in self._clients:
+            ws.add_client(cli.handle)
+        for srv in self._services:
+            ws.add_service(srv.handle)
+        now = time.monotonic()
+        with_events = now >= self._next_events
+        if with_events:
+            self._next_events = now + self.EVENTS_PERIOD
+            for waitable in self._waitables:
+                waitable.add_to_wait_set(ws)
+        ws.wait(timeout_sec_to_nsec(timeout_sec))
+        if self._is_shutdown:
+            return
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        if with_events:
+            for waitable in [w for w in self._waitables if w.is_ready(ws)]:
+                self._run_handler(waitable, self._take_waitable)
+        ready_timers = set(ws.get_ready_entities("timer"))
+        ready_subs = set(ws.get_ready_entities("subscription"))
+        ready_guards = set(ws.get_ready_entities("guard_condition"))
+        ready_clients = set(ws.get_ready_entities("client"))
+        ready_services = set(ws.get_ready_entities("service"))
+        for gc in self._guards:
+            if _is_in(gc, ready_guards):
+                gc._executor_triggered = True
+        for tmr in self._timers:
+            if _is_in(tmr, ready_timers) and _timer_ready(tmr):
+                self._run_handler(tmr, self._take_timer)
+        for sub in self._subs:
+            if _is_in(sub, ready_subs):
+                self._take_and_call(sub)
+        for gc in self._guards:
+            if gc._executor_triggered:
+                self._run_handler(gc, self._take_guard_condition)
+        for cli in self._clients:
+            if _is_in(cli, ready_clients):
+                self._run_handler(cli, self._take_client)
+        for srv in self._services:
+            if _is_in(srv, ready_services):
+                self._run_handler(srv, self._take_service)
+
+    def _take_and_call(self, sub) -> None:
+        try:
+            with sub.handle:
+                msg_info = sub.handle.take_message(sub.msg_type, sub.raw)
+        except InvalidHandle:  # destroyed by a callback of this same wake-up
+            return
+        if msg_info is None:
+            return
+        args = (msg_info[0],) if sub._callback_type is Subscription.CallbackType.MessageOnly else msg_info
+        result = sub.callback(*args)
+        if inspect.iscoroutine(result):
+            self._run_handler(sub, lambda _sub: lambda: result)
+
+    def _run_handler(self, entity, take) -> None:
+        handler = self._make_handler(entity, self._node_of.get(id(entity)), take)
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+        self._forget_done_tasks()
+
+    def _run_pending_tasks(self) -> None:
+        with self._tasks_lock:
+            pending = [t for t, _, _ in self._tasks if not t.executing() and not t.done()]
+        for task in pending:
+            task()
+        if pending:
+            self._forget_done_tasks()
+
+    def _forget_done_tasks(self) -> None:
+        with self._tasks_lock:
+            self._tasks = [t for t in self._tasks if not t[0].done()]
+
+
 def make_executor(context=None):
-    """The executor of our processes: SingleThreadedExecutor, or rclpy's EventsExecutor with
-    SWARM_EXECUTOR=events.
+    """The executor of our processes: :class:`LeanExecutor` by default; rclpy's
+    SingleThreadedExecutor with SWARM_EXECUTOR=single, its EventsExecutor with SWARM_EXECUTOR=events.
 
     The EventsExecutor is ~4x cheaper per message (docs/dependency-costs.md; world_sim + 3 robots, 600 lockstep
     ticks: 15.3 s wall against 24.4 s) but in this rclpy it now and then sits on a received
     message until the next one arrives on the same subscription (seen as a robot missing the
     lockstep barrier for the whole lockstep_timeout: 1 run in 4 of 2 robots x 80 ticks in one
-    process; never in 4 runs single-threaded). A late tick breaks lockstep determinism, so
-    correctness wins by default; the events executor stays an opt-in for large realtime runs."""
-    if os.environ.get("SWARM_EXECUTOR", "single") == "events":
+    process; never in 4 runs single-threaded). A late tick breaks lockstep determinism, so it
+    stays an opt-in for large realtime runs."""
+    kind = os.environ.get("SWARM_EXECUTOR", "lean")
+    if kind == "events":
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
+    if kind == "single":
+        return SingleThreadedExecutor(context=context)
+    return LeanExecutor(context=context)
 
 
 class ProcessRuntime:
