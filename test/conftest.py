@@ -35,6 +35,7 @@ TIERS = ("unit", "ros", "proc", "e2e")
 MODULE_TIERS = {
     "test_bag": "unit",
     "test_base_control": "unit",
+    "test_base_driver_join": "ros",
     "test_camera_render": "unit",
     "test_dds_profile": "unit",
     "test_ekf": "unit",

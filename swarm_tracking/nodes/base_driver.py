@@ -1,13 +1,17 @@
 """base_driver: cmd_vel -> wheel torques by omni inverse kinematics and per-wheel PID.
 
 Paper §7-8, Table 1; docs/algorithms.md F; core.base_control (Table 1 gains with an explicit unit
-scale and an inverse-dynamics feed-forward, argued there). ``cmd_vel`` (Twist) has no stamp:
-in lockstep each cmd_vel answers the one ``wheels/state`` not answered yet (world_sim publishes
-the next tick only after this command, so there is at most one), and the command is stamped
-with that state's stamp. The two arrive in either order: the state comes straight from
-world_sim, the cmd_vel through the robot's whole chain, and under load the chain can win (then
-the cmd_vel waits for its state; pairing it with the previous tick's state instead would stamp
-the command with an old tick and stall the lockstep barrier for the whole timeout).
+scale and an inverse-dynamics feed-forward, argued there).
+
+Lockstep: each tick's ``wheels/state`` is answered by exactly one command, computed with that
+tick's ``cmd_vel`` and stamped with that state's stamp. The two arrive in either order (the state
+comes straight from world_sim, the cmd_vel through the robot's whole chain). A stamped cmd_vel
+(a message with a header) is joined to the state of its own stamp. A plain Twist has no stamp;
+it answers the *oldest* state not answered yet: world_sim sends tick k+1 only after tick k's
+command, or after giving up on it (lockstep_timeout), so the unanswered states are this tick's
+and, after a timeout, the ticks it gave up on; the chain answers them in order. (Pairing it
+with the newest state instead, as before, put a robot that had missed the barrier once one tick
+behind for the rest of the run: every later command used the previous tick's cmd_vel.)
 In realtime the PID runs on each wheels/state with the latest cmd_vel.
 
 Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effort = torques).
@@ -16,6 +20,8 @@ Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effo
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import Twist
@@ -49,14 +55,19 @@ class BaseDriver(RobotNode):
             feedforward=p.feedforward,
         )
         self.command_pub = None
-        self.state: tuple[int, np.ndarray] | None = None  # (stamp_ns, wheel speeds) of the latest wheels/state
         self.last_command_stamp: int | None = None
-        self.twist_waiting = False  # lockstep: a cmd_vel arrived before its tick's wheels/state
+        # lockstep: wheels/state not answered yet (stamp -> speeds, oldest first), and cmd_vels
+        # waiting for their state: stamped ones by stamp, plain Twists in order of arrival
+        self.unanswered: dict[int, np.ndarray] = {}
+        self.stamped_twists: dict[int, np.ndarray] = {}
+        self.plain_twists: deque[np.ndarray] = deque(maxlen=self.MAX_UNANSWERED)
         self.twist = np.zeros(3)
         self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
         self.create_subscription(JointState, "wheels/state", self.on_wheel_state, self.sensor_qos)
         if activate_now:
             self.activate()
+
+    MAX_UNANSWERED = 64
 
     def activate(self) -> None:
         """Offer wheels/command: from now on world_sim waits for this robot (lockstep)."""
@@ -70,25 +81,58 @@ class BaseDriver(RobotNode):
         except DropInput as drop:
             self.drop(drop.kind, f"wheels/state: {drop.detail}")
             return
-        self.state = (stamp_ns, speeds)
         if self.mode != "lockstep":
             self.command(stamp_ns, speeds)
-        elif self.twist_waiting:  # this tick's cmd_vel came first
-            self.twist_waiting = False
-            self.command(stamp_ns, speeds)
+            return
+        if self.last_command_stamp is not None and stamp_ns <= self.last_command_stamp:
+            return  # a repeat of a tick already answered
+        self.unanswered[stamp_ns] = speeds
+        while len(self.unanswered) > self.MAX_UNANSWERED:
+            del self.unanswered[next(iter(self.unanswered))]
+        self._answer()
 
-    def on_cmd_vel(self, msg: Twist) -> None:
-        twist = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
+    def on_cmd_vel(self, msg) -> None:
+        twist = (
+            np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z])
+            if hasattr(msg, "twist")
+            else np.array([msg.linear.x, msg.linear.y, msg.angular.z])
+        )
         if not np.all(np.isfinite(twist)):
             self.drop("not_finite", "cmd_vel: NaN or inf; this tick stops the wheels")
             twist = np.zeros(3)
         self.twist = twist
         if self.mode != "lockstep":
             return
-        if self.state is not None and (self.last_command_stamp is None or self.state[0] > self.last_command_stamp):
-            self.command(*self.state)
+        if not hasattr(msg, "header"):
+            self.plain_twists.append(twist)
         else:
-            self.twist_waiting = True  # its wheels/state is still on the way
+            stamp = convert.ns_from_stamp(msg.header.stamp)
+            if self.last_command_stamp is not None and stamp <= self.last_command_stamp:
+                return  # its tick was answered already
+            self.stamped_twists[stamp] = twist
+            while len(self.stamped_twists) > self.MAX_UNANSWERED:
+                del self.stamped_twists[min(self.stamped_twists)]
+        self._answer()
+
+    def _answer(self) -> None:
+        """Lockstep: command each state whose cmd_vel is in, oldest first; states older than the
+        one answered are ticks world_sim gave up on (it kept the robot's previous command)."""
+        while self.unanswered:
+            matches = [s for s in self.stamped_twists if s in self.unanswered]
+            if matches:
+                stamp = min(matches)
+                twist = self.stamped_twists.pop(stamp)
+            elif self.plain_twists:
+                stamp = next(iter(self.unanswered))
+                twist = self.plain_twists.popleft()
+            else:
+                return
+            for old in [s for s in self.unanswered if s < stamp]:
+                del self.unanswered[old]
+            for old in [s for s in self.stamped_twists if s < stamp]:
+                del self.stamped_twists[old]
+            self.twist = twist
+            self.command(stamp, self.unanswered.pop(stamp))
 
     def command(self, stamp_ns: int, speeds: np.ndarray) -> None:
         setpoints = wheel_setpoints(self.twist, self.geometry, self.params.max_wheel_speed)
