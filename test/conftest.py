@@ -41,6 +41,7 @@ MODULE_TIERS = {
     "test_ekf": "unit",
     "test_interaction": "unit",
     "test_launch": "unit",
+    "test_lockstep_under_load": "e2e",
     "test_lockstep_digest": "proc",
     "test_nekf": "unit",
     "test_observation": "unit",

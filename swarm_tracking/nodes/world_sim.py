@@ -115,6 +115,12 @@ class WorldSim(Node):
             self.create_subscription(
                 JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE
             )
+        self._camera_infos = [
+            convert.camera_info(
+                self.world.camera, convert.stamp_from_ns(0), f"{robot_namespace(i)}/camera_optical_frame"
+            )
+            for i in range(self.world.robot_count)
+        ]
         self.executor_ = make_executor(context=self.context)
         self.executor_.add_node(self)
         self.get_logger().info(
@@ -204,7 +210,9 @@ class WorldSim(Node):
                 )
             )
             self.image_pubs[i].publish(convert.image_rgb8(frame.images[i], stamp, f"{ns}/camera_optical_frame"))
-            self.info_pubs[i].publish(convert.camera_info(self.world.camera, stamp, f"{ns}/camera_optical_frame"))
+            info = self._camera_infos[i]  # constant but for its stamp: built once
+            info.header.stamp = stamp
+            self.info_pubs[i].publish(info)
             self.wheel_pubs[i].publish(
                 convert.joint_state(stamp, frame.wheel_positions[i], frame.wheel_speeds[i], frame.wheel_efforts[i])
             )
