@@ -10,7 +10,10 @@ node of this process, to the end; the startup's imports and discovery are not co
 - the recorder's and world_sim's CPU ms per tick;
 - late robot-ticks (world_sim's summary) and the ground-truth digest (lockstep must not change).
 
-    python bench/bench_speed.py [--robots 7] [--duration 20] [--isolation robot] [--seed 1]
+    python bench/bench_speed.py [--robots 7] [--duration 20] [--isolation robot] [--seed 1] [--executors]
+
+``--executors`` first measures the CPU per message of rclpy's SingleThreadedExecutor and of our
+LeanExecutor in one process (8 nodes in a ring, each forwarding to the next).
 
 Timings on a shared machine are noisy: compare runs made side by side (A/B), not absolute figures.
 Last line: one JSON object {"rtf_7": .., "robot_cpu_ms_per_tick": .., "recorder_cpu_ms_per_tick": ..,
@@ -111,6 +114,47 @@ def run(robots: int, duration: float, isolation: str, seed: int | None, out: Pat
     }
 
 
+def executor_cost(kind: str, nodes: int = 8, messages: int = 3000) -> float:
+    """CPU us per message delivered inside one process: ``nodes`` nodes in a ring, each
+    forwarding what it receives to the next (like a robot's chain), one executor spinning."""
+    import rclpy
+    from std_msgs.msg import Header
+
+    from swarm_tracking.ros.qos import RELIABLE
+    from swarm_tracking.ros.runtime import make_executor
+
+    os.environ["SWARM_EXECUTOR"] = kind
+    rclpy.init()
+    try:
+        executor = make_executor()
+        ring = [rclpy.create_node(f"ring_{i}", enable_rosout=False) for i in range(nodes)]
+        pubs = [n.create_publisher(Header, f"/bench_ring/{i}", RELIABLE) for i, n in enumerate(ring)]
+        count = [0]
+
+        def forward(i):
+            def on_message(msg):
+                count[0] += 1
+                if count[0] < messages:
+                    pubs[(i + 1) % nodes].publish(msg)
+
+            return on_message
+
+        for i, n in enumerate(ring):
+            n.create_subscription(Header, f"/bench_ring/{(i - 1) % nodes}", forward(i), RELIABLE)
+            executor.add_node(n)
+        deadline = time.monotonic() + 10.0
+        while any(p.get_subscription_count() == 0 for p in pubs) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        cpu = time.process_time()
+        pubs[0].publish(Header())
+        while count[0] < messages and time.monotonic() < deadline + 60.0:
+            executor.spin_once(timeout_sec=0.1)
+        return 1e6 * (time.process_time() - cpu) / max(count[0], 1)
+    finally:
+        os.environ.pop("SWARM_EXECUTOR", None)
+        rclpy.shutdown()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robots", type=int, default=7)
@@ -118,7 +162,15 @@ def main() -> int:
     parser.add_argument("--isolation", default="robot", help="node | robot | group:K (default robot)")
     parser.add_argument("--seed", type=int, default=None, help="the scenario's seed unless given")
     parser.add_argument("--keep", type=Path, default=None, help="keep the run (bag, logs) in this new directory")
+    parser.add_argument(
+        "--executors", action="store_true", help="also the CPU per message of each executor (8-node ring, one process)"
+    )
     options = parser.parse_args()
+    per_message = {}
+    if options.executors:
+        for kind in ("single", "lean"):
+            per_message[kind] = executor_cost(kind)
+            print(f"executor {kind}: {per_message[kind]:.0f} us of CPU per message (8-node ring, one process)")
     if options.keep is not None:
         options.keep.mkdir(parents=True)
         result = run(options.robots, options.duration, options.isolation, options.seed, options.keep)
@@ -142,6 +194,8 @@ def main() -> int:
         print(f"{key:<{width}}  {value}")
     out = {f"rtf_{result['robots']}": round(result["rtf"], 4)}
     out.update({k: (round(v, 3) if isinstance(v, float) else v) for k, v in result.items() if k != "rtf"})
+    if per_message:
+        out["executor_us_per_message"] = {k: round(v, 1) for k, v in per_message.items()}
     print(json.dumps(out))
     return 0
 

@@ -104,6 +104,7 @@ class WorldSim(Node):
         self.sweep_pubs, self.image_pubs, self.info_pubs, self.wheel_pubs = [], [], [], []
         self.commands = [CommandSlot() for _ in range(self.world.robot_count)]
         self.command_topics = []
+        self.command_subs = []
         self._warned: set[str] = set()
         for i in range(self.world.robot_count):
             ns = f"/{robot_namespace(i)}"
@@ -112,8 +113,10 @@ class WorldSim(Node):
             self.info_pubs.append(self.create_publisher(CameraInfo, f"{ns}/camera/camera_info", qos))
             self.wheel_pubs.append(self.create_publisher(JointState, f"{ns}/wheels/state", qos))
             self.command_topics.append(f"{ns}/wheels/command")
-            self.create_subscription(
-                JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE
+            self.command_subs.append(
+                self.create_subscription(
+                    JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE
+                )
             )
         self._camera_infos = [
             convert.camera_info(
@@ -194,7 +197,9 @@ class WorldSim(Node):
         slot.received += 1
 
     def live_robots(self) -> list[int]:
-        return [i for i, topic in enumerate(self.command_topics) if self.count_publishers(topic) > 0]
+        """Robots whose command publisher is matched to our subscription (the subscription's own
+        count: a graph query per robot per tick cost ~5 % of world_sim's time at 12 robots)."""
+        return [i for i, sub in enumerate(self.command_subs) if sub.get_publisher_count() > 0]
 
     # ------------------------------------------------------------------ outputs
     def publish_tick(self) -> None:
