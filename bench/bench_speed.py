@@ -128,7 +128,7 @@ def executor_cost(kind: str, nodes: int = 8, messages: int = 3000) -> float:
     try:
         executor = make_executor()
         ring = [rclpy.create_node(f"ring_{i}", enable_rosout=False) for i in range(nodes)]
-        pubs = [n.create_publisher(Header, f"/bench_ring/{i}", RELIABLE) for i, n in enumerate(ring)]
+        pubs = [n.create_publisher(Header, f"/bench_ring/n{i}", RELIABLE) for i, n in enumerate(ring)]
         count = [0]
 
         def forward(i):
@@ -140,7 +140,7 @@ def executor_cost(kind: str, nodes: int = 8, messages: int = 3000) -> float:
             return on_message
 
         for i, n in enumerate(ring):
-            n.create_subscription(Header, f"/bench_ring/{(i - 1) % nodes}", forward(i), RELIABLE)
+            n.create_subscription(Header, f"/bench_ring/n{(i - 1) % nodes}", forward(i), RELIABLE)
             executor.add_node(n)
         deadline = time.monotonic() + 10.0
         while any(p.get_subscription_count() == 0 for p in pubs) and time.monotonic() < deadline:
