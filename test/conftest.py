@@ -48,6 +48,7 @@ MODULE_TIERS = {
     "test_replay": "proc",
     "test_report": "unit",
     "test_robot_nodes": "proc",
+    "test_runtime": "ros",
     "test_scenario": "unit",
     "test_sensors": "unit",
     "test_servo": "unit",

@@ -33,9 +33,7 @@ def run(tmp_path, env, name):
 
 def test_nine_robots_beside_cpu_hogs_miss_no_tick_and_keep_the_ground_truth(tmp_path, ros_env):
     quiet = run(tmp_path, ros_env, "quiet")
-    hogs = [
-        subprocess.Popen([sys.executable, "-c", HOG], start_new_session=True) for _ in range(os.cpu_count() or 2)
-    ]
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG], start_new_session=True) for _ in range(os.cpu_count() or 2)]
     try:
         loaded = run(tmp_path, ros_env, "loaded")
     finally:
