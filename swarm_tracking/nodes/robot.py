@@ -98,5 +98,6 @@ def main(argv=None) -> int:
         runtime.spin()
     return 0
 
+
 if __name__ == "__main__":
     sys.exit(main())
