@@ -39,8 +39,10 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # DDS stays on this host
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 101)))
 
-import swarm_tracking  # noqa: E402,F401  (the project's DDS defaults before rclpy)
+from swarm_tracking import localhost_discovery_default  # noqa: E402
 from swarm_tracking.launcher.children import process_resources  # noqa: E402
+
+localhost_discovery_default()  # the project's DDS defaults (its Fast DDS profile) for this process too
 
 
 def launcher() -> str:

@@ -37,12 +37,15 @@ MODULE_TIERS = {
     "test_base_control": "unit",
     "test_base_driver_join": "ros",
     "test_camera_render": "unit",
+    "test_conventions": "proc",
     "test_dds_profile": "unit",
     "test_ekf": "unit",
     "test_interaction": "unit",
     "test_launch": "unit",
-    "test_lockstep_under_load": "e2e",
+    "test_layers": "unit",
     "test_lockstep_digest": "proc",
+    "test_lockstep_under_load": "e2e",
+    "test_multihost": "e2e",
     "test_nekf": "unit",
     "test_observation": "unit",
     "test_replay": "proc",
@@ -61,7 +64,9 @@ MODULE_TIERS = {
 }
 
 #: Fixtures that start real processes: a test asking for one is at least ``proc``.
-PROCESS_FIXTURES = frozenset({"ros_env", "servo_node", "node_processes", "harness", "recorded", "original", "ros_context"})
+PROCESS_FIXTURES = frozenset(
+    {"ros_env", "servo_node", "node_processes", "harness", "recorded", "original", "ros_context"}
+)
 
 #: Tests of a ``unit`` module that start a process without a process fixture (``subprocess.run``
 #: of an executable or of a crashing writer).

@@ -34,6 +34,10 @@ def test_defaults_fill_only_what_the_user_left_unset():
     assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "FASTRTPS_DEFAULT_PROFILES_FILE": str(FASTDDS_PROFILE)}
     mine = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/my.xml"}
     assert apply_dds_defaults(dict(mine)) == mine
+    # robots on several hosts: no loopback-only profile behind the user's back
+    assert apply_dds_defaults({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}) == {
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"
+    }
     assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in apply_dds_defaults({"FASTDDS_DEFAULT_PROFILES_FILE": "/x.xml"})
 
 

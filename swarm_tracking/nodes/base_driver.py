@@ -5,13 +5,14 @@ scale and an inverse-dynamics feed-forward, argued there).
 
 Lockstep: each tick's ``wheels/state`` is answered by exactly one command, computed with that
 tick's ``cmd_vel`` and stamped with that state's stamp. The two arrive in either order (the state
-comes straight from world_sim, the cmd_vel through the robot's whole chain). A stamped cmd_vel
-(a message with a header) is joined to the state of its own stamp. A plain Twist has no stamp;
-it answers the *oldest* state not answered yet: world_sim sends tick k+1 only after tick k's
-command, or after giving up on it (lockstep_timeout), so the unanswered states are this tick's
-and, after a timeout, the ticks it gave up on; the chain answers them in order. (Pairing it
-with the newest state instead, as before, put a robot that had missed the barrier once one tick
-behind for the rest of the run: every later command used the previous tick's cmd_vel.)
+comes straight from world_sim, the cmd_vel through the robot's whole chain). ``cmd_vel``
+(TwistStamped) is stamped with its tick by hybrid_servo and joined to the state of that stamp.
+A cmd_vel with a zero stamp (an unstamped publisher) answers the *oldest* state not answered
+yet: world_sim sends tick k+1 only after tick k's command, or after giving up on it
+(lockstep_timeout), so the unanswered states are this tick's and, after a timeout, the ticks it
+gave up on, which the chain answers in order. (Pairing each cmd_vel with the newest state, as
+before, put a robot that had missed the barrier once one tick behind for the rest of the run:
+every later command used the previous tick's cmd_vel.)
 In realtime the PID runs on each wheels/state with the latest cmd_vel.
 
 Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effort = torques).
@@ -24,7 +25,7 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 
 from swarm_tracking.core.base_control import WheelPid, wheel_inertia_matrix, wheel_setpoints
@@ -36,6 +37,8 @@ from swarm_tracking.ros.robot_node import DropInput, RobotNode
 
 
 class BaseDriver(RobotNode):
+    #: the PID and the omni geometry are built at start-up; these two are read on every command
+    DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {"max_wheel_speed", "tick_rate"}
     #: The robot host creates the command publisher only once the robot's chain is connected.
     DEFERRED_ACTIVATION = True
 
@@ -57,12 +60,12 @@ class BaseDriver(RobotNode):
         self.command_pub = None
         self.last_command_stamp: int | None = None
         # lockstep: wheels/state not answered yet (stamp -> speeds, oldest first), and cmd_vels
-        # waiting for their state: stamped ones by stamp, plain Twists in order of arrival
+        # waiting for their state: stamped ones by stamp, unstamped ones in order of arrival
         self.unanswered: dict[int, np.ndarray] = {}
         self.stamped_twists: dict[int, np.ndarray] = {}
         self.plain_twists: deque[np.ndarray] = deque(maxlen=self.MAX_UNANSWERED)
         self.twist = np.zeros(3)
-        self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
+        self.create_subscription(TwistStamped, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
         self.create_subscription(JointState, "wheels/state", self.on_wheel_state, self.sensor_qos)
         if activate_now:
             self.activate()
@@ -91,22 +94,18 @@ class BaseDriver(RobotNode):
             del self.unanswered[next(iter(self.unanswered))]
         self._answer()
 
-    def on_cmd_vel(self, msg) -> None:
-        twist = (
-            np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z])
-            if hasattr(msg, "twist")
-            else np.array([msg.linear.x, msg.linear.y, msg.angular.z])
-        )
+    def on_cmd_vel(self, msg: TwistStamped) -> None:
+        twist = convert.twist_from_stamped(msg)
         if not np.all(np.isfinite(twist)):
             self.drop("not_finite", "cmd_vel: NaN or inf; this tick stops the wheels")
             twist = np.zeros(3)
         self.twist = twist
         if self.mode != "lockstep":
             return
-        if not hasattr(msg, "header"):
+        stamp = convert.ns_from_stamp(msg.header.stamp)
+        if stamp == 0:  # unstamped (tick 0 pairs the same either way: it is the oldest state then)
             self.plain_twists.append(twist)
         else:
-            stamp = convert.ns_from_stamp(msg.header.stamp)
             if self.last_command_stamp is not None and stamp <= self.last_command_stamp:
                 return  # its tick was answered already
             self.stamped_twists[stamp] = twist

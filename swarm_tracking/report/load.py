@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy is imported)
+from swarm_tracking.core.geometry import yaw_from_quaternion
 
 #: the recorder's mcap metadata record naming what it left out (thinned images, ...)
 RECORDER_METADATA = "swarm_tracking"
@@ -119,10 +119,6 @@ def _stamp(msg) -> int:
     return int(s.sec) * 1_000_000_000 + int(s.nanosec)
 
 
-def _yaw(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 def _finite(*values) -> None:
     for v in values:
         if not np.all(np.isfinite(v)):
@@ -131,7 +127,7 @@ def _finite(*values) -> None:
 
 def _pose_array(msg):
     poses = np.array(
-        [[p.position.x, p.position.y, p.position.z, _yaw(p.orientation)] for p in msg.poses], float
+        [[p.position.x, p.position.y, p.position.z, yaw_from_quaternion(p.orientation)] for p in msg.poses], float
     ).reshape(-1, 4)
     _finite(poses)
     return _stamp(msg), {"poses": poses}
@@ -152,9 +148,14 @@ def _twist(msg):
     return None, {"twist": v}
 
 
+def _twist_stamped(msg):
+    """cmd_vel since it is a TwistStamped: its own stamp is the tick it answers."""
+    return _stamp(msg), _twist(msg.twist)[1]
+
+
 def _odometry(msg):
     p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-    pose = np.array([p.x, p.y, _yaw(q)], float)
+    pose = np.array([p.x, p.y, yaw_from_quaternion(q)], float)
     twist = np.array([tw.linear.x, tw.linear.y, tw.angular.z], float)
     valid = bool(msg.child_frame_id)
     if valid:
@@ -209,6 +210,7 @@ EXTRACTORS: dict[str, Callable] = {
     "geometry_msgs/msg/PoseArray": _pose_array,
     "sensor_msgs/msg/JointState": _joint_state,
     "geometry_msgs/msg/Twist": _twist,
+    "geometry_msgs/msg/TwistStamped": _twist_stamped,
     "nav_msgs/msg/Odometry": _odometry,
     "geometry_msgs/msg/PointStamped": _point,
     "diagnostic_msgs/msg/DiagnosticArray": _diagnostics,
@@ -330,12 +332,12 @@ def load_run(path: str | Path) -> Run:
         if m:
             robot[int(m.group(1))][m.group(2)] = s
     for topics_of in robot.values():
-        if "cmd_vel" in topics_of:
+        if "cmd_vel" in topics_of and np.all(topics_of["cmd_vel"].stamp < 0):  # an old bag's Twist
             reference = topics_of.get("wheels/state") or topics_of.get("wheels/command")
             assign_ticks(topics_of["cmd_vel"], reference)
     diag = series.get("/diagnostics")
-    diagnostics = (
-        [(int(st), table) for st, table in zip(diag.stamp, diag.values["table"])]
+    diagnostics = (  # world_sim's reports (the robots' nodes report on /diagnostics too)
+        [(int(st), table) for st, table in zip(diag.stamp, diag.values["table"]) if "world_sim" in table]
         if diag is not None and len(diag)
         else []
     )

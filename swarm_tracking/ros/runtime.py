@@ -20,7 +20,7 @@ import time
 from contextlib import ExitStack
 
 import rclpy
-from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
@@ -28,8 +28,6 @@ from rclpy.utilities import timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
 
 from swarm_tracking.ros.transport import apply_dds_defaults
-
-apply_dds_defaults(os.environ)  # before any rclpy.init of this process
 
 
 def spin_until_shutdown(executor, context=None) -> None:
@@ -40,7 +38,7 @@ def spin_until_shutdown(executor, context=None) -> None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
+    except RuntimeError:  # rclpy's RCLError (private module) is a RuntimeError
         # SIGINT's handler may shut the context down between the ok() check and the wait set
         # (seen once in CI at the end of a run): that is a normal stop, anything else is not
         if rclpy.ok(context=context):
@@ -312,7 +310,15 @@ class ProcessRuntime:
 
 
 def run_node(node_class, args=None) -> int:
-    """main() of a single-node executable (what `ros2 run swarm_tracking <node>` starts)."""
+    """main() of a single-node executable (what `ros2 run swarm_tracking <node>` starts);
+    ``--help`` / ``-h`` print its usage and parameters without starting rclpy."""
+    import sys
+
+    from swarm_tracking.ros.usage import help_requested, node_usage
+
+    if help_requested(sys.argv if args is None else args):
+        print(node_usage(node_class))
+        return 0
     with ProcessRuntime(args) as runtime:
         runtime.add(node_class())
         runtime.spin()

@@ -1,11 +1,13 @@
 """DDS transport defaults of every process of the project (docs/architecture.md §8, issue 9).
 
-No rclpy here: ``swarm_tracking/__init__.py`` applies them when the package is imported, which every
-executable does before rclpy, and the launcher applies them to its children's environment.
+No rclpy here: every executable's main() applies them before rclpy.init
+(``swarm_tracking.localhost_discovery_default``, ``ros.runtime.ProcessRuntime``), and the launcher
+applies them to its children's environment.
 
 - ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: discovery stays on this host;
-- ``FASTRTPS_DEFAULT_PROFILES_FILE`` = :data:`FASTDDS_PROFILE`, the package's Fast DDS profile
-  (a 16 MiB shared-memory segment, UDPv4 on 127.0.0.1 only, builtin transports off).
+- on LOCALHOST, ``FASTRTPS_DEFAULT_PROFILES_FILE`` = :data:`FASTDDS_PROFILE`, the package's Fast
+  DDS profile (a 16 MiB shared-memory segment, UDPv4 on 127.0.0.1 only, builtin transports off).
+  A run across hosts (``SUBNET``, README "Robots on several hosts") gets no loopback profile.
 
 A value the user set (in the environment, before the process starts) always wins; so does a
 profile given as ``FASTDDS_DEFAULT_PROFILES_FILE`` (Fast DDS 3's name for the same variable).
@@ -28,6 +30,8 @@ def apply_dds_defaults(env: MutableMapping[str, str]) -> MutableMapping[str, str
     """Set the project's DDS defaults in ``env`` (os.environ or a child's environment) where
     the user has not chosen; returns ``env``."""
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if env["ROS_AUTOMATIC_DISCOVERY_RANGE"] != "LOCALHOST":
+        return env  # robots on several hosts: a loopback-only profile would cut them off
     if not any(env.get(name) for name in PROFILE_VARIABLES) and FASTDDS_PROFILE.is_file():
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILE)
     return env
