@@ -4,7 +4,8 @@ Real rclpy nodes in this process exchanging real messages: a stand-in for world_
 chain publishes ``wheels/state`` and ``cmd_vel`` in a chosen order, and reads ``wheels/command``.
 The case that went wrong under load: world_sim gives up on a tick (lockstep_timeout) and sends
 the next state before the chain's cmd_vel of the first one arrived. Each command must still
-answer its own tick, in order, and the robot must be back in step at once.
+answer its own tick, in order, and the robot must be back in step at once (with the cmd_vel
+stamped by its tick, and with an unstamped one).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 
 from swarm_tracking.core.base_control import wheel_setpoints
@@ -34,7 +35,7 @@ def rig():
     driver = BaseDriver(namespace=NS)
     peer = rclpy.create_node("join_peer", namespace=NS)
     state_pub = peer.create_publisher(JointState, "wheels/state", RELIABLE)
-    twist_pub = peer.create_publisher(Twist, "cmd_vel", RELIABLE)
+    twist_pub = peer.create_publisher(TwistStamped, "cmd_vel", RELIABLE)
     commands: list = []
     peer.create_subscription(JointState, "wheels/command", commands.append, RELIABLE)
     executor = make_executor()
@@ -55,13 +56,17 @@ def rig():
         state_pub.publish(convert.joint_state(convert.stamp_from_ns(tick * TICK_NS), [0.0] * 3, [0.0] * 3, [0.0] * 3))
         spin_until(lambda: len(driver.unanswered) + (driver.last_command_stamp or 0) != before)
 
-    def send_twist(vx, expect_command: bool):
-        count, queued = len(commands), len(driver.plain_twists)
-        twist_pub.publish(Twist(linear=convert_vector(vx)))
+    def send_twist(vx, tick, expect_command: bool):
+        """hybrid_servo's cmd_vel of ``tick`` (None: unstamped, a zero stamp)."""
+        count, queued = len(commands), len(driver.plain_twists) + len(driver.stamped_twists)
+        msg = TwistStamped()
+        msg.header.stamp = convert.stamp_from_ns(0 if tick is None else tick * TICK_NS)
+        msg.twist.linear = convert_vector(vx)
+        twist_pub.publish(msg)
         if expect_command:
             spin_until(lambda: len(commands) > count)
         else:
-            spin_until(lambda: len(driver.plain_twists) > queued)
+            spin_until(lambda: len(driver.plain_twists) + len(driver.stamped_twists) > queued)
 
     yield driver, commands, send_state, send_twist, spin_until
     executor.shutdown()
@@ -84,9 +89,9 @@ def test_each_command_answers_its_own_tick_in_either_order_and_after_a_missed_ba
     driver, commands, send_state, send_twist, spin_until = rig
     # tick 0: the state first, then the chain's cmd_vel
     send_state(0)
-    send_twist(0.10, expect_command=True)
+    send_twist(0.10, 0, expect_command=True)
     # tick 1: the chain wins the race; the command waits for its state
-    send_twist(0.20, expect_command=False)
+    send_twist(0.20, 1, expect_command=False)
     assert len(commands) == 1
     send_state(1)
     spin_until(lambda: len(commands) == 2)
@@ -94,13 +99,19 @@ def test_each_command_answers_its_own_tick_in_either_order_and_after_a_missed_ba
     send_state(2)
     send_state(3)
     assert len(commands) == 2
-    send_twist(0.30, expect_command=True)  # the chain's answer to tick 2
-    send_twist(0.40, expect_command=True)  # ... and to tick 3: back in step
-    # tick 4: normal again
+    send_twist(0.30, 2, expect_command=True)  # the chain's answer to tick 2
+    send_twist(0.40, 3, expect_command=True)  # ... and to tick 3: back in step
+    # ticks 4 and 5 unstamped (a zero stamp): each answers the oldest state not answered yet
     send_state(4)
-    send_twist(0.50, expect_command=True)
+    send_state(5)
+    send_twist(0.50, None, expect_command=True)
+    send_twist(0.60, None, expect_command=True)
+    # tick 6 has no cmd_vel at all (the chain dropped it); tick 7's, stamped, answers tick 7
+    send_state(6)
+    send_state(7)
+    send_twist(0.80, 7, expect_command=True)
     stamps = [convert.ns_from_stamp(c.header.stamp) // TICK_NS for c in commands]
-    assert stamps == [0, 1, 2, 3, 4]
-    for command, vx in zip(commands, (0.10, 0.20, 0.30, 0.40, 0.50)):
+    assert stamps == [0, 1, 2, 3, 4, 5, 7]
+    for command, vx in zip(commands, (0.10, 0.20, 0.30, 0.40, 0.50, 0.60, 0.80)):
         np.testing.assert_allclose(np.frombuffer(command.velocity, float), setpoints_of(driver, vx))
-    assert not driver.unanswered and not driver.plain_twists
+    assert not driver.unanswered and not driver.plain_twists and not driver.stamped_twists
