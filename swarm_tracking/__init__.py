@@ -11,6 +11,10 @@ __version__ = "0.1.0"
 
 
 def localhost_discovery_default() -> None:
-    """ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless already set (Fast DDS otherwise multicasts
-    discovery on every interface). For executables' main(), before rclpy.init."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    """The project's DDS defaults where the user has not chosen (swarm_tracking.ros.transport):
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (Fast DDS otherwise multicasts discovery on every
+    interface) and, on LOCALHOST, the package's Fast DDS profile (a 16 MiB shared-memory segment,
+    UDP on 127.0.0.1 only). For executables' main(), before rclpy.init."""
+    from swarm_tracking.ros.transport import apply_dds_defaults
+
+    apply_dds_defaults(os.environ)

@@ -1,13 +1,18 @@
 """base_driver: cmd_vel -> wheel torques by omni inverse kinematics and per-wheel PID.
 
 Paper §7-8, Table 1; docs/algorithms.md F; core.base_control (Table 1 gains with an explicit unit
-scale and an inverse-dynamics feed-forward, argued there). ``cmd_vel`` (Twist) has no stamp:
-in lockstep each cmd_vel answers the one ``wheels/state`` not answered yet (world_sim publishes
-the next tick only after this command, so there is at most one), and the command is stamped
-with that state's stamp. The two arrive in either order: the state comes straight from
-world_sim, the cmd_vel through the robot's whole chain, and under load the chain can win (then
-the cmd_vel waits for its state; pairing it with the previous tick's state instead would stamp
-the command with an old tick and stall the lockstep barrier for the whole timeout).
+scale and an inverse-dynamics feed-forward, argued there).
+
+Lockstep: each tick's ``wheels/state`` is answered by exactly one command, computed with that
+tick's ``cmd_vel`` and stamped with that state's stamp. The two arrive in either order (the state
+comes straight from world_sim, the cmd_vel through the robot's whole chain). ``cmd_vel``
+(TwistStamped) is stamped with its tick by hybrid_servo and joined to the state of that stamp.
+A cmd_vel with a zero stamp (an unstamped publisher) answers the *oldest* state not answered
+yet: world_sim sends tick k+1 only after tick k's command, or after giving up on it
+(lockstep_timeout), so the unanswered states are this tick's and, after a timeout, the ticks it
+gave up on, which the chain answers in order. (Pairing each cmd_vel with the newest state, as
+before, put a robot that had missed the barrier once one tick behind for the rest of the run:
+every later command used the previous tick's cmd_vel.)
 In realtime the PID runs on each wheels/state with the latest cmd_vel.
 
 Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effort = torques).
@@ -17,8 +22,10 @@ Publishes ``wheels/command`` (JointState: velocity = wheel speed setpoints, effo
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 
 from swarm_tracking.core.base_control import WheelPid, wheel_inertia_matrix, wheel_setpoints
@@ -30,6 +37,8 @@ from swarm_tracking.ros.robot_node import DropInput, RobotNode
 
 
 class BaseDriver(RobotNode):
+    #: the PID and the omni geometry are built at start-up; these two are read on every command
+    DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {"max_wheel_speed", "tick_rate"}
     #: The robot host creates the command publisher only once the robot's chain is connected.
     DEFERRED_ACTIVATION = True
 
@@ -49,14 +58,21 @@ class BaseDriver(RobotNode):
             feedforward=p.feedforward,
         )
         self.command_pub = None
-        self.state: tuple[int, np.ndarray] | None = None  # (stamp_ns, wheel speeds) of the latest wheels/state
         self.last_command_stamp: int | None = None
-        self.twist_waiting = False  # lockstep: a cmd_vel arrived before its tick's wheels/state
+        self.last_state_stamp: int | None = None  # of the latest wheels/state taken
+        self.last_speeds: np.ndarray | None = None  # its wheel speeds (the last good ones)
+        # lockstep: wheels/state not answered yet (stamp -> speeds, oldest first), and cmd_vels
+        # waiting for their state: stamped ones by stamp, unstamped ones in order of arrival
+        self.unanswered: dict[int, np.ndarray] = {}
+        self.stamped_twists: dict[int, np.ndarray] = {}
+        self.plain_twists: deque[np.ndarray] = deque(maxlen=self.MAX_UNANSWERED)
         self.twist = np.zeros(3)
-        self.create_subscription(Twist, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
+        self.create_subscription(TwistStamped, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
         self.create_subscription(JointState, "wheels/state", self.on_wheel_state, self.sensor_qos)
         if activate_now:
             self.activate()
+
+    MAX_UNANSWERED = 64
 
     def activate(self) -> None:
         """Offer wheels/command: from now on world_sim waits for this robot (lockstep)."""
@@ -66,7 +82,7 @@ class BaseDriver(RobotNode):
     def on_wheel_state(self, msg: JointState) -> None:
         try:
             stamp_ns = self.check_stamp(msg.header.stamp)
-            if self.state is not None and stamp_ns <= self.state[0]:
+            if self.last_state_stamp is not None and stamp_ns <= self.last_state_stamp:
                 raise DropInput("past", f"stamp {stamp_ns * 1e-9:.3f} s is not after the last state's")
         except DropInput as drop:
             self.drop(drop.kind, f"wheels/state: {drop.detail}")
@@ -75,28 +91,68 @@ class BaseDriver(RobotNode):
             _, speeds = parse.wheel_state(msg)
         except DropInput as drop:
             self.drop(drop.kind, f"wheels/state: {drop.detail}")
-            if self.mode != "lockstep" or self.state is None:
+            if self.mode != "lockstep" or self.last_speeds is None:
                 return
-            speeds = self.state[1]  # lockstep: the tick is still answered, from the last good speeds
-        self.state = (stamp_ns, speeds)
+            speeds = self.last_speeds  # lockstep: the tick is still answered, from the last good speeds
+        self.last_state_stamp, self.last_speeds = stamp_ns, speeds
         if self.mode != "lockstep":
             self.command(stamp_ns, speeds)
-        elif self.twist_waiting:  # this tick's cmd_vel came first
-            self.twist_waiting = False
-            self.command(stamp_ns, speeds)
+            return
+        if self.last_command_stamp is not None and stamp_ns <= self.last_command_stamp:
+            return  # a repeat of a tick already answered
+        self.unanswered[stamp_ns] = speeds
+        while len(self.unanswered) > self.MAX_UNANSWERED:
+            del self.unanswered[next(iter(self.unanswered))]
+        self._answer()
 
-    def on_cmd_vel(self, msg: Twist) -> None:
-        twist = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
+    def on_cmd_vel(self, msg: TwistStamped) -> None:
+        twist = convert.twist_from_stamped(msg)
+        stamp = convert.ns_from_stamp(msg.header.stamp)  # 0: an unstamped publisher (a teleop tool)
+        frame = msg.header.frame_id
+        try:
+            if stamp:
+                self.check_stamp(msg.header.stamp)
+            if stamp and self.last_command_stamp is not None and stamp <= self.last_command_stamp:
+                raise DropInput("past", f"stamp {stamp * 1e-9:.3f} s of a tick already answered")
+        except DropInput as drop:
+            self.drop(drop.kind, f"cmd_vel: {drop.detail}")
+            return
+        if frame and frame.rsplit("/", 1)[-1] != "base_link":  # empty: a teleop tool's, taken as base_link
+            self.drop("frame", f"cmd_vel: frame {frame!r} is not base_link; this tick stops the wheels")
+            twist = np.zeros(3)
         if not np.all(np.isfinite(twist)):
             self.drop("not_finite", "cmd_vel: NaN or inf; this tick stops the wheels")
             twist = np.zeros(3)
         self.twist = twist
         if self.mode != "lockstep":
             return
-        if self.state is not None and (self.last_command_stamp is None or self.state[0] > self.last_command_stamp):
-            self.command(*self.state)
+        if stamp == 0:  # unstamped (tick 0 pairs the same either way: it is the oldest state then)
+            self.plain_twists.append(twist)
         else:
-            self.twist_waiting = True  # its wheels/state is still on the way
+            self.stamped_twists[stamp] = twist
+            while len(self.stamped_twists) > self.MAX_UNANSWERED:
+                del self.stamped_twists[min(self.stamped_twists)]
+        self._answer()
+
+    def _answer(self) -> None:
+        """Lockstep: command each state whose cmd_vel is in, oldest first; states older than the
+        one answered are ticks world_sim gave up on (it kept the robot's previous command)."""
+        while self.unanswered:
+            matches = [s for s in self.stamped_twists if s in self.unanswered]
+            if matches:
+                stamp = min(matches)
+                twist = self.stamped_twists.pop(stamp)
+            elif self.plain_twists:
+                stamp = next(iter(self.unanswered))
+                twist = self.plain_twists.popleft()
+            else:
+                return
+            for old in [s for s in self.unanswered if s < stamp]:
+                del self.unanswered[old]
+            for old in [s for s in self.stamped_twists if s < stamp]:
+                del self.stamped_twists[old]
+            self.twist = twist
+            self.command(stamp, self.unanswered.pop(stamp))
 
     def command(self, stamp_ns: int, speeds: np.ndarray) -> None:
         setpoints = wheel_setpoints(self.twist, self.geometry, self.params.max_wheel_speed)

@@ -23,6 +23,7 @@ Every parameter is read_only: the world is built from them at start-up.
 from __future__ import annotations
 
 import difflib
+import hashlib
 import json
 import math
 import sys
@@ -54,10 +55,10 @@ from swarm_tracking.core.scenario import (
     resolve_scenario_path,
 )
 from swarm_tracking.core.world import World
-from swarm_tracking.nodes import make_executor
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+from swarm_tracking.ros.runtime import make_executor
 
 #: world_sim's own parameters (besides the scenario keys): name -> (default, description)
 OWN_PARAMETERS = {
@@ -113,6 +114,10 @@ class WorldSim(Node):
         self.min_clearance = {"robot_robot": math.inf, "robot_wall": math.inf, "robot_target": math.inf}
         self.wall_start = time.monotonic()
         self.wall_run_start = self.wall_start
+        self.cpu_run_start = time.process_time()
+        # sha256 of the ground-truth stream (robot poses then target poses of every tick, float64
+        # bytes): a lockstep run is a pure function of scenario and seed, so this proves it
+        self.ground_truth_hash = hashlib.sha256()
 
         qos = sensor_qos(self.mode)
         self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE)
@@ -123,6 +128,7 @@ class WorldSim(Node):
         self.sweep_pubs, self.image_pubs, self.info_pubs, self.wheel_pubs = [], [], [], []
         self.commands = [CommandSlot() for _ in range(self.world.robot_count)]
         self.command_topics = []
+        self.command_subs = []
         self._warned: set[str] = set()
         for i in range(self.world.robot_count):
             ns = f"/{robot_namespace(i)}"
@@ -131,9 +137,17 @@ class WorldSim(Node):
             self.info_pubs.append(self.create_publisher(CameraInfo, f"{ns}/camera/camera_info", qos))
             self.wheel_pubs.append(self.create_publisher(JointState, f"{ns}/wheels/state", qos))
             self.command_topics.append(f"{ns}/wheels/command")
-            self.create_subscription(
-                JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE
+            self.command_subs.append(
+                self.create_subscription(
+                    JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE
+                )
             )
+        self._camera_infos = [
+            convert.camera_info(
+                self.world.camera, convert.stamp_from_ns(0), f"{robot_namespace(i)}/camera_optical_frame"
+            )
+            for i in range(self.world.robot_count)
+        ]
         self.executor_ = make_executor(context=self.context)
         self.executor_.add_node(self)
         self.get_logger().info(
@@ -196,7 +210,9 @@ class WorldSim(Node):
         slot.received += 1
 
     def live_robots(self) -> list[int]:
-        return [i for i, topic in enumerate(self.command_topics) if self.count_publishers(topic) > 0]
+        """Robots whose command publisher is matched to our subscription (the subscription's own
+        count: a graph query per robot per tick cost ~5 % of world_sim's time at 12 robots)."""
+        return [i for i, sub in enumerate(self.command_subs) if sub.get_publisher_count() > 0]
 
     # ------------------------------------------------------------------ outputs
     def publish_tick(self) -> None:
@@ -212,7 +228,9 @@ class WorldSim(Node):
                 )
             )
             self.image_pubs[i].publish(convert.image_rgb8(frame.images[i], stamp, f"{ns}/camera_optical_frame"))
-            self.info_pubs[i].publish(convert.camera_info(self.world.camera, stamp, f"{ns}/camera_optical_frame"))
+            info = self._camera_infos[i]  # constant but for its stamp: built once
+            info.header.stamp = stamp
+            self.info_pubs[i].publish(info)
             self.wheel_pubs[i].publish(
                 convert.joint_state(stamp, frame.wheel_positions[i], frame.wheel_speeds[i], frame.wheel_efforts[i])
             )
@@ -223,12 +241,14 @@ class WorldSim(Node):
             self.diag_pub.publish(self.diagnostics(stamp))
 
     def publish_ground_truth(self, stamp) -> None:
-        self.robots_pub.publish(convert.pose_array(self.world.poses(), stamp, "world"))
+        robots = self.world.poses()
         target_xy, target_v = self.world.targets_at()
         yaw = np.arctan2(target_v[:, 1], target_v[:, 0]) if len(target_v) else np.zeros(0)
-        self.targets_pub.publish(
-            convert.pose_array(np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3)), stamp, "world")
-        )
+        targets = np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3))
+        self.ground_truth_hash.update(np.ascontiguousarray(robots, dtype=np.float64).tobytes())
+        self.ground_truth_hash.update(np.ascontiguousarray(targets, dtype=np.float64).tobytes())
+        self.robots_pub.publish(convert.pose_array(robots, stamp, "world"))
+        self.targets_pub.publish(convert.pose_array(targets, stamp, "world"))
 
     def markers(self, stamp) -> MarkerArray:
         """Arena, robots (with heading) and targets for Foxglove/RViz, frame `world`."""
@@ -387,6 +407,7 @@ class WorldSim(Node):
         if not self.wait_for_start_gate():
             raise StartGateTimeout(self.get_parameter("start_gate").value)
         self.wall_run_start = time.monotonic()
+        self.cpu_run_start = time.process_time()
         while self.ticks_done < self.tick_count and rclpy.ok(context=self.context):
             self.publish_tick()
             if self.mode == "lockstep":
@@ -425,6 +446,8 @@ class WorldSim(Node):
             "sim_time": self.time_ns * 1e-9,
             "wall_time": wall,
             "real_time_factor": (self.time_ns * 1e-9) / wall if wall > 0 else None,
+            "cpu_seconds": time.process_time() - self.cpu_run_start,  # this process, all threads, since tick 0
+            "ground_truth_sha256": self.ground_truth_hash.hexdigest(),
             "min_clearance": {k: (None if math.isinf(v) else v) for k, v in self.min_clearance.items()},
             "robots": [
                 {
@@ -459,6 +482,7 @@ def format_summary(summary: dict) -> str:
         + (f" (real-time factor {rtf:.1f})" if rtf else ""),
         f"min clearance (m): robot-robot {fmt(clear['robot_robot'])}, robot-wall {fmt(clear['robot_wall'])}, "
         f"robot-target {fmt(clear['robot_target'])}",
+        f"ground truth sha256 {summary.get('ground_truth_sha256', '-')}",
         f"{'robot':<10} {'x':>7} {'y':>7} {'yaw':>7} {'travel m':>9} {'contacts':>9} {'commands':>9} "
         f"{'late':>5} {'dropped':>8}",
     ]
