@@ -206,8 +206,7 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
     /robot_0/tf_static the IR and camera mounts (transient local: a late subscriber gets them)."""
     from swarm_tracking.ros.tf import TF_AVAILABLE
 
-    if not TF_AVAILABLE:
-        pytest.skip("tf2_msgs is not installed (ROS install only: apt ros-jazzy-tf2-msgs; no PyPI wheel)")
+    assert TF_AVAILABLE, "tf2_msgs is missing: scripts/setup builds it from third_party/tf2_msgs"
     import rclpy
     from sensor_msgs.msg import JointState
     from tf2_msgs.msg import TFMessage

@@ -467,7 +467,8 @@ def mutate_frame(draw, msg, topic, node):
                 ]
             ),
             st.text(st.characters(min_codepoint=32, max_codepoint=0x2FFF), max_size=40),
-        ).filter(lambda f: f.rsplit("/", 1)[-1] != FRAMES[topic])  # the robot prefix is not checked
+        )
+        .filter(lambda f: f.rsplit("/", 1)[-1] != FRAMES[topic])  # the robot prefix is not checked
         # a cmd_vel with no frame is a teleop tool's TwistStamped: taken as base_link
         .filter(lambda f: f or topic != "cmd_vel")
     )

@@ -241,7 +241,8 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
         } <= seen_inputs
         from swarm_tracking.ros.tf import TF_AVAILABLE
 
-        tf = {"/robot_i/tf", "/robot_i/tf_static"} if TF_AVAILABLE else set()  # tf2_msgs: a ROS install only
+        assert TF_AVAILABLE, "tf2_msgs is missing: scripts/setup builds it from third_party/tf2_msgs"
+        tf = {"/robot_i/tf", "/robot_i/tf_static"}
         assert {"/diagnostics", "/robot_i/cmd_vel", *tf} <= seen_outputs
         from rosgraph_msgs.msg import Clock
 

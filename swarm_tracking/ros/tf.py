@@ -6,8 +6,10 @@ namespaced, so ``-r tf:=/tf -r tf_static:=/tf_static`` puts a robot on the globa
 tf2_ros is not used (not on PyPI): the nodes publish tf2_msgs/TFMessage themselves with tf2's
 QoS (tf: reliable, depth 100; tf_static: reliable, transient local, depth 1, one message with all
 of a publisher's static transforms). tf2_msgs comes with a ROS install (rosdep key
-``tf2_msgs``, apt ``ros-jazzy-tf2-msgs``); it is not on PyPI either, so a pip-only install has
-no TF: the node says so once in its log and everything else runs unchanged.
+``tf2_msgs``, apt ``ros-jazzy-tf2-msgs``); it has no PyPI wheel, so ``scripts/setup`` builds it
+into the venv from ``third_party/tf2_msgs`` (upstream's message definitions, the same type hash).
+A pip install without it has no TF: the node says so once in its log and everything else runs
+unchanged.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 try:
     from tf2_msgs.msg import TFMessage
-except ImportError:  # pip-only install: no tf2_msgs wheel exists
+except ImportError:  # a pip install without scripts/setup's tf2_msgs build
     TFMessage = None
 
 #: tf2_ros.TransformBroadcaster's QoS
@@ -41,7 +43,8 @@ class TfBroadcaster:
         self.publisher = None
         if TFMessage is None:
             node.get_logger().info(
-                "tf2_msgs is not installed (rosdep key tf2_msgs, apt ros-jazzy-tf2-msgs): no TF from this node"
+                "tf2_msgs is not installed (rosdep key tf2_msgs, apt ros-jazzy-tf2-msgs; scripts/setup builds it): "
+                "no TF from this node"
             )
             return
         topic, qos = ("tf_static", TF_STATIC_QOS) if static else ("tf", TF_QOS)
