@@ -17,5 +17,6 @@ EXECUTABLES = {
     "swarm_launch": "swarm_tracking.launcher.cli:main",
     "swarm_record": "swarm_tracking.bag.recorder:main",
     "swarm_replay": "swarm_tracking.bag.player:main",
+    "swarm_bag": "swarm_tracking.bag.cli:main",
     "swarm_report": "swarm_tracking.report.cli:main",
 }

@@ -24,8 +24,9 @@ from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message, serialize_message
 
 import swarm_tracking.bag  # noqa: F401  (zstd for mcap)
-from swarm_tracking.bag.reader import BagReader, read_messages, recover
+from swarm_tracking.bag.reader import BagReader, read_messages
 from swarm_tracking.bag.recorder import ImagePolicy, PublishTimeMap, TopicSelection, header_stamped, log_time_ns
+from swarm_tracking.bag.recover import recover
 from swarm_tracking.bag.topics import (
     ROBOT_TOPICS,
     WORLD_TOPICS,
@@ -88,13 +89,14 @@ def test_writer_makes_a_rosbag2_mcap_bag(tmp_path):
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "unit_0.mcap"]
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert (
-        info["version"] == 8 and info["storage_identifier"] == "mcap" and info["relative_file_paths"] == ["unit_0.mcap"]
+        info["version"] == 9 and info["storage_identifier"] == "mcap" and info["relative_file_paths"] == ["unit_0.mcap"]
     )
     assert info["message_count"] == 100 and info["duration"]["nanoseconds"] == 49 * 50_000_000
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
     assert topics["/robot_0/cmd_vel"]["message_count"] == 50
     assert topics["/robot_0/cmd_vel"]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
-    assert yaml.safe_load(topics["/robot_0/cmd_vel"]["topic_metadata"]["offered_qos_profiles"])[0]["reliability"] == 1
+    # v9 (jazzy): metadata.yaml's QoS is a YAML list with string enums; the channel's is that list as one string
+    assert topics["/robot_0/cmd_vel"]["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
     assert yaml.safe_load(info["custom_data"]["swarm_tracking"]) == {"images": "all"}
     with open(bag / "unit_0.mcap", "rb") as f:
         reader = make_reader(f)
@@ -108,7 +110,9 @@ def test_writer_makes_a_rosbag2_mcap_bag(tmp_path):
         point_schema = next(s for s in summary.schemas.values() if s.name.endswith("PointStamped")).data.decode()
         assert "MSG: std_msgs/Header" in point_schema and "MSG: builtin_interfaces/Time" in point_schema
         assert all(
-            c.message_encoding == "cdr" and "offered_qos_profiles" in c.metadata for c in summary.channels.values()
+            c.message_encoding == "cdr"
+            and yaml.safe_load(c.metadata["offered_qos_profiles"])[0]["durability"] == "volatile"
+            for c in summary.channels.values()
         )
         assert all(chunk.compression == "zstd" for chunk in summary.chunk_indexes)
         assert "rosbag2" in {m.name for m in reader.iter_metadata()}

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import signal
 import sys
@@ -37,12 +38,12 @@ from collections import Counter
 from itertools import groupby
 
 import rclpy
-import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
-from swarm_tracking.bag.reader import BagMessage, BagReader
+from swarm_tracking.bag.qos import replay_policy
+from swarm_tracking.bag.reader import BagError, BagMessage, BagReader
 from swarm_tracking.bag.topics import cdr_stamp_ns, message_class, normalise_topic
 from swarm_tracking.ros.qos import RELIABLE
 
@@ -75,24 +76,46 @@ def parse_remaps(items: list[str] | None) -> dict[str, str]:
     return out
 
 
-def qos_from_offered(text: str) -> QoSProfile:
-    """A QoS to publish with from a bag's ``offered_qos_profiles`` (rosbag2 v8 YAML): reliable
-    if the recorded publishers were, transient local if they were, keep last with their deepest
-    depth (at least 10). Reliable, volatile, depth 10 when the bag says nothing."""
-    try:
-        profiles = yaml.safe_load(text) if text else None
-    except yaml.YAMLError:
-        profiles = None
-    if not profiles or not isinstance(profiles, list):
-        return RELIABLE
-    reliable = all(int(p.get("reliability", 1)) == 1 for p in profiles)
-    transient = all(int(p.get("durability", 2)) == 1 for p in profiles)
-    depth = max([10] + [int(p.get("depth", 10)) for p in profiles])
+REPLAY_DEPTH = 1000
+
+
+def qos_from_offered(offered) -> QoSProfile:
+    """A QoS to publish with from a bag's ``offered_qos_profiles`` (v8 integers or v9 strings,
+    a YAML string or a list): reliable if the recorded publishers were, transient local if they
+    were, keep last with their deepest depth, but at least :data:`REPLAY_DEPTH` (depth is not
+    matched between publisher and subscriber; a deep history keeps a fast replay from overwriting
+    samples a reliable subscriber has not acknowledged yet). Reliable, volatile when the bag says
+    nothing."""
+    reliable, transient, depth = replay_policy(offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
+        depth=max(depth, REPLAY_DEPTH),
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+    )
+
+
+def uninstalled_types(types: dict[str, str]) -> dict[str, str]:
+    """topic -> type, for the topics whose message type cannot be imported here."""
+    missing = {}
+    for topic, typename in types.items():
+        try:
+            message_class(typename)
+        except (ImportError, AttributeError, ValueError):
+            missing[topic] = typename
+    return missing
+
+
+def missing_types_line(missing: dict[str, str]) -> str:
+    """One line naming the types not installed, their topics and the packages to install."""
+    distro = os.environ.get("ROS_DISTRO", "jazzy")
+    types = sorted(set(missing.values()))
+    packages = sorted({t.split("/")[0] for t in types if "/" in t})
+    apt = " ".join(f"ros-{distro}-{p.replace('_', '-')}" for p in packages)
+    return (
+        f"{len(missing)} topic(s) of {len(types)} type(s) not installed: {', '.join(types)} "
+        f"(topics {', '.join(sorted(missing))}); install the package(s) {', '.join(packages)} "
+        f"(apt install {apt}) and source it"
     )
 
 
@@ -116,13 +139,12 @@ class Player:
         self.remap = parse_remaps(options.remap)
         self.publishers = {}
         used = {m.topic for m in messages}
-        for cid, channel in reader.channels.items():
-            if channel.topic in self.publishers or channel.topic not in used:
+        for topic, info in reader.topics.items():
+            if topic not in used:
                 continue
-            typename = reader.type_of(cid)
-            out_topic = self.remap.get(channel.topic, channel.topic)
-            qos = qos_from_offered(dict(channel.metadata).get("offered_qos_profiles", ""))
-            self.publishers[channel.topic] = node.create_publisher(message_class(typename), out_topic, qos)
+            out_topic = self.remap.get(topic, topic)
+            qos = qos_from_offered(info.offered_qos_profiles)
+            self.publishers[topic] = node.create_publisher(message_class(info.type), out_topic, qos)
         from rosgraph_msgs.msg import Clock
 
         self.clock_cls = Clock
@@ -252,6 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
         "topic and /clock has a subscriber",
     )
     parser.add_argument("--no-clock", dest="clock", action="store_false", help="do not publish /clock")
+    parser.add_argument(
+        "--strict", action="store_true", help="a topic whose message type is not installed is an error (exit 2)"
+    )
     return parser
 
 
@@ -266,12 +291,21 @@ def main(argv=None) -> int:
         parse_remaps(options.remap)
         reader = BagReader(options.bag)
         messages = select_messages(reader, options.topics, options.exclude)
-    except (ValueError, re.error, FileNotFoundError) as err:
+    except (ValueError, re.error, BagError) as err:
         print(f"swarm_replay: {err}", file=sys.stderr)
         return 2
+    missing = uninstalled_types({m.topic: m.type for m in messages})
+    if missing:
+        if options.strict:
+            print(f"swarm_replay: error: {missing_types_line(missing)}", file=sys.stderr)
+            return 2
+        print(f"swarm_replay: warning: skipping {missing_types_line(missing)}", file=sys.stderr)
+        messages = [m for m in messages if m.topic not in missing]
     if reader.truncated:
+        names = ", ".join(p.name for p in reader.truncated_files)
         print(
-            f"swarm_replay: {reader.file} was not finalised; replaying its {len(messages)} complete messages",
+            f"swarm_replay: {names} not finalised (swarm_bag recover makes it whole); replaying the "
+            f"{len(messages)} messages of its complete chunks",
             file=sys.stderr,
         )
     stopping = []

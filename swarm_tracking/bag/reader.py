@@ -1,30 +1,39 @@
-"""Reading bags written by :mod:`swarm_tracking.bag.writer` (or by rosbag2), finalised or not.
+"""The one MCAP bag reader (docs/architecture.md §5): streaming, split-aware, truncation-tolerant.
 
-A finalised bag is read by any MCAP reader. A bag whose writer was killed has no summary and no
-footer, which the seeking readers (``mcap.reader.make_reader``'s summary path, ``rosbags``) reject;
-:class:`BagReader` reads every file by a non-seeking stream, so it returns every message up to
-the last complete chunk, and :func:`recover` rewrites such a file so that all readers open it.
+A bag is a rosbag2 directory (``metadata.yaml`` and one or more ``.mcap`` files, as
+:mod:`swarm_tracking.bag.writer` or ``ros2 bag record -s mcap`` write it, split bags included)
+or a bare ``.mcap`` file. :func:`bag_files` lists its files in order: those metadata.yaml's
+``relative_file_paths`` names (rosbag2's split order), then any other ``.mcap`` file of the
+directory in natural order (a crashed writer leaves files that metadata.yaml does not name yet,
+or no metadata.yaml at all).
 
-    python -m swarm_tracking.bag.reader info DIR
-    python -m swarm_tracking.bag.reader recover DIR [--output NEWDIR]
+:class:`BagReader` reads every file once, front to back, with ``mcap``'s non-seeking
+``StreamReader``, chunk by chunk. A file whose writer was killed has no summary and no footer,
+which the seeking readers (``mcap.reader.make_reader``'s summary path, ``rosbags``) reject; here
+it simply ends: every message of every complete chunk is returned, the file is flagged
+(``truncated``), and :func:`swarm_tracking.bag.recover.recover` rewrites it so that every reader
+opens it. Used by swarm_replay, swarm_bag, swarm_report (``report.load``) and its servo figures.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import shutil
-import sys
+import re
 from collections import Counter
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-from mcap.records import Channel, Footer, Message, Metadata, Schema, Statistics
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema, Statistics
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from swarm_tracking.bag import _zstd  # noqa: F401
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+class BagError(FileNotFoundError):
+    """No bag at the path (no such file or directory, or a directory without a .mcap file)."""
 
 
 @dataclass(frozen=True)
@@ -36,88 +45,215 @@ class BagMessage:
     sequence: int
     data: bytes
     channel_id: int
+    file_index: int = 0
+
+
+@dataclass
+class TopicInfo:
+    """A topic of the bag, from its first channel (rosbag2's channel metadata)."""
+
+    name: str
+    type: str
+    serialization_format: str = "cdr"
+    offered_qos_profiles: str = ""
+    type_description_hash: str = ""
+    schema_encoding: str = ""
+    schema_data: bytes = b""
+
+
+@dataclass
+class FileState:
+    """What one pass found in one file of the bag."""
+
+    path: Path
+    profile: str = ""
+    library: str = ""
+    finalised: bool = False  # a footer was read
+    truncated: bool = False  # the file ended inside a record (or a chunk did not decompress)
+    error: str = ""
+    chunks: int = 0
+    compression: set[str] = field(default_factory=set)
+    messages: int = 0
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+
+def _natural_key(name: str) -> list:
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
+
+
+def read_metadata_yaml(path: str | Path) -> dict | None:
+    """A bag directory's ``rosbag2_bagfile_information`` (None when missing or unreadable)."""
+    path = Path(path)
+    meta = path / "metadata.yaml" if path.is_dir() else path.parent / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    try:
+        info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information")
+    except (yaml.YAMLError, AttributeError, OSError):
+        return None
+    return info if isinstance(info, dict) else None
+
+
+def bag_files(path: str | Path) -> list[Path]:
+    """The ``.mcap`` files of a bag in reading order (module docstring)."""
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise BagError(f"{path}: no such bag directory or .mcap file")
+    listed: list[Path] = []
+    info = read_metadata_yaml(path)
+    for rel in (info or {}).get("relative_file_paths") or []:
+        file = path / str(rel)
+        if file.is_file() and file not in listed:
+            listed.append(file)
+    others = sorted((p for p in path.glob("*.mcap") if p not in listed), key=lambda p: _natural_key(p.name))
+    files = listed + others
+    if not files:
+        raise BagError(f"{path}: no .mcap file in the directory")
+    return files
 
 
 def mcap_file(path: str | Path) -> Path:
-    """The .mcap file of a bag: the path itself, the file metadata.yaml names, or the directory's
-    one .mcap file (a crashed bag has no metadata.yaml)."""
-    path = Path(path)
-    if path.is_file():
-        return path
-    meta = path / "metadata.yaml"
-    if meta.exists():
-        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
-        return path / info["relative_file_paths"][0]
-    files = sorted(path.glob("*.mcap"))
-    if not files:
-        raise FileNotFoundError(f"{path}: no .mcap file")
-    return files[0]
+    """The first .mcap file of a bag."""
+    return bag_files(path)[0]
+
+
+def has_end_magic(file: Path) -> bool:
+    """The file ends with the MCAP magic, i.e. its writer finished it (a cheap check)."""
+    try:
+        with open(file, "rb") as f:
+            f.seek(0, 2)
+            if f.tell() < 2 * len(MAGIC):
+                return False
+            f.seek(-len(MAGIC), 2)
+            return f.read() == MAGIC
+    except OSError:
+        return False
 
 
 class BagReader:
-    """Stream a bag's records once, tolerating a truncated end.
+    """Stream a bag's records once, file after file, tolerating a truncated end of any file.
 
-    Attributes after :meth:`scan` (or any full iteration): ``schemas``, ``channels`` (by id),
-    ``metadata`` (MCAP metadata records by name), ``finalised`` (a footer was found), ``truncated``
-    (the file ended inside a record: the writer did not finish).
+    Attributes after :meth:`scan` (or any full iteration): ``files`` (paths), ``states``
+    (:class:`FileState` per file), ``topics`` (:class:`TopicInfo` by name), ``channels`` and
+    ``schemas`` (by (file index, id)), ``metadata`` (MCAP metadata records by name; a later file's
+    wins), ``finalised`` (every file had its footer), ``truncated`` (some file ended inside a
+    record).
     """
 
     def __init__(self, path: str | Path):
-        self.file = mcap_file(path)
-        self.schemas: dict[int, Schema] = {}
-        self.channels: dict[int, Channel] = {}
+        self.path = Path(path)
+        self.files = bag_files(self.path)
+        self.file = self.files[0]
+        self.bag_metadata = read_metadata_yaml(self.path)
+        self.states: list[FileState] = [FileState(f) for f in self.files]
+        self.schemas: dict[tuple[int, int], Schema] = {}
+        self.channels: dict[tuple[int, int], Channel] = {}
+        self.topics: dict[str, TopicInfo] = {}
         self.metadata: dict[str, dict] = {}
         self.statistics: Statistics | None = None
-        self.finalised = False
-        self.truncated = False
 
-    def records(self) -> Iterator:
-        self.finalised = self.truncated = False
-        with open(self.file, "rb") as stream:
-            reader = StreamReader(stream, validate_crcs=False)
-            it = reader.records
+    @property
+    def finalised(self) -> bool:
+        return all(s.finalised for s in self.states)
+
+    @property
+    def truncated(self) -> bool:
+        return any(s.truncated for s in self.states)
+
+    @property
+    def truncated_files(self) -> list[Path]:
+        return [s.path for s in self.states if s.truncated]
+
+    # ------------------------------------------------------------------ records
+    def file_records(self, index: int) -> Iterator:
+        """Every record of file ``index`` (chunks broken up into their records), in file order."""
+        state = self.states[index] = FileState(self.files[index])
+        with open(state.path, "rb") as stream:
+            it = StreamReader(stream, emit_chunks=True, validate_crcs=False).records
             while True:
                 try:
                     record = next(it)
+                    inner = [record]
+                    if isinstance(record, Chunk):
+                        inner = breakup_chunk(record)
+                        state.chunks += 1
+                        state.compression.add(record.compression or "none")
                 except StopIteration:
                     return
-                except Exception:  # noqa: BLE001 - EndOfFile, short read, bad length: the crash point
-                    self.truncated = True
+                except Exception as err:  # noqa: BLE001 - EndOfFile, short read, bad length, bad chunk: the crash point
+                    state.truncated = True
+                    state.error = f"{type(err).__name__}: {err}"
                     return
-                if isinstance(record, Schema):
-                    self.schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    self.channels[record.id] = record
-                elif isinstance(record, Metadata):
-                    self.metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Statistics):
-                    self.statistics = record
-                elif isinstance(record, Footer):
-                    self.finalised = True
-                yield record
+                for rec in inner:
+                    self._note(index, state, rec)
+                    yield rec
 
-    def type_of(self, channel_id: int) -> str:
-        channel = self.channels[channel_id]
-        return self.schemas[channel.schema_id].name if channel.schema_id in self.schemas else ""
+    def _note(self, index: int, state: FileState, record) -> None:
+        if isinstance(record, Message):
+            state.messages += 1
+            t = record.log_time
+            state.start_ns = t if state.start_ns is None else min(state.start_ns, t)
+            state.end_ns = t if state.end_ns is None else max(state.end_ns, t)
+        elif isinstance(record, Schema):
+            self.schemas[(index, record.id)] = record
+        elif isinstance(record, Channel):
+            self.channels[(index, record.id)] = record
+            if record.topic not in self.topics:
+                schema = self.schemas.get((index, record.schema_id))
+                meta = dict(record.metadata)
+                self.topics[record.topic] = TopicInfo(
+                    name=record.topic,
+                    type=schema.name if schema is not None else "",
+                    serialization_format=record.message_encoding,
+                    offered_qos_profiles=meta.get("offered_qos_profiles", ""),
+                    type_description_hash=meta.get("topic_type_hash", ""),
+                    schema_encoding=schema.encoding if schema is not None else "",
+                    schema_data=bytes(schema.data) if schema is not None else b"",
+                )
+        elif isinstance(record, Header):
+            state.profile, state.library = record.profile, record.library
+        elif isinstance(record, Metadata):
+            self.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Statistics):
+            self.statistics = record
+        elif isinstance(record, Footer):
+            state.finalised = True
+
+    def records(self) -> Iterator[tuple[int, object]]:
+        """(file index, record) for every record of every file, in order."""
+        for index in range(len(self.files)):
+            for record in self.file_records(index):
+                yield index, record
+
+    # ------------------------------------------------------------------ messages
+    def type_of(self, channel_id: int, file_index: int = 0) -> str:
+        channel = self.channels[(file_index, channel_id)]
+        schema = self.schemas.get((file_index, channel.schema_id))
+        return schema.name if schema is not None else ""
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-        """The bag's messages in file order (the order they were received), optionally only
+        """The bag's messages in file order (the order they were written), optionally only
         those of ``topics``."""
         wanted = set(topics) if topics is not None else None
-        for record in self.records():
-            if isinstance(record, Message):
-                channel = self.channels.get(record.channel_id)
-                if channel is None or (wanted is not None and channel.topic not in wanted):
-                    continue
-                yield BagMessage(
-                    channel.topic,
-                    self.type_of(record.channel_id),
-                    record.log_time,
-                    record.publish_time,
-                    record.sequence,
-                    bytes(record.data),
-                    record.channel_id,
-                )
+        for index, record in self.records():
+            if not isinstance(record, Message):
+                continue
+            channel = self.channels.get((index, record.channel_id))
+            if channel is None or (wanted is not None and channel.topic not in wanted):
+                continue
+            yield BagMessage(
+                channel.topic,
+                self.topics[channel.topic].type,
+                record.log_time,
+                record.publish_time,
+                record.sequence,
+                bytes(record.data),
+                record.channel_id,
+                index,
+            )
 
     def scan(self) -> BagReader:
         for _ in self.records():
@@ -132,110 +268,9 @@ class BagReader:
         return counts
 
     def topic_types(self) -> dict[str, str]:
-        return {c.topic: self.type_of(c.id) for c in self.channels.values()}
+        return {name: t.type for name, t in self.topics.items()}
 
 
 def read_messages(path: str | Path, topics: Iterable[str] | None = None) -> list[BagMessage]:
-    """Every message (of ``topics``) of a bag in log-time order; ties keep the receiving order."""
+    """Every message (of ``topics``) of a bag in log-time order; ties keep the file order."""
     return sorted(BagReader(path).messages(topics), key=lambda m: m.log_time)
-
-
-def recover(path: str | Path, output: str | Path | None = None) -> Path:
-    """Rewrite a bag whose writer died into a finalised one that every reader opens: the
-    messages up to the last complete chunk, their channels and schemas unchanged, a summary and
-    a metadata.yaml. ``output`` None rewrites the bag in place; returns the bag directory."""
-    from swarm_tracking.bag.writer import BagWriter
-
-    src = mcap_file(path)
-    bag_dir = Path(output) if output is not None else src.parent
-    tmp_dir = src.parent / ".recovering"
-    if tmp_dir.exists():
-        shutil.rmtree(tmp_dir)
-    reader = BagReader(src)
-    writer = BagWriter(tmp_dir, flush_period=None, file_name=src.name if output is None else None)
-    mapping: dict[int, int] = {}
-    recovered = 0
-    for record in reader.records():
-        if isinstance(record, Message):
-            channel = reader.channels.get(record.channel_id)
-            if channel is None:
-                continue
-            if record.channel_id not in mapping:
-                schema = reader.schemas.get(channel.schema_id)
-                meta = dict(channel.metadata)
-                mapping[record.channel_id] = writer.add_topic(
-                    channel.topic,
-                    schema.name,
-                    meta.get("offered_qos_profiles", ""),
-                    msgdef=schema.data.decode(),
-                    type_description_hash=meta.get("topic_type_hash", ""),
-                )
-            writer.write(
-                mapping[record.channel_id], record.log_time, bytes(record.data), record.publish_time, record.sequence
-            )
-            recovered += 1
-    for name, data in reader.metadata.items():
-        if name != "rosbag2":
-            writer.add_metadata(name, data)
-    previous = {}
-    if (src.parent / "metadata.yaml").exists():
-        previous = (
-            yaml.safe_load((src.parent / "metadata.yaml").read_text())["rosbag2_bagfile_information"].get("custom_data")
-            or {}
-        )
-    for key, value in previous.items():
-        writer.set_custom_data(key, value)
-    writer.set_custom_data(
-        "recovered",
-        {"from": src.name, "messages": recovered, "was_finalised": reader.finalised, "was_truncated": reader.truncated},
-    )
-    writer.close()
-    bag_dir.mkdir(parents=True, exist_ok=True)
-    new_file = tmp_dir / writer.file_name
-    target = bag_dir / writer.file_name if output is not None else src
-    new_file.replace(target)
-    if output is None:
-        (tmp_dir / "metadata.yaml").replace(bag_dir / "metadata.yaml")
-    else:  # the metadata names the file by its new name already
-        info = yaml.safe_load((tmp_dir / "metadata.yaml").read_text())
-        (bag_dir / "metadata.yaml").write_text(yaml.safe_dump(info, default_flow_style=False, sort_keys=False))
-    shutil.rmtree(tmp_dir)
-    return bag_dir
-
-
-def info(path: str | Path) -> dict:
-    reader = BagReader(path)
-    counts = reader.counts()
-    types = reader.topic_types()
-    return {
-        "file": str(reader.file),
-        "finalised": reader.finalised,
-        "truncated": reader.truncated,
-        "messages": sum(counts.values()),
-        "topics": {t: {"type": types[t], "count": counts.get(t, 0)} for t in sorted(types)},
-        "metadata": reader.metadata.get("swarm_tracking", {}),
-    }
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m swarm_tracking.bag.reader",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    sub = parser.add_subparsers(dest="command", required=True)
-    p_info = sub.add_parser("info", help="topics, types and message counts of a bag (crashed ones too)")
-    p_info.add_argument("bag")
-    p_rec = sub.add_parser("recover", help="make a crashed bag readable by every reader")
-    p_rec.add_argument("bag")
-    p_rec.add_argument("--output", help="write the recovered bag here instead of in place")
-    options = parser.parse_args(argv)
-    if options.command == "info":
-        print(json.dumps(info(options.bag), indent=2))
-    else:
-        print(f"recovered bag: {recover(options.bag, options.output)}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -3,11 +3,13 @@
 Layout, as ``ros2 bag record -s mcap`` (Jazzy) writes it:
 
 - a directory ``DIR`` with ``DIR/<name>_0.mcap`` and, written when the bag is closed,
-  ``DIR/metadata.yaml`` (rosbag2 metadata version 8: topics with message counts, QoS, type hashes,
-  ``custom_data``, ``ros_distro``);
+  ``DIR/metadata.yaml`` (rosbag2 metadata **version 9**, jazzy's: topics with message counts, QoS
+  profiles as a YAML list with string enums (``reliability: reliable``), type hashes, ``custom_data``,
+  ``ros_distro``);
 - MCAP profile ``ros2``; one ``ros2msg`` schema per type, named ``pkg/msg/Type``, holding the full
   message definition; channels with ``message_encoding`` ``cdr`` and the metadata
-  ``offered_qos_profiles`` (YAML, as in metadata.yaml) and ``topic_type_hash``;
+  ``offered_qos_profiles`` (the v9 profiles dumped to one YAML string, as rosbag2's mcap plugin
+  does) and ``topic_type_hash``;
 - zstd-compressed chunks, message indexes, statistics and summary; a ``rosbag2`` metadata
   record (``serialized_metadata``, ``ros_distro``) like rosbag2's own.
 
@@ -30,24 +32,23 @@ import yaml
 from mcap.writer import CompressionType, Writer
 
 from swarm_tracking.bag import _zstd  # noqa: F401
+from swarm_tracking.bag.qos import (
+    DEFAULT_QOS,  # noqa: F401  (re-exported)
+    QOS_VERSION,
+    normalise_profile,
+    parse_profiles,
+    profile_dict,
+    profiles_yaml,
+)
 from swarm_tracking.bag.topics import message_definition, type_hash
 
-METADATA_VERSION = 8
+METADATA_VERSION = QOS_VERSION  # 9, jazzy's: QoS enums as strings, metadata.yaml QoS as a YAML list
 ROS_DISTRO = "jazzy"
 LIBRARY = "swarm_tracking.bag"
 
-#: rosbag2 v8 default when a publisher's QoS is unknown: reliable, volatile, keep last 10
-DEFAULT_QOS = {
-    "history": 1,
-    "depth": 10,
-    "reliability": 1,
-    "durability": 2,
-    "deadline": {"sec": 9223372036, "nsec": 854775807},
-    "lifespan": {"sec": 9223372036, "nsec": 854775807},
-    "liveliness": 1,
-    "liveliness_lease_duration": {"sec": 9223372036, "nsec": 854775807},
-    "avoid_ros_namespace_conventions": False,
-}
+#: kept for callers of the old names
+qos_yaml = profiles_yaml
+qos_dict = profile_dict
 
 
 class _KernelFile:
@@ -78,36 +79,71 @@ class _KernelFile:
             self.fd = -1
 
 
-def qos_yaml(profiles: Iterable[Mapping[str, Any]] | str | None) -> str:
-    """rosbag2 v8 ``offered_qos_profiles``: a YAML list of QoS dicts as one string."""
-    if isinstance(profiles, str):
-        return profiles
-    profiles = list(profiles or [])
-    if not profiles:
-        return ""
-    return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).strip()
-
-
-def qos_dict(profile) -> dict:
-    """An rclpy QoSProfile as a rosbag2 v8 QoS dict (rmw enum numbers)."""
-
-    def duration(d) -> dict:
-        ns = d.nanoseconds if hasattr(d, "nanoseconds") else int(d)
-        if ns <= 0 or ns >= 9223372036854775807:
-            ns = 9223372036854775807  # infinite, as rosbag2 writes it
-        sec, nsec = divmod(ns, 1_000_000_000)
-        return {"sec": int(sec), "nsec": int(nsec)}
-
+def topic_metadata(
+    name: str, typename: str, offered_qos_profiles, type_description_hash: str, serialization_format: str = "cdr"
+) -> dict:
+    """One ``topic_metadata`` entry of metadata.yaml v9 (QoS as a list of string-enum dicts)."""
     return {
-        "history": int(profile.history.value),
-        "depth": int(profile.depth),
-        "reliability": int(profile.reliability.value),
-        "durability": int(profile.durability.value),
-        "deadline": duration(profile.deadline),
-        "lifespan": duration(profile.lifespan),
-        "liveliness": int(profile.liveliness.value),
-        "liveliness_lease_duration": duration(profile.liveliness_lease_duration),
-        "avoid_ros_namespace_conventions": bool(profile.avoid_ros_namespace_conventions),
+        "name": name,
+        "type": typename,
+        "serialization_format": serialization_format,
+        "offered_qos_profiles": [normalise_profile(p) for p in parse_profiles(offered_qos_profiles)],
+        "type_description_hash": type_description_hash,
+    }
+
+
+def rosbag2_metadata(
+    files: list[dict],
+    topics: list[tuple[dict, int]],
+    custom_data: Mapping[str, str] | None = None,
+    ros_distro: str = ROS_DISTRO,
+    compression_format: str = "",
+    compression_mode: str = "",
+) -> dict:
+    """``rosbag2_bagfile_information`` version 9, as jazzy's rosbag2 writes it.
+
+    ``files``: per file, in order, ``{"path", "start_ns", "end_ns", "messages"}`` (None times for
+    an empty file); ``topics``: (topic_metadata, message count)."""
+    starts = [f["start_ns"] for f in files if f.get("start_ns") is not None]
+    ends = [f["end_ns"] for f in files if f.get("end_ns") is not None]
+    start = min(starts) if starts else 0
+    duration = max(ends) - start if ends else 0
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": sum(int(f["messages"]) for f in files),
+        "topics_with_message_count": [{"topic_metadata": meta, "message_count": int(n)} for meta, n in topics],
+        "compression_format": compression_format,
+        "compression_mode": compression_mode,
+        "relative_file_paths": [f["path"] for f in files],
+        "files": [
+            {
+                "path": f["path"],
+                "starting_time": {"nanoseconds_since_epoch": f.get("start_ns") or 0},
+                "duration": {"nanoseconds": (f["end_ns"] - f["start_ns"]) if f.get("start_ns") is not None else 0},
+                "message_count": int(f["messages"]),
+            }
+            for f in files
+        ],
+        "custom_data": dict(custom_data or {}),
+        "ros_distro": ros_distro,
+    }
+
+
+def write_metadata_yaml(directory: Path, info: dict) -> None:
+    """metadata.yaml, atomically (a reader never sees half of it)."""
+    tmp = Path(directory) / "metadata.yaml.tmp"
+    tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False, sort_keys=False))
+    tmp.replace(Path(directory) / "metadata.yaml")
+
+
+def rosbag2_record(info: dict, ros_distro: str = ROS_DISTRO) -> dict[str, str]:
+    """The MCAP metadata record ``rosbag2`` that rosbag2's mcap plugin writes."""
+    return {
+        "serialized_metadata": yaml.safe_dump(info, default_flow_style=False, sort_keys=False),
+        "ros_distro": ros_distro,
     }
 
 
@@ -181,17 +217,11 @@ class BagWriter:
             text = msgdef if msgdef is not None else message_definition(typename)
             self._schemas[typename] = self._writer.register_schema(typename, "ros2msg", text.encode())
         digest = type_description_hash if type_description_hash is not None else type_hash(typename)
-        qos = qos_yaml(offered_qos_profiles)
+        qos = profiles_yaml(offered_qos_profiles)
         channel_id = self._writer.register_channel(
             topic, "cdr", self._schemas[typename], {"offered_qos_profiles": qos, "topic_type_hash": digest}
         )
-        self.topics[channel_id] = {
-            "name": topic,
-            "type": typename,
-            "serialization_format": "cdr",
-            "offered_qos_profiles": qos,
-            "type_description_hash": digest,
-        }
+        self.topics[channel_id] = topic_metadata(topic, typename, qos, digest)
         return channel_id
 
     def set_custom_data(self, key: str, value: Any) -> None:
@@ -228,51 +258,21 @@ class BagWriter:
 
     # ------------------------------------------------------------------ the end
     def metadata(self) -> dict:
-        """rosbag2_bagfile_information (version 8)."""
-        start = self.start_ns or 0
-        duration = (self.end_ns - start) if self.end_ns is not None else 0
+        """rosbag2_bagfile_information (version 9)."""
         total = sum(self.counts.values())
-        return {
-            "version": METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": total,
-            "topics_with_message_count": [
-                {"topic_metadata": dict(meta), "message_count": self.counts[cid]} for cid, meta in self.topics.items()
-            ],
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [self.file_name],
-            "files": [
-                {
-                    "path": self.file_name,
-                    "starting_time": {"nanoseconds_since_epoch": start},
-                    "duration": {"nanoseconds": duration},
-                    "message_count": total,
-                }
-            ],
-            "custom_data": dict(self.custom_data),
-            "ros_distro": ROS_DISTRO,
-        }
+        file = {"path": self.file_name, "start_ns": self.start_ns, "end_ns": self.end_ns, "messages": total}
+        topics = [(dict(meta), self.counts[cid]) for cid, meta in self.topics.items()]
+        return rosbag2_metadata([file], topics, self.custom_data)
 
     def close(self) -> dict:
         """Finish the MCAP (summary, statistics, indexes) and write metadata.yaml; return the metadata."""
         if self.closed:
             return self.metadata()
         info = self.metadata()
-        self._writer.add_metadata(
-            "rosbag2",
-            {
-                "serialized_metadata": yaml.safe_dump(info, default_flow_style=False, sort_keys=False),
-                "ros_distro": ROS_DISTRO,
-            },
-        )
+        self._writer.add_metadata("rosbag2", rosbag2_record(info))
         self._writer.finish()
         self._file.close()
-        tmp = self.path / "metadata.yaml.tmp"
-        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False, sort_keys=False))
-        tmp.replace(self.path / "metadata.yaml")
+        write_metadata_yaml(self.path, info)
         self.closed = True
         return info
 

@@ -1,11 +1,12 @@
 """A recorded bag -> numpy time series (docs/architecture.md §5, §7).
 
 Reads a rosbag2 directory (``metadata.yaml`` + one or more ``.mcap`` files, profile ros2,
-``ros2msg`` schemas, ``cdr`` messages) or a bare ``.mcap`` file with the ``mcap`` library's
-streaming reader, in one pass. The streaming reader is used on purpose: it also reads a file
-whose writer was killed (no summary, no end magic) up to the truncation (docs/dependency-costs.md), and it sees
-the recorder's metadata records wherever they are (metadata.yaml's ``custom_data`` is the
-fallback). Every topic of a type in :data:`EXTRACTORS` is decoded, whatever its name (with
+``ros2msg`` schemas, ``cdr`` messages; every file of a split bag, in order) or a bare ``.mcap`` file
+with the project's one bag reader (:class:`swarm_tracking.bag.reader.BagReader`), in one
+streaming pass. It also reads a file whose writer was killed (no summary, no end magic) up to the
+truncation (docs/dependency-costs.md), and it sees the recorder's metadata records wherever they
+are (metadata.yaml's ``custom_data`` is the fallback). Every topic of a type in
+:data:`EXTRACTORS` is decoded, whatever its name (with
 rclpy's C deserializer, docs/dependency-costs.md: twice as fast as mcap_ros2's), so figures written outside the
 report find any recorded topic in ``Run.series`` / ``Run.topic(name)``; images, IR sweeps,
 camera_info and markers are counted, never decoded.
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 
 import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy is imported)
+from swarm_tracking.bag.reader import BagError, BagReader  # noqa: F401  (BagError: report.cli catches it)
 
 #: the recorder's mcap metadata record naming what it left out (thinned images, ...)
 RECORDER_METADATA = "swarm_tracking"
@@ -104,10 +106,6 @@ class Run:
     @property
     def target_count(self) -> int:
         return self.targets.shape[1] if self.targets.ndim == 3 else 0
-
-
-class BagError(RuntimeError):
-    """The path is not a readable bag."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -232,91 +230,59 @@ def message_class(type_name: str):
 # ---------------------------------------------------------------------------------------------
 
 
-def bag_files(path: Path) -> list[Path]:
-    path = Path(path)
-    if path.is_file():
-        return [path]
-    if not path.is_dir():
-        raise BagError(f"{path}: no such bag directory or .mcap file")
-    files = sorted(path.glob("*.mcap"))
-    if not files:
-        raise BagError(f"{path}: no .mcap file in the directory")
-    return files
-
-
-def _read_raw(files: list[Path]):
-    """Yield ("file", path) / ("channel", channel, schema_name) / ("message", msg) /
-    ("metadata", rec) from the files, streaming (channel ids are per file); a truncated tail ends
-    the file's stream (flagged with ("truncated", path))."""
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-
-    for file in files:
-        schemas: dict[int, str] = {}
-        yield "file", file, None
-        with open(file, "rb") as stream:
-            try:
-                for record in StreamReader(stream).records:
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record.name
-                    elif isinstance(record, Channel):
-                        yield "channel", record, schemas.get(record.schema_id, "")
-                    elif isinstance(record, Message):
-                        yield "message", record, None
-                    elif isinstance(record, Metadata):
-                        yield "metadata", record, None
-            except Exception as err:  # noqa: BLE001 - any decoding problem of the tail = truncation
-                yield "truncated", file, f"{type(err).__name__}: {err}"
-
-
 def load_run(path: str | Path) -> Run:
     """Read a bag into a :class:`Run` (ground truth as (T, N, 3) arrays, robot topics as
     :class:`Series`)."""
     from rclpy.serialization import deserialize_message
 
     path = Path(path)
-    files = bag_files(path)
-    channels: dict[tuple[Path, int], tuple[str, str]] = {}
+    reader = BagReader(path)
+    files = reader.files
     classes: dict[str, Any] = {}
+    missing_types: set[str] = set()
     topics: dict[str, dict] = {}
     rows: dict[str, list] = defaultdict(list)
     dropped: dict[str, Counter] = defaultdict(Counter)
-    metadata = None
-    truncated = False
     notes: list[str] = []
-    current_file = files[0]
-    for kind, record, extra in _read_raw(files):
-        if kind == "file":
-            current_file = record
-        elif kind == "channel":
-            channels[(current_file, record.id)] = (record.topic, extra)
-            topics.setdefault(record.topic, {"type": extra, "count": 0, "decoded": 0})
-        elif kind == "metadata":
-            if record.name == RECORDER_METADATA:
-                metadata = decode_metadata(record.metadata)
-        elif kind == "truncated":
-            truncated = True
-            notes.append(f"{record.name}: truncated ({extra}); read the messages before the truncation")
-        else:
-            topic, type_name = channels.get((current_file, record.channel_id), (None, None))
-            if topic is None:
-                continue
-            topics[topic]["count"] += 1
-            if not wanted(topic, type_name):
-                continue
+    for msg in reader.messages():
+        entry = topics.get(msg.topic)
+        if entry is None:
+            entry = topics[msg.topic] = {"type": msg.type, "count": 0, "decoded": 0}
+        entry["count"] += 1
+        type_name = msg.type
+        if not wanted(msg.topic, type_name) or type_name in missing_types:
+            continue
+        cls = classes.get(type_name)
+        if cls is None:
             try:
-                cls = classes.get(type_name) or classes.setdefault(type_name, message_class(type_name))
-                msg = deserialize_message(record.data, cls)
-            except Exception:  # noqa: BLE001 - a malformed message is dropped and counted
-                dropped[topic]["undecodable"] += 1
+                cls = classes[type_name] = message_class(type_name)
+            except (ImportError, AttributeError, ValueError):
+                missing_types.add(type_name)
+                notes.append(
+                    f"{msg.topic}: type {type_name} is not installed (package {type_name.split('/')[0]}); "
+                    "its messages are counted, not decoded"
+                )
                 continue
-            try:
-                stamp, values = EXTRACTORS[type_name](msg)
-            except ValueError as err:
-                dropped[topic][str(err) or "invalid"] += 1
-                continue
-            rows[topic].append((stamp, record.log_time, values, record.publish_time))
-            topics[topic]["decoded"] += 1
+        try:
+            decoded = deserialize_message(msg.data, cls)
+        except Exception:  # noqa: BLE001 - a malformed message is dropped and counted
+            dropped[msg.topic]["undecodable"] += 1
+            continue
+        try:
+            stamp, values = EXTRACTORS[type_name](decoded)
+        except ValueError as err:
+            dropped[msg.topic][str(err) or "invalid"] += 1
+            continue
+        rows[msg.topic].append((stamp, msg.log_time, values, msg.publish_time))
+        entry["decoded"] += 1
+    for name, info in reader.topics.items():  # topics without messages
+        topics.setdefault(name, {"type": info.type, "count": 0, "decoded": 0})
+    truncated = reader.truncated
+    for state in reader.states:
+        if state.truncated:
+            notes.append(f"{state.path.name}: truncated ({state.error}); read the messages before the truncation")
+    record = reader.metadata.get(RECORDER_METADATA)
+    metadata = decode_metadata(record) if record is not None else None
     if metadata is None:
         metadata = _custom_data(path)
     series = {topic: _series(r) for topic, r in rows.items()}

@@ -10,9 +10,9 @@ Sources in the bag:
   tick, KeyValues as written by ``nodes/hybrid_servo.py``): the mode, the image feature error
   the servo measured (pixels), and its estimates: the target velocity v_p_hat (base_link, m/s,
   from ``tracking/target_estimate``) and the point-feature velocity it causes (px/s). The report's
-  loader (``report.load``) does not decode that topic (yet), so it is read here from the bag's
-  files with the same streaming mcap reader and rclpy deserializer; when ``run.robot[i]`` has a
-  decoded ``servo/status`` series, that is used instead.
+  loader (``report.load``) decodes that topic into ``run.robot[i]["servo/status"]``; when a run
+  has none, it is read here from the bag with the same reader (``bag.reader.BagReader``) and
+  rclpy deserializer.
 - ground truth (``/world/robots``, ``/world/targets``) for the *true* point-feature velocity of
   Fig. 15. As for every metric (docs/architecture.md §7) this does not use the controller's code: the true
   target centre is projected with the scenario's pinhole camera (``camera`` section: width,
@@ -85,46 +85,39 @@ def servo_status(run) -> dict[int, dict[str, np.ndarray]]:
         tables = [tb.get(STATUS_NAME, {}) for tb in series.values["table"]]
         found[i] = ([int(s) for s in series.stamp], tables)
     if not decoded:
-        found = _read_status_from_bag(getattr(run, "files", []))
+        found = _read_status_from_bag(getattr(run, "path", None))
     return {i: _columns(*rows) for i, rows in sorted(found.items()) if rows[0]}
 
 
-def _read_status_from_bag(files) -> dict[int, tuple[list, list]]:
-    """Stream the bag's .mcap files (a truncated tail ends a file's stream, as in report.load)."""
-    from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
+def _read_status_from_bag(path) -> dict[int, tuple[list, list]]:
+    """servo/status rows read from the bag with the one tolerant reader (swarm_tracking.bag.reader:
+    every file of a split bag, a truncated tail ends a file's stream)."""
+    from swarm_tracking.bag.reader import BagReader
 
     rows: dict[int, tuple[list, list]] = {}
+    if path is None:
+        return rows
+    reader = BagReader(path)
     cls = None
-    for file in files:
-        channels: dict[int, int] = {}
-        with open(file, "rb") as stream:
-            try:
-                for record in StreamReader(stream).records:
-                    if isinstance(record, Channel):
-                        m = STATUS_TOPIC.match(record.topic)
-                        if m:
-                            channels[record.id] = int(m.group(1))
-                    elif isinstance(record, Message) and record.channel_id in channels:
-                        if cls is None:
-                            from diagnostic_msgs.msg import DiagnosticArray
-                            from rclpy.serialization import deserialize_message
+    for record in reader.messages():
+        m = STATUS_TOPIC.match(record.topic)
+        if m is None:
+            continue
+        if cls is None:
+            from diagnostic_msgs.msg import DiagnosticArray
+            from rclpy.serialization import deserialize_message
 
-                            cls = (DiagnosticArray, deserialize_message)
-                        try:
-                            msg = cls[1](record.data, cls[0])
-                        except Exception:  # noqa: BLE001 - a malformed message is left out
-                            continue
-                        table = next(
-                            ({kv.key: kv.value for kv in s.values} for s in msg.status if s.name == STATUS_NAME), None
-                        )
-                        if table is None:
-                            continue
-                        stamps, tables = rows.setdefault(channels[record.channel_id], ([], []))
-                        stamps.append(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
-                        tables.append(table)
-            except Exception:  # noqa: BLE001 - truncated file: keep what was read
-                pass
+            cls = (DiagnosticArray, deserialize_message)
+        try:
+            msg = cls[1](record.data, cls[0])
+        except Exception:  # noqa: BLE001 - a malformed message is left out
+            continue
+        table = next(({kv.key: kv.value for kv in s.values} for s in msg.status if s.name == STATUS_NAME), None)
+        if table is None:
+            continue
+        stamps, tables = rows.setdefault(int(m.group(1)), ([], []))
+        stamps.append(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
+        tables.append(table)
     return rows
 
 
