@@ -34,6 +34,7 @@ TIERS = ("unit", "ros", "proc", "e2e")
 #: test file has to choose.
 MODULE_TIERS = {
     "test_bag": "unit",
+    "test_bag_rosbag2": "unit",
     "test_base_control": "unit",
     "test_camera_render": "unit",
     "test_ekf": "unit",
@@ -42,6 +43,7 @@ MODULE_TIERS = {
     "test_nekf": "unit",
     "test_observation": "unit",
     "test_replay": "proc",
+    "test_replay_rosbag2": "proc",
     "test_report": "unit",
     "test_robot_nodes": "proc",
     "test_scenario": "unit",
