@@ -375,20 +375,59 @@ def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
     assert info["message_count"] == sum(counts.values())
 
 
-def test_sigkill_of_the_recorder_leaves_a_readable_file(tmp_path, ros_env):
-    run = record_run(
-        tmp_path, ros_env, robots=1, duration=8.0, kill_recorder_after=3.0, record_args=["--images", "none"]
-    )
-    assert run.recorder_rc == -signal.SIGKILL
+def _mcap_streamed(file: Path) -> list[tuple[str, int, bytes]]:
+    """mcap's own non-seeking reader on a (crashed) file: the messages of its complete chunks."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    out, channels = [], {}
+    with open(file, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    out.append((channels[record.channel_id], record.log_time, bytes(record.data)))
+        except Exception:  # noqa: BLE001 - the crash point
+            pass
+    return out
+
+
+def test_sigkill_of_the_recorder_at_a_random_moment_loses_nothing_after_recover(tmp_path, ros_env):
+    """Issue 11.4, "Recorder crash": SIGKILL of the real swarm_record at a random moment of a
+    real run. The file it leaves has no footer; after ``swarm_bag recover`` every message of
+    its complete chunks (what mcap's own stream reader finds in the crashed file) reads back,
+    bytes and times, with mcap's seeking reader and with rosbags."""
+    import random
+    import shutil
+
+    moment = random.Random().uniform(0.3, 4.0)
+    run = record_run(tmp_path, ros_env, robots=1, duration=12.0, kill_recorder_after=moment)
+    assert run.recorder_rc == -signal.SIGKILL, f"killed {moment:.2f} s after ready"
     bag = run.bag
     assert not (bag / "metadata.yaml").exists()
+    crashed = tmp_path / "crashed.mcap"
+    shutil.copy(bag / "bag_0.mcap", crashed)
+    before = _mcap_streamed(crashed)
     reader = BagReader(bag)
     survived = list(reader.messages())
-    assert not reader.finalised and len(survived) > 0
+    assert not reader.finalised and len(survived) == len(before) > 0, f"killed {moment:.2f} s after ready"
     clocks = [m.log_time for m in survived if m.topic == "/clock"]
     assert clocks == [k * 50_000_000 for k in range(len(clocks))] and len(clocks) < run.summary["ticks"]
-    recover(bag)
-    counts = _mcap_reader_counts(bag / "bag_0.mcap")
-    assert sum(counts.values()) == len(survived)
-    assert len(_anyreader_messages(bag)) == len(survived)
+    tool = [sys.executable, "-m", "swarm_tracking.bag.cli"]
+    done = subprocess.run([*tool, "recover", str(bag)], capture_output=True, text=True, timeout=120, env=ros_env)
+    assert done.returncode == 0 and "recovered" in done.stdout, done.stderr
+    with open(bag / "bag_0.mcap", "rb") as f:
+        seeking = [
+            (c.topic, m.log_time, bytes(m.data)) for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
+    assert sorted(seeking) == sorted(before)
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as rb:
+        via_rosbags = [(conn.topic, ts, bytes(raw)) for conn, ts, raw in rb.messages()]
+    assert sorted(via_rosbags) == sorted(before)
+    assert len(_anyreader_messages(bag)) == len(before)  # and they deserialize
+    info = subprocess.run([*tool, "info", str(bag)], capture_output=True, text=True, timeout=60, env=ros_env)
+    assert f"Messages:          {len(before)}" in info.stdout and "State:             finished" in info.stdout
     assert clean_fastdds_shm(keep=set(os.listdir("/dev/shm"))) == []

@@ -26,7 +26,7 @@ from pathlib import Path
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from swarm_tracking.bag.reader import BagReader, FileState, bag_files, has_end_magic, read_metadata_yaml
+from swarm_tracking.bag.reader import BagError, BagReader, FileState, bag_files, has_end_magic, read_metadata_yaml
 from swarm_tracking.bag.writer import ROS_DISTRO, rosbag2_metadata, topic_metadata, write_metadata_yaml
 
 RECOVER_LIBRARY = "swarm_tracking.bag recover"
@@ -263,3 +263,18 @@ def format_info(data: dict) -> str:
     if not topics:
         lines.append(label("Topic information:"))
     return "\n".join(lines)
+
+
+def recover_if_unfinished(path: str | Path) -> str | None:
+    """Recover the bag at ``path`` when :func:`unfinished` says it needs it (the launcher's end of
+    run: a recorder that was killed or crashed leaves such a bag). Returns a one-line note of what
+    was done, None when there was nothing to do (or no bag)."""
+    try:
+        reasons = unfinished(path)
+    except BagError:
+        return None
+    if not reasons:
+        return None
+    out = recover(path)
+    data = info(out)
+    return f"recovered the unfinished bag in {out} ({'; '.join(reasons)}): {data['messages']} messages"

@@ -411,6 +411,11 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         launch.finish()
         launch.write_record(status, time.monotonic() - started)
+    if options.record is not None:  # a recorder that was killed leaves an unfinished bag: make it whole
+        from swarm_tracking.bag.recover import recover_if_unfinished
+
+        if note := recover_if_unfinished(options.record):
+            print(f"swarm_launch: {note}", file=sys.stderr, flush=True)
     if launch.interrupted:
         print(
             "swarm_launch: interrupted; every child stopped"
