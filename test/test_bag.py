@@ -418,9 +418,8 @@ def test_sigkill_of_the_recorder_at_a_random_moment_loses_nothing_after_recover(
     done = subprocess.run([*tool, "recover", str(bag)], capture_output=True, text=True, timeout=120, env=ros_env)
     assert done.returncode == 0 and "recovered" in done.stdout, done.stderr
     with open(bag / "bag_0.mcap", "rb") as f:
-        seeking = [
-            (c.topic, m.log_time, bytes(m.data)) for _, c, m in make_reader(f).iter_messages(log_time_order=False)
-        ]
+        found = make_reader(f).iter_messages(log_time_order=False)
+        seeking = [(c.topic, m.log_time, bytes(m.data)) for _, c, m in found]
     assert sorted(seeking) == sorted(before)
     from rosbags.rosbag2 import Reader
 
