@@ -15,7 +15,7 @@ EXECUTABLES = {
     "base_driver": "swarm_tracking.nodes.base_driver:main",
     "robot": "swarm_tracking.nodes.robot:main",
     "swarm_launch": "swarm_tracking.launcher.cli:main",
-    "swarm_record": "swarm_tracking.bag.recorder:main",
+    "swarm_record": "swarm_tracking.bag.record_cli:main",
     "swarm_replay": "swarm_tracking.bag.player:main",
     "swarm_bag": "swarm_tracking.bag.cli:main",
     "swarm_report": "swarm_tracking.report.cli:main",

@@ -29,7 +29,7 @@ def tool(name: str, module: str) -> list[str]:
 
 
 def record_command() -> list[str]:
-    return tool("swarm_record", "swarm_tracking.bag.recorder")
+    return tool("swarm_record", "swarm_tracking.bag.record_cli")
 
 
 def replay_command() -> list[str]:

@@ -24,9 +24,10 @@ from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message, serialize_message
 
 import swarm_tracking.bag  # noqa: F401  (zstd for mcap)
+from swarm_tracking.bag.log_time import header_stamped, log_time_ns, stamp_ns, stamp_rule
 from swarm_tracking.bag.reader import BagReader, read_messages
-from swarm_tracking.bag.recorder import ImagePolicy, PublishTimeMap, TopicSelection, header_stamped, log_time_ns
 from swarm_tracking.bag.recover import recover
+from swarm_tracking.bag.selection import ImagePolicy, TopicSelection
 from swarm_tracking.bag.topics import (
     ROBOT_TOPICS,
     WORLD_TOPICS,
@@ -179,18 +180,29 @@ def test_image_policy_and_topic_selection():
     assert only("/robot_0/cmd_vel") and only("/clock") and not only("/robot_1/cmd_vel")
 
 
-def test_unstamped_messages_get_the_sim_time_current_when_they_were_published():
-    times = PublishTimeMap()
-    assert times.lookup(5, "early", fallback=0) == 0  # no /clock yet
-    assert times.add_clock(100, 0) == [] and times.add_clock(200, 50) == []
-    assert times.lookup(150, "a", fallback=-1) == 0 and times.lookup(199, "b", fallback=-1) == 0
-    assert times.lookup(200, "c", fallback=-1) is None  # at or after the last /clock: undecided
-    assert times.lookup(250, "d", fallback=-1) is None
-    # /clock t=100 written at 260 decides both: they were published while t=50 was current,
-    # even if the recorder takes that /clock before them
-    assert sorted(times.add_clock(260, 100)) == [("c", 50), ("d", 50)]
-    assert times.lookup(270, "e", fallback=-1) is None and times.add_clock(255, 75) == []  # an older /clock
-    assert times.release_all() == [("e", 100)] and times.pending == []
+def test_every_table_type_has_a_stamp_rule_and_arrays_use_their_first_element():
+    """Log times come from the messages' own stamps (bag/log_time.py): every type of the topic
+    table has one once cmd_vel is TwistStamped; MarkerArray (and TFMessage) carry theirs in their
+    first element; a type with none is logged at the sim time of receipt."""
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    rules = {typ: stamp_rule(typ) for typ in {**WORLD_TOPICS, **ROBOT_TOPICS}.values()}
+    assert rules["visualization_msgs/msg/MarkerArray"] == "first_element" and rules["rosgraph_msgs/msg/Clock"] == "time"
+    assert stamp_rule("geometry_msgs/msg/TwistStamped") == "header" and stamp_rule("tf2_msgs/msg/TFMessage") == (
+        "first_element"
+    )
+    assert {t for t, r in rules.items() if r == "none"} <= {"geometry_msgs/msg/Twist"}  # cmd_vel before TwistStamped
+    markers = MarkerArray()
+    for k in range(2):
+        m = Marker()
+        m.header.stamp.sec, m.header.stamp.nanosec = 4, 100 + k
+        markers.markers.append(m)
+    data = serialize_message(markers)
+    assert stamp_ns(data, "first_element") == 4_000_000_100
+    assert log_time_ns(data, "first_element", 5_000_000_000) == 4_000_000_100
+    assert stamp_ns(serialize_message(MarkerArray()), "first_element") is None  # empty: no stamp
+    assert log_time_ns(serialize_message(MarkerArray()), "first_element", 7) == 7
+    assert log_time_ns(serialize_message(_twist(1.0)), "none", 9) == 9
 
 
 CRASHING_WRITER = textwrap.dedent("""
@@ -342,11 +354,18 @@ def test_counts_match_what_the_nodes_published(recorded):
 
 
 def test_log_times_are_the_tick_stamps(recorded):
-    messages = read_messages(recorded.bag, ["/robot_0/cmd_vel", "/robot_0/camera/image_raw", "/clock"])
+    """Log times are the messages' own stamps (bag/log_time.py), whatever the load."""
+    topics = ["/robot_0/cmd_vel", "/robot_0/interaction/goal", "/robot_0/camera/image_raw", "/clock", "/world/markers"]
+    messages = read_messages(recorded.bag, topics)
     ticks = [k * 50_000_000 for k in range(TICKS)]
-    assert [m.log_time for m in messages if m.topic == "/robot_0/cmd_vel"] == ticks
+    if stamp_rule(BagReader(recorded.bag).scan().topics["/robot_0/cmd_vel"].type) != "none":  # TwistStamped
+        assert [m.log_time for m in messages if m.topic == "/robot_0/cmd_vel"] == ticks
+    assert [m.log_time for m in messages if m.topic == "/robot_0/interaction/goal"] == ticks
     assert [m.log_time for m in messages if m.topic == "/clock"] == ticks + [TICKS * 50_000_000]
     assert [m.log_time for m in messages if m.topic.endswith("image_raw")] == ticks[::10]
+    markers = [m.log_time for m in messages if m.topic == "/world/markers"]  # their first marker's stamp
+    assert markers and set(markers) <= set(ticks + [TICKS * 50_000_000])
+    assert {b - a for a, b in zip(markers, markers[1:])} == {100_000_000}
 
 
 def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):

@@ -37,7 +37,6 @@ from swarm_tracking.bag.qos import (
     QOS_VERSION,
     normalise_profile,
     parse_profiles,
-    profile_dict,
     profiles_yaml,
 )
 from swarm_tracking.bag.topics import message_definition, type_hash
@@ -45,10 +44,6 @@ from swarm_tracking.bag.topics import message_definition, type_hash
 METADATA_VERSION = QOS_VERSION  # 9, jazzy's: QoS enums as strings, metadata.yaml QoS as a YAML list
 ROS_DISTRO = "jazzy"
 LIBRARY = "swarm_tracking.bag"
-
-#: kept for callers of the old names
-qos_yaml = profiles_yaml
-qos_dict = profile_dict
 
 
 class _KernelFile:
