@@ -252,3 +252,21 @@ def test_recover_into_another_directory_and_a_bag_without_metadata(tmp_path):
     out = recover(bag, tmp_path / "out")
     assert sorted(_rosbags_messages(out)) == sorted(_rosbags_messages(WBAG))
     assert not (bag / "metadata.yaml").exists()
+
+
+def test_the_launchers_end_of_run_recovers_only_an_unfinished_bag(tmp_path):
+    """swarm_launch calls recover_if_unfinished on its run directory: a run dir with a killed
+    recorder's bag is made whole, a finished bag and a run without a bag are left alone."""
+    from swarm_tracking.bag.recover import recover_if_unfinished
+
+    run = tmp_path / "run"
+    shutil.copytree(WBAG, run)
+    (run / "launch.json").write_text("{}")
+    assert recover_if_unfinished(run) is None
+    data = (run / "wbag_2.mcap").read_bytes()
+    (run / "wbag_2.mcap").write_bytes(data[: len(data) - 100])  # the summary's end lost
+    note = recover_if_unfinished(run)
+    assert note and "wbag_2.mcap: not finished" in note and "6074 messages" in note
+    assert unfinished(run) == [] and sorted(_rosbags_messages(run)) == sorted(_rosbags_messages(WBAG))
+    (tmp_path / "empty").mkdir()
+    assert recover_if_unfinished(tmp_path / "empty") is None

@@ -247,4 +247,9 @@ def test_bad_arguments_are_refused(original, tmp_path, ros_env):
     proc = subprocess.run(
         [*replay_command(), str(tmp_path / "nothing")], env=ros_env, capture_output=True, text=True, timeout=60
     )
-    assert proc.returncode == 2 and "no .mcap file" in proc.stderr
+    assert proc.returncode == 2 and "no such bag directory" in proc.stderr
+    (tmp_path / "empty").mkdir()
+    proc = subprocess.run(
+        [*replay_command(), str(tmp_path / "empty")], env=ros_env, capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2 and "no .mcap file" in proc.stderr and "Traceback" not in proc.stderr
