@@ -12,6 +12,7 @@ import time
 from collections import Counter
 
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from swarm_tracking.bag.log_time import log_time_ns, stamp_rule
@@ -20,6 +21,13 @@ from swarm_tracking.bag.selection import ImagePolicy, TopicSelection
 from swarm_tracking.bag.sink import BagSink
 from swarm_tracking.bag.topics import IMAGE_TYPE, cdr_stamp_ns, expected_topics, message_class, normalise_topic
 from swarm_tracking.bag.writer import BagWriter
+
+#: No QoS event handlers on the recorder's subscriptions. rclpy's defaults (incompatible QoS,
+#: incompatible type) add two waitables per subscription, which every executor wait walks in
+#: Python: with 7 robots (127 topics) that was about a third of the recorder's CPU per tick
+#: (py-spy). The recorder picks each subscription's QoS from what the publishers offer, so the
+#: incompatible-QoS warning cannot fire for the publishers it saw.
+NO_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 class Recorder:
@@ -82,7 +90,9 @@ class Recorder:
                 self._on_clock_value(stamp, info)
 
         qos = QoSProfile(depth=self.options.queue_depth, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.clock_only = self.node.create_subscription(Clock, "/clock", on_clock, qos, raw=True)
+        self.clock_only = self.node.create_subscription(
+            Clock, "/clock", on_clock, qos, raw=True, event_callbacks=NO_EVENTS
+        )
 
     def subscribe(self, topic: str, graph_types: list[str]) -> None:
         infos = self.node.get_publishers_info_by_topic(topic)
@@ -110,7 +120,9 @@ class Recorder:
             durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
         )
         callback = self._callback(topic, typename, channel)
-        self.subscriptions[topic] = self.node.create_subscription(cls, topic, callback, qos, raw=True)
+        self.subscriptions[topic] = self.node.create_subscription(
+            cls, topic, callback, qos, raw=True, event_callbacks=NO_EVENTS
+        )
         self.types[topic] = typename
 
     def writer_add_topic(self, topic: str, typename: str, qos: list[dict]) -> int:

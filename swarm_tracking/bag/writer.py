@@ -127,17 +127,26 @@ def rosbag2_metadata(
     }
 
 
+#: libyaml's dumper where PyYAML has it: the pure-Python one took about 3 s of CPU for the
+#: metadata of a 7-robot bag (127 topics with their QoS profiles), twice
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+def dump_yaml(data) -> str:
+    return yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=False)
+
+
 def write_metadata_yaml(directory: Path, info: dict) -> None:
     """metadata.yaml, atomically (a reader never sees half of it)."""
     tmp = Path(directory) / "metadata.yaml.tmp"
-    tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False, sort_keys=False))
+    tmp.write_text(dump_yaml({"rosbag2_bagfile_information": info}))
     tmp.replace(Path(directory) / "metadata.yaml")
 
 
 def rosbag2_record(info: dict, ros_distro: str = ROS_DISTRO) -> dict[str, str]:
     """The MCAP metadata record ``rosbag2`` that rosbag2's mcap plugin writes."""
     return {
-        "serialized_metadata": yaml.safe_dump(info, default_flow_style=False, sort_keys=False),
+        "serialized_metadata": dump_yaml(info),
         "ros_distro": ros_distro,
     }
 
