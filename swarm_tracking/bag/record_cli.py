@@ -85,6 +85,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--drain-max", type=float, default=5.0, help="on SIGINT: drain at most this many s (default 5)")
     parser.add_argument("--flush-period", type=float, default=1.0, help="close a chunk at least every this many wall s")
+    parser.add_argument(
+        "--batch-period",
+        type=float,
+        default=0.005,
+        help="when caught up, sleep this many s before the next wait, to take messages in batches "
+        "(CPU per message; 0 = off; default 0.005)",
+    )
     return parser
 
 

@@ -29,6 +29,9 @@ from swarm_tracking.bag.writer import BagWriter
 #: incompatible-QoS warning cannot fire for the publishers it saw.
 NO_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
+#: a spin that took longer than this waited for its message: the recorder is caught up
+BLOCKED_S = 0.001
+
 
 class Recorder:
     def __init__(self, node, executor, options):
@@ -211,10 +214,19 @@ class Recorder:
 
     # ------------------------------------------------------------ the loop
     def run(self, stop: threading.Event) -> None:
+        """Spin until ``stop``. Batching (``--batch-period``): every executor wait builds a wait
+        set of all subscriptions (in Python and in rcl), and a recorder that is caught up waits
+        once per arriving message. So when a spin blocked (nothing was ready), the recorder
+        sleeps ``batch_period`` before the next wait, which then takes what arrived meanwhile
+        in one go. Log times are the messages' stamps, so a few ms of delay change none."""
         next_poll = 0.0
+        batch = self.options.batch_period
         while not stop.is_set() and rclpy.ok(context=self.node.context):
+            before = time.monotonic()
             self.executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
+            if batch > 0 and now - before > BLOCKED_S and self.ready:
+                time.sleep(batch)
             if now >= next_poll:
                 self.poll_graph()
                 next_poll = now + (self.options.poll_period if self.ready else min(0.2, self.options.poll_period))
