@@ -37,9 +37,12 @@ MODULE_TIERS = {
     "test_bag_rosbag2": "unit",
     "test_base_control": "unit",
     "test_camera_render": "unit",
+    "test_conventions": "proc",
     "test_ekf": "unit",
     "test_interaction": "unit",
     "test_launch": "unit",
+    "test_layers": "unit",
+    "test_multihost": "e2e",
     "test_nekf": "unit",
     "test_observation": "unit",
     "test_replay": "proc",
@@ -58,7 +61,9 @@ MODULE_TIERS = {
 }
 
 #: Fixtures that start real processes: a test asking for one is at least ``proc``.
-PROCESS_FIXTURES = frozenset({"ros_env", "servo_node", "node_processes", "harness", "recorded", "original", "ros_context"})
+PROCESS_FIXTURES = frozenset(
+    {"ros_env", "servo_node", "node_processes", "harness", "recorded", "original", "ros_context"}
+)
 
 #: Tests of a ``unit`` module that start a process without a process fixture (``subprocess.run``
 #: of an executable or of a crashing writer).

@@ -47,7 +47,6 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
 from swarm_tracking.bag.recorder import Recorder
 from swarm_tracking.bag.selection import DEFAULT_IMAGES, ImagePolicy
 from swarm_tracking.bag.writer import existing_bag_files

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import sys
+
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-import swarm_tracking  # noqa: F401  (localhost discovery default before rclpy)
+from swarm_tracking import localhost_discovery_default
 
 
 def spin_until_shutdown(executor, context=None) -> None:
@@ -17,7 +18,7 @@ def spin_until_shutdown(executor, context=None) -> None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
+    except RuntimeError:  # rclpy's RCLError (private module) is a RuntimeError
         # SIGINT's handler may shut the context down between the ok() check and the wait set
         # (seen once in CI at the end of a run): that is a normal stop, anything else is not
         if rclpy.ok(context=context):
@@ -44,7 +45,14 @@ def make_executor(context=None):
 
 
 def run_node(node_class, args=None) -> int:
-    """main() of a single-node executable (what `ros2 run swarm_tracking <node>` starts)."""
+    """main() of a single-node executable (what `ros2 run swarm_tracking <node>` starts);
+    ``--help`` / ``-h`` print its usage and parameters without starting rclpy."""
+    from swarm_tracking.ros.usage import help_requested, node_usage
+
+    if help_requested(sys.argv if args is None else args):
+        print(node_usage(node_class))
+        return 0
+    localhost_discovery_default()
     rclpy.init(args=args)
     node = None
     try:
