@@ -19,6 +19,9 @@ going on — world_sim's lockstep barrier (docs/architecture.md §4), so that a 
 every tick exactly. Before the first message the player waits (``--start-timeout``) until that
 robot's command publisher exists and every replayed topic in its namespace is matched.
 
+Before it exits the player waits (``--ack-timeout``) until every reliable subscriber has
+acknowledged what it published, so a subscriber slower than a fast replay loses nothing.
+
 Prints a summary line and, as the last line, one JSON object (messages, ticks, late ticks, wall
 time, replay rate). Exit status: 0 done; 2 bad arguments or no bag; 3 lockstep robot (or, with
 --wait-subscribers, a subscriber) not there within --start-timeout; 4 lockstep ticks timed out
@@ -231,6 +234,19 @@ class Player:
             "messages_per_second": round(sum(self.published.values()) / wall, 1) if wall > 0 else None,
         }
 
+    def wait_for_acks(self, timeout: float) -> bool:
+        """Before the publishers go away: wait (at most ``timeout`` s in all) until every reliable
+        subscriber acknowledged what was published. A subscriber slower than a fast replay
+        (``--rate 0``) would otherwise lose the samples DDS still had to resend it."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + timeout
+        done = True
+        for pub in [*self.publishers.values(), *([self.clock_pub] if self.clock_pub is not None else [])]:
+            left = max(0.0, deadline - time.monotonic())
+            done = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and done
+        return done
+
     def _await_command(self, stamp: int, stop) -> None:
         deadline = time.monotonic() + self.options.lockstep_timeout
         while stamp not in self.command_stamps:
@@ -273,6 +289,12 @@ def build_parser() -> argparse.ArgumentParser:
         "topic and /clock has a subscriber",
     )
     parser.add_argument("--no-clock", dest="clock", action="store_false", help="do not publish /clock")
+    parser.add_argument(
+        "--ack-timeout",
+        type=float,
+        default=10.0,
+        help="at the end, wait at most this many s for reliable subscribers to acknowledge (default 10)",
+    )
     parser.add_argument(
         "--strict", action="store_true", help="a topic whose message type is not installed is an error (exit 2)"
     )
@@ -328,6 +350,12 @@ def main(argv=None) -> int:
         else:
             result = player.run(lambda: bool(stopping))
             player.spin_for(0.2)  # let the last messages go out before the publishers go away
+            if not player.wait_for_acks(options.ack_timeout):
+                print(
+                    f"swarm_replay: not every reliable subscriber acknowledged the replayed messages within "
+                    f"{options.ack_timeout} s; the slowest may have missed the end",
+                    file=sys.stderr,
+                )
             print(
                 f"swarm_replay: {result['messages']} messages on {result['topics']} topics, {result['ticks']} ticks "
                 f"({result['sim_time']} s) in {result['wall_time']} s wall (x{result['real_time_factor']}), "
