@@ -24,8 +24,10 @@ from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message, serialize_message
 
 import swarm_tracking.bag  # noqa: F401  (zstd for mcap)
-from swarm_tracking.bag.reader import BagReader, read_messages, recover
-from swarm_tracking.bag.recorder import ImagePolicy, PublishTimeMap, TopicSelection, header_stamped, log_time_ns
+from swarm_tracking.bag.log_time import header_stamped, log_time_ns, stamp_ns, stamp_rule
+from swarm_tracking.bag.reader import BagReader, read_messages
+from swarm_tracking.bag.recover import recover
+from swarm_tracking.bag.selection import ImagePolicy, TopicSelection
 from swarm_tracking.bag.topics import (
     ROBOT_TOPICS,
     WORLD_TOPICS,
@@ -88,13 +90,14 @@ def test_writer_makes_a_rosbag2_mcap_bag(tmp_path):
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "unit_0.mcap"]
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert (
-        info["version"] == 8 and info["storage_identifier"] == "mcap" and info["relative_file_paths"] == ["unit_0.mcap"]
+        info["version"] == 9 and info["storage_identifier"] == "mcap" and info["relative_file_paths"] == ["unit_0.mcap"]
     )
     assert info["message_count"] == 100 and info["duration"]["nanoseconds"] == 49 * 50_000_000
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
     assert topics["/robot_0/cmd_vel"]["message_count"] == 50
     assert topics["/robot_0/cmd_vel"]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
-    assert yaml.safe_load(topics["/robot_0/cmd_vel"]["topic_metadata"]["offered_qos_profiles"])[0]["reliability"] == 1
+    # v9 (jazzy): metadata.yaml's QoS is a YAML list with string enums; the channel's is that list as one string
+    assert topics["/robot_0/cmd_vel"]["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
     assert yaml.safe_load(info["custom_data"]["swarm_tracking"]) == {"images": "all"}
     with open(bag / "unit_0.mcap", "rb") as f:
         reader = make_reader(f)
@@ -108,7 +111,9 @@ def test_writer_makes_a_rosbag2_mcap_bag(tmp_path):
         point_schema = next(s for s in summary.schemas.values() if s.name.endswith("PointStamped")).data.decode()
         assert "MSG: std_msgs/Header" in point_schema and "MSG: builtin_interfaces/Time" in point_schema
         assert all(
-            c.message_encoding == "cdr" and "offered_qos_profiles" in c.metadata for c in summary.channels.values()
+            c.message_encoding == "cdr"
+            and yaml.safe_load(c.metadata["offered_qos_profiles"])[0]["durability"] == "volatile"
+            for c in summary.channels.values()
         )
         assert all(chunk.compression == "zstd" for chunk in summary.chunk_indexes)
         assert "rosbag2" in {m.name for m in reader.iter_metadata()}
@@ -178,18 +183,29 @@ def test_image_policy_and_topic_selection():
     assert only("/robot_0/cmd_vel") and only("/clock") and not only("/robot_1/cmd_vel")
 
 
-def test_unstamped_messages_get_the_sim_time_current_when_they_were_published():
-    times = PublishTimeMap()
-    assert times.lookup(5, "early", fallback=0) == 0  # no /clock yet
-    assert times.add_clock(100, 0) == [] and times.add_clock(200, 50) == []
-    assert times.lookup(150, "a", fallback=-1) == 0 and times.lookup(199, "b", fallback=-1) == 0
-    assert times.lookup(200, "c", fallback=-1) is None  # at or after the last /clock: undecided
-    assert times.lookup(250, "d", fallback=-1) is None
-    # /clock t=100 written at 260 decides both: they were published while t=50 was current,
-    # even if the recorder takes that /clock before them
-    assert sorted(times.add_clock(260, 100)) == [("c", 50), ("d", 50)]
-    assert times.lookup(270, "e", fallback=-1) is None and times.add_clock(255, 75) == []  # an older /clock
-    assert times.release_all() == [("e", 100)] and times.pending == []
+def test_every_table_type_has_a_stamp_rule_and_arrays_use_their_first_element():
+    """Log times come from the messages' own stamps (bag/log_time.py): every type of the topic
+    table has one once cmd_vel is TwistStamped; MarkerArray (and TFMessage) carry theirs in their
+    first element; a type with none is logged at the sim time of receipt."""
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    rules = {typ: stamp_rule(typ) for typ in {**WORLD_TOPICS, **ROBOT_TOPICS}.values()}
+    assert rules["visualization_msgs/msg/MarkerArray"] == "first_element" and rules["rosgraph_msgs/msg/Clock"] == "time"
+    assert stamp_rule("geometry_msgs/msg/TwistStamped") == "header" and stamp_rule("tf2_msgs/msg/TFMessage") == (
+        "first_element"
+    )
+    assert {t for t, r in rules.items() if r == "none"} <= {"geometry_msgs/msg/Twist"}  # cmd_vel before TwistStamped
+    markers = MarkerArray()
+    for k in range(2):
+        m = Marker()
+        m.header.stamp.sec, m.header.stamp.nanosec = 4, 100 + k
+        markers.markers.append(m)
+    data = serialize_message(markers)
+    assert stamp_ns(data, "first_element") == 4_000_000_100
+    assert log_time_ns(data, "first_element", 5_000_000_000) == 4_000_000_100
+    assert stamp_ns(serialize_message(MarkerArray()), "first_element") is None  # empty: no stamp
+    assert log_time_ns(serialize_message(MarkerArray()), "first_element", 7) == 7
+    assert log_time_ns(serialize_message(_twist(1.0)), "none", 9) == 9
 
 
 CRASHING_WRITER = textwrap.dedent("""
@@ -345,11 +361,18 @@ def test_counts_match_what_the_nodes_published(recorded):
 
 
 def test_log_times_are_the_tick_stamps(recorded):
-    messages = read_messages(recorded.bag, ["/robot_0/cmd_vel", "/robot_0/camera/image_raw", "/clock"])
+    """Log times are the messages' own stamps (bag/log_time.py), whatever the load."""
+    topics = ["/robot_0/cmd_vel", "/robot_0/interaction/goal", "/robot_0/camera/image_raw", "/clock", "/world/markers"]
+    messages = read_messages(recorded.bag, topics)
     ticks = [k * 50_000_000 for k in range(TICKS)]
-    assert [m.log_time for m in messages if m.topic == "/robot_0/cmd_vel"] == ticks
+    if stamp_rule(BagReader(recorded.bag).scan().topics["/robot_0/cmd_vel"].type) != "none":  # TwistStamped
+        assert [m.log_time for m in messages if m.topic == "/robot_0/cmd_vel"] == ticks
+    assert [m.log_time for m in messages if m.topic == "/robot_0/interaction/goal"] == ticks
     assert [m.log_time for m in messages if m.topic == "/clock"] == ticks + [TICKS * 50_000_000]
     assert [m.log_time for m in messages if m.topic.endswith("image_raw")] == ticks[::10]
+    markers = [m.log_time for m in messages if m.topic == "/world/markers"]  # their first marker's stamp
+    assert markers and set(markers) <= set(ticks + [TICKS * 50_000_000])
+    assert {b - a for a, b in zip(markers, markers[1:])} == {100_000_000}
 
 
 def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
@@ -378,20 +401,58 @@ def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
     assert info["message_count"] == sum(counts.values())
 
 
-def test_sigkill_of_the_recorder_leaves_a_readable_file(tmp_path, ros_env):
-    run = record_run(
-        tmp_path, ros_env, robots=1, duration=8.0, kill_recorder_after=3.0, record_args=["--images", "none"]
-    )
-    assert run.recorder_rc == -signal.SIGKILL
+def _mcap_streamed(file: Path) -> list[tuple[str, int, bytes]]:
+    """mcap's own non-seeking reader on a (crashed) file: the messages of its complete chunks."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    out, channels = [], {}
+    with open(file, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    out.append((channels[record.channel_id], record.log_time, bytes(record.data)))
+        except Exception:  # noqa: BLE001 - the crash point
+            pass
+    return out
+
+
+def test_sigkill_of_the_recorder_at_a_random_moment_loses_nothing_after_recover(tmp_path, ros_env):
+    """Issue 11.4, "Recorder crash": SIGKILL of the real swarm_record at a random moment of a
+    real run. The file it leaves has no footer; after ``swarm_bag recover`` every message of
+    its complete chunks (what mcap's own stream reader finds in the crashed file) reads back,
+    bytes and times, with mcap's seeking reader and with rosbags."""
+    import random
+    import shutil
+
+    moment = random.Random().uniform(0.3, 4.0)
+    run = record_run(tmp_path, ros_env, robots=1, duration=12.0, kill_recorder_after=moment)
+    assert run.recorder_rc == -signal.SIGKILL, f"killed {moment:.2f} s after ready"
     bag = run.bag
     assert not (bag / "metadata.yaml").exists()
+    crashed = tmp_path / "crashed.mcap"
+    shutil.copy(bag / "bag_0.mcap", crashed)
+    before = _mcap_streamed(crashed)
     reader = BagReader(bag)
     survived = list(reader.messages())
-    assert not reader.finalised and len(survived) > 0
+    assert not reader.finalised and len(survived) == len(before) > 0, f"killed {moment:.2f} s after ready"
     clocks = [m.log_time for m in survived if m.topic == "/clock"]
     assert clocks == [k * 50_000_000 for k in range(len(clocks))] and len(clocks) < run.summary["ticks"]
-    recover(bag)
-    counts = _mcap_reader_counts(bag / "bag_0.mcap")
-    assert sum(counts.values()) == len(survived)
-    assert len(_anyreader_messages(bag)) == len(survived)
+    tool = [sys.executable, "-m", "swarm_tracking.bag.cli"]
+    done = subprocess.run([*tool, "recover", str(bag)], capture_output=True, text=True, timeout=120, env=ros_env)
+    assert done.returncode == 0 and "recovered" in done.stdout, done.stderr
+    with open(bag / "bag_0.mcap", "rb") as f:
+        found = make_reader(f).iter_messages(log_time_order=False)
+        seeking = [(c.topic, m.log_time, bytes(m.data)) for _, c, m in found]
+    assert sorted(seeking) == sorted(before)
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as rb:
+        via_rosbags = [(conn.topic, ts, bytes(raw)) for conn, ts, raw in rb.messages()]
+    assert sorted(via_rosbags) == sorted(before)
+    assert len(_anyreader_messages(bag)) == len(before)  # and they deserialize
+    info = subprocess.run([*tool, "info", str(bag)], capture_output=True, text=True, timeout=60, env=ros_env)
+    assert f"Messages:          {len(before)}" in info.stdout and "State:             finished" in info.stdout
     assert clean_fastdds_shm(keep=set(os.listdir("/dev/shm"))) == []

@@ -19,6 +19,9 @@ going on — world_sim's lockstep barrier (docs/architecture.md §4), so that a 
 every tick exactly. Before the first message the player waits (``--start-timeout``) until that
 robot's command publisher exists and every replayed topic in its namespace is matched.
 
+Before it exits the player waits (``--ack-timeout``) until every reliable subscriber has
+acknowledged what it published, so a subscriber slower than a fast replay loses nothing.
+
 Prints a summary line and, as the last line, one JSON object (messages, ticks, late ticks, wall
 time, replay rate). Exit status: 0 done; 2 bad arguments or no bag; 3 lockstep robot (or, with
 --wait-subscribers, a subscriber) not there within --start-timeout; 4 lockstep ticks timed out
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import signal
 import sys
@@ -37,11 +41,11 @@ from collections import Counter
 from itertools import groupby
 
 import rclpy
-import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from swarm_tracking.bag.reader import BagMessage, BagReader
+from swarm_tracking.bag.qos import replay_policy
+from swarm_tracking.bag.reader import BagError, BagMessage, BagReader
 from swarm_tracking.bag.topics import cdr_stamp_ns, message_class, normalise_topic
 from swarm_tracking.ros.qos import RELIABLE
 
@@ -74,24 +78,46 @@ def parse_remaps(items: list[str] | None) -> dict[str, str]:
     return out
 
 
-def qos_from_offered(text: str) -> QoSProfile:
-    """A QoS to publish with from a bag's ``offered_qos_profiles`` (rosbag2 v8 YAML): reliable
-    if the recorded publishers were, transient local if they were, keep last with their deepest
-    depth (at least 10). Reliable, volatile, depth 10 when the bag says nothing."""
-    try:
-        profiles = yaml.safe_load(text) if text else None
-    except yaml.YAMLError:
-        profiles = None
-    if not profiles or not isinstance(profiles, list):
-        return RELIABLE
-    reliable = all(int(p.get("reliability", 1)) == 1 for p in profiles)
-    transient = all(int(p.get("durability", 2)) == 1 for p in profiles)
-    depth = max([10] + [int(p.get("depth", 10)) for p in profiles])
+REPLAY_DEPTH = 1000
+
+
+def qos_from_offered(offered) -> QoSProfile:
+    """A QoS to publish with from a bag's ``offered_qos_profiles`` (v8 integers or v9 strings,
+    a YAML string or a list): reliable if the recorded publishers were, transient local if they
+    were, keep last with their deepest depth, but at least :data:`REPLAY_DEPTH` (depth is not
+    matched between publisher and subscriber; a deep history keeps a fast replay from overwriting
+    samples a reliable subscriber has not acknowledged yet). Reliable, volatile when the bag says
+    nothing."""
+    reliable, transient, depth = replay_policy(offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
+        depth=max(depth, REPLAY_DEPTH),
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+    )
+
+
+def uninstalled_types(types: dict[str, str]) -> dict[str, str]:
+    """topic -> type, for the topics whose message type cannot be imported here."""
+    missing = {}
+    for topic, typename in types.items():
+        try:
+            message_class(typename)
+        except (ImportError, AttributeError, ValueError):
+            missing[topic] = typename
+    return missing
+
+
+def missing_types_line(missing: dict[str, str]) -> str:
+    """One line naming the types not installed, their topics and the packages to install."""
+    distro = os.environ.get("ROS_DISTRO", "jazzy")
+    types = sorted(set(missing.values()))
+    packages = sorted({t.split("/")[0] for t in types if "/" in t})
+    apt = " ".join(f"ros-{distro}-{p.replace('_', '-')}" for p in packages)
+    return (
+        f"{len(missing)} topic(s) of {len(types)} type(s) not installed: {', '.join(types)} "
+        f"(topics {', '.join(sorted(missing))}); install the package(s) {', '.join(packages)} "
+        f"(apt install {apt}) and source it"
     )
 
 
@@ -115,13 +141,12 @@ class Player:
         self.remap = parse_remaps(options.remap)
         self.publishers = {}
         used = {m.topic for m in messages}
-        for cid, channel in reader.channels.items():
-            if channel.topic in self.publishers or channel.topic not in used:
+        for topic, info in reader.topics.items():
+            if topic not in used:
                 continue
-            typename = reader.type_of(cid)
-            out_topic = self.remap.get(channel.topic, channel.topic)
-            qos = qos_from_offered(dict(channel.metadata).get("offered_qos_profiles", ""))
-            self.publishers[channel.topic] = node.create_publisher(message_class(typename), out_topic, qos)
+            out_topic = self.remap.get(topic, topic)
+            qos = qos_from_offered(info.offered_qos_profiles)
+            self.publishers[topic] = node.create_publisher(message_class(info.type), out_topic, qos)
         from rosgraph_msgs.msg import Clock
 
         self.clock_cls = Clock
@@ -209,6 +234,19 @@ class Player:
             "messages_per_second": round(sum(self.published.values()) / wall, 1) if wall > 0 else None,
         }
 
+    def wait_for_acks(self, timeout: float) -> bool:
+        """Before the publishers go away: wait (at most ``timeout`` s in all) until every reliable
+        subscriber acknowledged what was published. A subscriber slower than a fast replay
+        (``--rate 0``) would otherwise lose the samples DDS still had to resend it."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + timeout
+        done = True
+        for pub in [*self.publishers.values(), *([self.clock_pub] if self.clock_pub is not None else [])]:
+            left = max(0.0, deadline - time.monotonic())
+            done = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and done
+        return done
+
     def _await_command(self, stamp: int, stop) -> None:
         deadline = time.monotonic() + self.options.lockstep_timeout
         while stamp not in self.command_stamps:
@@ -251,6 +289,15 @@ def build_parser() -> argparse.ArgumentParser:
         "topic and /clock has a subscriber",
     )
     parser.add_argument("--no-clock", dest="clock", action="store_false", help="do not publish /clock")
+    parser.add_argument(
+        "--ack-timeout",
+        type=float,
+        default=10.0,
+        help="at the end, wait at most this many s for reliable subscribers to acknowledge (default 10)",
+    )
+    parser.add_argument(
+        "--strict", action="store_true", help="a topic whose message type is not installed is an error (exit 2)"
+    )
     return parser
 
 
@@ -265,12 +312,21 @@ def main(argv=None) -> int:
         parse_remaps(options.remap)
         reader = BagReader(options.bag)
         messages = select_messages(reader, options.topics, options.exclude)
-    except (ValueError, re.error, FileNotFoundError) as err:
+    except (ValueError, re.error, BagError) as err:
         print(f"swarm_replay: {err}", file=sys.stderr)
         return 2
+    missing = uninstalled_types({m.topic: m.type for m in messages})
+    if missing:
+        if options.strict:
+            print(f"swarm_replay: error: {missing_types_line(missing)}", file=sys.stderr)
+            return 2
+        print(f"swarm_replay: warning: skipping {missing_types_line(missing)}", file=sys.stderr)
+        messages = [m for m in messages if m.topic not in missing]
     if reader.truncated:
+        names = ", ".join(p.name for p in reader.truncated_files)
         print(
-            f"swarm_replay: {reader.file} was not finalised; replaying its {len(messages)} complete messages",
+            f"swarm_replay: {names} not finalised (swarm_bag recover makes it whole); replaying the "
+            f"{len(messages)} messages of its complete chunks",
             file=sys.stderr,
         )
     stopping = []
@@ -294,6 +350,12 @@ def main(argv=None) -> int:
         else:
             result = player.run(lambda: bool(stopping))
             player.spin_for(0.2)  # let the last messages go out before the publishers go away
+            if not player.wait_for_acks(options.ack_timeout):
+                print(
+                    f"swarm_replay: not every reliable subscriber acknowledged the replayed messages within "
+                    f"{options.ack_timeout} s; the slowest may have missed the end",
+                    file=sys.stderr,
+                )
             print(
                 f"swarm_replay: {result['messages']} messages on {result['topics']} topics, {result['ticks']} ticks "
                 f"({result['sim_time']} s) in {result['wall_time']} s wall (x{result['real_time_factor']}), "
