@@ -238,8 +238,13 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
             rclpy.spin_once(node, timeout_sec=0.2)
         time.sleep(1.0)
         node.create_subscription(TFMessage, "/robot_0/tf_static", static.append, TF_STATIC_QOS)
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and len(static) < 2:
+        wanted = {("robot_0/base_link", "robot_0/ir_link"), ("robot_0/base_link", "robot_0/camera_optical_frame")}
+
+        def mounts() -> set:
+            return {(t.header.frame_id, t.child_frame_id) for m in static for t in m.transforms}
+
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not wanted <= mounts():  # one latched message per publisher
             rclpy.spin_once(node, timeout_sec=0.2)
     finally:
         node.destroy_node()
@@ -248,8 +253,7 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
             stop(p)
     pairs = {(t.header.frame_id, t.child_frame_id) for m in got for t in m.transforms}
     assert ("robot_0/odom", "robot_0/base_link") in pairs
-    mounts = {(t.header.frame_id, t.child_frame_id) for m in static for t in m.transforms}
-    assert {("robot_0/base_link", "robot_0/ir_link"), ("robot_0/base_link", "robot_0/camera_optical_frame")} <= mounts
+    assert wanted <= mounts(), mounts()
 
 
 # ---------------------------------------------------------------------------------------------

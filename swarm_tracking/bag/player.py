@@ -44,6 +44,7 @@ import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from swarm_tracking import localhost_discovery_default
 from swarm_tracking.bag.qos import replay_policy
 from swarm_tracking.bag.reader import BagError, BagMessage, BagReader
 from swarm_tracking.bag.topics import cdr_stamp_ns, message_class, normalise_topic
@@ -329,13 +330,14 @@ def main(argv=None) -> int:
             f"{len(messages)} messages of its complete chunks",
             file=sys.stderr,
         )
+    localhost_discovery_default()  # DDS stays on this host unless the user chose (architecture.md §8)
     stopping = []
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, lambda *_: stopping.append(True))
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
     from rclpy.node import Node
 
-    from swarm_tracking.nodes import make_executor
+    from swarm_tracking.ros.runtime import make_executor
 
     node = Node("swarm_replay")
     executor = make_executor()

@@ -47,6 +47,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+from swarm_tracking import localhost_discovery_default
 from swarm_tracking.bag.recorder import Recorder
 from swarm_tracking.bag.selection import DEFAULT_IMAGES, ImagePolicy
 from swarm_tracking.bag.writer import existing_bag_files
@@ -112,13 +113,14 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
+    localhost_discovery_default()  # DDS stays on this host unless the user chose (architecture.md §8)
     stop = threading.Event()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     from rclpy.node import Node
 
-    from swarm_tracking.nodes import make_executor
+    from swarm_tracking.ros.runtime import make_executor
 
     node = Node("swarm_record", parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
     executor = make_executor()
