@@ -66,10 +66,9 @@ class Recorder:
         self.cpu_start = time.process_time()
         self.cpu_ready = None
         self.clock_at_ready = None
-        ready_qos = QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-        )
         from std_msgs.msg import Empty
+
+        from swarm_tracking.ros.qos import LATCHED as ready_qos
 
         self._empty = Empty
         self.ready_pub = node.create_publisher(Empty, self.ready_topic, ready_qos) if self.ready_topic else None

@@ -14,39 +14,13 @@ import re
 import struct
 from dataclasses import dataclass
 
-WORLD_TOPICS: dict[str, str] = {
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/world/robots": "geometry_msgs/msg/PoseArray",
-    "/world/targets": "geometry_msgs/msg/PoseArray",
-    "/world/markers": "visualization_msgs/msg/MarkerArray",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
-
-#: per robot, relative to /robot_i
-ROBOT_TOPICS: dict[str, str] = {
-    "ir/sweep": "sensor_msgs/msg/LaserScan",
-    "ir/scan": "sensor_msgs/msg/LaserScan",
-    "camera/image_raw": "sensor_msgs/msg/Image",
-    "camera/camera_info": "sensor_msgs/msg/CameraInfo",
-    "camera/features": "sensor_msgs/msg/PointCloud2",
-    "observation/neighbors": "geometry_msgs/msg/PoseArray",
-    "observation/targets": "geometry_msgs/msg/PoseArray",
-    "tracking/neighbors": "geometry_msgs/msg/PoseArray",
-    "tracking/target": "geometry_msgs/msg/PointStamped",
-    "interaction/goal": "geometry_msgs/msg/PointStamped",
-    "odom": "nav_msgs/msg/Odometry",
-    "tracking/target_estimate": "nav_msgs/msg/Odometry",
-    "cmd_vel": "geometry_msgs/msg/TwistStamped",
-    "wheels/state": "sensor_msgs/msg/JointState",
-    "wheels/command": "sensor_msgs/msg/JointState",
-    "servo/status": "diagnostic_msgs/msg/DiagnosticArray",
-}
-
-#: published by world_sim into each robot's namespace: what a robot's nodes consume
-SENSOR_TOPICS = ("ir/sweep", "camera/image_raw", "camera/camera_info", "wheels/state")
-
-#: in the table, but a recorder does not wait for them before it says ready
-OPTIONAL_TOPICS = ("servo/status",)
+from swarm_tracking.interfaces import (  # noqa: F401  (the topic table's home; re-exported here)
+    OPTIONAL_TOPICS,
+    ROBOT_TOPICS,
+    SENSOR_TOPICS,
+    WORLD_TOPICS,
+    robot_namespace,
+)
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 
@@ -56,10 +30,6 @@ class TopicSpec:
     name: str
     type: str
     required: bool = True
-
-
-def robot_namespace(index: int) -> str:
-    return f"/robot_{index}"
 
 
 def expected_topics(robots: int) -> dict[str, TopicSpec]:

@@ -33,10 +33,21 @@ import yaml
 from swarm_tracking import localhost_discovery_default
 from swarm_tracking.bag.recorder import ImagePolicy
 from swarm_tracking.core.scenario import ScenarioError, load_scenario
+from swarm_tracking.interfaces import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    LAUNCH_FILE,
+    LOG_DIR,
+    RECORDER_READY,
+    ROBOT_PARAMS_FILE,
+    SCENARIO_FILE,
+    START_GATE,
+    SUMMARY_FILE,
+)
 from swarm_tracking.launcher.children import Child, process_resources, start_child, stop_children
 from swarm_tracking.launcher.plan import (
-    RECORDER_READY,
-    START_GATE,
     ChildSpec,
     Isolation,
     executable_argv,
@@ -47,8 +58,6 @@ from swarm_tracking.launcher.plan import (
     write_yaml,
 )
 from swarm_tracking.launcher.progress import milestones_passed, progress_line
-
-EXIT_OK, EXIT_CHILD_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -179,12 +188,12 @@ class Launch:
     # ------------------------------------------------------------------ the run
     def specs(self) -> list[ChildSpec]:
         sc_file = write_yaml(
-            self.run_dir / "scenario.yaml",
+            self.run_dir / SCENARIO_FILE,
             scenario_for_file(self.scenario),
             "# the resolved scenario of this run (swarm_launch): load_scenario() reads it back",
         )
         params = write_yaml(
-            self.run_dir / "robot_params.yaml",
+            self.run_dir / ROBOT_PARAMS_FILE,
             robot_parameters(self.scenario),
             "# robot parameters this run's scenario fixes (over config/robot.yaml)",
         )
@@ -198,7 +207,7 @@ class Launch:
             self.isolation,
             sc_file,
             params,
-            self.run_dir / "summary.json",
+            self.run_dir / SUMMARY_FILE,
             record_dir=self.options.record,
             record_args=record_args,
             startup_timeout=self.options.startup_timeout,
@@ -207,7 +216,7 @@ class Launch:
     def start(self, specs: list[ChildSpec]) -> None:
         env = child_env()
         for spec in specs:  # before rclpy.init: no DDS threads exist yet while we fork
-            self.children.append(start_child(spec, self.run_dir / "logs", env))
+            self.children.append(start_child(spec, self.run_dir / LOG_DIR, env))
 
     def check_children(self, world_may_end: bool) -> bool:
         """False (and self.failure set) when a child ended that should not have."""
@@ -227,16 +236,15 @@ class Launch:
     def make_node(self):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Empty
 
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("swarm_launch")
-        latched = QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-        )
+        from swarm_tracking.ros.qos import LATCHED as latched
+
         self.gate_pub = node.create_publisher(Empty, START_GATE, latched)
         self.recorder_ready = False
 
@@ -367,7 +375,7 @@ class Launch:
                 for c in self.children
             ],
         }
-        (self.run_dir / "launch.json").write_text(json.dumps(record, indent=2))
+        (self.run_dir / LAUNCH_FILE).write_text(json.dumps(record, indent=2))
 
 
 def run_report(bag: Path) -> int:
@@ -418,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
         launch.write_record(status, 0.0)  # which pid is which, while the run goes on
         launch.make_node()
         if not launch.connect() or not launch.watch():
-            status = EXIT_INTERRUPTED if launch.interrupted else EXIT_CHILD_FAILED
+            status = EXIT_INTERRUPTED if launch.interrupted else EXIT_FAILURE
     finally:
         launch.finish()
         launch.write_record(status, time.monotonic() - started)
@@ -441,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return status
-    summary_path = run_dir / "summary.json"
+    summary_path = run_dir / SUMMARY_FILE
     if summary_path.exists():
         from swarm_tracking.nodes.world_sim import format_summary
 
@@ -452,9 +460,9 @@ def main(argv: list[str] | None = None) -> int:
             f"swarm_launch: the recorder exited with status {recorder.proc.returncode}; see {recorder.log_path}",
             file=sys.stderr,
         )
-        return EXIT_CHILD_FAILED
+        return EXIT_FAILURE
     if options.report:
-        return EXIT_CHILD_FAILED if run_report(options.record) != 0 else EXIT_OK
+        return EXIT_FAILURE if run_report(options.record) != 0 else EXIT_OK
     return EXIT_OK
 
 

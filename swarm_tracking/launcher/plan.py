@@ -20,6 +20,7 @@ import yaml
 
 from swarm_tracking.core.config_files import node_section
 from swarm_tracking.executables import EXECUTABLES
+from swarm_tracking.interfaces import RECORDER_READY, START_GATE
 
 #: The eight nodes of a robot, downstream first (each subscription exists before its publisher
 #: starts sending), as in the ``robot`` host.
@@ -33,9 +34,6 @@ ROBOT_NODES = (
     "camera",
     "ir_scanner",
 )
-
-START_GATE = "/swarm_launch/start"
-RECORDER_READY = "/recorder/ready"
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from swarm_tracking.interfaces import REPORT_DIR
 from swarm_tracking.report import compute as comp
 from swarm_tracking.report.load import BagError, load_run
 
@@ -40,7 +41,7 @@ def make_report(
     scen, source = comp.scenario_for(bag, scenario)
     report, derived = comp.compute(run, scen, source, settle)
     computed = time.perf_counter()
-    out_dir = Path(out) if out is not None else (bag if bag.is_dir() else bag.parent) / "report"
+    out_dir = Path(out) if out is not None else (bag if bag.is_dir() else bag.parent) / REPORT_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     report["plots"] = []
     if plots:
