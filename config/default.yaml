@@ -73,6 +73,18 @@ camera:
 
 swarm:
   d_u: 1.0                # desired lattice side, m (the paper's d_u); the launcher gives it to every robot
+  target_feedforward: true  # eq. 2's v_p_hat in every tracking robot's translation (false: lattice goal alone)
+  standoff: 0.05          # m, robot surface kept at least this far from the followed target's surface (< 0: off)
+  virtual_distance: 0.0   # m, d_v of the virtual point r_v (0 = d_u, docs/algorithms.md C.2)
+  attraction_gain: 0.5    # m, the added pull towards the target (core.tracking.target_attraction; 0 = the paper's r_v rule alone)
+  split_targets: true     # s1 / s2 only among neighbours bound for the same target (1/d^2); false = the paper's C.2-C.4
+  filter: nekf            # nekf | ekf: every robot's estimator (ekf: the comparison runs of bench/bench_tracking.py)
 
 encoders:
   speed_noise_std: 0.02   # rad/s
+
+mismatch:                 # per-robot unmodelled dynamics, seeded per robot and wheel (docs/algorithms.md F, E)
+  enabled: true           # the one switch: false = every robot is exactly the nominal model above
+  wheel_radius_error: 0.03  # std of each wheel's relative radius error (true r = wheel_radius (1 + e), |e| <= 3 std)
+  wheel_slip: 0.05        # each wheel loses U(0, this) of its torque to slip, on top of robot.wheel_slip
+  encoder_scale_error: 0.02 # std of each encoder's relative scale error (it reads (1 + k) times the true speed)

@@ -43,6 +43,7 @@
     target_half_angle: 1.5708      # [0.05, 1.5708] rad, half-angle of A(f_max) (pi/2 = the paper's half disc)
     tie_tolerance: 0.05            # [0.0, 1.0] m, s1 / s2 candidates this close to the best are tied: the one nearest in bearing to f_max (or h) wins
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
+    split_targets: true            # s1 / s2 only among neighbours the 1/d^2 rule sends to the same target (core.tracking.same_target_neighbours); false = the paper's C.2-C.4
 
 /**/local_interaction:
   ros__parameters:
@@ -51,6 +52,7 @@
     attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
     attraction_stop: 0.6           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); 0.6 ~ d_u / sqrt(3), a lattice cell's centre
     avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them
+    standoff: 0.05                 # [-1.0, 5.0] m, the goal keeps the robot surface this far from the followed target's surface (< 0: off)
 
 /**/hybrid_servo:
   ros__parameters:
@@ -60,7 +62,7 @@
     ibvs_gain_at_infinity: -1.0    # [-1.0, 20.0] 1/s, adaptive gain (ViSP vpAdaptiveGain) at large error; < 0 = constant gain
     ibvs_gain_slope: 0.0           # [0.0, 1000.0] d lambda / d |e|_inf at zero error (normalised image units), adaptive gain only
     feedforward: true              # eq. 2 target-velocity feed-forward v_p_hat from tracking/target_estimate
-    translation_feedforward: false # add v_p_hat to the PBVS translation too (off in the swarm: r_ti already carries the target's pull)
+    translation_feedforward: true  # eq. 2's v_p_hat in the PBVS translation too, so a lattice moves with its target (false: the goal alone)
     desired_range: 1.0             # [0.2, 10.0] m, target centre distance the pure IBVS servoes to (s_d); also v_d of the status
     bearing_gain: 2.5              # [0.0, 20.0] 1/s, PBVS turn rate per rad of target bearing
     max_yaw_rate: 2.0              # [0.0, 20.0] rad/s

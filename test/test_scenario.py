@@ -134,6 +134,11 @@ def test_partial_file_merges_over_default(tmp_path):
         ({"robots": {"placement_box": [1, 1, 20, 4]}}, "robots.placement_box", "not inside the arena"),
         ({"robot": {"max_speed": 2.0}}, "robot.max_speed", "exceeds what the wheels reach"),
         ({"ir": {"d_min": 3.0}}, "ir.d_min", "below ir.d_max"),
+        ({"mismatch": {"enabled": "yes"}}, "mismatch.enabled", "must be"),
+        ({"mismatch": {"wheel_radius_error": 0.5}}, "mismatch.wheel_radius_error", "in [0, 0.1]"),
+        ({"mismatch": {"wheel_slip": 1.0}}, "mismatch.wheel_slip", "in [0, 1)"),
+        ({"robot": {"max_speed": 0.78}}, "mismatch.wheel_radius_error", "below robot.max_speed"),
+        ({"swarm": {"filter": "ukf"}}, "swarm.filter", "'nekf' or 'ekf'"),
         (
             {"robots": {"placement": "explicit", "count": 2, "poses": [[1, 1, 0]]}},
             "robots.poses",

@@ -171,6 +171,9 @@ def test_only_robots_at_the_front_are_pulled_by_their_target():
         attraction_robots="front",
         safety_distance=0.5,
         avoidance_gain=1.0,
+        standoff=-1.0,
+        robot_radius=0.185,
+        target_radius=0.15,
     )
     target = np.array([3.0, 0.0, 0.0])
     no_obstacles = np.zeros((0, 2))
@@ -217,3 +220,65 @@ def test_lattice_ties_are_broken_the_same_way_under_sensor_noise():
     assert not flips[0] and not flips[60]  # a neighbour straight ahead; two mirror images about h
     assert flips.mean() <= 0.10, np.degrees(rotations[flips])
     assert plain.mean() >= 0.5
+
+
+def test_standoff_keeps_every_goal_off_the_target():
+    """core.tracking.keep_standoff: a goal inside robot radius + target radius + standoff of the
+    target moves radially onto that rim; a goal outside stays; a goal on the target moves towards the robot."""
+    from swarm_tracking.core.tracking import keep_standoff
+
+    rim = 0.185 + 0.15 + 0.05
+    target = np.array([1.0, 0.5])
+    rng = np.random.default_rng(4)
+    for goal in target + rng.uniform(-1.0, 1.0, (200, 2)):
+        kept = keep_standoff(goal, target, rim)
+        assert np.linalg.norm(kept - target) >= rim - 1e-12
+        if np.linalg.norm(goal - target) >= rim:
+            np.testing.assert_array_equal(kept, goal)
+        else:  # radially: the same direction from the target
+            offset, moved = goal - target, kept - target
+            assert offset @ moved == pytest.approx(np.linalg.norm(offset) * rim)
+    on_target = keep_standoff(target, target, rim)
+    np.testing.assert_allclose(on_target, target - target / np.linalg.norm(target) * rim)
+
+
+def test_the_pull_and_the_lattice_never_ask_for_a_goal_inside_the_standoff():
+    """local_interaction with the default standoff: a lone robot pulled towards a target 0.5 m
+    ahead is not sent closer than 0.385 m to its centre (contact is at 0.335 m); standoff < 0 (off) does."""
+    from types import SimpleNamespace
+
+    from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
+
+    p = SimpleNamespace(
+        d_u=D_U,
+        attraction_gain=0.5,
+        attraction_stop=0.01,
+        attraction_robots="all",
+        safety_distance=0.0,
+        avoidance_gain=1.0,
+        standoff=0.05,
+        robot_radius=0.185,
+        target_radius=0.15,
+    )
+    target = np.array([0.5, 0.0, 0.0])
+    neighbours = np.zeros((0, 3))  # alone: the pull alone puts the goal 0.255 m from the target's centre
+    goal = interaction_goal_with_avoidance(neighbours, target, np.zeros((0, 2)), p)
+    assert np.linalg.norm(goal - target[:2]) >= 0.385 - 1e-9
+    p.standoff = -1.0
+    unguarded = interaction_goal_with_avoidance(neighbours, target, np.zeros((0, 2)), p)
+    assert np.linalg.norm(unguarded - target[:2]) < 0.385
+
+
+def test_with_split_targets_a_robot_ties_itself_only_to_neighbours_of_its_own_target():
+    """core.tracking split_targets: two targets 4 m apart; this robot is nearer the one at +x. Its
+    nearest neighbour (behind it, nearer the other target) is no s1 / s2 candidate with the split;
+    without it (the paper's C.2-C.4) it is taken as s2."""
+    targets = np.array([[1.5, 0.0], [-2.5, 0.0]])
+    neighbours = np.array([[-0.9, 0.2], [0.3, 1.0]])  # 0: the other target's; 1: this target's
+    paper = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB)
+    split = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, split_targets=True)
+    assert paper.target_index == split.target_index == 0
+    assert 0 in (paper.s1_index, paper.s2_index)
+    assert split.s1_index != 0 and split.s2_index != 0 and 1 in (split.s1_index, split.s2_index)
+    one = choose_neighbours(neighbours, targets[:1], d_u=D_U, sensing_range=SB, split_targets=True)
+    assert 0 in (one.s1_index, one.s2_index)  # one target in view: every neighbour counts

@@ -23,7 +23,8 @@ def make_world(**overrides) -> World:
 
 
 def explicit(poses, **overrides):
-    scenario = load_scenario("default", {"robots.count": len(poses), **overrides})
+    """Robots at the given poses; the nominal model (mismatch off) unless overrides say otherwise."""
+    scenario = load_scenario("default", {"robots.count": len(poses), "mismatch.enabled": False, **overrides})
     scenario["robots"]["placement"] = "explicit"
     scenario["robots"]["poses"] = [list(p) for p in poses]
     return World.from_scenario(scenario)
@@ -128,3 +129,43 @@ def test_sense_shapes():
     assert frame.ir_ranges.shape == (7, 180) and frame.ir_ranges.dtype == np.float32
     assert len(frame.images) == 7 and frame.images[0].shape == (120, 160, 3) and frame.images[0].dtype == np.uint8
     assert frame.wheel_speeds.shape == (7, 3)
+
+
+def test_mismatch_is_seeded_per_robot_and_off_with_one_switch():
+    """scenario ``mismatch`` (on by default): each robot and wheel has its own true radius,
+    traction and encoder scale, the same for the same seed, others for another seed; off: none."""
+    a, b, c = make_world(), make_world(), make_world(seed=2)
+    assert a.mismatch is not None
+    for key in ("wheel_radius", "traction", "encoder_scale"):
+        assert a.mismatch[key].shape == (7, 3)
+        np.testing.assert_array_equal(a.mismatch[key], b.mismatch[key])
+        assert not np.allclose(a.mismatch[key], c.mismatch[key])
+        assert len(np.unique(a.mismatch[key])) == 21  # every wheel its own
+    relative = a.mismatch["wheel_radius"] / 0.04 - 1.0
+    assert 0.005 < np.abs(relative).mean() < 0.06 and np.abs(relative).max() <= 0.09 + 1e-12  # a few percent
+    assert np.all((a.mismatch["traction"] > 0.95) & (a.mismatch["traction"] <= 1.0))
+    assert make_world(**{"mismatch.enabled": False}).mismatch is None
+
+
+def test_with_the_mismatch_nominal_odometry_is_wrong_and_without_it_is_right():
+    """What the NEKF has to learn: with the mismatch the nominal forward kinematics of the encoder
+    readings misses the true body twist by a few percent; without it only the encoder noise remains."""
+    torques = np.tile([[0.25, -0.3, 0.1]], (7, 1))
+    errors = {}
+    for enabled in (True, False):
+        world = make_world(**{"mismatch.enabled": enabled, "encoders.speed_noise_std": 0.0})
+        for _ in range(20):
+            world.step(torques, 0.05, 10)
+        frame = world.sense(render_camera=False)
+        nominal = twist_from_wheel_speeds(frame.wheel_speeds, GEOMETRY)
+        true = world.body_twist()
+        errors[enabled] = np.linalg.norm(nominal[:, :2] - true[:, :2], axis=1) / np.linalg.norm(true[:, :2], axis=1)
+    assert errors[False].max() < 1e-9
+    assert errors[True].min() > 0.002 and errors[True].mean() > 0.01 and errors[True].max() < 0.2
+
+
+def test_mismatch_changes_nothing_else_of_the_world():
+    """The mismatch draws come from their own stream: placement and IR noise stay as they were."""
+    on, off = make_world(), make_world(**{"mismatch.enabled": False})
+    np.testing.assert_array_equal(on.position, off.position)
+    np.testing.assert_array_equal(on.sense(render_camera=False).ir_ranges, off.sense(render_camera=False).ir_ranges)

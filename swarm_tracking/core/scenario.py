@@ -142,11 +142,21 @@ CONSTRAINTS: dict[str, tuple[_Check, str]] = {
     "camera.pixel_noise_std": (_non_negative, "must be >= 0"),
     "camera.max_range": (_positive, "must be > 0"),
     "encoders.speed_noise_std": (_non_negative, "must be >= 0"),
+    "swarm.d_u": (_positive, "must be > 0"),
+    "swarm.virtual_distance": (_non_negative, "must be >= 0 (0 = d_u)"),
+    "swarm.attraction_gain": (_non_negative, "must be >= 0"),
+    "swarm.filter": (lambda v: v in ("nekf", "ekf"), "must be 'nekf' or 'ekf'"),
+    "mismatch.wheel_radius_error": (lambda v: 0 <= v <= 0.1, "must be in [0, 0.1] (a relative std)"),
+    "mismatch.wheel_slip": (_probability, "must be in [0, 1)"),
+    "mismatch.encoder_scale_error": (lambda v: 0 <= v <= 0.1, "must be in [0, 0.1] (a relative std)"),
 }
 
 #: Numeric ranges for ROS parameter descriptors (from, to), where a key has a natural one.
 PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "robot.wheel_slip": (0.0, 0.99),
+    "mismatch.wheel_slip": (0.0, 0.99),
+    "mismatch.wheel_radius_error": (0.0, 0.1),
+    "mismatch.encoder_scale_error": (0.0, 0.1),
     "ir.dropout_prob": (0.0, 0.99),
     "tick_rate": (0.1, 1000.0),
     "physics_substeps": (1, 1000),
@@ -154,6 +164,9 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "camera.hfov": (0.01, 3.1),
     "ir.cells": (8, 3600),
 }
+
+#: mismatch draws (wheel radius and encoder scale errors) are clipped at this many standard deviations
+MISMATCH_CLIP = 3.0
 
 TRAJECTORY_KEYS: dict[str, dict[str, type]] = {
     "line": {"type": str, "start": list, "velocity": list},
@@ -350,6 +363,15 @@ def validate(scenario: dict, source: str) -> None:
             f"{robot['max_speed']} m/s exceeds what the wheels reach in every direction "
             f"({top_speed:.3f} m/s = max_wheel_speed * wheel_radius)",
         )
+    mismatch = scenario["mismatch"]
+    if mismatch["enabled"]:
+        slowest = top_speed * (1.0 - MISMATCH_CLIP * mismatch["wheel_radius_error"])
+        if robot["max_speed"] > slowest + 1e-9:
+            raise ScenarioError(
+                source,
+                "mismatch.wheel_radius_error",
+                f"a wheel {MISMATCH_CLIP:g} std small reaches only {slowest:.3f} m/s, below robot.max_speed",
+            )
     if robot["wheel_distance"] >= robot["radius"]:
         raise ScenarioError(source, "robot.wheel_distance", "must be smaller than robot.radius")
     if scenario["ir"]["d_min"] >= scenario["ir"]["d_max"]:
@@ -595,6 +617,30 @@ def initial_robot_poses(scenario: dict, source: str = "scenario", attempts: int 
         )
     headings = rng.uniform(-math.pi, math.pi, size=count)
     return np.column_stack([np.array(placed).reshape(-1, 2), headings])
+
+
+def robot_mismatch(scenario: dict) -> dict[str, np.ndarray] | None:
+    """Each robot's unmodelled dynamics (scenario key ``mismatch``, docs/algorithms.md F), or None when off.
+
+    Per robot and wheel, from the scenario seed (its own stream, so the placement and the sensor
+    noise do not change when the mismatch does): the true wheel radius ``wheel_radius (1 + e)``,
+    e ~ N(0, wheel_radius_error^2); the torque that reaches the floor ``(1 - s)``, s ~ U(0, wheel_slip);
+    the encoder scale ``1 + k``, k ~ N(0, encoder_scale_error^2). Normal draws are clipped at
+    MISMATCH_CLIP std. Returns arrays (N, 3): 'wheel_radius' (m), 'traction', 'encoder_scale'.
+    """
+    m = scenario["mismatch"]
+    if not m["enabled"]:
+        return None
+    n = int(scenario["robots"]["count"])
+    rng = np.random.default_rng(np.random.SeedSequence([int(scenario["seed"]), 3]))
+    radius_error = np.clip(rng.standard_normal((n, 3)), -MISMATCH_CLIP, MISMATCH_CLIP) * m["wheel_radius_error"]
+    slip = rng.uniform(0.0, 1.0, (n, 3)) * m["wheel_slip"]
+    scale_error = np.clip(rng.standard_normal((n, 3)), -MISMATCH_CLIP, MISMATCH_CLIP) * m["encoder_scale_error"]
+    return {
+        "wheel_radius": float(scenario["robot"]["wheel_radius"]) * (1.0 + radius_error),
+        "traction": 1.0 - slip,
+        "encoder_scale": 1.0 + scale_error,
+    }
 
 
 def flat_parameters(scenario: dict) -> dict[str, Any]:

@@ -44,7 +44,7 @@ Control laws (``HybridServo``)
   v_p_hat = the estimator's target velocity (feed-forward), L_r^+ the Moore-Penrose
   pseudo-inverse (min-norm over the 3 robot velocities for the 2 feature rows).
 - 'hybrid' (docs/algorithms.md D): translation by PBVS towards the swarm goal r_ti,
-  v = sat(k r_ti) (+ v_p_hat with ``translation_feedforward``); rotation by IBVS on x with the
+  v = sat(k r_ti + v_p_hat) (``translation_feedforward``, default; false: sat(k r_ti)); rotation by IBVS on x with the
   translation as known motion and the target's motion fed forward:
   wz = (-lambda x - L_x[vx, vy] . (v - v_p_hat)) / L_x[wz] (the pseudo-inverse of the wz column).
 - 'pbvs': translation as in 'hybrid'; rotation turns the robot x axis (and so the optical axis)
@@ -326,7 +326,7 @@ class ServoConfig:
     default_depth: float = 2.0
     strategy: str = "hybrid"
     feedforward: bool = True
-    translation_feedforward: bool = False
+    translation_feedforward: bool = True
     desired_range: float = 1.0
     target_height: float | None = None
     gain_at_infinity: float | None = None

@@ -162,6 +162,21 @@ def second_neighbour(neighbours, s1, exclude: int | None = None, tolerance: floa
     return _tie_break(np.nonzero(np.isfinite(cost))[0], cost, neighbours, s1, tolerance, rule="ccw")
 
 
+def same_target_neighbours(neighbours, targets, target_index: int) -> np.ndarray:
+    """Which neighbours (n,) bool the 1/d^2 rule (C.1) sends to ``target_index`` too, as seen from here.
+
+    neighbours (n, 2), targets (m, 2) in the robot frame; each neighbour's preference is the
+    nearest of these targets to *its* position (the largest 1/d^2), ties to the lower index as in
+    :func:`gravitational_preference`. No message exchange: the robot judges from what it observes.
+    """
+    neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
+    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+    if len(neighbours) == 0 or len(targets) == 0:
+        return np.ones(len(neighbours), dtype=bool)
+    distance = np.linalg.norm(neighbours[:, None, :] - targets[None, :, :], axis=-1)
+    return np.argmin(distance, axis=1) == target_index
+
+
 def choose_neighbours(
     neighbours,
     targets,
@@ -171,6 +186,7 @@ def choose_neighbours(
     virtual_distance: float | None = None,
     target_half_angle: float = np.pi / 2,
     tie_tolerance: float = 0.0,
+    split_targets: bool = False,
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
@@ -183,11 +199,19 @@ def choose_neighbours(
     frame. Neighbours beyond sensing_range (the sensing boundary SB) are ignored. Targets are
     not range-filtered here: what is visible is the observation function's call (the camera
     sees farther than the IR SB). virtual_distance d_v defaults to d_u (docs/algorithms.md C.2 choice).
+
+    split_targets (choice, beyond the paper): s1 and s2 are taken only among the neighbours that the
+    same 1/d^2 rule gives the same target (:func:`same_target_neighbours`, from this robot's view of
+    the targets), so a swarm facing targets that move apart splits into one lattice per target
+    instead of a robot staying tied to a neighbour that follows the other target. False: every
+    neighbour in the sensing boundary counts (the paper's C.2-C.4).
     """
     neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     in_boundary = np.linalg.norm(neighbours, axis=1) <= sensing_range
     forces, target_index = gravitational_preference(targets)
+    if split_targets and target_index is not None and len(targets) > 1:
+        in_boundary &= same_target_neighbours(neighbours, targets, target_index)
 
     s1_index: int | None = None
     s1: np.ndarray | None = None
@@ -286,6 +310,28 @@ def target_attraction(target_position, gain: float, stop_distance: float) -> np.
     if distance <= _TINY:
         return np.zeros(2)
     return gain * g / distance * float(np.clip(distance - stop_distance, 0.0, 1.0))
+
+
+def keep_standoff(goal, target_position, min_distance: float) -> np.ndarray:
+    """The goal (2,) moved radially out of the disc of ``min_distance`` around the target (robot frame).
+
+    (choice, beyond docs/algorithms.md C.5; the paper does not say how close a tracker may get)
+    min_distance is a centre distance: robot radius + target radius + the standoff. A goal inside
+    it is put on its rim along the line from the target through the goal (through the robot when
+    the goal sits on the target), so neither the lattice nor the pull nor the feed-forward's goal
+    asks a robot to touch its target. A goal outside is returned unchanged.
+    """
+    goal = np.asarray(goal, dtype=float).reshape(2)
+    g = np.asarray(target_position, dtype=float).reshape(2)
+    offset = goal - g
+    distance = float(np.linalg.norm(offset))
+    if distance >= min_distance:
+        return goal
+    if distance <= _TINY:
+        offset, distance = -g, float(np.linalg.norm(g))
+        if distance <= _TINY:
+            return goal
+    return g + offset / distance * min_distance
 
 
 def search_velocity(

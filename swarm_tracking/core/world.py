@@ -6,9 +6,15 @@ world exposes. Vectorised over robots with numpy; no ROS here (world_sim is the 
 Dynamics per robot, integrated with semi-implicit Euler in ``physics_substeps`` steps per tick,
 torques held over the tick (zero-order hold, as a real motor driver holds its last command):
 
-    tau_applied = clip(tau_cmd, +-max_torque) * (1 - wheel_slip) - wheel_friction * w
-    (Fx, Fy, Mz)_body = J^T tau_applied / r                 (omni.body_wrench_from_torques)
+    tau_applied = clip(tau_cmd, +-max_torque) * (1 - wheel_slip) * traction_j - wheel_friction * w
+    (Fx, Fy, Mz)_body = J^T (tau_applied / r_j)             (omni.body_wrench_from_torques)
     m dv/dt = R(theta) (Fx, Fy),   I dw_z/dt = Mz
+
+Unmodelled dynamics (scenario ``mismatch``, scenario.robot_mismatch): each robot's wheels have
+their own true radius r_j and traction_j (slip), and each encoder reads encoder_scale_j times the
+wheel's true angle and speed; the robots' models know only the nominal values, which is what the
+NEKF has to learn (paper §6). With the mismatch off r_j = wheel_radius, traction = 1, scale = 1,
+and the nominal code path runs (bit-identical to a world without the feature).
 
 Wheels roll without slipping on the floor (their speeds follow from the body twist); the motor
 speed limit is kept by scaling the body twist so no wheel exceeds ``max_wheel_speed``. Contacts
@@ -27,7 +33,7 @@ from swarm_tracking.core.appearance import appearance_id, appearance_rgb
 from swarm_tracking.core.camera import PinholeCamera
 from swarm_tracking.core.geometry import rotations, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, body_wrench_from_torques, wheel_speeds_from_twist
-from swarm_tracking.core.scenario import initial_robot_poses, target_trajectories
+from swarm_tracking.core.scenario import initial_robot_poses, robot_mismatch, target_trajectories
 from swarm_tracking.core.scene import Scene
 
 
@@ -50,7 +56,7 @@ class SensorFrame:
 
     ir_ranges: np.ndarray  # (N, K) float32, 0 = no return
     images: list[np.ndarray]  # N images (H, W, 3) uint8 RGB
-    wheel_positions: np.ndarray  # (N, 3) rad (integrated, noise-free like a real encoder count)
+    wheel_positions: np.ndarray  # (N, 3) rad (integrated encoder count: noise-free, times the encoder scale)
     wheel_speeds: np.ndarray  # (N, 3) rad/s, noisy
     wheel_efforts: np.ndarray  # (N, 3) N m, applied (clipped) torque
 
@@ -75,6 +81,8 @@ class World:
     rng_ir: np.random.Generator
     rng_camera: np.random.Generator
     rng_encoders: np.random.Generator
+    #: per-robot unmodelled dynamics (scenario.robot_mismatch): 'wheel_radius', 'traction', 'encoder_scale' (N, 3)
+    mismatch: dict | None = None
     time: float = 0.0
     contacts: ContactCounts = field(init=False)
     distance_travelled: np.ndarray = field(init=False)
@@ -115,6 +123,7 @@ class World:
             rng_ir=np.random.default_rng(ir_seq),
             rng_camera=np.random.default_rng(cam_seq),
             rng_encoders=np.random.default_rng(enc_seq),
+            mismatch=robot_mismatch(scenario),
         )
 
     @property
@@ -134,8 +143,21 @@ class World:
         return np.column_stack([vx, vy, self.yaw_rate])
 
     def wheel_speeds(self) -> np.ndarray:
-        """(N, 3) true wheel speeds (rad/s) from the rolling constraint."""
-        return wheel_speeds_from_twist(self.body_twist(), self.geometry)
+        """(N, 3) true wheel speeds (rad/s) from the rolling constraint (each wheel's own radius)."""
+        if self.mismatch is None:
+            return wheel_speeds_from_twist(self.body_twist(), self.geometry)
+        return self.body_twist() @ self.geometry.jacobian.T / self.mismatch["wheel_radius"]
+
+    def _wrench(self, applied: np.ndarray) -> np.ndarray:
+        """(N, 3) body wrench of the applied wheel torques (each wheel's own radius)."""
+        if self.mismatch is None:
+            return body_wrench_from_torques(applied, self.geometry)
+        return (applied / self.mismatch["wheel_radius"]) @ self.geometry.jacobian
+
+    def encoder_speeds(self) -> np.ndarray:
+        """(N, 3) what the encoders would read without noise: true speed times each encoder's scale."""
+        speeds = self.wheel_speeds()
+        return speeds if self.mismatch is None else speeds * self.mismatch["encoder_scale"]
 
     def targets_at(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Target positions (M, 2) and velocities (M, 2) at time t (default: now)."""
@@ -154,11 +176,13 @@ class World:
         robot = self.scenario["robot"]
         torques = np.nan_to_num(np.asarray(torques, float).reshape(self.robot_count, 3))
         commanded = np.clip(torques, -robot["max_torque"], robot["max_torque"]) * (1.0 - robot["wheel_slip"])
+        if self.mismatch is not None:
+            commanded = commanded * self.mismatch["traction"]
         h = dt / substeps
         for _ in range(substeps):
             wheel_speeds = self.wheel_speeds()
             applied = commanded - robot["wheel_friction"] * wheel_speeds
-            wrench = body_wrench_from_torques(applied, self.geometry)
+            wrench = self._wrench(applied)
             force_world = np.einsum("nij,nj->ni", rotations(self.heading), wrench[:, :2])
             self.velocity += h * force_world / robot["mass"]
             self.yaw_rate += h * wrench[:, 2] / robot["inertia"]
@@ -169,7 +193,7 @@ class World:
             self.time += h
             self._resolve_contacts()
             self.distance_travelled += np.linalg.norm(self.position - old, axis=1)
-            self.wheel_positions += h * self.wheel_speeds()
+            self.wheel_positions += h * self.encoder_speeds()
             self.applied_torque = applied
 
     def _limit_wheel_speeds(self, max_wheel_speed: float) -> None:
@@ -283,5 +307,5 @@ class World:
             images = camera_render.render_views(
                 self.camera, scene, self.rng_camera, pixel_noise_std=cam["pixel_noise_std"], max_range=cam["max_range"]
             )
-        speeds = sensors.noisy_wheel_speeds(self.wheel_speeds(), enc["speed_noise_std"], self.rng_encoders)
+        speeds = sensors.noisy_wheel_speeds(self.encoder_speeds(), enc["speed_noise_std"], self.rng_encoders)
         return SensorFrame(ranges, images, self.wheel_positions.copy(), speeds, self.applied_torque.copy())

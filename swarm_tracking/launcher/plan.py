@@ -89,7 +89,7 @@ def robot_parameters(scenario: dict) -> dict:
     The nominal wheel radius is deliberately *not* passed: the scenario's ``robot.wheel_radius``
     is the world's true value, which the robot's model may not know (the NEKF's mismatch case).
     """
-    robot, camera = scenario["robot"], scenario["camera"]
+    robot, camera, swarm = scenario["robot"], scenario["camera"], scenario["swarm"]
     common = {
         "mode": scenario["mode"],
         "robot_radius": float(robot["radius"]),
@@ -103,7 +103,21 @@ def robot_parameters(scenario: dict) -> dict:
     return {
         "/**": {"ros__parameters": common},
         node_section("ir_scanner"): {"ros__parameters": {"ir_mount_z": float(scenario["ir"]["height"])}},
-        node_section("target_tracker"): {"ros__parameters": {"sensing_range": float(scenario["ir"]["d_max"])}},
+        node_section("target_tracker"): {
+            "ros__parameters": {
+                "sensing_range": float(scenario["ir"]["d_max"]),
+                "virtual_distance": float(swarm["virtual_distance"]),
+                "split_targets": bool(swarm["split_targets"]),
+            }
+        },
+        node_section("local_interaction"): {
+            "ros__parameters": {
+                "standoff": float(swarm["standoff"]),
+                "attraction_gain": float(swarm["attraction_gain"]),
+            }
+        },
+        node_section("hybrid_servo"): {"ros__parameters": {"translation_feedforward": bool(swarm["target_feedforward"])}},
+        node_section("nekf_estimator"): {"ros__parameters": {"filter": str(swarm["filter"])}},
         node_section("base_driver"): {
             "ros__parameters": {
                 "mass": float(robot["mass"]),

@@ -19,6 +19,10 @@ core functions the lattice error after 30 s averaged 0.19 with ``all`` against 0
 ``attraction_stop`` of the target (default 0.6 m, about d_u / sqrt(3): the distance from a
 lattice cell's vertices to its centre, so the front robots may close in until the target sits
 inside a cell). The price: behind a moving target the lattice trails it rather than surrounds it.
+``attraction_gain: 0`` leaves the paper's r_v rule alone.
+
+Standoff (``standoff``, core.tracking.keep_standoff): the goal is kept at least robot radius +
+target radius + standoff from the followed target's centre, so no robot is asked to touch it.
 
 Publishes ``interaction/goal`` PointStamped in the robot frame (z = 0), or the "nothing" point
 (z = -1) while the robot searches and nothing is close.
@@ -34,7 +38,7 @@ from sensor_msgs.msg import LaserScan
 
 from swarm_tracking.core.interaction import collision_avoidance
 from swarm_tracking.core.observation import measurement_arrays
-from swarm_tracking.core.tracking import TrackingDecision, target_attraction, tracking_goal
+from swarm_tracking.core.tracking import TrackingDecision, keep_standoff, target_attraction, tracking_goal
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
@@ -62,6 +66,8 @@ def interaction_goal_with_avoidance(neighbours: np.ndarray, target, obstacle_poi
     if target is not None and (at_front or p.attraction_robots == "all"):
         pull = target_attraction(target[:2], p.attraction_gain, p.d_u if p.attraction_stop <= 0 else p.attraction_stop)
         goal = pull if goal is None else goal + pull
+    if goal is not None and target is not None and p.standoff >= 0:
+        goal = keep_standoff(goal, target[:2], p.robot_radius + p.target_radius + p.standoff)
     push = collision_avoidance(obstacle_points, p.safety_distance, p.avoidance_gain)
     if goal is None:
         return push if np.any(push) else None

@@ -66,6 +66,7 @@ class TargetTracker(RobotNode):
             virtual_distance=p.virtual_distance or None,
             target_half_angle=p.target_half_angle,
             tie_tolerance=p.tie_tolerance,
+            split_targets=p.split_targets,
         )
         stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
         chosen, tags = [], []

@@ -1,0 +1,221 @@
+"""Tracking benchmark (issue 10; paper §4.2, §5 eq. 2, §6): paired swarm runs through swarm_launch.
+
+Every variant runs the same seeds (same placement, same sensor noise, same per-robot mismatch):
+
+- ``ff``       the default swarm: eq. 2's v_p_hat in every tracking robot's translation;
+- ``no_ff``    the same without it (``swarm.target_feedforward=false``): translation from the lattice goal alone;
+- ``ekf``      the default swarm with the plain EKF in every estimator (``swarm.filter=ekf``);
+- ``nekf_nomis`` / ``ekf_nomis``  NEKF / EKF with the per-robot mismatch off (``mismatch.enabled=false``).
+
+Per run, from the recorded bag and ground truth (swarm_tracking.report): for each target, the time it
+first came within the sensing boundary d_max of a robot ("acquired"); from ``--settle`` s after that,
+the distance from the target to its nearest robot (mean, p95) and to the centroid of its group
+(the robots nearest to it within d_max); the robot-target contacts world_sim counted; the lattice
+convergence time; the odometry position RMSE and the target-velocity RMSE of the estimators.
+
+Summary (last-line JSON):
+- ``ff_tracking_ratio`` = nearest-robot distance (mean over the window, targets and seeds) without
+  the feed-forward / with it; ``ff_centroid_ratio`` the same for the group centroid;
+- ``nekf_swarm_ratio`` = {"mismatch": NEKF/EKF target-velocity RMSE with the mismatch on, "none": ... off}
+  (null for a pair that was not run), ``nekf_odom_ratio`` the same for the odometry position RMSE.
+
+A 60 s, 7-robot lockstep run takes minutes of wall time on a loaded 2-core machine; ``--variants`` picks
+the pairs to run.
+
+    .venv/bin/python bench/bench_tracking.py [--seeds 1 2 3] [--duration 60] [--robots 7]
+        [--variants ff no_ff ekf nekf_nomis ekf_nomis] [--settle 15] [--out DIR]
+
+Prints a table, and as the very last line one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarm_tracking.report import compute as comp
+from swarm_tracking.report.load import load_run
+
+VARIANTS: dict[str, list[str]] = {
+    "ff": [],
+    "no_ff": ["swarm.target_feedforward=false"],
+    "ekf": ["swarm.filter=ekf"],
+    "nekf_nomis": ["mismatch.enabled=false"],
+    "ekf_nomis": ["mismatch.enabled=false", "swarm.filter=ekf"],
+}
+
+
+def swarm_launch() -> str:
+    found = Path(sys.executable).parent / "swarm_launch"
+    return str(found) if found.exists() else (shutil.which("swarm_launch") or "swarm_launch")
+
+
+def run_one(out: Path, seed: int, variant: str, options) -> dict:
+    """One recorded swarm run of ``variant``; returns its metrics (see the module docstring)."""
+    bag = out / f"seed{seed}_{variant}"
+    if bag.exists():
+        shutil.rmtree(bag)
+    cmd = [swarm_launch(), "--robots", str(options.robots), "--targets", str(options.targets)]
+    cmd += ["--duration", str(options.duration), "--seed", str(seed), "--record", str(bag), "--quiet"]
+    cmd += ["--images", "none"]
+    for setting in VARIANTS[variant]:
+        cmd += ["--set", setting]
+    started = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, start_new_session=True)
+    wall = time.perf_counter() - started
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stderr[-2000:]}")
+    metrics = measure(bag, options.settle)
+    metrics["wall_s"] = wall
+    return metrics
+
+
+def measure(bag: Path, settle: float) -> dict:
+    run = load_run(bag)
+    scenario, source = comp.scenario_for(bag, None)
+    report, derived = comp.compute(run, scenario, source)
+    d_max = float(scenario["ir"]["d_max"])
+    t = derived.t
+    nearest = derived.nearest_robot_distance
+    centroid = derived.centroid_distance
+    targets = []
+    for j in range(0 if nearest is None else nearest.shape[1]):
+        seen = np.nonzero(nearest[:, j] <= d_max)[0]
+        entry: dict = {"acquired_s": None, "nearest_mean": None, "nearest_p95": None}
+        entry.update(centroid_mean=None, centroid_p95=None, kept_fraction=None)
+        if len(seen):
+            acquired = float(t[seen[0]])
+            window = t >= acquired + settle
+            entry["acquired_s"] = acquired
+            if window.any():
+                near = nearest[window, j]
+                cen = centroid[window, j]
+                entry["nearest_mean"] = float(near.mean())
+                entry["nearest_p95"] = float(np.percentile(near, 95))
+                entry["kept_fraction"] = float((nearest[t >= acquired, j] <= d_max).mean())
+                if np.isfinite(cen).any():
+                    entry["centroid_mean"] = float(np.nanmean(cen))
+                    entry["centroid_p95"] = float(np.nanpercentile(cen, 95))
+        targets.append(entry)
+    safety, estimation = report.get("safety", {}), report.get("estimation", {})
+    world = safety.get("world_contacts") or {}
+    lattice = report.get("lattice") or {}
+    return {
+        "targets": targets,
+        # world_sim counts contacts every substep; the bag's ticks only see some
+        "target_contacts": world.get("robot_target", safety.get("target_contacts")),
+        "world_contacts": world,
+        "min_target_clearance": (safety.get("min_clearance") or {}).get("robot_target"),
+        "convergence_s": lattice.get("convergence_time"),
+        "odom_position_rmse": estimation.get("odom_position_rmse"),
+        "target_velocity_rmse": estimation.get("target_velocity_rmse"),
+    }
+
+
+def _mean(values) -> float | None:
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.mean(values)) if values else None
+
+
+def _ratio(a, b) -> float | None:
+    return None if a is None or b is None or b <= 0 else a / b
+
+
+def summarize(results: dict) -> dict:
+    """results[variant][seed] -> metrics. Ratios over the seeds every paired variant ran."""
+
+    def over(variant: str, key: str, per_target: bool = False) -> float | None:
+        runs = results.get(variant, {})
+        if per_target:
+            return _mean([tg[key] for m in runs.values() for tg in m["targets"]])
+        return _mean([m[key] for m in runs.values()])
+
+    summary: dict = {
+        "ff_tracking_ratio": _ratio(over("no_ff", "nearest_mean", True), over("ff", "nearest_mean", True)),
+        "ff_centroid_ratio": _ratio(over("no_ff", "centroid_mean", True), over("ff", "centroid_mean", True)),
+        "nekf_swarm_ratio": {
+            "mismatch": _ratio(over("ff", "target_velocity_rmse"), over("ekf", "target_velocity_rmse")),
+            "none": _ratio(over("nekf_nomis", "target_velocity_rmse"), over("ekf_nomis", "target_velocity_rmse")),
+        },
+        "nekf_odom_ratio": {
+            "mismatch": _ratio(over("ff", "odom_position_rmse"), over("ekf", "odom_position_rmse")),
+            "none": _ratio(over("nekf_nomis", "odom_position_rmse"), over("ekf_nomis", "odom_position_rmse")),
+        },
+    }
+    for variant in results:
+        summary[variant] = {
+            "nearest_mean_m": over(variant, "nearest_mean", True),
+            "nearest_p95_max_m": max(
+                (tg["nearest_p95"] for m in results[variant].values() for tg in m["targets"] if tg["nearest_p95"]),
+                default=None,
+            ),
+            "centroid_mean_m": over(variant, "centroid_mean", True),
+            "target_contacts": sum(m["target_contacts"] or 0 for m in results[variant].values()),
+            "convergence_s": over(variant, "convergence_s"),
+            "odom_position_rmse": over(variant, "odom_position_rmse"),
+            "target_velocity_rmse": over(variant, "target_velocity_rmse"),
+        }
+    return summary
+
+
+def _f(v, fmt=".3f") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
+    p.add_argument("--robots", type=int, default=7)
+    p.add_argument("--targets", type=int, default=2)
+    p.add_argument("--settle", type=float, default=15.0, help="s after a target's acquisition before it is judged")
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
+    options = p.parse_args(argv)
+
+    out = options.out or Path(tempfile.mkdtemp(prefix="bench_tracking_"))
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict = {v: {} for v in options.variants}
+    print(
+        f"{'run':<22}{'nearest mean':>13}{'p95':>8}{'centroid':>10}{'contacts':>10}{'conv s':>8}"
+        f"{'odom rmse':>11}{'tv rmse':>9}{'wall s':>8}"
+    )
+    for seed in options.seeds:
+        for variant in options.variants:
+            m = run_one(out, seed, variant, options)
+            results[variant][seed] = m
+            near = _mean([tg["nearest_mean"] for tg in m["targets"]])
+            p95 = max((tg["nearest_p95"] for tg in m["targets"] if tg["nearest_p95"] is not None), default=None)
+            cen = _mean([tg["centroid_mean"] for tg in m["targets"]])
+            print(
+                f"{f'seed {seed} {variant}':<22}{_f(near):>13}{_f(p95):>8}{_f(cen):>10}"
+                f"{_f(m['target_contacts'], 'd'):>10}"
+                f"{_f(m['convergence_s'], '.1f'):>8}{_f(m['odom_position_rmse']):>11}"
+                f"{_f(m['target_velocity_rmse']):>9}{m['wall_s']:>8.0f}",
+                flush=True,
+            )
+    summary = summarize(results)
+    summary.update(
+        seeds=options.seeds,
+        duration_s=options.duration,
+        robots=options.robots,
+        targets=options.targets,
+        settle_s=options.settle,
+        bags=str(out),
+    )
+    (out / "bench_tracking.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
