@@ -141,7 +141,8 @@ def format_table(report: dict) -> str:
         lines += [
             "",
             f"tracking ({tr['assignment']})",
-            f"  {'target':<16} {'covered':>8} {'after':>7} {'centroid m':>11} {'p95':>7} {'final':>7} {'robots':>7}",
+            f"  {'target':<16} {'covered':>8} {'after':>7} {'centroid m':>11} {'p95':>7} {'final':>7} {'robots':>7}"
+            f" {'nearest p95':>12}",
         ]
         for t in tr["targets"]:
             cd = t["centroid_distance"]
@@ -149,8 +150,12 @@ def format_table(report: dict) -> str:
                 f"  {str(t['index']) + ' ' + t['appearance']:<16} {_f(t['coverage'], '.1%'):>8} "
                 f"{_f(t['coverage_after'], '.1%'):>7} "
                 f"{_f(cd['mean'], '.3f'):>11} {_f(cd['p95'], '.3f'):>7} {_f(t['centroid_distance_final'], '.3f'):>7} "
-                f"{t['robots_assigned_mean']:7.2f}"
+                f"{t['robots_assigned_mean']:7.2f} "
+                f"{_f((t.get('nearest_robot_after_acquired') or {}).get('p95'), '.3f'):>12}"
             )
+        lines.append(
+            f"  nearest p95: the target's nearest robot (m), {comp.ACQUIRED_SETTLE:g} s after it first came in d_max"
+        )
         if tr.get("declared_agreement") is not None:
             lines.append(
                 f"  robots' own target choice (tracking/target) agrees with ground truth {tr['declared_agreement']:.1%}"

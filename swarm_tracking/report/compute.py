@@ -64,6 +64,10 @@ def scenario_values(scenario: dict) -> dict:
     }
 
 
+#: s after a target first came within d_max of a robot before its nearest robot is judged (issue 10)
+ACQUIRED_SETTLE = 15.0
+
+
 def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None = None) -> tuple[dict, Derived]:
     """The report dict and the derived series. ``settle``: seconds after which the lattice is
     judged when it never converges (default: half the recorded duration)."""
@@ -160,8 +164,16 @@ def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None
         window = (t >= d.window_start) if d.window_start is not None else np.ones(len(t), bool)
         targets = []
         for j in range(M):
+            # issue 10: from ACQUIRED_SETTLE s after the target first came within d_max of a robot
+            seen = np.nonzero(d.nearest_robot_distance[:, j] <= sv["d_max"])[0]
+            acquired = float(t[seen[0]]) if len(seen) else None
+            after = t >= acquired + ACQUIRED_SETTLE if acquired is not None else np.zeros(len(t), bool)
+            kept = t >= acquired if acquired is not None else np.zeros(len(t), bool)
             targets.append(
                 {
+                    "acquired_s": acquired,
+                    "nearest_robot_after_acquired": m.window_stats(d.nearest_robot_distance[after, j]),
+                    "kept_after_acquired": m.fraction(cover[kept, j]) if kept.any() else None,
                     "index": j,
                     "appearance": names[j],
                     "coverage": m.fraction(cover[:, j]),
@@ -257,6 +269,12 @@ def headline(report: dict) -> dict:
         "min_clearance_robot_wall_m": (sf.get("min_clearance") or {}).get("robot_wall"),
         "target_coverage_min": tr.get("coverage_min"),
         "target_coverage": [t["coverage"] for t in tr.get("targets", [])],
+        "target_nearest_p95_after_acquired": [
+            t["nearest_robot_after_acquired"]["p95"]
+            for t in tr.get("targets", [])
+            if "nearest_robot_after_acquired" in t
+        ],
+        "target_contacts": sf.get("target_contacts"),
         "target_coverage_after_min": tr.get("coverage_after_min"),
     }
 
