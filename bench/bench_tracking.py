@@ -5,6 +5,7 @@ Every variant runs the same seeds (same placement, same sensor noise, same per-r
 - ``ff``       the default swarm: eq. 2's v_p_hat in every tracking robot's translation;
 - ``no_ff``    the same without it (``swarm.target_feedforward=false``): translation from the lattice goal alone;
 - ``ekf``      the default swarm with the plain EKF in every estimator (``swarm.filter=ekf``);
+- ``paper_rv`` the paper's r_v rule alone, d_v = 2 d_u, no added pull (``swarm.attraction_gain=0``);
 - ``nekf_nomis`` / ``ekf_nomis``  NEKF / EKF with the per-robot mismatch off (``mismatch.enabled=false``).
 
 Per run, from the recorded bag and ground truth (swarm_tracking.report): for each target, the time it
@@ -49,6 +50,7 @@ VARIANTS: dict[str, list[str]] = {
     "ff": [],
     "no_ff": ["swarm.target_feedforward=false"],
     "ekf": ["swarm.filter=ekf"],
+    "paper_rv": ["swarm.attraction_gain=0", "swarm.virtual_distance=2.0"],
     "nekf_nomis": ["mismatch.enabled=false"],
     "ekf_nomis": ["mismatch.enabled=false", "swarm.filter=ekf"],
 }
@@ -62,6 +64,8 @@ def swarm_launch() -> str:
 def run_one(out: Path, seed: int, variant: str, options) -> dict:
     """One recorded swarm run of ``variant``; returns its metrics (see the module docstring)."""
     bag = out / f"seed{seed}_{variant}"
+    if options.reuse and (bag / "summary.json").exists():  # a finished run of the same settings
+        return {**measure(bag, options.settle), "wall_s": 0.0}
     if bag.exists():
         shutil.rmtree(bag)
     cmd = [swarm_launch(), "--robots", str(options.robots), "--targets", str(options.targets)]
@@ -180,6 +184,7 @@ def main(argv=None) -> int:
     p.add_argument("--settle", type=float, default=15.0, help="s after a target's acquisition before it is judged")
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
+    p.add_argument("--reuse", action="store_true", help="measure a finished run found in --out instead of rerunning it")
     options = p.parse_args(argv)
 
     out = options.out or Path(tempfile.mkdtemp(prefix="bench_tracking_"))

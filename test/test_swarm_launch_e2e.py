@@ -75,3 +75,20 @@ def test_the_report_draws_its_figures(default_run):
     pngs = {p.name for p in (run_dir / "report").glob("*.png")}
     assert len(pngs) >= 8, pngs
     assert all((run_dir / "report" / name).stat().st_size > 10_000 for name in pngs)
+
+
+def test_every_target_keeps_a_close_robot_and_no_robot_touches_one(default_run):
+    """issue 10: once a target came within some robot's sensing boundary it stays within one, its
+    nearest robot stays close from 15 s after that, and no robot touches a target (world_sim's
+    counters, every substep). Before issue 10: red's nearest robot at p95 2.4 m, 2 contacts."""
+    _, _, report = default_run
+    for target in report["tracking"]["targets"]:
+        assert target["acquired_s"] is not None, target
+        assert target["kept_after_acquired"] >= 0.95, target
+        assert target["nearest_robot_after_acquired"]["p95"] <= NEAREST_P95_M, target
+    assert report["safety"]["world_contacts"]["robot_target"] == 0, report["safety"]
+    assert report["safety"]["min_clearance"]["robot_target"] > 0.03, report["safety"]  # the 0.05 m standoff
+
+
+#: each target's nearest robot at p95 (m), from 15 s after acquisition; issue 10 aims at 1.5 (1.5 d_u)
+NEAREST_P95_M = 2.0
