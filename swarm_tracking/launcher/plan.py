@@ -116,7 +116,9 @@ def robot_parameters(scenario: dict) -> dict:
                 "attraction_gain": float(swarm["attraction_gain"]),
             }
         },
-        node_section("hybrid_servo"): {"ros__parameters": {"translation_feedforward": bool(swarm["target_feedforward"])}},
+        node_section("hybrid_servo"): {
+            "ros__parameters": {"translation_feedforward": bool(swarm["target_feedforward"])}
+        },
         node_section("nekf_estimator"): {"ros__parameters": {"filter": str(swarm["filter"])}},
         node_section("base_driver"): {
             "ros__parameters": {
