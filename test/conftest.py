@@ -40,6 +40,7 @@ MODULE_TIERS = {
     "test_camera_render": "unit",
     "test_conventions": "proc",
     "test_dds_profile": "unit",
+    "test_determinism": "e2e",
     "test_ekf": "unit",
     "test_fuzz_nodes": "ros",
     "test_interaction": "unit",

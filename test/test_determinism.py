@@ -1,0 +1,139 @@
+"""Determinism, also under load (issue 11, deliverable 3): two `swarm_launch` runs of the same
+scenario and seed, lockstep and recorded, give identical ground truth, even when the second one
+shares the machine with another whole swarm (launcher, robots, world_sim, recorder) in another
+ROS domain; a different seed gives a different run.
+
+Two witnesses per run: world_sim's own ``ground_truth_sha256`` (summary.json: float64 poses of
+every tick) and sha256 digests of the recorded /world/robots and /world/targets messages, read
+back from the bag with the ``mcap`` reader (each message's CDR payload, in the order the
+recorder wrote them). Phase 1 runs the reference alone; phase 2 runs the repeat (this domain)
+and the load swarm (the next domain, another seed) at the same time, and checks that their
+ticking overlapped. Real processes, real DDS, real MCAP.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from rosproc import executable
+
+# 3 phases' worth of budget: each run is 3 robots x 8 simulated s (160 ticks), 0.5-3 wall min
+pytestmark = [pytest.mark.timeout(1500)]
+
+ROBOTS, DURATION, SEED, OTHER_SEED = 3, 8.0, 7, 8
+TICKS = int(round(DURATION * 20))
+GROUND_TRUTH = ("/world/robots", "/world/targets")
+
+
+def other_domain(env: dict) -> str:
+    """A ROS domain beside the test's own (valid ids 0..101 on Linux with Fast DDS's port map)."""
+    mine = int(env.get("ROS_DOMAIN_ID", "0"))
+    return str(mine + 1 if mine < 101 else mine - 1)
+
+
+def launch(run_dir: Path, env: dict, seed: int) -> subprocess.Popen:
+    argv = [
+        executable("swarm_launch"),
+        *("--robots", str(ROBOTS), "--duration", str(DURATION), "--seed", str(seed)),
+        *("--mode", "lockstep", "--record", str(run_dir), "--quiet"),
+        # a slow tick on a loaded 2-core machine must stay slow, not late (a late robot keeps
+        # its last command, which would make the run depend on timing)
+        *("--set", "lockstep_timeout=60"),
+    ]
+    return subprocess.Popen(
+        argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+
+
+def finish(proc: subprocess.Popen, run_dir: Path, timeout: float = 900.0) -> dict:
+    """Wait for one launcher run; return its summary plus the bag's ground-truth digests."""
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired as exc:
+        os.killpg(proc.pid, 2)  # SIGINT: the launcher stops its children and finalises the bag
+        out, err = proc.communicate(timeout=60)
+        raise AssertionError(f"swarm_launch did not finish in {timeout} s\n{out[-2000:]}\n{err[-2000:]}") from exc
+    assert proc.returncode == 0, f"swarm_launch exit {proc.returncode}\n{out[-3000:]}\n{err[-3000:]}"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    summary["finished_at"] = (run_dir / "summary.json").stat().st_mtime
+    summary["bag"] = bag_digests(run_dir)
+    return summary
+
+
+def bag_digests(run_dir: Path) -> dict:
+    """Per ground-truth topic: message count, stamps, sha256 of the CDR payloads in written order."""
+    meta = yaml.safe_load((run_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    hashes = {topic: hashlib.sha256() for topic in GROUND_TRUTH}
+    stamps: dict[str, list[int]] = {topic: [] for topic in GROUND_TRUTH}
+    firsts: dict[str, bytes] = {}
+    for name in meta["relative_file_paths"]:
+        with open(run_dir / name, "rb") as f:
+            for _, channel, message in make_reader(f).iter_messages(topics=list(GROUND_TRUTH), log_time_order=False):
+                hashes[channel.topic].update(len(message.data).to_bytes(4, "little") + message.data)
+                firsts.setdefault(channel.topic, message.data)
+                # std_msgs/Header first: 4 bytes CDR encapsulation, int32 sec, uint32 nanosec
+                sec = int.from_bytes(message.data[4:8], "little", signed=True)
+                nsec = int.from_bytes(message.data[8:12], "little")
+                stamps[channel.topic].append(sec * 10**9 + nsec)
+    return {
+        topic: {"count": len(stamps[topic]), "stamps": stamps[topic], "sha256": hashes[topic].hexdigest(),
+                "first": firsts.get(topic, b"")}
+        for topic in GROUND_TRUTH
+    }
+
+
+def check_complete(summary: dict, name: str) -> None:
+    """Every tick ran, nobody was late (a late tick makes a run timing-dependent), and the bag
+    holds the ground truth of every tick plus the final state, once each, in stamp order."""
+    assert summary["mode"] == "lockstep" and summary["ticks"] == TICKS, (name, summary["ticks"])
+    late = {r["name"]: r["late_ticks"] for r in summary["robots"] if r["late_ticks"]}
+    assert not late, f"{name}: late robot-ticks {late}"
+    assert all(r["commands"] == TICKS and r["distance_travelled"] > 0.01 for r in summary["robots"]), name
+    dt_ns = 50_000_000
+    for topic, bag in summary["bag"].items():
+        assert bag["stamps"] == [k * dt_ns for k in range(TICKS + 1)], f"{name}: {topic} stamps in the bag"
+
+
+def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_differs(tmp_path, ros_env):
+    # phase 1: the reference, alone on the machine (but for whatever else runs there)
+    reference = finish(launch(tmp_path / "reference", ros_env, SEED), tmp_path / "reference")
+    check_complete(reference, "reference")
+
+    # phase 2: the repeat in this domain while a second swarm (another seed, recorded too) runs
+    # in the next domain: its processes load the cores and its DDS traffic shares the host
+    load_env = dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env))
+    load = launch(tmp_path / "load", load_env, OTHER_SEED)
+    try:
+        time.sleep(2.0)  # the load swarm's start-up (process spawn, discovery) runs beside ours too
+        repeat = finish(launch(tmp_path / "repeat", ros_env, SEED), tmp_path / "repeat")
+    finally:
+        loaded = finish(load, tmp_path / "load")
+    check_complete(repeat, "repeat")
+    check_complete(loaded, "load")
+
+    # the load really overlapped the repeat's ticking: summary.json is written at the last tick
+    def ticking(s: dict) -> tuple[float, float]:
+        return s["finished_at"] - s["wall_time"], s["finished_at"]
+
+    (r0, r1), (l0, l1) = ticking(repeat), ticking(loaded)
+    overlap = max(0.0, min(r1, l1) - max(r0, l0))
+    assert overlap >= 0.5 * (r1 - r0), f"the load swarm overlapped only {overlap:.1f} s of the repeat's {r1 - r0:.1f} s"
+
+    # same scenario and seed: bit-identical ground truth, by both witnesses
+    assert repeat["ground_truth_sha256"] == reference["ground_truth_sha256"], "world_sim's ground-truth digest"
+    for topic in GROUND_TRUTH:
+        assert repeat["bag"][topic]["sha256"] == reference["bag"][topic]["sha256"], f"recorded {topic} differs"
+    assert [r["final_pose"] for r in repeat["robots"]] == [r["final_pose"] for r in reference["robots"]]
+
+    # another seed: another run (other placement from the very first message on)
+    assert loaded["ground_truth_sha256"] != reference["ground_truth_sha256"]
+    assert loaded["bag"]["/world/robots"]["sha256"] != reference["bag"]["/world/robots"]["sha256"]
+    assert loaded["bag"]["/world/robots"]["first"] != reference["bag"]["/world/robots"]["first"]
