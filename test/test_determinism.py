@@ -8,7 +8,8 @@ every tick) and sha256 digests of the recorded /world/robots and /world/targets 
 back from the bag with the ``mcap`` reader (each message's CDR payload, in the order the
 recorder wrote them). Phase 1 runs the reference alone; phase 2 runs the repeat (this domain)
 and the load swarm (the next domain, another seed) at the same time, and checks that their
-ticking overlapped. Real processes, real DDS, real MCAP.
+ticking overlapped. A realtime pair checks what realtime keeps fixed (README, architecture §4).
+Real processes, real DDS, real MCAP.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import yaml
 from mcap.reader import make_reader
 from rosproc import executable
 
-# 3 phases' worth of budget: each run is 3 robots x 8 simulated s (160 ticks), 0.5-3 wall min
+# each run is 3 robots x 8 simulated s (160 ticks): 0.5-3 wall minutes on a loaded 2-core machine
 pytestmark = [pytest.mark.timeout(1500)]
 
 ROBOTS, DURATION, SEED, OTHER_SEED = 3, 8.0, 7, 8
@@ -39,11 +40,11 @@ def other_domain(env: dict) -> str:
     return str(mine + 1 if mine < 101 else mine - 1)
 
 
-def launch(run_dir: Path, env: dict, seed: int) -> subprocess.Popen:
+def launch(run_dir: Path, env: dict, seed: int, mode: str = "lockstep") -> subprocess.Popen:
     argv = [
         executable("swarm_launch"),
         *("--robots", str(ROBOTS), "--duration", str(DURATION), "--seed", str(seed)),
-        *("--mode", "lockstep", "--record", str(run_dir), "--quiet"),
+        *("--mode", mode, "--record", str(run_dir), "--quiet"),
         # a slow tick on a loaded 2-core machine must stay slow, not late (a late robot keeps
         # its last command, which would make the run depend on timing)
         *("--set", "lockstep_timeout=60"),
@@ -84,8 +85,12 @@ def bag_digests(run_dir: Path) -> dict:
                 nsec = int.from_bytes(message.data[8:12], "little")
                 stamps[channel.topic].append(sec * 10**9 + nsec)
     return {
-        topic: {"count": len(stamps[topic]), "stamps": stamps[topic], "sha256": hashes[topic].hexdigest(),
-                "first": firsts.get(topic, b"")}
+        topic: {
+            "count": len(stamps[topic]),
+            "stamps": stamps[topic],
+            "sha256": hashes[topic].hexdigest(),
+            "first": firsts.get(topic, b""),
+        }
         for topic in GROUND_TRUTH
     }
 
@@ -137,3 +142,20 @@ def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_diffe
     assert loaded["ground_truth_sha256"] != reference["ground_truth_sha256"]
     assert loaded["bag"]["/world/robots"]["sha256"] != reference["bag"]["/world/robots"]["sha256"]
     assert loaded["bag"]["/world/robots"]["first"] != reference["bag"]["/world/robots"]["first"]
+
+
+def test_realtime_keeps_the_seeded_parts_the_same(tmp_path, ros_env):
+    """Realtime (README, docs/architecture.md §4): what does not depend on scheduling stays fixed.
+    Two realtime runs of the same seed at once, one per domain, each loading the other: the same
+    stamps, the same initial placement (the first /world/robots message) and the same /world/targets
+    stream, though which command meets which tick is up to the scheduler."""
+    envs = {"a": ros_env, "b": dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env))}
+    procs = {name: launch(tmp_path / name, env, SEED, mode="realtime") for name, env in envs.items()}
+    runs = {name: finish(proc, tmp_path / name) for name, proc in procs.items()}
+    for name, run in runs.items():
+        assert run["mode"] == "realtime" and run["ticks"] == TICKS, (name, run["ticks"])
+        for topic, bag in run["bag"].items():
+            assert bag["stamps"] == [k * 50_000_000 for k in range(TICKS + 1)], f"{name}: {topic} stamps in the bag"
+    a, b = runs["a"]["bag"], runs["b"]["bag"]
+    assert a["/world/targets"]["sha256"] == b["/world/targets"]["sha256"]
+    assert a["/world/robots"]["first"] == b["/world/robots"]["first"]

@@ -340,12 +340,20 @@ class WorldSim(Node):
             return
         deadline = time.monotonic() + self.scenario["startup_timeout"]
 
+        def reaches(pub, i: int) -> bool:
+            # Lockstep: a count > 0 is not enough, the recorder subscribes every sensor topic too,
+            # and a reader the writer has not matched yet misses tick 0 (volatile), so the robot
+            # never answers it (a lockstep_timeout stall and a late tick). Wait until a reader of
+            # the robot's namespace is in the graph and the writer has matched every reader.
+            if self.mode != "lockstep":
+                return pub.get_subscription_count() > 0  # realtime may lose a tick anyway
+            readers = self.get_subscriptions_info_by_topic(pub.topic_name)
+            ns = f"/{robot_namespace(i)}"
+            return any(r.node_namespace == ns for r in readers) and pub.get_subscription_count() >= len(readers)
+
         def ready(i: int) -> bool:
-            return (
-                self.count_publishers(self.command_topics[i]) > 0
-                and self.sweep_pubs[i].get_subscription_count() > 0
-                and self.wheel_pubs[i].get_subscription_count() > 0
-                and self.image_pubs[i].get_subscription_count() > 0
+            return self.count_publishers(self.command_topics[i]) > 0 and all(
+                reaches(pubs[i], i) for pubs in (self.sweep_pubs, self.wheel_pubs, self.image_pubs, self.info_pubs)
             )
 
         while time.monotonic() < deadline:
