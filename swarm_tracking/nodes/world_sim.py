@@ -343,13 +343,14 @@ class WorldSim(Node):
         def reaches(pub, i: int) -> bool:
             # Lockstep: a count > 0 is not enough, the recorder subscribes every sensor topic too,
             # and a reader the writer has not matched yet misses tick 0 (volatile), so the robot
-            # never answers it (a lockstep_timeout stall and a late tick). Wait until a reader of
-            # the robot's namespace is in the graph and the writer has matched every reader.
+            # never answers it (a lockstep_timeout stall and a late tick). Wait until a reader in
+            # the namespace of the robot's command publisher is in the graph and the writer has
+            # matched every reader it knows of.
             if self.mode != "lockstep":
                 return pub.get_subscription_count() > 0  # realtime may lose a tick anyway
+            robot_ns = {p.node_namespace for p in self.get_publishers_info_by_topic(self.command_topics[i])}
             readers = self.get_subscriptions_info_by_topic(pub.topic_name)
-            ns = f"/{robot_namespace(i)}"
-            return any(r.node_namespace == ns for r in readers) and pub.get_subscription_count() >= len(readers)
+            return any(r.node_namespace in robot_ns for r in readers) and pub.get_subscription_count() >= len(readers)
 
         def ready(i: int) -> bool:
             return self.count_publishers(self.command_topics[i]) > 0 and all(
