@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -59,7 +60,7 @@ def finish(proc: subprocess.Popen, run_dir: Path, timeout: float = 900.0) -> dic
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired as exc:
-        os.killpg(proc.pid, 2)  # SIGINT: the launcher stops its children and finalises the bag
+        os.killpg(proc.pid, signal.SIGINT)  # the launcher stops its children and finalises the bag
         out, err = proc.communicate(timeout=60)
         raise AssertionError(f"swarm_launch did not finish in {timeout} s\n{out[-2000:]}\n{err[-2000:]}") from exc
     assert proc.returncode == 0, f"swarm_launch exit {proc.returncode}\n{out[-3000:]}\n{err[-3000:]}"
@@ -151,7 +152,13 @@ def test_realtime_keeps_the_seeded_parts_the_same(tmp_path, ros_env):
     stream, though which command meets which tick is up to the scheduler."""
     envs = {"a": ros_env, "b": dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env))}
     procs = {name: launch(tmp_path / name, env, SEED, mode="realtime") for name, env in envs.items()}
-    runs = {name: finish(proc, tmp_path / name) for name, proc in procs.items()}
+    try:
+        runs = {name: finish(proc, tmp_path / name) for name, proc in procs.items()}
+    finally:
+        for proc in procs.values():  # a failed first run must not leave the second running
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+                proc.communicate(timeout=60)
     for name, run in runs.items():
         assert run["mode"] == "realtime" and run["ticks"] == TICKS, (name, run["ticks"])
         for topic, bag in run["bag"].items():
