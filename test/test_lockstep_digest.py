@@ -1,13 +1,13 @@
 """Lockstep is a pure function of scenario and seed (hard rule): a short run of world_sim and three
-robot processes, real DDS, must reproduce the ground truth recorded before any speed work.
+robot processes, real DDS, must reproduce the recorded ground truth.
 
 world_sim hashes its ground-truth stream (robot poses then target poses of every tick, float64
 bytes, sha256) into its summary. GROUND_TRUTH_SHA256 was first recorded on main before the speed
 work of issue 9 (d122df1: d873b6cf...), which left it unchanged; issue 10 changed behaviour on
 purpose (the world's per-robot wheel mismatch on by default, eq. 2's translation feed-forward, the
-target standoff, s1/s2 among robots bound for the same target) and recorded it anew. A change that is meant to change behaviour (physics, controllers, sensor
-models, the scenario) must update the constant on purpose and say so in its commit; a speed change
-must leave it alone.
+target standoff, s1/s2 among robots bound for the same target) and recorded it anew. A change
+that is meant to change behaviour (physics, controllers, sensor models, the scenario) must update
+the constant on purpose and say so in its commit; a speed change must leave it alone.
 """
 
 from __future__ import annotations
