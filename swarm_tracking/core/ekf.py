@@ -292,7 +292,14 @@ class TargetTrackingEkf:
         innovation = _measurement_residual(z, self.measurement_model(self._kf.x))
         S = H @ self._kf.P @ H.T + R
         self.last_innovation = innovation
-        if float(innovation @ np.linalg.solve(S, innovation)) > self.gate_chi2:
+        try:
+            nis = float(innovation @ np.linalg.solve(S, innovation)) if np.all(np.isfinite(S)) else math.nan
+        except np.linalg.LinAlgError:
+            nis = math.nan
+        if not math.isfinite(nis):  # a degenerate covariance (found by test_fuzz_nodes): the track is lost
+            self._initialise_target(z, R, target_id)
+            return True
+        if nis > self.gate_chi2:
             self.gate_misses += 1
             if self.gate_misses >= self.gate_misses_to_reinit:
                 self._initialise_target(z, R, target_id)
