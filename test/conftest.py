@@ -45,6 +45,7 @@ MODULE_TIERS = {
     "test_interaction": "unit",
     "test_launch": "unit",
     "test_layers": "unit",
+    "test_lockstep_barrier": "unit",
     "test_lockstep_digest": "proc",
     "test_lockstep_under_load": "e2e",
     "test_multihost": "e2e",

@@ -23,9 +23,7 @@ Every parameter is read_only: the world is built from them at start-up.
 from __future__ import annotations
 
 import difflib
-import hashlib
 import json
-import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -34,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PoseArray
+from geometry_msgs.msg import PoseArray
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -43,9 +41,17 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
 from std_msgs.msg import Empty
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from swarm_tracking import localhost_discovery_default
+from swarm_tracking.core.lockstep import LockstepBarrier
+from swarm_tracking.core.run_summary import (
+    GroundTruthDigest,
+    MinClearance,
+    format_summary,
+    robot_entry,
+    target_entry,
+)
 from swarm_tracking.core.scenario import (
     PARAMETER_RANGES,
     ScenarioError,
@@ -56,6 +62,7 @@ from swarm_tracking.core.scenario import (
 )
 from swarm_tracking.core.world import World
 from swarm_tracking.ros import convert
+from swarm_tracking.ros.markers import world_markers
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
 from swarm_tracking.ros.runtime import make_executor
@@ -90,7 +97,6 @@ class CommandSlot:
     torques: np.ndarray = field(default_factory=lambda: np.zeros(3))
     stamp_ns: int = -1
     received: int = 0
-    late_ticks: int = 0
     dropped: dict = field(default_factory=dict)
 
 
@@ -111,13 +117,13 @@ class WorldSim(Node):
         self.diagnostics_every = max(1, int(round(1.0 / self.dt)))
         self.summary_path = self.get_parameter("summary_path").value
         self.print_summary = self.get_parameter("print_summary").value
-        self.min_clearance = {"robot_robot": math.inf, "robot_wall": math.inf, "robot_target": math.inf}
+        self.min_clearance = MinClearance()
         self.wall_start = time.monotonic()
         self.wall_run_start = self.wall_start
         self.cpu_run_start = time.process_time()
         # sha256 of the ground-truth stream (robot poses then target poses of every tick, float64
         # bytes): a lockstep run is a pure function of scenario and seed, so this proves it
-        self.ground_truth_hash = hashlib.sha256()
+        self.ground_truth_hash = GroundTruthDigest()
 
         qos = sensor_qos(self.mode)
         self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE)
@@ -127,6 +133,7 @@ class WorldSim(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
         self.sweep_pubs, self.image_pubs, self.info_pubs, self.wheel_pubs = [], [], [], []
         self.commands = [CommandSlot() for _ in range(self.world.robot_count)]
+        self.barrier = LockstepBarrier(self.world.robot_count, sc["lockstep_timeout"])
         self.command_topics = []
         self.command_subs = []
         self._warned: set[str] = set()
@@ -245,60 +252,24 @@ class WorldSim(Node):
         target_xy, target_v = self.world.targets_at()
         yaw = np.arctan2(target_v[:, 1], target_v[:, 0]) if len(target_v) else np.zeros(0)
         targets = np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3))
-        self.ground_truth_hash.update(np.ascontiguousarray(robots, dtype=np.float64).tobytes())
-        self.ground_truth_hash.update(np.ascontiguousarray(targets, dtype=np.float64).tobytes())
+        self.ground_truth_hash.update(robots, targets)
         self.robots_pub.publish(convert.pose_array(robots, stamp, "world"))
         self.targets_pub.publish(convert.pose_array(targets, stamp, "world"))
 
     def markers(self, stamp) -> MarkerArray:
         """Arena, robots (with heading) and targets for Foxglove/RViz, frame `world`."""
-        out = MarkerArray()
-        width, height = self.world.arena_size
-        radius, robot_h = self.scenario["robot"]["radius"], self.scenario["robot"]["height"]
-
-        def marker(ns: str, ident: int, kind: int) -> Marker:
-            m = Marker()
-            m.header.stamp, m.header.frame_id = stamp, "world"
-            m.ns, m.id, m.type, m.action = ns, ident, kind, Marker.ADD
-            m.pose.orientation.w = 1.0
-            m.color.a = 1.0
-            return m
-
-        walls = marker("arena", 0, Marker.LINE_STRIP)
-        walls.scale.x = 0.05
-        walls.color.r = walls.color.g = walls.color.b = 0.7
-        walls.points = [Point(x=x, y=y, z=0.0) for x, y in ((0, 0), (width, 0), (width, height), (0, height), (0, 0))]
-        out.markers.append(walls)
-        for i, (x, y, yaw) in enumerate(self.world.poses()):
-            body = marker("robots", i, Marker.CYLINDER)
-            body.pose.position.x, body.pose.position.y, body.pose.position.z = float(x), float(y), robot_h / 2
-            body.scale.x = body.scale.y = 2 * radius
-            body.scale.z = robot_h
-            body.color.r, body.color.g, body.color.b = 0.25, 0.25, 0.3
-            arrow = marker("headings", i, Marker.ARROW)
-            arrow.pose.position.x, arrow.pose.position.y, arrow.pose.position.z = float(x), float(y), robot_h + 0.02
-            qx, qy, qz, qw = convert.yaw_quaternion(float(yaw))
-            arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z, arrow.pose.orientation.w = (
-                qx,
-                qy,
-                qz,
-                qw,
-            )
-            arrow.scale.x, arrow.scale.y, arrow.scale.z = radius * 1.5, 0.04, 0.04
-            arrow.color.r, arrow.color.g, arrow.color.b = 1.0, 1.0, 1.0
-            label = marker("labels", i, Marker.TEXT_VIEW_FACING)
-            label.pose.position.x, label.pose.position.y, label.pose.position.z = float(x), float(y), robot_h + 0.25
-            label.scale.z = 0.2
-            label.text = robot_namespace(i)
-            out.markers.extend([body, arrow, label])
         target_xy, _ = self.world.targets_at()
-        for j, (xy, r, rgb) in enumerate(zip(target_xy, self.world.target_radius, self.world.target_rgb)):
-            ball = marker("targets", j, Marker.SPHERE)
-            ball.pose.position.x, ball.pose.position.y, ball.pose.position.z = float(xy[0]), float(xy[1]), float(r)
-            ball.scale.x = ball.scale.y = ball.scale.z = 2 * float(r)
-            ball.color.r, ball.color.g, ball.color.b = (c / 255.0 for c in rgb)
-            out.markers.append(ball)
-        return out
+        return world_markers(
+            stamp,
+            self.world.arena_size,
+            self.world.poses(),
+            self.scenario["robot"]["radius"],
+            self.scenario["robot"]["height"],
+            [robot_namespace(i) for i in range(self.world.robot_count)],
+            target_xy,
+            self.world.target_radius,
+            self.world.target_rgb,
+        )
 
     def diagnostics(self, stamp) -> DiagnosticArray:
         arr = DiagnosticArray()
@@ -315,7 +286,7 @@ class WorldSim(Node):
         ]
         arr.status.append(world)
         for i, slot in enumerate(self.commands):
-            late = slot.late_ticks > 0 or bool(slot.dropped)
+            late = self.barrier.late_ticks[i] > 0 or bool(slot.dropped)
             status = DiagnosticStatus(
                 name=f"world_sim: {robot_namespace(i)}",
                 hardware_id=robot_namespace(i),
@@ -323,7 +294,7 @@ class WorldSim(Node):
                 message="late or dropped commands" if late else "ok",
             )
             status.values = [
-                KeyValue(key="late_ticks", value=str(slot.late_ticks)),
+                KeyValue(key="late_ticks", value=str(self.barrier.late_ticks[i])),
                 KeyValue(key="commands", value=str(slot.received)),
                 KeyValue(key="contacts", value=str(int(self.world.contacts.total[i]))),
                 KeyValue(key="dropped", value=json.dumps(slot.dropped)),
@@ -378,23 +349,20 @@ class WorldSim(Node):
         return bool(opened)
 
     def _await_commands(self) -> None:
-        live = self.live_robots()
-        deadline = time.monotonic() + self.scenario["lockstep_timeout"]
+        """The lockstep barrier (core.lockstep): spin until every live robot answered this tick or its time is up."""
+        self.barrier.open(self.time_ns, self.live_robots(), time.monotonic())
         while True:
-            pending = [i for i in live if self.commands[i].stamp_ns != self.time_ns]
-            if not pending:
+            step = self.barrier.poll([slot.stamp_ns for slot in self.commands], time.monotonic())
+            if step.done:
                 return
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                for i in pending:
-                    self.commands[i].late_ticks += 1
+            if step.timed_out:
                 self.get_logger().warning(
-                    f"tick {self.ticks_done}: no command from {', '.join(map(robot_namespace, pending))} "
+                    f"tick {self.ticks_done}: no command from {', '.join(map(robot_namespace, step.pending))} "
                     f"within {self.scenario['lockstep_timeout']} s; keeping their last command",
                     throttle_duration_sec=5.0,
                 )
                 return
-            self.executor_.spin_once(timeout_sec=min(remaining, 0.05))
+            self.executor_.spin_once(timeout_sec=min(step.remaining, 0.05))
 
     def _pace_realtime(self) -> None:
         target_wall = self.wall_run_start + (self.time_ns * 1e-9 + self.dt) / self.scenario["real_time_factor"]
@@ -431,8 +399,7 @@ class WorldSim(Node):
         return summary
 
     def _track_clearance(self) -> None:
-        for key, value in zip(self.min_clearance, self.world.min_clearances()):
-            self.min_clearance[key] = min(self.min_clearance[key], value)
+        self.min_clearance.update(self.world.min_clearances())
 
     def summary(self) -> dict:
         wall = time.monotonic() - self.wall_run_start
@@ -448,54 +415,25 @@ class WorldSim(Node):
             "real_time_factor": (self.time_ns * 1e-9) / wall if wall > 0 else None,
             "cpu_seconds": time.process_time() - self.cpu_run_start,  # this process, all threads, since tick 0
             "ground_truth_sha256": self.ground_truth_hash.hexdigest(),
-            "min_clearance": {k: (None if math.isinf(v) else v) for k, v in self.min_clearance.items()},
+            "min_clearance": self.min_clearance.as_dict(),
             "robots": [
-                {
-                    "name": robot_namespace(i),
-                    "final_pose": [round(float(v), 4) for v in self.world.poses()[i]],
-                    "distance_travelled": float(self.world.distance_travelled[i]),
-                    "contacts": {
-                        "robot": int(self.world.contacts.robot_robot[i]),
-                        "wall": int(self.world.contacts.robot_wall[i]),
-                        "target": int(self.world.contacts.robot_target[i]),
-                    },
-                    "commands": self.commands[i].received,
-                    "late_ticks": self.commands[i].late_ticks,
-                    "dropped_commands": dict(self.commands[i].dropped),
-                }
+                robot_entry(
+                    robot_namespace(i),
+                    self.world.poses()[i],
+                    self.world.distance_travelled[i],
+                    (
+                        self.world.contacts.robot_robot[i],
+                        self.world.contacts.robot_wall[i],
+                        self.world.contacts.robot_target[i],
+                    ),
+                    self.commands[i].received,
+                    self.barrier.late_ticks[i],
+                    self.commands[i].dropped,
+                )
                 for i in range(self.world.robot_count)
             ],
-            "targets": [
-                {"appearance": t["appearance"], "final_position": [round(float(v), 4) for v in xy]}
-                for t, xy in zip(self.scenario["targets"], target_xy)
-            ],
+            "targets": [target_entry(t["appearance"], xy) for t, xy in zip(self.scenario["targets"], target_xy)],
         }
-
-
-def format_summary(summary: dict) -> str:
-    rtf = summary["real_time_factor"]
-    clear = summary["min_clearance"]
-    fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-    lines = [
-        f"world_sim: scenario {summary['scenario']!r} ({summary['mode']}, seed {summary['seed']}): "
-        f"{summary['ticks']} ticks, {summary['sim_time']:.2f} s simulated in {summary['wall_time']:.2f} s wall"
-        + (f" (real-time factor {rtf:.1f})" if rtf else ""),
-        f"min clearance (m): robot-robot {fmt(clear['robot_robot'])}, robot-wall {fmt(clear['robot_wall'])}, "
-        f"robot-target {fmt(clear['robot_target'])}",
-        f"ground truth sha256 {summary.get('ground_truth_sha256', '-')}",
-        f"{'robot':<10} {'x':>7} {'y':>7} {'yaw':>7} {'travel m':>9} {'contacts':>9} {'commands':>9} "
-        f"{'late':>5} {'dropped':>8}",
-    ]
-    for r in summary["robots"]:
-        x, y, yaw = r["final_pose"]
-        contacts = sum(r["contacts"].values())
-        lines.append(
-            f"{r['name']:<10} {x:7.3f} {y:7.3f} {yaw:7.3f} {r['distance_travelled']:9.3f} {contacts:9d} "
-            f"{r['commands']:9d} {r['late_ticks']:5d} {sum(r['dropped_commands'].values()):8d}"
-        )
-    for j, t in enumerate(summary["targets"]):
-        lines.append(f"target {j} ({t['appearance']}): final position {t['final_position']}")
-    return "\n".join(lines)
 
 
 def main(args=None) -> int:
