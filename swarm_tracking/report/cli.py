@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from swarm_tracking.report import compute as comp
+from swarm_tracking.report import rundir
 from swarm_tracking.report.load import BagError, load_run
 
 
@@ -40,7 +41,7 @@ def make_report(
     scen, source = comp.scenario_for(bag, scenario)
     report, derived = comp.compute(run, scen, source, settle)
     computed = time.perf_counter()
-    out_dir = Path(out) if out is not None else (bag if bag.is_dir() else bag.parent) / "report"
+    out_dir = Path(out) if out is not None else rundir.default_out_dir(bag)
     out_dir.mkdir(parents=True, exist_ok=True)
     report["plots"] = []
     if plots:
@@ -62,7 +63,7 @@ def make_report(
         "metrics": round(computed - loaded, 3),
         "plots": round(time.perf_counter() - computed, 3),
     }
-    (out_dir / "report.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")
+    rundir.write_report(out_dir, _jsonable(report))
     report["out"] = str(out_dir)
     return report
 
