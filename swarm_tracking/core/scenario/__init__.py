@@ -1,0 +1,53 @@
+"""Scenario files: load, merge, override and validate (docs/architecture.md §6).
+
+A scenario is a YAML mapping. ``config/default.yaml`` is the reference: it lists every key,
+its type (taken from the default value) and, in its trailing comments, what it means. A user
+scenario names only what differs; it is merged over the default, then ROS-parameter or
+command-line overrides (dotted keys such as ``robots.count``) are applied, then the whole is
+validated. Every problem raises one :class:`ScenarioError` naming the file and the key, before
+anything starts.
+
+The package, one concern a module: :mod:`.schema` (the error, constraints, key tables, type
+checks), :mod:`.load` (files, merge, overrides), :mod:`.validate`, :mod:`.trajectories` and
+:mod:`.placement`. This module re-exports the public API.
+"""
+
+from swarm_tracking.core.scenario.load import (
+    apply_overrides,
+    default_scenario,
+    flat_parameters,
+    key_descriptions,
+    load_scenario,
+    resolve_scenario_path,
+)
+from swarm_tracking.core.scenario.placement import initial_robot_poses
+from swarm_tracking.core.scenario.schema import (
+    CONSTRAINTS,
+    PARAMETER_RANGES,
+    TARGET_KEYS,
+    TRAJECTORY_KEYS,
+    TRAJECTORY_REQUIRED,
+    ScenarioError,
+)
+from swarm_tracking.core.scenario.trajectories import Trajectory, make_trajectory, target_trajectories
+from swarm_tracking.core.scenario.validate import validate
+
+__all__ = [
+    "CONSTRAINTS",
+    "PARAMETER_RANGES",
+    "TARGET_KEYS",
+    "TRAJECTORY_KEYS",
+    "TRAJECTORY_REQUIRED",
+    "ScenarioError",
+    "Trajectory",
+    "apply_overrides",
+    "default_scenario",
+    "flat_parameters",
+    "initial_robot_poses",
+    "key_descriptions",
+    "load_scenario",
+    "make_trajectory",
+    "resolve_scenario_path",
+    "target_trajectories",
+    "validate",
+]
