@@ -35,6 +35,7 @@ TIERS = ("unit", "ros", "proc", "e2e")
 MODULE_TIERS = {
     "test_bad_input": "proc",
     "test_bag": "unit",
+    "test_bag_rosbag2": "unit",
     "test_base_control": "unit",
     "test_base_driver_join": "ros",
     "test_camera_render": "unit",
@@ -52,6 +53,7 @@ MODULE_TIERS = {
     "test_nekf": "unit",
     "test_observation": "unit",
     "test_replay": "proc",
+    "test_replay_rosbag2": "proc",
     "test_report": "unit",
     "test_robot_nodes": "proc",
     "test_runtime": "ros",

@@ -206,8 +206,7 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
     /robot_0/tf_static the IR and camera mounts (transient local: a late subscriber gets them)."""
     from swarm_tracking.ros.tf import TF_AVAILABLE
 
-    if not TF_AVAILABLE:
-        pytest.skip("tf2_msgs is not installed (ROS install only: apt ros-jazzy-tf2-msgs; no PyPI wheel)")
+    assert TF_AVAILABLE, "tf2_msgs is missing: scripts/setup builds it from third_party/tf2_msgs"
     import rclpy
     from sensor_msgs.msg import JointState
     from tf2_msgs.msg import TFMessage
@@ -239,8 +238,13 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
             rclpy.spin_once(node, timeout_sec=0.2)
         time.sleep(1.0)
         node.create_subscription(TFMessage, "/robot_0/tf_static", static.append, TF_STATIC_QOS)
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and len(static) < 2:
+        wanted = {("robot_0/base_link", "robot_0/ir_link"), ("robot_0/base_link", "robot_0/camera_optical_frame")}
+
+        def mounts() -> set:
+            return {(t.header.frame_id, t.child_frame_id) for m in static for t in m.transforms}
+
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not wanted <= mounts():  # one latched message per publisher
             rclpy.spin_once(node, timeout_sec=0.2)
     finally:
         node.destroy_node()
@@ -249,8 +253,7 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
             stop(p)
     pairs = {(t.header.frame_id, t.child_frame_id) for m in got for t in m.transforms}
     assert ("robot_0/odom", "robot_0/base_link") in pairs
-    mounts = {(t.header.frame_id, t.child_frame_id) for m in static for t in m.transforms}
-    assert {("robot_0/base_link", "robot_0/ir_link"), ("robot_0/base_link", "robot_0/camera_optical_frame")} <= mounts
+    assert wanted <= mounts(), mounts()
 
 
 # ---------------------------------------------------------------------------------------------

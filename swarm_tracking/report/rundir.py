@@ -1,7 +1,8 @@
 """A run directory's files besides the bag: world_sim's ``summary.json``, the launcher's
 ``launch.json`` and ``scenario.yaml``, the report's ``report.json`` (docs/architecture.md §7).
 
-The bag's own files (MCAP, metadata.yaml) are report.load's.
+The file names are swarm_tracking.interfaces' (one home); the bag's own files (MCAP,
+metadata.yaml) are report.load's.
 """
 
 from __future__ import annotations
@@ -9,9 +10,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-SUMMARY_JSON = "summary.json"
-LAUNCH_JSON = "launch.json"
-SCENARIO_YAML = "scenario.yaml"
+from swarm_tracking.interfaces import LAUNCH_FILE, REPORT_DIR, SCENARIO_FILE, SUMMARY_FILE
+
+#: the report's own file in REPORT_DIR
 REPORT_JSON = "report.json"
 
 
@@ -30,17 +31,17 @@ def read_json(path: Path):
 
 def read_summary(path: Path):
     """world_sim's end-of-run summary beside the bag at ``path`` (None when absent)."""
-    return read_json(run_dir(path) / SUMMARY_JSON)
+    return read_json(run_dir(path) / SUMMARY_FILE)
 
 
 def read_launch(path: Path):
     """The launcher's launch.json beside the bag at ``path`` (None when absent)."""
-    return read_json(run_dir(path) / LAUNCH_JSON)
+    return read_json(run_dir(path) / LAUNCH_FILE)
 
 
 def default_out_dir(bag: Path) -> Path:
     """Where the report goes unless told: DIR/report/."""
-    return run_dir(bag) / "report"
+    return run_dir(bag) / REPORT_DIR
 
 
 def write_report(out_dir: Path, report) -> Path:
@@ -57,9 +58,9 @@ def scenario_for(bag_dir: Path, override: str | None = None) -> tuple[dict, str]
 
     if override:
         return load_scenario(override), str(override)
-    candidates = [Path(bag_dir) / SCENARIO_YAML]
+    candidates = [Path(bag_dir) / SCENARIO_FILE]
     if Path(bag_dir).is_file():
-        candidates.insert(0, Path(bag_dir).parent / SCENARIO_YAML)
+        candidates.insert(0, Path(bag_dir).parent / SCENARIO_FILE)
     for path in candidates:
         if path.is_file():
             return load_scenario(path), str(path)
