@@ -31,9 +31,9 @@ from swarm_tracking.report.sections.lattice import lattice
 from swarm_tracking.report.sections.recorder import left_out_summary
 from swarm_tracking.report.sections.safety import safety
 from swarm_tracking.report.sections.servo import servo
-from swarm_tracking.report.sections.tracking import tracking
+from swarm_tracking.report.sections.tracking import ACQUIRED_SETTLE, tracking
 
-__all__ = ["Derived", "compute", "headline", "left_out_summary", "scenario_for", "scenario_values"]
+__all__ = ["ACQUIRED_SETTLE", "Derived", "compute", "headline", "left_out_summary", "scenario_for", "scenario_values"]
 
 
 def scenario_values(scenario: dict) -> dict:
@@ -136,6 +136,12 @@ def headline(report: dict) -> dict:
         "min_clearance_robot_wall_m": (sf.get("min_clearance") or {}).get("robot_wall"),
         "target_coverage_min": tr.get("coverage_min"),
         "target_coverage": [t["coverage"] for t in tr.get("targets", [])],
+        "target_nearest_p95_after_acquired": [
+            t["nearest_robot_after_acquired"]["p95"]
+            for t in tr.get("targets", [])
+            if "nearest_robot_after_acquired" in t
+        ],
+        "target_contacts": sf.get("target_contacts"),
         "target_coverage_after_min": tr.get("coverage_after_min"),
     }
 

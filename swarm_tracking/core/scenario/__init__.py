@@ -9,7 +9,7 @@ anything starts.
 
 The package, one concern a module: :mod:`.schema` (the error, constraints, key tables, type
 checks), :mod:`.load` (files, merge, overrides), :mod:`.validate`, :mod:`.trajectories` and
-:mod:`.placement`. This module re-exports the public API.
+:mod:`.placement`, :mod:`.mismatch`. This module re-exports the public API.
 """
 
 from swarm_tracking.core.scenario.load import (
@@ -20,9 +20,11 @@ from swarm_tracking.core.scenario.load import (
     load_scenario,
     resolve_scenario_path,
 )
+from swarm_tracking.core.scenario.mismatch import robot_mismatch
 from swarm_tracking.core.scenario.placement import initial_robot_poses
 from swarm_tracking.core.scenario.schema import (
     CONSTRAINTS,
+    MISMATCH_CLIP,
     PARAMETER_RANGES,
     TARGET_KEYS,
     TRAJECTORY_KEYS,
@@ -34,6 +36,7 @@ from swarm_tracking.core.scenario.validate import validate
 
 __all__ = [
     "CONSTRAINTS",
+    "MISMATCH_CLIP",
     "PARAMETER_RANGES",
     "TARGET_KEYS",
     "TRAJECTORY_KEYS",
@@ -48,6 +51,7 @@ __all__ = [
     "load_scenario",
     "make_trajectory",
     "resolve_scenario_path",
+    "robot_mismatch",
     "target_trajectories",
     "validate",
 ]

@@ -76,11 +76,21 @@ CONSTRAINTS: dict[str, tuple[_Check, str]] = {
     "camera.pixel_noise_std": (_non_negative, "must be >= 0"),
     "camera.max_range": (_positive, "must be > 0"),
     "encoders.speed_noise_std": (_non_negative, "must be >= 0"),
+    "swarm.d_u": (_positive, "must be > 0"),
+    "swarm.virtual_distance": (_non_negative, "must be >= 0 (0 = d_u)"),
+    "swarm.attraction_gain": (_non_negative, "must be >= 0"),
+    "swarm.filter": (lambda v: v in ("nekf", "ekf"), "must be 'nekf' or 'ekf'"),
+    "mismatch.wheel_radius_error": (lambda v: 0 <= v <= 0.1, "must be in [0, 0.1] (a relative std)"),
+    "mismatch.wheel_slip": (_probability, "must be in [0, 1)"),
+    "mismatch.encoder_scale_error": (lambda v: 0 <= v <= 0.1, "must be in [0, 0.1] (a relative std)"),
 }
 
 #: Numeric ranges for ROS parameter descriptors (from, to), where a key has a natural one.
 PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "robot.wheel_slip": (0.0, 0.99),
+    "mismatch.wheel_slip": (0.0, 0.99),
+    "mismatch.wheel_radius_error": (0.0, 0.1),
+    "mismatch.encoder_scale_error": (0.0, 0.1),
     "ir.dropout_prob": (0.0, 0.99),
     "tick_rate": (0.1, 1000.0),
     "physics_substeps": (1, 1000),
@@ -88,6 +98,9 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "camera.hfov": (0.01, 3.1),
     "ir.cells": (8, 3600),
 }
+
+#: mismatch draws (wheel radius and encoder scale errors) are clipped at this many standard deviations
+MISMATCH_CLIP = 3.0
 
 TRAJECTORY_KEYS: dict[str, dict[str, type]] = {
     "line": {"type": str, "start": list, "velocity": list},

@@ -11,6 +11,7 @@ from swarm_tracking.core.omni import OmniGeometry, max_speed_all_directions
 from swarm_tracking.core.scenario.placement import initial_robot_poses
 from swarm_tracking.core.scenario.schema import (
     CONSTRAINTS,
+    MISMATCH_CLIP,
     TARGET_KEYS,
     TRAJECTORY_KEYS,
     TRAJECTORY_REQUIRED,
@@ -52,6 +53,15 @@ def validate(scenario: dict, source: str) -> None:
             f"{robot['max_speed']} m/s exceeds what the wheels reach in every direction "
             f"({top_speed:.3f} m/s = max_wheel_speed * wheel_radius)",
         )
+    mismatch = scenario["mismatch"]
+    if mismatch["enabled"]:
+        slowest = top_speed * (1.0 - MISMATCH_CLIP * mismatch["wheel_radius_error"])
+        if robot["max_speed"] > slowest + 1e-9:
+            raise ScenarioError(
+                source,
+                "mismatch.wheel_radius_error",
+                f"a wheel {MISMATCH_CLIP:g} std small reaches only {slowest:.3f} m/s, below robot.max_speed",
+            )
     if robot["wheel_distance"] >= robot["radius"]:
         raise ScenarioError(source, "robot.wheel_distance", "must be smaller than robot.radius")
     if scenario["ir"]["d_min"] >= scenario["ir"]["d_max"]:

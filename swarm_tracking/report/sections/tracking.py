@@ -9,6 +9,9 @@ from swarm_tracking.report.derived import Derived
 from swarm_tracking.report.load import Run
 from swarm_tracking.report.sections.common import robot_topics
 
+#: s after a target first came within d_max of a robot before its nearest robot is judged (issue 10)
+ACQUIRED_SETTLE = 15.0
+
 
 def tracking(
     run: Run, t: np.ndarray, xy: np.ndarray, gxy: np.ndarray, sv: dict, names: list[str], d: Derived, skipped: list[str]
@@ -27,8 +30,16 @@ def tracking(
     window = (t >= d.window_start) if d.window_start is not None else np.ones(len(t), bool)
     targets = []
     for j in range(M):
+        # issue 10: from ACQUIRED_SETTLE s after the target first came within d_max of a robot
+        seen = np.nonzero(d.nearest_robot_distance[:, j] <= sv["d_max"])[0]
+        acquired = float(t[seen[0]]) if len(seen) else None
+        after = t >= acquired + ACQUIRED_SETTLE if acquired is not None else np.zeros(len(t), bool)
+        kept = t >= acquired if acquired is not None else np.zeros(len(t), bool)
         targets.append(
             {
+                "acquired_s": acquired,
+                "nearest_robot_after_acquired": m.window_stats(d.nearest_robot_distance[after, j]),
+                "kept_after_acquired": m.fraction(cover[kept, j]) if kept.any() else None,
                 "index": j,
                 "appearance": names[j],
                 "coverage": m.fraction(cover[:, j]),
