@@ -451,7 +451,7 @@ def main(argv: list[str] | None = None) -> int:
         return status
     summary_path = run_dir / SUMMARY_FILE
     if summary_path.exists():
-        from swarm_tracking.nodes.world_sim import format_summary
+        from swarm_tracking.core.run_summary import format_summary
 
         print(format_summary(json.loads(summary_path.read_text())), flush=True)
     recorder = next((c for c in launch.children if c.spec.role == "recorder"), None)

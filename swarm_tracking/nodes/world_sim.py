@@ -289,7 +289,7 @@ class WorldSim(Node):
             late = self.barrier.late_ticks[i] > 0 or bool(slot.dropped)
             status = DiagnosticStatus(
                 name=f"world_sim: {robot_namespace(i)}",
-                hardware_id=robot_namespace(i),
+                hardware_id=robot_namespace(i).strip("/"),  # as the robot nodes name themselves
                 level=DiagnosticStatus.WARN if late else DiagnosticStatus.OK,
                 message="late or dropped commands" if late else "ok",
             )
