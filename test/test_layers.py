@@ -19,6 +19,10 @@ PACKAGE = Path(__file__).resolve().parents[1] / "swarm_tracking"
 FORBIDDEN = {
     "core": ("ros", "nodes", "launcher", "bag", "report"),
     "ros": ("nodes", "launcher"),
+    # the tools sit beside the nodes, not above them: they share ros/ and core/
+    "launcher": ("nodes",),
+    "bag": ("nodes", "launcher", "report"),
+    "report": ("nodes", "launcher"),
 }
 #: layer -> third-party top-level modules it must not import (core runs without ROS)
 FORBIDDEN_EXTERNAL = {
