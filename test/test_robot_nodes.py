@@ -375,9 +375,9 @@ def test_base_driver_turns_cmd_vel_into_wheel_torques(harness):
     (stopped,) = outputs_for(harness, f"{ns}/wheels/command", 2)
     assert np.all(np.isfinite(np.array(stopped.effort)))
     # the chain's cmd_vel may overtake world_sim's wheels/state: it waits for its own tick's
-    # state instead of answering the previous tick again
+    # state instead of answering the previous tick again (cmd_vel is stamped with its tick)
     harness.clock.publish(Clock(clock=stamp(3)))
-    pubs[f"{ns}/cmd_vel"].publish(forward)
+    pubs[f"{ns}/cmd_vel"].publish(convert.twist_stamped((0.3, 0.0, 0.0), stamp(3), "robot/base_link"))
     time.sleep(0.3)
     pubs[f"{ns}/wheels/state"].publish(convert.joint_state(stamp(3), position=[0, 0, 0], velocity=[0.0, 0.0, 0.0]))
     (overtaken,) = outputs_for(harness, f"{ns}/wheels/command", 3)
