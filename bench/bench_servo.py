@@ -33,6 +33,7 @@ Prints a table, and as the very last line one JSON object.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -46,7 +47,7 @@ from swarm_tracking.core.base_control import WheelPid, wheel_setpoints
 from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf, range_bearing
 from swarm_tracking.core.observation import locate_targets, measurement_arrays, update_measurement
-from swarm_tracking.core.scenario import load_scenario
+from swarm_tracking.core.scenario import Target, load_scenario
 from swarm_tracking.core.servo import (
     DepthObserver,
     HybridServo,
@@ -125,13 +126,16 @@ def run(
             "seed": seed,
         },
     )
-    scenario["robots"].update(placement="explicit", poses=[spec["robot"]])
-    scenario["targets"][0]["trajectory"] = dict(spec["trajectory"])
+    scenario = dataclasses.replace(  # a hand-placed robot and this target's path (not re-validated)
+        scenario,
+        robots=dataclasses.replace(scenario.robots, placement="explicit", poses=(tuple(spec["robot"]),)),
+        targets=(Target.from_dict({**scenario.targets[0].to_dict(), "trajectory": dict(spec["trajectory"])}),),
+    )
     world = World.from_scenario(scenario)
-    camera, robot = world.camera, scenario["robot"]
-    dt = 1.0 / scenario["tick_rate"]
-    substeps = int(scenario["physics_substeps"])
-    target_radius = float(scenario["targets"][0]["radius"])
+    camera, robot = world.camera, scenario.robot
+    dt = 1.0 / scenario.tick_rate
+    substeps = int(scenario.physics_substeps)
+    target_radius = float(scenario.targets[0].radius)
     target_class = int(world.target_class[0])
 
     est = defaults("nekf_estimator")
@@ -146,9 +150,9 @@ def run(
         reinit_after=est["lost_after"],
     )
     obs, scan = defaults("observation"), defaults("ir_scanner")
-    pid = WheelPid.from_robot_config(robot, world.geometry)
+    pid = WheelPid.from_robot_config(robot.to_dict(), world.geometry)
     servo = make_servo(camera, strategy, feedforward, desired_range)
-    ir = scenario["ir"]
+    ir = scenario.ir
 
     rows = []
     last_speeds = np.zeros(3)
@@ -161,11 +165,11 @@ def run(
             d for d in vision.detect_targets(frame.images[0], camera, min_area_px=6) if d.class_id == target_class
         ]
         measurement = update_measurement(
-            measurement_arrays(frame.ir_ranges[0], ir["d_min"], ir["d_max"]),
+            measurement_arrays(frame.ir_ranges[0], ir.d_min, ir.d_max),
             scan["calibration_offset"],
             scan["calibration_scale"],
-            ir["d_min"],
-            ir["d_max"],
+            ir.d_min,
+            ir.d_max,
             scan["dropout_fill_tolerance"],
         )
         feature = ir_depth = None
@@ -201,7 +205,7 @@ def run(
             p = estimate[:2]
             goal = p - desired_range * p / max(np.linalg.norm(p), 1e-6)
         out = servo.step(goal, feature, estimate, dt, ir_depth=ir_depth)
-        torques = pid.step(wheel_setpoints(out.twist, world.geometry, robot["max_wheel_speed"]), speeds, dt)
+        torques = pid.step(wheel_setpoints(out.twist, world.geometry, robot.max_wheel_speed), speeds, dt)
 
         # ground truth of this tick
         pose = world.poses()[0]

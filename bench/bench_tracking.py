@@ -87,7 +87,7 @@ def measure(bag: Path, settle: float) -> dict:
     run = load_run(bag)
     scenario, source = comp.scenario_for(bag, None)
     report, derived = comp.compute(run, scenario, source)
-    d_max = float(scenario["ir"]["d_max"])
+    d_max = float(scenario.ir.d_max)
     t = derived.t
     nearest = derived.nearest_robot_distance
     centroid = derived.centroid_distance

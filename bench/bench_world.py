@@ -38,13 +38,13 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # DDS stays on this host
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 101)))
 
-from swarm_tracking.core.scenario import load_scenario  # noqa: E402
+from swarm_tracking.core.scenario import Scenario, load_scenario  # noqa: E402
 from swarm_tracking.core.world import World  # noqa: E402
 
 COUNTS = (7, 30, 100)
 
 
-def scenario_for(count: int) -> dict:
+def scenario_for(count: int) -> Scenario:
     side = max(8.0, 1.2 * math.sqrt(count) + 3.0)
     return load_scenario(
         "default",
@@ -60,8 +60,8 @@ def scenario_for(count: int) -> dict:
 def tick_cost_ms(count: int, ticks: int, camera: bool) -> float:
     scenario = scenario_for(count)
     world = World.from_scenario(scenario)
-    dt = 1.0 / scenario["tick_rate"]
-    substeps = int(scenario["physics_substeps"])
+    dt = 1.0 / scenario.tick_rate
+    substeps = int(scenario.physics_substeps)
     torques = np.tile([0.05, -0.02, 0.03], (count, 1))
     world.sense(render_camera=camera)  # warm-up: caches, first OpenCV calls
     started = time.perf_counter()
@@ -136,7 +136,7 @@ def main(argv=None) -> int:
 
     step = {str(n): round(tick_cost_ms(n, args.ticks, camera=True), 3) for n in COUNTS}
     no_camera = {str(n): round(tick_cost_ms(n, args.ticks, camera=False), 3) for n in COUNTS}
-    tick_budget_ms = 1e3 / load_scenario("default")["tick_rate"]
+    tick_budget_ms = 1e3 / load_scenario("default").tick_rate
     print(f"world tick with sensors (core, {args.ticks} ticks each; budget at 20 Hz: {tick_budget_ms:.0f} ms)")
     print(f"{'robots':>7} {'tick ms':>9} {'no camera ms':>13} {'per robot ms':>13} {'x 20 Hz budget':>15}")
     for n in COUNTS:

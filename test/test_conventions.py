@@ -323,7 +323,7 @@ def test_default_scenario_duration_is_the_launchers_default_run():
     from swarm_tracking.launcher.cli import build_parser, scenario_overrides
 
     assert "duration" not in scenario_overrides(build_parser().parse_args([]))
-    assert load_scenario("default")["duration"] == 60.0
+    assert load_scenario("default").duration == 60.0
 
 
 def test_world_sim_started_alone_waits_for_its_robot(tmp_path, ros_env):

@@ -120,8 +120,18 @@ def wire(msg):
 def world():
     """Robot 0 faces a red target 1.5 m ahead, two neighbours beside it (as in test_robot_nodes)."""
     scenario = load_scenario("default", {"robots.count": 3, "targets.count": 1, "ir.dropout_prob": 0.0})
-    scenario["robots"].update(placement="explicit", poses=[[3.0, 4.0, 0.0], [3.0, 5.0, 0.0], [3.0, 3.0, 0.0]])
-    scenario["targets"][0]["trajectory"] = {"type": "line", "start": [4.5, 4.0], "velocity": [0.0, 0.0]}
+    scenario = scenario.with_overrides(
+        {
+            "robots.placement": "explicit",
+            "robots.poses": [[3.0, 4.0, 0.0], [3.0, 5.0, 0.0], [3.0, 3.0, 0.0]],
+            "targets": [
+                {
+                    **scenario.targets[0].to_dict(),
+                    "trajectory": {"type": "line", "start": [4.5, 4.0], "velocity": [0.0, 0.0]},
+                }
+            ],
+        }
+    )
     w = World.from_scenario(scenario)
     return w, w.sense(), scenario
 
@@ -144,8 +154,8 @@ class Valid:
 
     def __init__(self, world):
         self.world, self.frame, self.scenario = world
-        ir = self.scenario["ir"]
-        self.d_min, self.d_max = ir["d_min"], ir["d_max"]
+        ir = self.scenario.ir
+        self.d_min, self.d_max = ir.d_min, ir.d_max
         features = np.zeros(1, convert.FEATURE_DTYPE)
         features["u"], features["v"], features["radius"], features["class_id"] = 0.5, 3.0, 8.0, 0
         features["area"], features["fit"], features["x"], features["y"] = 200.0, 1.0, 1.5, 0.0

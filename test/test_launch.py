@@ -62,7 +62,7 @@ def test_robot_parameters_come_from_the_scenario():
     common = params["/**"]["ros__parameters"]
     assert common["d_u"] == 1.4 and common["robot_radius"] == 0.2 and common["mode"] == "realtime"
     assert params["/**/target_tracker"]["ros__parameters"]["sensing_range"] == 3.0
-    assert params["/**/base_driver"]["ros__parameters"]["mass"] == scenario["robot"]["mass"]
+    assert params["/**/base_driver"]["ros__parameters"]["mass"] == scenario.robot.mass
     # rcl matches the keys against /robot_i/<node>: a bare node name would never reach a robot
     assert all(key.startswith("/**") for key in params), list(params)
     assert params["/**/hybrid_servo"]["ros__parameters"]["translation_feedforward"] is True

@@ -195,7 +195,7 @@ def test_world_and_robots_on_three_hosts_match_the_one_host_run(tmp_path, ros_en
     scenario = load_scenario(
         "default", {"seed": SEED, "duration": DURATION, "robots.count": ROBOTS, "targets.count": 0}
     )
-    frame_bytes = scenario["camera"]["width"] * scenario["camera"]["height"] * 3
+    frame_bytes = scenario.camera.width * scenario.camera.height * 3
     carried = {role: {k: after[role][k] - before[role][k] for k in after[role]} for role in after}
     for role, namespaces in ROBOT_HOSTS.items():
         # world_sim -> robots: at least every rgb8 camera frame of the robots on that host
@@ -207,7 +207,7 @@ def test_world_and_robots_on_three_hosts_match_the_one_host_run(tmp_path, ros_en
 
     # every tick completed in lockstep, with every robot's command
     for summary in (one_host, hosts):
-        assert summary["ticks"] == int(DURATION * scenario["tick_rate"])
+        assert summary["ticks"] == int(DURATION * scenario.tick_rate)
         assert all(r["commands"] == ticks and r["late_ticks"] == 0 for r in summary["robots"]), summary["robots"]
 
     # the same ground truth as on one host, bit for bit
@@ -216,7 +216,7 @@ def test_world_and_robots_on_three_hosts_match_the_one_host_run(tmp_path, ros_en
 
     # and the lattice forms: the triangle's error falls from its start to below the convergence
     # threshold of the report (docs/architecture.md §7)
-    d_u, d_max = scenario["swarm"]["d_u"], scenario["ir"]["d_max"]
+    d_u, d_max = scenario.swarm.d_u, scenario.ir.d_max
     start_xy = World.from_scenario(scenario).position
     final_xy = np.array([r["final_pose"][:2] for r in hosts["robots"]])
     start_error = np.nanmax(lattice_errors(start_xy, d_u, d_max)[0])

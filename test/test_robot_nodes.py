@@ -42,8 +42,18 @@ TICK_NS = 50_000_000
 def world_frame():
     """A world with robot 0 facing a target 1.5 m ahead and two neighbours beside it."""
     scenario = load_scenario("default", {"robots.count": 3, "targets.count": 1, "ir.dropout_prob": 0.0})
-    scenario["robots"].update(placement="explicit", poses=[[3.0, 4.0, 0.0], [3.0, 5.0, 0.0], [3.0, 3.0, 0.0]])
-    scenario["targets"][0]["trajectory"] = {"type": "line", "start": [4.5, 4.0], "velocity": [0.0, 0.0]}
+    scenario = scenario.with_overrides(
+        {
+            "robots.placement": "explicit",
+            "robots.poses": [[3.0, 4.0, 0.0], [3.0, 5.0, 0.0], [3.0, 3.0, 0.0]],
+            "targets": [
+                {
+                    **scenario.targets[0].to_dict(),
+                    "trajectory": {"type": "line", "start": [4.5, 4.0], "velocity": [0.0, 0.0]},
+                }
+            ],
+        }
+    )
     world = World.from_scenario(scenario)
     return world, world.sense()
 

@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 
 from swarm_tracking.core.scenario import (
     ScenarioError,
-    apply_overrides,
     flat_parameters,
     initial_robot_poses,
     key_descriptions,
@@ -34,15 +33,15 @@ def error_of(path: Path, overrides=None) -> ScenarioError:
 
 def test_default_loads_with_seven_robots_and_two_targets():
     scenario = load_scenario("default")
-    assert scenario["robots"]["count"] == 7
-    assert len(scenario["targets"]) == 2
-    assert scenario["mode"] == "lockstep"
+    assert scenario.robots.count == 7
+    assert len(scenario.targets) == 2
+    assert scenario.mode == "lockstep"
 
 
 def test_partial_file_merges_over_default(tmp_path):
     scenario = load_scenario(write(tmp_path, {"robots": {"count": 3}, "seed": 5}))
-    assert scenario["robots"]["count"] == 3 and scenario["seed"] == 5
-    assert scenario["robot"]["mass"] == 11.0  # Table 1, from the default
+    assert scenario.robots.count == 3 and scenario.seed == 5
+    assert scenario.robot.mass == 11.0  # Table 1, from the default
 
 
 @pytest.mark.parametrize(
@@ -171,7 +170,7 @@ def test_missing_file_lists_known_scenarios(tmp_path):
 
 def test_overrides_apply_and_unknown_override_is_named(tmp_path):
     scenario = load_scenario("default", {"robots.count": 3, "duration": 5})
-    assert scenario["robots"]["count"] == 3 and scenario["duration"] == 5
+    assert scenario.robots.count == 3 and scenario.duration == 5
     with pytest.raises(ScenarioError, match="robots.cout"):
         load_scenario("default", {"robots.cout": 3})
     with pytest.raises(ScenarioError, match="robot.radius: must be > 0"):
@@ -179,21 +178,21 @@ def test_overrides_apply_and_unknown_override_is_named(tmp_path):
 
 
 def test_target_count_truncates_or_adds_seeded_targets():
-    assert len(load_scenario("default", {"targets.count": 1})["targets"]) == 1
+    assert len(load_scenario("default", {"targets.count": 1}).targets) == 1
     five = load_scenario("default", {"targets.count": 5})
     again = load_scenario("default", {"targets.count": 5})
-    assert len(five["targets"]) == 5 and five["targets"] == again["targets"]
-    assert five["targets"][:2] == load_scenario("default")["targets"]
+    assert len(five.targets) == 5 and five.targets == again.targets
+    assert five.targets[:2] == load_scenario("default").targets
 
 
 def test_placement_is_seeded_and_clear():
     scenario = load_scenario("default")
     a, b = initial_robot_poses(scenario), initial_robot_poses(scenario)
     np.testing.assert_array_equal(a, b)
-    other = initial_robot_poses(apply_overrides(scenario, {"seed": 2}, "test"))
+    other = initial_robot_poses(scenario.with_overrides({"seed": 2}, "test"))
     assert not np.allclose(a, other)
     dist = np.linalg.norm(a[:, None, :2] - a[None, :, :2], axis=-1) + np.eye(len(a)) * 99
-    assert dist.min() >= 2 * scenario["robot"]["radius"]
+    assert dist.min() >= 2 * scenario.robot.radius
 
 
 def test_every_default_key_has_a_description():
@@ -205,7 +204,7 @@ def test_every_default_key_has_a_description():
 @given(t=st.floats(0, 1000), vx=st.floats(-0.4, 0.4), vy=st.floats(-0.4, 0.4))
 def test_line_trajectory_stays_inside_and_keeps_speed(t, vx, vy):
     scenario = load_scenario("default")
-    traj = make_trajectory({"type": "line", "start": [2.0, 3.0], "velocity": [vx, vy]}, 0.15, scenario)
+    traj = make_trajectory({"type": "line", "start": [2.0, 3.0], "velocity": [vx, vy]}, 0.15, scenario.arena)
     position, velocity = traj(t)
     assert 0.15 - 1e-9 <= position[0] <= 8.0 - 0.15 + 1e-9 and 0.15 - 1e-9 <= position[1] <= 8.0 - 0.15 + 1e-9
     assert math.isclose(np.linalg.norm(velocity), math.hypot(vx, vy), rel_tol=1e-9, abs_tol=1e-12)
@@ -214,8 +213,10 @@ def test_line_trajectory_stays_inside_and_keeps_speed(t, vx, vy):
 @given(t=st.floats(0, 500))
 def test_circle_and_waypoint_trajectories_are_continuous(t):
     scenario = load_scenario("default")
-    circle = make_trajectory({"type": "circle", "center": [4, 4], "radius": 1.0, "speed": 0.2}, 0.15, scenario)
-    path = make_trajectory({"type": "waypoints", "points": [[1, 1], [6, 1], [6, 6]], "speed": 0.3}, 0.15, scenario)
+    circle = make_trajectory({"type": "circle", "center": [4, 4], "radius": 1.0, "speed": 0.2}, 0.15, scenario.arena)
+    path = make_trajectory(
+        {"type": "waypoints", "points": [[1, 1], [6, 1], [6, 6]], "speed": 0.3}, 0.15, scenario.arena
+    )
     for traj, speed in ((circle, 0.2), (path, 0.3)):
         p0, v0 = traj(t)
         p1, _ = traj(t + 1e-3)

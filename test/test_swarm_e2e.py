@@ -44,12 +44,12 @@ def test_seven_robots_track_a_slow_target_closely_without_touching_it(tmp_path, 
     )
     scenario = load_scenario("one_slow_target", {"seed": 2})
     start_xy = World.from_scenario(scenario).position
-    target_start = np.array(scenario["targets"][0]["trajectory"]["start"])
+    target_start = np.array(scenario.targets[0].trajectory["start"])
     poses = np.array([r["final_pose"] for r in summary["robots"]])[:, :2]
     target_xy = np.array(summary["targets"][0]["final_position"])
     distances = np.linalg.norm(poses - target_xy, axis=1)
     start_distances = np.linalg.norm(start_xy - target_start, axis=1)
-    d_u = scenario["swarm"]["d_u"]
+    d_u = scenario.swarm.d_u
     # tracking error: the nearest robot within d_u of the target; the swarm's centroid within 2.5 d_u
     # (measured 1.88 m with issue 10's controller: the lattice still trails a moving target)
     assert distances.min() < d_u, f"nobody keeps up with the target: {distances}"

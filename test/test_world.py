@@ -25,8 +25,7 @@ def make_world(**overrides) -> World:
 def explicit(poses, **overrides):
     """Robots at the given poses; the nominal model (mismatch off) unless overrides say otherwise."""
     scenario = load_scenario("default", {"robots.count": len(poses), "mismatch.enabled": False, **overrides})
-    scenario["robots"]["placement"] = "explicit"
-    scenario["robots"]["poses"] = [list(p) for p in poses]
+    scenario = scenario.with_overrides({"robots.placement": "explicit", "robots.poses": [list(p) for p in poses]})
     return World.from_scenario(scenario)
 
 
@@ -100,8 +99,14 @@ def test_walls_and_targets_are_solid():
 
 def test_robot_pushed_by_target():
     scenario = load_scenario("default", {"robots.count": 1, "targets.count": 1})
-    scenario["targets"][0]["trajectory"] = {"type": "line", "start": [2.0, 4.0], "velocity": [0.3, 0.0]}
-    scenario["robots"].update(placement="explicit", poses=[[2.8, 4.0, 0.0]])
+    moving = {"type": "line", "start": [2.0, 4.0], "velocity": [0.3, 0.0]}
+    scenario = scenario.with_overrides(
+        {
+            "targets": [{**scenario.targets[0].to_dict(), "trajectory": moving}],
+            "robots.placement": "explicit",
+            "robots.poses": [[2.8, 4.0, 0.0]],
+        }
+    )
     world = World.from_scenario(scenario)
     for _ in range(60):
         world.step(np.zeros((1, 3)), 0.05, 10)

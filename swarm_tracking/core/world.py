@@ -33,7 +33,7 @@ from swarm_tracking.core.appearance import appearance_id, appearance_rgb
 from swarm_tracking.core.camera import PinholeCamera
 from swarm_tracking.core.geometry import rotations, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, body_wrench_from_torques, wheel_speeds_from_twist
-from swarm_tracking.core.scenario import initial_robot_poses, robot_mismatch, target_trajectories
+from swarm_tracking.core.scenario import Scenario, initial_robot_poses, robot_mismatch, target_trajectories
 from swarm_tracking.core.scene import Scene
 
 
@@ -65,7 +65,7 @@ class SensorFrame:
 class World:
     """State and physics of one run. Build with :meth:`from_scenario`."""
 
-    scenario: dict
+    scenario: Scenario
     geometry: OmniGeometry
     camera: PinholeCamera
     position: np.ndarray  # (N, 2) world, m
@@ -100,16 +100,16 @@ class World:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_scenario(cls, scenario: dict) -> World:
-        robot = scenario["robot"]
+    def from_scenario(cls, scenario: Scenario) -> World:
+        robot = scenario.robot
         poses = initial_robot_poses(scenario)
         n = len(poses)
         # Independent noise streams per sensor: changing one sensor's model leaves the others' noise alone.
-        ir_seq, cam_seq, enc_seq = np.random.SeedSequence([int(scenario["seed"]), 2]).spawn(3)
+        ir_seq, cam_seq, enc_seq = np.random.SeedSequence([int(scenario.seed), 2]).spawn(3)
         return cls(
             scenario=scenario,
-            geometry=OmniGeometry(robot["wheel_radius"], robot["wheel_distance"]),
-            camera=PinholeCamera.from_config(scenario["camera"]),
+            geometry=OmniGeometry(robot.wheel_radius, robot.wheel_distance),
+            camera=PinholeCamera.from_config(scenario.camera.to_dict()),
             position=poses[:, :2].copy(),
             heading=poses[:, 2].copy(),
             velocity=np.zeros((n, 2)),
@@ -117,9 +117,9 @@ class World:
             wheel_positions=np.zeros((n, 3)),
             applied_torque=np.zeros((n, 3)),
             trajectories=target_trajectories(scenario),
-            target_radius=np.array([t["radius"] for t in scenario["targets"]], float),
-            target_rgb=[appearance_rgb(t["appearance"]) for t in scenario["targets"]],
-            target_class=np.array([appearance_id(t["appearance"]) for t in scenario["targets"]], int),
+            target_radius=np.array([t.radius for t in scenario.targets], float),
+            target_rgb=[appearance_rgb(t.appearance) for t in scenario.targets],
+            target_class=np.array([appearance_id(t.appearance) for t in scenario.targets], int),
             rng_ir=np.random.default_rng(ir_seq),
             rng_camera=np.random.default_rng(cam_seq),
             rng_encoders=np.random.default_rng(enc_seq),
@@ -132,7 +132,7 @@ class World:
 
     @property
     def arena_size(self) -> tuple[float, float]:
-        return float(self.scenario["arena"]["width"]), float(self.scenario["arena"]["height"])
+        return float(self.scenario.arena.width), float(self.scenario.arena.height)
 
     # ------------------------------------------------------------------ state views
     def body_twist(self) -> np.ndarray:
@@ -173,20 +173,20 @@ class World:
     # ------------------------------------------------------------------ physics
     def step(self, torques: np.ndarray, dt: float, substeps: int) -> None:
         """Advance by dt with the wheel torques (N, 3) held; NaN rows are treated as zero torque."""
-        robot = self.scenario["robot"]
+        robot = self.scenario.robot
         torques = np.nan_to_num(np.asarray(torques, float).reshape(self.robot_count, 3))
-        commanded = np.clip(torques, -robot["max_torque"], robot["max_torque"]) * (1.0 - robot["wheel_slip"])
+        commanded = np.clip(torques, -robot.max_torque, robot.max_torque) * (1.0 - robot.wheel_slip)
         if self.mismatch is not None:
             commanded = commanded * self.mismatch["traction"]
         h = dt / substeps
         for _ in range(substeps):
             wheel_speeds = self.wheel_speeds()
-            applied = commanded - robot["wheel_friction"] * wheel_speeds
+            applied = commanded - robot.wheel_friction * wheel_speeds
             wrench = self._wrench(applied)
             force_world = np.einsum("nij,nj->ni", rotations(self.heading), wrench[:, :2])
-            self.velocity += h * force_world / robot["mass"]
-            self.yaw_rate += h * wrench[:, 2] / robot["inertia"]
-            self._limit_wheel_speeds(robot["max_wheel_speed"])
+            self.velocity += h * force_world / robot.mass
+            self.yaw_rate += h * wrench[:, 2] / robot.inertia
+            self._limit_wheel_speeds(robot.max_wheel_speed)
             old = self.position.copy()
             self.position += h * self.velocity
             self.heading = wrap_angle(self.heading + h * self.yaw_rate)
@@ -204,7 +204,7 @@ class World:
 
     def _resolve_contacts(self, iterations: int = 4) -> None:
         """Project robots out of each other, the targets and the walls; count new contacts."""
-        radius = self.scenario["robot"]["radius"]
+        radius = self.scenario.robot.radius
         width, height = self.arena_size
         n = self.robot_count
         touching_rr = np.zeros((n, n), bool)
@@ -256,7 +256,7 @@ class World:
 
     def min_clearances(self) -> tuple[float, float, float]:
         """Smallest robot-robot, robot-wall and robot-target surface clearance now (m)."""
-        radius = self.scenario["robot"]["radius"]
+        radius = self.scenario.robot.radius
         width, height = self.arena_size
         rr = rt = np.inf
         if self.robot_count > 1:
@@ -274,38 +274,38 @@ class World:
     # ------------------------------------------------------------------ sensors
     def scene(self) -> Scene:
         """What the sensors see now: robots, targets (at the current time) and the arena."""
-        robot = self.scenario["robot"]
+        robot = self.scenario.robot
         target_xy, _ = self.targets_at()
         return Scene(
             self.position,
             self.heading,
-            robot["radius"],
-            robot["height"],
+            robot.radius,
+            robot.height,
             target_xy.reshape(-1, 2),
             self.target_radius,
             self.target_rgb,
-            (*self.arena_size, self.scenario["arena"]["wall_height"]),
+            (*self.arena_size, self.scenario.arena.wall_height),
         )
 
     def sense(self, render_camera: bool = True) -> SensorFrame:
         """Every robot's noisy sensor readings at the current time."""
-        ir, cam, enc = self.scenario["ir"], self.scenario["camera"], self.scenario["encoders"]
+        ir, cam, enc = self.scenario.ir, self.scenario.camera, self.scenario.encoders
         scene = self.scene()
         # targets are balls resting on the floor: the IR plane cuts them below their full radius
         ranges = sensors.ir_sweep(
             scene,
-            ir["cells"],
-            ir["d_min"],
-            ir["d_max"],
-            ir["range_noise_std"],
-            ir["dropout_prob"],
+            ir.cells,
+            ir.d_min,
+            ir.d_max,
+            ir.range_noise_std,
+            ir.dropout_prob,
             self.rng_ir,
-            plane_height=ir["height"],
+            plane_height=ir.height,
         )
         images = []
         if render_camera:
             images = camera_render.render_views(
-                self.camera, scene, self.rng_camera, pixel_noise_std=cam["pixel_noise_std"], max_range=cam["max_range"]
+                self.camera, scene, self.rng_camera, pixel_noise_std=cam.pixel_noise_std, max_range=cam.max_range
             )
-        speeds = sensors.noisy_wheel_speeds(self.encoder_speeds(), enc["speed_noise_std"], self.rng_encoders)
+        speeds = sensors.noisy_wheel_speeds(self.encoder_speeds(), enc.speed_noise_std, self.rng_encoders)
         return SensorFrame(ranges, images, self.wheel_positions.copy(), speeds, self.applied_torque.copy())

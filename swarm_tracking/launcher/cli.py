@@ -32,7 +32,7 @@ import yaml
 
 from swarm_tracking import localhost_discovery_default
 from swarm_tracking.bag.recorder import ImagePolicy
-from swarm_tracking.core.scenario import ScenarioError, load_scenario
+from swarm_tracking.core.scenario import Scenario, ScenarioError, load_scenario
 from swarm_tracking.interfaces import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
@@ -168,7 +168,7 @@ def default_log_dir() -> Path:
 class Launch:
     """One run: the children, the launcher's own rclpy node (progress, start gate), the ending."""
 
-    def __init__(self, options: argparse.Namespace, scenario: dict, isolation: Isolation, run_dir: Path):
+    def __init__(self, options: argparse.Namespace, scenario: Scenario, isolation: Isolation, run_dir: Path):
         self.options, self.scenario, self.isolation, self.run_dir = options, scenario, isolation, run_dir
         self.children: list[Child] = []
         self.interrupted = 0
@@ -282,7 +282,7 @@ class Launch:
         """Every node of every robot has said on ``/diagnostics`` that all its inputs and chain
         outputs are matched (ros.robot_node), which holds for any process layout; the launcher's
         own view of the graph would not do: DDS matches each pair of processes separately."""
-        count = int(self.scenario["robots"]["count"])
+        count = int(self.scenario.robots.count)
         connected = [name for name, ok in self.node_connection.items() if ok]
         if len(connected) < 8 * count:
             waiting = sorted(name for name, ok in self.node_connection.items() if not ok)
@@ -312,7 +312,7 @@ class Launch:
 
     def watch(self) -> bool:
         """Until world_sim has run its duration: progress, and a dead child ends the run."""
-        duration = float(self.scenario["duration"])
+        duration = float(self.scenario.duration)
         world = next(c for c in self.children if c.spec.role == "world")
         last_draw, last_sim = 0.0, 0.0
         while True:
@@ -406,14 +406,14 @@ def main(argv: list[str] | None = None) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     launch = Launch(options, scenario, isolation, run_dir)
     specs = launch.specs()
-    robots = int(scenario["robots"]["count"])
+    robots = int(scenario.robots.count)
     if options.dry_run:
         for spec in specs:
             print(" ".join(spec.argv))
         return EXIT_OK
     print(
-        f"swarm_launch: scenario {scenario['name']!r}, {robots} robots, {len(scenario['targets'])} targets, "
-        f"{scenario['duration']} s {scenario['mode']}, seed {scenario['seed']}; isolation {isolation} "
+        f"swarm_launch: scenario {scenario.name!r}, {robots} robots, {len(scenario.targets)} targets, "
+        f"{scenario.duration} s {scenario.mode}, seed {scenario.seed}; isolation {isolation} "
         f"({process_count(robots, isolation)} robot processes); run dir {run_dir}",
         flush=True,
     )

@@ -8,7 +8,6 @@ on the command line the way a ROS 2 user would type them, so each line of ``swar
 
 from __future__ import annotations
 
-import copy
 import math
 import re
 import shutil
@@ -19,6 +18,7 @@ from pathlib import Path
 import yaml
 
 from swarm_tracking.core.config_files import node_section
+from swarm_tracking.core.scenario import Scenario
 from swarm_tracking.executables import EXECUTABLES
 from swarm_tracking.interfaces import RECORDER_READY, START_GATE
 
@@ -82,60 +82,58 @@ def executable_argv(name: str, search_dirs: list[Path] | None = None) -> list[st
     return [sys.executable, "-c", code]
 
 
-def robot_parameters(scenario: dict) -> dict:
+def robot_parameters(scenario: Scenario) -> dict:
     """The robot parameters a scenario fixes (ROS --params-file layout: ``/**`` for every node,
     ``/**/<node>`` for one node in every namespace; a plain ``<node>`` key would miss /robot_i/<node>).
 
     The nominal wheel radius is deliberately *not* passed: the scenario's ``robot.wheel_radius``
     is the world's true value, which the robot's model may not know (the NEKF's mismatch case).
     """
-    robot, camera, swarm = scenario["robot"], scenario["camera"], scenario["swarm"]
+    robot, camera, swarm = scenario.robot, scenario.camera, scenario.swarm
     common = {
-        "mode": scenario["mode"],
-        "robot_radius": float(robot["radius"]),
-        "d_u": float(scenario["swarm"]["d_u"]),
-        "max_speed": float(robot["max_speed"]),
-        "camera_mount_x": float(camera["mount_x"]),
-        "camera_mount_z": float(camera["mount_z"]),
+        "mode": scenario.mode,
+        "robot_radius": float(robot.radius),
+        "d_u": float(swarm.d_u),
+        "max_speed": float(robot.max_speed),
+        "camera_mount_x": float(camera.mount_x),
+        "camera_mount_z": float(camera.mount_z),
     }
-    if scenario["targets"]:
-        common["target_radius"] = float(scenario["targets"][0]["radius"])
+    if scenario.targets:
+        common["target_radius"] = float(scenario.targets[0].radius)
     return {
         "/**": {"ros__parameters": common},
-        node_section("ir_scanner"): {"ros__parameters": {"ir_mount_z": float(scenario["ir"]["height"])}},
+        node_section("ir_scanner"): {"ros__parameters": {"ir_mount_z": float(scenario.ir.height)}},
         node_section("target_tracker"): {
             "ros__parameters": {
-                "sensing_range": float(scenario["ir"]["d_max"]),
-                "virtual_distance": float(swarm["virtual_distance"]),
-                "split_targets": bool(swarm["split_targets"]),
+                "sensing_range": float(scenario.ir.d_max),
+                "virtual_distance": float(swarm.virtual_distance),
+                "split_targets": bool(swarm.split_targets),
             }
         },
         node_section("local_interaction"): {
             "ros__parameters": {
-                "standoff": float(swarm["standoff"]),
-                "attraction_gain": float(swarm["attraction_gain"]),
+                "standoff": float(swarm.standoff),
+                "attraction_gain": float(swarm.attraction_gain),
             }
         },
-        node_section("hybrid_servo"): {
-            "ros__parameters": {"translation_feedforward": bool(swarm["target_feedforward"])}
-        },
-        node_section("nekf_estimator"): {"ros__parameters": {"filter": str(swarm["filter"])}},
+        node_section("hybrid_servo"): {"ros__parameters": {"translation_feedforward": bool(swarm.target_feedforward)}},
+        node_section("nekf_estimator"): {"ros__parameters": {"filter": str(swarm.filter)}},
         node_section("base_driver"): {
             "ros__parameters": {
-                "mass": float(robot["mass"]),
-                "inertia": float(robot["inertia"]),
-                "max_torque": float(robot["max_torque"]),
-                "wheel_distance": float(robot["wheel_distance"]),
-                "max_wheel_speed": float(robot["max_wheel_speed"]),
-                "tick_rate": float(scenario["tick_rate"]),
+                "mass": float(robot.mass),
+                "inertia": float(robot.inertia),
+                "max_torque": float(robot.max_torque),
+                "wheel_distance": float(robot.wheel_distance),
+                "max_wheel_speed": float(robot.max_wheel_speed),
+                "tick_rate": float(scenario.tick_rate),
             }
         },
     }
 
 
-def scenario_for_file(scenario: dict) -> dict:
-    """The resolved scenario without internal keys, as YAML that load_scenario reads back."""
-    return {k: copy.deepcopy(v) for k, v in scenario.items() if not k.startswith("_")}
+def scenario_for_file(scenario: Scenario) -> dict:
+    """The resolved scenario (Scenario.to_dict, no source), as YAML that load_scenario reads back."""
+    return scenario.to_dict()
 
 
 def write_yaml(path: Path, data: dict, header: str = "") -> Path:
@@ -145,7 +143,7 @@ def write_yaml(path: Path, data: dict, header: str = "") -> Path:
 
 
 def plan_children(
-    scenario: dict,
+    scenario: Scenario,
     isolation: Isolation,
     scenario_file: Path,
     robot_params_file: Path,
@@ -156,7 +154,7 @@ def plan_children(
     search_dirs: list[Path] | None = None,
 ) -> list[ChildSpec]:
     """The children of one run, in start order: recorder, robots, world last (it waits for them)."""
-    count = int(scenario["robots"]["count"])
+    count = int(scenario.robots.count)
     namespaces = [f"/robot_{i}" for i in range(count)]
     children: list[ChildSpec] = []
     if record_dir is not None:

@@ -54,6 +54,7 @@ from swarm_tracking.core.run_summary import (
 )
 from swarm_tracking.core.scenario import (
     PARAMETER_RANGES,
+    Scenario,
     ScenarioError,
     flat_parameters,
     key_descriptions,
@@ -106,11 +107,11 @@ class WorldSim(Node):
         self.scenario = self._load_scenario_from_parameters()
         self.world = World.from_scenario(self.scenario)
         sc = self.scenario
-        self.mode = sc["mode"]
-        self.dt_ns = int(round(1e9 / sc["tick_rate"]))
+        self.mode = sc.mode
+        self.dt_ns = int(round(1e9 / sc.tick_rate))
         self.dt = self.dt_ns * 1e-9
-        self.tick_count = int(round(sc["duration"] * sc["tick_rate"]))
-        self.substeps = int(sc["physics_substeps"])
+        self.tick_count = int(round(sc.duration * sc.tick_rate))
+        self.substeps = int(sc.physics_substeps)
         self.time_ns = 0
         self.ticks_done = 0
         self.markers_every = max(1, int(round(self.get_parameter("markers_period").value / self.dt)))
@@ -133,7 +134,7 @@ class WorldSim(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
         self.sweep_pubs, self.image_pubs, self.info_pubs, self.wheel_pubs = [], [], [], []
         self.commands = [CommandSlot() for _ in range(self.world.robot_count)]
-        self.barrier = LockstepBarrier(self.world.robot_count, sc["lockstep_timeout"])
+        self.barrier = LockstepBarrier(self.world.robot_count, sc.lockstep_timeout)
         self.command_topics = []
         self.command_subs = []
         self._warned: set[str] = set()
@@ -158,19 +159,19 @@ class WorldSim(Node):
         self.executor_ = make_executor(context=self.context)
         self.executor_.add_node(self)
         self.get_logger().info(
-            f"scenario {sc['name']!r} from {sc['_source']}: {self.world.robot_count} robots, "
-            f"{len(sc['targets'])} targets, "
-            f"{sc['duration']} s at {sc['tick_rate']} Hz, {self.mode}"
+            f"scenario {sc.name!r} from {sc.source}: {self.world.robot_count} robots, "
+            f"{len(sc.targets)} targets, "
+            f"{sc.duration} s at {sc.tick_rate} Hz, {self.mode}"
         )
 
     # ------------------------------------------------------------------ parameters
-    def _load_scenario_from_parameters(self) -> dict:
+    def _load_scenario_from_parameters(self) -> Scenario:
         for name, (value, description) in OWN_PARAMETERS.items():
             self.declare_parameter(name, value, descriptor(name, description, OWN_RANGES.get(name), read_only=True))
         path = resolve_scenario_path(self.get_parameter("scenario").value)
         file_scenario = load_scenario(path)
         defaults = flat_parameters(file_scenario)
-        defaults["targets.count"] = len(file_scenario["targets"])
+        defaults["targets.count"] = len(file_scenario.targets)
         descriptions = key_descriptions()
         descriptions["targets.count"] = "number of targets: the scenario's first M, or more added at random (seeded)"
         # dynamic typing: `-p duration:=20` (an integer) must work for a float key; the scenario
@@ -230,9 +231,7 @@ class WorldSim(Node):
         for i in range(self.world.robot_count):
             ns = robot_namespace(i)
             self.sweep_pubs[i].publish(
-                convert.laser_scan(
-                    frame.ir_ranges[i], stamp, f"{ns}/ir_link", sc["ir"]["d_min"], sc["ir"]["d_max"], self.dt
-                )
+                convert.laser_scan(frame.ir_ranges[i], stamp, f"{ns}/ir_link", sc.ir.d_min, sc.ir.d_max, self.dt)
             )
             self.image_pubs[i].publish(convert.image_rgb8(frame.images[i], stamp, f"{ns}/camera_optical_frame"))
             info = self._camera_infos[i]  # constant but for its stamp: built once
@@ -263,8 +262,8 @@ class WorldSim(Node):
             stamp,
             self.world.arena_size,
             self.world.poses(),
-            self.scenario["robot"]["radius"],
-            self.scenario["robot"]["height"],
+            self.scenario.robot.radius,
+            self.scenario.robot.height,
             [robot_namespace(i) for i in range(self.world.robot_count)],
             target_xy,
             self.world.target_radius,
@@ -305,11 +304,11 @@ class WorldSim(Node):
     # ------------------------------------------------------------------ the loop
     def wait_for_robots(self) -> None:
         """Lockstep must not tick before the robots are matched (docs/dependency-costs.md: discovery 0.05-2.6 s)."""
-        wanted = int(self.scenario["wait_for_robots"])
+        wanted = int(self.scenario.wait_for_robots)
         expected = self.world.robot_count if wanted == 0 else min(wanted, self.world.robot_count)
         if expected == 0:
             return
-        deadline = time.monotonic() + self.scenario["startup_timeout"]
+        deadline = time.monotonic() + self.scenario.startup_timeout
 
         def reaches(pub, i: int) -> bool:
             # Lockstep: a count > 0 is not enough, the recorder subscribes every sensor topic too,
@@ -335,7 +334,7 @@ class WorldSim(Node):
             self.executor_.spin_once(timeout_sec=0.05)
         self.get_logger().warning(
             f"only {sum(ready(i) for i in range(self.world.robot_count))} of {expected} robots connected "
-            f"after {self.scenario['startup_timeout']} s; starting anyway"
+            f"after {self.scenario.startup_timeout} s; starting anyway"
         )
 
     def wait_for_start_gate(self) -> bool:
@@ -349,12 +348,12 @@ class WorldSim(Node):
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
         sub = self.create_subscription(Empty, topic, lambda _msg: opened.append(True), gate_qos)
-        deadline = time.monotonic() + self.scenario["startup_timeout"]
+        deadline = time.monotonic() + self.scenario.startup_timeout
         while not opened and time.monotonic() < deadline and rclpy.ok(context=self.context):
             self.executor_.spin_once(timeout_sec=0.05)
         self.destroy_subscription(sub)
         if not opened:
-            self.get_logger().error(f"start gate {topic} not opened within {self.scenario['startup_timeout']} s")
+            self.get_logger().error(f"start gate {topic} not opened within {self.scenario.startup_timeout} s")
         return bool(opened)
 
     def _await_commands(self) -> None:
@@ -367,14 +366,14 @@ class WorldSim(Node):
             if step.timed_out:
                 self.get_logger().warning(
                     f"tick {self.ticks_done}: no command from {', '.join(map(robot_namespace, step.pending))} "
-                    f"within {self.scenario['lockstep_timeout']} s; keeping their last command",
+                    f"within {self.scenario.lockstep_timeout} s; keeping their last command",
                     throttle_duration_sec=5.0,
                 )
                 return
             self.executor_.spin_once(timeout_sec=min(step.remaining, 0.05))
 
     def _pace_realtime(self) -> None:
-        target_wall = self.wall_run_start + (self.time_ns * 1e-9 + self.dt) / self.scenario["real_time_factor"]
+        target_wall = self.wall_run_start + (self.time_ns * 1e-9 + self.dt) / self.scenario.real_time_factor
         while (remaining := target_wall - time.monotonic()) > 0:
             self.executor_.spin_once(timeout_sec=remaining)
         self.executor_.spin_once(timeout_sec=0.0)
@@ -414,10 +413,10 @@ class WorldSim(Node):
         wall = time.monotonic() - self.wall_run_start
         target_xy, _ = self.world.targets_at()
         return {
-            "scenario": self.scenario["name"],
-            "source": self.scenario["_source"],
+            "scenario": self.scenario.name,
+            "source": self.scenario.source,
             "mode": self.mode,
-            "seed": self.scenario["seed"],
+            "seed": self.scenario.seed,
             "ticks": self.ticks_done,
             "sim_time": self.time_ns * 1e-9,
             "wall_time": wall,
@@ -441,7 +440,7 @@ class WorldSim(Node):
                 )
                 for i in range(self.world.robot_count)
             ],
-            "targets": [target_entry(t["appearance"], xy) for t, xy in zip(self.scenario["targets"], target_xy)],
+            "targets": [target_entry(t.appearance, xy) for t, xy in zip(self.scenario.targets, target_xy)],
         }
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_tracking.core.scenario import Scenario
 from swarm_tracking.report.derived import Derived
 from swarm_tracking.report.load import Run
 from swarm_tracking.report.rundir import scenario_for
@@ -36,20 +37,20 @@ from swarm_tracking.report.sections.tracking import ACQUIRED_SETTLE, tracking
 __all__ = ["ACQUIRED_SETTLE", "Derived", "compute", "headline", "left_out_summary", "scenario_for", "scenario_values"]
 
 
-def scenario_values(scenario: dict) -> dict:
+def scenario_values(scenario: Scenario) -> dict:
     """The scenario figures the metrics need."""
     return {
-        "arena": (float(scenario["arena"]["width"]), float(scenario["arena"]["height"])),
-        "robot_radius": float(scenario["robot"]["radius"]),
-        "target_radius": [float(t["radius"]) for t in scenario.get("targets", [])],
-        "target_names": [str(t.get("appearance", f"target {j}")) for j, t in enumerate(scenario.get("targets", []))],
-        "d_max": float(scenario["ir"]["d_max"]),
-        "d_u": float(scenario["swarm"]["d_u"]),
-        "tick_rate": float(scenario["tick_rate"]),
+        "arena": (float(scenario.arena.width), float(scenario.arena.height)),
+        "robot_radius": float(scenario.robot.radius),
+        "target_radius": [float(t.radius) for t in scenario.targets],
+        "target_names": [str(t.appearance) for t in scenario.targets],
+        "d_max": float(scenario.ir.d_max),
+        "d_u": float(scenario.swarm.d_u),
+        "tick_rate": float(scenario.tick_rate),
     }
 
 
-def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None = None) -> tuple[dict, Derived]:
+def compute(run: Run, scenario: Scenario, scenario_source: str, settle: float | None = None) -> tuple[dict, Derived]:
     """The report dict and the derived series. ``settle``: seconds after which the lattice is
     judged when it never converges (default: half the recorded duration)."""
     sv = scenario_values(scenario)
@@ -62,7 +63,7 @@ def compute(run: Run, scenario: dict, scenario_source: str, settle: float | None
         "bag": str(run.path),
         "files": [p.name for p in run.files],
         "scenario": {
-            "name": scenario.get("name"),
+            "name": scenario.name,
             "source": scenario_source,
             "d_u": sv["d_u"],
             "d_max": sv["d_max"],

@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from swarm_tracking.interfaces import LAUNCH_FILE, REPORT_DIR, SCENARIO_FILE, SUMMARY_FILE
+
+if TYPE_CHECKING:
+    from swarm_tracking.core.scenario import Scenario
 
 #: the report's own file in REPORT_DIR
 REPORT_JSON = "report.json"
@@ -51,7 +55,7 @@ def write_report(out_dir: Path, report) -> Path:
     return path
 
 
-def scenario_for(bag_dir: Path, override: str | None = None) -> tuple[dict, str]:
+def scenario_for(bag_dir: Path, override: str | None = None) -> tuple[Scenario, str]:
     """The run's scenario: ``override``, else DIR/scenario.yaml (the launcher writes it), else
     the default scenario (said in the source string)."""
     from swarm_tracking.core.scenario import load_scenario

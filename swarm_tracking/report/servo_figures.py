@@ -39,6 +39,7 @@ import numpy as np  # noqa: E402
 
 from swarm_tracking.core.camera import PinholeCamera, project_floor_points  # noqa: E402
 from swarm_tracking.core.geometry import world_to_body  # noqa: E402
+from swarm_tracking.core.scenario import Scenario  # noqa: E402
 
 DPI = 110
 #: a measured feature is matched to the true target projecting within this many pixels
@@ -128,8 +129,8 @@ def _read_status_from_bag(path) -> dict[int, tuple[list, list]]:
 # ground truth: the point-feature velocity caused by the target's motion
 
 
-def camera_of(scenario: dict) -> PinholeCamera:
-    return PinholeCamera.from_config(scenario.get("camera", {}))
+def camera_of(scenario: Scenario | None) -> PinholeCamera:
+    return PinholeCamera.from_config(scenario.camera.to_dict() if scenario is not None else {})
 
 
 def project(rel: np.ndarray, height: np.ndarray, cam: PinholeCamera) -> np.ndarray:
@@ -329,9 +330,9 @@ def plot_feature_error(
 # the report's entry point
 
 
-def _scenario(run, report: dict) -> dict:
+def _scenario(run, report: dict) -> Scenario | None:
     """The scenario the report used (its source: a file or a name given with --scenario, or the
-    bag's scenario.yaml, or the default one); {} (camera defaults) when none loads."""
+    bag's scenario.yaml, or the default one); None (camera defaults) when none loads."""
     from swarm_tracking.report import compute as comp
 
     source = str(report.get("scenario", {}).get("source") or "")
@@ -341,7 +342,7 @@ def _scenario(run, report: dict) -> dict:
             return comp.scenario_for(run.path, override)[0]
         except Exception:  # noqa: BLE001 - next source, then the defaults
             continue
-    return {}
+    return None
 
 
 def _stats(values: np.ndarray) -> dict:
@@ -421,7 +422,7 @@ def _analyse(run, report: dict):
         return None
     scenario = _scenario(run, report)
     cam = camera_of(scenario)
-    radii = [float(t.get("radius", 0.15)) for t in scenario.get("targets", [])] if scenario else []
+    radii = [float(t.radius) for t in scenario.targets] if scenario is not None else []
     heights = np.array((radii + [radii[-1] if radii else 0.15] * run.target_count)[: run.target_count], float)
     have_truth = len(run.truth_ns) >= 3 and run.target_count > 0
 

@@ -9,7 +9,8 @@ anything starts.
 
 The package, one concern a module: :mod:`.schema` (the error, constraints, key tables, type
 checks), :mod:`.load` (files, merge, overrides), :mod:`.validate`, :mod:`.trajectories` and
-:mod:`.placement`, :mod:`.mismatch`. This module re-exports the public API.
+:mod:`.placement`, :mod:`.mismatch`, :mod:`.model` (the frozen :class:`Scenario` that
+:func:`load_scenario` returns). This module re-exports the public API.
 """
 
 from swarm_tracking.core.scenario.load import (
@@ -21,6 +22,18 @@ from swarm_tracking.core.scenario.load import (
     resolve_scenario_path,
 )
 from swarm_tracking.core.scenario.mismatch import robot_mismatch
+from swarm_tracking.core.scenario.model import (
+    Arena,
+    Camera,
+    Encoders,
+    Ir,
+    Mismatch,
+    Robot,
+    Robots,
+    Scenario,
+    Swarm,
+    Target,
+)
 from swarm_tracking.core.scenario.placement import initial_robot_poses
 from swarm_tracking.core.scenario.schema import (
     CONSTRAINTS,
@@ -35,6 +48,16 @@ from swarm_tracking.core.scenario.trajectories import Trajectory, make_trajector
 from swarm_tracking.core.scenario.validate import validate
 
 __all__ = [
+    "Arena",
+    "Camera",
+    "Encoders",
+    "Ir",
+    "Mismatch",
+    "Robot",
+    "Robots",
+    "Scenario",
+    "Swarm",
+    "Target",
     "CONSTRAINTS",
     "MISMATCH_CLIP",
     "PARAMETER_RANGES",

@@ -13,6 +13,7 @@ import yaml
 
 from swarm_tracking.core.appearance import TARGET_APPEARANCES
 from swarm_tracking.core.config_files import config_dir, yaml_key_comments
+from swarm_tracking.core.scenario.model import Scenario
 from swarm_tracking.core.scenario.schema import ScenarioError, _did_you_mean, _leaves
 from swarm_tracking.core.scenario.validate import validate
 
@@ -59,11 +60,12 @@ def _read_yaml(path: Path) -> dict:
     return data
 
 
-def load_scenario(name_or_path: str | Path = "default", overrides: Mapping[str, Any] | None = None) -> dict:
+def load_scenario(name_or_path: str | Path = "default", overrides: Mapping[str, Any] | None = None) -> Scenario:
     """Load a scenario by name or path, merge it over the default, apply overrides, validate.
 
     ``overrides`` maps dotted keys (``"robots.count"``) to values; ``"targets.count"`` keeps the
-    first M targets or adds seeded random straight-line targets up to M.
+    first M targets or adds seeded random straight-line targets up to M. Returns the frozen
+    :class:`~swarm_tracking.core.scenario.model.Scenario` (its ``source`` is the file read).
     """
     path = resolve_scenario_path(str(name_or_path))
     source = str(path)
@@ -75,12 +77,11 @@ def load_scenario(name_or_path: str | Path = "default", overrides: Mapping[str, 
         scenario["targets"] = copy.deepcopy(user["targets"])
     scenario = apply_overrides(scenario, overrides or {}, source="overrides", reference=base)
     validate(scenario, source)
-    scenario["_source"] = source
-    return scenario
+    return Scenario.from_dict(scenario, source)
 
 
 def apply_overrides(scenario: dict, overrides: Mapping[str, Any], source: str, reference: dict | None = None) -> dict:
-    """Set dotted keys; an unknown key raises ScenarioError naming it."""
+    """Set dotted keys in a scenario mapping; an unknown key raises ScenarioError naming it."""
     reference = reference if reference is not None else default_scenario()
     result = copy.deepcopy(scenario)
     target_count = None
@@ -158,10 +159,7 @@ def _check_known_keys(user: dict, reference: dict, source: str, prefix: str = ""
             _check_known_keys(value, reference[key], source, dotted + ".")
 
 
-def flat_parameters(scenario: dict) -> dict[str, Any]:
+def flat_parameters(scenario: Scenario) -> dict[str, Any]:
     """Scalar leaves of a scenario by dotted key (what world_sim declares as ROS parameters)."""
-    return {
-        k: v
-        for k, v in _leaves({k: v for k, v in scenario.items() if not k.startswith("_") and k != "targets"})
-        if not isinstance(v, list)
-    }
+    data = scenario.to_dict()
+    return {k: v for k, v in _leaves({k: v for k, v in data.items() if k != "targets"}) if not isinstance(v, list)}

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_tracking.core.scenario.model import Scenario
 from swarm_tracking.core.scenario.schema import MISMATCH_CLIP
 
 
-def robot_mismatch(scenario: dict) -> dict[str, np.ndarray] | None:
+def robot_mismatch(scenario: Scenario) -> dict[str, np.ndarray] | None:
     """Each robot's unmodelled dynamics (scenario key ``mismatch``, docs/algorithms.md F), or None when off.
 
     Per robot and wheel, from the scenario seed (its own stream, so the placement and the sensor
@@ -16,16 +17,16 @@ def robot_mismatch(scenario: dict) -> dict[str, np.ndarray] | None:
     the encoder scale ``1 + k``, k ~ N(0, encoder_scale_error^2). Normal draws are clipped at
     MISMATCH_CLIP std. Returns arrays (N, 3): 'wheel_radius' (m), 'traction', 'encoder_scale'.
     """
-    m = scenario["mismatch"]
-    if not m["enabled"]:
+    m = scenario.mismatch
+    if not m.enabled:
         return None
-    n = int(scenario["robots"]["count"])
-    rng = np.random.default_rng(np.random.SeedSequence([int(scenario["seed"]), 3]))
-    radius_error = np.clip(rng.standard_normal((n, 3)), -MISMATCH_CLIP, MISMATCH_CLIP) * m["wheel_radius_error"]
-    slip = rng.uniform(0.0, 1.0, (n, 3)) * m["wheel_slip"]
-    scale_error = np.clip(rng.standard_normal((n, 3)), -MISMATCH_CLIP, MISMATCH_CLIP) * m["encoder_scale_error"]
+    n = int(scenario.robots.count)
+    rng = np.random.default_rng(np.random.SeedSequence([int(scenario.seed), 3]))
+    radius_error = np.clip(rng.standard_normal((n, 3)), -MISMATCH_CLIP, MISMATCH_CLIP) * m.wheel_radius_error
+    slip = rng.uniform(0.0, 1.0, (n, 3)) * m.wheel_slip
+    scale_error = np.clip(rng.standard_normal((n, 3)), -MISMATCH_CLIP, MISMATCH_CLIP) * m.encoder_scale_error
     return {
-        "wheel_radius": float(scenario["robot"]["wheel_radius"]) * (1.0 + radius_error),
+        "wheel_radius": float(scenario.robot.wheel_radius) * (1.0 + radius_error),
         "traction": 1.0 - slip,
         "encoder_scale": 1.0 + scale_error,
     }

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_tracking.core.scenario.model import Arena, Scenario
 from swarm_tracking.core.scenario.schema import ScenarioError, _check_point
 
 
@@ -31,10 +32,10 @@ def _fold(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np
 
 
 def make_trajectory(
-    spec: dict, target_radius: float, scenario: dict, source: str = "scenario", key: str = "target"
+    spec: dict, target_radius: float, arena: Arena, source: str = "scenario", key: str = "target"
 ) -> Trajectory:
-    """Build a target trajectory (straight line reflected at the walls, circle, or waypoints)."""
-    width, height = scenario["arena"]["width"], scenario["arena"]["height"]
+    """Build a target trajectory (straight line reflected at the walls, circle, or waypoints) in ``arena``."""
+    width, height = arena.width, arena.height
     lo = np.array([target_radius, target_radius])
     hi = np.array([width - target_radius, height - target_radius])
 
@@ -112,5 +113,5 @@ def make_trajectory(
     return Trajectory(kind, speed, waypoints)
 
 
-def target_trajectories(scenario: dict) -> list[Trajectory]:
-    return [make_trajectory(t["trajectory"], t["radius"], scenario) for t in scenario["targets"]]
+def target_trajectories(scenario: Scenario) -> list[Trajectory]:
+    return [make_trajectory(t.trajectory_spec(), t.radius, scenario.arena) for t in scenario.targets]

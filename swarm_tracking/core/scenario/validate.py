@@ -8,6 +8,7 @@ from typing import Any
 
 from swarm_tracking.core.appearance import TARGET_APPEARANCES
 from swarm_tracking.core.omni import OmniGeometry, max_speed_all_directions
+from swarm_tracking.core.scenario.model import Arena, Scenario
 from swarm_tracking.core.scenario.placement import initial_robot_poses
 from swarm_tracking.core.scenario.schema import (
     CONSTRAINTS,
@@ -93,7 +94,7 @@ def validate(scenario: dict, source: str) -> None:
                 f"explicit placement needs robots.count = {scenario['robots']['count']} poses, got {len(poses)}",
             )
     # Placement is part of validation: a scenario whose robots cannot be placed must fail early.
-    initial_robot_poses(scenario, source)
+    initial_robot_poses(Scenario.from_dict(scenario, source), source)
 
 
 def _validate_target(source: str, key: str, target: Any, scenario: dict) -> None:
@@ -136,7 +137,7 @@ def _validate_target(source: str, key: str, target: Any, scenario: dict) -> None
             )
     for name, value in traj.items():
         _check_type(source, f"{key}.trajectory.{name}", value, TRAJECTORY_KEYS[kind][name])
-    trajectory = make_trajectory(traj, target["radius"], scenario, source, key)
+    trajectory = make_trajectory(traj, target["radius"], Arena.from_dict(scenario["arena"]), source, key)
     max_speed = scenario["robot"]["max_speed"]
     if trajectory.speed >= max_speed:
         raise ScenarioError(
