@@ -19,24 +19,42 @@ WORLD_TOPICS: dict[str, str] = {
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 
+#: per-robot topic names, relative to /robot_i (the nodes use these, never a literal)
+IR_SWEEP = "ir/sweep"
+IR_SCAN = "ir/scan"
+CAMERA_IMAGE = "camera/image_raw"
+CAMERA_INFO = "camera/camera_info"
+CAMERA_FEATURES = "camera/features"
+OBSERVATION_NEIGHBORS = "observation/neighbors"
+OBSERVATION_TARGETS = "observation/targets"
+TRACKING_NEIGHBORS = "tracking/neighbors"
+TRACKING_TARGET = "tracking/target"
+INTERACTION_GOAL = "interaction/goal"
+ODOM = "odom"
+TARGET_ESTIMATE = "tracking/target_estimate"
+CMD_VEL = "cmd_vel"
+WHEEL_STATE = "wheels/state"
+WHEEL_COMMAND = "wheels/command"
+SERVO_STATUS = "servo/status"
+
 #: per robot, relative to /robot_i
 ROBOT_TOPICS: dict[str, str] = {
-    "ir/sweep": "sensor_msgs/msg/LaserScan",
-    "ir/scan": "sensor_msgs/msg/LaserScan",
-    "camera/image_raw": "sensor_msgs/msg/Image",
-    "camera/camera_info": "sensor_msgs/msg/CameraInfo",
-    "camera/features": "sensor_msgs/msg/PointCloud2",
-    "observation/neighbors": "geometry_msgs/msg/PoseArray",
-    "observation/targets": "geometry_msgs/msg/PoseArray",
-    "tracking/neighbors": "geometry_msgs/msg/PoseArray",
-    "tracking/target": "geometry_msgs/msg/PointStamped",
-    "interaction/goal": "geometry_msgs/msg/PointStamped",
-    "odom": "nav_msgs/msg/Odometry",
-    "tracking/target_estimate": "nav_msgs/msg/Odometry",
-    "cmd_vel": "geometry_msgs/msg/TwistStamped",
-    "wheels/state": "sensor_msgs/msg/JointState",
-    "wheels/command": "sensor_msgs/msg/JointState",
-    "servo/status": "diagnostic_msgs/msg/DiagnosticArray",
+    IR_SWEEP: "sensor_msgs/msg/LaserScan",
+    IR_SCAN: "sensor_msgs/msg/LaserScan",
+    CAMERA_IMAGE: "sensor_msgs/msg/Image",
+    CAMERA_INFO: "sensor_msgs/msg/CameraInfo",
+    CAMERA_FEATURES: "sensor_msgs/msg/PointCloud2",
+    OBSERVATION_NEIGHBORS: "geometry_msgs/msg/PoseArray",
+    OBSERVATION_TARGETS: "geometry_msgs/msg/PoseArray",
+    TRACKING_NEIGHBORS: "geometry_msgs/msg/PoseArray",
+    TRACKING_TARGET: "geometry_msgs/msg/PointStamped",
+    INTERACTION_GOAL: "geometry_msgs/msg/PointStamped",
+    ODOM: "nav_msgs/msg/Odometry",
+    TARGET_ESTIMATE: "nav_msgs/msg/Odometry",
+    CMD_VEL: "geometry_msgs/msg/TwistStamped",
+    WHEEL_STATE: "sensor_msgs/msg/JointState",
+    WHEEL_COMMAND: "sensor_msgs/msg/JointState",
+    SERVO_STATUS: "diagnostic_msgs/msg/DiagnosticArray",
 }
 
 #: published by world_sim into each robot's namespace: what a robot's nodes consume

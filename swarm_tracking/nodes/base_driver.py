@@ -30,6 +30,7 @@ from sensor_msgs.msg import JointState
 
 from swarm_tracking.core.base_control import WheelPid, wheel_inertia_matrix, wheel_setpoints
 from swarm_tracking.core.omni import OmniGeometry
+from swarm_tracking.interfaces import CMD_VEL, WHEEL_COMMAND, WHEEL_STATE
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.qos import RELIABLE
@@ -67,8 +68,8 @@ class BaseDriver(RobotNode):
         self.stamped_twists: dict[int, np.ndarray] = {}
         self.plain_twists: deque[np.ndarray] = deque(maxlen=self.MAX_UNANSWERED)
         self.twist = np.zeros(3)
-        self.create_subscription(TwistStamped, "cmd_vel", self.on_cmd_vel, self.sensor_qos)
-        self.create_subscription(JointState, "wheels/state", self.on_wheel_state, self.sensor_qos)
+        self.create_subscription(TwistStamped, CMD_VEL, self.on_cmd_vel, self.sensor_qos)
+        self.create_subscription(JointState, WHEEL_STATE, self.on_wheel_state, self.sensor_qos)
         if activate_now:
             self.activate()
 
@@ -77,7 +78,7 @@ class BaseDriver(RobotNode):
     def activate(self) -> None:
         """Offer wheels/command: from now on world_sim waits for this robot (lockstep)."""
         if self.command_pub is None:
-            self.command_pub = self.create_publisher(JointState, "wheels/command", RELIABLE)
+            self.command_pub = self.create_publisher(JointState, WHEEL_COMMAND, RELIABLE)
 
     def on_wheel_state(self, msg: JointState) -> None:
         try:

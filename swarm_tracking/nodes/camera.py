@@ -16,6 +16,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from swarm_tracking.core import vision
 from swarm_tracking.core.camera import CameraIntrinsics
+from swarm_tracking.interfaces import CAMERA_FEATURES, CAMERA_IMAGE, CAMERA_INFO
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
@@ -51,12 +52,12 @@ class Camera(RobotNode):
 
     def __init__(self, **node_kwargs):
         super().__init__("camera", **node_kwargs)
-        self.features_pub = self.create_output(PointCloud2, "camera/features")
+        self.features_pub = self.create_output(PointCloud2, CAMERA_FEATURES)
         self.tf_static = TfBroadcaster(self, static=True)
         self.parameters_changed("camera_mount_x")
         self.join = self.make_join(["image", "info"], self.on_tick, trigger="image")
-        self.subscribe_input(Image, "camera/image_raw", lambda m: (m, parse.rgb_image(m)), self.join, "image")
-        self.subscribe_input(CameraInfo, "camera/camera_info", parse.camera_intrinsics, self.join, "info")
+        self.subscribe_input(Image, CAMERA_IMAGE, lambda m: (m, parse.rgb_image(m)), self.join, "image")
+        self.subscribe_input(CameraInfo, CAMERA_INFO, parse.camera_intrinsics, self.join, "info")
 
     def parameters_changed(self, name: str) -> None:
         if name in ("camera_mount_x", "camera_mount_z"):

@@ -49,6 +49,16 @@ from sensor_msgs.msg import CameraInfo, PointCloud2
 
 from swarm_tracking.core.camera import PinholeCamera
 from swarm_tracking.core.servo import STRATEGIES, DepthObserver, HybridServo, ServoConfig, ServoOutput
+from swarm_tracking.interfaces import (
+    CAMERA_FEATURES,
+    CAMERA_INFO,
+    CMD_VEL,
+    INTERACTION_GOAL,
+    ODOM,
+    SERVO_STATUS,
+    TARGET_ESTIMATE,
+    TRACKING_TARGET,
+)
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.qos import RELIABLE
@@ -176,17 +186,17 @@ class HybridServoNode(RobotNode):
         self.camera_size: tuple | None = None
         self.last_stamp_ns: int | None = None
         self.last_output: ServoOutput | None = None
-        self.cmd_pub = self.create_output(TwistStamped, "cmd_vel")
+        self.cmd_pub = self.create_output(TwistStamped, CMD_VEL)
         # not part of the robot's chain (nobody inside the robot listens): a plain reliable publisher
-        self.status_pub = self.create_publisher(DiagnosticArray, "servo/status", RELIABLE)
+        self.status_pub = self.create_publisher(DiagnosticArray, SERVO_STATUS, RELIABLE)
         keys = ["goal", "target", "estimate", "features", "odom", "info"]
         self.join = self.make_join(keys, self.on_tick, trigger="goal")
-        self.subscribe_input(PointStamped, "interaction/goal", parse.point, self.join, "goal")
-        self.subscribe_input(PointStamped, "tracking/target", parse.point, self.join, "target")
-        self.subscribe_input(Odometry, "tracking/target_estimate", self._parse_estimate, self.join, "estimate")
-        self.subscribe_input(PointCloud2, "camera/features", parse.features, self.join, "features")
-        self.subscribe_input(Odometry, "odom", parse.odometry, self.join, "odom")
-        self.subscribe_input(CameraInfo, "camera/camera_info", parse.camera_intrinsics, self.join, "info")
+        self.subscribe_input(PointStamped, INTERACTION_GOAL, parse.point, self.join, "goal")
+        self.subscribe_input(PointStamped, TRACKING_TARGET, parse.point, self.join, "target")
+        self.subscribe_input(Odometry, TARGET_ESTIMATE, self._parse_estimate, self.join, "estimate")
+        self.subscribe_input(PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features")
+        self.subscribe_input(Odometry, ODOM, parse.odometry, self.join, "odom")
+        self.subscribe_input(CameraInfo, CAMERA_INFO, parse.camera_intrinsics, self.join, "info")
 
     @staticmethod
     def _parse_estimate(msg):

@@ -17,6 +17,7 @@ import numpy as np
 from sensor_msgs.msg import LaserScan
 
 from swarm_tracking.core.observation import edge_gradient, measurement_arrays, update_measurement
+from swarm_tracking.interfaces import IR_SCAN, IR_SWEEP
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.parse import sweep_ranges
@@ -33,7 +34,7 @@ class IrScanner(RobotNode):
 
     def __init__(self, **node_kwargs):
         super().__init__("ir_scanner", **node_kwargs)
-        self.scan_pub = self.create_output(LaserScan, "ir/scan")
+        self.scan_pub = self.create_output(LaserScan, IR_SCAN)
         self.tf_static = TfBroadcaster(self, static=True)
         self.tf_static.send(
             [
@@ -46,7 +47,7 @@ class IrScanner(RobotNode):
             ]
         )
         self.join = self.make_join(["sweep"], self.on_tick)
-        self.subscribe_input(LaserScan, "ir/sweep", sweep_ranges, self.join, "sweep")
+        self.subscribe_input(LaserScan, IR_SWEEP, sweep_ranges, self.join, "sweep")
         self.last_geometry = None  # (cells, range_min, range_max) of the last good sweep
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:

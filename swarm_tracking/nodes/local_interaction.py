@@ -39,6 +39,7 @@ from sensor_msgs.msg import LaserScan
 from swarm_tracking.core.interaction import collision_avoidance
 from swarm_tracking.core.observation import measurement_arrays
 from swarm_tracking.core.tracking import TrackingDecision, keep_standoff, target_attraction, tracking_goal
+from swarm_tracking.interfaces import INTERACTION_GOAL, IR_SCAN, TRACKING_NEIGHBORS, TRACKING_TARGET
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
@@ -87,11 +88,11 @@ class LocalInteraction(RobotNode):
 
     def __init__(self, **node_kwargs):
         super().__init__("local_interaction", **node_kwargs)
-        self.goal_pub = self.create_output(PointStamped, "interaction/goal")
+        self.goal_pub = self.create_output(PointStamped, INTERACTION_GOAL)
         self.join = self.make_join(["neighbors", "target", "scan"], self.on_tick, trigger="neighbors")
-        self.subscribe_input(PoseArray, "tracking/neighbors", parse.points, self.join, "neighbors")
-        self.subscribe_input(PointStamped, "tracking/target", parse.point, self.join, "target")
-        self.subscribe_input(LaserScan, "ir/scan", parse.sweep_ranges, self.join, "scan")
+        self.subscribe_input(PoseArray, TRACKING_NEIGHBORS, parse.points, self.join, "neighbors")
+        self.subscribe_input(PointStamped, TRACKING_TARGET, parse.point, self.join, "target")
+        self.subscribe_input(LaserScan, IR_SCAN, parse.sweep_ranges, self.join, "scan")
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         p = self.params

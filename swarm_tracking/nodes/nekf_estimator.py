@@ -30,6 +30,7 @@ from sensor_msgs.msg import JointState
 from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf, range_bearing
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
 from swarm_tracking.core.tracking import gravitational_preference
+from swarm_tracking.interfaces import OBSERVATION_TARGETS, ODOM, TARGET_ESTIMATE, WHEEL_STATE
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
@@ -68,12 +69,12 @@ class NekfEstimator(RobotNode):
             self.filter = TargetTrackingEkf(self.geometry, noise, reinit_after=p.lost_after)
         self.last_stamp_ns: int | None = None
         self.last_wheel_speeds = np.zeros(3)
-        self.odom_pub = self.create_output(Odometry, "odom")
+        self.odom_pub = self.create_output(Odometry, ODOM)
         self.tf = TfBroadcaster(self)  # not in the chain: nobody inside the robot listens
-        self.estimate_pub = self.create_output(Odometry, "tracking/target_estimate")
+        self.estimate_pub = self.create_output(Odometry, TARGET_ESTIMATE)
         self.join = self.make_join(["wheels", "targets"], self.on_tick, trigger="wheels")
-        self.subscribe_input(JointState, "wheels/state", parse.wheel_state, self.join, "wheels")
-        self.subscribe_input(PoseArray, "observation/targets", parse.points, self.join, "targets")
+        self.subscribe_input(JointState, WHEEL_STATE, parse.wheel_state, self.join, "wheels")
+        self.subscribe_input(PoseArray, OBSERVATION_TARGETS, parse.points, self.join, "targets")
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         wheel_speeds = inputs["wheels"][1] if inputs["wheels"] is not None else self.last_wheel_speeds

@@ -19,6 +19,7 @@ from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import LaserScan, PointCloud2
 
 from swarm_tracking.core.observation import ObservationParams, locate_targets, measurement_arrays, recognise
+from swarm_tracking.interfaces import CAMERA_FEATURES, IR_SCAN, OBSERVATION_NEIGHBORS, OBSERVATION_TARGETS
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
@@ -40,11 +41,11 @@ class Observation(RobotNode):
     def __init__(self, **node_kwargs):
         super().__init__("observation", **node_kwargs)
         self.parameters_changed("")
-        self.neighbors_pub = self.create_output(PoseArray, "observation/neighbors")
-        self.targets_pub = self.create_output(PoseArray, "observation/targets")
+        self.neighbors_pub = self.create_output(PoseArray, OBSERVATION_NEIGHBORS)
+        self.targets_pub = self.create_output(PoseArray, OBSERVATION_TARGETS)
         self.join = self.make_join(["scan", "features"], self.on_tick, trigger="scan")
-        self.subscribe_input(LaserScan, "ir/scan", parse.sweep_ranges, self.join, "scan")
-        self.subscribe_input(PointCloud2, "camera/features", parse.features, self.join, "features")
+        self.subscribe_input(LaserScan, IR_SCAN, parse.sweep_ranges, self.join, "scan")
+        self.subscribe_input(PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features")
 
     def parameters_changed(self, name: str) -> None:
         p = self.params

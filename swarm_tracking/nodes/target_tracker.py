@@ -19,6 +19,13 @@ from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Odometry
 
 from swarm_tracking.core.tracking import choose_neighbours
+from swarm_tracking.interfaces import (
+    OBSERVATION_NEIGHBORS,
+    OBSERVATION_TARGETS,
+    ODOM,
+    TRACKING_NEIGHBORS,
+    TRACKING_TARGET,
+)
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
@@ -46,12 +53,12 @@ class TargetTracker(RobotNode):
 
     def __init__(self, **node_kwargs):
         super().__init__("target_tracker", **node_kwargs)
-        self.neighbors_pub = self.create_output(PoseArray, "tracking/neighbors")
-        self.target_pub = self.create_output(PointStamped, "tracking/target")
+        self.neighbors_pub = self.create_output(PoseArray, TRACKING_NEIGHBORS)
+        self.target_pub = self.create_output(PointStamped, TRACKING_TARGET)
         self.join = self.make_join(["neighbors", "targets", "odom"], self.on_tick, trigger="neighbors")
-        self.subscribe_input(PoseArray, "observation/neighbors", parse.points, self.join, "neighbors")
-        self.subscribe_input(PoseArray, "observation/targets", parse.points, self.join, "targets")
-        self.subscribe_input(Odometry, "odom", parse.odometry, self.join, "odom")
+        self.subscribe_input(PoseArray, OBSERVATION_NEIGHBORS, parse.points, self.join, "neighbors")
+        self.subscribe_input(PoseArray, OBSERVATION_TARGETS, parse.points, self.join, "targets")
+        self.subscribe_input(Odometry, ODOM, parse.odometry, self.join, "odom")
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         p = self.params

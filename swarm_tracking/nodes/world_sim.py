@@ -62,6 +62,7 @@ from swarm_tracking.core.scenario import (
     resolve_scenario_path,
 )
 from swarm_tracking.core.world import World
+from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL_COMMAND, WHEEL_STATE
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.markers import world_markers
 from swarm_tracking.ros.params import declare_all, descriptor
@@ -140,14 +141,14 @@ class WorldSim(Node):
         self._warned: set[str] = set()
         for i in range(self.world.robot_count):
             ns = f"/{robot_namespace(i)}"
-            self.sweep_pubs.append(self.create_publisher(LaserScan, f"{ns}/ir/sweep", qos))
-            self.image_pubs.append(self.create_publisher(Image, f"{ns}/camera/image_raw", qos))
-            self.info_pubs.append(self.create_publisher(CameraInfo, f"{ns}/camera/camera_info", qos))
-            self.wheel_pubs.append(self.create_publisher(JointState, f"{ns}/wheels/state", qos))
-            self.command_topics.append(f"{ns}/wheels/command")
+            self.sweep_pubs.append(self.create_publisher(LaserScan, f"{ns}/{IR_SWEEP}", qos))
+            self.image_pubs.append(self.create_publisher(Image, f"{ns}/{CAMERA_IMAGE}", qos))
+            self.info_pubs.append(self.create_publisher(CameraInfo, f"{ns}/{CAMERA_INFO}", qos))
+            self.wheel_pubs.append(self.create_publisher(JointState, f"{ns}/{WHEEL_STATE}", qos))
+            self.command_topics.append(f"{ns}/{WHEEL_COMMAND}")
             self.command_subs.append(
                 self.create_subscription(
-                    JointState, f"{ns}/wheels/command", lambda msg, i=i: self._on_command(i, msg), RELIABLE
+                    JointState, f"{ns}/{WHEEL_COMMAND}", lambda msg, i=i: self._on_command(i, msg), RELIABLE
                 )
             )
         self._camera_infos = [
