@@ -40,15 +40,14 @@ import time
 from collections import Counter
 from itertools import groupby
 
-import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from swarm_tracking import localhost_discovery_default
 from swarm_tracking.bag.qos import replay_policy
 from swarm_tracking.bag.reader import BagError, BagMessage, BagReader
 from swarm_tracking.bag.topics import cdr_stamp_ns, message_class, normalise_topic
 from swarm_tracking.ros.qos import RELIABLE
+from swarm_tracking.ros.runtime import ProcessRuntime
 
 
 def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
@@ -330,18 +329,15 @@ def main(argv=None) -> int:
             f"{len(messages)} messages of its complete chunks",
             file=sys.stderr,
         )
-    localhost_discovery_default()  # DDS stays on this host unless the user chose (architecture.md §8)
     stopping = []
-    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    # the DDS defaults (architecture.md §8), init, the executor and teardown
+    runtime = ProcessRuntime(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, lambda *_: stopping.append(True))
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
     from rclpy.node import Node
 
-    from swarm_tracking.ros.runtime import make_executor
-
-    node = Node("swarm_replay")
-    executor = make_executor()
-    executor.add_node(node)
+    node = runtime.add(Node("swarm_replay"))
+    executor = runtime.executor
     status = 0
     try:
         player = Player(node, executor, reader, messages, options)
@@ -374,10 +370,7 @@ def main(argv=None) -> int:
                 )
                 status = 4
     finally:
-        node.destroy_node()
-        executor.shutdown()
-        if rclpy.ok():
-            rclpy.shutdown()
+        runtime.close()
     return status
 
 

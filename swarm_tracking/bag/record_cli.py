@@ -42,15 +42,14 @@ import sys
 import threading
 from pathlib import Path
 
-import rclpy
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-from swarm_tracking import localhost_discovery_default
 from swarm_tracking.bag.recorder import Recorder
 from swarm_tracking.bag.selection import DEFAULT_IMAGES, ImagePolicy
 from swarm_tracking.bag.writer import existing_bag_files
+from swarm_tracking.ros.runtime import ProcessRuntime
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -113,18 +112,15 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
-    localhost_discovery_default()  # DDS stays on this host unless the user chose (architecture.md §8)
     stop = threading.Event()
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    # the DDS defaults (architecture.md §8), init, the executor and teardown
+    runtime = ProcessRuntime(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     from rclpy.node import Node
 
-    from swarm_tracking.ros.runtime import make_executor
-
-    node = Node("swarm_record", parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-    executor = make_executor()
-    executor.add_node(node)
+    node = runtime.add(Node("swarm_record", parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)]))
+    executor = runtime.executor
     recorder = None
     status = 0
     try:
@@ -144,10 +140,7 @@ def main(argv=None) -> int:
                 + (f" ({report['cpu_per_tick_ms']} ms per tick)" if report["cpu_per_tick_ms"] else ""),
                 flush=True,
             )
-        node.destroy_node()
-        executor.shutdown()
-        if rclpy.ok():
-            rclpy.shutdown()
+        runtime.close()
     return status
 
 

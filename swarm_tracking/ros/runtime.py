@@ -298,6 +298,7 @@ class ProcessRuntime:
         for node in reversed(self.nodes):
             node.destroy_node()
         self.nodes.clear()
+        self.executor.shutdown()
         if rclpy.ok():
             rclpy.shutdown()
 
