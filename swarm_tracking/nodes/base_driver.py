@@ -34,7 +34,7 @@ from swarm_tracking.interfaces import CMD_VEL, WHEEL_COMMAND, WHEEL_STATE
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.qos import RELIABLE
-from swarm_tracking.ros.robot_node import DropInput, RobotNode
+from swarm_tracking.ros.robot_node import DropInput, RobotNode, check_frame
 
 
 class BaseDriver(RobotNode):
@@ -118,8 +118,11 @@ class BaseDriver(RobotNode):
         except DropInput as drop:
             self.drop(drop.kind, f"cmd_vel: {drop.detail}")
             return
-        if frame and frame.rsplit("/", 1)[-1] != "base_link":  # empty: a teleop tool's, taken as base_link
-            self.drop("frame", f"cmd_vel: frame {frame!r} is not base_link; this tick stops the wheels")
+        try:
+            if frame:  # empty: a teleop tool's, taken as base_link
+                check_frame("cmd_vel", frame)
+        except DropInput as drop:
+            self.drop(drop.kind, f"cmd_vel: {drop.detail}; this tick stops the wheels")
             twist = np.zeros(3)
         if not np.all(np.isfinite(twist)):
             self.drop("not_finite", "cmd_vel: NaN or inf; this tick stops the wheels")

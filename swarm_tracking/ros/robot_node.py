@@ -45,6 +45,7 @@ INPUT_FRAMES = {
     "tracking/target_estimate": "base_link",
     "interaction/goal": "base_link",
     "odom": "odom",
+    "cmd_vel": "base_link",
 }
 
 
