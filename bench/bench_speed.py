@@ -52,7 +52,11 @@ def launcher() -> str:
     return str(path)
 
 
-def run(robots: int, duration: float, isolation: str, seed: int | None, out: Path) -> dict:
+def run(
+    robots: int, duration: float, isolation: str, seed: int | None, out: Path, extra: list[str] | None = None
+) -> dict:
+    """One recorded lockstep run through swarm_launch (``extra``: more launcher arguments, e.g.
+    ``--set KEY=VALUE``); the figures of the module docstring, per role and per process."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
@@ -62,6 +66,7 @@ def run(robots: int, duration: float, isolation: str, seed: int | None, out: Pat
     bag = out / "bag"
     argv = [launcher(), "--robots", str(robots), "--duration", str(duration), "--isolation", isolation]
     argv += ["--record", str(bag), "--quiet"] + (["--seed", str(seed)] if seed is not None else [])
+    argv += list(extra or [])
     rclpy.init()
     node = rclpy.create_node("bench_speed")
     first_tick: list[float] = []
@@ -100,6 +105,14 @@ def run(robots: int, duration: float, isolation: str, seed: int | None, out: Pat
         children = [c for c in record["children"] if c["role"] == role]
         return sum(c.get("cpu_seconds", 0.0) - at_first_tick.get(c["pid"], 0.0) for c in children)
 
+    def peak_rss(role: str) -> float:
+        return max((c.get("max_rss_mb", 0.0) for c in record["children"] if c["role"] == role), default=0.0)
+
+    world = next((c for c in record["children"] if c["role"] == "world"), {})
+    # world_sim's CPU: launch.json's (sampled by the launcher while it runs) from the first tick on,
+    # else the summary's own figure (world_sim's process time over its ticking part)
+    world_cpu = run_cpu("world") if "cpu_seconds" in world else summary.get("cpu_seconds", float("nan"))
+
     return {
         "robots": robots,
         "isolation": isolation,
@@ -108,10 +121,14 @@ def run(robots: int, duration: float, isolation: str, seed: int | None, out: Pat
         "rtf": summary["real_time_factor"],
         "robot_cpu_ms_per_tick": 1e3 * run_cpu("robot") / ticks / robots,
         "recorder_cpu_ms_per_tick": 1e3 * run_cpu("recorder") / ticks,
-        "world_cpu_ms_per_tick": 1e3 * summary.get("cpu_seconds", float("nan")) / ticks,
+        "world_cpu_ms_per_tick": 1e3 * world_cpu / ticks,
         "late_ticks": sum(r["late_ticks"] for r in summary["robots"]),
         "commands": sum(r["commands"] for r in summary["robots"]),
         "peak_rss_mb": max((c.get("max_rss_mb", 0.0) for c in record["children"]), default=0.0),
+        "peak_rss_mb_robot": peak_rss("robot"),
+        "peak_rss_mb_world": peak_rss("world"),
+        "peak_rss_mb_recorder": peak_rss("recorder"),
+        "processes": len(record["children"]),
         "ground_truth_sha256": summary.get("ground_truth_sha256"),
     }
 

@@ -284,3 +284,20 @@ def test_params_from_scenario_reads_the_robot_and_ir_sections():
     two_balls = {"ir": {"height": 0.05}, "targets": [{"radius": 0.15}, {"radius": 0.15}]}
     balls = ob.ObservationParams.from_scenario(two_balls)
     assert balls.target_radius == pytest.approx(np.sqrt(0.15**2 - 0.1**2))  # the ball's cut at the IR height
+
+
+def test_the_fits_fast_linear_algebra_is_bit_identical_to_numpys():
+    """Speed (issue 9): fits.py solves its Gauss-Newton steps with numpy's lstsq kernel directly;
+    a lockstep result must not change, so every value must equal np.linalg's bit for bit."""
+    from swarm_tracking.core.observation.fits import lstsq_solution, row_norms, vector_norm
+
+    rng = np.random.default_rng(7)
+    for rows, cols in [(3, 2), (12, 2), (40, 2), (4, 3), (25, 3), (2, 3)]:
+        for _ in range(50):
+            a = rng.normal(size=(rows, cols)) * rng.uniform(1e-3, 1e3)
+            b = rng.normal(size=rows)
+            assert np.array_equal(lstsq_solution(a, b), np.linalg.lstsq(a, b, rcond=None)[0])
+            assert np.array_equal(row_norms(a[:, :2].copy()), np.linalg.norm(a[:, :2], axis=1))
+            assert vector_norm(b) == np.linalg.norm(b)
+    singular = np.ones((5, 2))  # rank 1: the minimum-norm solution, as np.linalg.lstsq gives it
+    assert np.array_equal(lstsq_solution(singular, np.arange(5.0)), np.linalg.lstsq(singular, np.arange(5.0))[0])

@@ -322,6 +322,8 @@ class Launch:
                 return False
             if not world.alive():
                 return True
+            # world_sim ends by itself (the others are stopped): sample it while it still runs
+            world.resources = process_resources(world.proc.pid) or world.resources
             self.executor.spin_once(timeout_sec=0.1)
             now = time.monotonic()
             wall = now - self.first_tick_wall if self.first_tick_wall else 0.0

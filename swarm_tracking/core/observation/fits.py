@@ -4,12 +4,47 @@ the A.4 centre point and the visibility contradictions of a disc hypothesis."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from swarm_tracking.core.geometry import wrap_angle_unit_circle
 from swarm_tracking.core.observation.measurement import IrMeasurement
+
+try:  # numpy's own least-squares kernel (LAPACK gelsd), without np.linalg.lstsq's wrapper
+    from numpy.linalg import _umath_linalg as _lapack_lstsq_module
+
+    _LSTSQ_KERNEL = _lapack_lstsq_module.lstsq
+except (ImportError, AttributeError):  # a numpy without it: the public function
+    _LSTSQ_KERNEL = None
+_EPS = float(np.finfo(float).eps)
+
+
+def lstsq_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.lstsq(a, b, rcond=None)[0]`` for float64 a (m, n), b (m,), bit for bit.
+
+    Speed (issue 9): the Gauss-Newton fits below solve ~45 small systems per robot per tick, and
+    the public wrapper (type checks, an errstate context, copies) costs ~2/3 of each call
+    (107 against 37 us, loaded machine). The kernel is the one the wrapper calls, with its
+    arguments (rcond = eps max(m, n)), so results are identical; test_observation_fits checks it.
+    A LAPACK failure gives NaN (and a RuntimeWarning) here instead of LinAlgError: the fits then
+    reject the fit (rms or radius not finite).
+    """
+    if _LSTSQ_KERNEL is None or a.shape[0] == 0:
+        return np.linalg.lstsq(a, b, rcond=None)[0]
+    x = _LSTSQ_KERNEL(a, b[:, None], _EPS * max(a.shape), signature="ddd->ddid")[0]
+    return x[:, 0].copy()
+
+
+def row_norms(vectors: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(vectors, axis=1)`` of float64 rows, bit for bit, without its dispatch."""
+    return np.sqrt(np.add.reduce(vectors * vectors, axis=1))
+
+
+def vector_norm(vector: np.ndarray) -> float:
+    """``np.linalg.norm(vector)`` of a float64 1-D vector, bit for bit (sqrt of its dot product)."""
+    return math.sqrt(float(vector.dot(vector)))
 
 
 @dataclass(frozen=True)
@@ -51,16 +86,16 @@ def fit_circle_known_radius(points, radius: float, initial_centre, iterations: i
     centre = np.asarray(initial_centre, dtype=float).reshape(2).copy()
     for _ in range(iterations):
         offset = points - centre
-        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-12)
+        distance = np.maximum(row_norms(offset), 1e-12)
         residual = distance - radius
         jacobian = -offset / distance[:, None]
-        step = np.linalg.lstsq(jacobian, -residual, rcond=None)[0]
+        step = lstsq_solution(jacobian, -residual)
         centre += step
-        if np.linalg.norm(step) < 1e-7:
+        if vector_norm(step) < 1e-7:
             break
-    residual = np.linalg.norm(points - centre, axis=1) - radius
+    residual = row_norms(points - centre) - radius
     rms = float(np.sqrt(np.mean(residual**2)))
-    if np.linalg.norm(centre) <= np.linalg.norm(points, axis=1).min() or not np.isfinite(rms):
+    if vector_norm(centre) <= row_norms(points).min() or not np.isfinite(rms):
         rms = np.inf
     return CircleFit(centre, rms)
 
@@ -113,16 +148,16 @@ def fit_circle_free_radius(
     x = np.r_[np.asarray(initial_centre, dtype=float).reshape(2), float(initial_radius)]
     for _ in range(iterations):
         offset = points - x[:2]
-        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-12)
+        distance = np.maximum(row_norms(offset), 1e-12)
         jacobian = np.column_stack([-offset / distance[:, None], -np.ones(len(points))])
-        step = np.linalg.lstsq(jacobian, -(distance - x[2]), rcond=None)[0]
+        step = lstsq_solution(jacobian, -(distance - x[2]))
         x += step
         if not np.all(np.isfinite(x)) or abs(x[2]) > 100.0:
             return x[:2], np.inf, np.inf
-        if np.linalg.norm(step) < 1e-8:
+        if vector_norm(step) < 1e-8:
             break
     offset = points - x[:2]
-    distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-12)
+    distance = np.maximum(row_norms(offset), 1e-12)
     jacobian = np.column_stack([-offset / distance[:, None], -np.ones(len(points))])
     residual = distance - x[2]
     variance = max(float(residual @ residual) / max(len(points) - 3, 1), noise_floor**2)
