@@ -69,7 +69,7 @@ NODES = (
 )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _robot_yaml_defaults(node: str) -> dict:
     return {name: value for name, (value, _, _) in node_parameter_defaults(node).items()}
 
