@@ -209,6 +209,16 @@ def _wall_corners(arena: Sequence[float]) -> np.ndarray:
     return np.asarray(quads)
 
 
+@lru_cache(maxsize=8)
+def _background(shape: tuple, horizon: int) -> np.ndarray:
+    """The empty view (H, W, 3) uint8: ceiling above row ``horizon``, floor from it down (read-only)."""
+    image = np.empty(shape, dtype=np.uint8)
+    image[:horizon] = CEILING_RGB
+    image[horizon:] = FLOOR_RGB
+    image.flags.writeable = False
+    return image
+
+
 def _render_into(image: np.ndarray, camera: PinholeCamera, viewer: int, scene: Scene, walls_world: np.ndarray) -> None:
     """Draw viewer's noise-free view into image (H, W, 3) uint8."""
     robot_xy, target_xy = scene.robot_xy, scene.target_xy
@@ -220,10 +230,9 @@ def _render_into(image: np.ndarray, camera: PinholeCamera, viewer: int, scene: S
         dx, dy = xy[..., 0] - cam_xy[0], xy[..., 1] - cam_xy[1]
         return -(-s * dx + c * dy), c * dx + s * dy  # X = -left, Z = forward
 
-    # Background: ceiling above the horizon row (v < cy), floor from it down.
-    horizon = int(math.ceil(camera.cy))
-    image[:horizon] = CEILING_RGB
-    image[horizon:] = FLOOR_RGB
+    # Background: ceiling above the horizon row (v < cy), floor from it down (one copy of a
+    # cached frame: cheaper than two broadcast fills, the same pixels).
+    np.copyto(image, _background(image.shape, int(math.ceil(camera.cy))))
 
     wx, wz = to_optical_xz(walls_world[..., :2])
     walls_optical = np.stack([wx, camera.mount_z - walls_world[..., 2], wz], axis=-1)

@@ -76,13 +76,18 @@ class LeanExecutor(SingleThreadedExecutor):
       plain functions; a coroutine callback is run to its end as rclpy would);
     - timers, services, clients and guard conditions go through rclpy's own handlers;
     - QoS event handlers (incompatible QoS warnings, nothing our lockstep waits for) are in the
-      wait set once every :attr:`EVENTS_PERIOD` wall seconds; their status stays set until taken.
+      wait set once every :attr:`EVENTS_PERIOD` wall seconds; their status stays set until taken;
+    - services (every node's six parameter services and its type-description service: 56 in a
+      robot process, against ~20 subscriptions) likewise once every :attr:`SERVICES_PERIOD`
+      seconds: a request waits in its queue until then (a wait is cut short to that moment), so
+      ``ros2 param`` answers within that period, and a lockstep wake-up no longer walks them all.
 
     Lockstep results do not depend on the order callbacks run in: each node joins its inputs by
     stamp (ros.robot_node.StampJoin), and the ground-truth digest test guards that.
     """
 
     EVENTS_PERIOD = 0.5
+    SERVICES_PERIOD = 0.05
 
     def __init__(self, *, context=None):
         super().__init__(context=context)
@@ -91,6 +96,7 @@ class LeanExecutor(SingleThreadedExecutor):
         self._dirty = True
         self._thread = None
         self._next_events = 0.0
+        self._next_services = 0.0
 
     # ------------------------------------------------------------------ entities
     def add_node(self, node) -> bool:
@@ -183,9 +189,14 @@ class LeanExecutor(SingleThreadedExecutor):
             ws.add_guard_condition(gc.handle)
         for cli in self._clients:
             ws.add_client(cli.handle)
-        for srv in self._services:
-            ws.add_service(srv.handle)
         now = time.monotonic()
+        with_services = now >= self._next_services
+        if with_services:
+            self._next_services = now + self.SERVICES_PERIOD
+            for srv in self._services:
+                ws.add_service(srv.handle)
+        elif self._services and (timeout_sec is None or timeout_sec < 0 or now + timeout_sec > self._next_services):
+            timeout_sec = max(self._next_services - now, 0.0)  # wake up for the next service check
         with_events = now >= self._next_events
         if with_events:
             self._next_events = now + self.EVENTS_PERIOD
@@ -203,7 +214,7 @@ class LeanExecutor(SingleThreadedExecutor):
         ready_subs = set(ws.get_ready_entities("subscription"))
         ready_guards = set(ws.get_ready_entities("guard_condition"))
         ready_clients = set(ws.get_ready_entities("client"))
-        ready_services = set(ws.get_ready_entities("service"))
+        ready_services = set(ws.get_ready_entities("service")) if with_services else set()
         for gc in self._guards:
             if _is_in(gc, ready_guards):
                 gc._executor_triggered = True
@@ -219,9 +230,10 @@ class LeanExecutor(SingleThreadedExecutor):
         for cli in self._clients:
             if _is_in(cli, ready_clients):
                 self._run_handler(cli, self._take_client)
-        for srv in self._services:
-            if _is_in(srv, ready_services):
-                self._run_handler(srv, self._take_service)
+        if ready_services:
+            for srv in self._services:
+                if _is_in(srv, ready_services):
+                    self._run_handler(srv, self._take_service)
 
     def _take_and_call(self, sub) -> None:
         try:
