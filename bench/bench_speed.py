@@ -53,7 +53,13 @@ def launcher() -> str:
 
 
 def run(
-    robots: int, duration: float, isolation: str, seed: int | None, out: Path, extra: list[str] | None = None
+    robots: int,
+    duration: float,
+    isolation: str,
+    seed: int | None,
+    out: Path,
+    extra: list[str] | None = None,
+    startup_timeout: float = 600.0,
 ) -> dict:
     """One recorded lockstep run through swarm_launch (``extra``: more launcher arguments, e.g.
     ``--set KEY=VALUE``); the figures of the module docstring, per role and per process."""
@@ -66,7 +72,7 @@ def run(
     bag = out / "bag"
     argv = [launcher(), "--robots", str(robots), "--duration", str(duration), "--isolation", isolation]
     argv += ["--record", str(bag), "--quiet"] + (["--seed", str(seed)] if seed is not None else [])
-    argv += list(extra or [])
+    argv += ["--startup-timeout", str(startup_timeout), *(extra or [])]  # a loaded machine connects slowly
     rclpy.init()
     node = rclpy.create_node("bench_speed")
     first_tick: list[float] = []

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -15,7 +16,7 @@ from swarm_tracking.core.observation.measurement import IrMeasurement
 try:  # numpy's own least-squares kernel (LAPACK gelsd), without np.linalg.lstsq's wrapper
     from numpy.linalg import _umath_linalg as _lapack_lstsq_module
 
-    _LSTSQ_KERNEL = _lapack_lstsq_module.lstsq
+    _LSTSQ_KERNEL: Any = _lapack_lstsq_module.lstsq
 except (ImportError, AttributeError):  # a numpy without it: the public function
     _LSTSQ_KERNEL = None
 _EPS = float(np.finfo(float).eps)
