@@ -16,6 +16,7 @@ Above 7 robots the arena and the placement box grow with sqrt(N/7), so the densi
 the default scenario (8 m arena, box [1, 1, 4, 4]); the targets keep their trajectories.
 
     python bench/bench_scale.py [--robots 7,30] [--duration 20] [--floor-ticks 60] [--group 6] [--seed 1]
+                                [--lockstep-timeout 30]
 
 ``--duration`` (simulated s) defaults to 20 s up to 30 robots and 10 s above. On a shared
 machine prefer the CPU figures to RTF and wall time (``uptime`` is printed with the table).
@@ -61,7 +62,7 @@ def scaled_overrides(robots: int) -> dict:
 def launcher_args(overrides: dict) -> list[str]:
     args = []
     for key, value in overrides.items():
-        if key != "robots.count":
+        if key not in ("robots.count", "seed"):  # --robots and --seed say those
             args += ["--set", f"{key}={json.dumps(value)}"]
     return args
 
@@ -74,6 +75,8 @@ def isolation_for(robots: int, group: int) -> str:
 
 def measure(robots: int, options) -> dict:
     overrides = scaled_overrides(robots)
+    if options.lockstep_timeout is not None:
+        overrides["lockstep_timeout"] = options.lockstep_timeout
     if options.seed is not None:
         overrides["seed"] = options.seed
     scenario = load_scenario("default", overrides)
@@ -81,9 +84,7 @@ def measure(robots: int, options) -> dict:
     duration = options.duration if options.duration is not None else (20.0 if robots <= 30 else 10.0)
     isolation = isolation_for(robots, options.group)
     with tempfile.TemporaryDirectory(prefix=f"bench_scale_{robots}_") as tmp:
-        graph = bench_speed.run(
-            robots, duration, isolation, options.seed, Path(tmp), launcher_args(scaled_overrides(robots))
-        )
+        graph = bench_speed.run(robots, duration, isolation, options.seed, Path(tmp), launcher_args(overrides))
     graph_tick = robots * graph["robot_cpu_ms_per_tick"] + graph["world_cpu_ms_per_tick"]
     return {
         "robots": robots,
@@ -142,6 +143,13 @@ def main() -> int:
     parser.add_argument("--floor-ticks", type=int, default=60, help="ticks of the floor (default 60)")
     parser.add_argument("--group", type=int, default=6, help="robots per process above 15 robots (default 6)")
     parser.add_argument("--seed", type=int, default=None, help="the scenario's seed unless given")
+    parser.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=None,
+        help="wall seconds a tick waits for the robots (default: the scenario's 2 s); on a machine so loaded "
+        "that a healthy process needs longer per tick, a larger value keeps its ticks slow instead of late",
+    )
     options = parser.parse_args()
     try:
         sizes = [int(v) for v in options.robots.split(",") if v.strip()]
