@@ -119,8 +119,7 @@ def disc_contradictions(
     that are not discs of that radius (an arena corner, a wall at a grazing angle, a target).
     """
     centre = np.asarray(centre, dtype=float).reshape(2)
-    ray = np.column_stack([np.cos(measurement.angles), np.sin(measurement.angles)])
-    along = ray @ centre
+    along = measurement.rays @ centre
     radicand = along**2 - centre @ centre + radius**2
     crosses = (radicand > 0.0) & (along > 0.0)
     r_hit = along - np.sqrt(np.where(crosses, radicand, 0.0))
@@ -147,10 +146,11 @@ def fit_circle_free_radius(
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     x = np.r_[np.asarray(initial_centre, dtype=float).reshape(2), float(initial_radius)]
+    jacobian = np.full((len(points), 3), -1.0)
     for _ in range(iterations):
         offset = points - x[:2]
         distance = np.maximum(row_norms(offset), 1e-12)
-        jacobian = np.column_stack([-offset / distance[:, None], -np.ones(len(points))])
+        jacobian[:, :2] = -offset / distance[:, None]  # the last column stays -1
         step = lstsq_solution(jacobian, -(distance - x[2]))
         x += step
         if not np.all(np.isfinite(x)) or abs(x[2]) > 100.0:

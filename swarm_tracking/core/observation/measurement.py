@@ -37,6 +37,11 @@ class IrMeasurement:
         return len(self.distances)
 
     @cached_property
+    def rays(self) -> np.ndarray:
+        """Unit direction (K, 2) of every cell (computed once: the visibility checks of A.4 use it per disc)."""
+        return np.column_stack([np.cos(self.angles), np.sin(self.angles)])
+
+    @cached_property
     def points(self) -> np.ndarray:
         """Return points (K, 2) in the robot frame; (0, 0) for invalid cells (computed once)."""
         return self.distances[:, None] * np.column_stack([np.cos(self.angles), np.sin(self.angles)])
