@@ -31,6 +31,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -83,8 +84,13 @@ def measure(robots: int, options) -> dict:
     floor = run_floor(scenario, options.floor_ticks)
     duration = options.duration if options.duration is not None else (20.0 if robots <= 30 else 10.0)
     isolation = isolation_for(robots, options.group)
-    with tempfile.TemporaryDirectory(prefix=f"bench_scale_{robots}_") as tmp:
-        graph = bench_speed.run(robots, duration, isolation, options.seed, Path(tmp), launcher_args(overrides))
+    tmp = Path(tempfile.mkdtemp(prefix=f"bench_scale_{robots}_"))
+    try:
+        graph = bench_speed.run(robots, duration, isolation, options.seed, tmp, launcher_args(overrides))
+    except SystemExit as failed:  # the launcher failed: keep its run directory (logs) and say so
+        print(f"bench_scale: {robots} robots: {failed}; run kept in {tmp}", file=sys.stderr, flush=True)
+        raise
+    shutil.rmtree(tmp, ignore_errors=True)
     graph_tick = robots * graph["robot_cpu_ms_per_tick"] + graph["world_cpu_ms_per_tick"]
     return {
         "robots": robots,
