@@ -396,6 +396,10 @@ class WorldSim(Node):
             self.time_ns += self.dt_ns
             self.ticks_done += 1
             self._track_clearance()
+        if not rclpy.ok(context=self.context):
+            # stopped mid-run (SIGINT shut the context down): main() writes the summary of the
+            # ticks done and exits 130; publishing the final state here would raise RCLError
+            raise ExternalShutdownException()
         # the final state, so evaluation sees t = duration
         stamp = convert.stamp_from_ns(self.time_ns)
         self.clock_pub.publish(Clock(clock=stamp))
