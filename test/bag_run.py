@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rosproc import executable, start, stop
+from swarm_run import param_args, start_robots, world_sim_command
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from swarm_tracking.executables import EXECUTABLES  # noqa: E402
@@ -64,6 +65,7 @@ class Run:
     recorder_err: str
     recorder_rc: int | None
     robot_logs: list = field(default_factory=list)
+    world_rc: int | None = None
 
 
 def record_run(
@@ -80,7 +82,10 @@ def record_run(
 ) -> Run:
     """A lockstep run of ``duration`` simulated s, recorded into tmp_path/bag. With
     ``kill_recorder_after`` the recorder gets ``kill_signal`` (SIGKILL, or SIGINT: Ctrl-C mid-run)
-    that many wall s after it said ready, and the run goes on without it.
+    that many wall s after it said ready, and the run goes on without it until the recorder has
+    ended; then world_sim gets SIGINT (it writes its summary of the ticks done and exits 130), so a
+    test of a recorder stopped mid-run passes a ``duration`` that the world cannot reach first and
+    checks ``world_rc == 130``: the world was still ticking when the recorder was done.
     ``existing_files`` (relative path -> text) are written into the bag directory first, as
     swarm_launch does (scenario.yaml, launch.json, logs/...)."""
     bag = tmp_path / "bag"
@@ -90,31 +95,10 @@ def record_run(
     summary_path = tmp_path / "summary.json"
     shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
     recorder = start([*record_command(), "--output", str(bag), "--robots", str(robots), *(record_args or [])], env=env)
-    robot_procs = [start([executable("robot"), "--namespace", f"/robot_{i}"], env=env) for i in range(robots)]
-    world = start(
-        [
-            executable("world_sim"),
-            "--ros-args",
-            "-p",
-            f"robots.count:={robots}",
-            "-p",
-            f"wait_for_robots:={robots}",
-            "-p",
-            f"duration:={duration}",
-            "-p",
-            "startup_timeout:=90.0",
-            "-p",
-            "start_gate:=/recorder/ready",
-            "-p",
-            f"summary_path:={summary_path}",
-            "-p",
-            "print_summary:=false",
-            "-p",
-            "lockstep_timeout:=30.0",  # generous: a loaded machine must not make ticks late
-            *(world_params or []),
-        ],
-        env=env,
-    )
+    robot_procs = start_robots(robots, env)
+    own = param_args(f"duration:={duration}", "start_gate:=/recorder/ready", "print_summary:=false")
+    world_extra = [*own, *(world_params or [])]
+    world = start(world_sim_command(robots, summary_path, world_extra, startup_timeout=90.0), env=env)
     recorder_out, recorder_err, recorder_rc, early = "", "", None, ""
     try:
         early = wait_for_line(recorder, "recorder: ready", 120.0)
@@ -126,12 +110,15 @@ def record_run(
             recorder_rc = recorder.returncode
             if kill_signal == signal.SIGKILL:
                 clean_fastdds_shm(keep=shm_before)
-        try:
-            world.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired as exc:
-            stop(world)
-            raise AssertionError(f"world_sim did not finish in {timeout} s") from exc
-        assert world.returncode == 0, world.stderr.read() if world.stderr else ""
+            _, world_err = stop(world, timeout=60.0)
+            assert world.returncode in (0, 130), world_err[-3000:]
+        else:
+            try:
+                world.communicate(timeout=timeout)
+            except subprocess.TimeoutExpired as exc:
+                stop(world)
+                raise AssertionError(f"world_sim did not finish in {timeout} s") from exc
+            assert world.returncode == 0, world.stderr.read() if world.stderr else ""
     finally:
         if kill_recorder_after is None:
             time.sleep(0.3)  # the last messages reach the recorder
@@ -141,7 +128,7 @@ def record_run(
         robot_logs = [stop(p) for p in robot_procs]
         stop(world)
     summary = json.loads(summary_path.read_text())
-    return Run(bag, summary, recorder_out, recorder_err, recorder_rc, [e for _, e in robot_logs])
+    return Run(bag, summary, recorder_out, recorder_err, recorder_rc, [e for _, e in robot_logs], world.returncode)
 
 
 def clean_fastdds_shm(keep: set[str] = frozenset(), shm: Path = Path("/dev/shm")) -> list[str]:

@@ -1,13 +1,44 @@
 """Start world_sim and N robot processes (one `robot` process per robot), wait for the world to
-finish, stop every robot, and return world_sim's summary. Real processes, real DDS."""
+finish, stop every robot, and return world_sim's summary. Real processes, real DDS.
+
+Also the one home of a test run's world_sim command line (:func:`world_sim_command`), which
+bag_run.py and test_multihost.py use too."""
 
 from __future__ import annotations
 
 import json
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 from rosproc import executable, start, stop
+
+
+def param_args(*params: str) -> list[str]:
+    """``"key:=value"`` strings as ``-p key:=value`` pairs of a ``--ros-args`` command line."""
+    return [arg for param in params for arg in ("-p", param)]
+
+
+def world_sim_command(
+    robots: int, summary_path: Path, extra: Sequence[str] = (), startup_timeout: float = 60.0
+) -> list[str]:
+    """world_sim for a test run: ``robots`` robots, waiting for all of them, its summary into
+    ``summary_path``; ``extra`` (raw ``--ros-args`` arguments) comes last, so its ``-p`` wins."""
+    own = param_args(
+        f"robots.count:={robots}",
+        f"wait_for_robots:={robots}",
+        f"startup_timeout:={float(startup_timeout)}",
+        f"summary_path:={summary_path}",
+        # a slow tick on a loaded 2-core machine must stay slow, not late (a late robot keeps
+        # its last command and changes the run); a real stall still shows as a late tick
+        "lockstep_timeout:=30.0",
+    )
+    return [executable("world_sim"), "--ros-args", *own, *extra]
+
+
+def start_robots(robots: int, env: dict, robot_args: Sequence[str] = ()) -> list[subprocess.Popen]:
+    """One `robot` process per robot, /robot_0 .. /robot_{robots-1}."""
+    return [start([executable("robot"), "--namespace", f"/robot_{i}", *robot_args], env=env) for i in range(robots)]
 
 
 def run_swarm(
@@ -19,29 +50,8 @@ def run_swarm(
     robot_args: list[str] | None = None,
 ) -> dict:
     summary_path = tmp_path / "summary.json"
-    robot_procs = [
-        start([executable("robot"), "--namespace", f"/robot_{i}", *(robot_args or [])], env=env) for i in range(robots)
-    ]
-    world = start(
-        [
-            executable("world_sim"),
-            "--ros-args",
-            "-p",
-            f"robots.count:={robots}",
-            "-p",
-            f"wait_for_robots:={robots}",
-            "-p",
-            "startup_timeout:=60.0",
-            "-p",
-            f"summary_path:={summary_path}",
-            # a slow tick on a loaded 2-core machine must stay slow, not late (a late robot keeps
-            # its last command and changes the run); a real stall still shows as a late tick
-            "-p",
-            "lockstep_timeout:=30.0",
-            *world_params,
-        ],
-        env=env,
-    )
+    robot_procs = start_robots(robots, env, robot_args or [])
+    world = start(world_sim_command(robots, summary_path, world_params), env=env)
     try:
         out, err = world.communicate(timeout=timeout)
     except subprocess.TimeoutExpired as exc:

@@ -375,16 +375,21 @@ def test_log_times_are_the_tick_stamps(recorded):
     assert {b - a for a, b in zip(markers, markers[1:])} == {100_000_000}
 
 
+#: simulated s of a run whose recorder is stopped mid-run: the world never gets there, record_run
+#: stops it (SIGINT) once the recorder has ended, so the run costs only the ticks it needs
+UNREACHED_DURATION = 3600.0
+
+
 def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
     """Ctrl-C while the world still runs: the recorder stops subscribing, writes what it has and
     finalises; both readers open the bag and see the same messages, a prefix of the run."""
-    # 60 simulated s: one robot in lockstep runs several times faster than real time on an idle
-    # machine, and after SIGINT the recorder drains for up to 5 s; the world must still be running
+    # the world must still be running when the recorder is done (after SIGINT it drains for up
+    # to 5 s): a duration it cannot reach, and record_run stops it once the recorder has ended
     run = record_run(
         tmp_path,
         ros_env,
         robots=1,
-        duration=60.0,
+        duration=UNREACHED_DURATION,
         kill_recorder_after=3.0,
         kill_signal=signal.SIGINT,
         record_args=["--images", "none"],
@@ -396,7 +401,8 @@ def test_sigint_mid_run_finalises_the_bag(tmp_path, ros_env):
     counts = _mcap_reader_counts(bag / "bag_0.mcap")
     assert len(_anyreader_messages(bag)) == sum(counts.values()) > 0
     clocks = [m.log_time for m in read_messages(bag, ["/clock"])]
-    assert clocks == [k * 50_000_000 for k in range(len(clocks))] and 0 < len(clocks) < run.summary["ticks"]
+    assert clocks == [k * 50_000_000 for k in range(len(clocks))] and 0 < len(clocks) <= run.summary["ticks"]
+    assert run.world_rc == 130, "the world ran on after the recorder, until record_run stopped it"
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["message_count"] == sum(counts.values())
 
@@ -428,7 +434,7 @@ def test_sigkill_of_the_recorder_at_a_random_moment_loses_nothing_after_recover(
     import shutil
 
     moment = random.Random().uniform(0.3, 4.0)
-    run = record_run(tmp_path, ros_env, robots=1, duration=12.0, kill_recorder_after=moment)
+    run = record_run(tmp_path, ros_env, robots=1, duration=UNREACHED_DURATION, kill_recorder_after=moment)
     assert run.recorder_rc == -signal.SIGKILL, f"killed {moment:.2f} s after ready"
     bag = run.bag
     assert not (bag / "metadata.yaml").exists()
@@ -439,7 +445,8 @@ def test_sigkill_of_the_recorder_at_a_random_moment_loses_nothing_after_recover(
     survived = list(reader.messages())
     assert not reader.finalised and len(survived) == len(before) > 0, f"killed {moment:.2f} s after ready"
     clocks = [m.log_time for m in survived if m.topic == "/clock"]
-    assert clocks == [k * 50_000_000 for k in range(len(clocks))] and len(clocks) < run.summary["ticks"]
+    assert clocks == [k * 50_000_000 for k in range(len(clocks))] and len(clocks) <= run.summary["ticks"]
+    assert run.world_rc == 130, "the world ran on after the recorder, until record_run stopped it"
     tool = [sys.executable, "-m", "swarm_tracking.bag.cli"]
     done = subprocess.run([*tool, "recover", str(bag)], capture_output=True, text=True, timeout=120, env=ros_env)
     assert done.returncode == 0 and "recovered" in done.stdout, done.stderr

@@ -29,6 +29,7 @@ import pytest
 from bag_run import clean_fastdds_shm
 from netns import PrivateNetwork, fastdds_udp_only_profile, remove_stale_namespaces, shm_mappings, unavailable_reason
 from rosproc import executable, start, stop
+from swarm_run import param_args, world_sim_command
 
 from swarm_tracking.core.scenario import load_scenario
 from swarm_tracking.core.world import World
@@ -64,19 +65,9 @@ class Swarm:
             prefix, env = placement[role]
             self.procs[role] = start([*prefix, executable("robot"), "--namespace", *namespaces], env=env)
         prefix, env = placement["w"]
-        params = [
-            f"duration:={duration}",
-            f"seed:={SEED}",
-            "targets.count:=0",
-            f"robots.count:={ROBOTS}",
-            f"wait_for_robots:={ROBOTS}",
-            f"startup_timeout:={startup_timeout}",
-            f"summary_path:={self.summary_path}",
-            "print_summary:=false",
-            "lockstep_timeout:=30.0",  # a loaded machine must make ticks slow, never late
-        ]
+        params = param_args(f"duration:={duration}", f"seed:={SEED}", "targets.count:=0", "print_summary:=false")
         self.procs["w"] = start(
-            [*prefix, executable("world_sim"), "--ros-args", *[a for p in params for a in ("-p", p)]], env=env
+            [*prefix, *world_sim_command(ROBOTS, self.summary_path, params, startup_timeout=startup_timeout)], env=env
         )
 
     def running(self) -> bool:
