@@ -11,8 +11,18 @@ from swarm_run import run_swarm
 from swarm_tracking.core.scenario import load_scenario
 from swarm_tracking.core.world import World
 
-# 60 simulated seconds of 7 robots take 2-5 wall minutes on 2 cores, more when loaded
+# 30 simulated seconds of 7 robots take 1-3 wall minutes on 2 cores, more when loaded
 pytestmark = [pytest.mark.timeout(1500)]
+
+#: simulated s of the triangle run: seed 3's triangle is within 2.4 % of d_u at 3 s and within 1 %
+#: from 4 s to 30 s (recorded run, /world/robots per tick), so 10 s leave it 7 s to hold
+TRIANGLE_DURATION = 10.0
+#: simulated s of the slow-target run: every figure asserted below is flat from about 18 s on
+#: (a recorded 60 s run of seed 2, /world/robots and /world/targets per tick: from 18 s to 60 s
+#: the nearest robot stays 0.84-0.88 m from the target, the centroid 2.25-2.35 m, the mean
+#: distance 0.66-0.69 of its start, the largest nearest-neighbour distance 1.00-1.09 m), so
+#: 30 s gives the verdict of 60 s
+SLOW_TARGET_DURATION = 30.0
 
 
 def side_errors(poses: np.ndarray, d_u: float) -> np.ndarray:
@@ -21,10 +31,12 @@ def side_errors(poses: np.ndarray, d_u: float) -> np.ndarray:
 
 
 def test_three_robots_form_an_equilateral_triangle_without_collisions(tmp_path, ros_env):
-    summary = run_swarm(tmp_path, ros_env, 3, ["-p", "duration:=60.0", "-p", "seed:=3", "-p", "targets.count:=0"])
+    params = ["-p", f"duration:={TRIANGLE_DURATION}", "-p", "seed:=3", "-p", "targets.count:=0"]
+    summary = run_swarm(tmp_path, ros_env, 3, params)
     poses = np.array([r["final_pose"] for r in summary["robots"]])
-    assert summary["ticks"] == 1200
-    assert all(r["late_ticks"] == 0 and r["commands"] == 1200 for r in summary["robots"])
+    ticks = int(TRIANGLE_DURATION * 20)
+    assert summary["ticks"] == ticks
+    assert all(r["late_ticks"] == 0 and r["commands"] == ticks for r in summary["robots"])
     errors = side_errors(poses, 1.0)
     assert errors.max() < 0.05, f"side errors {errors} of the final triangle {poses.tolist()}"
     assert summary["min_clearance"]["robot_robot"] > 0.0
@@ -40,7 +52,10 @@ def test_seven_robots_track_a_slow_target_closely_without_touching_it(tmp_path, 
         tmp_path,
         ros_env,
         7,
-        ["-p", "duration:=60.0", "-p", "seed:=2", "-p", "scenario:=one_slow_target", "-p", "targets.count:=1"],
+        [
+            *("-p", f"duration:={SLOW_TARGET_DURATION}", "-p", "seed:=2"),
+            *("-p", "scenario:=one_slow_target", "-p", "targets.count:=1"),
+        ],
     )
     scenario = load_scenario("one_slow_target", {"seed": 2})
     start_xy = World.from_scenario(scenario).position
