@@ -32,7 +32,7 @@ setup(
         "rosbags",
         "matplotlib",
     ],
-    extras_require={"test": ["pytest", "pytest-timeout", "hypothesis", "scipy"]},
+    extras_require={"test": ["pytest", "pytest-timeout", "pytest-xdist", "hypothesis", "scipy"]},
     zip_safe=True,
     maintainer="swarm_tracking developers",
     maintainer_email="swarm-tracking@example.org",

@@ -20,7 +20,20 @@ import random
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 if "ROS_DOMAIN_ID" not in os.environ:
-    os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 101))
+    os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
+
+
+def worker_domain(base: int, worker: str) -> int:
+    """The ROS domain of pytest-xdist worker ``gw<i>``: ``base + 2 i``, wrapped into 1..100, so
+    no two workers share a graph and each keeps the domain above its own free for a test that
+    runs a second swarm beside its own (test_determinism.other_domain)."""
+    index = int(worker.removeprefix("gw") or 0)
+    return (base - 1 + 2 * index) % 100 + 1
+
+
+_worker = os.environ.get("PYTEST_XDIST_WORKER")  # set by pytest-xdist in each worker before it imports us
+if _worker:
+    os.environ["ROS_DOMAIN_ID"] = str(worker_domain(int(os.environ["ROS_DOMAIN_ID"]), _worker))
 
 import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
@@ -124,7 +137,28 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         (selected if not wanted or tier in wanted else deselected).append(item)
     if deselected:
         config.hook.pytest_deselected(items=deselected)
-        items[:] = selected
+    # whole modules, the longest first: pytest-xdist (--dist loadscope) hands each worker the next
+    # module in this order, so the long runs start at once and the short modules fill in beside them
+    selected.sort(key=lambda item: module_rank(item.module.__name__.rsplit(".", 1)[-1] if item.module else ""))
+    items[:] = selected
+
+
+#: The modules that take longest (whole swarm runs), longest first; the rest follow by tier
+#: (e2e, proc, ros, unit), each in collection order.
+LONGEST_MODULES = (
+    "test_swarm_launch_e2e",
+    "test_swarm_e2e",
+    "test_determinism",
+    "test_lockstep_under_load",
+    "test_multihost",
+)
+
+
+def module_rank(module: str) -> tuple[int, int]:
+    if module in LONGEST_MODULES:
+        return (0, LONGEST_MODULES.index(module))
+    tier = MODULE_TIERS.get(module, "unit")
+    return (1, ("e2e", "proc", "ros", "unit").index(tier))
 
 
 @pytest.fixture(scope="session")
