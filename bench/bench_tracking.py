@@ -6,7 +6,18 @@ Every variant runs the same seeds (same placement, same sensor noise, same per-r
 - ``no_ff``    the same without it (``swarm.target_feedforward=false``): translation from the lattice goal alone;
 - ``ekf``      the default swarm with the plain EKF in every estimator (``swarm.filter=ekf``);
 - ``paper_rv`` the paper's r_v rule alone, d_v = 2 d_u, no added pull (``swarm.attraction_gain=0``);
-- ``nekf_nomis`` / ``ekf_nomis``  NEKF / EKF with the per-robot mismatch off (``mismatch.enabled=false``).
+- ``nekf_nomis`` / ``ekf_nomis``  NEKF / EKF with the per-robot mismatch off (``mismatch.enabled=false``);
+- ``lone_ff`` / ``lone_no_ff``  one robot following one target (``LONE_SCENARIO``, written into the run
+  directory; ``--lone-speed``) with and without v_p_hat: eq. 2's feed-forward isolated from the lattice.
+
+Why ``ff_tracking_ratio`` cannot reach 2 (measured, issue 10 §1): a tracking robot does not aim at its
+target but at a point short of it; a lone robot rests where its goal, d_u short of the target plus the
+pull (core.tracking.target_attraction), vanishes: D_hold = (d_u + gain stop) / (1 + gain) = 0.867 m
+(:func:`hold_distance`). The feed-forward removes the lag v / k_eff (k_eff = k (1 + gain) = 1.5 /s,
+0.07 m at the default targets' 0.1 m/s) that a proportional law adds to it, so the nearest-robot distance
+without / with it is at most (D_hold + v / k_eff) / D_hold = 1.08 for these targets; and when a target moves
+towards its robot the lagging robot is *nearer*, the ratio below 1. ``ff_hold_error_ratio`` is the
+ratio of what the feed-forward acts on: the lone robot's mean |D - D_hold| without / with it.
 
 Per run, from the recorded bag and ground truth (swarm_tracking.report): for each target, the time it
 first came within the sensing boundary d_max of a robot ("acquired"); from ``--settle`` s after that,
@@ -53,7 +64,46 @@ VARIANTS: dict[str, list[str]] = {
     "paper_rv": ["swarm.attraction_gain=0", "swarm.virtual_distance=2.0"],
     "nekf_nomis": ["mismatch.enabled=false"],
     "ekf_nomis": ["mismatch.enabled=false", "swarm.filter=ekf"],
+    "lone_ff": [],
+    "lone_no_ff": ["swarm.target_feedforward=false"],
 }
+#: the variants run on LONE_SCENARIO (1 robot, 1 target) instead of the default scenario
+LONE_VARIANTS = ("lone_ff", "lone_no_ff")
+#: default variants: the feed-forward pairs (the estimator pairs are asked for by name)
+DEFAULT_VARIANTS = ["ff", "no_ff", "lone_ff", "lone_no_ff"]
+
+#: one robot 1 m behind one target on a straight line (the speed is --lone-speed; 0.1 m/s = the default targets')
+LONE_SCENARIO = """name: lone_follower
+robots:
+  count: 1
+  placement: explicit
+  poses: [[1.2, 1.2, 0.785]]
+targets:
+  - appearance: red
+    radius: 0.15
+    trajectory:
+      type: line
+      start: [1.9, 1.9]
+      velocity: [{vx}, {vy}]
+"""
+
+
+def hold_distance(d_u: float = 1.0, gain: float = 0.5, stop: float = 0.6) -> float:
+    """Where a lone robot rests from a static target (m): the distance D at which its goal, d_u short of the
+    target (core.tracking.tracking_goal) plus the pull gain * clip(D - stop, 0, 1), vanishes. Bisection on the
+    goal's component towards the target, which rises with D."""
+    from swarm_tracking.core.tracking import choose_neighbours, target_attraction, tracking_goal
+
+    def towards(distance: float) -> float:
+        target = np.array([distance, 0.0])
+        decision = choose_neighbours(np.zeros((0, 2)), target[None], d_u=d_u)
+        return float((tracking_goal(decision, d_u, target) + target_attraction(target, gain, stop))[0])
+
+    lo, hi = 1e-3, 10.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if towards(mid) < 0.0 else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def swarm_launch() -> str:
@@ -65,10 +115,16 @@ def run_one(out: Path, seed: int, variant: str, options) -> dict:
     """One recorded swarm run of ``variant``; returns its metrics (see the module docstring)."""
     bag = out / f"seed{seed}_{variant}"
     if options.reuse and (bag / "summary.json").exists():  # a finished run of the same settings
-        return {**measure(bag, options.settle), "wall_s": 0.0}
+        return {**measure(bag, options.settle), "wall_s": 0.0, "cpu_s": cpu_seconds(bag)}
     if bag.exists():
         shutil.rmtree(bag)
-    cmd = [swarm_launch(), "--robots", str(options.robots), "--targets", str(options.targets)]
+    if variant in LONE_VARIANTS:
+        speed = options.lone_speed / math.sqrt(2.0)  # along the diagonal, away from the robot
+        scenario = out / "lone_follower.yaml"
+        scenario.write_text(LONE_SCENARIO.format(vx=round(speed, 6), vy=round(speed, 6)))
+        cmd = [swarm_launch(), "--scenario", str(scenario), "--robots", "1", "--targets", "1"]
+    else:
+        cmd = [swarm_launch(), "--robots", str(options.robots), "--targets", str(options.targets)]
     cmd += ["--duration", str(options.duration), "--seed", str(seed), "--record", str(bag), "--quiet"]
     cmd += ["--images", "none"]
     for setting in VARIANTS[variant]:
@@ -80,7 +136,19 @@ def run_one(out: Path, seed: int, variant: str, options) -> dict:
         raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stderr[-2000:]}")
     metrics = measure(bag, options.settle)
     metrics["wall_s"] = wall
+    metrics["cpu_s"] = cpu_seconds(bag)  # what the run cost, load-independent
     return metrics
+
+
+def cpu_seconds(bag: Path) -> float | None:
+    """CPU seconds of every child of the run (the launcher's launch.json), or None."""
+    try:
+        launch = json.loads((bag / "launch.json").read_text())
+    except (OSError, ValueError):
+        return None
+    children = launch.get("children") or []
+    values = [c["cpu_seconds"] for c in children if isinstance(c, dict) and c.get("cpu_seconds") is not None]
+    return float(sum(values)) if values else None
 
 
 def measure(bag: Path, settle: float) -> dict:
@@ -95,7 +163,7 @@ def measure(bag: Path, settle: float) -> dict:
     for j in range(0 if nearest is None else nearest.shape[1]):
         seen = np.nonzero(nearest[:, j] <= d_max)[0]
         entry: dict = {"acquired_s": None, "nearest_mean": None, "nearest_p95": None}
-        entry.update(centroid_mean=None, centroid_p95=None, kept_fraction=None)
+        entry.update(centroid_mean=None, centroid_p95=None, kept_fraction=None, hold_error_mean=None)
         if len(seen):
             acquired = float(t[seen[0]])
             window = t >= acquired + settle
@@ -106,6 +174,7 @@ def measure(bag: Path, settle: float) -> dict:
                 entry["nearest_mean"] = float(near.mean())
                 entry["nearest_p95"] = float(np.percentile(near, 95))
                 entry["kept_fraction"] = float((nearest[t >= acquired, j] <= d_max).mean())
+                entry["hold_error_mean"] = float(np.abs(near - hold_distance(float(scenario.swarm.d_u))).mean())
                 if np.isfinite(cen).any():
                     entry["centroid_mean"] = float(np.nanmean(cen))
                     entry["centroid_p95"] = float(np.nanpercentile(cen, 95))
@@ -146,6 +215,13 @@ def summarize(results: dict) -> dict:
     summary: dict = {
         "ff_tracking_ratio": _ratio(over("no_ff", "nearest_mean", True), over("ff", "nearest_mean", True)),
         "ff_centroid_ratio": _ratio(over("no_ff", "centroid_mean", True), over("ff", "centroid_mean", True)),
+        "ff_lone_tracking_ratio": _ratio(
+            over("lone_no_ff", "nearest_mean", True), over("lone_ff", "nearest_mean", True)
+        ),
+        "ff_hold_error_ratio": _ratio(
+            over("lone_no_ff", "hold_error_mean", True), over("lone_ff", "hold_error_mean", True)
+        ),
+        "hold_distance_m": hold_distance(),
         "nekf_swarm_ratio": {
             "mismatch": _ratio(over("ff", "target_velocity_rmse"), over("ekf", "target_velocity_rmse")),
             "none": _ratio(over("nekf_nomis", "target_velocity_rmse"), over("ekf_nomis", "target_velocity_rmse")),
@@ -163,6 +239,7 @@ def summarize(results: dict) -> dict:
                 default=None,
             ),
             "centroid_mean_m": over(variant, "centroid_mean", True),
+            "hold_error_mean_m": over(variant, "hold_error_mean", True),
             "target_contacts": sum(m["target_contacts"] or 0 for m in results[variant].values()),
             "convergence_s": over(variant, "convergence_s"),
             "odom_position_rmse": over(variant, "odom_position_rmse"),
@@ -182,7 +259,8 @@ def main(argv=None) -> int:
     p.add_argument("--robots", type=int, default=7)
     p.add_argument("--targets", type=int, default=2)
     p.add_argument("--settle", type=float, default=15.0, help="s after a target's acquisition before it is judged")
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
+    p.add_argument("--lone-speed", type=float, default=0.1, help="m/s of the target in the lone_* variants")
     p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
     p.add_argument("--reuse", action="store_true", help="measure a finished run found in --out instead of rerunning it")
     options = p.parse_args(argv)

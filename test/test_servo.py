@@ -355,6 +355,24 @@ def test_mode_selection():
         HybridServo(ServoConfig(strategy="visp"))
 
 
+def test_translation_is_the_saturated_sum_of_the_goal_term_and_the_feed_forward():
+    """docs/algorithms.md D 'hybrid': v = sat(k r_ti + v_p_hat), v_p_hat the estimate's velocity in base_link
+    (the frame of the goal and of cmd_vel: no rotation), added with its own sign and before the saturation
+    (the sum is what the wheels must give); translation_feedforward false: sat(k r_ti). Hand-computed."""
+    estimate = (2.0, 0.0, 0.1, -0.05)  # target 2 m ahead moving at (0.1, -0.05) m/s
+    ff = HybridServo(ServoConfig(min_dwell_ticks=1, position_gain=1.0, max_speed=0.5))
+    assert ff.step((0.2, 0.0), None, estimate, TICK).twist[:2] == pytest.approx([0.3, -0.05])
+    plain = HybridServo(ServoConfig(min_dwell_ticks=1, translation_feedforward=False))
+    assert plain.step((0.2, 0.0), None, estimate, TICK).twist[:2] == pytest.approx([0.2, 0.0])
+    # goal on the target's track: the goal term and v_p_hat cancel where the robot should stand still
+    assert ff.step((-0.1, 0.05), None, estimate, TICK).twist[:2] == pytest.approx([0.0, 0.0], abs=1e-12)
+    # far goal: (3, 4) + (0.1, -0.05) = (3.1, 3.95), |.| = 5.0212, scaled to 0.5 m/s
+    far = ff.step((3.0, 4.0), None, estimate, TICK).twist[:2]
+    assert far == pytest.approx(np.array([3.1, 3.95]) * 0.5 / math.hypot(3.1, 3.95))
+    gain2 = HybridServo(ServoConfig(min_dwell_ticks=1, position_gain=2.0))
+    assert gain2.step((0.1, 0.0), None, estimate, TICK).twist[:2] == pytest.approx([0.3, -0.05])
+
+
 def test_feature_at_the_margin_is_pbvs():
     servo = HybridServo(ServoConfig(min_dwell_ticks=1))
     assert servo.step(None, (78.0, 0.0, 6.0), (2.0, -1.8, 0.0, 0.0), TICK).mode == "pbvs"
@@ -364,8 +382,11 @@ def test_status_values_of_a_tick():
     servo = HybridServo(ServoConfig(min_dwell_ticks=1, feedforward=True))
     out = servo.step(None, (10.0, 20.0, 12.0), (1.15, -0.1, 0.1, -0.2), TICK)
     assert out.vp_hat == pytest.approx([0.1, -0.2])
-    x, y, depth = 10.0 / 80.0, 20.0 / 80.0, out.depth
-    assert out.vp_image_hat == pytest.approx(80.0 * feature_velocity_of_target(x, y, depth, 0.15, [0.1, -0.2]))
+    # depth from the apparent size: fx R / radius = 80 * 0.15 / 12 = 1.0 m
+    assert out.depth_source == "size" and out.depth == pytest.approx(1.0)
+    # by hand: x = 0.125, y = 0.25, Z = 1; L_r[:, :2] = [[x/Z, 1/Z], [y/Z, 0]] = [[0.125, 1], [0.25, 0]];
+    # v_p = -L_r[:, :2] (0.1, -0.2) = (0.1875, -0.025) /s, times fx = 80 px: (15, -2) px/s
+    assert out.vp_image_hat == pytest.approx([15.0, -2.0])
     assert out.error_v == pytest.approx(20.0 - 80.0 * servo.desired_y)
     assert out.gain == pytest.approx(2.5)
     lost = servo.step(None, None, None, TICK)

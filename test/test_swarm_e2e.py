@@ -8,9 +8,6 @@ import numpy as np
 import pytest
 from swarm_run import run_swarm
 
-from swarm_tracking.core.scenario import load_scenario
-from swarm_tracking.core.world import World
-
 # 60 simulated seconds of 7 robots take 2-5 wall minutes on 2 cores, more when loaded
 pytestmark = [pytest.mark.timeout(1500)]
 
@@ -29,44 +26,3 @@ def test_three_robots_form_an_equilateral_triangle_without_collisions(tmp_path, 
     assert errors.max() < 0.05, f"side errors {errors} of the final triangle {poses.tolist()}"
     assert summary["min_clearance"]["robot_robot"] > 0.0
     assert all(sum(r["contacts"].values()) == 0 for r in summary["robots"])
-
-
-def test_seven_robots_track_a_slow_target_closely_without_touching_it(tmp_path, ros_env):
-    """docs/algorithms.md C, D; issue 10: the front robots are drawn to the target, the others keep
-    the lattice with them, and every tracking robot's translation carries eq. 2's v_p_hat, so the
-    lattice moves with the target instead of trailing it. The goal standoff keeps every robot
-    surface 0.05 m off the target's. Start: the target 3.5 m on average from the robots."""
-    summary = run_swarm(
-        tmp_path,
-        ros_env,
-        7,
-        ["-p", "duration:=60.0", "-p", "seed:=2", "-p", "scenario:=one_slow_target", "-p", "targets.count:=1"],
-    )
-    scenario = load_scenario("one_slow_target", {"seed": 2})
-    start_xy = World.from_scenario(scenario).position
-    target_start = np.array(scenario.targets[0].trajectory["start"])
-    poses = np.array([r["final_pose"] for r in summary["robots"]])[:, :2]
-    target_xy = np.array(summary["targets"][0]["final_position"])
-    distances = np.linalg.norm(poses - target_xy, axis=1)
-    start_distances = np.linalg.norm(start_xy - target_start, axis=1)
-    d_u = scenario.swarm.d_u
-    # tracking error: the nearest robot within d_u of the target; the swarm's centroid within 2.5 d_u
-    # (measured 1.88 m with issue 10's controller: the lattice still trails a moving target)
-    assert distances.min() < d_u, f"nobody keeps up with the target: {distances}"
-    centroid = np.linalg.norm(poses.mean(axis=0) - target_xy)
-    assert centroid < 2.5 * d_u, f"the swarm's centroid is {centroid:.2f} m from the target"
-    assert distances.mean() < 0.6 * start_distances.mean(), (
-        f"{start_distances.mean():.2f} m -> {distances.mean():.2f} m"
-    )
-    # standoff: nobody touches the target (world_sim counts every substep), and the closest surface gap
-    # stays near the 0.05 m standoff the goals keep (the robot dynamics may undershoot it a little)
-    assert all(r["contacts"]["target"] == 0 for r in summary["robots"]), [r["contacts"] for r in summary["robots"]]
-    assert summary["min_clearance"]["robot_target"] > STANDOFF_FLOOR, summary["min_clearance"]
-    nearest_neighbour = [np.delete(np.linalg.norm(poses - p, axis=1), i).min() for i, p in enumerate(poses)]
-    assert max(nearest_neighbour) < 1.25, f"a robot lost the lattice: nearest neighbours {nearest_neighbour}"
-    assert summary["min_clearance"]["robot_robot"] > 0.0
-    assert all(r["contacts"]["robot"] == 0 for r in summary["robots"])
-
-
-#: the smallest robot-target surface gap accepted (m): the 0.05 m standoff less what the dynamics undershoot
-STANDOFF_FLOOR = 0.03

@@ -5,7 +5,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swarm_tracking.core.interaction import interaction_goal
 from swarm_tracking.core.tracking import (
     choose_neighbours,
     gravitational_preference,
@@ -49,7 +48,9 @@ def test_tracking_follows_the_nearest_target_and_its_nearest_neighbour_in_a_f_ma
     # s2 = argmin |r_s1 - r_j| + |r_j|: neighbour 1 (0.61 + 1.03) beats 0 (1.84 + 1.02) and 3 (1.34 + 2)
     assert decision.s2_index == 1
     np.testing.assert_allclose(decision.force, targets[1] / np.linalg.norm(targets[1]) ** 3)
-    np.testing.assert_allclose(tracking_goal(decision, D_U), interaction_goal(neighbours[2], neighbours[1], D_U))
+    # B by hand: centroid of (0, s1, s2) = (-0.5667, 0.0333); n = the normal of s1s2 on r_i's side,
+    # (1.1, -0.1) / 1.1045; r_ti = centroid + n / sqrt(3) = (0.0083, -0.0189)
+    np.testing.assert_allclose(tracking_goal(decision, D_U), [0.00831, -0.01894], atol=1e-4)
 
 
 def test_virtual_point_when_no_neighbour_faces_the_target():
@@ -61,7 +62,9 @@ def test_virtual_point_when_no_neighbour_faces_the_target():
     assert decision.s2_index == 0  # |r_v - r_j| + |r_j|: 1.84 + 0.85 < 1.79 + 1.03
     custom = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, virtual_distance=0.5)
     np.testing.assert_allclose(custom.s1, [0.5, 0.0])
-    np.testing.assert_allclose(tracking_goal(decision, D_U), interaction_goal([D_U, 0.0], neighbours[0], D_U))
+    # B with r_v as s1, by hand: centroid of (0, (1, 0), (-0.8, 0.3)) = (0.0667, 0.1); n = (-0.3, -1.8) / 1.8248;
+    # r_ti = centroid + n / sqrt(3) = (-0.0282, -0.4695)
+    np.testing.assert_allclose(tracking_goal(decision, D_U), [-0.02825, -0.46951], atol=1e-4)
 
 
 def test_lone_robot_with_a_target_heads_for_it_and_holds_d_u_from_it():
@@ -184,16 +187,12 @@ def test_only_robots_at_the_front_are_pulled_by_their_target():
     )
     # s1 virtual (flag 1.0): the lattice goal plus the pull towards the target
     front = np.array([[D_U, 0.0, 1.0], [D_U * 0.5, D_U * np.sqrt(3) / 2, 0.0]])
+    # (0, r_v, s2) is equilateral with side d_u: B's goal is r_i itself, and the pull is
+    # gain * clip(3 - d_u, 0, 1) = 0.5 m towards the target (attraction_stop 0 = d_u)
     goal = interaction_goal_with_avoidance(front, target, no_obstacles, p)
-    np.testing.assert_allclose(goal, tracking_goal(decision_from(front), D_U) + [0.5, 0.0], atol=1e-12)
+    np.testing.assert_allclose(goal, [0.5, 0.0], atol=1e-12)
     p.attraction_robots = "all"
     assert interaction_goal_with_avoidance(follower, target, no_obstacles, p)[0] == pytest.approx(0.5)
-
-
-def decision_from(neighbours):
-    from swarm_tracking.nodes.local_interaction import decision_from_neighbours
-
-    return decision_from_neighbours(neighbours)
 
 
 def lattice_choice_flips(rotation: float, tie_tolerance: float, rng, trials: int = 8) -> bool:
