@@ -261,6 +261,7 @@ def main(argv=None) -> int:
     p.add_argument("--settle", type=float, default=15.0, help="s after a target's acquisition before it is judged")
     p.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
     p.add_argument("--lone-speed", type=float, default=0.1, help="m/s of the target in the lone_* variants")
+    p.add_argument("--lone-seeds", type=int, nargs="+", help="seeds of the lone_* variants (default: the first seed)")
     p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
     p.add_argument("--reuse", action="store_true", help="measure a finished run found in --out instead of rerunning it")
     options = p.parse_args(argv)
@@ -272,8 +273,11 @@ def main(argv=None) -> int:
         f"{'run':<22}{'nearest mean':>13}{'p95':>8}{'centroid':>10}{'contacts':>10}{'conv s':>8}"
         f"{'odom rmse':>11}{'tv rmse':>9}{'wall s':>8}"
     )
-    for seed in options.seeds:
+    lone_seeds = options.seeds[:1] if options.lone_seeds is None else options.lone_seeds
+    for seed in options.seeds + [s for s in lone_seeds if s not in options.seeds]:
         for variant in options.variants:
+            if seed not in (lone_seeds if variant in LONE_VARIANTS else options.seeds):
+                continue  # the lone pair differs between seeds in its sensor noise only: --lone-seeds
             m = run_one(out, seed, variant, options)
             results[variant][seed] = m
             near = _mean([tg["nearest_mean"] for tg in m["targets"]])
