@@ -64,6 +64,7 @@ MODULE_TIERS = {
     "test_swarm_e2e": "e2e",
     "test_swarm_launch_e2e": "e2e",
     "test_tracking": "unit",
+    "test_tracking_e2e": "e2e",
     "test_vision": "unit",
     "test_world": "unit",
     "test_world_sim_node": "proc",

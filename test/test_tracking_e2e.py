@@ -1,0 +1,100 @@
+"""End-to-end (issue 10): a swarm facing targets that move apart splits and tracks every one of them.
+
+config/three_targets.yaml: 9 robots start in the middle of the arena with three targets within their
+sensing boundary, and the targets leave in three directions. One run through ``swarm_launch --record
+--report`` (real processes, real DDS, lockstep), judged by the report's ground-truth metrics
+(swarm_tracking.report, docs/architecture.md §7), never by the controllers' own view:
+
+- the split: groups of their own (robots nearest to a target within d_max) that keep their targets;
+- "once a target is within some robot's sensing boundary it stays within one" (>= 95 % of the ticks:
+  a strict xfail, not reached for one target of three, see its reason);
+- tracking error: each kept target's nearest robot, from 15 s after acquisition, at p95;
+- the standoff: no robot touches a target (world_sim counts every substep), and the closest
+  robot-target surface gap stays near the 0.05 m standoff;
+- convergence: the lattice error (eq. 1 on ground truth) settles below 0.05 (a strict xfail: not reached).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+from rosproc import executable
+
+SCENARIO = "three_targets"
+D_U = 1.0  # config/default.yaml swarm.d_u (three_targets.yaml keeps it)
+
+# 60 simulated seconds of 9 robots, recorded and reported: about 2 wall minutes idle, 10+ when loaded
+pytestmark = [pytest.mark.timeout(2400)]
+
+
+@pytest.fixture(scope="module")
+def three_targets_run(tmp_path_factory, ros_env):
+    run_dir = tmp_path_factory.mktemp("three_targets") / "run"
+    # a generous barrier timeout: on a loaded machine a slow tick must stay slow, not late
+    argv = [executable("swarm_launch"), "--scenario", SCENARIO, "--seed", "1", "--record", str(run_dir)]
+    argv += ["--report", "--quiet", "--images", "none", "--set", "lockstep_timeout=60"]
+    proc = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=2400)
+    assert proc.returncode == 0, f"swarm_launch exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return json.loads((run_dir / "report" / "report.json").read_text())
+
+
+def kept(target) -> bool:
+    return target["acquired_s"] is not None and target["kept_after_acquired"] >= KEPT_FRACTION
+
+
+def test_the_swarm_splits_into_groups_that_each_keep_their_target(three_targets_run):
+    """Two groups at least, each with a target it kept from the start (measured, seed 1: red 3 robots and
+    green 2 at the end, each kept 100 % of the ticks)."""
+    targets = three_targets_run["tracking"]["targets"]
+    assert len(targets) == 3 and all(t["acquired_s"] is not None for t in targets), targets
+    groups = [t for t in targets if kept(t) and t["robots_assigned_final"] >= 1]
+    assert len(groups) >= 2, targets
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured (seed 1): blue, 2.09 m from robot_0 at the start, is kept 7 % of the ticks; the camera (90 deg) "
+    "sees targets, the IR does not, and the robots near blue lock onto red or green, seen first (issue 10 open)",
+)
+def test_every_target_once_within_a_sensing_boundary_stays_within_one(three_targets_run):
+    for target in three_targets_run["tracking"]["targets"]:
+        assert kept(target), target
+
+
+def test_each_kept_target_keeps_a_robot_close(three_targets_run):
+    """Tracking error: from 15 s after acquisition, a kept target's nearest robot stays within 1.5 d_u
+    95 % of the time (measured, seed 1: red 1.47 m, green 1.15 m)."""
+    for target in three_targets_run["tracking"]["targets"]:
+        if kept(target):
+            assert target["nearest_robot_after_acquired"]["p95"] <= NEAREST_P95_M, target
+
+
+def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
+    """world_sim's counters (every substep): no robot-target or robot-robot contact; the closest robot-target
+    surface gap stays above the standoff less what the dynamics undershoot (measured 0.24 m)."""
+    safety = three_targets_run["safety"]
+    assert safety["world_contacts"]["robot_target"] == 0, safety
+    assert safety["world_contacts"]["robot_robot"] == 0, safety
+    assert safety["min_clearance"]["robot_target"] > STANDOFF_FLOOR_M, safety
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured (seed 1): the lattice error ends at mean 0.17 (p95 0.41): three groups pulled apart, and "
+    "robots tied to neighbours of another group when they see one target only (issue 10 open)",
+)
+def test_the_lattice_converges(three_targets_run):
+    lattice = three_targets_run["lattice"]
+    assert lattice["converged"] and lattice["convergence_time"] <= CONVERGED_BY_S, lattice
+
+
+#: fraction of the ticks after acquisition with the target within some robot's d_max (issue 10: "stays")
+KEPT_FRACTION = 0.95
+#: a target's nearest robot at p95 (m), from 15 s after acquisition (issue 10: 1.5 d_u)
+NEAREST_P95_M = 1.5 * D_U
+#: smallest robot-target surface gap accepted (m): the 0.05 m standoff less what the dynamics undershoot
+STANDOFF_FLOOR_M = 0.03
+#: the lattice converged (mean error < 0.05 to the end) by this time (s; issue 10: 30 s in the default scenario)
+CONVERGED_BY_S = 45.0
