@@ -55,8 +55,9 @@ def test_the_swarm_splits_into_groups_that_each_keep_their_target(three_targets_
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured (seed 1): blue, 2.09 m from robot_0 at the start, is kept 7 % of the ticks; the camera (90 deg) "
-    "sees targets, the IR does not, and the robots near blue lock onto red or green, seen first (issue 10 open)",
+    reason="measured (seed 1): blue is kept 7 % of the ticks; robot_3 follows it from 0 to 50 s and sees it all "
+    "along, but sees no other target, so split_targets cannot tell its neighbours are bound for red and green, and "
+    "their lattice links drag it away from blue (issue 10 open)",
 )
 def test_every_target_once_within_a_sensing_boundary_stays_within_one(three_targets_run):
     for target in three_targets_run["tracking"]["targets"]:
