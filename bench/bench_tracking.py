@@ -174,7 +174,8 @@ def measure(bag: Path, settle: float) -> dict:
                 entry["nearest_mean"] = float(near.mean())
                 entry["nearest_p95"] = float(np.percentile(near, 95))
                 entry["kept_fraction"] = float((nearest[t >= acquired, j] <= d_max).mean())
-                entry["hold_error_mean"] = float(np.abs(near - hold_distance(float(scenario.swarm.d_u))).mean())
+                hold = hold_distance(float(scenario.swarm.d_u), float(scenario.swarm.attraction_gain))
+                entry["hold_error_mean"] = float(np.abs(near - hold).mean())
                 if np.isfinite(cen).any():
                     entry["centroid_mean"] = float(np.nanmean(cen))
                     entry["centroid_p95"] = float(np.nanpercentile(cen, 95))
