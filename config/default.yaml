@@ -88,3 +88,7 @@ mismatch:                 # per-robot unmodelled dynamics, seeded per robot and 
   wheel_radius_error: 0.03  # std of each wheel's relative radius error (true r = wheel_radius (1 + e), |e| <= 3 std)
   wheel_slip: 0.05        # each wheel loses U(0, this) of its torque to slip, on top of robot.wheel_slip
   encoder_scale_error: 0.02 # std of each encoder's relative scale error (it reads (1 + k) times the true speed)
+
+# faults injected during the run (docs/architecture.md "Faults"; swarm_launch --fault adds to this list):
+# each {kind, robots, start, end, value}: kind kill | freeze | ir_dropout | camera_dropout | noise | target_speed | add
+faults: []                # e.g. [{kind: kill, robots: [robot_2], start: 40.0}]

@@ -284,21 +284,29 @@ def render_views(
     camera: PinholeCamera,
     scene: Scene,
     rng: np.random.Generator,
-    pixel_noise_std: float = 0.0,
+    pixel_noise_std: float | Sequence[float] | np.ndarray = 0.0,
     max_range: float | None = None,
     viewers: Sequence[int] | None = None,
 ) -> list[np.ndarray]:
     """Every robot's image (or those in ``viewers``), as a list of (H, W, 3) uint8 arrays.
 
-    Same arguments as :func:`render_view`; the noise is drawn view after view, so
+    Same arguments as :func:`render_view`, but ``pixel_noise_std`` may also be one std a view (a
+    noise fault, core.scenario.faults); a view whose std is 0 while another's is not still draws
+    its noise and discards it, so each view's noise does not depend on the others'. The noise is
+    drawn view after view, so
     ``render_views(..., viewers=[i])`` equals ``render_view(camera, scene, i, ...)`` for the same rng state.
     """
     camera = _checked(camera, scene, max_range)
     chosen = range(scene.robot_count) if viewers is None else [int(v) for v in viewers]
     walls = _wall_corners(scene.arena)
     images = np.empty((len(chosen), camera.height, camera.width, 3), dtype=np.uint8)
+    stds = [float(s) for s in np.broadcast_to(np.asarray(pixel_noise_std, float), (len(chosen),))]
+    draws = any(s > 0.0 for s in stds)
     for slot, viewer in enumerate(chosen):
         _render_into(images[slot], camera, viewer, scene, walls)
         # Noise view by view (cache-friendly: measured faster than one draw for all views).
-        images[slot] = add_pixel_noise(images[slot], pixel_noise_std, rng)
+        if stds[slot] > 0.0:
+            images[slot] = add_pixel_noise(images[slot], stds[slot], rng)
+        elif draws:
+            rng.integers(0, 65536, size=images[slot].shape, dtype=np.uint16)
     return list(images)

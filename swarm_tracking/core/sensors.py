@@ -165,20 +165,25 @@ def noisy_ranges(
     exact: np.ndarray,
     d_min: float,
     d_max: float,
-    range_noise_std: float,
-    dropout_prob: float,
+    range_noise_std: float | np.ndarray,
+    dropout_prob: float | np.ndarray,
     rng: np.random.Generator,
 ) -> np.ndarray:
     """The IR noise model on true ranges (N, K): ranges (N, K) float32, 0 = no return (docs/algorithms.md A.1).
 
     True range r outside [d_min, d_max] -> 0; else r + N(0, range_noise_std), then each cell
     is dropped to 0 with probability dropout_prob, and a noisy value outside [d_min, d_max] reads
-    0. The rng always draws one normal and one uniform per cell (N*K each, in that order), so the
-    noise stream does not depend on what the robots see.
+    0. Both may be scalars or arrays broadcasting to (N, K), e.g. (N, 1) per robot. The rng
+    always draws one normal and one uniform per cell (N*K each, in that order), so the noise stream
+    does not depend on what the robots see.
     """
     shape = exact.shape
-    noise = rng.normal(0.0, 1.0, shape) * float(range_noise_std)
-    dropped = rng.random(shape) < float(dropout_prob)
+    # scalars, or arrays broadcasting to (N, K) (per robot, a fault's noise factor or dropout):
+    # the draws are the same either way
+    std = float(range_noise_std) if np.ndim(range_noise_std) == 0 else np.asarray(range_noise_std, float)
+    prob = float(dropout_prob) if np.ndim(dropout_prob) == 0 else np.asarray(dropout_prob, float)
+    noise = rng.normal(0.0, 1.0, shape) * std
+    dropped = rng.random(shape) < prob
     noisy = exact + noise
     valid = (exact >= d_min) & (exact <= d_max) & ~dropped & (noisy >= d_min) & (noisy <= d_max)
     return np.where(valid, noisy, 0.0).astype(np.float32)
@@ -189,8 +194,8 @@ def ir_sweep(
     cells: int,
     d_min: float,
     d_max: float,
-    range_noise_std: float,
-    dropout_prob: float,
+    range_noise_std: float | np.ndarray,
+    dropout_prob: float | np.ndarray,
     rng: np.random.Generator,
     plane_height: float | None = None,
     viewers: Sequence[int] | None = None,
@@ -211,7 +216,9 @@ def ir_sweep(
     return noisy_ranges(exact, d_min, d_max, range_noise_std, dropout_prob, rng)
 
 
-def noisy_wheel_speeds(true_speeds: np.ndarray, noise_std: float, rng: np.random.Generator) -> np.ndarray:
-    """Encoder wheel speeds (N, 3) rad/s: true speeds plus independent N(0, noise_std) per wheel."""
+def noisy_wheel_speeds(true_speeds: np.ndarray, noise_std: float | np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Encoder wheel speeds (N, 3) rad/s: true speeds plus independent N(0, noise_std) per wheel
+    (``noise_std`` a scalar or an array broadcasting to (N, 3), e.g. (N, 1) per robot)."""
     true_speeds = np.asarray(true_speeds, dtype=float)
-    return true_speeds + rng.normal(0.0, 1.0, true_speeds.shape) * float(noise_std)
+    std = float(noise_std) if np.ndim(noise_std) == 0 else np.asarray(noise_std, float)
+    return true_speeds + rng.normal(0.0, 1.0, true_speeds.shape) * std

@@ -33,7 +33,17 @@ from swarm_tracking.core.appearance import appearance_id, appearance_rgb
 from swarm_tracking.core.camera import PinholeCamera
 from swarm_tracking.core.geometry import rotations, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, body_wrench_from_torques, wheel_speeds_from_twist
-from swarm_tracking.core.scenario import Scenario, initial_robot_poses, robot_mismatch, target_trajectories
+from swarm_tracking.core.scenario import (
+    FaultSchedule,
+    FaultState,
+    Scenario,
+    added_robot_mismatch,
+    added_robot_pose,
+    initial_robot_poses,
+    robot_mismatch,
+    target_trajectories,
+)
+from swarm_tracking.core.scenario.faults import per_robot
 from swarm_tracking.core.scene import Scene
 
 
@@ -84,6 +94,12 @@ class World:
     #: per-robot unmodelled dynamics (scenario.robot_mismatch): 'wheel_radius', 'traction', 'encoder_scale' (N, 3)
     mismatch: dict | None = None
     time: float = 0.0
+    #: the scenario's faults by tick (None: no faults, the plain code path)
+    faults: FaultSchedule | None = None
+    fault_state: FaultState = field(default_factory=FaultState)
+    rng_faults: np.random.Generator | None = None
+    #: the tick begin_tick was last called for
+    tick: int = 0
     contacts: ContactCounts = field(init=False)
     distance_travelled: np.ndarray = field(init=False)
     _in_contact: dict = field(init=False, default_factory=dict)
@@ -124,7 +140,64 @@ class World:
             rng_camera=np.random.default_rng(cam_seq),
             rng_encoders=np.random.default_rng(enc_seq),
             mismatch=robot_mismatch(scenario),
+            faults=FaultSchedule(scenario.faults, int(round(1e9 / scenario.tick_rate)), n) if scenario.faults else None,
+            rng_faults=np.random.default_rng(np.random.SeedSequence([int(scenario.seed), 4])),
         )
+
+    # ------------------------------------------------------------------ faults
+    def begin_tick(self, tick: int) -> list[int]:
+        """Apply the faults of tick ``tick`` (t_k = k dt): robots added at it enter, the others'
+        state (dead, frozen, dropouts, noise) is that tick's. Returns the indices (in
+        scenario.faults) of the faults that start at this tick. No-op without faults."""
+        self.tick = tick
+        if self.faults is None:
+            return []
+        for add_tick, index in self.faults.adds():
+            if add_tick <= tick and index >= self.robot_count:
+                self.add_robot(index)
+        self.fault_state = self.faults.state(tick)
+        return self.faults.starting(tick)
+
+    def pending_adds(self, tick: int) -> list[int]:
+        """Robots an add fault brings in at ``tick`` that are not in the world yet."""
+        if self.faults is None:
+            return []
+        return [i for t, i in self.faults.adds() if t <= tick and i >= self.robot_count]
+
+    def add_robot(self, index: int) -> None:
+        """Robot ``index`` (== robot_count) enters at a seeded free pose, at rest."""
+        if index != self.robot_count:
+            raise ValueError(f"robot_{index} cannot enter: the next robot is robot_{self.robot_count}")
+        target_xy, _ = self.targets_at()
+        pose = added_robot_pose(self.scenario, index, self.position, target_xy.reshape(-1, 2))
+        self.position = np.vstack([self.position, pose[None, :2]])
+        self.heading = np.append(self.heading, pose[2])
+        self.velocity = np.vstack([self.velocity, np.zeros((1, 2))])
+        self.yaw_rate = np.append(self.yaw_rate, 0.0)
+        self.wheel_positions = np.vstack([self.wheel_positions, np.zeros((1, 3))])
+        self.applied_torque = np.vstack([self.applied_torque, np.zeros((1, 3))])
+        if self.mismatch is not None:
+            extra = added_robot_mismatch(self.scenario, index)
+            assert extra is not None
+            self.mismatch = {k: np.vstack([v, extra[k]]) for k, v in self.mismatch.items()}
+        for name in ("robot_robot", "robot_wall", "robot_target"):
+            setattr(self.contacts, name, np.append(getattr(self.contacts, name), 0))
+        self.distance_travelled = np.append(self.distance_travelled, 0.0)
+        n = self.robot_count
+        rr = np.zeros((n, n), bool)
+        rr[: n - 1, : n - 1] = self._in_contact["rr"]
+        self._in_contact = {
+            "rr": rr,
+            "rw": np.append(self._in_contact["rw"], False),
+            "rt": np.vstack([self._in_contact["rt"], np.zeros((1, len(self.target_radius)), bool)]),
+        }
+
+    def _mask(self, robots: frozenset[int]) -> np.ndarray | None:
+        if not robots:
+            return None
+        mask = np.zeros(self.robot_count, bool)
+        mask[[r for r in robots if r < self.robot_count]] = True
+        return mask
 
     @property
     def robot_count(self) -> int:
@@ -178,6 +251,10 @@ class World:
         commanded = np.clip(torques, -robot.max_torque, robot.max_torque) * (1.0 - robot.wheel_slip)
         if self.mismatch is not None:
             commanded = commanded * self.mismatch["traction"]
+        stopped = self._mask(self.fault_state.dead | self.fault_state.frozen)
+        locked = self._mask(self.fault_state.frozen)
+        if stopped is not None:
+            commanded = np.where(stopped[:, None], 0.0, commanded)
         h = dt / substeps
         for _ in range(substeps):
             wheel_speeds = self.wheel_speeds()
@@ -186,6 +263,9 @@ class World:
             force_world = np.einsum("nij,nj->ni", rotations(self.heading), wrench[:, :2])
             self.velocity += h * force_world / robot.mass
             self.yaw_rate += h * wrench[:, 2] / robot.inertia
+            if locked is not None:  # a frozen driver holds its wheels: the robot stands
+                self.velocity[locked] = 0.0
+                self.yaw_rate[locked] = 0.0
             self._limit_wheel_speeds(robot.max_wheel_speed)
             old = self.position.copy()
             self.position += h * self.velocity
@@ -291,21 +371,35 @@ class World:
         """Every robot's noisy sensor readings at the current time."""
         ir, cam, enc = self.scenario.ir, self.scenario.camera, self.scenario.encoders
         scene = self.scene()
+        n, state = self.robot_count, self.fault_state
+        factor = per_robot(state.noise, n, 1.0)  # noise spikes: (N,) factor on each robot's noise std
+        ir_std = ir.range_noise_std if factor is None else ir.range_noise_std * factor[:, None]
+        pixel_std = cam.pixel_noise_std if factor is None else cam.pixel_noise_std * factor
+        speed_std = enc.speed_noise_std if factor is None else enc.speed_noise_std * factor[:, None]
+        ir_fault = per_robot(state.ir_dropout, n, 0.0)  # independent of the sensor's own dropout
+        ir_drop = ir.dropout_prob if ir_fault is None else (1.0 - (1.0 - ir.dropout_prob) * (1.0 - ir_fault))[:, None]
         # targets are balls resting on the floor: the IR plane cuts them below their full radius
         ranges = sensors.ir_sweep(
             scene,
             ir.cells,
             ir.d_min,
             ir.d_max,
-            ir.range_noise_std,
-            ir.dropout_prob,
+            ir_std,
+            ir_drop,
             self.rng_ir,
             plane_height=ir.height,
         )
         images = []
         if render_camera:
             images = camera_render.render_views(
-                self.camera, scene, self.rng_camera, pixel_noise_std=cam.pixel_noise_std, max_range=cam.max_range
+                self.camera, scene, self.rng_camera, pixel_noise_std=pixel_std, max_range=cam.max_range
             )
-        speeds = sensors.noisy_wheel_speeds(self.encoder_speeds(), enc.speed_noise_std, self.rng_encoders)
+        if self.faults is not None and self.faults.has_camera_dropout:
+            # one uniform a robot a tick, dropout or not: the draws do not depend on the windows
+            draws = self.rng_faults.random(n) if self.rng_faults is not None else np.ones(n)
+            drop = per_robot(state.camera_dropout, n, 0.0)
+            if drop is not None and images:
+                for i in np.nonzero(draws < drop)[0]:
+                    images[i] = np.zeros_like(images[i])  # a dropped frame: black, of the real size
+        speeds = sensors.noisy_wheel_speeds(self.encoder_speeds(), speed_std, self.rng_encoders)
         return SensorFrame(ranges, images, self.wheel_positions.copy(), speeds, self.applied_torque.copy())

@@ -13,6 +13,7 @@ import ctypes
 import os
 import signal
 import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,23 +77,35 @@ class Child:
         return "\n".join(text[-lines:])
 
 
-def start_child(spec: ChildSpec, log_dir: Path, env: dict) -> Child:
+#: execs argv[1:] after asking for SIGTERM when the parent dies: the ``preexec_fn`` of a child
+#: started while the launcher's DDS threads run (a robot added mid-run), since a preexec_fn is
+#: not safe in a process with threads (it may deadlock between fork and exec)
+_EXEC_WITH_PDEATHSIG = (
+    "import ctypes, os, signal, sys\n"
+    "try:\n    ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)\nexcept OSError:\n    pass\n"
+    "os.execvp(sys.argv[1], sys.argv[1:])"
+)
+
+
+def start_child(spec: ChildSpec, log_dir: Path, env: dict, threads_running: bool = False) -> Child:
     """Start one child; its environment gets the project's DDS defaults (the Fast DDS profile)
-    where ``env`` does not choose its own."""
+    where ``env`` does not choose its own. ``threads_running``: the launcher already runs rclpy
+    (a child started mid-run): the parent-death signal is then set by a small exec wrapper."""
     env = apply_dds_defaults(dict(env))
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / (spec.name.replace("/", "__").replace("..", "-") + ".log")
     with open(log_path, "w") as log:
         log.write("$ " + " ".join(spec.argv) + "\n")
         log.flush()
+        argv = [sys.executable, "-c", _EXEC_WITH_PDEATHSIG, *spec.argv] if threads_running else spec.argv
         proc = subprocess.Popen(
-            spec.argv,
+            argv,
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
-            preexec_fn=_die_with_parent,
+            preexec_fn=None if threads_running else _die_with_parent,
         )
     return Child(spec, proc, log_path, time.monotonic())
 

@@ -13,6 +13,15 @@ last, and leaves a finalised bag (exit 130).
     swarm_launch --scenario config/one_slow_target.yaml --isolation node --seed 4
     swarm_launch --robots 40 --isolation group:8 --mode realtime --set real_time_factor=0.5
 
+Faults (docs/architecture.md "Faults"): --fault KIND:ROBOTS@T[-T2][:VALUE], repeatable, e.g.
+
+    swarm_launch --robots 12 --duration 90 --fault kill:robot_2,robot_7@40 --fault freeze:robot_3@20
+    swarm_launch --fault ir_dropout:robot_4@20-35:0.5 --fault camera_dropout:robot_1@10-20
+    swarm_launch --fault noise:robot_0@10-20:5 --fault target_speed:0@30:0.9 --fault add:robot_7@20
+
+are appended to the scenario's ``faults:`` list. A planned kill is not a failure; any other
+child death still is.
+
 Each child's output goes to <run dir>/logs/<child>.log; the run dir is the bag directory with
 --record, else --log-dir (default $ROS_LOG_DIR or ~/.ros/log, in swarm_launch_<time>/).
 """
@@ -32,7 +41,7 @@ import yaml
 
 from swarm_tracking import localhost_discovery_default
 from swarm_tracking.bag.recorder import ImagePolicy
-from swarm_tracking.core.scenario import Scenario, ScenarioError, load_scenario
+from swarm_tracking.core.scenario import Scenario, ScenarioError, load_scenario, parse_fault
 from swarm_tracking.interfaces import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
@@ -107,6 +116,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="any scenario key by its dotted name, value in YAML (repeatable), e.g. --set ir.dropout_prob=0.05",
     )
     p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND:ROBOTS@T[-T2][:VALUE]",
+        help="inject a fault (repeatable): kill, freeze, ir_dropout, camera_dropout, noise, target_speed, add; "
+        "e.g. --fault kill:robot_2,robot_7@40 --fault ir_dropout:robot_4@20-35:0.5 --fault target_speed:0@30:0.9",
+    )
+    p.add_argument(
         "--record", type=Path, metavar="DIR", help="record a rosbag2 (MCAP) bag into DIR, which must not hold a bag yet"
     )
     p.add_argument(
@@ -153,6 +170,23 @@ def scenario_overrides(options: argparse.Namespace) -> dict:
     return overrides
 
 
+def with_cli_faults(scenario: Scenario, texts: list[str]) -> Scenario:
+    """The scenario with the --fault faults appended to its own (one list, validated together);
+    an error in a --fault names that option."""
+    if not texts:
+        return scenario
+    parsed = [parse_fault(text) for text in texts]
+    own = [f.to_dict() for f in scenario.faults]
+    try:
+        return scenario.with_overrides({"faults": own + parsed}, source="--fault")
+    except ScenarioError as err:
+        head, _, field = err.key.partition(".")
+        index = int(head[len("faults[") : -1]) if head.startswith("faults[") and head.endswith("]") else -1
+        if index >= len(own):
+            raise ScenarioError(f"--fault {texts[index - len(own)]!r}", field or "fault", err.problem) from None
+        raise
+
+
 def child_env() -> dict:
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # docs/architecture.md §8
@@ -177,6 +211,8 @@ class Launch:
         self.failure: str | None = None
         self.tty = sys.stderr.isatty() and not options.quiet
         self.node = None
+        self.later: list[ChildSpec] = []  # robots added by faults, started at their start_at
+        self.planned_kills: set[str] = set()  # children ended by a kill fault (not failures)
 
     # ------------------------------------------------------------------ signals
     def on_signal(self, signum, _frame) -> None:
@@ -216,7 +252,26 @@ class Launch:
     def start(self, specs: list[ChildSpec]) -> None:
         env = child_env()
         for spec in specs:  # before rclpy.init: no DDS threads exist yet while we fork
-            self.children.append(start_child(spec, self.run_dir / LOG_DIR, env))
+            if spec.start_at is None:
+                self.children.append(start_child(spec, self.run_dir / LOG_DIR, env))
+            else:
+                self.later.append(spec)
+
+    def apply_faults(self) -> None:
+        """At /clock: start the robots added by faults, SIGKILL the process groups of killed ones."""
+        for spec in [s for s in self.later if s.start_at is not None and self.sim_time >= s.start_at]:
+            self.later.remove(spec)
+            self.children.append(start_child(spec, self.run_dir / LOG_DIR, child_env(), threads_running=True))
+            print(f"swarm_launch: t = {self.sim_time:.2f} s: started {spec.name} (add fault)", file=sys.stderr)
+        for child in self.children:
+            at = child.spec.kill_at
+            if at is not None and self.sim_time >= at and child.name not in self.planned_kills:
+                if child.proc.poll() is not None:
+                    continue  # died before its time: check_children reports it
+                self.planned_kills.add(child.name)
+                child.resources = process_resources(child.proc.pid)
+                child.signal_group(signal.SIGKILL)
+                print(f"swarm_launch: t = {self.sim_time:.2f} s: killed {child.name} (kill fault)", file=sys.stderr)
 
     def check_children(self, world_may_end: bool) -> bool:
         """False (and self.failure set) when a child ended that should not have."""
@@ -225,6 +280,8 @@ class Launch:
             if code is None:
                 continue
             if child.spec.role == "world" and world_may_end and code == 0:
+                continue
+            if child.name in self.planned_kills:
                 continue
             self.failure = (
                 f"{child.name} (pid {child.proc.pid}) exited with status {code} "
@@ -318,6 +375,8 @@ class Launch:
         while True:
             if self.interrupted:
                 return False
+            if self.later or any(c.spec.kill_at is not None for c in self.children):
+                self.apply_faults()
             if not self.check_children(world_may_end=True):
                 return False
             if not world.alive():
@@ -369,6 +428,7 @@ class Launch:
                     "pid": c.proc.pid,
                     "argv": c.spec.argv,
                     "exit_code": c.proc.poll(),
+                    "planned_kill": c.name in self.planned_kills,
                     "log": str(c.log_path),
                     **c.resources,
                 }
@@ -396,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--report needs --record DIR (the report is computed from the bag)")
         if options.record is not None and any(options.record.glob("*.mcap")):
             raise ValueError(f"--record {options.record}: already holds a bag; choose a new directory")
-        scenario = load_scenario(options.scenario, scenario_overrides(options))
+        scenario = with_cli_faults(load_scenario(options.scenario, scenario_overrides(options)), options.fault)
     except (ScenarioError, ValueError) as err:
         print(f"swarm_launch: {err}", file=sys.stderr)
         return EXIT_USAGE

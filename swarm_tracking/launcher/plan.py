@@ -4,6 +4,12 @@ docs/architecture.md §5: one process per node (what ``ros2 run`` gives), one pe
 ``robot`` executable), or K robots per process. Every child gets its namespace and parameters
 on the command line the way a ROS 2 user would type them, so each line of ``swarm_launch
 --dry-run`` can be pasted into a shell.
+
+Faults (core.scenario.faults, docs/architecture.md "Faults"): a robot that a ``kill`` fault ends
+has ``kill_at`` on its own process(es) (``--isolation robot`` and ``node``), which the launcher
+SIGKILLs when /clock reaches it; in ``group:K`` its group process gets ``--kill /robot_i@T``
+and destroys that robot's nodes itself. A robot an ``add`` fault brings in gets its own
+process(es) (also in group:K) with ``start_at``: the launcher starts them when /clock reaches it.
 """
 
 from __future__ import annotations
@@ -64,6 +70,10 @@ class ChildSpec:
     argv: list[str]
     role: str  # world | robot | recorder
     namespaces: list[str] = field(default_factory=list)
+    #: simulated time (s) at which the launcher starts it (an added robot); None = at launch
+    start_at: float | None = None
+    #: simulated time (s) at which the launcher kills it (a kill fault, planned: not a failure)
+    kill_at: float | None = None
 
 
 def executable_argv(name: str, search_dirs: list[Path] | None = None) -> list[str]:
@@ -153,9 +163,18 @@ def plan_children(
     startup_timeout: float = 60.0,
     search_dirs: list[Path] | None = None,
 ) -> list[ChildSpec]:
-    """The children of one run, in start order: recorder, robots, world last (it waits for them)."""
+    """The children of one run, in start order: recorder, robots, world last (it waits for them);
+    robots added by faults come after the world (started at their ``start_at``)."""
     count = int(scenario.robots.count)
     namespaces = [f"/robot_{i}" for i in range(count)]
+    kills: dict[str, float] = {}
+    added: list[tuple[str, float]] = []
+    for fault in scenario.faults:
+        if fault.kind == "kill":
+            for r in fault.robots:
+                kills[f"/{r}"] = min(kills.get(f"/{r}", fault.start), fault.start)
+        elif fault.kind == "add":
+            added.append((f"/{fault.robots[0]}", fault.start))
     children: list[ChildSpec] = []
     if record_dir is not None:
         children.append(
@@ -166,7 +185,7 @@ def plan_children(
                     "--output",
                     str(record_dir),
                     "--robots",
-                    str(count),
+                    str(count + len(added)),
                     "--ready-topic",
                     RECORDER_READY,
                     *(record_args or []),
@@ -175,30 +194,43 @@ def plan_children(
             )
         )
     params = ["--params-file", str(robot_params_file)]
+
+    def node_processes(ns: str, start_at: float | None = None) -> list[ChildSpec]:
+        return [
+            ChildSpec(
+                f"{ns[1:]}/{node}",
+                [*executable_argv(node, search_dirs), "--ros-args", "-r", f"__ns:={ns}", *params],
+                "robot",
+                [ns],
+                start_at=start_at,
+                kill_at=kills.get(ns),
+            )
+            for node in ROBOT_NODES
+        ]
+
+    def robot_process(group: list[str], start_at: float | None = None) -> ChildSpec:
+        name = group[0][1:] if len(group) == 1 else f"{group[0][1:]}..{group[-1].rsplit('_', 1)[1]}"
+        if len(group) == 1:  # its own process: the launcher kills it
+            kill_args, kill_at = [], kills.get(group[0])
+        else:  # shared: the process ends that robot's nodes itself
+            kill_args = [arg for ns in group if ns in kills for arg in ("--kill", f"{ns}@{kills[ns]:g}")]
+            kill_at = None
+        return ChildSpec(
+            name,
+            [*executable_argv("robot", search_dirs), "--namespace", *group, *kill_args, "--ros-args", *params],
+            "robot",
+            group,
+            start_at=start_at,
+            kill_at=kill_at,
+        )
+
     if isolation.kind == "node":
         for ns in namespaces:
-            for node in ROBOT_NODES:
-                children.append(
-                    ChildSpec(
-                        f"{ns[1:]}/{node}",
-                        [*executable_argv(node, search_dirs), "--ros-args", "-r", f"__ns:={ns}", *params],
-                        "robot",
-                        [ns],
-                    )
-                )
+            children.extend(node_processes(ns))
     else:
         size = 1 if isolation.kind == "robot" else isolation.robots_per_process
         for start in range(0, count, size):
-            group = namespaces[start : start + size]
-            name = group[0][1:] if len(group) == 1 else f"{group[0][1:]}..{group[-1].rsplit('_', 1)[1]}"
-            children.append(
-                ChildSpec(
-                    name,
-                    [*executable_argv("robot", search_dirs), "--namespace", *group, "--ros-args", *params],
-                    "robot",
-                    group,
-                )
-            )
+            children.append(robot_process(namespaces[start : start + size]))
     children.append(
         ChildSpec(
             "world_sim",
@@ -221,6 +253,8 @@ def plan_children(
             "world",
         )
     )
+    for ns, start_at in added:  # its own process(es) in every layout, started when /clock reaches start_at
+        children.extend(node_processes(ns, start_at) if isolation.kind == "node" else [robot_process([ns], start_at)])
     return children
 
 

@@ -6,11 +6,17 @@ degrades past ~100 participants on one host).
 
     robot --namespace /robot_3 [--ros-args ...]
     robot --namespace /robot_0 /robot_1 /robot_2 --ros-args --params-file config/robot.yaml
+    robot --namespace /robot_0 /robot_1 --kill /robot_1@40     # robot_1's nodes end at sim time 40 s
+
+``--kill NS@T`` (a ``kill`` fault in ``--isolation group:K``, where one process hosts several
+robots and the launcher cannot kill one of them by signal): when the process's simulated time
+(``/clock``) reaches T, that robot's eight nodes are destroyed and the others go on.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 
@@ -77,11 +83,49 @@ def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
     return False
 
 
+def parse_kill(text: str) -> tuple[str, float]:
+    """``NS@T`` -> (namespace, simulated seconds)."""
+    match = re.fullmatch(r"(.+)@([0-9.eE+]+)", text)
+    if not match:
+        raise argparse.ArgumentTypeError(f"expected NS@T such as /robot_1@40, got {text!r}")
+    try:
+        return normalise_namespace(match.group(1)), float(match.group(2))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{match.group(2)!r} is not a time in seconds") from None
+
+
+def spin_with_kills(runtime: ProcessRuntime, nodes: list, kills: dict[str, float]) -> None:
+    """Spin until shutdown; destroy each robot's nodes once the simulated time reaches its kill time."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    pending = dict(kills)
+    try:
+        while rclpy.ok() and pending:
+            runtime.executor.spin_once(timeout_sec=0.1)
+            alive = [n for n in nodes if n in runtime.nodes]
+            if not alive:
+                break
+            now_s = alive[0].get_clock().now().nanoseconds * 1e-9
+            for ns in [ns for ns, t in pending.items() if now_s >= t]:
+                del pending[ns]
+                doomed = [n for n in alive if n.get_namespace() == ns]
+                if doomed:
+                    doomed[0].get_logger().warning(f"kill fault: destroying the nodes of {ns} at t = {now_s:.2f} s")
+                for node in doomed:
+                    runtime.executor.remove_node(node)
+                    runtime.nodes.remove(node)
+                    node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return
+    runtime.spin()
+
+
 def main(argv=None) -> int:
     argv = sys.argv if argv is None else argv
     parser = argparse.ArgumentParser(
         prog="robot",
-        usage="robot [-h] --namespace NS [NS ...] [--connect-timeout S] [--ros-args [-p NAME:=VALUE ...] "
+        usage="robot [-h] --namespace NS [NS ...] [--connect-timeout S] [--kill NS@T] [--ros-args [-p NAME:=VALUE ...] "
         "[--params-file FILE]]",
         description=__doc__,
         epilog=ROBOT_EPILOG,
@@ -101,7 +145,20 @@ def main(argv=None) -> int:
         default=30.0,
         help="seconds to wait for the internal topics to connect before commanding (default 30)",
     )
+    parser.add_argument(
+        "--kill",
+        action="append",
+        default=[],
+        type=parse_kill,
+        metavar="NS@T",
+        help="destroy robot NS's nodes when the simulated time reaches T s "
+        "(a kill fault in one process of several robots)",
+    )
     options = parser.parse_args(remove_ros_args(argv)[1:])
+    kills = dict(options.kill)
+    unknown = sorted(set(kills) - set(options.namespace))
+    if unknown:
+        parser.error(f"--kill {unknown[0]}: not one of this process's --namespace")
     with ProcessRuntime(argv) as runtime:  # the project's DDS defaults, rclpy init, one executor
         nodes = [runtime.add(node) for node in create_robot_nodes(options.namespace)]
         if not wait_until_connected(nodes, runtime.executor, options.connect_timeout):
@@ -109,7 +166,10 @@ def main(argv=None) -> int:
         for node in nodes:
             if hasattr(node, "activate"):
                 node.activate()
-        runtime.spin()
+        if kills:
+            spin_with_kills(runtime, nodes, kills)
+        else:
+            runtime.spin()
     return 0
 
 

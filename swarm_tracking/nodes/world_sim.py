@@ -18,6 +18,13 @@ robots can be started in other terminals:
     ros2 run swarm_tracking robot --namespace /robot_0      # or the eight nodes with -r __ns:=/robot_0
 
 Every parameter is read_only: the world is built from them at start-up.
+
+Faults (the scenario's ``faults``, core.scenario.faults; docs/architecture.md "Faults") are
+applied at the start of each tick, before its sensors are published: from a kill's tick the
+barrier no longer waits for that robot and the world applies no torque to it; an add's tick is
+held (``/clock`` of that tick published first, so a launcher can start the robot) until the new
+robot is connected, bounded by ``startup_timeout``. The summary lists every fault with the tick
+it took effect (``applied_tick``) and every dead robot with its simulated time of death.
 """
 
 from __future__ import annotations
@@ -134,12 +141,15 @@ class WorldSim(Node):
         self.markers_pub = self.create_publisher(MarkerArray, "/world/markers", RELIABLE)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
         self.sweep_pubs, self.image_pubs, self.info_pubs, self.wheel_pubs = [], [], [], []
-        self.commands = [CommandSlot() for _ in range(self.world.robot_count)]
-        self.barrier = LockstepBarrier(self.world.robot_count, sc.lockstep_timeout)
+        # robots added mid-run (add faults) get their topics from the start, as the others
+        self.max_robots = self.world.robot_count + (len(self.world.faults.adds()) if self.world.faults else 0)
+        self.commands = [CommandSlot() for _ in range(self.max_robots)]
+        self.barrier = LockstepBarrier(self.max_robots, sc.lockstep_timeout)
+        self.fault_applied_tick: list[int | None] = [None] * len(sc.faults)
         self.command_topics = []
         self.command_subs = []
         self._warned: set[str] = set()
-        for i in range(self.world.robot_count):
+        for i in range(self.max_robots):
             ns = f"/{robot_namespace(i)}"
             self.sweep_pubs.append(self.create_publisher(LaserScan, f"{ns}/{IR_SWEEP}", qos))
             self.image_pubs.append(self.create_publisher(Image, f"{ns}/{CAMERA_IMAGE}", qos))
@@ -155,7 +165,7 @@ class WorldSim(Node):
             convert.camera_info(
                 self.world.camera, convert.stamp_from_ns(0), f"{robot_namespace(i)}/camera_optical_frame"
             )
-            for i in range(self.world.robot_count)
+            for i in range(self.max_robots)
         ]
         self.executor_ = make_executor(context=self.context)
         self.executor_.add_node(self)
@@ -221,7 +231,8 @@ class WorldSim(Node):
     def live_robots(self) -> list[int]:
         """Robots whose command publisher is matched to our subscription (the subscription's own
         count: a graph query per robot per tick cost ~5 % of world_sim's time at 12 robots)."""
-        return [i for i, sub in enumerate(self.command_subs) if sub.get_publisher_count() > 0]
+        n = self.world.robot_count  # a robot an add fault has not brought in yet is not in the world
+        return [i for i, sub in enumerate(self.command_subs[:n]) if sub.get_publisher_count() > 0]
 
     # ------------------------------------------------------------------ outputs
     def publish_tick(self) -> None:
@@ -285,7 +296,7 @@ class WorldSim(Node):
             KeyValue(key="real_time_factor", value=f"{rtf:.3f}"),
         ]
         arr.status.append(world)
-        for i, slot in enumerate(self.commands):
+        for i, slot in enumerate(self.commands[: self.world.robot_count]):
             late = self.barrier.late_ticks[i] > 0 or bool(slot.dropped)
             status = DiagnosticStatus(
                 name=f"world_sim: {robot_namespace(i)}",
@@ -310,6 +321,18 @@ class WorldSim(Node):
         if expected == 0:
             return
         deadline = time.monotonic() + self.scenario.startup_timeout
+        while time.monotonic() < deadline:
+            if sum(self.robot_ready(i) for i in range(self.world.robot_count)) >= expected:
+                self.get_logger().info(f"{expected} robots connected; starting")
+                return
+            self.executor_.spin_once(timeout_sec=0.05)
+        self.get_logger().warning(
+            f"only {sum(self.robot_ready(i) for i in range(self.world.robot_count))} of {expected} robots connected "
+            f"after {self.scenario.startup_timeout} s; starting anyway"
+        )
+
+    def robot_ready(self, i: int) -> bool:
+        """Robot i's command publisher exists and each of its sensor topics reaches it."""
 
         def reaches(pub, i: int) -> bool:
             # Lockstep: a count > 0 is not enough, the recorder subscribes every sensor topic too,
@@ -323,20 +346,44 @@ class WorldSim(Node):
             readers = self.get_subscriptions_info_by_topic(pub.topic_name)
             return any(r.node_namespace in robot_ns for r in readers) and pub.get_subscription_count() >= len(readers)
 
-        def ready(i: int) -> bool:
-            return self.count_publishers(self.command_topics[i]) > 0 and all(
-                reaches(pubs[i], i) for pubs in (self.sweep_pubs, self.wheel_pubs, self.image_pubs, self.info_pubs)
+        return self.count_publishers(self.command_topics[i]) > 0 and all(
+            reaches(pubs[i], i) for pubs in (self.sweep_pubs, self.wheel_pubs, self.image_pubs, self.info_pubs)
+        )
+
+    # ------------------------------------------------------------------ faults
+    def apply_faults(self) -> None:
+        """The faults of this tick (core.world.World.begin_tick): an added robot is waited for
+        first (the tick is held, deterministic), a kill stops the barrier waiting at once."""
+        tick = self.ticks_done
+        adding = self.world.pending_adds(tick)
+        if adding:
+            # the launcher starts the new robot when /clock reaches its time: say it before holding
+            self.clock_pub.publish(Clock(clock=convert.stamp_from_ns(self.time_ns)))
+            deadline = time.monotonic() + self.scenario.startup_timeout
+            while not all(self.robot_ready(i) for i in adding) and time.monotonic() < deadline:
+                if not rclpy.ok(context=self.context):
+                    return
+                self.executor_.spin_once(timeout_sec=0.05)
+            missing = [robot_namespace(i) for i in adding if not self.robot_ready(i)]
+            if missing:
+                self.get_logger().warning(
+                    f"added {', '.join(missing)} not connected after {self.scenario.startup_timeout} s; adding anyway"
+                )
+        started = self.world.begin_tick(tick)
+        for index in started:
+            fault = self.scenario.faults[index]
+            self.fault_applied_tick[index] = tick
+            if fault.kind == "kill":
+                for r in fault.robot_indices:
+                    self.barrier.kill(r, self.time_ns)
+            self.get_logger().info(
+                f"tick {tick} (t = {self.time_ns * 1e-9:.2f} s): fault {fault.kind} of "
+                f"{', '.join(map(str, fault.robots))}" + ("" if fault.value is None else f" value {fault.value:g}")
             )
 
-        while time.monotonic() < deadline:
-            if sum(ready(i) for i in range(self.world.robot_count)) >= expected:
-                self.get_logger().info(f"{expected} robots connected; starting")
-                return
-            self.executor_.spin_once(timeout_sec=0.05)
-        self.get_logger().warning(
-            f"only {sum(ready(i) for i in range(self.world.robot_count))} of {expected} robots connected "
-            f"after {self.scenario.startup_timeout} s; starting anyway"
-        )
+    def dead_robots(self) -> dict[str, float]:
+        """Dead robots (killed, or given up on by the barrier) -> simulated time of death (s)."""
+        return {robot_namespace(i): t_ns * 1e-9 for i, t_ns in sorted(self.barrier.dead.items())}
 
     def wait_for_start_gate(self) -> bool:
         """Hold tick 0 until someone (swarm_launch) says every process is connected: the world
@@ -362,6 +409,16 @@ class WorldSim(Node):
         self.barrier.open(self.time_ns, self.live_robots(), time.monotonic())
         while True:
             step = self.barrier.poll([slot.stamp_ns for slot in self.commands], time.monotonic())
+            for i in step.died:  # once per death (core.lockstep)
+                self.get_logger().warning(
+                    f"tick {self.ticks_done}: {robot_namespace(i)} sent no command within "
+                    f"{self.scenario.lockstep_timeout} s (its process died or hangs): counting it dead, "
+                    "not waiting for it any more"
+                )
+            for i in step.revived:
+                self.get_logger().warning(
+                    f"tick {self.ticks_done}: {robot_namespace(i)} answered again; waiting for it"
+                )
             if step.done:
                 return
             if step.timed_out:
@@ -386,12 +443,17 @@ class WorldSim(Node):
         self.wall_run_start = time.monotonic()
         self.cpu_run_start = time.process_time()
         while self.ticks_done < self.tick_count and rclpy.ok(context=self.context):
+            if self.world.faults is not None:
+                self.apply_faults()
             self.publish_tick()
             if self.mode == "lockstep":
                 self._await_commands()
             else:
                 self._pace_realtime()
-            torques = np.array([slot.torques for slot in self.commands]).reshape(-1, 3)
+            torques = np.array([slot.torques for slot in self.commands[: self.world.robot_count]]).reshape(-1, 3)
+            for i in self.barrier.dead:  # a dead robot's motors are off (its last command does not go on)
+                if i < len(torques):
+                    torques[i] = 0.0
             self.world.step(torques, self.dt, self.substeps)
             self.time_ns += self.dt_ns
             self.ticks_done += 1
@@ -442,6 +504,11 @@ class WorldSim(Node):
                 for i in range(self.world.robot_count)
             ],
             "targets": [target_entry(t.appearance, xy) for t, xy in zip(self.scenario.targets, target_xy)],
+            "faults": [
+                {**fault.to_dict(), "applied_tick": tick}
+                for fault, tick in zip(self.scenario.faults, self.fault_applied_tick)
+            ],
+            "dead_robots": self.dead_robots(),
         }
 
 

@@ -13,6 +13,16 @@ checks), :mod:`.load` (files, merge, overrides), :mod:`.validate`, :mod:`.trajec
 :func:`load_scenario` returns). This module re-exports the public API.
 """
 
+from swarm_tracking.core.scenario.faults import (
+    KINDS as FAULT_KINDS,
+)
+from swarm_tracking.core.scenario.faults import (
+    Fault,
+    FaultSchedule,
+    FaultState,
+    parse_fault,
+    validate_faults,
+)
 from swarm_tracking.core.scenario.load import (
     apply_overrides,
     default_scenario,
@@ -21,7 +31,7 @@ from swarm_tracking.core.scenario.load import (
     load_scenario,
     resolve_scenario_path,
 )
-from swarm_tracking.core.scenario.mismatch import robot_mismatch
+from swarm_tracking.core.scenario.mismatch import added_robot_mismatch, robot_mismatch
 from swarm_tracking.core.scenario.model import (
     Arena,
     Camera,
@@ -34,7 +44,7 @@ from swarm_tracking.core.scenario.model import (
     Swarm,
     Target,
 )
-from swarm_tracking.core.scenario.placement import initial_robot_poses
+from swarm_tracking.core.scenario.placement import added_robot_pose, initial_robot_poses
 from swarm_tracking.core.scenario.schema import (
     CONSTRAINTS,
     MISMATCH_CLIP,
@@ -51,6 +61,10 @@ __all__ = [
     "Arena",
     "Camera",
     "Encoders",
+    "FAULT_KINDS",
+    "Fault",
+    "FaultSchedule",
+    "FaultState",
     "Ir",
     "Mismatch",
     "Robot",
@@ -66,6 +80,8 @@ __all__ = [
     "TRAJECTORY_REQUIRED",
     "ScenarioError",
     "Trajectory",
+    "added_robot_mismatch",
+    "added_robot_pose",
     "apply_overrides",
     "default_scenario",
     "flat_parameters",
@@ -73,8 +89,10 @@ __all__ = [
     "key_descriptions",
     "load_scenario",
     "make_trajectory",
+    "parse_fault",
     "resolve_scenario_path",
     "robot_mismatch",
     "target_trajectories",
     "validate",
+    "validate_faults",
 ]

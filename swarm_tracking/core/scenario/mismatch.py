@@ -22,6 +22,19 @@ def robot_mismatch(scenario: Scenario) -> dict[str, np.ndarray] | None:
         return None
     n = int(scenario.robots.count)
     rng = np.random.default_rng(np.random.SeedSequence([int(scenario.seed), 3]))
+    return _draw(scenario, rng, n)
+
+
+def added_robot_mismatch(scenario: Scenario, index: int) -> dict[str, np.ndarray] | None:
+    """The mismatch (arrays (1, 3)) of robot ``index`` added mid-run (an ``add`` fault): its own
+    stream (seed, 3, index), so the first robots.count robots keep theirs."""
+    if not scenario.mismatch.enabled:
+        return None
+    return _draw(scenario, np.random.default_rng(np.random.SeedSequence([int(scenario.seed), 3, int(index)])), 1)
+
+
+def _draw(scenario: Scenario, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
+    m = scenario.mismatch
     radius_error = np.clip(rng.standard_normal((n, 3)), -MISMATCH_CLIP, MISMATCH_CLIP) * m.wheel_radius_error
     slip = rng.uniform(0.0, 1.0, (n, 3)) * m.wheel_slip
     scale_error = np.clip(rng.standard_normal((n, 3)), -MISMATCH_CLIP, MISMATCH_CLIP) * m.encoder_scale_error

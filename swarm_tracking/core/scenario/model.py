@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
+from swarm_tracking.core.scenario.faults import Fault
+
 
 def _freeze(value: Any) -> Any:
     if isinstance(value, Mapping):
@@ -167,6 +169,8 @@ class Scenario:
     swarm: Swarm
     encoders: Encoders
     mismatch: Mismatch
+    #: injected faults (core.scenario.faults), in the order of the file then of --fault
+    faults: tuple[Fault, ...] = ()
     source: str = "scenario"
 
     @classmethod
@@ -178,6 +182,8 @@ class Scenario:
                 continue
             if f.name == "targets":
                 values["targets"] = tuple(Target.from_dict(t) for t in data.get("targets") or [])
+            elif f.name == "faults":
+                values["faults"] = tuple(Fault.from_dict(x) for x in data.get("faults") or [])
             elif f.name in _SECTIONS:
                 values[f.name] = _SECTIONS[f.name].from_dict(data[f.name])
             else:
@@ -193,6 +199,8 @@ class Scenario:
                 continue
             if f.name == "targets":
                 out["targets"] = [t.to_dict() for t in value]
+            elif f.name == "faults":
+                out["faults"] = [x.to_dict() for x in value]
             elif isinstance(value, _Section):
                 out[f.name] = value.to_dict()
             else:

@@ -60,3 +60,36 @@ def initial_robot_poses(scenario: Scenario, source: str = "scenario", attempts: 
         )
     headings = rng.uniform(-math.pi, math.pi, size=count)
     return np.column_stack([np.array(placed).reshape(-1, 2), headings])
+
+
+def added_robot_pose(
+    scenario: Scenario, index: int, robot_xy: np.ndarray, target_xy: np.ndarray, attempts: int = 20000
+) -> np.ndarray:
+    """The pose (3,) of robot ``index`` entering mid-run (an ``add`` fault, core.scenario.faults):
+    seeded by (seed, index) alone, uniform in robots.placement_box, clear of the walls, of the
+    robots at ``robot_xy`` (N, 2) and of the targets at ``target_xy`` (M, 2), by
+    robots.min_separation between robot centres. Falls back to the freest point tried."""
+    robots, radius = scenario.robots, scenario.robot.radius
+    width, height = scenario.arena.width, scenario.arena.height
+    separation = max(robots.min_separation, 2 * radius)
+    target_r = np.array([t.radius for t in scenario.targets], float)
+    rng = np.random.default_rng([int(scenario.seed), 13, int(index)])
+    xmin, ymin, xmax, ymax = robots.placement_box
+    lo = np.maximum([xmin, ymin], radius)
+    hi = np.minimum([xmax, ymax], [width - radius, height - radius])
+    best, best_margin = None, -np.inf
+    for _ in range(attempts):
+        xy = rng.uniform(lo, hi)
+        margin = np.inf
+        if len(robot_xy):
+            margin = min(margin, float(np.min(np.hypot(*(np.asarray(robot_xy) - xy).T)) - separation))
+        if len(target_r):
+            margin = min(margin, float(np.min(np.hypot(*(np.asarray(target_xy) - xy).T) - radius - target_r)))
+        if margin >= 0:
+            best = xy
+            break
+        if margin > best_margin:
+            best, best_margin = xy, margin
+    heading = rng.uniform(-math.pi, math.pi)
+    assert best is not None  # attempts >= 1
+    return np.array([best[0], best[1], heading])

@@ -113,5 +113,43 @@ def make_trajectory(
     return Trajectory(kind, speed, waypoints)
 
 
+def retimed(trajectory: Trajectory, changes: list[tuple[float, float]]) -> Trajectory:
+    """``trajectory`` whose speed becomes v at time T for each (T, v) of ``changes`` (a
+    target_speed fault, core.scenario.faults): the trajectory's own time is reparametrised,
+    tau(t) = tau(T) + (t - T) v / speed, so the position is continuous and the path the same.
+    Needs ``trajectory.speed > 0`` (validation refuses a still target)."""
+    if not changes:
+        return trajectory
+    base = trajectory.speed
+    # piecewise linear tau(t): knots (T_j, tau(T_j)) and the rate after each
+    knots: list[tuple[float, float, float]] = [(0.0, 0.0, 1.0)]  # (t, tau, rate)
+    for t_change, speed in sorted(changes):
+        t0, tau0, rate = knots[-1]
+        knots.append((t_change, tau0 + (t_change - t0) * rate, speed / base))
+
+    def state_at(t: float):
+        t_knot, tau_knot, rate = next(k for k in reversed(knots) if t >= k[0]) if t >= 0 else knots[0]
+        position, velocity = trajectory(tau_knot + (t - t_knot) * rate)
+        return position, velocity * rate
+
+    return Trajectory(trajectory.kind, max(base, *(v for _, v in changes)), state_at)
+
+
 def target_trajectories(scenario: Scenario) -> list[Trajectory]:
-    return [make_trajectory(t.trajectory_spec(), t.radius, scenario.arena) for t in scenario.targets]
+    """Every target's trajectory, with its target_speed faults applied (core.scenario.faults)."""
+    trajectories = [make_trajectory(t.trajectory_spec(), t.radius, scenario.arena) for t in scenario.targets]
+    for fault in scenario.faults:
+        if fault.kind == "target_speed":
+            for index in fault.robot_indices:
+                changes = [
+                    (f.start, float(f.value or 0.0))
+                    for f in scenario.faults
+                    if f.kind == "target_speed" and index in f.robot_indices
+                ]
+                trajectories[index] = retimed(
+                    make_trajectory(
+                        scenario.targets[index].trajectory_spec(), scenario.targets[index].radius, scenario.arena
+                    ),
+                    changes,
+                )
+    return trajectories

@@ -8,6 +8,7 @@ from typing import Any
 
 from swarm_tracking.core.appearance import TARGET_APPEARANCES
 from swarm_tracking.core.omni import OmniGeometry, max_speed_all_directions
+from swarm_tracking.core.scenario.faults import validate_faults
 from swarm_tracking.core.scenario.model import Arena, Scenario
 from swarm_tracking.core.scenario.placement import initial_robot_poses
 from swarm_tracking.core.scenario.schema import (
@@ -32,7 +33,7 @@ def validate(scenario: dict, source: str) -> None:
 
     reference = default_scenario()
     for key, ref_value in _leaves(reference):
-        if key in ("targets",):
+        if key in ("targets", "faults"):
             continue
         value = _get(scenario, key)
         expected = type(ref_value)
@@ -81,8 +82,8 @@ def validate(scenario: dict, source: str) -> None:
     targets = scenario.get("targets")
     if not isinstance(targets, list):
         raise ScenarioError(source, "targets", f"must be a list of targets, got {targets!r}")
-    for index, target in enumerate(targets):
-        _validate_target(source, f"targets[{index}]", target, scenario)
+    speeds = [_validate_target(source, f"targets[{index}]", target, scenario) for index, target in enumerate(targets)]
+    scenario["faults"] = validate_faults(scenario, source, speeds)  # normalised: floats, default values
     if scenario["robots"]["placement"] == "explicit":
         poses = scenario["robots"]["poses"]
         for index, pose in enumerate(poses):
@@ -97,7 +98,8 @@ def validate(scenario: dict, source: str) -> None:
     initial_robot_poses(Scenario.from_dict(scenario, source), source)
 
 
-def _validate_target(source: str, key: str, target: Any, scenario: dict) -> None:
+def _validate_target(source: str, key: str, target: Any, scenario: dict) -> float:
+    """Check one target; return its speed (m/s)."""
     if not isinstance(target, dict):
         raise ScenarioError(source, key, f"must be a mapping with {', '.join(TARGET_KEYS)}, got {target!r}")
     for name in target:
@@ -147,3 +149,4 @@ def _validate_target(source: str, key: str, target: Any, scenario: dict) -> None
             f"{max_speed} m/s "
             "(the tracking condition of the paper)",
         )
+    return trajectory.speed

@@ -1,0 +1,176 @@
+"""Fault injection end to end (issue 11 §1, docs/architecture.md "Faults"): swarm_launch --fault
+with real processes and real DDS. A planned kill in robot isolation (its process gone, the run
+complete and on time for the others, its body still in /world/robots, deterministic across two
+runs), a freeze and an add in one run, and an unplanned SIGKILL of a robot process under
+world_sim, whose barrier stops waiting for it after one timeout and says so once."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+from bag_run import clean_fastdds_shm
+from rosproc import executable, start, stop
+
+ROBOTS, DURATION, TICKS = 4, 10.0, 200
+KILL_AT = 4.0
+
+pytestmark = [pytest.mark.timeout(900)]
+
+
+def launch(run_dir, env, *args, record=False):
+    where = ["--record", str(run_dir), "--topics", "/clock", "/world/robots"] if record else ["--log-dir", str(run_dir)]
+    argv = [
+        executable("swarm_launch"),
+        "--robots",
+        str(ROBOTS),
+        "--duration",
+        str(DURATION),
+        "--quiet",
+        # a slow tick on a loaded machine must stay slow, not late (a late tick changes the run)
+        "--set",
+        "lockstep_timeout=30",
+        *where,
+        *args,
+    ]
+    proc = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=800)
+    assert proc.returncode == 0, f"swarm_launch exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    record = json.loads((run_dir / "launch.json").read_text())
+    return proc, summary, record
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.fixture(scope="module", autouse=True)
+def shm_cleanup():
+    """Killed processes leave Fast DDS shared-memory files: remove ours (docs/architecture.md §8)."""
+    before = set(os.listdir("/dev/shm"))
+    yield
+    clean_fastdds_shm(keep=before)
+
+
+@pytest.fixture(scope="module")
+def kill_runs(tmp_path_factory, ros_env):
+    first = launch(tmp_path_factory.mktemp("kill") / "a", ros_env, "--fault", f"kill:robot_2@{KILL_AT}", record=True)
+    second = launch(tmp_path_factory.mktemp("kill") / "b", ros_env, "--fault", f"kill:robot_2@{KILL_AT}")
+    return first, second, tmp_path_factory
+
+
+def test_a_planned_kill_ends_its_process_and_the_run_goes_on(kill_runs):
+    (proc, summary, record), _, _ = kill_runs
+    assert summary["ticks"] == TICKS
+    assert summary["dead_robots"] == {"robot_2": KILL_AT}
+    (fault,) = summary["faults"]
+    assert fault == {
+        "kind": "kill",
+        "robots": ["robot_2"],
+        "start": KILL_AT,
+        "end": None,
+        "value": None,
+        "applied_tick": int(KILL_AT * 20),
+    }
+    late = {r["name"]: r["late_ticks"] for r in summary["robots"]}
+    assert late == {f"robot_{i}": 0 for i in range(ROBOTS)}
+    others = [r for r in summary["robots"] if r["name"] != "robot_2"]
+    assert all(r["commands"] == TICKS for r in others)
+    killed = next(c for c in record["children"] if c["name"] == "robot_2")
+    assert killed["planned_kill"] and killed["exit_code"] == -signal.SIGKILL and not pid_alive(killed["pid"])
+    assert record["status"] == 0 and "killed robot_2 (kill fault)" in proc.stderr
+
+
+def test_the_killed_robots_body_stays_in_the_world(kill_runs):
+    from geometry_msgs.msg import PoseArray
+    from rclpy.serialization import deserialize_message
+
+    from swarm_tracking.bag.reader import BagReader
+
+    _, _, factory = kill_runs
+    bag = next(p for p in factory.getbasetemp().rglob("metadata.yaml")).parent
+    poses = [deserialize_message(m.data, PoseArray) for m in BagReader(bag).messages(["/world/robots"])]
+    assert len(poses) == TICKS + 1 and all(len(p.poses) == ROBOTS for p in poses)
+    after = [(p.poses[2].position.x, p.poses[2].position.y) for p in poses[int(KILL_AT * 20) + 40 :]]
+    # without torque it comes to rest (it coasts a little, friction only), and stays there
+    assert max(abs(a - b) for xy in zip(after, after[1:]) for a, b in zip(*xy)) < 0.01
+
+
+def test_a_run_with_a_kill_is_deterministic(kill_runs):
+    (_, first, _), (_, second, _), _ = kill_runs
+    assert first["ground_truth_sha256"] == second["ground_truth_sha256"]
+    assert first["dead_robots"] == second["dead_robots"]
+
+
+def test_freeze_and_add(tmp_path, ros_env):
+    proc, summary, record = launch(
+        tmp_path / "run", ros_env, "--fault", "freeze:robot_0@3", "--fault", f"add:robot_{ROBOTS}@5"
+    )
+    assert summary["ticks"] == TICKS and summary["dead_robots"] == {}
+    assert [f["applied_tick"] for f in summary["faults"]] == [60, 100]
+    robots = {r["name"]: r for r in summary["robots"]}
+    assert len(robots) == ROBOTS + 1 and all(r["late_ticks"] == 0 for r in robots.values())
+    # the frozen robot stays live (it answered every tick) but stood still from 3 s
+    assert robots["robot_0"]["commands"] == TICKS
+    added = robots[f"robot_{ROBOTS}"]
+    assert added["commands"] == TICKS - 100 and added["distance_travelled"] > 0.01
+    child = next(c for c in record["children"] if c["name"] == f"robot_{ROBOTS}")
+    assert child["exit_code"] is not None and "add fault" in proc.stderr
+    # frozen: its pose at the end is where it stood at 3 s; compare with a run without the freeze
+    log = (tmp_path / "run" / "logs" / "world_sim.log").read_text()
+    assert "fault freeze of robot_0" in log and f"fault add of robot_{ROBOTS}" in log
+
+
+def test_an_unplanned_death_costs_one_timeout_and_is_reported_once(tmp_path, ros_env):
+    """world_sim and three robots without the launcher (which would end the run on a child's
+    death): SIGKILL one robot mid-run; the barrier gives up on it once, the run completes."""
+    summary_path = tmp_path / "summary.json"
+    robots = [start([executable("robot"), "--namespace", f"/robot_{i}"], env=ros_env) for i in range(3)]
+    world = start(
+        [
+            executable("world_sim"),
+            "--ros-args",
+            "-p",
+            "robots.count:=3",
+            "-p",
+            "wait_for_robots:=3",
+            "-p",
+            "startup_timeout:=120.0",
+            "-p",
+            "duration:=8.0",
+            "-p",
+            "lockstep_timeout:=3.0",
+            "-p",
+            f"summary_path:={summary_path}",
+        ],
+        env=ros_env,
+    )
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and world.poll() is None:  # until it ticks, then a little more
+            if summary_path.exists():
+                break
+            line = world.stderr.readline()
+            if "robots connected; starting" in line:
+                break
+        time.sleep(3.0)
+        robots[1].send_signal(signal.SIGKILL)
+        out, err = world.communicate(timeout=600)
+    finally:
+        logs = [stop(p) for p in robots]
+    assert world.returncode == 0, err[-3000:]
+    summary = json.loads(summary_path.read_text())
+    assert summary["ticks"] == 160 and "robot_1" in summary["dead_robots"]
+    assert err.count("robot_1 sent no command within") + err.count("robot_1: counting it dead") == 1, err[-3000:]
+    assert "robot_0 sent no command" not in err and "robot_2 sent no command" not in err
+    by_name = {r["name"]: r for r in summary["robots"]}
+    assert by_name["robot_1"]["late_ticks"] <= 1 and by_name["robot_0"]["commands"] == 160
+    assert all("Traceback" not in e for _, e in logs)
