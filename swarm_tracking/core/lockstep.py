@@ -2,8 +2,8 @@
 
 At tick k world_sim publishes every sensor stamped t_k and waits until every *live* robot (one
 whose ``wheels/command`` has a publisher) sent a command stamped t_k, bounded by
-``lockstep_timeout`` wall seconds. A robot that misses the deadline keeps its last command and is
-counted late. This module holds that decision; world_sim supplies the clock, the live set and the
+``lockstep_timeout`` wall seconds. A robot that misses the deadline is counted late (and dead,
+below). This module holds that decision; world_sim supplies the clock, the live set and the
 stamps of the last accepted commands, and spins its executor while the barrier says wait.
 
 Dead robots (issue 11, docs/architecture.md "Faults"): a robot killed by the scenario's faults

@@ -5,9 +5,10 @@ its namespace and the ground truth for evaluation, and takes every robot's wheel
 
 Lockstep (default): at tick k it publishes /clock and all sensors stamped t_k, waits until every
 live robot (one whose ``wheels/command`` has a publisher) sent a command stamped t_k, bounded by
-``lockstep_timeout`` wall seconds; a robot that misses it keeps its last command and is counted
-late. Then the physics advances to t_k+1. Realtime: ticks paced to wall time x real_time_factor,
-the latest command of each robot is used.
+``lockstep_timeout`` wall seconds; a robot that misses it is counted late and dead (zero torque,
+not waited for again until it answers again: core.lockstep). Then the physics advances to
+t_k+1. Realtime: ticks paced to wall time x real_time_factor, the latest command of each robot
+is used.
 
     ros2 run swarm_tracking world_sim --ros-args -p scenario:=default -p robots.count:=3
 
@@ -421,12 +422,7 @@ class WorldSim(Node):
                 )
             if step.done:
                 return
-            if step.timed_out:
-                self.get_logger().warning(
-                    f"tick {self.ticks_done}: no command from {', '.join(map(robot_namespace, step.pending))} "
-                    f"within {self.scenario.lockstep_timeout} s; keeping their last command",
-                    throttle_duration_sec=5.0,
-                )
+            if step.timed_out:  # every pending robot was declared dead above, and said so
                 return
             self.executor_.spin_once(timeout_sec=min(step.remaining, 0.05))
 
