@@ -182,7 +182,8 @@ def test_the_plan_kills_own_processes_and_tells_a_group_process(tmp_path):
     assert group[0].argv[group[0].argv.index("--kill") + 1] == "/robot_1@5"
     assert group[-1].namespaces == ["/robot_4"] and group[-1].start_at == 6.0
     recorder = plan_children(sc, Isolation("robot"), *files, record_dir=tmp_path / "bag")[0]
-    assert recorder.argv[recorder.argv.index("--robots") + 1] == "5"
+    # the recorder's readiness waits for the first robots only; it picks the added one's topics up later
+    assert recorder.argv[recorder.argv.index("--robots") + 1] == "4"
 
 
 # --------------------------------------------------------------------------- the barrier
@@ -384,3 +385,15 @@ def test_a_fault_run_of_the_world_is_a_function_of_scenario_and_seed():
     assert all(np.array_equal(a.ir_ranges, b.ir_ranges) for a, b in zip(f1, f2))
     assert all(np.array_equal(x, y) for a, b in zip(f1, f2) for x, y in zip(a.images, b.images))
     assert not np.array_equal(w1.poses(), other[0].poses())
+
+
+def test_a_group_process_takes_its_kill_schedule():
+    import argparse
+
+    from swarm_tracking.nodes.robot import parse_kill
+
+    assert parse_kill("/robot_1@40") == ("/robot_1", 40.0)
+    assert parse_kill("robot_3@2.5") == ("/robot_3", 2.5)
+    for bad in ("/robot_1", "/robot_1@soon", "@4"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            parse_kill(bad)

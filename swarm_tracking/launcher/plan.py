@@ -185,7 +185,7 @@ def plan_children(
                     "--output",
                     str(record_dir),
                     "--robots",
-                    str(count + len(added)),
+                    str(count),  # an added robot's topics are picked up when they appear (graph poll)
                     "--ready-topic",
                     RECORDER_READY,
                     *(record_args or []),
