@@ -225,6 +225,13 @@ def test_a_vanished_publisher_without_commands_is_dead_after_one_timeout():
     assert died == [(), (), (1,), ()] and barrier.dead == {1: 4 * DT_NS}
 
 
+def test_a_robot_heard_with_a_bad_command_is_late_not_dead():
+    barrier = LockstepBarrier(1, timeout=0.5)
+    barrier.open(DT_NS, live=[0], now=0.0)
+    step = barrier.poll([0], now=0.5, heard_ns=[DT_NS])
+    assert step.timed_out and step.died == () and barrier.dead == {} and barrier.late_ticks == [1]
+
+
 def test_a_slow_robot_that_answers_the_missed_tick_is_waited_for_again():
     barrier = LockstepBarrier(1, timeout=0.5)
     barrier.open(DT_NS, live=[0], now=0.0)

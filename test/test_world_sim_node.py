@@ -180,7 +180,9 @@ def test_silent_robot_is_counted_late_and_the_world_goes_on(ros_context, tmp_pat
     summary, _, _ = run_world_with(
         RobotStandIn(FORWARD, answer=False), ["-p", "duration:=0.3", "-p", "lockstep_timeout:=0.05"], tmp_path, ros_env
     )
-    assert summary["ticks"] == 6 and summary["robots"][0]["late_ticks"] == 6
+    # issue 11: a robot that never answers costs one lockstep_timeout, then counts as dead
+    assert summary["ticks"] == 6 and summary["robots"][0]["late_ticks"] == 1
+    assert summary["dead_robots"] == {"robot_0": 0.0}
 
 
 def test_realtime_mode_paces_to_wall_time(ros_context, tmp_path, ros_env):

@@ -110,10 +110,11 @@ class LockstepBarrier:
         self.dead[index] = self.tick_ns
         self.vanished.pop(index, None)
 
-    def poll(self, stamps_ns: Sequence[int], now: float) -> BarrierStep:
+    def poll(self, stamps_ns: Sequence[int], now: float, heard_ns: Sequence[int] | None = None) -> BarrierStep:
         """Decide at wall time ``now``: done, wait (``remaining`` s at most) or timed out. A
-        time-out counts every pending robot late once and declares it dead (``died``); poll no
-        further for this tick after it."""
+        time-out counts every pending robot late once and declares it dead (``died``), unless
+        it was heard for this tick (``heard_ns[i]``: the stamp of its last message, a dropped
+        malformed one included: it is alive, only wrong); poll no further for this tick after it."""
         revived = tuple(
             i for i, t in self.dead.items() if i not in self.killed and stamps_ns[i] >= t and stamps_ns[i] >= 0
         )
@@ -133,6 +134,7 @@ class LockstepBarrier:
         if remaining <= 0:
             for i in pending:
                 self.late_ticks[i] += 1
-                self._declare_dead(i)
-                died.append(i)
+                if heard_ns is None or heard_ns[i] < self.tick_ns:
+                    self._declare_dead(i)
+                    died.append(i)
         return BarrierStep(pending, remaining, tuple(died), revived)

@@ -106,6 +106,8 @@ class CommandSlot:
 
     torques: np.ndarray = field(default_factory=lambda: np.zeros(3))
     stamp_ns: int = -1
+    #: stamp of the last message, a dropped one included (the robot is alive, lockstep barrier)
+    heard_ns: int = -1
     received: int = 0
     dropped: dict = field(default_factory=dict)
 
@@ -208,6 +210,10 @@ class WorldSim(Node):
             )
 
     def _on_command(self, index: int, msg: JointState) -> None:
+        heard = convert.ns_from_stamp(msg.header.stamp)
+        slot = self.commands[index]
+        if heard <= self.time_ns:
+            slot.heard_ns = max(slot.heard_ns, heard)
         effort = np.frombuffer(memoryview(msg.effort), dtype=np.float64) if len(msg.effort) else np.zeros(0)
         if effort.shape != (3,):
             self._drop(index, "wrong_length", f"effort has {len(effort)} values, expected 3")
@@ -409,7 +415,9 @@ class WorldSim(Node):
         """The lockstep barrier (core.lockstep): spin until every live robot answered this tick or its time is up."""
         self.barrier.open(self.time_ns, self.live_robots(), time.monotonic())
         while True:
-            step = self.barrier.poll([slot.stamp_ns for slot in self.commands], time.monotonic())
+            step = self.barrier.poll(
+                [slot.stamp_ns for slot in self.commands], time.monotonic(), [slot.heard_ns for slot in self.commands]
+            )
             for i in step.died:  # once per death (core.lockstep)
                 self.get_logger().warning(
                     f"tick {self.ticks_done}: {robot_namespace(i)} sent no command within "
