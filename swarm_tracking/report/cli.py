@@ -136,6 +136,7 @@ def format_table(report: dict) -> str:
                 f"  robot-ticks with one neighbour in range {lat['single_link_robot_ticks']}, with none "
                 f"{lat['isolated_robot_ticks']}"
             )
+    lines += fault_lines(report.get("faults") or {})
     tr = report.get("tracking")
     if tr:
         lines += [
@@ -253,6 +254,32 @@ def format_table(report: dict) -> str:
     if report.get("plots"):
         lines.append(f"figures: {', '.join(report['plots'])}")
     return "\n".join(lines)
+
+
+def fault_lines(faults: dict) -> list[str]:
+    """The faults table: each fault and its recovery time (report["faults"])."""
+    events = faults.get("events") or []
+    if not events:
+        return []
+    lines = [
+        "",
+        f"faults ({faults['source']}): recovery = working robots' mean lattice error back below "
+        f"{faults['threshold']:g} for {faults['hold_s']:g} s",
+        f"  {'fault':<28} {'at s':>7} {'until':>7} {'working':>8} {'recovery s':>11} {'p95 rec.':>9} "
+        f"{'peak':>6} {'contacts':>9}",
+    ]
+    for e in events:
+        rec = "not recovered" if e["recovery_s"] is None else f"{e['recovery_s']:.2f}"
+        p95 = "-" if e["recovery_p95_s"] is None else f"{e['recovery_p95_s']:.2f}"
+        before = "-" if e["working_robots_before"] is None else str(e["working_robots_before"])
+        contacts = "-" if e["contacts_with_its_robots"] is None else str(e["contacts_with_its_robots"])
+        lines.append(
+            f"  {e['label']:<28} {e['start']:7.2f} {_f(e['end'], '.2f'):>7} "
+            f"{before + '->' + str(e['working_robots_after']):>8} {rec:>11} {p95:>9} "
+            f"{_f(e['peak_mean_after'], '.3f'):>6} {contacts:>9}"
+        )
+    lines.append("  contacts: robot-robot contacts begun with the fault's robots after its start (ground truth)")
+    return lines
 
 
 def parse_args(argv):

@@ -22,12 +22,14 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_tracking.core.scenario import Scenario
+from swarm_tracking.report import metrics as m
 from swarm_tracking.report.derived import Derived
 from swarm_tracking.report.load import Run
 from swarm_tracking.report.rundir import scenario_for
 from swarm_tracking.report.sections.common import robot_topics
 from swarm_tracking.report.sections.compute import compute_metrics
 from swarm_tracking.report.sections.estimation import estimation
+from swarm_tracking.report.sections.faults import faults_section
 from swarm_tracking.report.sections.lattice import lattice
 from swarm_tracking.report.sections.recorder import left_out_summary
 from swarm_tracking.report.sections.safety import safety
@@ -96,6 +98,7 @@ def compute(run: Run, scenario: Scenario, scenario_source: str, settle: float | 
     names = (sv["target_names"] + [f"target {j}" for j in range(M)])[:M] if M else []
     if not len(t) or N == 0:
         skipped.append("lattice, tracking, safety, estimation, servo: no ground truth (/world/robots) in the bag")
+        report["faults"] = faults_section(run, scenario, sv, d)
         report["compute"] = compute_metrics(run, skipped)
         report["summary"] = headline(report)
         return report, d
@@ -105,6 +108,8 @@ def compute(run: Run, scenario: Scenario, scenario_source: str, settle: float | 
     lat = lattice(t, xy, sv, settle, d, skipped)
     if lat is not None:
         report["lattice"] = lat
+    report["faults"] = faults_section(run, scenario, sv, d)
+    run.notes.extend(report["faults"].get("problems", []))
     trk = tracking(run, t, xy, gxy, sv, names, d, skipped)
     if trk is not None:
         report["tracking"] = trk
@@ -144,6 +149,7 @@ def headline(report: dict) -> dict:
         ],
         "target_contacts": sf.get("target_contacts"),
         "target_coverage_after_min": tr.get("coverage_after_min"),
+        "fault_recovery_s": [e["recovery_s"] for e in (report.get("faults") or {}).get("events", [])],
     }
 
 
@@ -165,11 +171,9 @@ def robot_series(run: Run, d: Derived, skipped: list[str]) -> None:
     elif N >= 2:
         d.neighbour_source = "ground truth: nearest robot (tracking/neighbors not recorded)"
         xy = run.robots[..., :2]
-        dist = np.linalg.norm(xy[:, :, None] - xy[:, None], axis=-1)
-        for k in range(len(t)):
-            np.fill_diagonal(dist[k], np.inf)
-        for i in range(N):
-            d.neighbour_distance[i] = (t, dist[:, i].min(axis=1))
+        for i in range(N):  # the nearest other robot (one not in the world yet, NaN, left out)
+            others = np.delete(xy, i, axis=1)
+            d.neighbour_distance[i] = (t, m.nearest_robot_distance(others, xy[:, i : i + 1])[:, 0])
     for i in range(N):
         topics = robot_topics(run, i)
         state, command = topics.get("wheels/state"), topics.get("wheels/command")

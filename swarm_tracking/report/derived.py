@@ -28,3 +28,6 @@ class Derived:
     desired_path: dict = field(default_factory=dict)  # i -> (K, 2) world, integrated cmd_vel
     centroid_distance: np.ndarray | None = None  # (T, M)
     nearest_robot_distance: np.ndarray | None = None  # (T, M) centre distance from each target to its nearest robot
+    faults: list = field(default_factory=list)  # report["faults"]["events"]: each drawn on every time axis
+    working_lattice_mean: np.ndarray | None = None  # (T,) mean lattice error of the working robots (faults section)
+    recovery_threshold: float | None = None

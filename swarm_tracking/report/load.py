@@ -449,8 +449,9 @@ def assign_ticks(twist: Series, reference: Series | None) -> None:
 
 def _ground_truth(series: dict[str, Series], notes: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(T,) ns, (T, N, 3), (T, M, 3) at the stamps both /world/robots and /world/targets have
-    (robots only when the targets topic is missing); duplicate stamps keep the first message,
-    a message with another pose count than the first is dropped."""
+    (robots only when the targets topic is missing); duplicate stamps keep the first message.
+    A PoseArray grows when a robot is added mid-run (world_sim appends it, issue 11's ``add``
+    fault): N (M) is the longest message, and a robot is NaN at the ticks before it appears."""
     rob = series.get("/world/robots")
     if rob is None or not len(rob):
         notes.append("/world/robots missing: no ground truth, the metrics that need it are skipped")
@@ -458,13 +459,13 @@ def _ground_truth(series: dict[str, Series], notes: list[str]) -> tuple[np.ndarr
 
     def table(s: Series) -> dict[int, np.ndarray]:
         out: dict[int, np.ndarray] = {}
-        width = None
         for stamp, poses in zip(s.stamp, s.values["poses"]):
-            if width is None:
-                width = len(poses)
-            if len(poses) != width or int(stamp) in out:
-                continue
-            out[int(stamp)] = np.asarray(poses, float)[:, [0, 1, 3]]
+            if int(stamp) not in out:
+                out[int(stamp)] = np.asarray(poses, float).reshape(-1, 4)[:, [0, 1, 3]]
+        width = max((len(v) for v in out.values()), default=0)
+        for stamp, rows in out.items():
+            if len(rows) < width:
+                out[stamp] = np.vstack([rows, np.full((width - len(rows), 3), np.nan)])
         return out
 
     rt = table(rob)

@@ -35,13 +35,17 @@ def lattice_neighbours(xy: np.ndarray, d_max: float) -> np.ndarray:
     rule, rather than "the two nearest", makes a perfect triangular lattice score 0 everywhere:
     in a hexagonal patch a robot has up to six neighbours at d_u, and two of them taken at
     random are often not adjacent (sqrt 3 d_u or 2 d_u apart), while the s2 rule picks one
-    adjacent to s1 (path 2 d_u against 1 + sqrt 3 d_u or 3 d_u). Ties go to the lower index.)"""
+    adjacent to s1 (path 2 d_u against 1 + sqrt 3 d_u or 3 d_u). Ties go to the lower index.)
+
+    A robot whose position is NaN (not in the world yet, or left out by the caller, e.g. a killed
+    robot in :func:`fault_working_mask`'s lattice) has no neighbours and is nobody's neighbour."""
     xy = np.asarray(xy, float).reshape(-1, 2)
     n = len(xy)
     out = np.full((n, 2), -1, int)
     if n < 2:
         return out
     raw = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+    raw[np.isnan(raw)] = np.inf
     dist = raw.copy()
     np.fill_diagonal(dist, np.inf)
     dist[dist > d_max] = np.inf
@@ -147,6 +151,63 @@ def settled_window(t: np.ndarray, t_conv: float | None, settle: float) -> tuple[
 
 
 # ---------------------------------------------------------------------------------------------
+# Faults and recovery (issue 11)
+
+#: lattice error below which the working robots count as recovered from a fault (issue 11: "back below 0.10")
+RECOVERY_THRESHOLD = 0.10
+#: s the error must stay below RECOVERY_THRESHOLD, counted from the fault's end when it has one, to be
+#: "back below and stays below" (choice: 2 s = 40 ticks at 20 Hz, long against one tick's noise,
+#: short against the 30 s the issue allows; a dip below the threshold that does not last is not a recovery)
+RECOVERY_HOLD = 2.0
+
+
+def working_mask(present: np.ndarray, t: np.ndarray, out_of_swarm) -> np.ndarray:
+    """(T, N) bool: robot i works at tick k. ``present`` (T, N) bool: robot i is in the world
+    (False before an added robot appears); ``t`` (T,) s; ``out_of_swarm``: (i, start, end) triples,
+    robot i not working for start <= t < end (end None: to the end of the run), e.g. killed from
+    its death, frozen while frozen. An index beyond N is ignored."""
+    t = np.asarray(t, float)
+    mask = np.array(present, bool, copy=True)
+    N = mask.shape[1] if mask.ndim == 2 else 0
+    for i, start, end in out_of_swarm:
+        if 0 <= int(i) < N:
+            out = t >= float(start)
+            if end is not None:
+                out &= t < float(end)
+            mask[out, int(i)] = False
+    return mask
+
+
+def recovery_time(
+    t: np.ndarray,
+    values: np.ndarray,
+    start: float,
+    end: float | None = None,
+    threshold: float = RECOVERY_THRESHOLD,
+    hold: float = RECOVERY_HOLD,
+) -> float | None:
+    """Seconds from a fault's ``start`` until ``values`` (T,) at times ``t`` (T,) is back below
+    ``threshold`` and stays below it: the first tick t_r >= start such that every value from t_r
+    to max(t_r, end) + ``hold`` is below (NaN is not below), with that whole window recorded.
+    0 when the values are below at the start and stay so; None ("not recovered") when no tick
+    qualifies before the recording ends. ``end``: a fault lasting [start, end] must be over (and
+    ``hold`` s more) before its robots count as recovered; None for an instant fault."""
+    t, v = np.asarray(t, float), np.asarray(values, float)
+    if not len(t):
+        return None
+    below = np.where(np.isfinite(v), v < threshold, False)
+    T = len(t)
+    # first_bad[k]: the index of the first tick at or after k that is not below (T when none)
+    idx = np.where(~below, np.arange(T), T)
+    first_bad = np.minimum.accumulate(idx[::-1])[::-1]
+    window_end = np.maximum(t, start if end is None else max(float(end), start)) + hold
+    last = np.searchsorted(t, window_end + 1e-9, side="right") - 1  # last tick inside each window
+    ok = (t >= start - 1e-9) & below & (first_bad > last) & (t[-1] >= window_end - 1e-9)
+    hits = np.nonzero(ok)[0]
+    return float(max(t[hits[0]] - start, 0.0)) if len(hits) else None
+
+
+# ---------------------------------------------------------------------------------------------
 # Tracking
 
 
@@ -177,10 +238,21 @@ def centroid_distances(
         mask = assignment == j  # (T, N)
         count[:, j] = mask.sum(axis=1)
         has = count[:, j] > 0
-        if has.any():
-            centroid = (r * mask[..., None]).sum(axis=1)[has] / count[has, j][:, None]
+        if has.any():  # np.where, not r * mask: a robot not in the world yet (NaN) must not poison the sum
+            centroid = np.where(mask[..., None], r, 0.0).sum(axis=1)[has] / count[has, j][:, None]
             dist[has, j] = np.linalg.norm(centroid - g[has, j], axis=-1)
     return dist, count
+
+
+def nearest_robot_distance(robots_xy: np.ndarray, targets_xy: np.ndarray) -> np.ndarray:
+    """(T, M) centre distance from each target to its nearest robot (robots not in the world, NaN
+    positions, left out; NaN when no robot is)."""
+    r, g = np.asarray(robots_xy, float), np.asarray(targets_xy, float)
+    if g.shape[1] == 0 or r.shape[1] == 0:
+        return np.full(g.shape[:2], np.nan)
+    dist = np.linalg.norm(r[:, :, None] - g[:, None], axis=-1)
+    dist = np.where(np.isnan(dist), np.inf, dist).min(axis=1)
+    return np.where(np.isinf(dist), np.nan, dist)
 
 
 def coverage(robots_xy: np.ndarray, targets_xy: np.ndarray, d_max: float) -> np.ndarray:
@@ -316,10 +388,14 @@ def odom_errors(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Odometry pose error against ground truth for one robot: (K, 2) position error (m) and
     (K,) heading error (rad) at the stamps both have. The odom frame is the robot's start pose in
-    the world (``origin``; default: the ground-truth pose at the first truth stamp)."""
+    the world (``origin``; default: the ground-truth pose at the first truth stamp where the robot
+    is in the world: a robot added mid-run starts its odom frame there)."""
     ia, ib = match_stamps(truth_stamps, odom_stamps)
     truth = np.asarray(truth_poses, float)
-    origin = truth[0] if origin is None else np.asarray(origin, float)
+    if origin is None:
+        present = np.nonzero(np.isfinite(truth).all(axis=-1))[0]
+        origin = truth[present[0] if len(present) else 0]
+    origin = np.asarray(origin, float)
     expected = relative_pose(origin, truth[ia])
     est = np.asarray(odom_poses, float)[ib]
     return est[:, :2] - expected[:, :2], wrap(est[:, 2] - expected[:, 2])

@@ -64,6 +64,56 @@ def _grid(indices: list[int], max_panels: int, title: str, panel_w=4.6, panel_h=
     return fig, [axes.ravel()[k] for k in range(n)], shown
 
 
+#: one colour per fault kind (issue 11), on every time axis
+FAULT_COLOURS = {
+    "kill": "crimson",
+    "freeze": "deepskyblue",
+    "ir_dropout": "darkorange",
+    "camera_dropout": "goldenrod",
+    "noise": "purple",
+    "target_speed": "magenta",
+    "add": "forestgreen",
+}
+
+
+def mark_faults(ax, faults: list[dict], legend: bool = False) -> None:
+    """Each fault of report["faults"]["events"] on a time axis: a vertical line at its start, a
+    light span to its end when it has one, and its label (kind and robots) along the line;
+    ``legend``: also an entry in the axes' legend."""
+    from matplotlib.transforms import blended_transform_factory
+
+    if not faults:
+        return
+    along = blended_transform_factory(ax.transData, ax.transAxes)
+    for f in faults:
+        colour = FAULT_COLOURS.get(f["kind"], "0.3")
+        start, end = f["start"], f.get("end")
+        span = f" - {end:g} s" if end is not None else " s"
+        ax.axvline(
+            start,
+            color=colour,
+            lw=1.4,
+            ls="-",
+            alpha=0.9,
+            zorder=1.5,
+            label=f"fault {f['label']} at {start:g}{span}" if legend else None,
+        )
+        if end is not None and end > start:
+            ax.axvspan(start, end, color=colour, alpha=0.12, lw=0, zorder=0.5)
+        ax.text(
+            start,
+            0.98,
+            " " + f["label"],
+            transform=along,
+            rotation=90,
+            va="top",
+            ha="right",
+            fontsize=7,
+            color=colour,
+            clip_on=True,
+        )
+
+
 def _panel_label(ax, k: int, i: int) -> None:
     ax.set_title(f"({chr(ord('a') + k) if k < 26 else k}) robot_{i}", fontsize=10, loc="left")
     ax.grid(True, alpha=0.3)
@@ -73,7 +123,13 @@ def _panel_label(ax, k: int, i: int) -> None:
 
 
 def trajectories(
-    run: Run, names: list[str], radius: float, arena: tuple[float, float], target_radius: list[float], path: Path
+    run: Run,
+    names: list[str],
+    radius: float,
+    arena: tuple[float, float],
+    target_radius: list[float],
+    path: Path,
+    faults: list | None = None,
 ) -> Path | None:
     if not len(run.truth_t) or run.robot_count == 0:
         return None
@@ -84,7 +140,8 @@ def trajectories(
         xy = run.robots[:, i, :2]
         c = robot_colour(i)
         ax.plot(xy[:, 0], xy[:, 1], color=c, lw=1.4, label=f"robot_{i}")
-        ax.plot(xy[0, 0], xy[0, 1], "o", mfc="none", mec=c, ms=6)
+        first = int(np.argmax(np.isfinite(xy).all(axis=1)))  # an added robot starts where it appears
+        ax.plot(xy[first, 0], xy[first, 1], "o", mfc="none", mec=c, ms=6)
         ax.add_patch(Circle(tuple(xy[-1]), radius, color=c, alpha=0.55))
         yaw = run.robots[-1, i, 2]
         ax.plot(
@@ -101,6 +158,22 @@ def trajectories(
         ax.plot(g[0, 0], g[0, 1], "s", mfc="none", mec=c, ms=7)
         r = target_radius[j] if j < len(target_radius) else 0.15
         ax.add_patch(Circle(tuple(g[-1]), r, fc=c, ec="k", lw=0.8))
+    for f in faults or []:  # where each faulted robot was when its fault began
+        k = min(int(np.searchsorted(run.truth_t, f["start"] - 1e-9)), len(run.truth_t) - 1)
+        for i in f.get("robot_indices") or []:
+            if i is None or not 0 <= i < run.robot_count or not np.isfinite(run.robots[k, i, :2]).all():
+                continue
+            x, y = run.robots[k, i, :2]
+            colour = FAULT_COLOURS.get(f["kind"], "0.3")
+            ax.plot(x, y, "X", color=colour, mec="k", mew=0.6, ms=10, zorder=5)
+            ax.annotate(
+                f"{f['kind']} {f['start']:g} s",
+                (x, y),
+                xytext=(5, 5),
+                textcoords="offset points",
+                fontsize=7,
+                color=colour,
+            )
     ax.plot([], [], "o", mfc="none", mec="0.3", label="robot start")
     if run.target_count:
         ax.plot([], [], "s", mfc="none", mec="0.3", label="target start")
@@ -139,6 +212,28 @@ def lattice_error(d: Derived, threshold: float, path: Path) -> Path | None:
     ax.plot(d.t, d.lattice_mean, color="k", lw=2.0, label="mean over robots")
     ax.plot(d.t, d.lattice_p95, color="k", ls="--", lw=1.5, label="95th percentile over robots")
     ax.axhline(threshold, color="tab:green", ls="-.", lw=1.4, label=f"convergence threshold {threshold:g}")
+    if d.faults and d.working_lattice_mean is not None:
+        ax.plot(
+            d.t, d.working_lattice_mean, color="tab:brown", lw=1.8, label="mean over working robots (their lattice)"
+        )
+        ax.axhline(
+            d.recovery_threshold,
+            color="tab:brown",
+            ls=":",
+            lw=1.4,
+            label=f"recovery threshold {d.recovery_threshold:g}",
+        )
+        for f in d.faults:
+            if f.get("recovered_at_s") is not None:
+                ax.plot(
+                    f["recovered_at_s"],
+                    d.recovery_threshold,
+                    "v",
+                    color=FAULT_COLOURS.get(f["kind"], "0.3"),
+                    ms=8,
+                    label=f"{f['label']}: recovered after {f['recovery_s']:.1f} s",
+                )
+        mark_faults(ax, d.faults, legend=True)
     if d.convergence_time is not None:
         ax.axvline(
             d.convergence_time, color="tab:blue", ls=":", lw=1.5, label=f"converged at {d.convergence_time:.2f} s"
@@ -151,7 +246,12 @@ def lattice_error(d: Derived, threshold: float, path: Path) -> Path | None:
             lw=1.5,
             label=f"never converged; judged from {d.window_start:.1f} s",
         )
-    finite = d.lattice_errors[np.isfinite(d.lattice_errors)]
+    shown = (
+        d.lattice_errors
+        if not d.faults or d.working_lattice_mean is None
+        else np.c_[d.lattice_errors, d.working_lattice_mean]
+    )
+    finite = shown[np.isfinite(shown)]
     top = float(finite.max()) if finite.size else 1.0
     ax.set_ylim(0, min(max(top * 1.05, 2 * threshold), 2.0))
     ax.set_xlabel("time (s)")
@@ -171,6 +271,7 @@ def neighbour_distance(d: Derived, d_u: float, path: Path) -> Path | None:
         note = f" (no robot s1 {missing:.0%} of ticks)" if missing >= 0.005 else ""
         ax.plot(t, dist, color=robot_colour(i), lw=1.2, label=f"robot_{i}{note}")
     ax.axhline(d_u, color="k", ls="--", lw=1.2, label=f"d_u = {d_u:g} m")
+    mark_faults(ax, d.faults, legend=True)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("|r_i - r_s1| (m)")
     ax.set_title(f"Fig. 9: distance between r_i and r_s1\nsource: {d.neighbour_source}", fontsize=11)
@@ -209,11 +310,14 @@ def tracking(d: Derived, names: list[str], d_max: float, report: dict, path: Pat
     for ax in (a, b):
         ax.grid(True, alpha=0.3)
         ax.set_ylim(bottom=0)
+        mark_faults(ax, d.faults, legend=ax is a)
         ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
 
 
-def _wheel_figure(series: dict, title: str, ylabel: str, path: Path, max_panels: int) -> Path | None:
+def _wheel_figure(
+    series: dict, title: str, ylabel: str, path: Path, max_panels: int, faults: list | None = None
+) -> Path | None:
     if not series:
         return None
     fig, axes, shown = _grid(sorted(series), max_panels, title)
@@ -222,6 +326,7 @@ def _wheel_figure(series: dict, title: str, ylabel: str, path: Path, max_panels:
         for w in range(values.shape[1]):
             ax.plot(t, values[:, w], color=WHEEL_COLOURS[w % 3], lw=1.0, label=f"wheel {w}")
         _panel_label(ax, k, i)
+        mark_faults(ax, faults or [])
         ax.set_xlabel("time (s)")
         ax.set_ylabel(ylabel)
     axes[0].legend(fontsize=8, loc="best")
@@ -229,12 +334,14 @@ def _wheel_figure(series: dict, title: str, ylabel: str, path: Path, max_panels:
 
 
 def torques(d: Derived, path: Path, max_panels: int = 9) -> Path | None:
-    return _wheel_figure(d.torques, f"Fig. 10: wheel torques, {d.torque_source}", "torque (N m)", path, max_panels)
+    return _wheel_figure(
+        d.torques, f"Fig. 10: wheel torques, {d.torque_source}", "torque (N m)", path, max_panels, d.faults
+    )
 
 
 def wheel_speeds(d: Derived, path: Path, max_panels: int = 9) -> Path | None:
     return _wheel_figure(
-        d.wheel_speeds, "Fig. 13: wheel speeds (wheels/state)", "wheel speed (rad/s)", path, max_panels
+        d.wheel_speeds, "Fig. 13: wheel speeds (wheels/state)", "wheel speed (rad/s)", path, max_panels, d.faults
     )
 
 
@@ -255,6 +362,7 @@ def velocity_component(d: Derived, axis: int, path: Path, max_panels: int = 9) -
         ax.plot(td, vd[:, axis], color="0.55", lw=2.4, alpha=0.8, label=f"desired v_{comp}d (cmd_vel)")
         ax.plot(ta, va[:, axis], color=robot_colour(i), lw=0.9, label=f"actual v_{comp}a (ground truth)")
         _panel_label(ax, k, i)
+        mark_faults(ax, d.faults)
         ax.set_xlabel("time (s)")
         ax.set_ylabel(f"v_{comp} (m/s)")
     axes[0].legend(fontsize=7, loc="best")
@@ -271,6 +379,7 @@ def velocity_errors(d: Derived, path: Path, max_panels: int = 9) -> Path | None:
         for c in range(3):
             ax.plot(t, e[:, c], color=WHEEL_COLOURS[c], lw=1.0, label=labels[c])
         _panel_label(ax, k, i)
+        mark_faults(ax, d.faults)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("error (m/s; rad/s for e_θ)")
     axes[0].legend(fontsize=7, loc="best")
@@ -308,7 +417,9 @@ def all_plots(run: Run, d: Derived, report: dict, sv: dict, out: Path, max_panel
     out.mkdir(parents=True, exist_ok=True)
     names = [t["appearance"] for t in report.get("tracking", {}).get("targets", [])] or sv["target_names"]
     made = [
-        trajectories(run, names, sv["robot_radius"], sv["arena"], sv["target_radius"], out / "trajectories.png"),
+        trajectories(
+            run, names, sv["robot_radius"], sv["arena"], sv["target_radius"], out / "trajectories.png", d.faults
+        ),
         lattice_error(d, report.get("lattice", {}).get("threshold", 0.05), out / "lattice_error.png"),
         tracking(d, names, sv["d_max"], report, out / "tracking.png"),
         neighbour_distance(d, sv["d_u"], out / "fig09_neighbour_distance.png"),

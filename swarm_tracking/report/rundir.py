@@ -43,6 +43,20 @@ def read_launch(path: Path):
     return read_json(run_dir(path) / LAUNCH_FILE)
 
 
+def read_scenario_mapping(path: Path):
+    """The run's scenario.yaml beside the bag at ``path`` as a plain mapping, unvalidated (None
+    when absent or unreadable): the report's fault list is read from it as the launcher wrote it
+    (Scenario.to_dict()), whatever the scenario model of the installed code knows."""
+    import yaml
+
+    file = run_dir(path) / SCENARIO_FILE
+    try:
+        data = yaml.safe_load(file.read_text()) if file.is_file() else None
+    except (OSError, yaml.YAMLError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def default_out_dir(bag: Path) -> Path:
     """Where the report goes unless told: DIR/report/."""
     return run_dir(bag) / REPORT_DIR

@@ -216,13 +216,15 @@ def _shade_modes(ax, t: np.ndarray, modes) -> list:
     return [Patch(color=MODE_COLOURS[m], label=f"mode {m}") for m in present]
 
 
-def plot_feature_velocity(path: Path, panels: list[dict], title: str) -> Path:
+def plot_feature_velocity(path: Path, panels: list[dict], title: str, faults: list | None = None) -> Path:
     """Fig. 15: per panel (a robot or a run) the true point-feature velocity v_p against the
     servo's estimate v_p_hat, u and v (px/s); with ``velocity_true`` / ``velocity_hat`` also the
     target velocity over the floor in base_link (m/s) that causes it.
 
     A panel: dict(label, t, vp_true (N, 2), vp_hat (N, 2), [t_velocity, velocity_true (N, 2),
-    velocity_hat (N, 2)])."""
+    velocity_hat (N, 2)]). ``faults``: report["faults"]["events"], marked on every time axis."""
+    from swarm_tracking.report.plots import mark_faults
+
     with_velocity = any(p.get("velocity_true") is not None for p in panels)
     cols = 2 if with_velocity else 1
     fig, axes = plt.subplots(
@@ -241,6 +243,7 @@ def plot_feature_velocity(path: Path, panels: list[dict], title: str) -> Path:
             loc="left",
         )
         _limit(ax, np.r_[p["vp_true"].ravel(), p["vp_hat"].ravel()])
+        mark_faults(ax, faults or [])
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7.5, loc="upper right", ncol=2)
         if with_velocity:
@@ -258,6 +261,7 @@ def plot_feature_velocity(path: Path, panels: list[dict], title: str) -> Path:
                         label=f"v_t,{name} estimate (target_estimate)",
                     )
                 _limit(ax, np.r_[p["velocity_true"].ravel(), p["velocity_hat"].ravel()])
+            mark_faults(ax, faults or [])
             ax.set_ylabel("target velocity, base_link (m/s)")
             ax.set_title(
                 f"({chr(ord('a') + cols * r + 1)}) {p['label']}: target velocity v_p_hat fed forward",
@@ -283,11 +287,17 @@ def _limit(ax, values: np.ndarray) -> None:
 
 
 def plot_feature_error(
-    path: Path, panels: list[dict], title: str, ylabel: str = "image feature error |s - s_d| (px)"
+    path: Path,
+    panels: list[dict],
+    title: str,
+    ylabel: str = "image feature error |s - s_d| (px)",
+    faults: list | None = None,
 ) -> Path:
     """Image feature error over time, log scale (values below ``FLOOR_PX`` drawn at it). A panel: dict(label, t,
     errors {name: (N,)}, [colours {name: colour}], [styles {name: line style}], [modes (N,) str:
-    shaded in the background])."""
+    shaded in the background]). ``faults``: report["faults"]["events"], marked on every time axis."""
+    from swarm_tracking.report.plots import mark_faults
+
     fig, axes = plt.subplots(
         len(panels), 1, figsize=(10, 2.9 * len(panels) + 0.9), squeeze=False, sharex=True, constrained_layout=True
     )
@@ -306,6 +316,7 @@ def plot_feature_error(
                 ls=p.get("styles", {}).get(name, "-"),
             )
         ax.axhline(1.0, color="k", ls=":", lw=1.0, label="1 px")
+        mark_faults(ax, faults or [])
         ax.set_yscale("log")
         finite = np.concatenate([np.asarray(e, float) for e in p["errors"].values()])
         finite = finite[np.isfinite(finite) & (finite > 0)]
@@ -374,6 +385,7 @@ def plot(run, derived, report: dict, out_dir: Path, max_robots: int = 3) -> list
     if analysis is None:
         return []
     errors, fig15 = analysis
+    faults = (report.get("faults") or {}).get("events") or []
     out_dir = Path(out_dir)
     written = []
     shown = _most(errors, "seen", 2 * max_robots)
@@ -387,6 +399,7 @@ def plot(run, derived, report: dict, out_dir: Path, max_robots: int = 3) -> list
             out_dir / "servo_feature_error.png",
             shown,
             "Image feature error over time (servoed error; background: servo mode)" + note,
+            faults=faults,
         )
     )
     chosen = _most([p for p in fig15 if p["samples"]], "samples", max_robots)
@@ -401,6 +414,7 @@ def plot(run, derived, report: dict, out_dir: Path, max_robots: int = 3) -> list
                 out_dir / "fig15_feature_velocity.png",
                 chosen,
                 "Fig. 15: point feature velocity v_p (ground truth) and its estimate v_p_hat" + note,
+                faults,
             )
         )
     return written

@@ -42,7 +42,7 @@ def lattice(
         },
         "overall": m.window_stats(errors),
         "final": {"mean": m.finite_or_none(mean[-1]), "p95": m.finite_or_none(p95[-1])},
-        "isolated_robot_ticks": int((counts == 0).sum()),
+        "isolated_robot_ticks": int(((counts == 0) & np.isfinite(xy).all(axis=-1)).sum()),  # in the world, alone
         "single_link_robot_ticks": int((counts == 1).sum()),
         "per_robot_after_mean": [m.window_stats(errors[window, i])["mean"] for i in range(N)],
     }

@@ -26,7 +26,7 @@ def tracking(
     cdist, ccount = m.centroid_distances(xy, gxy, assign)
     cover = m.coverage(xy, gxy, sv["d_max"])
     d.centroid_distance = cdist
-    d.nearest_robot_distance = np.linalg.norm(xy[:, :, None] - gxy[:, None], axis=-1).min(axis=1)
+    d.nearest_robot_distance = m.nearest_robot_distance(xy, gxy)
     window = (t >= d.window_start) if d.window_start is not None else np.ones(len(t), bool)
     targets = []
     for j in range(M):
