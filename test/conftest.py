@@ -43,6 +43,7 @@ MODULE_TIERS = {
     "test_dds_profile": "unit",
     "test_determinism": "e2e",
     "test_ekf": "unit",
+    "test_fault_recovery": "e2e",
     "test_faults": "unit",
     "test_faults_launch": "e2e",
     "test_fuzz_nodes": "ros",

@@ -1,0 +1,180 @@
+"""Faults benchmark (issue 11 "Show it with": Kill and Freeze): recorded swarm_launch runs of
+config/faults_kill.yaml (3 of 12 robots killed once the lattice has converged) and
+config/faults_freeze.yaml (one of 12 frozen), judged by the report's faults section
+(swarm_tracking.report.sections.faults) and world_sim's contact counters.
+
+Per run:
+- ``converged_s``: when the working robots' mean lattice error fell below 0.05 and stayed below
+  it until the fault (the report's ``converged_before_s``);
+- ``recovery_s``: seconds from the fault until the working robots' mean lattice error (on their own
+  lattice: dead or frozen bodies are not neighbours) is below 0.10 and stays below it for 2 s
+  (None: not recovered); ``recovery_p95_s`` the same on the per-tick p95 (every working robot),
+  ``recovery_with_bodies_s`` with every body in the world as a neighbour (what the robots' IR sees);
+- ``peak``: the largest per-tick mean between the fault and the recovery;
+- ``contacts``: world_sim's contact counters over the whole run (summary.json: robot-robot pairs,
+  robot-wall, robot-target, every physics substep); ``contacts_with_faulted``: robot-robot
+  contacts of the killed / frozen robots (world_sim's per-robot counter);
+- ``wall_s`` and world_sim's real-time factor.
+
+``--reduced`` runs the CI version (test/test_fault_recovery.py): 6 robots, one of them killed (or
+frozen) at 15 s, 40 s in all. Targets (issue 11): recovery below 0.10 within 30 s, no contact.
+
+    .venv/bin/python bench/bench_faults.py [--only kill freeze] [--seed 1] [--reduced] [--out DIR] [--keep]
+
+Prints a table, and as the very last line one JSON object:
+``{"kill": {"recovery_s", "contacts", "converged_s", ...}, "freeze": {...}}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = {"kill": ROOT / "config" / "faults_kill.yaml", "freeze": ROOT / "config" / "faults_freeze.yaml"}
+#: the CI version: fewer robots, one fault, a shorter run (test/test_fault_recovery.py)
+REDUCED = {
+    "kill": {"robots": 6, "duration": 40.0, "faults": [{"kind": "kill", "robots": ["robot_2"], "start": 15.0}]},
+    "freeze": {"robots": 6, "duration": 40.0, "faults": [{"kind": "freeze", "robots": ["robot_2"], "start": 15.0}]},
+}
+#: issue 11: back below 0.10 within this many simulated seconds
+RECOVERY_TARGET_S = 30.0
+
+
+def swarm_launch() -> str:
+    found = Path(sys.executable).parent / "swarm_launch"
+    return str(found) if found.exists() else (shutil.which("swarm_launch") or "swarm_launch")
+
+
+def scenario_file(kind: str, reduced: bool, out: Path) -> Path:
+    """The scenario of ``kind``: config/faults_<kind>.yaml, or for ``reduced`` a copy of it with the
+    CI version's robot count, duration and fault (written into ``out``)."""
+    if not reduced:
+        return SCENARIOS[kind]
+    data = yaml.safe_load(SCENARIOS[kind].read_text())
+    change = REDUCED[kind]
+    data["name"] = f"{data['name']}_reduced"
+    data["duration"] = change["duration"]
+    data.setdefault("robots", {})["count"] = change["robots"]
+    data["faults"] = change["faults"]
+    path = out / f"faults_{kind}_reduced.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def run_one(kind: str, out: Path, seed: int, reduced: bool, extra: list[str]) -> dict:
+    """One recorded run of ``kind`` (kill | freeze), reported; returns its figures."""
+    bag = out / kind
+    if bag.exists():
+        shutil.rmtree(bag)
+    scenario = scenario_file(kind, reduced, out)
+    # a generous barrier timeout: on a loaded machine a slow tick must stay slow, not late
+    cmd = [swarm_launch(), "--scenario", str(scenario), "--seed", str(seed), "--record", str(bag), "--quiet"]
+    cmd += ["--images", "none", "--set", "lockstep_timeout=60", *extra]
+    started = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, start_new_session=True)
+    wall = time.perf_counter() - started
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+    return {**measure(bag), "wall_s": round(wall, 1)}
+
+
+def measure(bag: Path) -> dict:
+    """The figures of a finished run directory (its bag, summary.json, scenario.yaml)."""
+    from swarm_tracking.report.cli import make_report
+
+    report = make_report(bag, plots=True)
+    summary = json.loads((bag / "summary.json").read_text())
+    events = report["faults"]["events"]
+    if not events:
+        raise RuntimeError(f"{bag}: the report found no fault ({report['faults']['source']})")
+    fault = events[0]
+    robots = summary.get("robots") or []
+    contacts = {"robot_robot": 0, "robot_wall": 0, "robot_target": 0}
+    faulted = set(fault.get("names") or [])
+    with_faulted = 0
+    for r in robots:
+        c = r.get("contacts") or {}
+        contacts["robot_robot"] += int(c.get("robot", 0))
+        contacts["robot_wall"] += int(c.get("wall", 0))
+        contacts["robot_target"] += int(c.get("target", 0))
+        if r.get("name") in faulted:
+            with_faulted += int(c.get("robot", 0))
+    contacts["robot_robot"] //= 2  # each robot of a pair counts it
+    return {
+        "fault": fault["label"],
+        "fault_at_s": fault["start"],
+        "robots": len(robots),
+        "converged_s": fault["converged_before_s"],
+        "recovery_s": fault["recovery_s"],
+        "recovery_p95_s": fault["recovery_p95_s"],
+        "recovery_with_bodies_s": fault["recovery_with_bodies_s"],
+        "peak": fault["peak_mean_after"],
+        "mean_before": fault["mean_before"],
+        "working_after": fault["working_robots_after"],
+        "contacts": sum(contacts.values()),
+        "contacts_by_kind": contacts,
+        "contacts_with_faulted": with_faulted,
+        "ticks": summary.get("ticks"),
+        "late_ticks": sum(int(r.get("late_ticks") or 0) for r in robots),
+        "dead_robots": summary.get("dead_robots"),
+        "real_time_factor": summary.get("real_time_factor"),
+        "report": str(Path(report["out"])),
+    }
+
+
+def _f(v, fmt=".2f") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--only", nargs="+", choices=sorted(SCENARIOS), default=["kill", "freeze"])
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--reduced", action="store_true", help="the CI version: 6 robots, one fault at 15 s, 40 s")
+    p.add_argument("--out", default=None, help="run directories (default: a temporary directory, removed)")
+    p.add_argument("--keep", action="store_true", help="keep the temporary run directories")
+    p.add_argument("--set", action="append", default=[], help="KEY=VALUE passed to swarm_launch --set")
+    options = p.parse_args(argv)
+    out = Path(options.out) if options.out else Path(tempfile.mkdtemp(prefix="bench_faults_"))
+    out.mkdir(parents=True, exist_ok=True)
+    extra = [a for s in options.set for a in ("--set", s)]
+    results = {}
+    try:
+        for kind in options.only:
+            results[kind] = run_one(kind, out, options.seed, options.reduced, extra)
+    finally:
+        if not options.out and not options.keep:
+            shutil.rmtree(out, ignore_errors=True)
+    print(
+        f"{'run':<8} {'fault':<24} {'at s':>6} {'robots':>6} {'conv. s':>8} {'recov. s':>9} {'p95 rec.':>9} "
+        f"{'bodies':>7} {'peak':>6} {'contacts':>9} {'w/ faulted':>10} {'late':>5} {'RTF':>5} {'wall s':>7}"
+    )
+    for kind, r in results.items():
+        print(
+            f"{kind:<8} {r['fault']:<24} {r['fault_at_s']:6.1f} {r['robots']:6d} {_f(r['converged_s']):>8} "
+            f"{_f(r['recovery_s']):>9} {_f(r['recovery_p95_s']):>9} {_f(r['recovery_with_bodies_s']):>7} "
+            f"{_f(r['peak'], '.3f'):>6} {r['contacts']:9d} {r['contacts_with_faulted']:10d} {r['late_ticks']:5d} "
+            f"{_f(r['real_time_factor']):>5} {r['wall_s']:7.1f}"
+        )
+    print(
+        f"recovery: working robots' mean lattice error back below 0.10 for 2 s (target: within "
+        f"{RECOVERY_TARGET_S:g} s); contacts: world_sim's counters (target 0)"
+        + (f"; run directories in {out}" if options.out or options.keep else "")
+    )
+    keys = ("recovery_s", "contacts", "converged_s", "recovery_p95_s", "recovery_with_bodies_s", "peak")
+    keys += ("contacts_with_faulted", "robots", "late_ticks", "real_time_factor", "wall_s")
+    print(json.dumps({kind: {k: r[k] for k in keys} for kind, r in results.items()}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
