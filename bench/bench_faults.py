@@ -6,18 +6,18 @@ config/faults_freeze.yaml (one of 12 frozen), judged by the report's faults sect
 Per run:
 - ``converged_s``: when the working robots' mean lattice error fell below 0.05 and stayed below
   it until the fault (the report's ``converged_before_s``);
-- ``recovery_s``: seconds from the fault until the working robots' mean lattice error (on their own
-  lattice: dead or frozen bodies are not neighbours) is below 0.10 and stays below it for 2 s
-  (None: not recovered); ``recovery_p95_s`` the same on the per-tick p95 (every working robot),
+- ``recovery_s``: seconds from the fault until the per-tick 95th percentile of the working robots'
+  lattice errors (on their own lattice: dead or frozen bodies are not neighbours) is below 0.10 and
+  stays below it for 2 s (None: not recovered); ``recovery_mean_s`` the same on the per-tick mean,
   ``recovery_with_bodies_s`` with every body in the world as a neighbour (what the robots' IR sees);
-- ``peak``: the largest per-tick mean between the fault and the recovery;
+- ``peak``: the largest per-tick p95 between the fault and the recovery;
 - ``contacts``: world_sim's contact counters over the whole run (summary.json: robot-robot pairs,
   robot-wall, robot-target, every physics substep); ``contacts_with_faulted``: robot-robot
   contacts of the killed / frozen robots (world_sim's per-robot counter);
 - ``wall_s`` and world_sim's real-time factor.
 
-``--reduced`` runs the CI version (test/test_fault_recovery.py): 6 robots, one of them killed (or
-frozen) at 15 s, 40 s in all. Targets (issue 11): recovery below 0.10 within 30 s, no contact.
+``--reduced`` runs the CI version (test/test_fault_recovery.py): 6 robots in a 2.4 m box, robot_2
+killed (or frozen) at 15 s, 40 s in all. Targets (issue 11): recovery below 0.10 within 30 s, no contact.
 
     .venv/bin/python bench/bench_faults.py [--only kill freeze] [--seed 1] [--reduced] [--out DIR] [--keep]
 
@@ -41,9 +41,15 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = {"kill": ROOT / "config" / "faults_kill.yaml", "freeze": ROOT / "config" / "faults_freeze.yaml"}
 #: the CI version: fewer robots, one fault, a shorter run (test/test_fault_recovery.py)
+#: (a smaller placement box keeps the density of the 12-robot scenario: 6 robots in 2.4 m x 2.4 m)
 REDUCED = {
-    "kill": {"robots": 6, "duration": 40.0, "faults": [{"kind": "kill", "robots": ["robot_2"], "start": 15.0}]},
-    "freeze": {"robots": 6, "duration": 40.0, "faults": [{"kind": "freeze", "robots": ["robot_2"], "start": 15.0}]},
+    kind: {
+        "robots": 6,
+        "duration": 40.0,
+        "placement_box": [1.8, 1.8, 4.2, 4.2],
+        "faults": [{"kind": kind, "robots": ["robot_2"], "start": 15.0}],
+    }
+    for kind in ("kill", "freeze")
 }
 #: issue 11: back below 0.10 within this many simulated seconds
 RECOVERY_TARGET_S = 30.0
@@ -64,6 +70,7 @@ def scenario_file(kind: str, reduced: bool, out: Path) -> Path:
     data["name"] = f"{data['name']}_reduced"
     data["duration"] = change["duration"]
     data.setdefault("robots", {})["count"] = change["robots"]
+    data["robots"]["placement_box"] = change["placement_box"]
     data["faults"] = change["faults"]
     path = out / f"faults_{kind}_reduced.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -115,10 +122,10 @@ def measure(bag: Path) -> dict:
         "robots": len(robots),
         "converged_s": fault["converged_before_s"],
         "recovery_s": fault["recovery_s"],
-        "recovery_p95_s": fault["recovery_p95_s"],
+        "recovery_mean_s": fault["recovery_mean_s"],
         "recovery_with_bodies_s": fault["recovery_with_bodies_s"],
-        "peak": fault["peak_mean_after"],
-        "mean_before": fault["mean_before"],
+        "peak": fault["peak_p95_after"],
+        "p95_before": fault["p95_before"],
         "working_after": fault["working_robots_after"],
         "contacts": sum(contacts.values()),
         "contacts_by_kind": contacts,
@@ -155,22 +162,22 @@ def main(argv=None) -> int:
         if not options.out and not options.keep:
             shutil.rmtree(out, ignore_errors=True)
     print(
-        f"{'run':<8} {'fault':<24} {'at s':>6} {'robots':>6} {'conv. s':>8} {'recov. s':>9} {'p95 rec.':>9} "
+        f"{'run':<8} {'fault':<24} {'at s':>6} {'robots':>6} {'conv. s':>8} {'recov. s':>9} {'mean rec':>9} "
         f"{'bodies':>7} {'peak':>6} {'contacts':>9} {'w/ faulted':>10} {'late':>5} {'RTF':>5} {'wall s':>7}"
     )
     for kind, r in results.items():
         print(
             f"{kind:<8} {r['fault']:<24} {r['fault_at_s']:6.1f} {r['robots']:6d} {_f(r['converged_s']):>8} "
-            f"{_f(r['recovery_s']):>9} {_f(r['recovery_p95_s']):>9} {_f(r['recovery_with_bodies_s']):>7} "
+            f"{_f(r['recovery_s']):>9} {_f(r['recovery_mean_s']):>9} {_f(r['recovery_with_bodies_s']):>7} "
             f"{_f(r['peak'], '.3f'):>6} {r['contacts']:9d} {r['contacts_with_faulted']:10d} {r['late_ticks']:5d} "
             f"{_f(r['real_time_factor']):>5} {r['wall_s']:7.1f}"
         )
     print(
-        f"recovery: working robots' mean lattice error back below 0.10 for 2 s (target: within "
+        f"recovery: working robots' lattice error p95 back below 0.10 for 2 s (target: within "
         f"{RECOVERY_TARGET_S:g} s); contacts: world_sim's counters (target 0)"
         + (f"; run directories in {out}" if options.out or options.keep else "")
     )
-    keys = ("recovery_s", "contacts", "converged_s", "recovery_p95_s", "recovery_with_bodies_s", "peak")
+    keys = ("recovery_s", "contacts", "converged_s", "recovery_mean_s", "recovery_with_bodies_s", "peak")
     keys += ("contacts_with_faulted", "robots", "late_ticks", "real_time_factor", "wall_s")
     print(json.dumps({kind: {k: r[k] for k in keys} for kind, r in results.items()}))
     return 0

@@ -199,8 +199,10 @@ def test_report_gives_each_faults_recovery_and_marks_the_figures(fault_bag, tmp_
     assert kill["kind"] == "kill" and kill["applied_s"] == pytest.approx(2.0)
     assert kill["recovery_s"] == pytest.approx(3.0, abs=1e-6)  # D in place at 5 s (tick 100)
     assert kill["recovered_at_s"] == pytest.approx(5.0, abs=1e-6)
-    assert kill["peak_mean_after"] == pytest.approx(e)
-    assert kill["mean_before"] == pytest.approx(0.0, abs=1e-12) and kill["converged_before_s"] == 0.0
+    # every working robot has the same error here: the p95 (what recovery is judged on) is the mean
+    assert kill["peak_p95_after"] == pytest.approx(e) and kill["peak_mean_after"] == pytest.approx(e)
+    assert kill["recovery_mean_s"] == pytest.approx(3.0, abs=1e-6)
+    assert kill["p95_before"] == pytest.approx(0.0, abs=1e-12) and kill["converged_before_s"] == 0.0
     assert kill["working_robots_before"] == 4 and kill["working_robots_after"] == 3
     assert kill["recovery_with_bodies_s"] == 0.0  # with B's body a neighbour, A, B, C stay a cell
     assert kill["contacts_with_its_robots"] == 0

@@ -263,20 +263,20 @@ def fault_lines(faults: dict) -> list[str]:
         return []
     lines = [
         "",
-        f"faults ({faults['source']}): recovery = working robots' mean lattice error back below "
+        f"faults ({faults['source']}): recovery = working robots' lattice error p95 back below "
         f"{faults['threshold']:g} for {faults['hold_s']:g} s",
-        f"  {'fault':<28} {'at s':>7} {'until':>7} {'working':>8} {'recovery s':>11} {'p95 rec.':>9} "
-        f"{'peak':>6} {'contacts':>9}",
+        f"  {'fault':<28} {'at s':>7} {'until':>7} {'working':>8} {'recovery s':>13} {'mean rec.':>10} "
+        f"{'p95 peak':>9} {'contacts':>9}",
     ]
     for e in events:
         rec = "not recovered" if e["recovery_s"] is None else f"{e['recovery_s']:.2f}"
-        p95 = "-" if e["recovery_p95_s"] is None else f"{e['recovery_p95_s']:.2f}"
+        mean = "-" if e["recovery_mean_s"] is None else f"{e['recovery_mean_s']:.2f}"
         before = "-" if e["working_robots_before"] is None else str(e["working_robots_before"])
         contacts = "-" if e["contacts_with_its_robots"] is None else str(e["contacts_with_its_robots"])
         lines.append(
             f"  {e['label']:<28} {e['start']:7.2f} {_f(e['end'], '.2f'):>7} "
-            f"{before + '->' + str(e['working_robots_after']):>8} {rec:>11} {p95:>9} "
-            f"{_f(e['peak_mean_after'], '.3f'):>6} {contacts:>9}"
+            f"{before + '->' + str(e['working_robots_after']):>8} {rec:>13} {mean:>10} "
+            f"{_f(e['peak_p95_after'], '.3f'):>9} {contacts:>9}"
         )
     lines.append("  contacts: robot-robot contacts begun with the fault's robots after its start (ground truth)")
     return lines

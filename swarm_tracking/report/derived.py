@@ -30,4 +30,5 @@ class Derived:
     nearest_robot_distance: np.ndarray | None = None  # (T, M) centre distance from each target to its nearest robot
     faults: list = field(default_factory=list)  # report["faults"]["events"]: each drawn on every time axis
     working_lattice_mean: np.ndarray | None = None  # (T,) mean lattice error of the working robots (faults section)
+    working_lattice_p95: np.ndarray | None = None  # (T,) its 95th percentile: what recovery is judged on
     recovery_threshold: float | None = None

@@ -212,10 +212,9 @@ def lattice_error(d: Derived, threshold: float, path: Path) -> Path | None:
     ax.plot(d.t, d.lattice_mean, color="k", lw=2.0, label="mean over robots")
     ax.plot(d.t, d.lattice_p95, color="k", ls="--", lw=1.5, label="95th percentile over robots")
     ax.axhline(threshold, color="tab:green", ls="-.", lw=1.4, label=f"convergence threshold {threshold:g}")
-    if d.faults and d.working_lattice_mean is not None:
-        ax.plot(
-            d.t, d.working_lattice_mean, color="tab:brown", lw=1.8, label="mean over working robots (their lattice)"
-        )
+    if d.faults and d.working_lattice_p95 is not None:
+        ax.plot(d.t, d.working_lattice_p95, color="tab:brown", lw=1.8, label="p95 over working robots (their lattice)")
+        ax.plot(d.t, d.working_lattice_mean, color="tab:brown", lw=1.2, ls="--", label="mean over working robots")
         ax.axhline(
             d.recovery_threshold,
             color="tab:brown",
@@ -248,8 +247,8 @@ def lattice_error(d: Derived, threshold: float, path: Path) -> Path | None:
         )
     shown = (
         d.lattice_errors
-        if not d.faults or d.working_lattice_mean is None
-        else np.c_[d.lattice_errors, d.working_lattice_mean]
+        if not d.faults or d.working_lattice_p95 is None
+        else np.c_[d.lattice_errors, d.working_lattice_p95]
     )
     finite = shown[np.isfinite(shown)]
     top = float(finite.max()) if finite.size else 1.0

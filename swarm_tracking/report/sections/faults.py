@@ -15,11 +15,15 @@ robots in the world (an added robot from its first pose on) minus the killed one
 death on and the frozen ones while frozen. Their lattice error is eq. (1) on the lattice of the
 working robots alone (a dead or frozen body is not a neighbour: the lattice the swarm is to
 rebuild is the working robots'), and the recovery time is metrics.recovery_time of its per-tick
-mean over the working robots: seconds from the fault's start until the mean is below
+95th percentile over the working robots: seconds from the fault's start until the p95 is below
 metrics.RECOVERY_THRESHOLD (0.10) and stays below it for metrics.RECOVERY_HOLD (2 s) past the
-fault's end. Also given: the same on the per-tick p95 (every working robot, not just on
-average) and on the lattice with every body as a neighbour (what the robots' sensors see: a
-dead body still returns IR).
+fault's end. The p95, not the mean, because 0.10 is the project's "lattice holds" bound on the
+per-tick p95 (report["lattice"]["after"]["p95_max"], the launcher's end-to-end test), 0.05 its
+bound on the mean (convergence); measured (bench/bench_faults.py, 12 robots, 3 killed at 20 s,
+seed 1): the survivors' mean went from 0.023 only to 0.05-0.07, never above 0.10, while their p95
+went from 0.09 to 0.21. Also given: the same on the per-tick mean (``recovery_mean_s``) and on the
+lattice with every body as a neighbour (``recovery_with_bodies_s``: what the robots' sensors see,
+a dead body still returns IR).
 """
 
 from __future__ import annotations
@@ -154,7 +158,7 @@ def out_of_swarm(faults: list[dict], dead: dict, tick_rate: float) -> list[tuple
 
 
 def faults_section(run: Run, scenario, sv: dict, d: Derived) -> dict:
-    """``report["faults"]``; fills ``d.faults`` (what the figures mark) and ``d.working_lattice_mean``."""
+    """``report["faults"]``; fills ``d.faults`` (what the figures mark) and the working robots' series."""
     faults, dead, source, problems = read_faults(run, scenario)
     t = run.truth_t
     out: dict = {
@@ -162,12 +166,13 @@ def faults_section(run: Run, scenario, sv: dict, d: Derived) -> dict:
         "threshold": m.RECOVERY_THRESHOLD,
         "hold_s": m.RECOVERY_HOLD,
         "definition": (
-            "recovery_s: seconds from the fault's start until the per-tick mean lattice error (eq. 1) of the working "
-            f"robots is below {m.RECOVERY_THRESHOLD:g} and stays below it for {m.RECOVERY_HOLD:g} s past the fault's "
-            "end (None: not recovered in the recording); working = in the world, not killed (from its death), not "
-            "frozen (while frozen); the lattice of the working robots alone (dead or frozen bodies are not "
-            "neighbours). recovery_p95_s: the same on the per-tick 95th percentile; recovery_with_bodies_s: the "
-            "working robots' errors on the lattice of every body in the world"
+            "recovery_s: seconds from the fault's start until the per-tick 95th percentile of the working robots' "
+            f"lattice errors (eq. 1) is below {m.RECOVERY_THRESHOLD:g} and stays below it for {m.RECOVERY_HOLD:g} s "
+            "past the fault's end (None: not recovered in the recording); working = in the world, not killed (from "
+            "its death), not frozen (while frozen); the lattice of the working robots alone (dead or frozen bodies "
+            "are not neighbours). recovery_mean_s: the same on the per-tick mean; recovery_with_bodies_s: the p95 "
+            "of the working robots' errors on the lattice of every body in the world; converged_before_s: when the "
+            "working robots' per-tick mean fell below 0.05 and stayed below it until the fault"
         ),
         "events": [],
         "dead_robots": dead,
@@ -183,14 +188,14 @@ def faults_section(run: Run, scenario, sv: dict, d: Derived) -> dict:
     working = m.working_mask(present, t, out_of_swarm(faults, dead, sv["tick_rate"]))
     errors, _ = m.lattice_errors(np.where(working[..., None], xy, np.nan), sv["d_u"], sv["d_max"])
     mean, p95 = m.per_tick_stats(errors)
-    bodies = m.per_tick_stats(np.where(working, d.lattice_errors, np.nan))[0] if d.lattice_errors is not None else None
-    d.working_lattice_mean = mean
+    bodies = m.per_tick_stats(np.where(working, d.lattice_errors, np.nan))[1] if d.lattice_errors is not None else None
+    d.working_lattice_mean, d.working_lattice_p95 = mean, p95
     d.recovery_threshold = m.RECOVERY_THRESHOLD
     clear = m.clearances(xy, np.zeros((len(t), 0, 2)), sv["robot_radius"], [], sv["arena"])["robot_robot"]
     iu = np.triu_indices(N, 1)
     for f in faults:
         start, end = f["start"], f["end"]
-        rec = m.recovery_time(t, mean, start, end)
+        rec = m.recovery_time(t, p95, start, end)
         after = t >= start
         until = after & (t <= start + rec) if rec is not None else after
         before = (t >= start - m.RECOVERY_HOLD) & (t < start)
@@ -205,9 +210,12 @@ def faults_section(run: Run, scenario, sv: dict, d: Derived) -> dict:
             "recorded": bool(after.any()),
             "recovery_s": rec,
             "recovered_at_s": start + rec if rec is not None else None,
-            "recovery_p95_s": m.recovery_time(t, p95, start, end),
+            "recovery_mean_s": m.recovery_time(t, mean, start, end),
+            "recovery_p95_s": rec,  # TEMP: the running benches' old key
             "recovery_with_bodies_s": m.recovery_time(t, bodies, start, end) if bodies is not None else None,
+            "peak_p95_after": m.window_stats(p95[until])["max"],
             "peak_mean_after": m.window_stats(mean[until])["max"],
+            "p95_before": m.window_stats(p95[before])["mean"],
             "mean_before": m.window_stats(mean[before])["mean"],
             "converged_before_s": m.convergence_time(t[pre], mean[pre]) if pre.any() else None,
             "working_robots_before": int(working[k0 - 1].sum()) if k0 > 0 else None,
