@@ -10,6 +10,7 @@ Per run:
   lattice errors (on their own lattice: dead or frozen bodies are not neighbours) is below 0.10 and
   stays below it for 2 s (None: not recovered); ``recovery_mean_s`` the same on the per-tick mean,
   ``recovery_with_bodies_s`` with every body in the world as a neighbour (what the robots' IR sees);
+- ``below_to_the_end_s``: from the fault until that p95 stays below 0.10 to the end of the run;
 - ``peak``: the largest per-tick p95 between the fault and the recovery;
 - ``contacts``: world_sim's contact counters over the whole run (summary.json: robot-robot pairs,
   robot-wall, robot-target, every physics substep); ``contacts_with_faulted``: robot-robot
@@ -122,6 +123,7 @@ def measure(bag: Path) -> dict:
         "robots": len(robots),
         "converged_s": fault["converged_before_s"],
         "recovery_s": fault["recovery_s"],
+        "below_to_the_end_s": fault["below_to_the_end_s"],
         "recovery_mean_s": fault["recovery_mean_s"],
         "recovery_with_bodies_s": fault["recovery_with_bodies_s"],
         "peak": fault["peak_p95_after"],
@@ -162,13 +164,15 @@ def main(argv=None) -> int:
         if not options.out and not options.keep:
             shutil.rmtree(out, ignore_errors=True)
     print(
-        f"{'run':<8} {'fault':<24} {'at s':>6} {'robots':>6} {'conv. s':>8} {'recov. s':>9} {'mean rec':>9} "
-        f"{'bodies':>7} {'peak':>6} {'contacts':>9} {'w/ faulted':>10} {'late':>5} {'RTF':>5} {'wall s':>7}"
+        f"{'run':<8} {'fault':<24} {'at s':>6} {'robots':>6} {'conv. s':>8} {'recov. s':>9} {'to end':>7} "
+        f"{'mean rec':>9} {'bodies':>7} {'peak':>6} {'contacts':>9} {'w/ faulted':>10} {'late':>5} {'RTF':>5} "
+        f"{'wall s':>7}"
     )
     for kind, r in results.items():
         print(
             f"{kind:<8} {r['fault']:<24} {r['fault_at_s']:6.1f} {r['robots']:6d} {_f(r['converged_s']):>8} "
-            f"{_f(r['recovery_s']):>9} {_f(r['recovery_mean_s']):>9} {_f(r['recovery_with_bodies_s']):>7} "
+            f"{_f(r['recovery_s']):>9} {_f(r['below_to_the_end_s']):>7} {_f(r['recovery_mean_s']):>9} "
+            f"{_f(r['recovery_with_bodies_s']):>7} "
             f"{_f(r['peak'], '.3f'):>6} {r['contacts']:9d} {r['contacts_with_faulted']:10d} {r['late_ticks']:5d} "
             f"{_f(r['real_time_factor']):>5} {r['wall_s']:7.1f}"
         )
@@ -177,7 +181,8 @@ def main(argv=None) -> int:
         f"{RECOVERY_TARGET_S:g} s); contacts: world_sim's counters (target 0)"
         + (f"; run directories in {out}" if options.out or options.keep else "")
     )
-    keys = ("recovery_s", "contacts", "converged_s", "recovery_mean_s", "recovery_with_bodies_s", "peak")
+    keys = ("recovery_s", "contacts", "converged_s", "below_to_the_end_s", "recovery_mean_s")
+    keys += ("recovery_with_bodies_s", "peak")
     keys += ("contacts_with_faulted", "robots", "late_ticks", "real_time_factor", "wall_s")
     print(json.dumps({kind: {k: r[k] for k in keys} for kind, r in results.items()}))
     return 0

@@ -202,6 +202,7 @@ def test_report_gives_each_faults_recovery_and_marks_the_figures(fault_bag, tmp_
     # every working robot has the same error here: the p95 (what recovery is judged on) is the mean
     assert kill["peak_p95_after"] == pytest.approx(e) and kill["peak_mean_after"] == pytest.approx(e)
     assert kill["recovery_mean_s"] == pytest.approx(3.0, abs=1e-6)
+    assert kill["below_to_the_end_s"] == pytest.approx(3.0, abs=1e-6)  # and it stays below to the end
     assert kill["p95_before"] == pytest.approx(0.0, abs=1e-12) and kill["converged_before_s"] == 0.0
     assert kill["working_robots_before"] == 4 and kill["working_robots_after"] == 3
     assert kill["recovery_with_bodies_s"] == 0.0  # with B's body a neighbour, A, B, C stay a cell

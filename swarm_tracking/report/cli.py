@@ -265,8 +265,8 @@ def fault_lines(faults: dict) -> list[str]:
         "",
         f"faults ({faults['source']}): recovery = working robots' lattice error p95 back below "
         f"{faults['threshold']:g} for {faults['hold_s']:g} s",
-        f"  {'fault':<28} {'at s':>7} {'until':>7} {'working':>8} {'recovery s':>13} {'mean rec.':>10} "
-        f"{'p95 peak':>9} {'contacts':>9}",
+        f"  {'fault':<28} {'at s':>7} {'until':>7} {'working':>8} {'recovery s':>13} {'to the end':>11} "
+        f"{'mean rec.':>10} {'p95 peak':>9} {'contacts':>9}",
     ]
     for e in events:
         rec = "not recovered" if e["recovery_s"] is None else f"{e['recovery_s']:.2f}"
@@ -275,10 +275,14 @@ def fault_lines(faults: dict) -> list[str]:
         contacts = "-" if e["contacts_with_its_robots"] is None else str(e["contacts_with_its_robots"])
         lines.append(
             f"  {e['label']:<28} {e['start']:7.2f} {_f(e['end'], '.2f'):>7} "
-            f"{before + '->' + str(e['working_robots_after']):>8} {rec:>13} {mean:>10} "
+            f"{before + '->' + str(e['working_robots_after']):>8} {rec:>13} {_f(e['below_to_the_end_s'], '.2f'):>11} "
+            f"{mean:>10} "
             f"{_f(e['peak_p95_after'], '.3f'):>9} {contacts:>9}"
         )
-    lines.append("  contacts: robot-robot contacts begun with the fault's robots after its start (ground truth)")
+    lines.append(
+        "  recovery: back below and staying below for the hold; to the end: staying below to the end of the recording; "
+        "contacts: robot-robot contacts begun with the fault's robots after its start (ground truth)"
+    )
     return lines
 
 

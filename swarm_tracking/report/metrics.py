@@ -204,7 +204,7 @@ def recovery_time(
     last = np.searchsorted(t, window_end + 1e-9, side="right") - 1  # last tick inside each window
     ok = (t >= start - 1e-9) & below & (first_bad > last) & (t[-1] >= window_end - 1e-9)
     hits = np.nonzero(ok)[0]
-    return float(max(t[hits[0]] - start, 0.0)) if len(hits) else None
+    return round(max(float(t[hits[0]]) - start, 0.0), 9) if len(hits) else None  # 1 ns: no 1e-15 s round-off
 
 
 # ---------------------------------------------------------------------------------------------

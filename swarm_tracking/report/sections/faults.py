@@ -172,7 +172,8 @@ def faults_section(run: Run, scenario, sv: dict, d: Derived) -> dict:
             "its death), not frozen (while frozen); the lattice of the working robots alone (dead or frozen bodies "
             "are not neighbours). recovery_mean_s: the same on the per-tick mean; recovery_with_bodies_s: the p95 "
             "of the working robots' errors on the lattice of every body in the world; converged_before_s: when the "
-            "working robots' per-tick mean fell below 0.05 and stayed below it until the fault"
+            "working robots' per-tick mean fell below 0.05 and stayed below it until the fault; below_to_the_end_s: "
+            "from the fault until the p95 stays below the threshold to the end of the recording"
         ),
         "events": [],
         "dead_robots": dead,
@@ -210,6 +211,8 @@ def faults_section(run: Run, scenario, sv: dict, d: Derived) -> dict:
             "recorded": bool(after.any()),
             "recovery_s": rec,
             "recovered_at_s": start + rec if rec is not None else None,
+            # from when it stays below to the end of the recording (the settling, not the first return)
+            "below_to_the_end_s": _below_to_the_end(t, p95, start),
             "recovery_mean_s": m.recovery_time(t, mean, start, end),
             "recovery_p95_s": rec,  # TEMP: the running benches' old key
             "recovery_with_bodies_s": m.recovery_time(t, bodies, start, end) if bodies is not None else None,
@@ -228,3 +231,11 @@ def faults_section(run: Run, scenario, sv: dict, d: Derived) -> dict:
         d.faults.append(event)
     out["working_robots_final"] = int(working[-1].sum())
     return out
+
+
+def _below_to_the_end(t: np.ndarray, values: np.ndarray, start: float) -> float | None:
+    """Seconds from ``start`` until ``values`` stays below metrics.RECOVERY_THRESHOLD to the end of
+    the recording (None when its last value is not below)."""
+    after = t >= start - 1e-9
+    settled = m.convergence_time(t[after], values[after], m.RECOVERY_THRESHOLD) if after.any() else None
+    return None if settled is None else round(max(settled - start, 0.0), 9)
