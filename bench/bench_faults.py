@@ -21,6 +21,7 @@ Per run:
 killed (or frozen) at 15 s, 40 s in all. Targets (issue 11): recovery below 0.10 within 30 s, no contact.
 
     .venv/bin/python bench/bench_faults.py [--only kill freeze] [--seed 1] [--reduced] [--out DIR] [--keep]
+        [--measure-only]
 
 Prints a table, and as the very last line one JSON object:
 ``{"kill": {"recovery_s", "contacts", "converged_s", ...}, "freeze": {...}}``.
@@ -152,14 +153,22 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="run directories (default: a temporary directory, removed)")
     p.add_argument("--keep", action="store_true", help="keep the temporary run directories")
     p.add_argument("--set", action="append", default=[], help="KEY=VALUE passed to swarm_launch --set")
+    p.add_argument(
+        "--measure-only", action="store_true", help="no runs: measure the finished run directories in --out again"
+    )
     options = p.parse_args(argv)
+    if options.measure_only and not options.out:
+        p.error("--measure-only needs --out DIR (the run directories to measure)")
     out = Path(options.out) if options.out else Path(tempfile.mkdtemp(prefix="bench_faults_"))
     out.mkdir(parents=True, exist_ok=True)
     extra = [a for s in options.set for a in ("--set", s)]
     results = {}
     try:
         for kind in options.only:
-            results[kind] = run_one(kind, out, options.seed, options.reduced, extra)
+            if options.measure_only:
+                results[kind] = {**measure(out / kind), "wall_s": 0.0}
+            else:
+                results[kind] = run_one(kind, out, options.seed, options.reduced, extra)
     finally:
         if not options.out and not options.keep:
             shutil.rmtree(out, ignore_errors=True)
