@@ -17,8 +17,8 @@ Per run:
   contacts of the killed / frozen robots (world_sim's per-robot counter);
 - ``wall_s`` and world_sim's real-time factor.
 
-``--reduced`` runs the CI version (test/test_fault_recovery.py): 6 robots in a 2.4 m box, robot_2
-killed (or frozen) at 15 s, 40 s in all. Targets (issue 11): recovery below 0.10 within 30 s, no contact.
+``--reduced`` runs the CI version (test/test_fault_recovery.py): 5 robots in a 2.2 m box, robot_2
+killed (or frozen) at 12 s, 30 s in all. Targets (issue 11): recovery below 0.10 within 30 s, no contact.
 
     .venv/bin/python bench/bench_faults.py [--only kill freeze] [--seed 1] [--reduced] [--out DIR] [--keep]
         [--measure-only]
@@ -43,13 +43,14 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = {"kill": ROOT / "config" / "faults_kill.yaml", "freeze": ROOT / "config" / "faults_freeze.yaml"}
 #: the CI version: fewer robots, one fault, a shorter run (test/test_fault_recovery.py)
-#: (a smaller placement box keeps the density of the 12-robot scenario: 6 robots in 2.4 m x 2.4 m)
+#: (a smaller placement box keeps the density of the 12-robot scenario: 5 robots in 2.2 m x 2.2 m; measured
+#: with 6 robots, 40 s: ~180 s of CPU per run over all processes, too much for CI's ~3 min on two cores)
 REDUCED = {
     kind: {
-        "robots": 6,
-        "duration": 40.0,
-        "placement_box": [1.8, 1.8, 4.2, 4.2],
-        "faults": [{"kind": kind, "robots": ["robot_2"], "start": 15.0}],
+        "robots": 5,
+        "duration": 30.0,
+        "placement_box": [1.9, 1.9, 4.1, 4.1],
+        "faults": [{"kind": kind, "robots": ["robot_2"], "start": 12.0}],
     }
     for kind in ("kill", "freeze")
 }
@@ -149,7 +150,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--only", nargs="+", choices=sorted(SCENARIOS), default=["kill", "freeze"])
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--reduced", action="store_true", help="the CI version: 6 robots, one fault at 15 s, 40 s")
+    p.add_argument("--reduced", action="store_true", help="the CI version: 5 robots, one fault at 12 s, 30 s")
     p.add_argument("--out", default=None, help="run directories (default: a temporary directory, removed)")
     p.add_argument("--keep", action="store_true", help="keep the temporary run directories")
     p.add_argument("--set", action="append", default=[], help="KEY=VALUE passed to swarm_launch --set")

@@ -1,7 +1,7 @@
 # issue 11 "Show it with: Freeze": one of 12 robots is frozen once the lattice has converged (its driver
 # stops answering, its wheels lock: it stands still, counted live); the others must avoid it (no contact)
 # and their lattice error must be back below 0.10 within 30 simulated seconds
-# (bench/bench_faults.py; a 6-robot version runs in CI, test/test_fault_recovery.py).
+# (bench/bench_faults.py; a 5-robot version runs in CI, test/test_fault_recovery.py).
 # Choices, against the default scenario (which converges late, ~54 s for 7 robots):
 # - the robots start in a 3.6 m x 3.6 m box (13 m^2 for 12 robots, about the density of a d_u = 1 m
 #   triangular lattice, 1.15 robots/m^2) at least 0.8 m apart, so every robot senses its neighbours at

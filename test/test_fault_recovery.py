@@ -1,6 +1,6 @@
 """Issue 11 "Show it with" Kill and Freeze, reduced for CI: bench/bench_faults.py --reduced runs
-config/faults_kill.yaml and config/faults_freeze.yaml with 6 robots, one of them killed (or
-frozen) at 15 s of 40, recorded and reported through swarm_launch (real processes, real DDS, the
+config/faults_kill.yaml and config/faults_freeze.yaml with 5 robots, robot_2 killed (or frozen)
+at 12 s of 30, recorded and reported through swarm_launch (real processes, real DDS, the
 launcher really SIGKILLs the killed robot's process). Judged by the report's faults section and
 world_sim's contact counters: the working robots' lattice error is back below 0.10 (and stays
 below it for 2 s) within 30 simulated seconds of the fault, and no robot touched another robot,
@@ -17,7 +17,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# two 40 s runs of 6 robots: ~1.5 wall minutes each on two idle cores, far more under load
+# two 30 s runs of 5 robots: ~1.2 wall minutes each on two idle cores (~115 s of CPU each), far more under load
 pytestmark = [pytest.mark.timeout(2400)]
 
 
@@ -49,10 +49,10 @@ def test_the_fault_took_effect_and_the_report_marks_it(bench):
     _, out = bench
     summary = json.loads((out / "kill" / "summary.json").read_text())
     assert list(summary["dead_robots"]) == ["robot_2"]
-    assert summary["dead_robots"]["robot_2"] == pytest.approx(15.0)
+    assert summary["dead_robots"]["robot_2"] == pytest.approx(12.0)
     report = json.loads((out / "kill" / "report" / "report.json").read_text())
     (event,) = report["faults"]["events"]
-    assert event["kind"] == "kill" and event["working_robots_after"] == 5 and event["applied_s"] == 15.0
+    assert event["kind"] == "kill" and event["working_robots_after"] == 4 and event["applied_s"] == 12.0
     assert "lattice_error.png" in report["plots"]
     frozen = json.loads((out / "freeze" / "summary.json").read_text())
     robot_2 = next(r for r in frozen["robots"] if r["name"] == "robot_2")
