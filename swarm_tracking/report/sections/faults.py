@@ -214,7 +214,6 @@ def faults_section(run: Run, scenario, sv: dict, d: Derived) -> dict:
             # from when it stays below to the end of the recording (the settling, not the first return)
             "below_to_the_end_s": _below_to_the_end(t, p95, start),
             "recovery_mean_s": m.recovery_time(t, mean, start, end),
-            "recovery_p95_s": rec,  # TEMP: the running benches' old key
             "recovery_with_bodies_s": m.recovery_time(t, bodies, start, end) if bodies is not None else None,
             "peak_p95_after": m.window_stats(p95[until])["max"],
             "peak_mean_after": m.window_stats(mean[until])["max"],
