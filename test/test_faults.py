@@ -212,17 +212,29 @@ def test_an_unplanned_dead_robot_costs_one_timeout_and_is_reported_once():
     assert deaths == [] and barrier.dead == {1: DT_NS} and barrier.late_ticks == [0, 1]
 
 
-def test_a_vanished_publisher_without_commands_is_dead_after_one_timeout():
+def test_a_vanished_publisher_is_still_waited_for_then_dead_after_one_timeout():
     barrier = LockstepBarrier(2, timeout=1.0)
     barrier.open(DT_NS, live=[0, 1], now=0.0)
     assert barrier.poll([DT_NS, DT_NS], now=0.0).done
-    died = []
-    for k, now in ((2, 0.1), (3, 0.6), (4, 1.2), (5, 1.3)):
+    barrier.open(2 * DT_NS, live=[0], now=0.1)  # robot 1's publisher is gone from the graph
+    assert barrier.poll([2 * DT_NS, DT_NS], now=0.1).pending == (1,)  # not skipped silently
+    step = barrier.poll([2 * DT_NS, DT_NS], now=1.1)
+    assert step.timed_out and step.died == (1,) and barrier.late_ticks == [0, 1]
+    for k, now in ((3, 1.2), (4, 1.3)):  # dead: later ticks do not wait for it
         barrier.open(k * DT_NS, live=[0], now=now)
         step = barrier.poll([k * DT_NS, DT_NS], now=now)
-        assert step.done
-        died.append(step.died)
-    assert died == [(), (), (1,), ()] and barrier.dead == {1: 4 * DT_NS}
+        assert step.done and step.died == ()
+    assert barrier.dead == {1: 2 * DT_NS}
+
+
+def test_a_publisher_that_flickers_out_of_the_graph_and_answers_is_not_late():
+    barrier = LockstepBarrier(2, timeout=1.0)
+    barrier.open(DT_NS, live=[0, 1], now=0.0)
+    assert barrier.poll([DT_NS, DT_NS], now=0.0).done
+    barrier.open(2 * DT_NS, live=[0], now=0.1)
+    assert barrier.poll([2 * DT_NS, DT_NS], now=0.2).pending == (1,)
+    step = barrier.poll([2 * DT_NS, 2 * DT_NS], now=0.5)  # its command arrives: the tick is whole
+    assert step.done and step.died == () and barrier.late_ticks == [0, 0] and barrier.dead == {}
 
 
 def test_a_robot_heard_with_a_bad_command_is_late_not_dead():

@@ -10,7 +10,9 @@ Dead robots (issue 11, docs/architecture.md "Faults"): a robot killed by the sce
 (:meth:`LockstepBarrier.kill`) is never waited for again. A robot that dies unplanned must not
 stall the run either: a robot that lets a tick time out (counted late) is declared dead, and so
 is one whose command publisher vanished and that sent no command within one ``timeout`` after
-(the graph may take longer than that to notice a killed process). Later ticks do not wait for a
+(the graph may take longer than that to notice a killed process). A vanished robot is still waited
+for until then: a starved process can drop out of the graph for a moment, and a tick that went on
+without it would depend on timing. Later ticks do not wait for a
 dead robot, so it costs one timeout, not one a tick. Each death is reported once
 (:attr:`BarrierStep.died`). A robot declared dead unplanned that answers the tick it missed, or a
 later one, was only slow: it is waited for again (:attr:`BarrierStep.revived`).
@@ -99,7 +101,11 @@ class LockstepBarrier:
         for i in self.seen - live_set:
             if i not in self.dead:
                 self.vanished.setdefault(i, now)
-        self.live = tuple(i for i in live if i not in self.dead)
+        # a robot whose publisher vanished is still waited for (until the deadline makes it late and
+        # dead): a starved process can drop out of the graph for a moment (DDS liveliness under load
+        # was seen to skip 10-15 % of a robot's commands without a late tick), and skipping it silently
+        # would make the run depend on timing
+        self.live = tuple(sorted(i for i in live_set | self.vanished.keys() if i not in self.dead))
         self.deadline = now + self.timeout
 
     def pending(self, stamps_ns: Sequence[int]) -> tuple[int, ...]:
@@ -134,7 +140,7 @@ class LockstepBarrier:
         if remaining <= 0:
             for i in pending:
                 self.late_ticks[i] += 1
-                if heard_ns is None or heard_ns[i] < self.tick_ns:
+                if (heard_ns is None or heard_ns[i] < self.tick_ns) and i not in died:
                     self._declare_dead(i)
                     died.append(i)
         return BarrierStep(pending, remaining, tuple(died), revived)
