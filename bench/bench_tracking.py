@@ -41,6 +41,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import nekf_swarm
 import numpy as np
 
 from swarm_tracking.report import compute as comp
@@ -122,6 +123,7 @@ def measure(bag: Path, settle: float) -> dict:
         "convergence_s": lattice.get("convergence_time"),
         "odom_position_rmse": estimation.get("odom_position_rmse"),
         "target_velocity_rmse": estimation.get("target_velocity_rmse"),
+        **nekf_swarm.shadow_metrics(estimation),  # the estimator's shadow EKF of the same run
     }
 
 
@@ -155,6 +157,7 @@ def summarize(results: dict) -> dict:
             "none": _ratio(over("nekf_nomis", "odom_position_rmse"), over("ekf_nomis", "odom_position_rmse")),
         },
     }
+    summary.update(nekf_swarm.ratios(results))  # NEKF / its shadow EKF (same run); paired runs as the fallback
     for variant in results:
         summary[variant] = {
             "nearest_mean_m": over(variant, "nearest_mean", True),

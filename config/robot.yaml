@@ -79,6 +79,7 @@
 /**/nekf_estimator:
   ros__parameters:
     filter: nekf                   # nekf | ekf: the neural-network EKF (paper §6, core.nekf) or the plain EKF (comparison runs)
+    shadow_ekf: true               # with filter nekf: also run the plain EKF on the same inputs, on odom_ekf and tracking/target_estimate_ekf (never for control)
     wheel_radius: 0.04             # [0.001, 1.0] m, nominal (Table 1); the world's true value may differ
     wheel_distance: 0.135          # [0.001, 2.0] m, centre to wheel
     wheel_speed_std: 0.05          # [0.0, 10.0] rad/s, process noise of the wheel odometry

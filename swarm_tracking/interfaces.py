@@ -32,6 +32,8 @@ TRACKING_TARGET = "tracking/target"
 INTERACTION_GOAL = "interaction/goal"
 ODOM = "odom"
 TARGET_ESTIMATE = "tracking/target_estimate"
+ODOM_EKF = "odom_ekf"  # nekf_estimator's shadow plain EKF (parameter shadow_ekf): odom's form, for comparison
+TARGET_ESTIMATE_EKF = "tracking/target_estimate_ekf"  # ... and tracking/target_estimate's
 CMD_VEL = "cmd_vel"
 WHEEL_STATE = "wheels/state"
 WHEEL_COMMAND = "wheels/command"
@@ -51,6 +53,8 @@ ROBOT_TOPICS: dict[str, str] = {
     INTERACTION_GOAL: "geometry_msgs/msg/PointStamped",
     ODOM: "nav_msgs/msg/Odometry",
     TARGET_ESTIMATE: "nav_msgs/msg/Odometry",
+    ODOM_EKF: "nav_msgs/msg/Odometry",
+    TARGET_ESTIMATE_EKF: "nav_msgs/msg/Odometry",
     CMD_VEL: "geometry_msgs/msg/TwistStamped",
     WHEEL_STATE: "sensor_msgs/msg/JointState",
     WHEEL_COMMAND: "sensor_msgs/msg/JointState",
@@ -61,7 +65,8 @@ ROBOT_TOPICS: dict[str, str] = {
 SENSOR_TOPICS = ("ir/sweep", "camera/image_raw", "camera/camera_info", "wheels/state")
 
 #: in the table, but a recorder does not wait for them before it says ready
-OPTIONAL_TOPICS = ("servo/status",)
+#: (the shadow EKF's topics: only with filter nekf and shadow_ekf on)
+OPTIONAL_TOPICS = ("servo/status", ODOM_EKF, TARGET_ESTIMATE_EKF)
 
 #: swarm_launch opens world_sim's start gate here once every robot and the recorder are ready
 START_GATE = "/swarm_launch/start"

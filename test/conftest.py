@@ -60,6 +60,7 @@ MODULE_TIERS = {
     "test_runtime": "ros",
     "test_scenario": "unit",
     "test_sensors": "unit",
+    "test_shadow_ekf": "ros",
     "test_servo": "unit",
     "test_swarm_e2e": "e2e",
     "test_swarm_launch_e2e": "e2e",

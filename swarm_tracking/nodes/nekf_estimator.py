@@ -17,6 +17,17 @@ robot, its velocity over the floor in base_link axes, with covariances; child_fr
 ``robot_i/target`` when there is an estimate, "" when there is none). The velocity is the
 hybrid servo's eq. 2 feed-forward v_p_hat.
 
+Shadow EKF (parameter ``shadow_ekf``, default on; issue 10 §4): with ``filter: nekf`` the node also
+runs the plain EKF on the same inputs (the same wheel speeds, the same followed target's range and
+bearing, the same re-initialisations) and publishes its estimates on ``odom_ekf`` and
+``tracking/target_estimate_ekf``, messages of the same form as ``odom`` and
+``tracking/target_estimate``, so one recorded run compares the NEKF with the EKF (report
+section estimation, bench/nekf_swarm.py). Nothing in the robot subscribes to them: the robot's
+control uses the configured filter only, and they are not chain outputs (the launcher's
+connection check does not wait for them; the recorder records them when it sees them). No TF.
+Its cost is the plain EKF's predict and update per tick (bench/bench_nekf.py ``ekf_update_ms``,
+bench/nekf_replay.py ``ms_per_tick``).
+
     ros2 run swarm_tracking nekf_estimator --ros-args -r __ns:=/robot_3
 """
 
@@ -27,10 +38,17 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
-from swarm_tracking.core.ekf import EkfNoise, TargetTrackingEkf, range_bearing
+from swarm_tracking.core.ekf import TargetTrackingEkf
+from swarm_tracking.core.estimator_tick import EstimatorTick, make_filter
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
-from swarm_tracking.core.tracking import gravitational_preference
-from swarm_tracking.interfaces import OBSERVATION_TARGETS, ODOM, TARGET_ESTIMATE, WHEEL_STATE
+from swarm_tracking.interfaces import (
+    OBSERVATION_TARGETS,
+    ODOM,
+    ODOM_EKF,
+    TARGET_ESTIMATE,
+    TARGET_ESTIMATE_EKF,
+    WHEEL_STATE,
+)
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
@@ -48,27 +66,15 @@ class NekfEstimator(RobotNode):
         super().__init__("nekf_estimator", **node_kwargs)
         p = self.params
         self.geometry = OmniGeometry(p.wheel_radius, p.wheel_distance)
-        noise = EkfNoise(
-            wheel_speed_std=p.wheel_speed_std,
-            target_accel_std=p.target_accel_std,
-            range_std=p.range_std,
-            bearing_std=p.bearing_std,
-        )
-        if p.filter == "nekf":
-            from swarm_tracking.core.nekf import NekfConfig, NeuralEkf  # imports torch
-
-            config = NekfConfig(
-                hidden=p.hidden,
-                weight_noise=p.weight_noise,
-                wheel_weight_std=p.wheel_weight_std,
-                target_weight_std=p.target_weight_std,
-                seed=p.network_seed,
-            )
-            self.filter = NeuralEkf(self.geometry, noise, config, reinit_after=p.lost_after)
-        else:
-            self.filter = TargetTrackingEkf(self.geometry, noise, reinit_after=p.lost_after)
-        self.last_stamp_ns: int | None = None
-        self.last_wheel_speeds = np.zeros(3)
+        self.filter = make_filter(p.filter, vars(p))  # nekf imports torch
+        # the plain EKF beside the NEKF on the same inputs (module docstring); never used for control
+        self.shadow: TargetTrackingEkf | None = None
+        if p.filter == "nekf" and p.shadow_ekf:
+            self.shadow = make_filter("ekf", vars(p))
+            # plain publishers, not create_output: nobody in the robot's chain subscribes
+            self.shadow_odom_pub = self.create_publisher(Odometry, ODOM_EKF, self.sensor_qos)
+            self.shadow_estimate_pub = self.create_publisher(Odometry, TARGET_ESTIMATE_EKF, self.sensor_qos)
+        self.tick = EstimatorTick()  # the per-tick use of the inputs (core.estimator_tick)
         self.odom_pub = self.create_output(Odometry, ODOM)
         self.tf = TfBroadcaster(self)  # not in the chain: nobody inside the robot listens
         self.estimate_pub = self.create_output(Odometry, TARGET_ESTIMATE)
@@ -77,19 +83,10 @@ class NekfEstimator(RobotNode):
         self.subscribe_input(PoseArray, OBSERVATION_TARGETS, parse.points, self.join, "targets")
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
-        wheel_speeds = inputs["wheels"][1] if inputs["wheels"] is not None else self.last_wheel_speeds
-        if self.last_stamp_ns is not None and stamp_ns > self.last_stamp_ns:
-            dt = (stamp_ns - self.last_stamp_ns) * 1e-9
-            # encoders give instantaneous speeds: their mean over the interval is the better input
-            self.filter.predict(0.5 * (wheel_speeds + self.last_wheel_speeds), dt)
-        self.last_stamp_ns, self.last_wheel_speeds = stamp_ns, wheel_speeds
-        targets = inputs["targets"]
-        if targets is not None and len(targets):
-            _, followed = gravitational_preference(targets[:, :2])
-            if followed is not None:
-                range_m, bearing = range_bearing(targets[followed, :2])
-                self.filter.update_target(range_m, bearing, target_id=int(targets[followed, 2]))
-        self.publish(stamp_ns, wheel_speeds)
+        wheel_speeds = inputs["wheels"][1] if inputs["wheels"] is not None else None
+        filters = [self.filter] if self.shadow is None else [self.filter, self.shadow]
+        used = self.tick.step(filters, stamp_ns, wheel_speeds, inputs["targets"])
+        self.publish(stamp_ns, used)
 
     def publish(self, stamp_ns: int, wheel_speeds: np.ndarray) -> None:
         stamp = convert.stamp_from_ns(stamp_ns)
@@ -97,19 +94,29 @@ class NekfEstimator(RobotNode):
         twist = (
             corrected_twist(wheel_speeds) if corrected_twist else twist_from_wheel_speeds(wheel_speeds, self.geometry)
         )
-        self.odom_pub.publish(
-            convert.odometry(
-                stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose, twist, self.filter.pose_covariance
-            )
-        )
+        self.odom_pub.publish(self.odometry_message(stamp, self.filter, twist))
         self.tf.send([convert.planar_transform(stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose)])
-        if self.filter.has_target:
-            estimate, cov = self.filter.target_in_robot_frame()
+        self.estimate_pub.publish(self.estimate_message(stamp, self.filter))
+        if self.shadow is not None:
+            plain_twist = twist_from_wheel_speeds(wheel_speeds, self.geometry)
+            self.shadow_odom_pub.publish(self.odometry_message(stamp, self.shadow, plain_twist))
+            self.shadow_estimate_pub.publish(self.estimate_message(stamp, self.shadow))
+
+    def odometry_message(self, stamp, estimator: TargetTrackingEkf, twist) -> Odometry:
+        """``odom``: the pose in robot_i/odom, child robot_i/base_link, with this body twist."""
+        return convert.odometry(
+            stamp, self.frame("odom"), self.frame("base_link"), estimator.pose, twist, estimator.pose_covariance
+        )
+
+    def estimate_message(self, stamp, estimator: TargetTrackingEkf) -> Odometry:
+        """``tracking/target_estimate``: the relative target and its velocity (child "" = none)."""
+        if estimator.has_target:
+            estimate, cov = estimator.target_in_robot_frame()
             position_cov = np.zeros((3, 3))
             position_cov[:2, :2] = cov[:2, :2]
             velocity_cov = np.zeros((3, 3))
             velocity_cov[:2, :2] = cov[2:, 2:]
-            msg = convert.odometry(
+            return convert.odometry(
                 stamp,
                 self.frame("base_link"),
                 self.frame("target"),
@@ -118,9 +125,7 @@ class NekfEstimator(RobotNode):
                 position_cov,
                 velocity_cov,
             )
-        else:
-            msg = convert.odometry(stamp, self.frame("base_link"), NO_ESTIMATE, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-        self.estimate_pub.publish(msg)
+        return convert.odometry(stamp, self.frame("base_link"), NO_ESTIMATE, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
 
 
 def main(args=None) -> int:

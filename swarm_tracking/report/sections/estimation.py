@@ -1,15 +1,48 @@
-"""The estimation section: odometry and target-estimate errors (docs/architecture.md §7)."""
+"""The estimation section: odometry and target-estimate errors (docs/architecture.md §7).
+
+The configured filter's ``odom`` and ``tracking/target_estimate`` against ground truth; when the bag
+also holds nekf_estimator's shadow plain EKF (``odom_ekf``, ``tracking/target_estimate_ekf``,
+parameter ``shadow_ekf``), the same figures for it from the same run (the same inputs, the same
+world, the same trajectories) under ``plain_ekf_baseline``, and the NEKF / EKF ratios.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+from swarm_tracking.interfaces import ODOM, ODOM_EKF, TARGET_ESTIMATE, TARGET_ESTIMATE_EKF
 from swarm_tracking.report import metrics as m
 from swarm_tracking.report.load import Run
 from swarm_tracking.report.sections.common import robot_topics
 
 
 def estimation(run: Run, skipped: list[str]) -> dict:
+    out = _errors(run, ODOM, TARGET_ESTIMATE)
+    if "odom_position_rmse" not in out:
+        skipped.append("odom RMSE: no odom topic")
+    if "target_velocity_rmse" not in out:
+        skipped.append(
+            "target-velocity RMSE: no tracking/target_estimate with an estimate"
+            if run.target_count
+            else "target-velocity RMSE: no targets"
+        )
+    # docs/architecture.md §7 "beside a plain EKF": the estimator's shadow EKF of the same run
+    shadow = _errors(run, ODOM_EKF, TARGET_ESTIMATE_EKF)
+    if not shadow["odom"] and not shadow["target"]:
+        out["plain_ekf_baseline"] = None
+        skipped.append("plain EKF baseline: no odom_ekf / tracking/target_estimate_ekf (shadow_ekf off or filter ekf)")
+        return out
+    shadow["source"] = "nekf_estimator's shadow EKF (same run, same inputs): odom_ekf, tracking/target_estimate_ekf"
+    out["plain_ekf_baseline"] = shadow
+    out["nekf_over_ekf"] = {
+        key: _ratio(out.get(key), shadow.get(key))
+        for key in ("odom_position_rmse", "odom_yaw_rmse", "target_velocity_rmse", "target_position_rmse")
+    }
+    return out
+
+
+def _errors(run: Run, odom_topic: str, estimate_topic: str) -> dict:
+    """Per robot and pooled RMSE of one estimator's odometry and target estimate against ground truth."""
     t, truth_ns = run.truth_t, run.truth_ns
     out: dict = {"odom": {}, "target": {}}
     pos_err_all, yaw_err_all, tv_all, tp_all = [], [], [], []
@@ -17,7 +50,7 @@ def estimation(run: Run, skipped: list[str]) -> dict:
     start_is_t0 = len(truth_ns) and truth_ns[0] == 0
     for i in range(run.robot_count):
         topics = robot_topics(run, i)
-        odom = topics.get("odom")
+        odom = topics.get(odom_topic)
         if odom is not None and len(odom):
             origin = None
             if not start_is_t0:  # recording began after the start: anchor at the first odom message
@@ -33,7 +66,7 @@ def estimation(run: Run, skipped: list[str]) -> dict:
                 "final_position_error": m.finite_or_none(np.hypot(*pe[-1])) if len(pe) else None,
                 "samples": int(len(pe)),
             }
-        est = topics.get("tracking/target_estimate")
+        est = topics.get(estimate_topic)
         if est is not None and len(est) and targets_v is not None:
             valid = est["valid"].astype(bool)
             ia, ib = m.match_stamps(truth_ns, est.stamp)
@@ -59,23 +92,17 @@ def estimation(run: Run, skipped: list[str]) -> dict:
             if start_is_t0
             else "anchored at the first odom message (recording began after the start)"
         )
-    else:
-        skipped.append("odom RMSE: no odom topic")
     if tv_all:
         out["target_velocity_rmse"] = m.rmse(np.concatenate(tv_all))
         out["target_position_rmse"] = m.rmse(np.concatenate(tp_all))
         out["target_truth"] = (
             "the true target nearest the estimated position; velocity by central differences of /world/targets"
         )
-    else:
-        skipped.append(
-            "target-velocity RMSE: no tracking/target_estimate with an estimate"
-            if run.target_count
-            else "target-velocity RMSE: no targets"
-        )
-    # docs/architecture.md §7 "beside a plain EKF": needs a replay run with the plain filter
-    out["plain_ekf_baseline"] = None
     return out
+
+
+def _ratio(a, b) -> float | None:
+    return None if a is None or b is None or not b > 0 else float(a) / float(b)
 
 
 def inverse(pose: np.ndarray) -> np.ndarray:
