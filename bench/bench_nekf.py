@@ -1,7 +1,8 @@
 """Benchmark: NEKF against the plain EKF and dead reckoning (issue 6; paper §6; docs/algorithms.md E).
 
-Seeded core-only runs (no ROS) of the four cases of bench/estimation_cases.py: no model mismatch,
-wheel radius 10 % off, wheel slip, a target on a circle. For each case and estimator:
+Seeded core-only runs (no ROS) of the five cases of bench/estimation_cases.py: no model mismatch,
+wheel radius 10 % off, wheel slip, a target on a circle, the swarm world's per-wheel mismatch.
+For each case and estimator:
 
 - pose RMSE: robot position error (m) in the odom frame against the truth (the world pose
   relative to the start pose), over the whole run;
@@ -22,10 +23,11 @@ measured target positions (odometry + range/bearing) over a 1 s window (choice: 
 
 The headline ratio ``nekf_over_ekf_rmse`` per case (choice, argued): the RMSE the case's
 mismatch acts on, i.e. pose RMSE for wheel_radius and slip (odometry mismatch), target velocity
-RMSE for manoeuvre (target-model mismatch), and for none the worse of the two ratios (the NEKF
+RMSE for manoeuvre (target-model mismatch), pose RMSE for per_wheel, and for none the worse of the two ratios (the NEKF
 must lose on neither). Every ratio is in the table and the JSON.
 
     .venv/bin/python bench/bench_nekf.py [--seeds 4] [--duration 60] [--hidden 8] [--target-accel-std 0.05]
+        [--cases none per_wheel] [--nekf per_wheel=true evidence_noise=30]
 
 Last stdout line: one JSON object with all figures.
 """
@@ -138,8 +140,22 @@ def headline(results):
         pose = r["nekf"]["pose"] / r["ekf"]["pose"]
         velocity = r["nekf"]["velocity"] / r["ekf"]["velocity"]
         r["ratios"] = {"pose": pose, "velocity": velocity}
-        ratios[case] = {"none": max(pose, velocity), "wheel_radius": pose, "slip": pose, "manoeuvre": velocity}[case]
+        ratios[case] = {
+            "none": max(pose, velocity),
+            "wheel_radius": pose,
+            "slip": pose,
+            "manoeuvre": velocity,
+            "per_wheel": pose,
+        }[case]
     return ratios
+
+
+def _field(item: str):
+    key, _, text = item.partition("=")
+    default = getattr(NekfConfig(), key)  # AttributeError names an unknown field
+    if isinstance(default, bool):
+        return key, text.lower() in ("1", "true", "yes")
+    return key, type(default)(text)
 
 
 def main(argv=None) -> int:
@@ -149,9 +165,12 @@ def main(argv=None) -> int:
     parser.add_argument("--hidden", type=int, default=NekfConfig.hidden)
     parser.add_argument("--target-accel-std", type=float, default=EkfNoise.target_accel_std)
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
+    parser.add_argument(
+        "--nekf", nargs="+", default=[], metavar="FIELD=VALUE", help="NekfConfig fields to override (per_wheel=true)"
+    )
     options = parser.parse_args(argv)
     noise = EkfNoise(target_accel_std=options.target_accel_std)
-    config = NekfConfig()
+    config = replace(NekfConfig(), **dict(_field(item) for item in options.nekf))
     start = time.perf_counter()
     results = benchmark(options.seeds, options.duration, options.hidden, noise, config, options.cases)
     ratios = headline(results)
@@ -180,6 +199,7 @@ def main(argv=None) -> int:
         "seeds": options.seeds,
         "duration_s": options.duration,
         "hidden": options.hidden,
+        "nekf_overrides": options.nekf,
         "target_accel_std": options.target_accel_std,
         "nekf_over_ekf_rmse": ratios,
         "nekf_update_ms": nekf_ms,

@@ -22,7 +22,11 @@ Cases (choice, the issue names them):
                     ``w * (1 - s(w))`` of a wheel speed ``w`` the encoder reads,
                     ``s(w) = slip_max * |w| / (|w| + slip_half)`` (nonlinear on purpose);
   ``manoeuvre``     nominal robot, target on a circle of 0.8 m at 0.3 m/s (0.11 m/s^2
-                    centripetal, the CV model's blind spot).
+                    centripetal, the CV model's blind spot);
+  ``per_wheel``     the swarm world's mismatch (core.world, scenario ``mismatch``, its default
+                    stds): each wheel its own true radius ``r (1 + e_j)``, e_j ~ N(0, 0.03^2), and
+                    encoder scale ``1 + k_j``, k_j ~ N(0, 0.02^2), both clipped at 3 std: three
+                    different linear errors, which one function shared by the wheels cannot fit.
 Ground truth is expressed in the robot's odom frame: the world pose relative to the start pose.
 """
 
@@ -36,7 +40,7 @@ import numpy as np
 from swarm_tracking.core.geometry import rotation, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, wheel_speeds_from_twist
 
-CASES = ("none", "wheel_radius", "slip", "manoeuvre")
+CASES = ("none", "wheel_radius", "slip", "manoeuvre", "per_wheel")
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,8 @@ class CaseSettings:
     wheel_radius_error: float = 0.10  # the wheel_radius case: true = (1 + this) * nominal
     slip_max: float = 0.25  # the slip case
     slip_half: float = 8.0  # rad/s at which half of slip_max is reached
+    per_wheel_radius_error: float = 0.03  # the per_wheel case (config/default.yaml mismatch.wheel_radius_error)
+    per_wheel_encoder_error: float = 0.02  # ... mismatch.encoder_scale_error
     line_speed: float = 0.15  # m/s, straight target
     circle_radius: float = 0.8  # m
     circle_speed: float = 0.3  # m/s
@@ -119,6 +125,11 @@ def simulate(case: str, seed: int, settings: CaseSettings | None = None) -> Case
     )
     truth = OmniGeometry(true_radius, nominal.wheel_distance, nominal.wheel_angles)
     target_at = _target_trajectory(case, settings, rng)
+    wheel_factor = np.ones(3)  # per_wheel: encoder reading per nominal rolling speed
+    if case == "per_wheel":
+        e = np.clip(rng.standard_normal(3), -3.0, 3.0) * settings.per_wheel_radius_error
+        k = np.clip(rng.standard_normal(3), -3.0, 3.0) * settings.per_wheel_encoder_error
+        wheel_factor = (1.0 + k) / (1.0 + e)
     params = (
         rng.uniform(1.2, 1.6),
         rng.uniform(0.2, 0.5),
@@ -163,7 +174,7 @@ def simulate(case: str, seed: int, settings: CaseSettings | None = None) -> Case
         if case == "slip":
             encoder_true = _slipping_wheel_speeds(rolling, settings)
         else:
-            encoder_true = rolling
+            encoder_true = rolling * wheel_factor
         for _ in range(settings.substeps):
             pose[:2] += rotation(pose[2] + 0.5 * yaw_rate * h) @ body_v * h
             pose[2] = float(wrap_angle(pose[2] + yaw_rate * h))

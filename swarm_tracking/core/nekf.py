@@ -111,6 +111,10 @@ class NekfConfig:
     evidence_noise: float = 30.0
     evidence_threshold: float = 2.0  # Wald statistic of the wheel block below which its gated Q_w is off
     target_evidence_threshold: float = 4.0  # the same for the target block
+    # wheel block: one network per wheel (True) or one shared by the three wheels (False, the first design)
+    per_wheel: bool = False
+    # the network's Jacobians: "analytic" (CorrectionMlp.evaluate_analytic, numpy) or "autograd" (torch)
+    jacobian: str = "autograd"
 
 
 class CorrectionMlp:
@@ -139,22 +143,34 @@ class CorrectionMlp:
     row's gradient (the previous engineer measured ~3x faster than torch.func.jacrev here).
     """
 
-    def __init__(self, hidden: int):
+    def __init__(self, hidden: int, wheel_nets: int = 1):
+        if wheel_nets not in (1, 3):
+            raise ValueError(f"wheel_nets must be 1 (shared) or 3 (one per wheel), got {wheel_nets}")
         self.hidden = h = int(hidden)
-        self.wheel_block = slice(0, 2 * h)
-        self.target_block = slice(2 * h, 6 * h)
-        self.first_layer = np.r_[np.arange(0, h), np.arange(2 * h, 4 * h)]
-        self.output_layer = np.r_[np.arange(h, 2 * h), np.arange(4 * h, 6 * h)]
-        self.size = 6 * h
+        self.wheel_nets = n = int(wheel_nets)
+        o = 2 * h * n  # the target block's offset
+        self.target_offset = o
+        self.wheel_block = slice(0, o)
+        self.target_block = slice(o, o + 4 * h)
+        wheel_first = np.concatenate([np.arange(2 * h * j, 2 * h * j + h) for j in range(n)])
+        wheel_output = wheel_first + h
+        self.first_layer = np.r_[wheel_first, np.arange(o, o + 2 * h)]
+        self.output_layer = np.r_[wheel_output, np.arange(o + 2 * h, o + 4 * h)]
+        self.size = o + 4 * h
+        # wheel j's sub-block: its own (wheel_nets 3) or the shared one
+        self._net_of_wheel = np.arange(3) if n == 3 else np.zeros(3, dtype=int)
         self._eye = torch.eye(N_OUTPUTS, dtype=torch.float64)
 
     def initial_weights(self, seed: int) -> np.ndarray:
         """Hidden layer: Xavier-uniform per block from a seeded generator; output layer: 0."""
-        h = self.hidden
+        h, o = self.hidden, self.target_offset
         generator = torch.Generator().manual_seed(int(seed))
         w = torch.zeros(self.size, dtype=torch.float64)
-        w[0:h] = (torch.rand(h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * np.sqrt(6.0 / (1 + h))
-        w[2 * h : 4 * h] = (torch.rand(2 * h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * np.sqrt(
+        for j in range(self.wheel_nets):
+            w[2 * h * j : 2 * h * j + h] = (torch.rand(h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * (
+                np.sqrt(6.0 / (1 + h))
+            )
+        w[o : o + 2 * h] = (torch.rand(2 * h, generator=generator, dtype=torch.float64) * 2.0 - 1.0) * np.sqrt(
             6.0 / (2 + h)
         )
         return w.numpy().copy()
@@ -166,13 +182,20 @@ class CorrectionMlp:
         std[self.first_layer] *= first_layer
         return std
 
+    def _wheel_layers(self, w):
+        """(W1, W2) of each wheel, (..., 3, h) (a view of the shared block when wheel_nets is 1)."""
+        h = self.hidden
+        blocks = w[..., : self.target_offset].reshape(*w.shape[:-1], self.wheel_nets, 2 * h)
+        blocks = blocks[..., self._net_of_wheel, :]
+        return blocks[..., :h], blocks[..., h:]
+
     def forward(self, w: torch.Tensor, wheels: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
         """Batched: w (B, n_w), wheels (B, 3), velocity (B, 2) -> (B, 5) (normalised units)."""
-        h = self.hidden
-        w1, w2 = w[:, 0:h], w[:, h : 2 * h]
-        wheel_out = (torch.tanh(wheels.unsqueeze(2) * w1.unsqueeze(1)) * w2.unsqueeze(1)).sum(2)  # (B, 3)
-        w1t = w[:, 2 * h : 4 * h].reshape(-1, h, 2)
-        w2t = w[:, 4 * h : 6 * h].reshape(-1, 2, h)
+        h, o = self.hidden, self.target_offset
+        w1, w2 = self._wheel_layers(w)  # (B, 3, h)
+        wheel_out = (torch.tanh(wheels.unsqueeze(2) * w1) * w2).sum(2)  # (B, 3)
+        w1t = w[:, o : o + 2 * h].reshape(-1, h, 2)
+        w2t = w[:, o + 2 * h : o + 4 * h].reshape(-1, 2, h)
         target_out = torch.bmm(w2t, torch.tanh(torch.bmm(w1t, velocity.unsqueeze(2)))).squeeze(2)  # (B, 2)
         return torch.cat([wheel_out, target_out], dim=1)
 
@@ -186,7 +209,7 @@ class CorrectionMlp:
         return out[0].numpy().copy()
 
     def evaluate(self, w: np.ndarray, wheels: np.ndarray, velocity: np.ndarray):
-        """(out (5,), d out / d w (5, n_w), d out / d velocity (5, 2)) by autograd."""
+        """(out (5,), d out / d w (5, n_w), d out / d velocity (5, 2)) by torch autograd."""
         w_rep = torch.as_tensor(np.asarray(w, float)).expand(N_OUTPUTS, self.size).clone().requires_grad_(True)
         v_rep = torch.as_tensor(np.asarray(velocity, float)).expand(N_OUTPUTS, 2).clone().requires_grad_(True)
         wheels_rep = torch.as_tensor(np.asarray(wheels, float)).expand(N_OUTPUTS, 3)
@@ -195,6 +218,44 @@ class CorrectionMlp:
         w_grad, v_grad = w_rep.grad, v_rep.grad
         assert w_grad is not None and v_grad is not None  # both require grad and reach the output
         return out[0].detach().numpy().copy(), w_grad.numpy().copy(), v_grad.numpy().copy()
+
+    def evaluate_analytic(self, w: np.ndarray, wheels: np.ndarray, velocity: np.ndarray):
+        """:meth:`evaluate` in closed form with numpy (the same network, the same three results).
+
+        Wheel block ``out_j = sum_i W2_i tanh(W1_i u_j)``: ``d out_j / d W1_i = W2_i (1 - t_ji^2) u_j``,
+        ``d out_j / d W2_i = t_ji``. Target block ``a = W2t tanh(W1t v)``: ``d a_r / d W1t_ik =
+        W2t_ri (1 - tt_i^2) v_k``, ``d a_r / d W2t_r'i = [r = r'] tt_i``, ``d a / d v = W2t diag(1 -
+        tt^2) W1t``. Why (issue 9): torch's per-call overhead (tensor creation, autograd graph,
+        backward) was most of a NEKF step for a network this small; test_nekf checks this against
+        autograd and finite differences. Agrees with autograd to float64 rounding, not bit for bit.
+        """
+        h, o = self.hidden, self.target_offset
+        w = np.asarray(w, float)
+        u = np.asarray(wheels, float)
+        v = np.asarray(velocity, float)
+        out = np.zeros(N_OUTPUTS)
+        d_w = np.zeros((N_OUTPUTS, self.size))
+        d_v = np.zeros((N_OUTPUTS, 2))
+        w1, w2 = self._wheel_layers(w)  # (3, h)
+        t = np.tanh(u[:, None] * w1)  # (3, h)
+        out[0:3] = (t * w2).sum(1)
+        d_first = w2 * (1.0 - t * t) * u[:, None]
+        if self.wheel_nets == 1:
+            d_w[0:3, 0:h] = d_first
+            d_w[0:3, h : 2 * h] = t
+        else:
+            for j in range(3):
+                d_w[j, 2 * h * j : 2 * h * j + h] = d_first[j]
+                d_w[j, 2 * h * j + h : 2 * h * (j + 1)] = t[j]
+        w1t, w2t = w[o : o + 2 * h].reshape(h, 2), w[o + 2 * h : o + 4 * h].reshape(2, h)
+        tt = np.tanh(w1t @ v)  # (h,)
+        out[3:5] = w2t @ tt
+        slope = w2t * (1.0 - tt * tt)  # (2, h): d a_r / d (W1t v)_i
+        d_w[3:5, o : o + 2 * h] = (slope[:, :, None] * v[None, None, :]).reshape(2, 2 * h)
+        d_w[3, o + 2 * h : o + 3 * h] = tt
+        d_w[4, o + 3 * h : o + 4 * h] = tt
+        d_v[3:5] = slope @ w1t
+        return out, d_w, d_v
 
 
 REFERENCE_WHEEL = np.array([0.3, 0.6, 1.0])  # normalised wheel speeds (3, 6, 10 rad/s) at which the gate looks
@@ -219,7 +280,9 @@ class NeuralEkf(TargetTrackingEkf):
     ):
         torch.set_num_threads(1)  # 2 cores shared by many processes; also keeps runs reproducible
         self.config = config if config is not None else NekfConfig()
-        self.net = CorrectionMlp(self.config.hidden)
+        if self.config.jacobian not in ("analytic", "autograd"):
+            raise ValueError(f"NekfConfig.jacobian must be 'analytic' or 'autograd', got {self.config.jacobian!r}")
+        self.net = CorrectionMlp(self.config.hidden, 3 if self.config.per_wheel else 1)
         self.extra_states = self.net.size
         self.weights_slice = slice(STATE_DIM, STATE_DIM + self.net.size)
         c = self.config
@@ -269,7 +332,8 @@ class NeuralEkf(TargetTrackingEkf):
         n = len(x)
         twist = self._twist_per_wheel_speed @ wheel_speeds
         velocity = x[TARGET_VELOCITY] if self.has_target else np.zeros(2)
-        out, d_out_d_w, d_out_d_v = self.net.evaluate(
+        evaluate = self.net.evaluate_analytic if c.jacobian == "analytic" else self.net.evaluate
+        out, d_out_d_w, d_out_d_v = evaluate(
             x[self.weights_slice], wheel_speeds / c.wheel_speed_scale, velocity / c.target_velocity_scale
         )
         if not self.has_target:  # no target state to correct (its covariance is a placeholder)
@@ -312,16 +376,22 @@ class NeuralEkf(TargetTrackingEkf):
         ``P_w`` the block's weight covariance): how far the correction is from zero in the
         filter's own standard deviations. Closed form (the block is ``W2 tanh(W1 x)``), numpy:
         this is bookkeeping of the gate, not part of the filter's linearisation."""
-        h = self.net.hidden
+        h, o = self.net.hidden, self.net.target_offset
         x, P = self._kf.x[self.weights_slice], self._kf.P[self.weights_slice, self.weights_slice]
         stats = np.zeros(2)
-        # wheel block at normalised wheel speeds REFERENCE_WHEEL: out_j = sum_i w2_i tanh(w1_i u_j)
-        w1, w2 = x[0:h], x[h : 2 * h]
-        t = np.tanh(np.outer(REFERENCE_WHEEL, w1))  # (3, h)
-        J = np.hstack([w2 * (1.0 - t * t) * REFERENCE_WHEEL[:, None], t])
-        stats[0] = _wald(t @ w2, J, P[self.net.wheel_block, self.net.wheel_block])
+        # wheel block at normalised wheel speeds REFERENCE_WHEEL: out_j = sum_i w2_i tanh(w1_i u_j),
+        # each wheel network's outputs there (one shared, or one per wheel)
+        outputs, rows = [], []
+        for j in range(self.net.wheel_nets):
+            w1, w2 = x[2 * h * j : 2 * h * j + h], x[2 * h * j + h : 2 * h * (j + 1)]
+            t = np.tanh(np.outer(REFERENCE_WHEEL, w1))  # (3, h)
+            row = np.zeros((len(REFERENCE_WHEEL), o))
+            row[:, 2 * h * j : 2 * h * (j + 1)] = np.hstack([w2 * (1.0 - t * t) * REFERENCE_WHEEL[:, None], t])
+            outputs.append(t @ w2)
+            rows.append(row)
+        stats[0] = _wald(np.concatenate(outputs), np.vstack(rows), P[self.net.wheel_block, self.net.wheel_block])
         # target block at normalised velocity REFERENCE_VELOCITY: a = W2t tanh(W1t v)
-        w1t, w2t = x[2 * h : 4 * h].reshape(h, 2), x[4 * h : 6 * h].reshape(2, h)
+        w1t, w2t = x[o : o + 2 * h].reshape(h, 2), x[o + 2 * h : o + 4 * h].reshape(2, h)
         tt = np.tanh(w1t @ REFERENCE_VELOCITY)  # (h,)
         d_first = (w2t * (1.0 - tt * tt))[:, :, None] * REFERENCE_VELOCITY[
             None, None, :
