@@ -5,7 +5,8 @@ world_sim hashes its ground-truth stream (robot poses then target poses of every
 bytes, sha256) into its summary. GROUND_TRUTH_SHA256 was first recorded on main before the speed
 work of issue 9 (d122df1: d873b6cf...), which left it unchanged; issue 10 changed behaviour on
 purpose (the world's per-robot wheel mismatch on by default, eq. 2's translation feed-forward, the
-target standoff, s1/s2 among robots bound for the same target) and recorded it anew. A change
+target standoff, s1/s2 among robots bound for the same target) and recorded it anew; the NEKF's
+closed-form network Jacobians (issue 10, equal to torch autograd to 1e-15, not bit for bit) once more. A change
 that is meant to change behaviour (physics, controllers, sensor models, the scenario) must update
 the constant on purpose and say so in its commit; a speed change must leave it alone.
 """
@@ -20,7 +21,7 @@ pytestmark = [pytest.mark.timeout(600)]
 ROBOTS, SEED, DURATION = 3, 5, 3.0
 
 #: sha256 of the ground truth of 3 robots, seed 5, 3 s (60 ticks) of the default scenario.
-GROUND_TRUTH_SHA256 = "d6a772b4c76e07020ab5d74e25f0f3628a27c7a7b055a6cac63c5e0ec5c364d8"
+GROUND_TRUTH_SHA256 = "288b9f6183560191fcc26980840c3e9dce0c66d58586f73ea37ee3d2f3d29d47"
 
 
 def test_short_lockstep_run_reproduces_the_recorded_ground_truth(tmp_path, ros_env):

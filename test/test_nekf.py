@@ -118,7 +118,7 @@ def test_no_learning_from_still_wheels_and_no_target():
     assert np.all(fresh.last_correction[3:] == 0.0)
 
 
-weights = st.lists(st.floats(-1.0, 1.0), min_size=48, max_size=48).map(np.array)
+weights = st.lists(st.floats(-1.0, 1.0), min_size=80, max_size=80).map(np.array)  # the larger (per_wheel) layout
 states = st.tuples(
     st.floats(-5, 5),
     st.floats(-5, 5),
@@ -131,14 +131,24 @@ states = st.tuples(
 wheel_speeds = st.tuples(*[st.floats(-15, 15)] * 3).map(np.array)
 
 
-@settings(max_examples=40, deadline=None)
-@given(states, weights, wheel_speeds)
-def test_prediction_jacobian_with_autograd_matches_finite_differences(x7, w, u):
-    """F + d(x_uNet)/dx of eq. 3, including d NN / d w from torch autograd, against central
-    differences of the full prediction f_true + NN."""
-    nekf = NeuralEkf()
+@pytest.mark.parametrize(
+    "config",
+    [
+        NekfConfig(),
+        NekfConfig(jacobian="autograd"),
+        NekfConfig(per_wheel=True),
+        NekfConfig(per_wheel=True, jacobian="autograd"),
+    ],
+    ids=["analytic", "autograd", "per_wheel_analytic", "per_wheel_autograd"],
+)
+@settings(max_examples=25, deadline=None)
+@given(x7=states, w_all=weights, u=wheel_speeds)
+def test_prediction_jacobian_matches_finite_differences(config, x7, w_all, u):
+    """F + d(x_uNet)/dx of eq. 3, including d NN / d w (closed form, or torch autograd), against
+    central differences of the full prediction f_true + NN; shared and per-wheel networks."""
+    nekf = NeuralEkf(config=config)
     nekf.has_target = True
-    x = np.r_[x7, w]
+    x = np.r_[x7, w_all[: nekf.net.size]]
 
     def predicted(state):
         x_next, F, _ = nekf.motion_model(state, u, TICK)
@@ -153,6 +163,20 @@ def test_prediction_jacobian_with_autograd_matches_finite_differences(x7, w, u):
         diff = predicted(x + step)[0] - predicted(x - step)[0]
         diff[2] = wrap_angle(diff[2])
         np.testing.assert_allclose(jacobian[:, i], diff / (2 * h), atol=1e-6)
+
+
+@pytest.mark.parametrize("wheel_nets", [1, 3])
+@settings(max_examples=40, deadline=None)
+@given(w_all=weights, u=wheel_speeds, v=st.tuples(st.floats(-2, 2), st.floats(-2, 2)).map(np.array))
+def test_closed_form_network_jacobians_equal_torch_autograd(wheel_nets, w_all, u, v):
+    """CorrectionMlp.evaluate_analytic (numpy, the default) against torch autograd of the torch
+    network (CorrectionMlp.forward): outputs and both Jacobians to float64 rounding."""
+    from swarm_tracking.core.nekf import CorrectionMlp
+
+    net = CorrectionMlp(8, wheel_nets)
+    w = w_all[: net.size]
+    for a, b in zip(net.evaluate_analytic(w, u / 10, v), net.evaluate(w, u / 10, v), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
 
 
 @settings(max_examples=30, deadline=None)

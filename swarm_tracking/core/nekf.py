@@ -25,9 +25,11 @@ network's shape and why.
 Update (eq. 5): the EKF update of core.ekf (range and bearing, residual wrapped), through
 filterpy; the measurement does not depend on the weights, so they are corrected through their
 cross-covariance with the relative target built up by the prediction Jacobian ``d NN / d w``
-(and ``d NN / d x``), which torch autograd provides (one backward pass for all output rows, see
-:class:`CorrectionMlp`). The weights are thus trained by the filter itself, online (docs/algorithms.md
-E's main form); the pose follows through its cross-covariance with the weights.
+(and ``d NN / d x``), in closed form (:meth:`CorrectionMlp.evaluate_analytic`, the default; torch
+autograd with ``NekfConfig.jacobian = "autograd"``, one backward pass for all output rows: the
+first version, 0.72 ms against 0.09 ms per evaluation, docs/algorithms.md E). The weights are
+thus trained by the filter itself, online (docs/algorithms.md E's main form); the pose follows
+through its cross-covariance with the weights.
 
 Priors and Q_w: evidence-gated learning (choice, measured with bench/bench_nekf.py). The
 weights start with the output layer at zero (the NEKF starts as the EKF). Without a mismatch
@@ -114,7 +116,7 @@ class NekfConfig:
     # wheel block: one network per wheel (True) or one shared by the three wheels (False, the first design)
     per_wheel: bool = False
     # the network's Jacobians: "analytic" (CorrectionMlp.evaluate_analytic, numpy) or "autograd" (torch)
-    jacobian: str = "autograd"
+    jacobian: str = "analytic"
 
 
 class CorrectionMlp:
@@ -125,7 +127,10 @@ class CorrectionMlp:
     - wheel block: ``dw_j = W2 . tanh(W1 * w_j)``, one input and one output, the *same*
       weights for the three wheels (the wheels are alike; one function learnt from three
       wheels' data, and a twist correction that the kinematics couple, instead of three free
-      twist components of which yaw is barely observable from one target);
+      twist components of which yaw is barely observable from one target). With
+      ``wheel_nets = 3`` (``NekfConfig.per_wheel``) each wheel has its own ``W1_j, W2_j``:
+      the swarm world's mismatch (core.world) is a different scale per wheel (its own radius
+      and encoder scale), which one shared odd function cannot fit (the common part only);
     - target block: ``a = W2t tanh(W1t v)``, the target velocity in, the acceleration out.
 
     No biases: the network is odd and ``NN(0) = 0``. A constant output (a velocity drift of the
@@ -136,11 +141,12 @@ class CorrectionMlp:
     measurement; letting one depend on the other's inputs would let each absorb the other's
     errors.
 
-    Layout of ``w``: W1 (hidden), W2 (hidden) of the wheel block, W1t (hidden x 2), W2t
-    (2 x hidden), row-major. :meth:`evaluate` returns the five outputs and, from torch
-    autograd, ``d out / d w`` and ``d out / d v``: the network is evaluated once per output row
-    on a replicated weight tensor and one backward pass of ``sum_i out_i[i]`` yields every
-    row's gradient (the previous engineer measured ~3x faster than torch.func.jacrev here).
+    Layout of ``w``: W1 (hidden), W2 (hidden) of the wheel block (per wheel, wheel 0 first, when
+    ``wheel_nets`` is 3), W1t (hidden x 2), W2t (2 x hidden), row-major. :meth:`evaluate`
+    returns the five outputs and, from torch autograd, ``d out / d w`` and ``d out / d v``: the
+    network is evaluated once per output row on a replicated weight tensor and one backward pass
+    of ``sum_i out_i[i]`` yields every row's gradient (~3x faster than torch.func.jacrev here);
+    :meth:`evaluate_analytic` gives the same in closed form (the default, ~8x faster again).
     """
 
     def __init__(self, hidden: int, wheel_nets: int = 1):
@@ -307,9 +313,9 @@ class NeuralEkf(TargetTrackingEkf):
 
     def wheel_speed_correction(self, wheel_speeds) -> np.ndarray:
         """The learnt ``dw`` (rad/s) for these encoder wheel speeds (no target involved)."""
-        out = self.net.output(
-            self.weights, np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale, np.zeros(2)
-        )
+        evaluate = self.net.evaluate_analytic if self.config.jacobian == "analytic" else self.net.output
+        out = evaluate(self.weights, np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale, np.zeros(2))
+        out = out[0] if isinstance(out, tuple) else out
         return out[:3] * self.config.wheel_correction_scale
 
     def corrected_twist(self, wheel_speeds) -> np.ndarray:

@@ -190,6 +190,14 @@ def format_table(report: dict) -> str:
             + ", position "
             + _f(est.get("target_position_rmse"), ".3f", " m"),
         ]
+        ratio = est.get("nekf_over_ekf") or {}
+        if ratio:  # the estimator's shadow EKF of the same run (report section estimation)
+            lines.append(
+                "  NEKF / shadow EKF (same run): odom position "
+                + _f(ratio.get("odom_position_rmse"), ".3f")
+                + ", target velocity "
+                + _f(ratio.get("target_velocity_rmse"), ".3f")
+            )
     sv = report.get("servo", {}).get("rmse")
     if sv:
         lines.append(
