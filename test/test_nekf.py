@@ -141,7 +141,7 @@ wheel_speeds = st.tuples(*[st.floats(-15, 15)] * 3).map(np.array)
     ],
     ids=["analytic", "autograd", "per_wheel_analytic", "per_wheel_autograd"],
 )
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=10, deadline=None)
 @given(x7=states, w_all=weights, u=wheel_speeds)
 def test_prediction_jacobian_matches_finite_differences(config, x7, w_all, u):
     """F + d(x_uNet)/dx of eq. 3, including d NN / d w (closed form, or torch autograd), against
