@@ -92,6 +92,7 @@
     wheel_weight_std: 0.06         # [0.0, 10.0] NEKF: prior std of the wheel block's output weights (hidden layer: 0.1 of it)
     target_weight_std: 0.1         # [0.0, 10.0] NEKF: prior std of the target block's output weights (hidden layer: 0.1 of it)
     network_seed: 0                # [0, 1000000] NEKF: seed of the hidden layer's initial weights
+    per_wheel_network: false       # NEKF: one wheel network per wheel (the swarm world's per-wheel mismatch); false = one shared by the three wheels
 
 /**/base_driver:
   ros__parameters:
