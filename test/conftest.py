@@ -56,6 +56,7 @@ MODULE_TIERS = {
     "test_replay": "proc",
     "test_replay_rosbag2": "proc",
     "test_report": "unit",
+    "test_report_estimation": "unit",
     "test_robot_nodes": "proc",
     "test_runtime": "ros",
     "test_scenario": "unit",
