@@ -79,6 +79,7 @@
 /**/nekf_estimator:
   ros__parameters:
     filter: nekf                   # nekf | ekf: the neural-network EKF (paper §6, core.nekf) or the plain EKF (comparison runs)
+    shadow_ekf: true               # with filter nekf: also run the plain EKF on the same inputs, on odom_ekf and tracking/target_estimate_ekf (never for control)
     wheel_radius: 0.04             # [0.001, 1.0] m, nominal (Table 1); the world's true value may differ
     wheel_distance: 0.135          # [0.001, 2.0] m, centre to wheel
     wheel_speed_std: 0.05          # [0.0, 10.0] rad/s, process noise of the wheel odometry
@@ -91,6 +92,7 @@
     wheel_weight_std: 0.06         # [0.0, 10.0] NEKF: prior std of the wheel block's output weights (hidden layer: 0.1 of it)
     target_weight_std: 0.1         # [0.0, 10.0] NEKF: prior std of the target block's output weights (hidden layer: 0.1 of it)
     network_seed: 0                # [0, 1000000] NEKF: seed of the hidden layer's initial weights
+    per_wheel_network: false       # NEKF: one wheel network per wheel (the swarm world's per-wheel mismatch); false = one shared by the three wheels
 
 /**/base_driver:
   ros__parameters:
