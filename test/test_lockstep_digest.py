@@ -5,8 +5,12 @@ world_sim hashes its ground-truth stream (robot poses then target poses of every
 bytes, sha256) into its summary. GROUND_TRUTH_SHA256 was first recorded on main before the speed
 work of issue 9 (d122df1: d873b6cf...), which left it unchanged; issue 10 changed behaviour on
 purpose (the world's per-robot wheel mismatch on by default, eq. 2's translation feed-forward, the
-target standoff, s1/s2 among robots bound for the same target) and recorded it anew; the NEKF's
-closed-form network Jacobians (issue 10, equal to torch autograd to 1e-15, not bit for bit) once more. A change
+target standoff, s1/s2 among robots bound for the same target) and recorded it anew. On
+2026-12-18 the recorded d6a772b4... no longer came out of a fresh setup of unchanged main
+(288b9f61..., deterministic, three developers; not numpy 2.4.5 vs 2.4.6 nor OpenCV 5.0 vs 5.1, so
+another unpinned dependency or this machine's CPU, AMD EPYC without AVX-512): constraints.txt now
+pins every dependency and the constant is today's. The NEKF's closed-form Jacobians (equal to
+autograd to 1e-15) leave this 3 s run's ground truth unchanged. A change
 that is meant to change behaviour (physics, controllers, sensor models, the scenario) must update
 the constant on purpose and say so in its commit; a speed change must leave it alone.
 """
