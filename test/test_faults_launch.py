@@ -62,9 +62,10 @@ def shm_cleanup():
 
 @pytest.fixture(scope="module")
 def kill_runs(tmp_path_factory, ros_env):
-    first = launch(tmp_path_factory.mktemp("kill") / "a", ros_env, "--fault", f"kill:robot_2@{KILL_AT}", record=True)
+    first_dir = tmp_path_factory.mktemp("kill") / "a"
+    first = launch(first_dir, ros_env, "--fault", f"kill:robot_2@{KILL_AT}", record=True)
     second = launch(tmp_path_factory.mktemp("kill") / "b", ros_env, "--fault", f"kill:robot_2@{KILL_AT}")
-    return first, second, tmp_path_factory
+    return first, second, first_dir
 
 
 def test_a_planned_kill_ends_its_process_and_the_run_goes_on(kill_runs):
@@ -95,8 +96,8 @@ def test_the_killed_robots_body_stays_in_the_world(kill_runs):
 
     from swarm_tracking.bag.reader import BagReader
 
-    _, _, factory = kill_runs
-    bag = next(p for p in factory.getbasetemp().rglob("metadata.yaml")).parent
+    _, _, bag = kill_runs  # the recorded run's own directory (a search of the basetemp could find
+    # another module's bag: pytest-xdist workers share one basetemp per worker)
     poses = [deserialize_message(m.data, PoseArray) for m in BagReader(bag).messages(["/world/robots"])]
     assert len(poses) == TICKS + 1 and all(len(p.poses) == ROBOTS for p in poses)
     after = [(p.poses[2].position.x, p.poses[2].position.y) for p in poses[int(KILL_AT * 20) + 40 :]]
