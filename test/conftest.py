@@ -61,6 +61,7 @@ MODULE_TIERS = {
     "test_faults_launch": "e2e",
     "test_fuzz_nodes": "ros",
     "test_interaction": "unit",
+    "test_intra_process": "ros",
     "test_launch": "unit",
     "test_layers": "unit",
     "test_lockstep_barrier": "unit",

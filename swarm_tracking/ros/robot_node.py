@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from swarm_tracking.core.config_files import node_parameter_defaults
-from swarm_tracking.ros import convert
+from swarm_tracking.ros import convert, intra
 from swarm_tracking.ros.params import declare_all, watch_parameters
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
 
@@ -203,8 +203,11 @@ class RobotNode(Node):
         self._diagnostics_pub.publish(arr)
 
     def create_output(self, msg_type, topic: str):
-        """A publisher of the robot's internal chain (sensor QoS of the mode)."""
-        publisher = self.create_publisher(msg_type, topic, self.sensor_qos)
+        """A publisher of the robot's internal chain (sensor QoS of the mode), with in-process
+        delivery to the nodes of the same process (ros.intra: the subscriber gets this message
+        object; DDS only carries it when a subscriber outside the process is matched). A node
+        builds a new message for every publish and never changes one it has published."""
+        publisher = intra.create_publisher(self, msg_type, topic, self.sensor_qos)
         self.internal_publishers.append(publisher)
         return publisher
 
@@ -239,7 +242,8 @@ class RobotNode(Node):
         self, msg_type, topic: str, parse: Callable[[Any], Any], join: StampJoin, key: str, qos=None
     ) -> None:
         """Subscribe ``topic``; each message goes through ``parse`` (which may raise DropInput)
-        into ``join`` under ``key``.
+        into ``join`` under ``key``. A publisher of the same process delivers in-process
+        (ros.intra): ``parse`` gets the publisher's own object and must not change it.
 
         A message dropped for its content (NaN, size, encoding) still ends its tick in lockstep:
         the join gets None for it, so the node answers that tick with "no data" instead of
@@ -269,7 +273,7 @@ class RobotNode(Node):
             newest[0] = stamp_ns
             join.add(key, stamp_ns, parsed)
 
-        self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
+        intra.create_subscription(self, msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
 
     def _guarded(self, callback: Callable[[int, dict], None]) -> Callable[[int, dict], None]:
         def run(stamp_ns: int, values: dict) -> None:

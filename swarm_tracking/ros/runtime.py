@@ -17,6 +17,7 @@ import inspect
 import os
 import threading
 import time
+from collections import deque
 from contextlib import ExitStack
 
 import rclpy
@@ -27,6 +28,7 @@ from rclpy.subscription import Subscription
 from rclpy.utilities import timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
 
+from swarm_tracking.ros import intra
 from swarm_tracking.ros.transport import apply_dds_defaults
 
 
@@ -82,15 +84,29 @@ class LeanExecutor(SingleThreadedExecutor):
       seconds: a request waits in its queue until then (a wait is cut short to that moment), so
       ``ros2 param`` answers within that period, and a lockstep wake-up no longer walks them all.
 
+    - in-process delivery (ros.intra, on unless ``SWARM_INTRA_PROCESS=0`` or ``intra_process=False``):
+      a message published in-process to a subscription of a node this executor spins is queued
+      here and dispatched after the wait's callbacks, in publish order, up to
+      :attr:`INTRA_BUDGET` of them per spin_once (a cycle of nodes cannot starve the wait set);
+      while any are queued the wait does not block. The DDS readers of those subscriptions are
+      kept out of the wait set while their topic is delivered in-process; the poll of the
+      services re-checks each topic's publishers (an outside publisher turns DDS delivery back on).
+
     Lockstep results do not depend on the order callbacks run in: each node joins its inputs by
     stamp (ros.robot_node.StampJoin), and the ground-truth digest test guards that.
     """
 
     EVENTS_PERIOD = 0.5
     SERVICES_PERIOD = 0.05
+    INTRA_BUDGET = 1000
 
-    def __init__(self, *, context=None):
+    def __init__(self, *, context=None, intra_process: bool | None = None):
         super().__init__(context=context)
+        self.intra_process = intra.enabled() if intra_process is None else intra_process
+        self._intra_queue: deque = deque()  # (IntraSubscription, message), filled by IntraPublisher.publish
+        self._muted: set[int] = set()
+        self._muted_version = -1
+        self.intra_dispatched = 0
         self._order: list = []  # nodes in the order added
         self._held: ExitStack | None = None
         self._dirty = True
@@ -103,11 +119,15 @@ class LeanExecutor(SingleThreadedExecutor):
         added = super().add_node(node)
         if added:
             self._order.append(node)
+            if self.intra_process:
+                intra.bus_of(node.context).attach(node, self)
             self.wake()
         return added
 
     def remove_node(self, node) -> None:
         super().remove_node(node)
+        if self.intra_process:
+            intra.bus_of(node.context).detach(node)
         if node in self._order:
             self._order.remove(node)
         self.wake()
@@ -177,10 +197,22 @@ class LeanExecutor(SingleThreadedExecutor):
         self._run_pending_tasks()
         if self._dirty or self._held is None:
             self._rebuild()
+        now = time.monotonic()
+        with_services = now >= self._next_services
+        bus = intra.bus_of(self._context) if self.intra_process else None
+        if bus is not None:
+            if with_services:
+                bus.refresh()  # an outside publisher may have appeared on a topic delivered here
+            if bus.version != self._muted_version:
+                self._muted, self._muted_version = bus.muted(), bus.version
+            if self._intra_queue:
+                timeout_sec = 0.0
+        muted = self._muted
         ws = self._wait_set
         ws.clear_entities()
         for sub in self._subs:
-            ws.add_subscription(sub.handle)
+            if id(sub) not in muted:
+                ws.add_subscription(sub.handle)
         for tmr in self._timers:
             ws.add_timer(tmr.handle)
         for gc in self._guards:
@@ -189,8 +221,6 @@ class LeanExecutor(SingleThreadedExecutor):
             ws.add_guard_condition(gc.handle)
         for cli in self._clients:
             ws.add_client(cli.handle)
-        now = time.monotonic()
-        with_services = now >= self._next_services
         if with_services:
             self._next_services = now + self.SERVICES_PERIOD
             for srv in self._services:
@@ -224,6 +254,8 @@ class LeanExecutor(SingleThreadedExecutor):
         for sub in self._subs:
             if _is_in(sub, ready_subs):
                 self._take_and_call(sub)
+        if self._intra_queue:
+            self._dispatch_intra()
         for gc in self._guards:
             if gc._executor_triggered:
                 self._run_handler(gc, self._take_guard_condition)
@@ -234,6 +266,20 @@ class LeanExecutor(SingleThreadedExecutor):
             for srv in self._services:
                 if _is_in(srv, ready_services):
                     self._run_handler(srv, self._take_service)
+
+    def _dispatch_intra(self) -> None:
+        """Call the in-process subscriptions' callbacks with their queued messages, oldest first
+        (also those queued by these callbacks, up to INTRA_BUDGET)."""
+        queue = self._intra_queue
+        for _ in range(self.INTRA_BUDGET):
+            if not queue:
+                break
+            sub, msg = queue.popleft()
+            if sub.executor is not self:  # its node was removed since
+                continue
+            sub.delivered += 1
+            self.intra_dispatched += 1
+            sub.callback(msg)
 
     def _take_and_call(self, sub) -> None:
         try:

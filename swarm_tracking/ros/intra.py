@@ -1,0 +1,226 @@
+"""In-process delivery between the nodes of one process (docs/architecture.md §5, issue 9 §3), as rclcpp's
+intra-process communication does.
+
+rclpy has no intra-process path: every message between two nodes of one robot process is
+serialised, handed to Fast DDS, woken up in the wait set, taken and deserialised again. rclpy
+7.1 (Jazzy) does not reach what the middleware offers either: ``Node.create_subscription``
+builds ``_rclpy.Subscription(node, type, topic, qos)`` with no subscription options, so rmw's
+``ignore_local_publications`` is out of reach (rmw_zenoh#496: "Neither rclcpp nor rclpy actually
+do anything with this option"), and rmw_fastrtps implements that flag by taking and dropping the
+local samples anyway (rmw_fastrtps#536), which keeps the wake-ups we want to lose; the message
+info rclpy returns (source/received timestamp, publication/reception sequence numbers) names no
+publisher, so a copy cannot be told from its sender either. Hence this module, on the executor:
+
+- :class:`IntraPublisher` wraps an rclpy Publisher. ``publish(msg)`` queues the message object
+  itself for every live in-process subscription of the topic (:class:`IntraSubscription`) in the
+  executor that spins its node; the executor's spin loop dispatches the queue in publish order
+  (subscriptions of a topic in the order they were created), never inside ``publish``;
+- the message goes out on DDS when, and only when, a subscriber outside the process is matched:
+  ``get_subscription_count()`` minus the live in-process subscriptions of the topic (the nodes of
+  one rclpy context share one participant, whose own endpoints match on creation). A transient-local
+  publisher always publishes (a late joiner needs its last message);
+- the DDS subscriptions of in-process subscribers stay (``ros2 topic echo``, the recorder and the
+  graph audit see the graph they saw), but are kept out of the wait set while every publisher of
+  the topic is in-process (:meth:`IntraBus.refresh`, every poll of the executor, 50 ms): a copy the
+  recorder's subscription causes is never delivered twice. When a publisher outside the process
+  appears (``ros2 topic pub``), the topic falls back to DDS delivery for everyone until it is
+  gone again; at that switch the copies of earlier in-process deliveries still queued in a
+  reader are discarded by their source timestamp.
+
+Messages are handed over as objects, shared by every in-process receiver: a receiver must not
+mutate a received message (our nodes' parsers only read; ir_scanner shares the input's header in
+its output, unchanged). Off with ``SWARM_INTRA_PROCESS=0`` (every message over DDS, as before).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import weakref
+from collections import deque
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.subscription import Subscription
+
+#: the switch: "0", "false", "off" or "no" turns in-process delivery off
+ENV = "SWARM_INTRA_PROCESS"
+
+
+def enabled(environ=os.environ) -> bool:
+    """Whether in-process delivery is on (the default) in this environment."""
+    return environ.get(ENV, "1").strip().lower() not in ("0", "false", "off", "no")
+
+
+class IntraSubscription:
+    """An in-process subscriber: the rclpy Subscription (kept for DDS and for the graph) and its callback."""
+
+    __slots__ = ("node", "subscription", "callback", "executor", "delivered", "__weakref__")
+
+    def __init__(self, node, subscription: Subscription):
+        self.node, self.subscription = node, subscription
+        self.callback = subscription.callback
+        self.executor = None  # the executor that dispatches to it (None: not live, DDS only)
+        self.delivered = 0  # messages handed over in-process
+
+    @property
+    def capable(self) -> bool:
+        """A message-only callback on a volatile subscription (a transient-local one needs DDS's history)."""
+        qos = self.subscription.qos_profile
+        return (
+            self.subscription._callback_type is Subscription.CallbackType.MessageOnly
+            and qos.durability != DurabilityPolicy.TRANSIENT_LOCAL
+        )
+
+
+class _Topic:
+    __slots__ = ("publishers", "subscriptions", "targets", "intra", "last_copy_ns")
+
+    def __init__(self):
+        self.publishers: list[IntraPublisher] = []
+        self.subscriptions: list[IntraSubscription] = []
+        self.targets: list[IntraSubscription] = []  # the live in-process subscriptions
+        self.intra = False  # every publisher of the topic is in-process: deliver here, mute the readers
+        self.last_copy_ns = 0  # wall time of the last DDS publish of an in-process-delivered message
+
+
+class IntraPublisher:
+    """An rclpy Publisher with in-process delivery (module docstring). Counters: ``intra_delivered``
+    (messages handed to in-process subscriptions), ``dds_published`` and ``dds_skipped`` (publishes
+    that did or did not go out on DDS)."""
+
+    def __init__(self, bus: IntraBus, node, publisher):
+        self._bus, self.node, self.publisher = bus, node, publisher
+        self._topic = bus.topic(publisher.topic_name, publisher.msg_type)
+        qos = publisher.qos_profile
+        self._latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        self._reliable = qos.reliability == ReliabilityPolicy.RELIABLE
+        self.intra_delivered = self.dds_published = self.dds_skipped = 0
+
+    def publish(self, msg) -> None:
+        topic = self._topic
+        if topic.intra:
+            targets = topic.targets
+            for sub in targets:
+                sub.executor._intra_queue.append((sub, msg))
+            self.intra_delivered += len(targets)
+            if not self._latched and self.publisher.get_subscription_count() <= len(targets):
+                self.dds_skipped += 1
+                return
+            topic.last_copy_ns = time.time_ns()
+        elif self._bus.active and not self._latched and self.publisher.get_subscription_count() == 0:
+            self.dds_skipped += 1
+            return
+        self.publisher.publish(msg)
+        self.dds_published += 1
+
+    def __getattr__(self, name):  # topic_name, get_subscription_count, handle, ... of the rclpy Publisher
+        return getattr(self.publisher, name)
+
+
+class IntraBus:
+    """The in-process publishers and subscriptions of one rclpy Context, by topic."""
+
+    def __init__(self):
+        self._topics: dict[tuple[str, type], _Topic] = {}
+        self._executors: dict = {}  # node -> the executor that dispatches its in-process messages
+        self.active = False  # some node is attached: in-process delivery is on in this context
+        self.version = 0  # bumped when a topic changes mode: the executors recompute what they mute
+
+    def topic(self, name: str, msg_type) -> _Topic:
+        return self._topics.setdefault((name, msg_type), _Topic())
+
+    def add_publisher(self, node, publisher) -> IntraPublisher:
+        wrapped = IntraPublisher(self, node, publisher)
+        wrapped._topic.publishers.append(wrapped)
+        self.refresh()
+        return wrapped
+
+    def add_subscription(self, node, subscription: Subscription) -> IntraSubscription:
+        sub = IntraSubscription(node, subscription)
+        self.topic(subscription.topic_name, subscription.msg_type).subscriptions.append(sub)
+        self.refresh()
+        return sub
+
+    def attach(self, node, executor) -> None:
+        """``executor`` spins ``node`` and dispatches in-process messages to it."""
+        self._executors[node] = executor
+        self.active = True
+        self.refresh()
+
+    def detach(self, node) -> None:
+        self._executors.pop(node, None)
+        self.active = bool(self._executors)
+        self.refresh()
+
+    def muted(self) -> set[int]:
+        """id() of the rclpy Subscriptions to keep out of the wait set (their topic is delivered here)."""
+        return {id(s.subscription) for t in self._topics.values() if t.intra for s in t.targets}
+
+    def refresh(self) -> None:
+        """Recompute each topic's live subscriptions and mode (called on every change and by the
+        executor's poll): in-process when the topic has in-process publishers and subscriptions
+        and its readers see no publisher beyond those."""
+        for topic in self._topics.values():
+            for sub in topic.subscriptions:
+                sub.executor = self._executors.get(sub.node) if sub.capable else None
+            topic.targets = [s for s in topic.subscriptions if s.executor is not None and _valid(s.subscription)]
+            publishers = [p for p in topic.publishers if p.node in self._executors and _valid(p.publisher)]
+            intra = bool(publishers and topic.targets)
+            if intra:
+                try:
+                    intra = topic.targets[0].subscription.get_publisher_count() <= len(topic.publishers)
+                except InvalidHandle:
+                    intra = False
+            if intra != topic.intra:
+                self._switch(topic, intra)
+
+    def _switch(self, topic: _Topic, intra: bool) -> None:
+        """Drain the readers of the topic's in-process subscriptions: into DDS mode, the copies of
+        messages already delivered here are dropped (source timestamp up to the last copy sent);
+        back into in-process mode, what DDS delivered and nobody took yet is dispatched."""
+        for sub in topic.targets:
+            while True:
+                try:
+                    with sub.subscription.handle:
+                        taken = sub.subscription.handle.take_message(sub.subscription.msg_type, False)
+                except InvalidHandle:
+                    break
+                if taken is None:
+                    break
+                msg, info = taken
+                if intra or info["source_timestamp"] > topic.last_copy_ns:
+                    sub.executor._intra_queue.append((sub, msg))
+        topic.intra = intra
+        self.version += 1
+
+
+def _valid(entity) -> bool:
+    try:
+        with entity.handle:
+            return True
+    except InvalidHandle:
+        return False
+
+
+_BUSES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def bus_of(context) -> IntraBus:
+    """The bus of an rclpy Context (one per process unless a process makes several contexts)."""
+    bus = _BUSES.get(context)
+    if bus is None:
+        bus = _BUSES[context] = IntraBus()
+    return bus
+
+
+def create_publisher(node, msg_type, topic: str, qos) -> IntraPublisher:
+    """``node.create_publisher`` with in-process delivery."""
+    return bus_of(node.context).add_publisher(node, node.create_publisher(msg_type, topic, qos))
+
+
+def create_subscription(node, msg_type, topic: str, callback, qos) -> Subscription:
+    """``node.create_subscription`` that also receives in-process (the callback takes the message only)."""
+    subscription = node.create_subscription(msg_type, topic, callback, qos)
+    bus_of(node.context).add_subscription(node, subscription)
+    return subscription

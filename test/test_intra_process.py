@@ -1,0 +1,166 @@
+"""In-process delivery (swarm_tracking/ros/intra.py) with real rclpy nodes, a real LeanExecutor and,
+for what crosses the process boundary, a real second process: a same-process subscriber gets each
+published object exactly once, with or without an outside subscriber; an outside subscriber
+still gets every message; an outside publisher still reaches a same-process node; and nothing
+goes out on DDS (the publisher's own counter) while no subscriber outside is matched."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+from std_msgs.msg import Header
+
+from swarm_tracking.ros import intra
+from swarm_tracking.ros.qos import RELIABLE
+from swarm_tracking.ros.runtime import LeanExecutor
+
+pytestmark = [pytest.mark.timeout(180)]
+
+#: an outside process: listens on TOPIC and prints each frame_id, or publishes COUNT messages
+#: once a subscriber is matched and then stays until it is told to go (stdin closed)
+PEER = r"""
+import sys, time, threading
+import rclpy
+from std_msgs.msg import Header
+from swarm_tracking.ros.qos import RELIABLE
+role, topic, count = sys.argv[1], sys.argv[2], int(sys.argv[3])
+rclpy.init()
+node = rclpy.create_node("intra_peer_" + role)
+if role == "listen":
+    node.create_subscription(Header, topic, lambda m: print("got", m.frame_id, flush=True), RELIABLE)
+    print("ready", flush=True)
+    threading.Thread(target=lambda: (sys.stdin.read(), rclpy.try_shutdown()), daemon=True).start()
+    try:
+        rclpy.spin(node)
+    except Exception:
+        pass
+else:
+    pub = node.create_publisher(Header, topic, RELIABLE)
+    while pub.get_subscription_count() == 0:
+        time.sleep(0.05)
+    time.sleep(1.0)  # the other side's poll (50 ms) sees this publisher
+    for i in range(count):
+        pub.publish(Header(frame_id=f"outside_{i}"))
+        time.sleep(0.05)
+    print("sent", flush=True)
+    sys.stdin.read()
+"""
+
+
+@pytest.fixture
+def context():
+    rclpy.init()
+    yield
+    if rclpy.ok():
+        rclpy.shutdown()
+
+
+def spin_until(executor, condition, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        executor.spin_once(timeout_sec=0.05)
+
+
+def spin_for(executor, seconds):
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+
+
+def peer(ros_env, role, topic, count=0):
+    return subprocess.Popen(
+        [sys.executable, "-c", PEER, role, topic, str(count)],
+        env=ros_env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def chain(topic, executor=None):
+    """A publishing node and a subscribing node on ``topic``, both in-process, spun by one executor."""
+    executor = executor or LeanExecutor(intra_process=True)
+    source, sink = rclpy.create_node("intra_source"), rclpy.create_node("intra_sink")
+    pub = intra.create_publisher(source, Header, topic, RELIABLE)
+    got: list = []
+    intra.create_subscription(sink, Header, topic, got.append, RELIABLE)
+    executor.add_node(source)
+    executor.add_node(sink)
+    spin_until(executor, lambda: pub.get_subscription_count() >= 1)  # the graph still sees the subscription
+    return executor, pub, got
+
+
+def test_a_same_process_subscriber_gets_each_object_once_and_nothing_goes_on_dds(context):
+    executor, pub, got = chain("/intra/alone")
+    sent = [Header(frame_id=f"m{i}") for i in range(30)]
+    for msg in sent:
+        pub.publish(msg)
+        assert len(got) < len(sent)  # never delivered inside publish
+    spin_until(executor, lambda: len(got) == len(sent))
+    spin_for(executor, 0.5)  # no second copy arrives later over DDS
+    assert len(got) == len(sent) and all(a is b for a, b in zip(got, sent))  # the objects, in order
+    assert (pub.intra_delivered, pub.dds_published, pub.dds_skipped) == (30, 0, 30)
+    assert pub.get_subscription_count() == 1  # the DDS subscription exists, for the graph
+    executor.shutdown()
+
+
+def test_the_switch_turns_it_off(context):
+    executor, pub, got = chain("/intra/off", LeanExecutor(intra_process=False))
+    sent = [Header(frame_id=f"m{i}") for i in range(5)]
+    for msg in sent:
+        pub.publish(msg)
+    spin_until(executor, lambda: len(got) == 5)
+    spin_for(executor, 0.3)
+    assert [m.frame_id for m in got] == [m.frame_id for m in sent] and got[0] is not sent[0]  # over DDS
+    assert (pub.intra_delivered, pub.dds_published) == (0, 5)
+    executor.shutdown()
+
+
+def test_an_outside_subscriber_gets_every_message_and_the_inside_one_no_copy(context, ros_env):
+    executor, pub, got = chain("/intra/watched")
+    listener = peer(ros_env, "listen", "/intra/watched")
+    try:
+        assert listener.stdout.readline().strip() == "ready"
+        spin_until(executor, lambda: pub.get_subscription_count() == 2)
+        for i in range(20):
+            pub.publish(Header(frame_id=f"m{i}"))
+            spin_for(executor, 0.02)
+        spin_for(executor, 1.0)
+        out = listener.communicate(input="", timeout=60)[0].split("\n")
+    finally:
+        if listener.poll() is None:
+            listener.kill()
+    assert [m.frame_id for m in got] == [f"m{i}" for i in range(20)]  # once each, in order
+    assert [line for line in out if line.startswith("got")] == [f"got m{i}" for i in range(20)]
+    assert (pub.intra_delivered, pub.dds_published, pub.dds_skipped) == (20, 20, 0)
+    executor.shutdown()
+
+
+def test_an_outside_publisher_still_reaches_a_same_process_node(context, ros_env):
+    executor, pub, got = chain("/intra/shared")
+    pub.publish(Header(frame_id="before"))
+    spin_until(executor, lambda: len(got) == 1)
+    talker = peer(ros_env, "talk", "/intra/shared", count=5)
+    try:
+        spin_until(executor, lambda: any(m.frame_id == "outside_4" for m in got))
+        pub.publish(Header(frame_id="during"))  # the topic has an outside publisher now: over DDS
+        spin_until(executor, lambda: any(m.frame_id == "during" for m in got))
+        spin_for(executor, 0.5)
+        talker.stdin.close()
+        talker.wait(timeout=60)
+        spin_for(executor, 0.5)  # its publisher gone: in-process again
+        pub.publish(Header(frame_id="after"))
+        spin_until(executor, lambda: any(m.frame_id == "after" for m in got))
+        spin_for(executor, 0.5)
+    finally:
+        if talker.poll() is None:
+            talker.kill()
+    names = [m.frame_id for m in got]
+    assert names == ["before", *[f"outside_{i}" for i in range(5)], "during", "after"]  # each once
+    executor.shutdown()
