@@ -37,7 +37,6 @@ from __future__ import annotations
 import os
 import time
 import weakref
-from collections import deque
 
 from rclpy.exceptions import InvalidHandle
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
