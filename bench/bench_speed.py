@@ -13,7 +13,8 @@ node of this process, to the end; the startup's imports and discovery are not co
     python bench/bench_speed.py [--robots 7] [--duration 20] [--isolation robot] [--seed 1] [--executors]
 
 ``--executors`` first measures the CPU per message of rclpy's SingleThreadedExecutor and of our
-LeanExecutor in one process (8 nodes in a ring, each forwarding to the next).
+LeanExecutor in one process (8 nodes in a ring, each forwarding to the next), and of the
+LeanExecutor with in-process delivery (``lean+intra``: ros.intra's publishers and subscriptions).
 
 Timings on a shared machine are noisy: compare runs made side by side (A/B), not absolute figures.
 Last line: one JSON object {"rtf_7": .., "robot_cpu_ms_per_tick": .., "recorder_cpu_ms_per_tick": ..,
@@ -145,15 +146,19 @@ def executor_cost(kind: str, nodes: int = 8, messages: int = 3000) -> float:
     import rclpy
     from std_msgs.msg import Header
 
+    from swarm_tracking.ros import intra
     from swarm_tracking.ros.qos import RELIABLE
     from swarm_tracking.ros.runtime import make_executor
 
-    os.environ["SWARM_EXECUTOR"] = kind
+    in_process = kind == "lean+intra"
+    os.environ["SWARM_EXECUTOR"] = kind.split("+")[0]
     rclpy.init()
     try:
         executor = make_executor()
         ring = [rclpy.create_node(f"ring_{i}", enable_rosout=False) for i in range(nodes)]
-        pubs = [n.create_publisher(Header, f"/bench_ring/n{i}", RELIABLE) for i, n in enumerate(ring)]
+        publish = intra.create_publisher if in_process else lambda n, *a: n.create_publisher(*a)
+        subscribe = intra.create_subscription if in_process else lambda n, *a: n.create_subscription(*a)
+        pubs = [publish(n, Header, f"/bench_ring/n{i}", RELIABLE) for i, n in enumerate(ring)]
         count = [0]
 
         def forward(i):
@@ -165,7 +170,7 @@ def executor_cost(kind: str, nodes: int = 8, messages: int = 3000) -> float:
             return on_message
 
         for i, n in enumerate(ring):
-            n.create_subscription(Header, f"/bench_ring/n{(i - 1) % nodes}", forward(i), RELIABLE)
+            subscribe(n, Header, f"/bench_ring/n{(i - 1) % nodes}", forward(i), RELIABLE)
             executor.add_node(n)
         deadline = time.monotonic() + 10.0
         while any(p.get_subscription_count() == 0 for p in pubs) and time.monotonic() < deadline:
@@ -174,7 +179,10 @@ def executor_cost(kind: str, nodes: int = 8, messages: int = 3000) -> float:
         pubs[0].publish(Header())
         while count[0] < messages and time.monotonic() < deadline + 60.0:
             executor.spin_once(timeout_sec=0.1)
-        return 1e6 * (time.process_time() - cpu) / max(count[0], 1)
+        per_message = 1e6 * (time.process_time() - cpu) / max(count[0], 1)
+        for n in ring:  # gone before the next kind's ring: its publishers would look like outside ones
+            n.destroy_node()
+        return per_message
     finally:
         os.environ.pop("SWARM_EXECUTOR", None)
         rclpy.shutdown()
@@ -193,7 +201,7 @@ def main() -> int:
     options = parser.parse_args()
     per_message = {}
     if options.executors:
-        for kind in ("single", "lean"):
+        for kind in ("single", "lean", "lean+intra"):
             per_message[kind] = executor_cost(kind)
             print(f"executor {kind}: {per_message[kind]:.0f} us of CPU per message (8-node ring, one process)")
     if options.keep is not None:
