@@ -176,10 +176,13 @@ class RobotNode(Node):
         """A dynamic parameter got a new value (self.params holds it): rebuild what depends on it."""
 
     def create_subscription(self, *args, **kwargs):
+        """Also receives in-process from a chain output of the same process (ros.intra): the
+        callback gets the publisher's message object and must not change it."""
         subscription = super().create_subscription(*args, **kwargs)
         self.__dict__.setdefault("input_subscriptions", []).append(
             subscription
         )  # also /clock, made inside Node.__init__
+        intra.bus_of(self.context).add_subscription(self, subscription)
         return subscription
 
     def unmatched_topics(self) -> list[str]:
@@ -273,7 +276,7 @@ class RobotNode(Node):
             newest[0] = stamp_ns
             join.add(key, stamp_ns, parsed)
 
-        intra.create_subscription(self, msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
+        self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
 
     def _guarded(self, callback: Callable[[int, dict], None]) -> Callable[[int, dict], None]:
         def run(stamp_ns: int, values: dict) -> None:
