@@ -13,12 +13,14 @@ import numpy as np
 from swarm_tracking.core.geometry import wrap_angle_unit_circle
 from swarm_tracking.core.observation.measurement import IrMeasurement
 
-try:  # numpy's own least-squares kernel (LAPACK gelsd), without np.linalg.lstsq's wrapper
-    from numpy.linalg import _umath_linalg as _lapack_lstsq_module
+try:  # numpy's own LAPACK kernels (gelsd, syevd, gesdd), without np.linalg's wrappers
+    from numpy.linalg import _umath_linalg as _lapack_module
 
-    _LSTSQ_KERNEL: Any = _lapack_lstsq_module.lstsq
-except (ImportError, AttributeError):  # a numpy without it: the public function
-    _LSTSQ_KERNEL = None
+    _LSTSQ_KERNEL: Any = _lapack_module.lstsq
+    _EIGH_KERNEL: Any = _lapack_module.eigh_lo
+    _SVD_KERNEL: Any = _lapack_module.svd_s
+except (ImportError, AttributeError):  # a numpy without them: the public functions
+    _LSTSQ_KERNEL = _EIGH_KERNEL = _SVD_KERNEL = None
 _EPS = float(np.finfo(float).eps)
 
 
@@ -35,7 +37,35 @@ def lstsq_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if _LSTSQ_KERNEL is None or a.shape[0] == 0:
         return np.linalg.lstsq(a, b, rcond=None)[0]
     x = _LSTSQ_KERNEL(a, b[:, None], _EPS * max(a.shape), signature="ddd->ddid")[0]
-    return x[:, 0].copy()
+    return x[:, 0]
+
+
+def symmetric_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.linalg.eigh(a)`` of a float64 symmetric (n, n): (eigenvalues (n,), eigenvectors (n, n)), bit for bit.
+
+    Speed (issue 9): the kernel np.linalg.eigh calls (lower triangle), without its wrapper; a
+    LAPACK failure gives NaN instead of LinAlgError (the line fit is then rejected: rms NaN).
+    """
+    if _EIGH_KERNEL is None:
+        return np.linalg.eigh(a)
+    with np.errstate(invalid="ignore"):
+        return _EIGH_KERNEL(a, signature="d->dd")
+
+
+def pinv_entry(a: np.ndarray, row: int, col: int) -> float:
+    """``np.linalg.pinv(a)[row, col]`` of a float64 (n, n), bit for bit (pinv's own steps on the SVD kernel).
+
+    Speed (issue 9): one call per free-radius fit; the wrapper chain (pinv, svd, errstate) cost
+    more than the SVD. Same rcond (1e-15), cutoff, reciprocal and matmul as np.linalg.pinv.
+    """
+    if _SVD_KERNEL is None:
+        return float(np.linalg.pinv(a)[row, col])
+    with np.errstate(invalid="ignore"):
+        u, s, vt = _SVD_KERNEL(a, signature="d->ddd")
+    large = s > 1e-15 * s.max()
+    s = np.divide(1, s, where=large, out=s)
+    s[~large] = 0
+    return float(np.matmul(vt.T, s[:, None] * u.T)[row, col])
 
 
 def row_norms(vectors: np.ndarray) -> np.ndarray:
@@ -70,8 +100,8 @@ def fit_line(points) -> LineFit:
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     mean = points.mean(axis=0)
     centred = points - mean
-    eigenvalues, eigenvectors = np.linalg.eigh(centred.T @ centred / len(points))
-    return LineFit(mean, eigenvectors[:, 1], float(np.sqrt(max(eigenvalues[0], 0.0))))
+    eigenvalues, eigenvectors = symmetric_eigh(centred.T @ centred / len(points))
+    return LineFit(mean, eigenvectors[:, 1], math.sqrt(max(float(eigenvalues[0]), 0.0)))
 
 
 def fit_circle_known_radius(points, radius: float, initial_centre, iterations: int = 20) -> CircleFit:
@@ -82,21 +112,29 @@ def fit_circle_known_radius(points, radius: float, initial_centre, iterations: i
     radius known, two parameters remain, so even a short, partly occluded arc fixes the centre.
     The fit is rejected (rms = inf) if the centre ends up nearer to the sensor than the surface
     it explains (a circle seen from inside is not a robot).
+
+    Speed (issue 9): the same float operations as the plain form (offset, norm, -offset / norm,
+    lstsq, centre += step), written into preallocated buffers with fewer numpy calls.
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     centre = np.asarray(initial_centre, dtype=float).reshape(2).copy()
+    offset = np.empty_like(points)
+    jacobian = np.empty_like(points)
+    distance = np.empty(len(points))
     for _ in range(iterations):
-        offset = points - centre
-        distance = np.maximum(row_norms(offset), 1e-12)
-        residual = distance - radius
-        jacobian = -offset / distance[:, None]
-        step = lstsq_solution(jacobian, -residual)
+        np.subtract(points, centre, out=offset)
+        np.maximum(row_norms(offset), 1e-12, out=distance)
+        np.divide(offset, distance[:, None], out=jacobian)
+        np.negative(jacobian, out=jacobian)  # -(o / d) == (-o) / d exactly: rounding is sign-symmetric
+        distance -= radius
+        np.negative(distance, out=distance)
+        step = lstsq_solution(jacobian, distance)
         centre += step
         if vector_norm(step) < 1e-7:
             break
     residual = row_norms(points - centre) - radius
-    rms = float(np.sqrt(np.mean(residual**2)))
-    if vector_norm(centre) <= row_norms(points).min() or not np.isfinite(rms):
+    rms = math.sqrt(float(np.add.reduce(residual * residual) / len(residual)))  # np.mean(residual**2)
+    if vector_norm(centre) <= row_norms(points).min() or not math.isfinite(rms):
         rms = np.inf
     return CircleFit(centre, rms)
 
@@ -143,27 +181,42 @@ def fit_circle_free_radius(
 
     Gauss-Newton on (cx, cy, r); the standard error uses the residual variance, floored at the
     sensor noise. A fit that runs away (nearly straight points) returns radius inf, s.e. inf.
+
+    Speed (issue 9): the same float operations as the plain form, into preallocated buffers,
+    finiteness checked on Python floats, and the one entry of pinv(J^T J) it needs
+    (:func:`pinv_entry`).
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
-    x = np.r_[np.asarray(initial_centre, dtype=float).reshape(2), float(initial_radius)]
+    x = np.empty(3)
+    x[:2] = np.asarray(initial_centre, dtype=float).reshape(2)
+    x[2] = float(initial_radius)
     jacobian = np.full((len(points), 3), -1.0)
+    offset = np.empty_like(points)
+    distance = np.empty(len(points))
+    residual = np.empty(len(points))
+    centre = x[:2]
     for _ in range(iterations):
-        offset = points - x[:2]
-        distance = np.maximum(row_norms(offset), 1e-12)
-        jacobian[:, :2] = -offset / distance[:, None]  # the last column stays -1
-        step = lstsq_solution(jacobian, -(distance - x[2]))
+        np.subtract(points, centre, out=offset)
+        np.maximum(row_norms(offset), 1e-12, out=distance)
+        np.divide(offset, distance[:, None], out=jacobian[:, :2])  # the last column stays -1
+        np.negative(jacobian[:, :2], out=jacobian[:, :2])
+        np.subtract(distance, x[2], out=residual)
+        np.negative(residual, out=residual)
+        step = lstsq_solution(jacobian, residual)
         x += step
-        if not np.all(np.isfinite(x)) or abs(x[2]) > 100.0:
+        cx, cy, r = x.tolist()
+        if not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(r)) or abs(r) > 100.0:
             return x[:2], np.inf, np.inf
         if vector_norm(step) < 1e-8:
             break
-    offset = points - x[:2]
-    distance = np.maximum(row_norms(offset), 1e-12)
-    jacobian = np.column_stack([-offset / distance[:, None], -np.ones(len(points))])
-    residual = distance - x[2]
+    np.subtract(points, centre, out=offset)
+    np.maximum(row_norms(offset), 1e-12, out=distance)
+    np.divide(offset, distance[:, None], out=jacobian[:, :2])
+    np.negative(jacobian[:, :2], out=jacobian[:, :2])
+    np.subtract(distance, x[2], out=residual)
     variance = max(float(residual @ residual) / max(len(points) - 3, 1), noise_floor**2)
-    covariance = variance * np.linalg.pinv(jacobian.T @ jacobian)
-    return x[:2], abs(float(x[2])), float(np.sqrt(max(covariance[2, 2], 0.0)))
+    radius_variance = variance * pinv_entry(jacobian.T @ jacobian, 2, 2)
+    return x[:2], abs(float(x[2])), math.sqrt(max(radius_variance, 0.0))
 
 
 def chord_length(distances, angles) -> float:
