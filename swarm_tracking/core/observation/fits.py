@@ -98,7 +98,7 @@ class CircleFit:
 def fit_line(points) -> LineFit:
     """Total least squares line through points (n, 2) (principal axis of their scatter)."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
-    mean = points.mean(axis=0)
+    mean = np.add.reduce(points, axis=0) / len(points)  # points.mean(axis=0), without its wrapper
     centred = points - mean
     eigenvalues, eigenvectors = symmetric_eigh(centred.T @ centred / len(points))
     return LineFit(mean, eigenvectors[:, 1], math.sqrt(max(float(eigenvalues[0]), 0.0)))
@@ -158,16 +158,26 @@ def disc_contradictions(
     """
     centre = np.asarray(centre, dtype=float).reshape(2)
     along = measurement.rays @ centre
-    radicand = along**2 - centre @ centre + radius**2
-    crosses = (radicand > 0.0) & (along > 0.0)
-    r_hit = along - np.sqrt(np.where(crosses, radicand, 0.0))
-    judged = crosses & (r_hit <= d_max) & (r_hit > 0.0)
-    seen_through = judged & measurement.valid & (measurement.distances > r_hit + tolerance)
+    radicand = along * along  # along**2
+    radicand -= centre @ centre
+    radicand += radius**2
+    crosses = radicand > 0.0
+    crosses &= along > 0.0
+    np.sqrt(radicand, out=radicand, where=crosses)
+    radicand[~crosses] = 0.0  # sqrt(where(crosses, radicand, 0))
+    r_hit = along - radicand
+    judged = crosses & (r_hit <= d_max)
+    judged &= r_hit > 0.0
+    r_hit += tolerance
+    seen_through = np.count_nonzero(judged & measurement.valid & (measurement.distances > r_hit))
     unseen = judged & ~measurement.had_return
-    next_to_ends = np.zeros(measurement.cells, dtype=bool)
+    unseen_all = np.count_nonzero(unseen)
+    unseen_at_ends = 0
     if segment_cells is not None and len(segment_cells):
-        next_to_ends[[(segment_cells[0] - 1) % measurement.cells, (segment_cells[-1] + 1) % measurement.cells]] = True
-    return int(seen_through.sum()), int((unseen & ~next_to_ends).sum()), int((unseen & next_to_ends).sum())
+        k = measurement.cells
+        ends = {int(segment_cells[0] - 1) % k, int(segment_cells[-1] + 1) % k}
+        unseen_at_ends = sum(1 for cell in ends if unseen[cell])
+    return int(seen_through), int(unseen_all - unseen_at_ends), unseen_at_ends
 
 
 def fit_circle_free_radius(

@@ -28,8 +28,9 @@ class IrMeasurement:
     valid: np.ndarray
     returned: np.ndarray | None = None
 
-    @property
+    @cached_property
     def had_return(self) -> np.ndarray:
+        """valid | returned (K,) bool (computed once: the visibility checks of A.4 use it per disc)."""
         return self.valid if self.returned is None else self.returned | self.valid
 
     @property
@@ -45,6 +46,27 @@ class IrMeasurement:
     def points(self) -> np.ndarray:
         """Return points (K, 2) in the robot frame; (0, 0) for invalid cells (computed once)."""
         return self.distances[:, None] * np.column_stack([np.cos(self.angles), np.sin(self.angles)])
+
+
+def previous_cells(values: np.ndarray) -> np.ndarray:
+    """Each cell's circular predecessor's value, out[k] = values[k - 1] (K,): ``np.roll(values, 1)``.
+
+    Speed (issue 9): np.roll's generic path costs several times this copy; called ~10 times a sweep.
+    """
+    out = np.empty_like(values)
+    if len(values):
+        out[1:] = values[:-1]
+        out[0] = values[-1]
+    return out
+
+
+def next_cells(values: np.ndarray) -> np.ndarray:
+    """Each cell's circular successor's value, out[k] = values[k + 1] (K,): ``np.roll(values, -1)``."""
+    out = np.empty_like(values)
+    if len(values):
+        out[:-1] = values[1:]
+        out[-1] = values[0]
+    return out
 
 
 def cell_angles(cells: int) -> np.ndarray:
@@ -92,13 +114,13 @@ def update_measurement(
     distances = np.where(measurement.valid, scale * measurement.distances + offset, 0.0)
     valid = measurement.valid & (distances >= d_min) & (distances <= d_max)
 
-    prev_d, next_d = np.roll(distances, 1), np.roll(distances, -1)
-    prev_v, next_v = np.roll(valid, 1), np.roll(valid, -1)
+    prev_d, next_d = previous_cells(distances), next_cells(distances)
+    prev_v, next_v = previous_cells(valid), next_cells(valid)
     hole = ~valid & prev_v & next_v & (np.abs(next_d - prev_d) <= dropout_fill_tolerance)
     distances = np.where(hole, 0.5 * (prev_d + next_d), distances)
     valid = valid | hole
 
-    isolated = valid & ~np.roll(valid, 1) & ~np.roll(valid, -1)
+    isolated = valid & ~previous_cells(valid) & ~next_cells(valid)
     returned = valid.copy()
     valid = valid & ~isolated
     return IrMeasurement(np.where(valid, distances, 0.0), measurement.angles, valid, returned)

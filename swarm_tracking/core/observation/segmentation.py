@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_tracking.core.observation.measurement import next_cells, previous_cells
+
 
 def edge_gradient(distances, valid) -> tuple[np.ndarray, np.ndarray]:
     """Circular 1-D Sobel of the distance array (docs/algorithms.md A.3, paper §3.1 "Sobel edge detection").
@@ -18,9 +20,11 @@ def edge_gradient(distances, valid) -> tuple[np.ndarray, np.ndarray]:
     valid = np.asarray(valid, dtype=bool)
     d = np.where(valid, np.asarray(distances, dtype=float), 0.0)
 
+    prev_valid, next_valid = previous_cells(valid), next_cells(valid)
+
     def neighbours(values):
-        prev = np.where(np.roll(valid, 1), np.roll(values, 1), values)
-        nxt = np.where(np.roll(valid, -1), np.roll(values, -1), values)
+        prev = np.where(prev_valid, previous_cells(values), values)
+        nxt = np.where(next_valid, next_cells(values), values)
         return prev, nxt
 
     prev, nxt = neighbours(d)
@@ -37,8 +41,8 @@ def _circular_runs(mask: np.ndarray) -> list[np.ndarray]:
         return []
     if mask.all():
         return [np.arange(k)]
-    starts = np.nonzero(mask & ~np.roll(mask, 1))[0]
-    ends = np.nonzero(mask & ~np.roll(mask, -1))[0]
+    starts = np.nonzero(mask & ~previous_cells(mask))[0]
+    ends = np.nonzero(mask & ~next_cells(mask))[0]
     runs = []
     for start in starts:
         end = ends[np.searchsorted(ends, start) % len(ends)]
@@ -64,9 +68,9 @@ def segment_cuts(
     valid = np.asarray(valid, dtype=bool)
     d = np.where(valid, np.asarray(distances, dtype=float), 0.0)
     smoothed, gradient = edge_gradient(d, valid)
-    pair_valid = valid & np.roll(valid, -1)
+    pair_valid = valid & next_cells(valid)
     cut = ~pair_valid
-    jump = np.where(pair_valid, np.abs(np.roll(d, -1) - d), -1.0)  # jump[k]: between k and k+1
+    jump = np.where(pair_valid, np.abs(next_cells(d) - d), -1.0)  # jump[k]: between k and k+1
     edge = valid & (np.abs(gradient) > edge_threshold + edge_threshold_rel * smoothed)
     k = len(d)
     for run in _circular_runs(edge):
@@ -91,7 +95,7 @@ def segment_sweep(valid, cut) -> list[np.ndarray]:
     cut_after = np.nonzero(cut)[0]
     if len(cut_after) == 0:
         return [np.arange(k)]
-    starts = np.nonzero(valid & np.roll(cut, 1))[0]
+    starts = np.nonzero(valid & previous_cells(cut))[0]
     segments = []
     for start in starts:
         end = cut_after[np.searchsorted(cut_after, start) % len(cut_after)]
