@@ -37,6 +37,22 @@ from swarm_tracking.ros.qos import RELIABLE
 from swarm_tracking.ros.robot_node import DropInput, RobotNode, check_frame
 
 
+def wheel_pid(p) -> WheelPid:
+    """The driver's wheel PID (its omni geometry in ``.geometry``) from the node's parameters p."""
+    geometry = OmniGeometry(p.wheel_radius, p.wheel_distance)
+    return WheelPid(
+        kp=p.kp,
+        ki=p.ki,
+        kd=p.kd,
+        gain_scale=p.gain_scale,
+        max_torque=p.max_torque,
+        wheel_friction=p.wheel_friction,
+        wheel_inertia=wheel_inertia_matrix(p.mass, p.inertia, geometry),
+        geometry=geometry,
+        feedforward=p.feedforward,
+    )
+
+
 class BaseDriver(RobotNode):
     #: the PID and the omni geometry are built at start-up; these two are read on every command
     DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {"max_wheel_speed", "tick_rate"}
@@ -45,19 +61,8 @@ class BaseDriver(RobotNode):
 
     def __init__(self, activate_now: bool = True, **node_kwargs):
         super().__init__("base_driver", **node_kwargs)
-        p = self.params
-        self.geometry = OmniGeometry(p.wheel_radius, p.wheel_distance)
-        self.pid = WheelPid(
-            kp=p.kp,
-            ki=p.ki,
-            kd=p.kd,
-            gain_scale=p.gain_scale,
-            max_torque=p.max_torque,
-            wheel_friction=p.wheel_friction,
-            wheel_inertia=wheel_inertia_matrix(p.mass, p.inertia, self.geometry),
-            geometry=self.geometry,
-            feedforward=p.feedforward,
-        )
+        self.pid = wheel_pid(self.params)
+        self.geometry = self.pid.geometry
         self.command_pub = None
         self.last_command_stamp: int | None = None
         self.last_state_stamp: int | None = None  # of the latest wheels/state taken

@@ -176,6 +176,37 @@ def status_message(
     return msg
 
 
+def servo_from_parameters(p, width: int, height: int, fx: float) -> HybridServo:
+    """The hybrid servo (its config and depth observer) from the node's parameters p and the camera's
+    image size and focal length fx (pixels; camera_info)."""
+    camera = PinholeCamera.from_focal_length(width, height, fx, p.camera_mount_x, p.camera_mount_z)
+    observer = DepthObserver(
+        process_std=p.depth_process_std, ir_std=p.depth_ir_std, radius_std_px=p.depth_radius_std_px
+    )
+    config = ServoConfig(
+        camera,
+        position_gain=p.position_gain,
+        max_speed=p.max_speed,
+        ibvs_gain=p.ibvs_gain,
+        bearing_gain=p.bearing_gain,
+        max_yaw_rate=p.max_yaw_rate,
+        search_yaw_rate=p.search_yaw_rate,
+        margin_enter_px=p.margin_enter_px,
+        margin_exit_px=p.margin_exit_px,
+        min_dwell_ticks=p.min_dwell_ticks,
+        lost_after_ticks=p.lost_after_ticks,
+        memory_ticks=p.memory_ticks,
+        target_radius=p.target_radius,
+        strategy=p.strategy,
+        feedforward=p.feedforward,
+        translation_feedforward=p.translation_feedforward,
+        desired_range=p.desired_range,
+        gain_at_infinity=p.ibvs_gain_at_infinity if p.ibvs_gain_at_infinity >= 0.0 else None,
+        gain_slope=p.ibvs_gain_slope,
+    )
+    return HybridServo(config, depth_observer=observer)
+
+
 class HybridServoNode(RobotNode):
     #: the servo is built from its parameters at the first camera_info: all read_only
     CHOICES = {**RobotNode.CHOICES, "strategy": tuple(STRATEGIES)}
@@ -208,35 +239,7 @@ class HybridServoNode(RobotNode):
     def _servo_for(self, info: CameraInfo) -> HybridServo:
         size = (info.width, info.height, info.k[0])
         if self.servo is None or size != self.camera_size:
-            p = self.params
-            camera = PinholeCamera.from_focal_length(
-                info.width, info.height, info.k[0], p.camera_mount_x, p.camera_mount_z
-            )
-            observer = DepthObserver(
-                process_std=p.depth_process_std, ir_std=p.depth_ir_std, radius_std_px=p.depth_radius_std_px
-            )
-            config = ServoConfig(
-                camera,
-                position_gain=p.position_gain,
-                max_speed=p.max_speed,
-                ibvs_gain=p.ibvs_gain,
-                bearing_gain=p.bearing_gain,
-                max_yaw_rate=p.max_yaw_rate,
-                search_yaw_rate=p.search_yaw_rate,
-                margin_enter_px=p.margin_enter_px,
-                margin_exit_px=p.margin_exit_px,
-                min_dwell_ticks=p.min_dwell_ticks,
-                lost_after_ticks=p.lost_after_ticks,
-                memory_ticks=p.memory_ticks,
-                target_radius=p.target_radius,
-                strategy=p.strategy,
-                feedforward=p.feedforward,
-                translation_feedforward=p.translation_feedforward,
-                desired_range=p.desired_range,
-                gain_at_infinity=p.ibvs_gain_at_infinity if p.ibvs_gain_at_infinity >= 0.0 else None,
-                gain_slope=p.ibvs_gain_slope,
-            )
-            self.servo = HybridServo(config, depth_observer=observer)
+            self.servo = servo_from_parameters(self.params, info.width, info.height, info.k[0])
             self.camera_size = size
         return self.servo
 

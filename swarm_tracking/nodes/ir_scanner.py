@@ -16,13 +16,26 @@ import array
 import numpy as np
 from sensor_msgs.msg import LaserScan
 
-from swarm_tracking.core.observation import edge_gradient, measurement_arrays, update_measurement
+from swarm_tracking.core.observation import IrMeasurement, edge_gradient, measurement_arrays, update_measurement
 from swarm_tracking.interfaces import IR_SCAN, IR_SWEEP
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert
 from swarm_tracking.ros.parse import sweep_ranges
 from swarm_tracking.ros.robot_node import RobotNode
 from swarm_tracking.ros.tf import TfBroadcaster
+
+
+def updated_scan(ranges, range_min: float, range_max: float, p) -> tuple[IrMeasurement, np.ndarray]:
+    """A.1-A.3 of one sweep with the node's parameters p: the updated measurement and the Sobel gradient (K,)."""
+    updated = update_measurement(
+        measurement_arrays(ranges, range_min, range_max),
+        p.calibration_offset,
+        p.calibration_scale,
+        range_min,
+        range_max,
+        p.dropout_fill_tolerance,
+    )
+    return updated, edge_gradient(updated.distances, updated.valid)[1]
 
 
 class IrScanner(RobotNode):
@@ -63,16 +76,7 @@ class IrScanner(RobotNode):
         else:
             msg, ranges = inputs["sweep"]
             self.last_geometry = (len(ranges), msg.range_min, msg.range_max)
-        measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
-        updated = update_measurement(
-            measurement,
-            p.calibration_offset,
-            p.calibration_scale,
-            msg.range_min,
-            msg.range_max,
-            p.dropout_fill_tolerance,
-        )
-        _, gradient = edge_gradient(updated.distances, updated.valid)
+        updated, gradient = updated_scan(ranges, msg.range_min, msg.range_max, p)
         out = LaserScan(
             header=msg.header,
             angle_min=msg.angle_min,

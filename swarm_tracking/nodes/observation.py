@@ -18,11 +18,54 @@ import numpy as np
 from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import LaserScan, PointCloud2
 
-from swarm_tracking.core.observation import ObservationParams, locate_targets, measurement_arrays, recognise
+from swarm_tracking.core.observation import (
+    ObservationParams,
+    ObservationResult,
+    TargetObservation,
+    locate_targets,
+    measurement_arrays,
+    recognise,
+)
 from swarm_tracking.interfaces import CAMERA_FEATURES, IR_SCAN, OBSERVATION_NEIGHBORS, OBSERVATION_TARGETS
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
+
+
+def observation_params(p) -> ObservationParams:
+    """The core's ObservationParams from the node's parameters (p: attribute access, ``RobotNode.params``)."""
+    return ObservationParams(
+        robot_radius=p.robot_radius,
+        edge_threshold=p.edge_threshold,
+        edge_threshold_rel=p.edge_threshold_rel,
+        fit_tolerance=p.fit_tolerance,
+        chord_tolerance=p.chord_tolerance,
+        min_segment_cells=p.min_segment_cells,
+        target_radius=p.target_ir_radius,
+        target_range_tolerance=p.target_range_tolerance,
+        target_cell_tolerance=p.target_cell_tolerance,
+    )
+
+
+def observe_scan(
+    ranges, range_min: float, range_max: float, features: np.ndarray, params: ObservationParams
+) -> tuple[ObservationResult, TargetObservation]:
+    """One tick's observation (A.3-A.5): targets located from the camera's features (FEATURE_DTYPE)
+    and the updated sweep ``ranges`` (K,), then the rest recognised; the sweep's own limits are d_min, d_max
+    (the consistency checks of A.4 depend on d_max)."""
+    p = dataclasses.replace(params, d_min=range_min, d_max=range_max)
+    measurement = measurement_arrays(ranges, range_min, range_max)
+    located = locate_targets(
+        np.arctan2(features["y"], features["x"]),
+        np.hypot(features["x"], features["y"]),
+        measurement.distances,
+        measurement.angles,
+        features["class_id"].astype(int),
+        p.target_radius,
+        p.target_range_tolerance,
+        p.target_cell_tolerance,
+    )
+    return recognise(measurement, p, located), located
 
 
 class Observation(RobotNode):
@@ -48,18 +91,7 @@ class Observation(RobotNode):
         self.subscribe_input(PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features")
 
     def parameters_changed(self, name: str) -> None:
-        p = self.params
-        self.observation_params = ObservationParams(
-            robot_radius=p.robot_radius,
-            edge_threshold=p.edge_threshold,
-            edge_threshold_rel=p.edge_threshold_rel,
-            fit_tolerance=p.fit_tolerance,
-            chord_tolerance=p.chord_tolerance,
-            min_segment_cells=p.min_segment_cells,
-            target_radius=p.target_ir_radius,
-            target_range_tolerance=p.target_range_tolerance,
-            target_cell_tolerance=p.target_cell_tolerance,
-        )
+        self.observation_params = observation_params(self.params)
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
@@ -70,22 +102,7 @@ class Observation(RobotNode):
             class_ids = features["class_id"]
         else:
             msg, ranges = inputs["scan"]
-            # the sweep's own limits: the consistency checks of A.4 depend on d_max
-            p = dataclasses.replace(self.observation_params, d_min=msg.range_min, d_max=msg.range_max)
-            measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
-            bearings = np.arctan2(features["y"], features["x"])
-            size_ranges = np.hypot(features["x"], features["y"])
-            located = locate_targets(
-                bearings,
-                size_ranges,
-                measurement.distances,
-                measurement.angles,
-                features["class_id"].astype(int),
-                p.target_radius,
-                p.target_range_tolerance,
-                p.target_cell_tolerance,
-            )
-            result = recognise(measurement, p, located)
+            result, located = observe_scan(ranges, msg.range_min, msg.range_max, features, self.observation_params)
             centres, targets, class_ids = result.robot_centres, located.positions, located.class_ids
         self.neighbors_pub.publish(convert.points_pose_array(centres, stamp, frame))
         self.targets_pub.publish(convert.points_pose_array(targets, stamp, frame, z=np.asarray(class_ids, float)))

@@ -18,7 +18,7 @@ import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Odometry
 
-from swarm_tracking.core.tracking import choose_neighbours
+from swarm_tracking.core.tracking import TrackingDecision, choose_neighbours
 from swarm_tracking.interfaces import (
     OBSERVATION_NEIGHBORS,
     OBSERVATION_TARGETS,
@@ -39,6 +39,22 @@ def heading_from_odometry(odom, moving_speed: float) -> np.ndarray:
     velocity = values[3:5]  # body-frame linear velocity
     speed = float(np.hypot(*velocity))
     return velocity / speed if speed > moving_speed else np.array([1.0, 0.0])
+
+
+def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p) -> TrackingDecision:
+    """Eq. 1's choice of s1, s2 and the target with the node's parameters p: neighbour centres (n, 2+),
+    targets (m, 2+) in base_link, odom as parse.odometry gives it (None: not moving)."""
+    return choose_neighbours(
+        neighbours[:, :2],
+        targets[:, :2],
+        heading=heading_from_odometry(odom, p.moving_speed),
+        d_u=p.d_u,
+        sensing_range=p.sensing_range,
+        virtual_distance=p.virtual_distance or None,
+        target_half_angle=p.target_half_angle,
+        tie_tolerance=p.tie_tolerance,
+        split_targets=p.split_targets,
+    )
 
 
 class TargetTracker(RobotNode):
@@ -64,17 +80,7 @@ class TargetTracker(RobotNode):
         p = self.params
         neighbours = inputs["neighbors"] if inputs["neighbors"] is not None else np.zeros((0, 3))
         targets = inputs["targets"] if inputs["targets"] is not None else np.zeros((0, 3))
-        decision = choose_neighbours(
-            neighbours[:, :2],
-            targets[:, :2],
-            heading=heading_from_odometry(inputs["odom"], p.moving_speed),
-            d_u=p.d_u,
-            sensing_range=p.sensing_range,
-            virtual_distance=p.virtual_distance or None,
-            target_half_angle=p.target_half_angle,
-            tie_tolerance=p.tie_tolerance,
-            split_targets=p.split_targets,
-        )
+        decision = decide(neighbours, targets, inputs["odom"], p)
         stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
         chosen, tags = [], []
         if decision.s1 is not None:
