@@ -69,6 +69,7 @@ MODULE_TIERS = {
     "test_multihost": "e2e",
     "test_nekf": "unit",
     "test_observation": "unit",
+    "test_observation_speed": "unit",
     "test_replay": "proc",
     "test_replay_rosbag2": "proc",
     "test_report": "unit",
