@@ -47,6 +47,7 @@ from swarm_tracking.core.appearance import (
     WALL_RGB,
 )
 from swarm_tracking.core.camera import Intrinsics, MountedCamera
+from swarm_tracking.core.observation.fits import lstsq_solution, vector_norm
 
 #: How a detection's centre and radius were obtained (Detection.fit).
 FIT_OUTLINE = 0  # cone fit on the outline against scenery only (the normal case)
@@ -162,8 +163,8 @@ def _cone_fit(points_uv: np.ndarray, camera: Intrinsics) -> tuple[float, float, 
     rays = np.empty((len(x), 3))
     rays[:, 0], rays[:, 1], rays[:, 2] = x, y, 1.0
     rays /= np.sqrt(np.einsum("ij,ij->i", rays, rays))[:, None]
-    w, *_ = np.linalg.lstsq(rays, np.ones(len(rays)), rcond=None)
-    norm = float(np.linalg.norm(w))
+    w = lstsq_solution(rays, np.ones(len(rays)))  # np.linalg.lstsq's kernel, bit for bit
+    norm = vector_norm(w)
     if not norm > 1.0:
         return None
     a = w / norm

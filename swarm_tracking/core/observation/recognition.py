@@ -21,6 +21,8 @@ from swarm_tracking.core.observation.fits import (
     fit_circle_known_radius,
     fit_line,
     paper_centre,
+    row_norms,
+    vector_norm,
 )
 from swarm_tracking.core.observation.measurement import IrMeasurement
 from swarm_tracking.core.observation.params import ObservationParams
@@ -99,7 +101,7 @@ def classify_segment(cells, measurement: IrMeasurement, params: ObservationParam
         return Segment(cells, "border", endpoints=endpoints, chord=chord, rms=line.rms)
     if line_ok and circle_ok:
         circle_better = circle.rms < line.rms
-        within_range = np.linalg.norm(circle.centre) + params.robot_radius <= params.d_max
+        within_range = vector_norm(circle.centre) + params.robot_radius <= params.d_max
         if circle_better and within_range and _free_ends(cells, measurement, params.visibility_tolerance) >= 1:
             return Segment(cells, "robot", centre=circle.centre, chord=chord, rms=circle.rms)
         return Segment(cells, "unknown", chord=chord)
@@ -248,7 +250,7 @@ def _merge_duplicate_robots(
             for b in range(a + 1, len(robots)):
                 centre_a, centre_b = robots[a].centre, robots[b].centre
                 assert centre_a is not None and centre_b is not None  # a robot segment has its centre
-                if np.linalg.norm(centre_a - centre_b) < params.robot_radius:
+                if vector_norm(centre_a - centre_b) < params.robot_radius:
                     cells = np.concatenate([robots[a].cells, robots[b].cells])
                     start = 0.5 * (centre_a + centre_b)
                     fit = fit_circle_known_radius(measurement.points[cells], params.robot_radius, start)
@@ -315,7 +317,7 @@ def recognise(
     kept = []
     for segment in segments:
         if segment.kind == "robot" and len(located):
-            if np.min(np.linalg.norm(located - segment.centre, axis=1)) < params.robot_radius:
+            if np.min(row_norms(located - segment.centre)) < params.robot_radius:
                 segment = Segment(segment.cells, "unknown", chord=segment.chord)
         kept.append(segment)
     segments = sorted(kept, key=lambda segment: int(segment.cells[0]))

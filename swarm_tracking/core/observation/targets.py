@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_tracking.core.geometry import wrap_angle_unit_circle
+from swarm_tracking.core.observation.fits import row_norms, vector_norm
 
 
 @dataclass(frozen=True)
@@ -101,7 +102,7 @@ def locate_targets(
             continue
         candidate = float(np.median(centre_range[consistent]))
         centre = candidate * np.array([np.cos(bearing), np.sin(bearing)])
-        on_disc = valid & (np.linalg.norm(returns - centre, axis=1) <= target_radius + cell_tolerance)
+        on_disc = valid & (row_norms(returns - centre) <= target_radius + cell_tolerance)
         run = _run_around(on_disc, int(np.flatnonzero(consistent)[np.argmin(np.abs(delta[consistent]))]))
         if not _surface_ends_beside(run, returns, valid, centre, target_radius + cell_tolerance + continuity_margin):
             continue  # the surface at that range goes on past the disc's flanks: a wall or a robot
@@ -136,6 +137,6 @@ def _surface_ends_beside(
         return False
     k = len(valid)
     for outside in ((run[0] - 1) % k, (run[-1] + 1) % k):
-        if not valid[outside] or np.linalg.norm(returns[outside] - centre) > reach:
+        if not valid[outside] or vector_norm(returns[outside] - centre) > reach:
             return True
     return False
