@@ -16,7 +16,14 @@ would have published:
 
 then ``World.step`` with every robot's torques. Parameters are the graph's: config/robot.yaml
 merged with what the launcher derives from the scenario (launcher.plan.robot_parameters).
-The node modules are imported for their message-free helpers only.
+The node modules are imported for their message-free helpers only: each node's "parameters ->
+core config" function (nodes.observation.observation_params, nodes.hybrid_servo.servo_from_parameters,
+...), so the floor cannot drift from what the nodes build.
+
+    python bench/floor.py [--robots 7] [--ticks 100] [--seed 1]
+
+prints per-node CPU ms per robot per tick, then as its last line
+``{"robots": .., "ticks": .., "robot_ms": .., "world_ms": .., "tick_ms": .., "node_ms": {..}, "digest": ..}``.
 
 What the floor leaves out, and the graph pays: message construction and parsing, DDS
 (serialisation, shared memory, discovery), executors and joins, input checks, diagnostics,
@@ -25,8 +32,10 @@ TF, servo/status, ground-truth topics, markers, the recorder.
 
 from __future__ import annotations
 
+import argparse
 import functools
 import hashlib
+import json
 import time
 from types import SimpleNamespace
 
@@ -223,3 +232,26 @@ def run_floor(scenario: Scenario, ticks: int) -> dict:
         "digest": digest.hexdigest(),
         "node_ms": {node: 1e3 * sum(r.stage_s[node] for r in robots) / ticks / n for node in NODES},
     }
+
+
+def main() -> None:
+    from swarm_tracking.core.scenario import load_scenario
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--robots", type=int, default=7, help="robots of the default scenario (default 7)")
+    parser.add_argument("--ticks", type=int, default=100, help="ticks to step (default 100, 5 s simulated)")
+    parser.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
+    options = parser.parse_args()
+    result = run_floor(load_scenario("default", {"robots.count": options.robots, "seed": options.seed}), options.ticks)
+    print(f"floor: {options.robots} robots, {options.ticks} ticks, seed {options.seed} (CPU ms, process time)")
+    print(f"{'node':<18} {'ms/robot/tick':>14}")
+    for node, ms in result["node_ms"].items():
+        print(f"{node:<18} {ms:>14.3f}")
+    print(f"{'robot chain':<18} {result['robot_ms']:>14.3f}")
+    print(f"{'world (per tick)':<18} {result['world_ms']:>14.3f}")
+    print(f"{'whole tick':<18} {result['tick_ms']:>14.3f}")
+    print(json.dumps({"robots": options.robots, "seed": options.seed, **result}))
+
+
+if __name__ == "__main__":
+    main()
