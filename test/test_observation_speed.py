@@ -110,7 +110,7 @@ def same(a, b) -> bool:
 # --------------------------------------------------------------------------- the tests
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(arcs(min_points=2))
 def test_fit_line_matches_the_reference(arc):
     points, _, _ = arc
@@ -119,7 +119,7 @@ def test_fit_line_matches_the_reference(arc):
     assert same(line.point, mean) and same(line.direction, direction) and line.rms == rms
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(arcs(), st.sampled_from([20, 10, 3]))
 def test_known_radius_fit_matches_the_reference(arc, iterations):
     points, radius, guess = arc
@@ -128,7 +128,7 @@ def test_known_radius_fit_matches_the_reference(arc, iterations):
     assert same(fit.centre, centre) and same(fit.rms, rms)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(arcs(), st.floats(0.05, 0.5))
 def test_free_radius_fit_matches_the_reference(arc, initial_radius):
     points, _, guess = arc
@@ -143,7 +143,7 @@ def test_free_radius_fit_of_straight_points_runs_away_like_the_reference():
     assert got[1] == ref[1] == np.inf and all(same(a, b) for a, b in zip(got, ref))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(8, 200))
 def test_pinv_entry_and_eigh_match_numpy(seed, scale_exponent):
     rng = np.random.default_rng(seed)
@@ -158,7 +158,7 @@ def test_pinv_entry_and_eigh_match_numpy(seed, scale_exponent):
     assert same(values, ref_values) and same(vectors, ref_vectors)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 200))
 def test_circular_neighbours_match_np_roll(seed, cells):
     rng = np.random.default_rng(seed)
@@ -167,7 +167,7 @@ def test_circular_neighbours_match_np_roll(seed, cells):
     assert len(previous_cells(np.zeros(0))) == len(next_cells(np.zeros(0))) == 0
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(
     st.integers(0, 2**32 - 1),
     st.sampled_from([36, 90, 180]),

@@ -126,8 +126,7 @@ def fit_circle_known_radius(points, radius: float, initial_centre, iterations: i
         np.maximum(row_norms(offset), 1e-12, out=distance)
         np.divide(offset, distance[:, None], out=jacobian)
         np.negative(jacobian, out=jacobian)  # -(o / d) == (-o) / d exactly: rounding is sign-symmetric
-        distance -= radius
-        np.negative(distance, out=distance)
+        np.subtract(radius, distance, out=distance)  # -(d - r) == r - d exactly, likewise
         step = lstsq_solution(jacobian, distance)
         centre += step
         if vector_norm(step) < 1e-7:
@@ -210,8 +209,7 @@ def fit_circle_free_radius(
         np.maximum(row_norms(offset), 1e-12, out=distance)
         np.divide(offset, distance[:, None], out=jacobian[:, :2])  # the last column stays -1
         np.negative(jacobian[:, :2], out=jacobian[:, :2])
-        np.subtract(distance, x[2], out=residual)
-        np.negative(residual, out=residual)
+        np.subtract(x[2], distance, out=residual)  # -(distance - r), exactly
         step = lstsq_solution(jacobian, residual)
         x += step
         cx, cy, r = x.tolist()
