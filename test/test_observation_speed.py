@@ -3,6 +3,7 @@
 The plain forms below are the fits and helpers as they were written before the speed work (numpy's
 public wrappers, np.roll, np.mean, np.linalg.pinv); the lockstep digest depends on every bit of
 them, so each speed form must give np.array_equal / identical floats on any input, not just close.
+Also camera_render's in-place pixel noise (world_sim's images) against the allocating form.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from swarm_tracking.core.camera_render import add_pixel_noise
 from swarm_tracking.core.observation import fits
 from swarm_tracking.core.observation.measurement import IrMeasurement, cell_angles, next_cells, previous_cells
 
@@ -188,3 +190,17 @@ def test_disc_contradictions_match_the_reference(seed, cells, radius, with_segme
         segment = (start + np.arange(length)) % cells
     got = fits.disc_contradictions(centre, radius, measurement, 0.03, 2.5, segment)
     assert got == reference_disc_contradictions(centre, radius, measurement, 0.03, 2.5, segment)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([0.0, 0.5, 2.0, 40.0]))
+def test_pixel_noise_in_place_matches_the_allocating_form(seed, std):
+    image = np.random.default_rng(seed).integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    expected = add_pixel_noise(image, std, np.random.default_rng(seed + 1))
+    rng = np.random.default_rng(seed + 1)
+    buffer = image.copy()
+    assert add_pixel_noise(buffer, std, rng, out=buffer) is buffer and np.array_equal(buffer, expected)
+    # the same draws: the generators are in the same state afterwards
+    assert rng.integers(0, 2**31) == (lambda g: (add_pixel_noise(image, std, g), g.integers(0, 2**31))[1])(
+        np.random.default_rng(seed + 1)
+    )

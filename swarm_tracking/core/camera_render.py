@@ -184,15 +184,27 @@ def _noise_table(std: float) -> np.ndarray:
     return levels[index].astype(np.int16)
 
 
-def add_pixel_noise(images: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
-    """uint8 images (any shape) plus independent rounded N(0, std) grey levels per channel, clipped."""
+def add_pixel_noise(
+    images: np.ndarray, std: float, rng: np.random.Generator, out: np.ndarray | None = None
+) -> np.ndarray:
+    """uint8 images (any shape) plus independent rounded N(0, std) grey levels per channel, clipped.
+
+    ``out`` (uint8, images' shape; may be images itself): written in place and returned, one copy
+    fewer (issue 9); the same pixels and the same draws from rng.
+    """
     if std <= 0.0:
-        return images
+        if out is None or out is images:
+            return images
+        np.copyto(out, images)
+        return out
     idx = rng.integers(0, 65536, size=images.shape, dtype=np.uint16)
     noisy = np.take(_noise_table(float(std)), idx)
     noisy += images
     np.clip(noisy, 0, 255, out=noisy)
-    return noisy.astype(np.uint8)
+    if out is None:
+        return noisy.astype(np.uint8)
+    np.copyto(out, noisy, casting="unsafe")  # == astype(uint8): the values are 0..255
+    return out
 
 
 # --------------------------------------------------------------------------- rendering
@@ -315,7 +327,7 @@ def render_views(
         _render_into(images[slot], camera, viewer, scene, walls)
         # Noise view by view (cache-friendly: measured faster than one draw for all views).
         if stds[slot] > 0.0:
-            images[slot] = add_pixel_noise(images[slot], stds[slot], rng)
+            add_pixel_noise(images[slot], stds[slot], rng, out=images[slot])
         elif draws:
             rng.integers(0, 65536, size=images[slot].shape, dtype=np.uint16)
     return list(images)
