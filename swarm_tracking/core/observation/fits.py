@@ -13,12 +13,14 @@ import numpy as np
 from swarm_tracking.core.geometry import wrap_angle_unit_circle
 from swarm_tracking.core.observation.measurement import IrMeasurement
 
-try:  # numpy's own least-squares kernel (LAPACK gelsd), without np.linalg.lstsq's wrapper
-    from numpy.linalg import _umath_linalg as _lapack_lstsq_module
+try:  # numpy's own LAPACK kernels (gelsd, syevd, gesdd), without np.linalg's wrappers
+    from numpy.linalg import _umath_linalg as _lapack_module
 
-    _LSTSQ_KERNEL: Any = _lapack_lstsq_module.lstsq
-except (ImportError, AttributeError):  # a numpy without it: the public function
-    _LSTSQ_KERNEL = None
+    _LSTSQ_KERNEL: Any = _lapack_module.lstsq
+    _EIGH_KERNEL: Any = _lapack_module.eigh_lo
+    _SVD_KERNEL: Any = _lapack_module.svd_s
+except (ImportError, AttributeError):  # a numpy without them: the public functions
+    _LSTSQ_KERNEL = _EIGH_KERNEL = _SVD_KERNEL = None
 _EPS = float(np.finfo(float).eps)
 
 
@@ -35,7 +37,35 @@ def lstsq_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if _LSTSQ_KERNEL is None or a.shape[0] == 0:
         return np.linalg.lstsq(a, b, rcond=None)[0]
     x = _LSTSQ_KERNEL(a, b[:, None], _EPS * max(a.shape), signature="ddd->ddid")[0]
-    return x[:, 0].copy()
+    return x[:, 0]
+
+
+def symmetric_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.linalg.eigh(a)`` of a float64 symmetric (n, n): (eigenvalues (n,), eigenvectors (n, n)), bit for bit.
+
+    Speed (issue 9): the kernel np.linalg.eigh calls (lower triangle), without its wrapper; a
+    LAPACK failure gives NaN instead of LinAlgError (the line fit is then rejected: rms NaN).
+    """
+    if _EIGH_KERNEL is None:
+        return np.linalg.eigh(a)
+    with np.errstate(invalid="ignore"):
+        return _EIGH_KERNEL(a, signature="d->dd")
+
+
+def pinv_entry(a: np.ndarray, row: int, col: int) -> float:
+    """``np.linalg.pinv(a)[row, col]`` of a float64 (n, n), bit for bit (pinv's own steps on the SVD kernel).
+
+    Speed (issue 9): one call per free-radius fit; the wrapper chain (pinv, svd, errstate) cost
+    more than the SVD. Same rcond (1e-15), cutoff, reciprocal and matmul as np.linalg.pinv.
+    """
+    if _SVD_KERNEL is None:
+        return float(np.linalg.pinv(a)[row, col])
+    with np.errstate(invalid="ignore"):
+        u, s, vt = _SVD_KERNEL(a, signature="d->ddd")
+    large = s > 1e-15 * s.max()
+    s = np.divide(1, s, where=large, out=s)
+    s[~large] = 0
+    return float(np.matmul(vt.T, s[:, None] * u.T)[row, col])
 
 
 def row_norms(vectors: np.ndarray) -> np.ndarray:
@@ -68,10 +98,10 @@ class CircleFit:
 def fit_line(points) -> LineFit:
     """Total least squares line through points (n, 2) (principal axis of their scatter)."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
-    mean = points.mean(axis=0)
+    mean = np.add.reduce(points, axis=0) / len(points)  # points.mean(axis=0), without its wrapper
     centred = points - mean
-    eigenvalues, eigenvectors = np.linalg.eigh(centred.T @ centred / len(points))
-    return LineFit(mean, eigenvectors[:, 1], float(np.sqrt(max(eigenvalues[0], 0.0))))
+    eigenvalues, eigenvectors = symmetric_eigh(centred.T @ centred / len(points))
+    return LineFit(mean, eigenvectors[:, 1], math.sqrt(max(float(eigenvalues[0]), 0.0)))
 
 
 def fit_circle_known_radius(points, radius: float, initial_centre, iterations: int = 20) -> CircleFit:
@@ -82,21 +112,28 @@ def fit_circle_known_radius(points, radius: float, initial_centre, iterations: i
     radius known, two parameters remain, so even a short, partly occluded arc fixes the centre.
     The fit is rejected (rms = inf) if the centre ends up nearer to the sensor than the surface
     it explains (a circle seen from inside is not a robot).
+
+    Speed (issue 9): the same float operations as the plain form (offset, norm, -offset / norm,
+    lstsq, centre += step), written into preallocated buffers with fewer numpy calls.
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     centre = np.asarray(initial_centre, dtype=float).reshape(2).copy()
+    offset = np.empty_like(points)
+    jacobian = np.empty_like(points)
+    distance = np.empty(len(points))
     for _ in range(iterations):
-        offset = points - centre
-        distance = np.maximum(row_norms(offset), 1e-12)
-        residual = distance - radius
-        jacobian = -offset / distance[:, None]
-        step = lstsq_solution(jacobian, -residual)
+        np.subtract(points, centre, out=offset)
+        np.maximum(row_norms(offset), 1e-12, out=distance)
+        np.divide(offset, distance[:, None], out=jacobian)
+        np.negative(jacobian, out=jacobian)  # -(o / d) == (-o) / d exactly: rounding is sign-symmetric
+        np.subtract(radius, distance, out=distance)  # -(d - r) == r - d exactly, likewise
+        step = lstsq_solution(jacobian, distance)
         centre += step
         if vector_norm(step) < 1e-7:
             break
     residual = row_norms(points - centre) - radius
-    rms = float(np.sqrt(np.mean(residual**2)))
-    if vector_norm(centre) <= row_norms(points).min() or not np.isfinite(rms):
+    rms = math.sqrt(float(np.add.reduce(residual * residual) / len(residual)))  # np.mean(residual**2)
+    if vector_norm(centre) <= row_norms(points).min() or not math.isfinite(rms):
         rms = np.inf
     return CircleFit(centre, rms)
 
@@ -120,16 +157,26 @@ def disc_contradictions(
     """
     centre = np.asarray(centre, dtype=float).reshape(2)
     along = measurement.rays @ centre
-    radicand = along**2 - centre @ centre + radius**2
-    crosses = (radicand > 0.0) & (along > 0.0)
-    r_hit = along - np.sqrt(np.where(crosses, radicand, 0.0))
-    judged = crosses & (r_hit <= d_max) & (r_hit > 0.0)
-    seen_through = judged & measurement.valid & (measurement.distances > r_hit + tolerance)
+    radicand = along * along  # along**2
+    radicand -= centre @ centre
+    radicand += radius**2
+    crosses = radicand > 0.0
+    crosses &= along > 0.0
+    np.sqrt(radicand, out=radicand, where=crosses)
+    radicand[~crosses] = 0.0  # sqrt(where(crosses, radicand, 0))
+    r_hit = along - radicand
+    judged = crosses & (r_hit <= d_max)
+    judged &= r_hit > 0.0
+    r_hit += tolerance
+    seen_through = np.count_nonzero(judged & measurement.valid & (measurement.distances > r_hit))
     unseen = judged & ~measurement.had_return
-    next_to_ends = np.zeros(measurement.cells, dtype=bool)
+    unseen_all = np.count_nonzero(unseen)
+    unseen_at_ends = 0
     if segment_cells is not None and len(segment_cells):
-        next_to_ends[[(segment_cells[0] - 1) % measurement.cells, (segment_cells[-1] + 1) % measurement.cells]] = True
-    return int(seen_through.sum()), int((unseen & ~next_to_ends).sum()), int((unseen & next_to_ends).sum())
+        k = measurement.cells
+        ends = {int(segment_cells[0] - 1) % k, int(segment_cells[-1] + 1) % k}
+        unseen_at_ends = sum(1 for cell in ends if unseen[cell])
+    return int(seen_through), int(unseen_all - unseen_at_ends), unseen_at_ends
 
 
 def fit_circle_free_radius(
@@ -143,27 +190,41 @@ def fit_circle_free_radius(
 
     Gauss-Newton on (cx, cy, r); the standard error uses the residual variance, floored at the
     sensor noise. A fit that runs away (nearly straight points) returns radius inf, s.e. inf.
+
+    Speed (issue 9): the same float operations as the plain form, into preallocated buffers,
+    finiteness checked on Python floats, and the one entry of pinv(J^T J) it needs
+    (:func:`pinv_entry`).
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
-    x = np.r_[np.asarray(initial_centre, dtype=float).reshape(2), float(initial_radius)]
+    x = np.empty(3)
+    x[:2] = np.asarray(initial_centre, dtype=float).reshape(2)
+    x[2] = float(initial_radius)
     jacobian = np.full((len(points), 3), -1.0)
+    offset = np.empty_like(points)
+    distance = np.empty(len(points))
+    residual = np.empty(len(points))
+    centre = x[:2]
     for _ in range(iterations):
-        offset = points - x[:2]
-        distance = np.maximum(row_norms(offset), 1e-12)
-        jacobian[:, :2] = -offset / distance[:, None]  # the last column stays -1
-        step = lstsq_solution(jacobian, -(distance - x[2]))
+        np.subtract(points, centre, out=offset)
+        np.maximum(row_norms(offset), 1e-12, out=distance)
+        np.divide(offset, distance[:, None], out=jacobian[:, :2])  # the last column stays -1
+        np.negative(jacobian[:, :2], out=jacobian[:, :2])
+        np.subtract(x[2], distance, out=residual)  # -(distance - r), exactly
+        step = lstsq_solution(jacobian, residual)
         x += step
-        if not np.all(np.isfinite(x)) or abs(x[2]) > 100.0:
+        cx, cy, r = x.tolist()
+        if not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(r)) or abs(r) > 100.0:
             return x[:2], np.inf, np.inf
         if vector_norm(step) < 1e-8:
             break
-    offset = points - x[:2]
-    distance = np.maximum(row_norms(offset), 1e-12)
-    jacobian = np.column_stack([-offset / distance[:, None], -np.ones(len(points))])
-    residual = distance - x[2]
+    np.subtract(points, centre, out=offset)
+    np.maximum(row_norms(offset), 1e-12, out=distance)
+    np.divide(offset, distance[:, None], out=jacobian[:, :2])
+    np.negative(jacobian[:, :2], out=jacobian[:, :2])
+    np.subtract(distance, x[2], out=residual)
     variance = max(float(residual @ residual) / max(len(points) - 3, 1), noise_floor**2)
-    covariance = variance * np.linalg.pinv(jacobian.T @ jacobian)
-    return x[:2], abs(float(x[2])), float(np.sqrt(max(covariance[2, 2], 0.0)))
+    radius_variance = variance * pinv_entry(jacobian.T @ jacobian, 2, 2)
+    return x[:2], abs(float(x[2])), math.sqrt(max(radius_variance, 0.0))
 
 
 def chord_length(distances, angles) -> float:
