@@ -10,9 +10,12 @@ from __future__ import annotations
 import threading
 import time
 from collections import Counter
+from contextlib import ExitStack
 
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from swarm_tracking.bag.log_time import log_time_ns, stamp_rule
@@ -31,6 +34,77 @@ NO_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 #: a spin that took longer than this waited for its message: the recorder is caught up
 BLOCKED_S = 0.001
+
+#: wall s between spins of the node's executor (its parameter and type-description services,
+#: the time source's /clock): the recorded topics are taken by :class:`RawTaker`, not by it
+SERVICE_PERIOD = 0.25
+
+
+class RawTaker:
+    """The recorder's own wait on its raw subscriptions (issue 9), instead of the executor's.
+
+    An executor wake takes one message per ready subscription, and each wake costs a pass over
+    every subscription (in Python and in rmw_wait): with 7 robots (148 topics, ~140 messages a
+    tick) that was most of the recorder's 40 ms of CPU per tick (py-spy: the wait, the set of
+    ready entities, the per-entity checks). Here one wait is followed by taking *every* queued
+    message of each ready subscription (``take_message`` until it has none), the /clock
+    subscription first so that the sim time at receipt is that of the newest tick. The wait set
+    and the entered handles are kept, rebuilt only when a subscription is added. Callbacks are
+    called with the raw CDR bytes only.
+    """
+
+    def __init__(self, context):
+        self.context = context
+        self._order: list = []  # subscriptions, /clock first
+        self._stack: ExitStack | None = None
+        self._wait_set = None
+        self._entries: list = []
+
+    def set_subscriptions(self, subscriptions: list) -> None:
+        """Wait on these (rclpy Subscriptions; the first is taken first on every wake)."""
+        self.close()
+        stack = ExitStack()
+        stack.enter_context(self.context.handle)
+        entries = []
+        for sub in subscriptions:
+            try:
+                stack.enter_context(sub.handle)
+            except InvalidHandle:
+                continue
+            entries.append((sub.handle, sub.handle.pointer, sub.msg_type, sub.callback))
+        self._entries = entries
+        self._wait_set = _rclpy.WaitSet(len(entries), 0, 0, 0, 0, 0, self.context.handle)
+        self._stack = stack
+
+    def close(self) -> None:
+        stack, self._stack = self._stack, None
+        self._wait_set, self._entries = None, []
+        if stack is not None:
+            stack.close()
+
+    def take(self, timeout_sec: float) -> int:
+        """Wait up to ``timeout_sec`` for a message, then take every message queued on each
+        ready subscription; returns how many were taken."""
+        ws = self._wait_set
+        if ws is None:
+            time.sleep(timeout_sec)
+            return 0
+        ws.clear_entities()
+        for handle, _, _, _ in self._entries:
+            ws.add_subscription(handle)
+        ws.wait(int(timeout_sec * 1e9))
+        ready = set(ws.get_ready_entities("subscription"))
+        if not ready:
+            return 0
+        taken = 0
+        for handle, pointer, msg_type, callback in self._entries:
+            if pointer not in ready:
+                continue
+            take = handle.take_message
+            while (got := take(msg_type, True)) is not None:
+                callback(got[0])
+                taken += 1
+        return taken
 
 
 class Recorder:
@@ -52,6 +126,9 @@ class Recorder:
         self.writer = BagWriter(options.output, flush_period=options.flush_period)
         self.sink = BagSink(self.writer)
         self.sink.start()
+        self.taker = RawTaker(node.context)
+        self._batch: list = []  # messages of the current wake: one queue item for the writer thread
+        self._next_service = 0.0
         self.subscriptions: dict[str, object] = {}
         self.types: dict[str, str] = {}
         self.received: Counter = Counter()
@@ -95,6 +172,7 @@ class Recorder:
         self.clock_only = self.node.create_subscription(
             Clock, "/clock", on_clock, qos, raw=True, event_callbacks=NO_EVENTS
         )
+        self._update_taker()
 
     def subscribe(self, topic: str, graph_types: list[str]) -> None:
         infos = self.node.get_publishers_info_by_topic(topic)
@@ -126,6 +204,12 @@ class Recorder:
             cls, topic, callback, qos, raw=True, event_callbacks=NO_EVENTS
         )
         self.types[topic] = typename
+        self._update_taker()
+
+    def _update_taker(self) -> None:
+        clock = self.subscriptions.get("/clock", self.clock_only)
+        subs = [clock] if clock is not None else []
+        self.taker.set_subscriptions(subs + [s for t, s in self.subscriptions.items() if s is not clock])
 
     def writer_add_topic(self, topic: str, typename: str, qos: list[dict]) -> int:
         # schemas and channels are registered from this thread before any message of theirs is
@@ -141,6 +225,7 @@ class Recorder:
             finally:
                 done.set()
 
+        self.flush_batch()
         self.sink.queue.put(add)
         done.wait()
         if "error" in result:
@@ -154,11 +239,11 @@ class Recorder:
         is_clock = topic == "/clock" and typename == "rosgraph_msgs/msg/Clock"
         rule = stamp_rule(typename)
         is_image = typename == IMAGE_TYPE
-        put = self.sink.queue.put
+        put = self._batch.append
         received, written = self.received, self.written
         policy = self.images
 
-        def on_message(data: bytes, info=None) -> None:
+        def on_message(data: bytes, info=None) -> None:  # info: unused (RawTaker passes none)
             index = received[topic]
             received[topic] = index + 1
             if is_clock:
@@ -212,17 +297,35 @@ class Recorder:
             print("recorder: ready", flush=True)
 
     # ------------------------------------------------------------ the loop
+    def flush_batch(self) -> None:
+        """Hand the messages taken so far to the writer thread, as one queue item."""
+        if self._batch:
+            self.sink.queue.put(self._batch.copy())
+            self._batch.clear()
+
+    def spin_once(self, timeout_sec: float) -> int:
+        """One wait on the recorded topics (:class:`RawTaker`), and, every ``SERVICE_PERIOD``,
+        one non-blocking spin of the node's executor (services, the time source); returns how
+        many recorded messages were taken."""
+        now = time.monotonic()
+        if now >= self._next_service:
+            self._next_service = now + SERVICE_PERIOD
+            self.executor.spin_once(timeout_sec=0.0)
+        taken = self.taker.take(timeout_sec)
+        self.flush_batch()
+        return taken
+
     def run(self, stop: threading.Event) -> None:
-        """Spin until ``stop``. Batching (``--batch-period``): every executor wait builds a wait
-        set of all subscriptions (in Python and in rcl), and a recorder that is caught up waits
-        once per arriving message. So when a spin blocked (nothing was ready), the recorder
-        sleeps ``batch_period`` before the next wait, which then takes what arrived meanwhile
-        in one go. Log times are the messages' stamps, so a few ms of delay change none."""
+        """Spin until ``stop``. Batching (``--batch-period``): every wait costs a pass over all
+        subscriptions (in Python and in rcl), and a recorder that is caught up would wait once
+        per arriving message. So when a wait blocked (nothing was ready), the recorder sleeps
+        ``batch_period`` before the next wait, which then takes what arrived meanwhile in one
+        go. Log times are the messages' stamps, so a few ms of delay change none."""
         next_poll = 0.0
         batch = self.options.batch_period
         while not stop.is_set() and rclpy.ok(context=self.node.context):
             before = time.monotonic()
-            self.executor.spin_once(timeout_sec=0.05)
+            self.spin_once(0.05)
             now = time.monotonic()
             if batch > 0 and now - before > BLOCKED_S and self.ready:
                 time.sleep(batch)
@@ -247,9 +350,11 @@ class Recorder:
                 seen, quiet_until = total, now + quiet
             elif now >= quiet_until:
                 return
-            self.executor.spin_once(timeout_sec=0.02)
+            self.spin_once(0.02)
 
     def finish(self) -> dict:
+        self.flush_batch()
+        self.taker.close()
         for sub in self.subscriptions.values():
             self.node.destroy_subscription(sub)
         self.subscriptions.clear()

@@ -11,8 +11,10 @@ from swarm_tracking.bag.writer import BagWriter
 
 
 class BagSink(threading.Thread):
-    """Writes queued messages ``(channel, log_time, data, publish_time, sequence)`` (or runs queued
-    callables: registering a topic) into the bag, off the executor's thread."""
+    """Writes queued messages ``(channel, log_time, data, publish_time, sequence)``, or lists of
+    them (one per recorder wake: one queue hand-over, one thread switch, for a tick's worth of
+    messages), into the bag, off the executor's thread; runs queued callables (registering a
+    topic)."""
 
     STOP = object()
 
@@ -30,7 +32,11 @@ class BagSink(threading.Thread):
             if self.error is not None:
                 continue
             try:
-                if callable(item):
+                if type(item) is list:
+                    write = self.writer.write
+                    for message in item:
+                        write(*message)
+                elif callable(item):
                     item()
                 else:
                     self.writer.write(*item)

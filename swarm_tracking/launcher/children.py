@@ -23,6 +23,11 @@ from swarm_tracking.ros.transport import apply_dds_defaults
 
 _PR_SET_PDEATHSIG = 1
 
+#: stop_children: a child that used at least this share of a core over the last BUSY_WINDOW s is
+#: still working (an idle rclpy process with its DDS threads uses ~1 %)
+BUSY_SHARE = 0.1
+BUSY_WINDOW = 2.0
+
 
 def process_resources(pid: int) -> dict:
     """CPU seconds (user + system) and peak resident memory (MB) of a live process, from /proc;
@@ -110,19 +115,55 @@ def start_child(spec: ChildSpec, log_dir: Path, env: dict, threads_running: bool
     return Child(spec, proc, log_path, time.monotonic())
 
 
-def stop_children(children: list[Child], grace: float = 5.0, term_grace: float = 3.0) -> None:
+def _cpu_seconds(child: Child) -> float | None:
+    return process_resources(child.proc.pid).get("cpu_seconds")
+
+
+def stop_children(
+    children: list[Child],
+    grace: float = 5.0,
+    term_grace: float = 3.0,
+    busy_max: float = 0.0,
+    busy_share: float = BUSY_SHARE,
+    busy_window: float = BUSY_WINDOW,
+) -> None:
     """SIGINT to each child's group, then SIGTERM after ``grace`` s, then SIGKILL; returns when
-    every group member has exited (the process groups are reaped, not just the leaders)."""
+    every group member has exited (the process groups are reaped, not just the leaders).
+
+    ``busy_max`` > ``grace``: a child still working when ``grace`` ends (its CPU time grew by at
+    least ``busy_share`` of a core over the last ``busy_window`` s: a recorder writing out a
+    large swarm's bag) keeps its SIGTERM away, window by window, until ``busy_max`` s after the
+    SIGINT. A hung child uses no CPU and gets SIGTERM at ``grace`` as before; so the stop scales
+    with the work left, not with a fixed guess (issue 9: at 50 robots a fixed 20 s killed the
+    recorder before it finalised its bag)."""
     for child in children:
         if child.alive():
             child.signal_group(signal.SIGINT)
-    for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, term_grace)):
-        deadline = time.monotonic() + wait
-        while time.monotonic() < deadline and any(c.alive() for c in children):
-            time.sleep(0.05)
-        for child in children:
-            if child.alive():
-                child.signal_group(sig)
+    started = time.monotonic()
+    deadline = started + grace
+    samples: dict[int, tuple[float, float]] = {}  # pid: (monotonic, cpu s) at the start of the window
+    while any(c.alive() for c in children):
+        now = time.monotonic()
+        if busy_max > grace:
+            for child in children:
+                if child.alive() and (cpu := _cpu_seconds(child)) is not None:
+                    at, cpu0 = samples.setdefault(child.proc.pid, (now, cpu))
+                    if now - at >= busy_window:
+                        if cpu - cpu0 >= busy_share * (now - at) and now >= deadline - busy_window:
+                            deadline = min(max(deadline, now + busy_window), started + busy_max)
+                        samples[child.proc.pid] = (now, cpu)
+        if now >= deadline:
+            break
+        time.sleep(0.05)
+    for child in children:
+        if child.alive():
+            child.signal_group(signal.SIGTERM)
+    deadline = time.monotonic() + term_grace
+    while time.monotonic() < deadline and any(c.alive() for c in children):
+        time.sleep(0.05)
+    for child in children:
+        if child.alive():
+            child.signal_group(signal.SIGKILL)
     for child in children:
         try:
             child.proc.wait(timeout=5.0)

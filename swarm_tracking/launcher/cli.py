@@ -68,6 +68,10 @@ from swarm_tracking.launcher.plan import (
 )
 from swarm_tracking.launcher.progress import milestones_passed, progress_line
 
+#: the longest the launcher waits for a recorder that is still busy (CPU) finalising its bag
+#: after SIGINT (children.stop_children's busy_max); a hung recorder gets SIGTERM after 20 s
+RECORDER_STOP_MAX = 600.0
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):
@@ -407,7 +411,9 @@ class Launch:
             if child.proc.poll() is None:
                 child.resources = process_resources(child.proc.pid)
         stop_children([c for c in self.children if c.spec.role != "recorder"])
-        stop_children([c for c in self.children if c.spec.role == "recorder"], grace=20.0)
+        # the recorder: 20 s, and more while it is still busy writing the bag (a large swarm's
+        # drain and finalisation), up to RECORDER_STOP_MAX s
+        stop_children([c for c in self.children if c.spec.role == "recorder"], grace=20.0, busy_max=RECORDER_STOP_MAX)
         if self.node is not None:
             import rclpy
 
