@@ -23,9 +23,10 @@ from swarm_tracking.ros.transport import apply_dds_defaults
 
 _PR_SET_PDEATHSIG = 1
 
-#: stop_children: a child that used at least this share of a core over the last BUSY_WINDOW s is
-#: still working (an idle rclpy process with its DDS threads uses ~1 %)
-BUSY_SHARE = 0.1
+#: stop_children: a child that used at least this share of a core over the last window is still
+#: working. An idle rclpy process (100 subscriptions, its DDS threads) used 0.1 % (measured); a
+#: busy one at load 20 on 2 cores still gets ~9 % (2 cores / 22 runnable), so 3 % tells them apart.
+BUSY_SHARE = 0.03
 BUSY_WINDOW = 2.0
 
 
@@ -131,29 +132,32 @@ def stop_children(
     every group member has exited (the process groups are reaped, not just the leaders).
 
     ``busy_max`` > ``grace``: a child still working when ``grace`` ends (its CPU time grew by at
-    least ``busy_share`` of a core over the last ``busy_window`` s: a recorder writing out a
-    large swarm's bag) keeps its SIGTERM away, window by window, until ``busy_max`` s after the
-    SIGINT. A hung child uses no CPU and gets SIGTERM at ``grace`` as before; so the stop scales
-    with the work left, not with a fixed guess (issue 9: at 50 robots a fixed 20 s killed the
-    recorder before it finalised its bag)."""
+    least ``busy_share`` of a core since the SIGINT: a recorder writing out a large swarm's bag)
+    keeps its SIGTERM away, ``busy_window`` s at a time while it stays that busy, until
+    ``busy_max`` s after the SIGINT. A hung child uses no CPU and gets SIGTERM at ``grace`` as
+    before; so the stop scales with the work left, not with a fixed guess (issue 9: at 50 robots
+    a fixed 20 s killed the recorder before it finalised its bag)."""
     for child in children:
         if child.alive():
             child.signal_group(signal.SIGINT)
     started = time.monotonic()
     deadline = started + grace
-    samples: dict[int, tuple[float, float]] = {}  # pid: (monotonic, cpu s) at the start of the window
+    # CPU seconds of each child at the start of the current window (the SIGINT, then each extension)
+    window = {id(c): (started, _cpu_seconds(c)) for c in children} if busy_max > grace else {}
+
+    def busy(child: Child, now: float) -> bool:
+        at, cpu0 = window.get(id(child), (now, None))
+        cpu = _cpu_seconds(child)
+        window[id(child)] = (now, cpu)
+        return cpu is not None and cpu0 is not None and now > at and cpu - cpu0 >= busy_share * (now - at)
+
     while any(c.alive() for c in children):
         now = time.monotonic()
-        if busy_max > grace:
-            for child in children:
-                if child.alive() and (cpu := _cpu_seconds(child)) is not None:
-                    at, cpu0 = samples.setdefault(child.proc.pid, (now, cpu))
-                    if now - at >= busy_window:
-                        if cpu - cpu0 >= busy_share * (now - at) and now >= deadline - busy_window:
-                            deadline = min(max(deadline, now + busy_window), started + busy_max)
-                        samples[child.proc.pid] = (now, cpu)
         if now >= deadline:
-            break
+            working = [busy(c, now) for c in children if c.alive()]  # every window restarts now
+            if not (any(working) and now < started + busy_max):
+                break
+            deadline = min(now + busy_window, started + busy_max)
         time.sleep(0.05)
     for child in children:
         if child.alive():

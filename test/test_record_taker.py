@@ -1,0 +1,124 @@
+"""The recorder's own wait (swarm_tracking/bag/recorder.py RawTaker, issue 9) with real rclpy
+entities in this process: one wake takes every message queued on each ready subscription, raw,
+in order, /clock's subscription first; and the recorder's writer queue gets one item per wake
+whose messages land in a bag that mcap and rosbags both read back."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from mcap.reader import make_reader
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Header, String
+
+from swarm_tracking.bag.recorder import RawTaker
+from swarm_tracking.bag.sink import BagSink
+from swarm_tracking.bag.writer import BagWriter
+
+QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture
+def node():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("taker_test", context=context)
+    yield node
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def wait_matched(pubs, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while any(p.get_subscription_count() == 0 for p in pubs):
+        assert time.monotonic() < deadline, "publishers never matched"
+        time.sleep(0.02)
+
+
+def take_until(taker, count, got, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    wakes = 0
+    while len(got) < count:
+        assert time.monotonic() < deadline, f"took {len(got)} of {count}"
+        if taker.take(0.05):
+            wakes += 1
+    return wakes
+
+
+def test_one_wake_takes_every_queued_message_clock_first(node):
+    order: list[tuple[str, bytes]] = []
+    first = node.create_subscription(Header, "/taker/clockish", lambda d: order.append(("first", d)), QOS, raw=True)
+    other = node.create_subscription(String, "/taker/other", lambda d: order.append(("other", d)), QOS, raw=True)
+    pub_first = node.create_publisher(Header, "/taker/clockish", QOS)
+    pub_other = node.create_publisher(String, "/taker/other", QOS)
+    taker = RawTaker(node.context)
+    taker.set_subscriptions([first, other])
+    wait_matched([pub_first, pub_other])
+    for i in range(40):
+        pub_other.publish(String(data=f"m{i}"))
+    pub_first.publish(Header(frame_id="tick"))
+    time.sleep(1.0)  # everything is queued (same process: delivered at once; a loaded machine: slack)
+    take_until(taker, 41, order)
+    # the first subscription of the list goes first within a wake, even though it was published last
+    assert order[0][0] == "first"
+    assert deserialize_message(order[0][1], Header).frame_id == "tick"
+    others = [deserialize_message(d, String).data for kind, d in order if kind == "other"]
+    assert others == [f"m{i}" for i in range(40)]  # raw bytes, in order, none lost
+    assert all(isinstance(d, bytes) for _, d in order)
+    assert taker.take(0.01) == 0  # nothing left
+    taker.close()
+
+
+def test_a_wake_takes_a_burst_in_one_go(node):
+    got: list[bytes] = []
+    sub = node.create_subscription(String, "/taker/burst", got.append, QOS, raw=True)
+    pub = node.create_publisher(String, "/taker/burst", QOS)
+    taker = RawTaker(node.context)
+    taker.set_subscriptions([sub])
+    wait_matched([pub])
+    for i in range(60):
+        pub.publish(String(data=str(i)))
+    time.sleep(1.0)
+    wakes = take_until(taker, 60, got)
+    # the executor took one message per wake (60 wakes); the taker needs one (a few if the
+    # delivery straddled the wait)
+    assert wakes <= 3
+    taker.close()
+
+
+def test_batched_queue_items_make_a_bag_mcap_and_rosbags_read(tmp_path: Path):
+    from rosbags.highlevel import AnyReader
+
+    from swarm_tracking.bag.topics import cdr_stamp_ns  # noqa: F401  (the package's zstd shim)
+
+    writer = BagWriter(tmp_path / "bag")
+    sink = BagSink(writer)
+    sink.start()
+    channel = writer.add_topic("/taker/header", "std_msgs/msg/Header", [])
+    from rclpy.serialization import serialize_message
+
+    batches = []
+    for b in range(5):
+        batch = []
+        for i in range(30):
+            n = b * 30 + i
+            msg = Header(frame_id=f"f{n}")
+            msg.stamp.sec, msg.stamp.nanosec = divmod(n * 50_000_000, 1_000_000_000)
+            batch.append((channel, n * 50_000_000, serialize_message(msg), n * 50_000_000, n))
+        batches.append(batch)
+        sink.queue.put(batch)
+    sink.queue.put(BagSink.STOP)
+    sink.join()
+    assert sink.error is None
+    writer.close()
+    with open(writer.mcap_path, "rb") as f:
+        messages = list(make_reader(f).iter_messages())
+    assert [m.log_time for _, _, m in messages] == [n * 50_000_000 for n in range(150)]
+    assert [m.sequence for _, _, m in messages] == list(range(150))
+    with AnyReader([tmp_path / "bag"]) as reader:
+        frames = [reader.deserialize(raw, conn.msgtype).frame_id for conn, _, raw in reader.messages()]
+    assert frames == [f"f{n}" for n in range(150)]
