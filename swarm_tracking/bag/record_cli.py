@@ -87,9 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--batch-period",
         type=float,
-        default=0.005,
+        default=0.05,
         help="when caught up, sleep this many s before the next wait, to take messages in batches "
-        "(CPU per message; 0 = off; default 0.005)",
+        "(one wait over 148 subscriptions costs ~0.15-0.2 ms of CPU: at most 1/period waits a "
+        "wall second; 0 = off; default 0.05)",
     )
     return parser
 

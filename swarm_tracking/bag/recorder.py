@@ -37,7 +37,7 @@ BLOCKED_S = 0.001
 
 #: wall s between spins of the node's executor (its parameter and type-description services,
 #: the time source's /clock): the recorded topics are taken by :class:`RawTaker`, not by it
-SERVICE_PERIOD = 0.25
+SERVICE_PERIOD = 1.0
 
 
 class RawTaker:
@@ -129,6 +129,8 @@ class Recorder:
         self.taker = RawTaker(node.context)
         self._batch: list = []  # messages of the current wake: one queue item for the writer thread
         self._next_service = 0.0
+        self.wakes = 0  # waits that took at least one recorded message
+        self.poll_cpu = 0.0  # CPU s in graph polls (they run every --poll-period wall s)
         self.subscriptions: dict[str, object] = {}
         self.types: dict[str, str] = {}
         self.received: Counter = Counter()
@@ -312,6 +314,7 @@ class Recorder:
             self._next_service = now + SERVICE_PERIOD
             self.executor.spin_once(timeout_sec=0.0)
         taken = self.taker.take(timeout_sec)
+        self.wakes += taken > 0
         self.flush_batch()
         return taken
 
@@ -330,7 +333,9 @@ class Recorder:
             if batch > 0 and now - before > BLOCKED_S and self.ready:
                 time.sleep(batch)
             if now >= next_poll:
+                cpu = time.process_time()
                 self.poll_graph()
+                self.poll_cpu += time.process_time() - cpu
                 next_poll = now + (self.options.poll_period if self.ready else min(0.2, self.options.poll_period))
             if not self.ready:
                 self.check_ready()
@@ -379,6 +384,8 @@ class Recorder:
             "cpu_seconds": round(cpu, 3),
             "cpu_per_tick_ms": round(1e3 * cpu_run / ticks_run, 4) if cpu_run is not None and ticks_run > 0 else None,
             "ticks": ticks,
+            "wakes": self.wakes,
+            "graph_poll_cpu_seconds": round(self.poll_cpu, 3),
             "wall_seconds": round(time.monotonic() - self.start_wall, 3),
         }
         self.writer.add_metadata("swarm_tracking", report)
