@@ -131,6 +131,8 @@ class Recorder:
         self._next_service = 0.0
         self.wakes = 0  # waits that took at least one recorded message
         self.poll_cpu = 0.0  # CPU s in graph polls (they run every --poll-period wall s)
+        self.poll_graph_query_cpu = 0.0  # of which in get_topic_names_and_types
+        self.unsubscribed_checks: Counter = Counter()  # topics polled that had no subscription yet
         self.subscriptions: dict[str, object] = {}
         self.types: dict[str, str] = {}
         self.received: Counter = Counter()
@@ -154,11 +156,17 @@ class Recorder:
 
     # ------------------------------------------------------------ subscribing
     def poll_graph(self) -> None:
-        for topic, types in self.node.get_topic_names_and_types():
+        cpu = time.process_time()
+        graph = self.node.get_topic_names_and_types()
+        self.poll_graph_query_cpu += time.process_time() - cpu
+        for topic, types in graph:
+            if topic in self.subscriptions or topic in self.skipped_topics:
+                continue
             if topic == "/clock" and not self.select(topic) and self.clock_only is None:
                 self._subscribe_clock_only()
-            if topic in self.subscriptions or topic in self.skipped_topics or not self.select(topic):
+            if not self.select(topic):
                 continue
+            self.unsubscribed_checks[topic] += 1
             self.subscribe(topic, types)
 
     def _subscribe_clock_only(self) -> None:
@@ -177,6 +185,11 @@ class Recorder:
         self._update_taker()
 
     def subscribe(self, topic: str, graph_types: list[str]) -> None:
+        # count first: get_publishers_info_by_topic builds Python objects per endpoint (~1.7 ms a
+        # topic at 7 robots), and before the robots are up every poll meets topics that only
+        # have subscribers (world_sim's wheels/command) or none yet
+        if self.node.count_publishers(topic) == 0:
+            return
         infos = self.node.get_publishers_info_by_topic(topic)
         if not infos:
             return  # only subscribers so far: wait for a publisher to learn the offered QoS
@@ -386,6 +399,8 @@ class Recorder:
             "ticks": ticks,
             "wakes": self.wakes,
             "graph_poll_cpu_seconds": round(self.poll_cpu, 3),
+            "graph_query_cpu_seconds": round(self.poll_graph_query_cpu, 3),
+            "unsubscribed_checks": dict(self.unsubscribed_checks.most_common(10)),
             "wall_seconds": round(time.monotonic() - self.start_wall, 3),
         }
         self.writer.add_metadata("swarm_tracking", report)
