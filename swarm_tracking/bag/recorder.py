@@ -44,18 +44,18 @@ class RawTaker:
     """The recorder's own wait on its raw subscriptions (issue 9), instead of the executor's.
 
     An executor wake takes one message per ready subscription, and each wake costs a pass over
-    every subscription (in Python and in rmw_wait): with 7 robots (148 topics, ~140 messages a
-    tick) that was most of the recorder's 40 ms of CPU per tick (py-spy: the wait, the set of
-    ready entities, the per-entity checks). Here one wait is followed by taking *every* queued
-    message of each ready subscription (``take_message`` until it has none), the /clock
-    subscription first so that the sim time at receipt is that of the newest tick. The wait set
+    every subscription (in Python and in rmw_wait; an empty one over 148 subscriptions, 7
+    robots, costs 0.15-0.2 ms of CPU), for ~140 messages a tick. Taking them here cut the
+    recorder from 41 to 29 ms of CPU per tick (bench_scale, 7 robots, seed 1, load 24). One
+    wait is followed by taking *every* queued message of each ready subscription
+    (``take_message`` until it has none), the /clock subscription first so that the sim time at
+    receipt is that of the newest tick. The wait set
     and the entered handles are kept, rebuilt only when a subscription is added. Callbacks are
     called with the raw CDR bytes only.
     """
 
     def __init__(self, context):
         self.context = context
-        self._order: list = []  # subscriptions, /clock first
         self._stack: ExitStack | None = None
         self._wait_set = None
         self._entries: list = []
