@@ -1,5 +1,6 @@
 """Helpers for tests that run real processes: start an executable of the package, stop it and
-everything it started, read what it printed."""
+everything it started, read what it printed; and spin an executor of in-process nodes until a
+condition holds."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import os
 import signal
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
@@ -37,3 +40,12 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[str, str]:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
     return proc.communicate()
+
+
+def spin_until(executor, condition: Callable[[], object], timeout: float = 10.0, step: float = 0.05) -> None:
+    """Spin ``executor`` (``spin_once`` of ``step`` s at a time) until ``condition()`` is true;
+    fail the test after ``timeout`` wall s."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        executor.spin_once(timeout_sec=step)

@@ -10,11 +10,10 @@ stamped by its tick, and with an unstamped one).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import rclpy
+import rosproc
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 
@@ -43,10 +42,7 @@ def rig():
     executor.add_node(peer)
 
     def spin_until(condition, timeout=10.0):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, "timed out"
-            executor.spin_once(timeout_sec=0.05)
+        rosproc.spin_until(executor, condition, timeout)
 
     spin_until(lambda: state_pub.get_subscription_count() and twist_pub.get_subscription_count())
     spin_until(lambda: driver.command_pub.get_subscription_count() > 0)

@@ -10,6 +10,7 @@ import time
 import pytest
 import rclpy
 from rcl_interfaces.srv import GetParameters
+from rosproc import spin_until
 from std_msgs.msg import Header, String
 
 from swarm_tracking.ros.qos import RELIABLE
@@ -22,13 +23,6 @@ def context():
     yield
     if rclpy.ok():
         rclpy.shutdown()
-
-
-def spin_until(executor, condition, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, "timed out"
-        executor.spin_once(timeout_sec=0.05)
 
 
 def test_the_default_executor_is_the_lean_one(context, monkeypatch):

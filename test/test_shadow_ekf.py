@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+import rosproc
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
@@ -57,10 +58,7 @@ def run_node(overrides: list[Parameter]):
         executor.add_node(peer)
 
         def spin_until(condition, timeout=300.0):
-            deadline = time.monotonic() + timeout
-            while not condition():
-                assert time.monotonic() < deadline, "timed out"
-                executor.spin_once(timeout_sec=0.05)
+            rosproc.spin_until(executor, condition, timeout)
 
         spin_until(lambda: wheels_pub.get_subscription_count() and targets_pub.get_subscription_count())
         spin_until(lambda: node.odom_pub.get_subscription_count() > 0)
