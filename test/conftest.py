@@ -24,11 +24,11 @@ if "ROS_DOMAIN_ID" not in os.environ:
 
 
 def worker_domain(base: int, worker: str) -> int:
-    """The ROS domain of pytest-xdist worker ``gw<i>``: ``base + 2 i``, wrapped into 1..100, so
-    no two workers share a graph and each keeps the domain above its own free for a test that
-    runs a second swarm beside its own (test_determinism.other_domain)."""
+    """The ROS domain of pytest-xdist worker ``gw<i>``: ``base + 3 i``, wrapped into 1..99, so
+    no two workers share a graph and each keeps the two domains above its own free (at most 101)
+    for a test that runs further swarms beside its own (test_determinism.other_domain)."""
     index = int(worker.removeprefix("gw") or 0)
-    return (base - 1 + 2 * index) % 100 + 1
+    return (base - 1 + 3 * index) % 99 + 1
 
 
 _worker = os.environ.get("PYTEST_XDIST_WORKER")  # set by pytest-xdist in each worker before it imports us
@@ -151,13 +151,20 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 #: The modules that take longest (whole swarm runs), longest first; the rest follow by tier
-#: (e2e, proc, ros, unit), each in collection order.
+#: (e2e, proc, ros, unit), each in collection order. scripts/test passes --no-loadscope-reorder, or
+#: pytest-xdist would reorder the modules by their number of tests. Measured (slow tier,
+#: 2 workers): test_tracking_e2e (9 robots x 60 s, recorded and reported) and test_fault_recovery
+#: (two 5-robot 30 s runs, each reported) are the longest; xdist hands each worker two modules at
+#: the start (the 1st and 3rd, the 2nd and 4th).
 LONGEST_MODULES = (
+    "test_tracking_e2e",
     "test_swarm_launch_e2e",
+    "test_fault_recovery",
     "test_swarm_e2e",
     "test_determinism",
     "test_lockstep_under_load",
     "test_multihost",
+    "test_faults_launch",
 )
 
 

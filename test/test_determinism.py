@@ -1,15 +1,25 @@
 """Determinism, also under load (issue 11, deliverable 3): two `swarm_launch` runs of the same
-scenario and seed, lockstep and recorded, give identical ground truth, even when the second one
-shares the machine with another whole swarm (launcher, robots, world_sim, recorder) in another
-ROS domain; a different seed gives a different run.
+scenario and seed, lockstep and recorded, give identical ground truth, though each shares the
+machine with other whole swarms (launcher, robots, world_sim, recorder) in other ROS domains, a
+different load each time; a different seed gives a different run.
 
 Two witnesses per run: world_sim's own ``ground_truth_sha256`` (summary.json: float64 poses of
 every tick) and sha256 digests of the recorded /world/robots and /world/targets messages, read
 back from the bag with the ``mcap`` reader (each message's CDR payload, in the order the
-recorder wrote them). Phase 1 runs the reference alone; phase 2 runs the repeat (this domain)
-and the load swarm (the next domain, another seed) at the same time, and checks that their
-ticking overlapped. A realtime pair checks what realtime keeps fixed (README, architecture §4).
+recorder wrote them). A realtime pair checks what realtime keeps fixed (README, architecture §4).
 Real processes, real DDS, real MCAP.
+
+Five runs in two phases, shared by the tests of this module (:func:`runs`):
+
+- phase 1: the lockstep reference (this domain) and the realtime pair (the two domains above),
+  all three at once: the realtime swarms load the reference and each other;
+- phase 2: the lockstep repeat (this domain) and the load swarm (the next domain, another seed,
+  lockstep) at once; the test checks that their ticking overlapped.
+
+So the reference and the repeat ran under different loads (two realtime swarms paced to wall
+time, against a lockstep swarm running flat out). The realtime pair ran in a phase of its own
+before (three phases, five runs); beside the reference it costs no phase: the suite's wall time
+fell by that phase (18-60 s of 2 loaded cores, more under load).
 """
 
 from __future__ import annotations
@@ -35,10 +45,11 @@ TICKS = int(round(DURATION * 20))
 GROUND_TRUTH = ("/world/robots", "/world/targets")
 
 
-def other_domain(env: dict) -> str:
-    """A ROS domain beside the test's own (valid ids 0..101 on Linux with Fast DDS's port map)."""
+def other_domain(env: dict, offset: int = 1) -> str:
+    """The ROS domain ``offset`` (1 or 2) above the test's own: test/conftest.py's worker_domain
+    keeps those two free for this module (valid ids 0..101 on Linux with Fast DDS's port map)."""
     mine = int(env.get("ROS_DOMAIN_ID", "0"))
-    return str(mine + 1 if mine < 101 else mine - 1)
+    return str(mine + offset if mine + offset <= 101 else mine - offset)
 
 
 def launch(run_dir: Path, env: dict, seed: int, mode: str = "lockstep") -> subprocess.Popen:
@@ -108,10 +119,18 @@ def check_complete(summary: dict, name: str) -> None:
         assert bag["stamps"] == [k * dt_ns for k in range(TICKS + 1)], f"{name}: {topic} stamps in the bag"
 
 
-def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_differs(tmp_path, ros_env):
-    # phase 1: the reference, alone on the machine (but for whatever else runs there)
-    reference = finish(launch(tmp_path / "reference", ros_env, SEED), tmp_path / "reference")
-    check_complete(reference, "reference")
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, ros_env) -> dict[str, dict]:
+    """The module's five runs (see the module docstring), by name: reference, realtime_a,
+    realtime_b (phase 1), repeat, load (phase 2)."""
+    tmp_path = tmp_path_factory.mktemp("determinism")
+    # phase 1: the reference in this domain, the realtime pair in the two above, all at once
+    phase1 = {
+        "reference": (ros_env, SEED, "lockstep"),
+        "realtime_a": (dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env, 1)), SEED, "realtime"),
+        "realtime_b": (dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env, 2)), SEED, "realtime"),
+    }
+    done = run_at_once(tmp_path, phase1)
 
     # phase 2: the repeat in this domain while a second swarm (another seed, recorded too) runs
     # in the next domain: its processes load the cores and its DDS traffic shares the host
@@ -119,9 +138,27 @@ def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_diffe
     load = launch(tmp_path / "load", load_env, OTHER_SEED)
     try:
         time.sleep(2.0)  # the load swarm's start-up (process spawn, discovery) runs beside ours too
-        repeat = finish(launch(tmp_path / "repeat", ros_env, SEED), tmp_path / "repeat")
+        done["repeat"] = finish(launch(tmp_path / "repeat", ros_env, SEED), tmp_path / "repeat")
     finally:
-        loaded = finish(load, tmp_path / "load")
+        done["load"] = finish(load, tmp_path / "load")
+    return done
+
+
+def run_at_once(tmp_path: Path, plan: dict[str, tuple[dict, int, str]]) -> dict[str, dict]:
+    """Launch every run of ``plan`` (name -> env, seed, mode) at once; their summaries by name."""
+    procs = {name: launch(tmp_path / name, env, seed, mode=mode) for name, (env, seed, mode) in plan.items()}
+    try:
+        return {name: finish(proc, tmp_path / name) for name, proc in procs.items()}
+    finally:
+        for proc in procs.values():  # a failed first run must not leave the others running
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+                proc.communicate(timeout=60)
+
+
+def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_differs(runs):
+    reference, repeat, loaded = runs["reference"], runs["repeat"], runs["load"]
+    check_complete(reference, "reference")
     check_complete(repeat, "repeat")
     check_complete(loaded, "load")
 
@@ -132,6 +169,10 @@ def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_diffe
     (r0, r1), (l0, l1) = ticking(repeat), ticking(loaded)
     overlap = max(0.0, min(r1, l1) - max(r0, l0))
     assert overlap >= 0.5 * (r1 - r0), f"the load swarm overlapped only {overlap:.1f} s of the repeat's {r1 - r0:.1f} s"
+    # and the realtime pair overlapped the reference's ticking
+    for name in ("realtime_a", "realtime_b"):
+        (f0, f1), (o0, o1) = ticking(reference), ticking(runs[name])
+        assert min(f1, o1) - max(f0, o0) > 0.0, f"{name} did not tick beside the reference"
 
     # same scenario and seed: bit-identical ground truth, by both witnesses
     assert repeat["ground_truth_sha256"] == reference["ground_truth_sha256"], "world_sim's ground-truth digest"
@@ -145,24 +186,17 @@ def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_diffe
     assert loaded["bag"]["/world/robots"]["first"] != reference["bag"]["/world/robots"]["first"]
 
 
-def test_realtime_keeps_the_seeded_parts_the_same(tmp_path, ros_env):
+def test_realtime_keeps_the_seeded_parts_the_same(runs):
     """Realtime (README, docs/architecture.md §4): what does not depend on scheduling stays fixed.
-    Two realtime runs of the same seed at once, one per domain, each loading the other: the same
-    stamps, the same initial placement (the first /world/robots message) and the same /world/targets
-    stream, though which command meets which tick is up to the scheduler."""
-    envs = {"a": ros_env, "b": dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env))}
-    procs = {name: launch(tmp_path / name, env, SEED, mode="realtime") for name, env in envs.items()}
-    try:
-        runs = {name: finish(proc, tmp_path / name) for name, proc in procs.items()}
-    finally:
-        for proc in procs.values():  # a failed first run must not leave the second running
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGINT)
-                proc.communicate(timeout=60)
-    for name, run in runs.items():
+    Two realtime runs of the same seed at once, one per domain, each loading the other (and the
+    lockstep reference beside them): the same stamps, the same initial placement (the first
+    /world/robots message) and the same /world/targets stream, though which command meets which
+    tick is up to the scheduler."""
+    pair = {name: runs[name] for name in ("realtime_a", "realtime_b")}
+    for name, run in pair.items():
         assert run["mode"] == "realtime" and run["ticks"] == TICKS, (name, run["ticks"])
         for topic, bag in run["bag"].items():
             assert bag["stamps"] == [k * 50_000_000 for k in range(TICKS + 1)], f"{name}: {topic} stamps in the bag"
-    a, b = runs["a"]["bag"], runs["b"]["bag"]
+    a, b = pair["realtime_a"]["bag"], pair["realtime_b"]["bag"]
     assert a["/world/targets"]["sha256"] == b["/world/targets"]["sha256"]
     assert a["/world/robots"]["first"] == b["/world/robots"]["first"]
