@@ -274,10 +274,34 @@ def test_with_split_targets_a_robot_ties_itself_only_to_neighbours_of_its_own_ta
     without it (the paper's C.2-C.4) it is taken as s2."""
     targets = np.array([[1.5, 0.0], [-2.5, 0.0]])
     neighbours = np.array([[-0.9, 0.2], [0.3, 1.0]])  # 0: the other target's; 1: this target's
-    paper = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB)
-    split = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, split_targets=True)
+    half = {"ahead_rule": "half_plane"}  # the paper's A(f_max), so the split alone is tested
+    paper = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, **half)
+    split = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, split_targets=True, **half)
     assert paper.target_index == split.target_index == 0
     assert 0 in (paper.s1_index, paper.s2_index)
     assert split.s1_index != 0 and split.s2_index != 0 and 1 in (split.s1_index, split.s2_index)
-    one = choose_neighbours(neighbours, targets[:1], d_u=D_U, sensing_range=SB, split_targets=True)
+    one = choose_neighbours(neighbours, targets[:1], d_u=D_U, sensing_range=SB, split_targets=True, **half)
     assert 0 in (one.s1_index, one.s2_index)  # one target in view: every neighbour counts
+
+
+def test_with_ahead_rule_nearer_target_the_robot_nearest_its_target_is_the_front_one():
+    """core.tracking ahead_rule: two robots side by side 1.3-1.4 m behind a target. With the paper's half
+    disc each has the other in A(f_max) and takes it as s1, so neither has r_v; with 'nearer_target'
+    only the farther one does (its neighbour is nearer the target), and the nearer one's s1 is r_v."""
+    target = np.array([1.3, 0.0])
+    beside = np.array([[0.3, 0.98]])  # the other robot, 1.39 m from the target: farther than this one
+    kw = {"d_u": D_U, "sensing_range": SB, "tie_tolerance": 0.05}
+    paper = choose_neighbours(beside, target[None], ahead_rule="half_plane", **kw)
+    near = choose_neighbours(beside, target[None], ahead_rule="nearer_target", **kw)
+    assert paper.s1_index == 0 and not paper.s1_is_virtual
+    assert near.s1_is_virtual and near.s2_index == 0
+    np.testing.assert_allclose(near.s1, [D_U, 0.0])
+    # seen from the other robot (at the origin now), this one is nearer the target: its s1
+    other_target = target - beside[0]
+    other = choose_neighbours(-beside, other_target[None], ahead_rule="nearer_target", **kw)
+    assert other.s1_index == 0 and not other.s1_is_virtual
+    # within tie_tolerance of each other both count as front
+    tied = choose_neighbours(np.array([[0.0, 1.0]]), np.array([[1.0, 0.5]]), ahead_rule="nearer_target", **kw)
+    assert tied.s1_is_virtual
+    with pytest.raises(ValueError, match="ahead_rule"):
+        choose_neighbours(beside, target[None], ahead_rule="ahead", **kw)

@@ -30,6 +30,8 @@ _TINY = 1e-9
 _ALIGNMENT_TIE = 0.05
 
 MODES = ("target", "heading", "nearest", "search")
+#: which neighbours A(f_max) holds (:func:`choose_neighbours`): the paper's half disc, or those nearer the target
+AHEAD_RULES = ("half_plane", "nearer_target")
 
 
 @dataclass(frozen=True)
@@ -187,6 +189,7 @@ def choose_neighbours(
     target_half_angle: float = np.pi / 2,
     tie_tolerance: float = 0.0,
     split_targets: bool = False,
+    ahead_rule: str = "nearer_target",
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
@@ -205,7 +208,17 @@ def choose_neighbours(
     the targets), so a swarm facing targets that move apart splits into one lattice per target
     instead of a robot staying tied to a neighbour that follows the other target. False: every
     neighbour in the sensing boundary counts (the paper's C.2-C.4).
+
+    ahead_rule (choice, docs/algorithms.md C.2): which neighbours A(f_max) holds. 'half_plane' is the
+    paper's half disc; 'nearer_target' keeps of it only the neighbours nearer the followed target than
+    this robot by more than ``tie_tolerance`` (the disc |g - p| < |g| lies inside the half plane and
+    tends to it for a far target). With the half plane two robots side by side behind a target take
+    each other as s1, nobody's s1 is r_v, and no robot of the group closes in (measured in the default
+    scenario: the blue group of 6 held 1.2-1.5 m off blue for 40 s with its back row pressed against the
+    wall). With 'nearer_target' the robot nearest its target is the front robot of its group.
     """
+    if ahead_rule not in AHEAD_RULES:
+        raise ValueError(f"ahead_rule must be one of {AHEAD_RULES}, got {ahead_rule!r}")
     neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     in_boundary = np.linalg.norm(neighbours, axis=1) <= sensing_range
@@ -220,12 +233,11 @@ def choose_neighbours(
         mode = "target"
         force = forces[target_index]
         target_position = targets[target_index].copy()
-        s1_index = _nearest(
-            neighbours,
-            in_boundary & half_disc_mask(neighbours, force, sensing_range, target_half_angle),
-            force,
-            tie_tolerance,
-        )
+        ahead = in_boundary & half_disc_mask(neighbours, force, sensing_range, target_half_angle)
+        if ahead_rule == "nearer_target":
+            to_target = np.linalg.norm(neighbours - target_position, axis=1)
+            ahead &= to_target < np.linalg.norm(target_position) - tie_tolerance
+        s1_index = _nearest(neighbours, ahead, force, tie_tolerance)
         if s1_index is None:  # nobody ahead: the virtual point r_v pulls the triangle forward
             d_v = d_u if virtual_distance is None else float(virtual_distance)
             norm = np.linalg.norm(force)

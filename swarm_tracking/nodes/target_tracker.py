@@ -18,7 +18,7 @@ import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Odometry
 
-from swarm_tracking.core.tracking import choose_neighbours
+from swarm_tracking.core.tracking import AHEAD_RULES, choose_neighbours
 from swarm_tracking.interfaces import (
     OBSERVATION_NEIGHBORS,
     OBSERVATION_TARGETS,
@@ -50,6 +50,7 @@ class TargetTracker(RobotNode):
         "moving_speed",
         "d_u",
     }
+    CHOICES = {**RobotNode.CHOICES, "ahead_rule": AHEAD_RULES}
 
     def __init__(self, **node_kwargs):
         super().__init__("target_tracker", **node_kwargs)
@@ -74,6 +75,7 @@ class TargetTracker(RobotNode):
             target_half_angle=p.target_half_angle,
             tie_tolerance=p.tie_tolerance,
             split_targets=p.split_targets,
+            ahead_rule=p.ahead_rule,
         )
         stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
         chosen, tags = [], []
