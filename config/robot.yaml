@@ -43,7 +43,7 @@
     target_half_angle: 1.5708      # [0.05, 1.5708] rad, half-angle of A(f_max) (pi/2 = the paper's half disc)
     tie_tolerance: 0.05            # [0.0, 1.0] m, s1 / s2 candidates this close to the best are tied: the one nearest in bearing to f_max (or h) wins
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
-    ahead_rule: nearer_target      # half_plane | nearer_target: A(f_max) is the paper's half disc, or only its neighbours nearer the target (core.tracking.choose_neighbours)
+    ahead_rule: half_plane         # half_plane | nearer_target: A(f_max) is the paper's half disc, or only its neighbours nearer the target (core.tracking.choose_neighbours; nearer_target measured worse, docs/algorithms.md C.2)
     split_targets: true            # s1 / s2 only among neighbours the 1/d^2 rule sends to the same target (core.tracking.same_target_neighbours); false = the paper's C.2-C.4
 
 /**/local_interaction:

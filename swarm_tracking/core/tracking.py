@@ -189,7 +189,7 @@ def choose_neighbours(
     target_half_angle: float = np.pi / 2,
     tie_tolerance: float = 0.0,
     split_targets: bool = False,
-    ahead_rule: str = "nearer_target",
+    ahead_rule: str = "half_plane",
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
@@ -209,13 +209,15 @@ def choose_neighbours(
     instead of a robot staying tied to a neighbour that follows the other target. False: every
     neighbour in the sensing boundary counts (the paper's C.2-C.4).
 
-    ahead_rule (choice, docs/algorithms.md C.2): which neighbours A(f_max) holds. 'half_plane' is the
-    paper's half disc; 'nearer_target' keeps of it only the neighbours nearer the followed target than
-    this robot by more than ``tie_tolerance`` (the disc |g - p| < |g| lies inside the half plane and
-    tends to it for a far target). With the half plane two robots side by side behind a target take
-    each other as s1, nobody's s1 is r_v, and no robot of the group closes in (measured in the default
-    scenario: the blue group of 6 held 1.2-1.5 m off blue for 40 s with its back row pressed against the
-    wall). With 'nearer_target' the robot nearest its target is the front robot of its group.
+    ahead_rule (docs/algorithms.md C.2, explored in issue 10): which neighbours A(f_max) holds.
+    'half_plane' is the paper's half disc (default); 'nearer_target' keeps of it only the neighbours
+    nearer the followed target than this robot by more than ``tie_tolerance`` (the disc
+    |g - p| < |g| lies inside the half plane and tends to it for a far target), so the robot nearest
+    its target is always a front robot. With the half plane two robots side by side behind a target
+    take each other as s1 and nobody's s1 is r_v: in the default scenario the blue group of 6 held
+    1.2-1.5 m off blue for 40 s, its back row pressed against the wall. 'nearer_target' closes the
+    group in, but its lattice never converged (mean error 0.1-0.2 from 20 to 55 s, seed 1 through
+    swarm_launch), so it stays off.
     """
     if ahead_rule not in AHEAD_RULES:
         raise ValueError(f"ahead_rule must be one of {AHEAD_RULES}, got {ahead_rule!r}")
