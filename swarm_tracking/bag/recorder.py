@@ -371,11 +371,10 @@ class Recorder:
             self.spin_once(0.02)
 
     def finish(self) -> dict:
+        # the bag first, the subscriptions after: with a large swarm under load the teardown
+        # is slow, and a recorder killed during it must leave a finalised bag
         self.flush_batch()
         self.taker.close()
-        for sub in self.subscriptions.values():
-            self.node.destroy_subscription(sub)
-        self.subscriptions.clear()
         self.sink.queue.put(BagSink.STOP)
         self.sink.join()
         cpu = time.process_time() - self.cpu_start
@@ -406,6 +405,9 @@ class Recorder:
         self.writer.add_metadata("swarm_tracking", report)
         self.writer.set_custom_data("swarm_tracking", report)
         info = self.writer.close()
+        for sub in self.subscriptions.values():
+            self.node.destroy_subscription(sub)
+        self.subscriptions.clear()
         if self.sink.error is not None:
             raise RuntimeError(f"bag writer failed: {self.sink.error!r}")
         report["messages"] = info["message_count"]

@@ -24,9 +24,11 @@ from swarm_tracking.ros.transport import apply_dds_defaults
 _PR_SET_PDEATHSIG = 1
 
 #: stop_children: a child that used at least this share of a core over the last window is still
-#: working. An idle rclpy process (100 subscriptions, its DDS threads) used 0.1 % (measured); a
-#: busy one at load 20 on 2 cores still gets ~9 % (2 cores / 22 runnable), so 3 % tells them apart.
-BUSY_SHARE = 0.03
+#: working. An idle rclpy process (100 subscriptions, its DDS threads) used 0.1 % (measured). A
+#: busy one gets about 2 cores / runnable processes, less under nice (at load 43 a nice-5 process
+#: gets ~1.5 % by the scheduler's weights): with 3 % a 50-robot run's recorder was SIGKILLed with
+#: its bag unfinished, so 0.5 %.
+BUSY_SHARE = 0.005
 BUSY_WINDOW = 2.0
 
 
