@@ -1,8 +1,12 @@
 """Fault injection end to end (issue 11 §1, docs/architecture.md "Faults"): swarm_launch --fault
 with real processes and real DDS. A planned kill in robot isolation (its process gone, the run
 complete and on time for the others, its body still in /world/robots, deterministic across two
-runs), a freeze and an add in one run, and an unplanned SIGKILL of a robot process under
-world_sim, whose barrier stops waiting for it after one timeout and says so once."""
+runs), a freeze and an add, and an unplanned SIGKILL of a robot process under world_sim, whose
+barrier stops waiting for it after one timeout and says so once.
+
+The kill, the freeze and the add are faults of the same two runs (:func:`fault_runs`): the
+freeze and the add had a third launcher run of their own before, and sharing the kill runs
+also makes the determinism check cover all three kinds."""
 
 from __future__ import annotations
 
@@ -18,6 +22,9 @@ from rosproc import executable, start, stop
 
 ROBOTS, DURATION, TICKS = 4, 10.0, 200
 KILL_AT = 4.0
+#: the module's faults: robot_0 frozen at 3 s, robot_2 killed at KILL_AT, robot_<ROBOTS> added at 5 s
+FAULTS = ("--fault", "freeze:robot_0@3", "--fault", f"kill:robot_2@{KILL_AT}", "--fault", f"add:robot_{ROBOTS}@5")
+ADD_TICK = 100
 
 pytestmark = [pytest.mark.timeout(900)]
 
@@ -61,18 +68,18 @@ def shm_cleanup():
 
 
 @pytest.fixture(scope="module")
-def kill_runs(tmp_path_factory, ros_env):
-    first_dir = tmp_path_factory.mktemp("kill") / "a"
-    first = launch(first_dir, ros_env, "--fault", f"kill:robot_2@{KILL_AT}", record=True)
-    second = launch(tmp_path_factory.mktemp("kill") / "b", ros_env, "--fault", f"kill:robot_2@{KILL_AT}")
+def fault_runs(tmp_path_factory, ros_env):
+    first_dir = tmp_path_factory.mktemp("faults") / "a"
+    first = launch(first_dir, ros_env, *FAULTS, record=True)
+    second = launch(tmp_path_factory.mktemp("faults") / "b", ros_env, *FAULTS)
     return first, second, first_dir
 
 
-def test_a_planned_kill_ends_its_process_and_the_run_goes_on(kill_runs):
-    (proc, summary, record), _, _ = kill_runs
+def test_a_planned_kill_ends_its_process_and_the_run_goes_on(fault_runs):
+    (proc, summary, record), _, _ = fault_runs
     assert summary["ticks"] == TICKS
     assert summary["dead_robots"] == {"robot_2": KILL_AT}
-    (fault,) = summary["faults"]
+    (fault,) = [f for f in summary["faults"] if f["kind"] == "kill"]
     assert fault == {
         "kind": "kill",
         "robots": ["robot_2"],
@@ -82,51 +89,53 @@ def test_a_planned_kill_ends_its_process_and_the_run_goes_on(kill_runs):
         "applied_tick": int(KILL_AT * 20),
     }
     late = {r["name"]: r["late_ticks"] for r in summary["robots"]}
-    assert late == {f"robot_{i}": 0 for i in range(ROBOTS)}
-    others = [r for r in summary["robots"] if r["name"] != "robot_2"]
-    assert all(r["commands"] == TICKS for r in others)
+    assert late == {f"robot_{i}": 0 for i in range(ROBOTS + 1)}
+    others = [r for r in summary["robots"] if r["name"] not in ("robot_2", f"robot_{ROBOTS}")]  # not killed, not added
+    assert len(others) == ROBOTS - 1 and all(r["commands"] == TICKS for r in others)
     killed = next(c for c in record["children"] if c["name"] == "robot_2")
     assert killed["planned_kill"] and killed["exit_code"] == -signal.SIGKILL and not pid_alive(killed["pid"])
     assert record["status"] == 0 and "killed robot_2 (kill fault)" in proc.stderr
 
 
-def test_the_killed_robots_body_stays_in_the_world(kill_runs):
+def test_the_killed_robots_body_stays_in_the_world(fault_runs):
     from geometry_msgs.msg import PoseArray
     from rclpy.serialization import deserialize_message
 
     from swarm_tracking.bag.reader import BagReader
 
-    _, _, bag = kill_runs  # the recorded run's own directory (a search of the basetemp could find
+    _, _, bag = fault_runs  # the recorded run's own directory (a search of the basetemp could find
     # another module's bag: pytest-xdist workers share one basetemp per worker)
     poses = [deserialize_message(m.data, PoseArray) for m in BagReader(bag).messages(["/world/robots"])]
-    assert len(poses) == TICKS + 1 and all(len(p.poses) == ROBOTS for p in poses)
+    # ROBOTS bodies, and one more from the add's tick on
+    assert len(poses) == TICKS + 1 and [len(p.poses) for p in poses] == [ROBOTS] * ADD_TICK + [ROBOTS + 1] * (
+        TICKS + 1 - ADD_TICK
+    ), [len(p.poses) for p in poses]
     after = [(p.poses[2].position.x, p.poses[2].position.y) for p in poses[int(KILL_AT * 20) + 40 :]]
     # without torque it comes to rest (it coasts a little, friction only), and stays there
     assert max(abs(a - b) for xy in zip(after, after[1:]) for a, b in zip(*xy)) < 0.01
 
 
-def test_a_run_with_a_kill_is_deterministic(kill_runs):
-    (_, first, _), (_, second, _), _ = kill_runs
+def test_a_run_with_a_kill_a_freeze_and_an_add_is_deterministic(fault_runs):
+    (_, first, _), (_, second, _), _ = fault_runs
     assert first["ground_truth_sha256"] == second["ground_truth_sha256"]
     assert first["dead_robots"] == second["dead_robots"]
 
 
-def test_freeze_and_add(tmp_path, ros_env):
-    proc, summary, record = launch(
-        tmp_path / "run", ros_env, "--fault", "freeze:robot_0@3", "--fault", f"add:robot_{ROBOTS}@5"
-    )
-    assert summary["ticks"] == TICKS and summary["dead_robots"] == {}
-    assert [f["applied_tick"] for f in summary["faults"]] == [60, 100]
+def test_freeze_and_add(fault_runs):
+    (proc, summary, record), _, run_dir = fault_runs
+    assert summary["ticks"] == TICKS and summary["dead_robots"] == {"robot_2": KILL_AT}  # the kill's, nothing more
+    applied = {f["kind"]: f["applied_tick"] for f in summary["faults"]}
+    assert applied == {"freeze": 60, "kill": int(KILL_AT * 20), "add": ADD_TICK}
     robots = {r["name"]: r for r in summary["robots"]}
     assert len(robots) == ROBOTS + 1 and all(r["late_ticks"] == 0 for r in robots.values())
     # the frozen robot stays live (it answered every tick) but stood still from 3 s
     assert robots["robot_0"]["commands"] == TICKS
     added = robots[f"robot_{ROBOTS}"]
-    assert added["commands"] == TICKS - 100 and added["distance_travelled"] > 0.01
+    assert added["commands"] == TICKS - ADD_TICK and added["distance_travelled"] > 0.01
     child = next(c for c in record["children"] if c["name"] == f"robot_{ROBOTS}")
     assert child["exit_code"] is not None and "add fault" in proc.stderr
     # frozen: its pose at the end is where it stood at 3 s; compare with a run without the freeze
-    log = (tmp_path / "run" / "logs" / "world_sim.log").read_text()
+    log = (run_dir / "logs" / "world_sim.log").read_text()
     assert "fault freeze of robot_0" in log and f"fault add of robot_{ROBOTS}" in log
 
 
