@@ -12,6 +12,7 @@ import time
 
 import pytest
 import rclpy
+from rosproc import spin_until
 from std_msgs.msg import Header
 
 from swarm_tracking.ros import intra
@@ -59,13 +60,6 @@ def context():
         rclpy.shutdown()
 
 
-def spin_until(executor, condition, timeout=60.0):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, "timed out"
-        executor.spin_once(timeout_sec=0.05)
-
-
 def spin_for(executor, seconds):
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -92,7 +86,7 @@ def chain(topic, executor=None):
     intra.create_subscription(sink, Header, topic, got.append, RELIABLE)
     executor.add_node(source)
     executor.add_node(sink)
-    spin_until(executor, lambda: pub.get_subscription_count() >= 1)  # the graph still sees the subscription
+    spin_until(executor, lambda: pub.get_subscription_count() >= 1, 60.0)  # the graph still sees the subscription
     return executor, pub, got
 
 
@@ -102,7 +96,7 @@ def test_a_same_process_subscriber_gets_each_object_once_and_nothing_goes_on_dds
     for msg in sent:
         pub.publish(msg)
         assert len(got) < len(sent)  # never delivered inside publish
-    spin_until(executor, lambda: len(got) == len(sent))
+    spin_until(executor, lambda: len(got) == len(sent), 60.0)
     spin_for(executor, 0.5)  # no second copy arrives later over DDS
     assert len(got) == len(sent) and all(a is b for a, b in zip(got, sent))  # the objects, in order
     assert (pub.intra_delivered, pub.dds_published, pub.dds_skipped) == (30, 0, 30)
@@ -115,7 +109,7 @@ def test_the_switch_turns_it_off(context):
     sent = [Header(frame_id=f"m{i}") for i in range(5)]
     for msg in sent:
         pub.publish(msg)
-    spin_until(executor, lambda: len(got) == 5)
+    spin_until(executor, lambda: len(got) == 5, 60.0)
     spin_for(executor, 0.3)
     assert [m.frame_id for m in got] == [m.frame_id for m in sent] and got[0] is not sent[0]  # over DDS
     assert (pub.intra_delivered, pub.dds_published) == (0, 5)
@@ -127,7 +121,7 @@ def test_an_outside_subscriber_gets_every_message_and_the_inside_one_no_copy(con
     listener = peer(ros_env, "listen", "/intra/watched")
     try:
         assert listener.stdout.readline().strip() == "ready"
-        spin_until(executor, lambda: pub.get_subscription_count() == 2)
+        spin_until(executor, lambda: pub.get_subscription_count() == 2, 60.0)
         for i in range(20):
             pub.publish(Header(frame_id=f"m{i}"))
             spin_for(executor, 0.02)
@@ -145,18 +139,18 @@ def test_an_outside_subscriber_gets_every_message_and_the_inside_one_no_copy(con
 def test_an_outside_publisher_still_reaches_a_same_process_node(context, ros_env):
     executor, pub, got = chain("/intra/shared")
     pub.publish(Header(frame_id="before"))
-    spin_until(executor, lambda: len(got) == 1)
+    spin_until(executor, lambda: len(got) == 1, 60.0)
     talker = peer(ros_env, "talk", "/intra/shared", count=5)
     try:
-        spin_until(executor, lambda: any(m.frame_id == "outside_4" for m in got))
+        spin_until(executor, lambda: any(m.frame_id == "outside_4" for m in got), 60.0)
         pub.publish(Header(frame_id="during"))  # the topic has an outside publisher now: over DDS
-        spin_until(executor, lambda: any(m.frame_id == "during" for m in got))
+        spin_until(executor, lambda: any(m.frame_id == "during" for m in got), 60.0)
         spin_for(executor, 0.5)
         talker.stdin.close()
         talker.wait(timeout=60)
         spin_for(executor, 0.5)  # its publisher gone: in-process again
         pub.publish(Header(frame_id="after"))
-        spin_until(executor, lambda: any(m.frame_id == "after" for m in got))
+        spin_until(executor, lambda: any(m.frame_id == "after" for m in got), 60.0)
         spin_for(executor, 0.5)
     finally:
         if talker.poll() is None:
