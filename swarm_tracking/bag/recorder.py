@@ -173,7 +173,7 @@ class Recorder:
         """/clock not recorded: still followed, for the log times."""
         from rosgraph_msgs.msg import Clock
 
-        def on_clock(data: bytes, info) -> None:
+        def on_clock(data: bytes, info=None) -> None:  # RawTaker passes the message only
             stamp = cdr_stamp_ns(data)
             if stamp is not None:
                 self._on_clock_value(stamp, info)
