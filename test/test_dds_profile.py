@@ -5,9 +5,11 @@ segment (measured on the segment files a real rclpy process maps from /dev/shm).
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -58,7 +60,8 @@ def test_the_launcher_gives_its_children_the_profile(tmp_path):
 
 
 NODE_SCRIPT = """
-import time, rclpy
+import faulthandler, signal, time, rclpy
+faulthandler.register(signal.SIGUSR1, all_threads=True)  # the stacks, should it not stop (below)
 import swarm_tracking
 from swarm_tracking.ros.runtime import ProcessRuntime
 with ProcessRuntime() as rt:
@@ -83,7 +86,12 @@ def mapped_segment_sizes(pid: int) -> list[int]:
 
 def segment_sizes_of_a_process(env: dict) -> list[int]:
     proc = subprocess.Popen(
-        [sys.executable, "-c", NODE_SCRIPT], env=env, stdout=subprocess.PIPE, text=True, start_new_session=True
+        [sys.executable, "-c", NODE_SCRIPT],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
     )
     try:
         assert proc.stdout.readline().strip() == "ready"
@@ -91,7 +99,18 @@ def segment_sizes_of_a_process(env: dict) -> list[int]:
         return mapped_segment_sizes(proc.pid)
     finally:
         os.killpg(proc.pid, 2)
-        proc.wait(timeout=20)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            # The slow tier in CI saw this probe outlive SIGINT by 20 s twice; it stops within 0.2 s
+            # by hand, also under CPU hogs. This test is about the segment, so the probe is killed
+            # and its stacks reported (as a warning in the summary) for whoever looks into it.
+            os.kill(proc.pid, signal.SIGUSR1)
+            time.sleep(2.0)
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            stacks = proc.stderr.read()[-6000:]
+            warnings.warn(f"the probe outlived SIGINT by 20 s; its threads:\n{stacks}", stacklevel=2)
 
 
 @pytest.mark.skipif(not Path("/dev/shm").is_dir(), reason="Fast DDS shared memory lives in /dev/shm on Linux")
