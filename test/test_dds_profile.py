@@ -62,6 +62,10 @@ def test_the_launcher_gives_its_children_the_profile(tmp_path):
 NODE_SCRIPT = """
 import faulthandler, signal, time, rclpy
 faulthandler.register(signal.SIGUSR1, all_threads=True)  # the stacks, should it not stop (below)
+# a pytest worker can hand its children SIGINT blocked or ignored (the CI slow tier did: this probe
+# slept on through SIGINT, its stack showed); the probe is about the segment, so it takes SIGINT anew
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import swarm_tracking
 from swarm_tracking.ros.runtime import ProcessRuntime
 with ProcessRuntime() as rt:
@@ -102,9 +106,9 @@ def segment_sizes_of_a_process(env: dict) -> list[int]:
         try:
             proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
-            # The slow tier in CI saw this probe outlive SIGINT by 20 s twice; it stops within 0.2 s
-            # by hand, also under CPU hogs. This test is about the segment, so the probe is killed
-            # and its stacks reported (as a warning in the summary) for whoever looks into it.
+            # The slow tier in CI saw this probe outlive SIGINT by 20 s (asleep in time.sleep: the
+            # signal never reached it). This test is about the segment, so a probe that still does
+            # is killed and its stacks reported (as a warning in the summary).
             os.kill(proc.pid, signal.SIGUSR1)
             time.sleep(2.0)
             os.killpg(proc.pid, signal.SIGKILL)
