@@ -186,3 +186,14 @@ def ros_env() -> dict:
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONUNBUFFERED"] = "1"
     return env
+
+
+@pytest.fixture
+def context():
+    """rclpy's default context, initialised for one test (shut down after it, unless the test did)."""
+    import rclpy
+
+    rclpy.init()
+    yield
+    if rclpy.ok():
+        rclpy.shutdown()

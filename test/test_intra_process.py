@@ -52,14 +52,6 @@ else:
 """
 
 
-@pytest.fixture
-def context():
-    rclpy.init()
-    yield
-    if rclpy.ok():
-        rclpy.shutdown()
-
-
 def spin_for(executor, seconds):
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:

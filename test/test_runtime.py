@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import time
 
-import pytest
 import rclpy
 from rcl_interfaces.srv import GetParameters
 from rosproc import spin_until
@@ -15,14 +14,6 @@ from std_msgs.msg import Header, String
 
 from swarm_tracking.ros.qos import RELIABLE
 from swarm_tracking.ros.runtime import LeanExecutor, ProcessRuntime, make_executor
-
-
-@pytest.fixture
-def context():
-    rclpy.init()
-    yield
-    if rclpy.ok():
-        rclpy.shutdown()
 
 
 def test_the_default_executor_is_the_lean_one(context, monkeypatch):
