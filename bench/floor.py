@@ -20,10 +20,15 @@ The node modules are imported for their message-free helpers only: each node's "
 core config" function (nodes.observation.observation_params, nodes.hybrid_servo.servo_from_parameters,
 ...), so the floor cannot drift from what the nodes build.
 
-    python bench/floor.py [--robots 7] [--ticks 100] [--seed 1]
+    python bench/floor.py [--robots 7] [--ticks 100] [--seed 1] [--ground-truth FILE.npz]
 
 prints per-node CPU ms per robot per tick, then as its last line
-``{"robots": .., "ticks": .., "robot_ms": .., "world_ms": .., "tick_ms": .., "node_ms": {..}, "digest": ..}``.
+``{"robots": .., "ticks": .., "robot_ms": .., "world_ms": .., "tick_ms": .., "node_ms": {..}, "digest": ..,
+"ground_truth_sha256": ..}``. ``ground_truth_sha256`` is world_sim's digest of the same run (its
+``summary.json``): a lockstep run of the graph for as many ticks must give the same
+(test/test_floor_matches_graph.py). ``--ground-truth`` writes the ground truth of every stamp
+(``robots`` (T, N, 3), ``targets`` (T, M, 3), ``stamp_ns`` (T,)), to compare with a bag's
+/world/robots tick by tick.
 
 What the floor leaves out, and the graph pays: message construction and parsing, DDS
 (serialisation, shared memory, discovery), executors and joins, input checks, diagnostics,
@@ -47,6 +52,7 @@ from swarm_tracking.core.camera import CameraIntrinsics, PinholeCamera
 from swarm_tracking.core.config_files import node_parameter_defaults, node_section
 from swarm_tracking.core.estimator_tick import EstimatorTick, make_filter
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
+from swarm_tracking.core.run_summary import GroundTruthDigest
 from swarm_tracking.core.scenario import Scenario
 from swarm_tracking.core.world import World
 from swarm_tracking.launcher.plan import robot_parameters
@@ -195,9 +201,21 @@ def _lap(clock, start: float, total: float) -> tuple[float, float]:
     return now, total + now - start
 
 
-def run_floor(scenario: Scenario, ticks: int) -> dict:
+def ground_truth(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """What world_sim publishes on /world/robots and /world/targets (and hashes) at a tick: robot
+    poses (N, 3) x, y, yaw and targets (M, 3) x, y, heading of motion."""
+    target_xy, target_v = world.targets_at()
+    yaw = np.arctan2(target_v[:, 1], target_v[:, 0]) if len(target_v) else np.zeros(0)
+    return world.poses(), (np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3)))
+
+
+def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
     """Step the world and every robot's chain ``ticks`` times; CPU ms per tick (process time),
-    and ``digest``: sha256 of every tick's robot poses and torques (pure speed work keeps it)."""
+    ``digest``: sha256 of every tick's robot poses and torques (pure speed work keeps it), and
+    ``ground_truth_sha256``: world_sim's digest of the same ticks (core.run_summary.GroundTruthDigest
+    over the ground truth of every tick's stamp, then the final state), which a lockstep run of the
+    graph for ``ticks`` ticks must reproduce. ``per_tick``: also ``robots`` (ticks + 1, N, 3) and
+    ``targets`` (ticks + 1, M, 3), the ground truth at each stamp, as a bag's /world/robots has it."""
     world = World.from_scenario(scenario)
     robots = [FloorRobot(scenario, world.camera) for _ in range(world.robot_count)]
     dt = 1.0 / float(scenario.tick_rate)
@@ -205,9 +223,16 @@ def run_floor(scenario: Scenario, ticks: int) -> dict:
     torques = np.zeros((world.robot_count, 3))
     world_s = robots_s = 0.0
     digest = hashlib.sha256()
+    truth = GroundTruthDigest()
+    truth_robots, truth_targets = [], []
     wall = time.monotonic()
     tick_ns = round(1e9 * dt)
     for tick in range(ticks):
+        robots_gt, targets_gt = ground_truth(world)  # world_sim publishes it with the tick's sensors
+        truth.update(robots_gt, targets_gt)
+        if per_tick:
+            truth_robots.append(robots_gt)
+            truth_targets.append(targets_gt)
         t0 = time.process_time()
         frame = world.sense()
         t1 = time.process_time()
@@ -222,7 +247,12 @@ def run_floor(scenario: Scenario, ticks: int) -> dict:
         digest.update(world.poses().tobytes())
         digest.update(torques.tobytes())
         robots_s += t2 - t1
+    robots_gt, targets_gt = ground_truth(world)  # the final state, as world_sim publishes it
+    truth.update(robots_gt, targets_gt)
     n = world.robot_count
+    extra = {}
+    if per_tick:
+        extra = {"robots": np.array([*truth_robots, robots_gt]), "targets": np.array([*truth_targets, targets_gt])}
     return {
         "ticks": ticks,
         "wall_s": time.monotonic() - wall,
@@ -230,7 +260,9 @@ def run_floor(scenario: Scenario, ticks: int) -> dict:
         "robot_ms": 1e3 * robots_s / ticks / n,
         "tick_ms": 1e3 * (world_s + robots_s) / ticks,
         "digest": digest.hexdigest(),
+        "ground_truth_sha256": truth.hexdigest(),
         "node_ms": {node: 1e3 * sum(r.stage_s[node] for r in robots) / ticks / n for node in NODES},
+        **extra,
     }
 
 
@@ -241,8 +273,16 @@ def main() -> None:
     parser.add_argument("--robots", type=int, default=7, help="robots of the default scenario (default 7)")
     parser.add_argument("--ticks", type=int, default=100, help="ticks to step (default 100, 5 s simulated)")
     parser.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
+    parser.add_argument(
+        "--ground-truth", metavar="FILE.npz", help="write the ground truth of every stamp (robots, targets, stamp_ns)"
+    )
     options = parser.parse_args()
-    result = run_floor(load_scenario("default", {"robots.count": options.robots, "seed": options.seed}), options.ticks)
+    scenario = load_scenario("default", {"robots.count": options.robots, "seed": options.seed})
+    result = run_floor(scenario, options.ticks, per_tick=bool(options.ground_truth))
+    if options.ground_truth:
+        tick_ns = round(1e9 / float(scenario.tick_rate))
+        robots, targets = result.pop("robots"), result.pop("targets")
+        np.savez(options.ground_truth, robots=robots, targets=targets, stamp_ns=tick_ns * np.arange(len(robots)))
     print(f"floor: {options.robots} robots, {options.ticks} ticks, seed {options.seed} (CPU ms, process time)")
     print(f"{'node':<18} {'ms/robot/tick':>14}")
     for node, ms in result["node_ms"].items():
