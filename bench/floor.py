@@ -3,13 +3,14 @@ stepped in one Python process without ROS (no rclpy context, no DDS, no executor
 
 Per tick, as the graph does it: ``World.sense`` (IR sweep, camera images, encoders), then for each
 robot the core calls of its eight nodes in the chain's order, fed with what the upstream node
-would have published:
+would have published (each node joins its inputs by exact stamp in lockstep, so every input is
+of the same tick):
 
     ir_scanner   measurement_arrays + update_measurement + edge_gradient
     camera       vision.detect_targets + nodes.camera.features_of
     observation  measurement_arrays + locate_targets + recognise
-    target_tracker  choose_neighbours (heading from the estimator's odometry of the last tick)
     nekf_estimator  filter.predict + gravitational_preference + update_target + corrected_twist
+    target_tracker  choose_neighbours (heading from the estimator's odometry of this tick)
     local_interaction  nodes.local_interaction.interaction_goal_with_avoidance
     hybrid_servo  HybridServo.step (tracked feature, IR depth: the node's helpers)
     base_driver  wheel_setpoints + WheelPid.step
@@ -116,7 +117,6 @@ class FloorRobot:
         self.shadow = make_filter("ekf", vars(est)) if est.filter == "nekf" and est.shadow_ekf else None
         self.filters = [self.filter] if self.shadow is None else [self.filter, self.shadow]
         self.estimator_tick = EstimatorTick()
-        self.odom_twist: np.ndarray | None = None  # the estimator's last odometry twist (target_tracker's input)
         self.servo = servo_from_parameters(self.p["hybrid_servo"], camera.width, camera.height, camera.fx)
         self.pid = wheel_pid(self.p["base_driver"])
 
@@ -147,8 +147,17 @@ class FloorRobot:
         measurement, centres = result.measurement, result.robot_centres
         targets = np.column_stack([located.positions, np.asarray(located.class_ids, float)]).reshape(-1, 3)
         t, spent["observation"] = _lap(clock, t, spent["observation"])
-        # target_tracker (odometry of the previous tick, as the join of the graph gives it in lockstep order)
-        odom = None if self.odom_twist is None else (np.r_[0.0, 0.0, 0.0, self.odom_twist], None)
+        # nekf_estimator (and its shadow EKF)
+        self.estimator_tick.step(self.filters, stamp_ns, wheel_speeds, targets)
+        corrected = getattr(self.filter, "corrected_twist", None)
+        odom_twist = corrected(wheel_speeds) if corrected else twist_from_wheel_speeds(wheel_speeds, self.geometry)
+        estimate = None
+        if self.filter.has_target:
+            estimate = np.asarray(self.filter.target_in_robot_frame()[0][:4], float)
+        t, spent["nekf_estimator"] = _lap(clock, t, spent["nekf_estimator"])
+        # target_tracker: the graph joins odom by exact stamp, so the heading comes from the estimator's
+        # odometry of this very tick (the estimator needs only the wheels and the targets, not the tracker)
+        odom = (np.r_[0.0, 0.0, 0.0, odom_twist], None)
         decision = decide(np.asarray(centres).reshape(-1, 2), targets, odom, self.p["target_tracker"])
         chosen = []
         if decision.s1 is not None:
@@ -161,14 +170,6 @@ class FloorRobot:
             else np.array([*decision.target_position, targets[decision.target_index, 2]])
         )
         t, spent["target_tracker"] = _lap(clock, t, spent["target_tracker"])
-        # nekf_estimator (and its shadow EKF)
-        self.estimator_tick.step(self.filters, stamp_ns, wheel_speeds, targets)
-        corrected = getattr(self.filter, "corrected_twist", None)
-        self.odom_twist = corrected(wheel_speeds) if corrected else twist_from_wheel_speeds(wheel_speeds, self.geometry)
-        estimate = None
-        if self.filter.has_target:
-            estimate = np.asarray(self.filter.target_in_robot_frame()[0][:4], float)
-        t, spent["nekf_estimator"] = _lap(clock, t, spent["nekf_estimator"])
         # local_interaction
         obstacles = measurement.points[measurement.valid]
         goal = interaction_goal_with_avoidance(
