@@ -59,6 +59,7 @@ MODULE_TIERS = {
     "test_fault_recovery": "e2e",
     "test_faults": "unit",
     "test_faults_launch": "e2e",
+    "test_floor_matches_graph": "proc",
     "test_fuzz_nodes": "ros",
     "test_interaction": "unit",
     "test_intra_process": "ros",
