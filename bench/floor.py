@@ -220,7 +220,8 @@ def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
     world = World.from_scenario(scenario)
     robots = [FloorRobot(scenario, world.camera) for _ in range(world.robot_count)]
     dt = 1.0 / float(scenario.tick_rate)
-    ir = scenario.ir
+    # the sweep's limits as the graph's nodes read them: LaserScan.range_min/max are float32
+    d_min, d_max = (float(np.float32(limit)) for limit in (scenario.ir.d_min, scenario.ir.d_max))
     torques = np.zeros((world.robot_count, 3))
     world_s = robots_s = 0.0
     digest = hashlib.sha256()
@@ -239,7 +240,7 @@ def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
         t1 = time.process_time()
         for i, robot in enumerate(robots):
             torques[i] = robot.tick(
-                tick * tick_ns, frame.ir_ranges[i], frame.images[i], frame.wheel_speeds[i], ir.d_min, ir.d_max, dt
+                tick * tick_ns, frame.ir_ranges[i], frame.images[i], frame.wheel_speeds[i], d_min, d_max, dt
             )
         t2 = time.process_time()
         world.step(torques, dt, int(scenario.physics_substeps))
