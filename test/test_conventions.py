@@ -243,9 +243,12 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
         def mounts() -> set:
             return {(t.header.frame_id, t.child_frame_id) for m in static for t in m.transforms}
 
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not wanted <= mounts():  # one latched message per publisher
+        # One latched message per publisher. Generous: under CI load (load average 20-90) ir_scanner's
+        # process was seen to take over 30 s to come up after nekf_estimator's first tf.
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not wanted <= mounts():
             rclpy.spin_once(node, timeout_sec=0.2)
+        exited = {n: p.poll() for n, p in zip(("nekf_estimator", "ir_scanner", "camera"), procs) if p.poll() is not None}
     finally:
         node.destroy_node()
         rclpy.shutdown()
@@ -253,7 +256,7 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
             stop(p)
     pairs = {(t.header.frame_id, t.child_frame_id) for m in got for t in m.transforms}
     assert ("robot_0/odom", "robot_0/base_link") in pairs
-    assert wanted <= mounts(), mounts()
+    assert wanted <= mounts(), f"latched mounts {mounts()}; exited early: {exited}"
 
 
 # ---------------------------------------------------------------------------------------------
