@@ -48,6 +48,7 @@ TIERS = ("unit", "ros", "proc", "e2e")
 MODULE_TIERS = {
     "test_bad_input": "proc",
     "test_bag": "unit",
+    "test_cdr": "unit",
     "test_bag_rosbag2": "unit",
     "test_base_control": "unit",
     "test_base_driver_join": "ros",

@@ -46,6 +46,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
 from std_msgs.msg import Empty
@@ -71,7 +72,7 @@ from swarm_tracking.core.scenario import (
 )
 from swarm_tracking.core.world import World
 from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL_COMMAND, WHEEL_STATE
-from swarm_tracking.ros import convert
+from swarm_tracking.ros import cdr, convert
 from swarm_tracking.ros.markers import world_markers
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
@@ -164,9 +165,11 @@ class WorldSim(Node):
                     JointState, f"{ns}/{WHEEL_COMMAND}", lambda msg, i=i: self._on_command(i, msg), RELIABLE
                 )
             )
-        self._camera_infos = [
-            convert.camera_info(
-                self.world.camera, convert.stamp_from_ns(0), f"{robot_namespace(i)}/camera_optical_frame"
+        self._camera_infos = [  # serialised once, restamped on every tick (ros.cdr.restamp)
+            serialize_message(
+                convert.camera_info(
+                    self.world.camera, convert.stamp_from_ns(0), f"{robot_namespace(i)}/camera_optical_frame"
+                )
             )
             for i in range(self.max_robots)
         ]
@@ -243,21 +246,25 @@ class WorldSim(Node):
 
     # ------------------------------------------------------------------ outputs
     def publish_tick(self) -> None:
-        stamp = convert.stamp_from_ns(self.time_ns)
-        self.clock_pub.publish(Clock(clock=stamp))
+        """Every robot's sensors of this tick, /clock and the ground truth. They are published as
+        serialised CDR built from numpy (ros.cdr: the bytes rclpy would write, without building
+        message objects; nothing in this process receives them)."""
+        now = self.time_ns
+        stamp = convert.stamp_from_ns(now)
+        self.clock_pub.publish(cdr.clock(now))
         sc = self.scenario
         frame = self.world.sense()
         for i in range(self.world.robot_count):
             ns = robot_namespace(i)
             self.sweep_pubs[i].publish(
-                convert.laser_scan(frame.ir_ranges[i], stamp, f"{ns}/ir_link", sc.ir.d_min, sc.ir.d_max, self.dt)
+                cdr.laser_scan(frame.ir_ranges[i], now, f"{ns}/ir_link", sc.ir.d_min, sc.ir.d_max, self.dt)
             )
-            self.image_pubs[i].publish(convert.image_rgb8(frame.images[i], stamp, f"{ns}/camera_optical_frame"))
-            info = self._camera_infos[i]  # constant but for its stamp: built once
-            info.header.stamp = stamp
-            self.info_pubs[i].publish(info)
+            self.image_pubs[i].publish(cdr.image_rgb8(frame.images[i], now, f"{ns}/camera_optical_frame"))
+            self.info_pubs[i].publish(cdr.restamp(self._camera_infos[i], now))  # constant but for its stamp
             self.wheel_pubs[i].publish(
-                convert.joint_state(stamp, frame.wheel_positions[i], frame.wheel_speeds[i], frame.wheel_efforts[i])
+                cdr.joint_state(
+                    now, convert.WHEEL_NAMES, frame.wheel_positions[i], frame.wheel_speeds[i], frame.wheel_efforts[i]
+                )
             )
         self.publish_ground_truth(stamp)
         if self.ticks_done % self.markers_every == 0:
@@ -271,8 +278,9 @@ class WorldSim(Node):
         yaw = np.arctan2(target_v[:, 1], target_v[:, 0]) if len(target_v) else np.zeros(0)
         targets = np.column_stack([target_xy, yaw]) if len(yaw) else np.zeros((0, 3))
         self.ground_truth_hash.update(robots, targets)
-        self.robots_pub.publish(convert.pose_array(robots, stamp, "world"))
-        self.targets_pub.publish(convert.pose_array(targets, stamp, "world"))
+        stamp_ns = convert.ns_from_stamp(stamp)
+        self.robots_pub.publish(cdr.pose_array(robots, stamp_ns, "world"))
+        self.targets_pub.publish(cdr.pose_array(targets, stamp_ns, "world"))
 
     def markers(self, stamp) -> MarkerArray:
         """Arena, robots (with heading) and targets for Foxglove/RViz, frame `world`."""

@@ -1,0 +1,94 @@
+"""ros.cdr writes what rclpy's own serialisation writes (real rclpy serialize_message, no context needed):
+every byte but CDR's alignment padding, which rmw leaves uninitialised (so each message is also
+decoded and compared field by field)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseArray
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
+
+from swarm_tracking.core.camera import PinholeCamera
+from swarm_tracking.ros import cdr, convert
+
+
+def same(ours: bytes, msg) -> bool:
+    """``ours`` decodes to what ``msg``'s own serialisation decodes to, and matches that serialisation
+    byte for byte outside CDR's padding. rmw may send a few bytes more at the end (its size bound
+    aligns an empty float64 sequence), which no reader looks at."""
+    theirs = serialize_message(msg)
+    if len(ours) > len(theirs) or deserialize_message(ours, type(msg)) != deserialize_message(theirs, type(msg)):
+        return False
+    differing = [i for i, (a, b) in enumerate(zip(ours, theirs)) if a != b]
+    return all(ours[i] == 0 for i in differing)  # only padding may differ, and ours is zeroed
+
+
+STAMPS = [0, 1, 999_999_999, 1_000_000_000, 12_345_678_901, 2**31 * 1_000_000_000 - 1]
+FRAMES = ["", "a", "ab", "abc", "robot_0/ir_link", "robot_12/camera_optical_frame"]
+
+
+@pytest.mark.parametrize("stamp_ns", STAMPS)
+def test_clock(stamp_ns):
+    assert same(cdr.clock(stamp_ns), Clock(clock=convert.stamp_from_ns(stamp_ns)))
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("cells", [1, 7, 360])
+def test_laser_scan(frame, cells):
+    rng = np.random.default_rng(cells + len(frame))
+    ranges = rng.uniform(-0.5, 3.0, cells)  # <= 0: no return (+inf on the wire)
+    ranges[0] = 0.0
+    stamp = 987_654_321_123
+    expected = convert.laser_scan(ranges, convert.stamp_from_ns(stamp), frame, 0.05, 3.0, 0.05)
+    assert same(cdr.laser_scan(ranges, stamp, frame, 0.05, 3.0, 0.05), expected)
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("shape", [(1, 1, 3), (3, 5, 3), (120, 160, 3)])
+def test_image(frame, shape):
+    pixels = np.random.default_rng(shape[0]).integers(0, 256, shape, dtype=np.uint8)
+    stamp = 5_050_000_000
+    ours = cdr.image_rgb8(pixels, stamp, frame)
+    assert same(ours, convert.image_rgb8(pixels, convert.stamp_from_ns(stamp), frame))
+    back = deserialize_message(ours, Image)
+    assert np.array_equal(np.frombuffer(back.data, np.uint8).reshape(shape), pixels)
+
+
+@pytest.mark.parametrize("names", [[], ["w"], convert.WHEEL_NAMES, ["a", "bb", "ccc", "dddd", "eeeee"]])
+@pytest.mark.parametrize("present", [(True, True, True), (False, True, True), (True, False, False), (False,) * 3])
+def test_joint_state(names, present):
+    rng = np.random.default_rng(len(names))
+    values = [rng.normal(size=len(names)) if p else None for p in present]
+    stamp = 3_000_000_001
+    expected = convert.joint_state(convert.stamp_from_ns(stamp), *values, names=names)
+    assert same(cdr.joint_state(stamp, names, *values), expected)
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("count", [0, 1, 7])
+def test_pose_array(frame, count):
+    poses = np.random.default_rng(count).uniform(-4, 4, (count, 3))
+    stamp = 42_000_000_000
+    expected = convert.pose_array(poses, convert.stamp_from_ns(stamp), frame)
+    assert same(cdr.pose_array(poses, stamp, frame), expected)
+    assert isinstance(deserialize_message(cdr.pose_array(poses, stamp, frame), PoseArray), PoseArray)
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_restamped_camera_info(frame):
+    camera = PinholeCamera()
+    template = serialize_message(convert.camera_info(camera, convert.stamp_from_ns(0), frame))
+    for stamp in STAMPS:
+        expected = convert.camera_info(camera, convert.stamp_from_ns(stamp), frame)
+        assert cdr.restamp(template, stamp)[12:] == template[12:]  # the padding is the template's own
+        assert deserialize_message(cdr.restamp(template, stamp), CameraInfo) == expected
+
+
+def test_laser_scan_round_trip_keeps_the_no_return_cells():
+    ranges = np.array([0.0, 1.5, -1.0, 2.25])
+    back = deserialize_message(cdr.laser_scan(ranges, 10, "f", 0.05, 3.0, 0.05), LaserScan)
+    assert list(back.ranges) == [np.inf, 1.5, np.inf, 2.25]
+    assert deserialize_message(cdr.joint_state(10, ["a"], None, [1.0], None), JointState).velocity.tolist() == [1.0]
