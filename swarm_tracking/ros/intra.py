@@ -54,29 +54,26 @@ def enabled(environ=os.environ) -> bool:
 class IntraSubscription:
     """An in-process subscriber: the rclpy Subscription (kept for DDS and for the graph) and its callback."""
 
-    __slots__ = ("node", "subscription", "callback", "executor", "delivered", "__weakref__")
+    __slots__ = ("node", "subscription", "callback", "executor", "delivered", "capable", "__weakref__")
 
     def __init__(self, node, subscription: Subscription):
         self.node, self.subscription = node, subscription
         self.callback = subscription.callback
         self.executor = None  # the executor that dispatches to it (None: not live, DDS only)
         self.delivered = 0  # messages handed over in-process
-
-    @property
-    def capable(self) -> bool:
-        """A message-only callback on a volatile subscription (a transient-local one needs DDS's history)."""
-        qos = self.subscription.qos_profile
-        return (
-            self.subscription._callback_type is Subscription.CallbackType.MessageOnly
-            and qos.durability != DurabilityPolicy.TRANSIENT_LOCAL
+        #: a message-only callback on a volatile subscription (a transient-local one needs DDS's history)
+        self.capable = (
+            subscription._callback_type is Subscription.CallbackType.MessageOnly
+            and subscription.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
         )
 
 
 class _Topic:
-    __slots__ = ("publishers", "subscriptions", "targets", "intra", "last_copy_ns")
+    __slots__ = ("publishers", "subscriptions", "targets", "live", "intra", "last_copy_ns")
 
     def __init__(self):
         self.publishers: list[IntraPublisher] = []
+        self.live: list[IntraPublisher] = []  # the publishers of nodes an executor spins
         self.subscriptions: list[IntraSubscription] = []
         self.targets: list[IntraSubscription] = []  # the live in-process subscriptions
         self.intra = False  # every publisher of the topic is in-process: deliver here, mute the readers
@@ -95,6 +92,22 @@ class IntraPublisher:
         self._latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self._reliable = qos.reliability == ReliabilityPolicy.RELIABLE
         self.intra_delivered = self.dds_published = self.dds_skipped = 0
+        #: the publisher's matched subscriptions, as of the bus's last refresh (the executor's poll,
+        #: every LeanExecutor.SERVICES_PERIOD) or publish. Asking rmw on every publish cost ~1 % of a
+        #: robot's CPU: a publish asks only when this says nobody outside listens (a new subscriber
+        #: gets every message from its match on); one that left is noticed at the next refresh
+        self.matched = 0
+        self.count_matched()
+
+    def count_matched(self) -> None:
+        try:
+            self.matched = self.publisher.get_subscription_count()
+        except InvalidHandle:
+            self.matched = 0
+
+    def _recount(self) -> int:
+        self.count_matched()
+        return self.matched
 
     def publish(self, msg) -> None:
         topic = self._topic
@@ -103,11 +116,11 @@ class IntraPublisher:
             for sub in targets:
                 sub.executor._intra_queue.append((sub, msg))
             self.intra_delivered += len(targets)
-            if not self._latched and self.publisher.get_subscription_count() <= len(targets):
+            if not self._latched and self.matched <= len(targets) and self._recount() <= len(targets):
                 self.dds_skipped += 1
                 return
             topic.last_copy_ns = time.time_ns()
-        elif self._bus.active and not self._latched and self.publisher.get_subscription_count() == 0:
+        elif self._bus.active and not self._latched and self.matched == 0 and self._recount() == 0:
             self.dds_skipped += 1
             return
         self.publisher.publish(msg)
@@ -125,6 +138,7 @@ class IntraBus:
         self._executors: dict = {}  # node -> the executor that dispatches its in-process messages
         self.active = False  # some node is attached: in-process delivery is on in this context
         self.version = 0  # bumped when a topic changes mode: the executors recompute what they mute
+        self.stale = True  # an entity or node came or went: recompute the live subscriptions
 
     def topic(self, name: str, msg_type) -> _Topic:
         return self._topics.setdefault((name, msg_type), _Topic())
@@ -132,12 +146,14 @@ class IntraBus:
     def add_publisher(self, node, publisher) -> IntraPublisher:
         wrapped = IntraPublisher(self, node, publisher)
         wrapped._topic.publishers.append(wrapped)
+        self.stale = True
         self.refresh()
         return wrapped
 
     def add_subscription(self, node, subscription: Subscription) -> IntraSubscription:
         sub = IntraSubscription(node, subscription)
         self.topic(subscription.topic_name, subscription.msg_type).subscriptions.append(sub)
+        self.stale = True
         self.refresh()
         return sub
 
@@ -145,27 +161,38 @@ class IntraBus:
         """``executor`` spins ``node`` and dispatches in-process messages to it."""
         self._executors[node] = executor
         self.active = True
+        self.stale = True
         self.refresh()
 
     def detach(self, node) -> None:
         self._executors.pop(node, None)
         self.active = bool(self._executors)
+        self.stale = True
         self.refresh()
 
     def muted(self) -> set[int]:
         """id() of the rclpy Subscriptions to keep out of the wait set (their topic is delivered here)."""
         return {id(s.subscription) for t in self._topics.values() if t.intra for s in t.targets}
 
+    def mark_stale(self) -> None:
+        """Some entity was created or destroyed (the executor's wake-up): the next refresh recomputes all."""
+        self.stale = True
+
     def refresh(self) -> None:
-        """Recompute each topic's live subscriptions and mode (called on every change and by the
-        executor's poll): in-process when the topic has in-process publishers and subscriptions
-        and its readers see no publisher beyond those."""
+        """Recompute each topic's mode (called on every change and by the executor's poll):
+        in-process when the topic has in-process publishers and subscriptions and its readers see
+        no publisher beyond those; and each publisher's matched count. The live subscriptions and
+        publishers are recomputed only when something came or went (:meth:`mark_stale`)."""
+        full, self.stale = self.stale, False
         for topic in self._topics.values():
-            for sub in topic.subscriptions:
-                sub.executor = self._executors.get(sub.node) if sub.capable else None
-            topic.targets = [s for s in topic.subscriptions if s.executor is not None and _valid(s.subscription)]
-            publishers = [p for p in topic.publishers if p.node in self._executors and _valid(p.publisher)]
-            intra = bool(publishers and topic.targets)
+            if full:
+                for sub in topic.subscriptions:
+                    sub.executor = self._executors.get(sub.node) if sub.capable else None
+                topic.targets = [s for s in topic.subscriptions if s.executor is not None and _valid(s.subscription)]
+                topic.live = [p for p in topic.publishers if p.node in self._executors and _valid(p.publisher)]
+            for publisher in topic.publishers:  # also those of nodes no executor of ours spins
+                publisher.count_matched()
+            intra = bool(topic.live and topic.targets)
             if intra:
                 try:
                     intra = topic.targets[0].subscription.get_publisher_count() <= len(topic.publishers)

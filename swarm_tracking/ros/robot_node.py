@@ -229,7 +229,9 @@ class RobotNode(Node):
     def check_stamp(self, stamp) -> int:
         """The stamp in ns; raises DropInput for a stamp from the future (beyond the tolerance)."""
         stamp_ns = convert.ns_from_stamp(stamp)
-        now_ns = self.get_clock().now().nanoseconds
+        # the clock's integer time, as Clock.now().nanoseconds without building an rclpy Time
+        # (~3 % of a robot process's CPU: every input message asks)
+        now_ns = self.get_clock().handle.get_now().nanoseconds
         if stamp_ns > now_ns + int(self.params.future_tolerance * 1e9):
             raise DropInput("future", f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the clock ({now_ns * 1e-9:.3f} s)")
         return stamp_ns

@@ -25,6 +25,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
+from rclpy.time_source import TimeSource
 from rclpy.utilities import timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
 
@@ -53,6 +54,11 @@ def _is_in(entity, ready: set) -> bool:
         return entity.handle.pointer in ready
     except InvalidHandle:
         return False
+
+
+def _is_time_source(sub) -> bool:
+    """A node's own /clock subscription (rclpy's TimeSource, message-only, not raw)."""
+    return isinstance(getattr(sub.callback, "__self__", None), TimeSource) and not sub.raw
 
 
 def _timer_ready(timer) -> bool:
@@ -105,6 +111,8 @@ class LeanExecutor(SingleThreadedExecutor):
         self.intra_process = intra.enabled() if intra_process is None else intra_process
         self._intra_queue: deque = deque()  # (IntraSubscription, message), filled by IntraPublisher.publish
         self._muted: set[int] = set()
+        self._fanout: dict[int, list] = {}  # id(first /clock subscription) -> the other time sources' ones
+        self._fanout_muted: set[int] = set()
         self._muted_version = -1
         self.intra_dispatched = 0
         self._order: list = []  # nodes in the order added
@@ -136,6 +144,8 @@ class LeanExecutor(SingleThreadedExecutor):
         """An entity was created or destroyed: release the handles (from the spinning thread; from
         another one the release waits for the next spin_once) and rebuild before the next wait."""
         self._dirty = True
+        if self.intra_process:  # the bus recomputes its live publishers and subscriptions
+            intra.bus_of(self._context).mark_stale()
         if self._held is not None and (self._thread is None or self._thread == threading.get_ident()):
             self._release()
         super().wake()
@@ -171,6 +181,17 @@ class LeanExecutor(SingleThreadedExecutor):
         self._services = entered([v for n in nodes for v in n.services])
         self._own_guards = entered([g for g in (self._guard, self._sigint_gc) if g is not None])
         self._waitables = entered([w for n in nodes for w in n.waitables], handle=lambda w: w)
+        # /clock: every node's TimeSource subscribes it (8 in a robot process). The first one's
+        # reader is taken and its message handed to the others' callbacks; theirs stay matched (the
+        # graph is unchanged) but out of the wait set. /clock keeps only its newest message
+        # (depth 1), so a new first (the old one destroyed) delivers at most that again.
+        self._fanout: dict[int, list] = {}
+        self._fanout_muted: set[int] = set()
+        clock_subs = [s for s in self._subs if _is_time_source(s)] if self.intra_process else []
+        if len(clock_subs) > 1:
+            self._fanout[id(clock_subs[0])] = clock_subs[1:]
+            self._fanout_muted = {id(s) for s in clock_subs[1:]}
+        self._muted_version = -1  # recompute the skipped subscriptions
         self._node_of = {
             id(e): n
             for n in nodes
@@ -204,7 +225,7 @@ class LeanExecutor(SingleThreadedExecutor):
             if with_services:
                 bus.refresh()  # an outside publisher may have appeared on a topic delivered here
             if bus.version != self._muted_version:
-                self._muted, self._muted_version = bus.muted(), bus.version
+                self._muted, self._muted_version = bus.muted() | self._fanout_muted, bus.version
             if self._intra_queue:
                 timeout_sec = 0.0
         muted = self._muted
@@ -291,6 +312,10 @@ class LeanExecutor(SingleThreadedExecutor):
             return
         args = (msg_info[0],) if sub._callback_type is Subscription.CallbackType.MessageOnly else msg_info
         result = sub.callback(*args)
+        fanout = self._fanout.get(id(sub))
+        if fanout:
+            for other in fanout:
+                other.callback(msg_info[0])
         if inspect.iscoroutine(result):
             self._run_handler(sub, lambda _sub: lambda: result)
 
