@@ -12,7 +12,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan
 
 from swarm_tracking.core.camera import PinholeCamera
-from swarm_tracking.ros import cdr, convert
+from swarm_tracking.ros import cdr, convert, markers
 
 
 def same(ours: bytes, msg) -> bool:
@@ -92,3 +92,20 @@ def test_laser_scan_round_trip_keeps_the_no_return_cells():
     back = deserialize_message(cdr.laser_scan(ranges, 10, "f", 0.05, 3.0, 0.05), LaserScan)
     assert list(back.ranges) == [np.inf, 1.5, np.inf, 2.25]
     assert deserialize_message(cdr.joint_state(10, ["a"], None, [1.0], None), JointState).velocity.tolist() == [1.0]
+
+
+@pytest.mark.parametrize("robots, targets", [(0, 0), (1, 1), (7, 2), (12, 3)])
+def test_world_markers(robots, targets):
+    rng = np.random.default_rng(robots)
+    scene = (
+        (8.0, 6.5),
+        rng.uniform(-1, 9, (robots, 3)),
+        0.15,
+        0.3,
+        [f"robot_{i}" for i in range(robots)],
+        rng.uniform(0, 8, (targets, 2)),
+        list(rng.uniform(0.1, 0.3, targets)),
+        [tuple(int(c) for c in rng.integers(0, 256, 3)) for _ in range(targets)],
+    )
+    stamp = 77_100_000_000
+    assert same(markers.world_markers_cdr(stamp, *scene), markers.world_markers(convert.stamp_from_ns(stamp), *scene))

@@ -73,7 +73,7 @@ from swarm_tracking.core.scenario import (
 from swarm_tracking.core.world import World
 from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL_COMMAND, WHEEL_STATE
 from swarm_tracking.ros import cdr, convert
-from swarm_tracking.ros.markers import world_markers
+from swarm_tracking.ros.markers import world_markers_cdr
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
 from swarm_tracking.ros.runtime import make_executor
@@ -268,7 +268,7 @@ class WorldSim(Node):
             )
         self.publish_ground_truth(stamp)
         if self.ticks_done % self.markers_every == 0:
-            self.markers_pub.publish(self.markers(stamp))
+            self.markers_pub.publish(self.markers(now))
         if self.ticks_done % self.diagnostics_every == 0:
             self.diag_pub.publish(self.diagnostics(stamp))
 
@@ -282,11 +282,11 @@ class WorldSim(Node):
         self.robots_pub.publish(cdr.pose_array(robots, stamp_ns, "world"))
         self.targets_pub.publish(cdr.pose_array(targets, stamp_ns, "world"))
 
-    def markers(self, stamp) -> MarkerArray:
-        """Arena, robots (with heading) and targets for Foxglove/RViz, frame `world`."""
+    def markers(self, stamp_ns: int) -> bytes:
+        """Arena, robots (with heading) and targets for Foxglove/RViz, frame `world` (a serialised MarkerArray)."""
         target_xy, _ = self.world.targets_at()
-        return world_markers(
-            stamp,
+        return world_markers_cdr(
+            stamp_ns,
             self.world.arena_size,
             self.world.poses(),
             self.scenario.robot.radius,

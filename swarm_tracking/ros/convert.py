@@ -165,6 +165,9 @@ def features_from_cloud(msg: PointCloud2) -> np.ndarray:
     count = msg.width * msg.height
     if msg.point_step <= 0 or len(msg.data) < count * msg.point_step:
         raise ValueError(f"features cloud holds {len(msg.data)} bytes, {count} points of {msg.point_step} need more")
+    if msg.point_step == FEATURE_DTYPE.itemsize and all(offsets.get(n) == 4 * i for i, n in enumerate(FEATURE_FIELDS)):
+        # our own layout (features_cloud): the points as they are, copied
+        return np.frombuffer(msg.data, FEATURE_DTYPE, count).copy()
     raw = np.frombuffer(bytes(msg.data), np.uint8)[: count * msg.point_step].reshape(count, msg.point_step)
     out = np.zeros(count, FEATURE_DTYPE)
     for name in FEATURE_FIELDS:
@@ -240,15 +243,17 @@ def odometry(
 
 
 _PLANAR = (0, 1, 5)  # x, y, yaw inside the 6x6 (x, y, z, roll, pitch, yaw)
+#: their 3x3 block's places in the row-major 36 (np.ix_ per message cost more than the rest of the conversion)
+_PLANAR_FLAT = np.array([6 * r + c for r in _PLANAR for c in _PLANAR])
 
 
 def _planar_covariance(cov3: np.ndarray | None) -> array.array:
-    full = np.zeros((6, 6))
+    full = np.zeros(36)
     if cov3 is not None:
-        full[np.ix_(_PLANAR, _PLANAR)] = np.asarray(cov3, float).reshape(3, 3)
-    return array.array("d", full.ravel().tobytes())
+        full[_PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
+    return array.array("d", full.tobytes())
 
 
 def planar_covariance(values) -> np.ndarray:
     """The (x, y, yaw) 3x3 block of a 36-element covariance."""
-    return np.asarray(values, float).reshape(6, 6)[np.ix_(_PLANAR, _PLANAR)]
+    return np.asarray(values, float).reshape(36)[_PLANAR_FLAT].reshape(3, 3)

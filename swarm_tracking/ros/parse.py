@@ -72,9 +72,10 @@ def features(msg):
         rows = convert.features_from_cloud(msg)
     except ValueError as err:
         raise DropInput("malformed", str(err)) from None
-    for name in convert.FEATURE_FIELDS:  # x, y too: observation and hybrid_servo use them
-        if not np.all(np.isfinite(rows[name])):
-            raise DropInput("not_finite", f"feature field {name} contains NaN or inf")
+    finite = np.isfinite(rows.view("<f4").reshape(len(rows), len(convert.FEATURE_FIELDS)))
+    if not finite.all():  # x, y too: observation and hybrid_servo use them
+        name = convert.FEATURE_FIELDS[int(np.argmin(finite.all(axis=0)))]
+        raise DropInput("not_finite", f"feature field {name} contains NaN or inf")
     return rows
 
 

@@ -114,6 +114,9 @@ class LeanExecutor(SingleThreadedExecutor):
         self._fanout: dict[int, list] = {}  # id(first /clock subscription) -> the other time sources' ones
         self._fanout_muted: set[int] = set()
         self._muted_version = -1
+        self._waited_muted = None  # the muted set _wait_handles was computed for
+        self._wait_handles: list = []
+        self._sub_position: dict[int, int] = {}  # subscription handle pointer -> index in _subs
         self.intra_dispatched = 0
         self._order: list = []  # nodes in the order added
         self._held: ExitStack | None = None
@@ -192,6 +195,8 @@ class LeanExecutor(SingleThreadedExecutor):
             self._fanout[id(clock_subs[0])] = clock_subs[1:]
             self._fanout_muted = {id(s) for s in clock_subs[1:]}
         self._muted_version = -1  # recompute the skipped subscriptions
+        self._waited_muted = None
+        self._sub_position = {sub.handle.pointer: i for i, sub in enumerate(self._subs)}
         self._node_of = {
             id(e): n
             for n in nodes
@@ -228,12 +233,13 @@ class LeanExecutor(SingleThreadedExecutor):
                 self._muted, self._muted_version = bus.muted() | self._fanout_muted, bus.version
             if self._intra_queue:
                 timeout_sec = 0.0
-        muted = self._muted
+        if self._waited_muted is not self._muted:  # the handles of the subscriptions to wait on
+            self._waited_muted = self._muted
+            self._wait_handles = [sub.handle for sub in self._subs if id(sub) not in self._muted]
         ws = self._wait_set
         ws.clear_entities()
-        for sub in self._subs:
-            if id(sub) not in muted:
-                ws.add_subscription(sub.handle)
+        for handle in self._wait_handles:
+            ws.add_subscription(handle)
         for tmr in self._timers:
             ws.add_timer(tmr.handle)
         for gc in self._guards:
@@ -261,28 +267,31 @@ class LeanExecutor(SingleThreadedExecutor):
         if with_events:
             for waitable in [w for w in self._waitables if w.is_ready(ws)]:
                 self._run_handler(waitable, self._take_waitable)
-        ready_timers = set(ws.get_ready_entities("timer"))
-        ready_subs = set(ws.get_ready_entities("subscription"))
+        ready_timers = set(ws.get_ready_entities("timer")) if self._timers else ()
+        ready_subs = ws.get_ready_entities("subscription")
         ready_guards = set(ws.get_ready_entities("guard_condition"))
-        ready_clients = set(ws.get_ready_entities("client"))
+        ready_clients = set(ws.get_ready_entities("client")) if self._clients else ()
         ready_services = set(ws.get_ready_entities("service")) if with_services else set()
         for gc in self._guards:
             if _is_in(gc, ready_guards):
                 gc._executor_triggered = True
-        for tmr in self._timers:
-            if _is_in(tmr, ready_timers) and _timer_ready(tmr):
-                self._run_handler(tmr, self._take_timer)
-        for sub in self._subs:
-            if _is_in(sub, ready_subs):
-                self._take_and_call(sub)
+        if ready_timers:
+            for tmr in self._timers:
+                if _is_in(tmr, ready_timers) and _timer_ready(tmr):
+                    self._run_handler(tmr, self._take_timer)
+        if ready_subs:  # in the fixed order, looked up by handle (a pass over every subscription cost more)
+            position = self._sub_position
+            for index in sorted(position[p] for p in ready_subs if p in position):
+                self._take_and_call(self._subs[index])
         if self._intra_queue:
             self._dispatch_intra()
         for gc in self._guards:
             if gc._executor_triggered:
                 self._run_handler(gc, self._take_guard_condition)
-        for cli in self._clients:
-            if _is_in(cli, ready_clients):
-                self._run_handler(cli, self._take_client)
+        if ready_clients:
+            for cli in self._clients:
+                if _is_in(cli, ready_clients):
+                    self._run_handler(cli, self._take_client)
         if ready_services:
             for srv in self._services:
                 if _is_in(srv, ready_services):
