@@ -17,8 +17,9 @@ publisher, so a copy cannot be told from its sender either. Hence this module, o
   (subscriptions of a topic in the order they were created), never inside ``publish``;
 - the message goes out on DDS when, and only when, a subscriber outside the process is matched:
   ``get_subscription_count()`` minus the live in-process subscriptions of the topic (the nodes of
-  one rclpy context share one participant, whose own endpoints match on creation). A transient-local
-  publisher always publishes (a late joiner needs its last message);
+  one rclpy context share one participant, whose own endpoints match on creation); the count is
+  kept from the executor's poll and asked again only when it says nobody outside listens. A
+  transient-local publisher always publishes (a late joiner needs its last message);
 - the DDS subscriptions of in-process subscribers stay (``ros2 topic echo``, the recorder and the
   graph audit see the graph they saw), but are kept out of the wait set while every publisher of
   the topic is in-process (:meth:`IntraBus.refresh`, every poll of the executor, 50 ms): a copy the

@@ -98,6 +98,10 @@ class LeanExecutor(SingleThreadedExecutor):
       kept out of the wait set while their topic is delivered in-process; the poll of the
       services re-checks each topic's publishers (an outside publisher turns DDS delivery back on).
 
+    - /clock: every node's TimeSource subscribes it (8 in a robot process); one reader is taken
+      and its message handed to every TimeSource, the others stay matched but out of the wait set
+      (with in-process delivery on; 7 takes and wake-up entries fewer per tick and robot).
+
     Lockstep results do not depend on the order callbacks run in: each node joins its inputs by
     stamp (ros.robot_node.StampJoin), and the ground-truth digest test guards that.
     """
