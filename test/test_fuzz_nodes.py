@@ -700,9 +700,16 @@ def world_sim(context):
     }
     assert sorted(callbacks) == ["/robot_0/wheels/command", "/robot_1/wheels/command"]
     published = defaultdict(list)
+
+    def decoded(msg, msg_type):  # world_sim publishes serialised CDR (ros.cdr): what a receiver decodes
+        return deserialize_message(msg, msg_type) if isinstance(msg, bytes) else msg
+
     for pub in sim.publishers:
         original = pub.publish
-        pub.publish = lambda msg, topic=pub.topic_name, original=original: (published[topic].append(msg), original(msg))
+        pub.publish = lambda msg, topic=pub.topic_name, original=original, msg_type=pub.msg_type: (
+            published[topic].append(decoded(msg, msg_type)),
+            original(msg),
+        )
     yield sim, callbacks, published
     sim.destroy_node()
 
