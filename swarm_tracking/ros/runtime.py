@@ -25,6 +25,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
+from rclpy.time_source import TimeSource
 from rclpy.utilities import timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
 
@@ -53,6 +54,11 @@ def _is_in(entity, ready: set) -> bool:
         return entity.handle.pointer in ready
     except InvalidHandle:
         return False
+
+
+def _is_time_source(sub) -> bool:
+    """A node's own /clock subscription (rclpy's TimeSource, message-only, not raw)."""
+    return isinstance(getattr(sub.callback, "__self__", None), TimeSource) and not sub.raw
 
 
 def _timer_ready(timer) -> bool:
@@ -92,6 +98,10 @@ class LeanExecutor(SingleThreadedExecutor):
       kept out of the wait set while their topic is delivered in-process; the poll of the
       services re-checks each topic's publishers (an outside publisher turns DDS delivery back on).
 
+    - /clock: every node's TimeSource subscribes it (8 in a robot process); one reader is taken
+      and its message handed to every TimeSource, the others stay matched but out of the wait set
+      (with in-process delivery on; 7 takes and wake-up entries fewer per tick and robot).
+
     Lockstep results do not depend on the order callbacks run in: each node joins its inputs by
     stamp (ros.robot_node.StampJoin), and the ground-truth digest test guards that.
     """
@@ -105,7 +115,12 @@ class LeanExecutor(SingleThreadedExecutor):
         self.intra_process = intra.enabled() if intra_process is None else intra_process
         self._intra_queue: deque = deque()  # (IntraSubscription, message), filled by IntraPublisher.publish
         self._muted: set[int] = set()
+        self._fanout: dict[int, list] = {}  # id(first /clock subscription) -> the other time sources' ones
+        self._fanout_muted: set[int] = set()
         self._muted_version = -1
+        self._waited_muted = None  # the muted set _wait_handles was computed for
+        self._wait_handles: list = []
+        self._sub_position: dict[int, int] = {}  # subscription handle pointer -> index in _subs
         self.intra_dispatched = 0
         self._order: list = []  # nodes in the order added
         self._held: ExitStack | None = None
@@ -136,6 +151,8 @@ class LeanExecutor(SingleThreadedExecutor):
         """An entity was created or destroyed: release the handles (from the spinning thread; from
         another one the release waits for the next spin_once) and rebuild before the next wait."""
         self._dirty = True
+        if self.intra_process:  # the bus recomputes its live publishers and subscriptions
+            intra.bus_of(self._context).mark_stale()
         if self._held is not None and (self._thread is None or self._thread == threading.get_ident()):
             self._release()
         super().wake()
@@ -171,6 +188,19 @@ class LeanExecutor(SingleThreadedExecutor):
         self._services = entered([v for n in nodes for v in n.services])
         self._own_guards = entered([g for g in (self._guard, self._sigint_gc) if g is not None])
         self._waitables = entered([w for n in nodes for w in n.waitables], handle=lambda w: w)
+        # /clock: every node's TimeSource subscribes it (8 in a robot process). The first one's
+        # reader is taken and its message handed to the others' callbacks; theirs stay matched (the
+        # graph is unchanged) but out of the wait set. /clock keeps only its newest message
+        # (depth 1), so a new first (the old one destroyed) delivers at most that again.
+        self._fanout: dict[int, list] = {}
+        self._fanout_muted: set[int] = set()
+        clock_subs = [s for s in self._subs if _is_time_source(s)] if self.intra_process else []
+        if len(clock_subs) > 1:
+            self._fanout[id(clock_subs[0])] = clock_subs[1:]
+            self._fanout_muted = {id(s) for s in clock_subs[1:]}
+        self._muted_version = -1  # recompute the skipped subscriptions
+        self._waited_muted = None
+        self._sub_position = {sub.handle.pointer: i for i, sub in enumerate(self._subs)}
         self._node_of = {
             id(e): n
             for n in nodes
@@ -204,15 +234,16 @@ class LeanExecutor(SingleThreadedExecutor):
             if with_services:
                 bus.refresh()  # an outside publisher may have appeared on a topic delivered here
             if bus.version != self._muted_version:
-                self._muted, self._muted_version = bus.muted(), bus.version
+                self._muted, self._muted_version = bus.muted() | self._fanout_muted, bus.version
             if self._intra_queue:
                 timeout_sec = 0.0
-        muted = self._muted
+        if self._waited_muted is not self._muted:  # the handles of the subscriptions to wait on
+            self._waited_muted = self._muted
+            self._wait_handles = [sub.handle for sub in self._subs if id(sub) not in self._muted]
         ws = self._wait_set
         ws.clear_entities()
-        for sub in self._subs:
-            if id(sub) not in muted:
-                ws.add_subscription(sub.handle)
+        for handle in self._wait_handles:
+            ws.add_subscription(handle)
         for tmr in self._timers:
             ws.add_timer(tmr.handle)
         for gc in self._guards:
@@ -240,28 +271,31 @@ class LeanExecutor(SingleThreadedExecutor):
         if with_events:
             for waitable in [w for w in self._waitables if w.is_ready(ws)]:
                 self._run_handler(waitable, self._take_waitable)
-        ready_timers = set(ws.get_ready_entities("timer"))
-        ready_subs = set(ws.get_ready_entities("subscription"))
+        ready_timers = set(ws.get_ready_entities("timer")) if self._timers else ()
+        ready_subs = ws.get_ready_entities("subscription")
         ready_guards = set(ws.get_ready_entities("guard_condition"))
-        ready_clients = set(ws.get_ready_entities("client"))
+        ready_clients = set(ws.get_ready_entities("client")) if self._clients else ()
         ready_services = set(ws.get_ready_entities("service")) if with_services else set()
         for gc in self._guards:
             if _is_in(gc, ready_guards):
                 gc._executor_triggered = True
-        for tmr in self._timers:
-            if _is_in(tmr, ready_timers) and _timer_ready(tmr):
-                self._run_handler(tmr, self._take_timer)
-        for sub in self._subs:
-            if _is_in(sub, ready_subs):
-                self._take_and_call(sub)
+        if ready_timers:
+            for tmr in self._timers:
+                if _is_in(tmr, ready_timers) and _timer_ready(tmr):
+                    self._run_handler(tmr, self._take_timer)
+        if ready_subs:  # in the fixed order, looked up by handle (a pass over every subscription cost more)
+            position = self._sub_position
+            for index in sorted(position[p] for p in ready_subs if p in position):
+                self._take_and_call(self._subs[index])
         if self._intra_queue:
             self._dispatch_intra()
         for gc in self._guards:
             if gc._executor_triggered:
                 self._run_handler(gc, self._take_guard_condition)
-        for cli in self._clients:
-            if _is_in(cli, ready_clients):
-                self._run_handler(cli, self._take_client)
+        if ready_clients:
+            for cli in self._clients:
+                if _is_in(cli, ready_clients):
+                    self._run_handler(cli, self._take_client)
         if ready_services:
             for srv in self._services:
                 if _is_in(srv, ready_services):
@@ -291,6 +325,10 @@ class LeanExecutor(SingleThreadedExecutor):
             return
         args = (msg_info[0],) if sub._callback_type is Subscription.CallbackType.MessageOnly else msg_info
         result = sub.callback(*args)
+        fanout = self._fanout.get(id(sub))
+        if fanout:
+            for other in fanout:
+                other.callback(msg_info[0])
         if inspect.iscoroutine(result):
             self._run_handler(sub, lambda _sub: lambda: result)
 
