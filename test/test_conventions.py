@@ -248,7 +248,8 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and not wanted <= mounts():
             rclpy.spin_once(node, timeout_sec=0.2)
-        exited = {n: p.poll() for n, p in zip(("nekf_estimator", "ir_scanner", "camera"), procs) if p.poll() is not None}
+        names = ("nekf_estimator", "ir_scanner", "camera")
+        exited = {n: p.poll() for n, p in zip(names, procs) if p.poll() is not None}
     finally:
         node.destroy_node()
         rclpy.shutdown()
