@@ -305,3 +305,33 @@ def test_with_ahead_rule_nearer_target_the_robot_nearest_its_target_is_the_front
     assert tied.s1_is_virtual
     with pytest.raises(ValueError, match="ahead_rule"):
         choose_neighbours(beside, target[None], ahead_rule="ahead", **kw)
+
+
+def test_with_mutual_s1_nearer_virtual_the_nearer_of_a_mutual_pair_takes_the_virtual_point():
+    """core.tracking mutual_rule: two robots side by side behind a target, each in the other's half disc
+    (the mutual-s1 stall of docs/algorithms.md C.2). 'keep' (the paper) leaves both on each other;
+    'nearer_virtual' gives r_v to the one nearer the target only, 'both_virtual' to both. A third robot
+    between the neighbour and the target is the neighbour's s1, so there is no mutual pair to break."""
+    target = np.array([1.3, 0.0])
+    beside = np.array([[0.3, 0.98]])  # 1.39 m from the target: farther than this robot (1.3 m)
+    kw = {"d_u": D_U, "sensing_range": SB, "tie_tolerance": 0.05}
+    paper = choose_neighbours(beside, target[None], mutual_rule="keep", **kw)
+    assert paper.s1_index == 0 and not paper.s1_is_virtual
+    near = choose_neighbours(beside, target[None], mutual_rule="nearer_virtual", **kw)
+    assert near.s1_is_virtual and near.s2_index == 0
+    np.testing.assert_allclose(near.s1, [D_U, 0.0])
+    # the other robot's view (it at the origin): its s1 (this robot) is nearer the target, so it keeps it
+    other_target = target - beside[0]
+    other = choose_neighbours(-beside, other_target[None], mutual_rule="nearer_virtual", **kw)
+    assert other.s1_index == 0 and not other.s1_is_virtual
+    both = choose_neighbours(-beside, other_target[None], mutual_rule="both_virtual", **kw)
+    assert both.s1_is_virtual
+    # a robot ahead of the neighbour, nearer to it than this one: the neighbour's s1 is that robot
+    crowd = np.array([[0.3, 0.98], [1.0, 1.2]])
+    busy = choose_neighbours(crowd, target[None], mutual_rule="both_virtual", **kw)
+    assert not busy.s1_is_virtual
+    # this robot behind its s1 (outside the neighbour's half disc towards the target): no stall
+    ahead = choose_neighbours(np.array([[0.8, 0.2]]), target[None], mutual_rule="both_virtual", **kw)
+    assert ahead.s1_index == 0 and not ahead.s1_is_virtual
+    with pytest.raises(ValueError, match="mutual_rule"):
+        choose_neighbours(beside, target[None], mutual_rule="swap", **kw)

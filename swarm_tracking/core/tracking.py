@@ -32,6 +32,9 @@ _ALIGNMENT_TIE = 0.05
 MODES = ("target", "heading", "nearest", "search")
 #: which neighbours A(f_max) holds (:func:`choose_neighbours`): the paper's half disc, or those nearer the target
 AHEAD_RULES = ("half_plane", "nearer_target")
+#: what a robot does when it and its s1 take each other as s1 (:func:`mutual_s1`): the paper's nothing, the one
+#: nearer the target takes r_v instead, or both do
+MUTUAL_S1_RULES = ("keep", "nearer_virtual", "both_virtual")
 
 
 @dataclass(frozen=True)
@@ -179,6 +182,31 @@ def same_target_neighbours(neighbours, targets, target_index: int) -> np.ndarray
     return np.argmin(distance, axis=1) == target_index
 
 
+def mutual_s1(
+    neighbours, s1_index: int, target_position, candidates, sensing_range: float, tolerance: float = 0.0
+) -> bool:
+    """Whether neighbour ``s1_index`` would take this robot as *its* s1, judged from here (no messages).
+
+    docs/algorithms.md C.2 (choice, beyond the paper; issue 10). The target g is seen by both, so the
+    neighbour's preference direction is g - p_j: this robot (the origin) is in the neighbour's A(f_max)
+    when (0 - p_j) . (g - p_j) > 0 and |p_j| <= sensing_range, and it is the neighbour's s1 when no other
+    of ``candidates`` (bool (n,), the neighbours that count here) lies in that half disc nearer to p_j by
+    more than ``tolerance``. Neighbours this robot cannot see are not judged, so it is an estimate.
+    """
+    neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
+    p_j = neighbours[s1_index]
+    direction = np.asarray(target_position, dtype=float).reshape(2) - p_j
+    to_me = -p_j
+    own = float(np.linalg.norm(to_me))
+    if own > sensing_range or not to_me @ direction > 0.0:
+        return False
+    others = np.asarray(candidates, dtype=bool).copy()
+    others[s1_index] = False
+    relative = neighbours[others] - p_j
+    in_front = (relative @ direction > 0.0) & (np.linalg.norm(relative, axis=1) < own - tolerance)
+    return not bool(np.any(in_front))
+
+
 def choose_neighbours(
     neighbours,
     targets,
@@ -190,6 +218,7 @@ def choose_neighbours(
     tie_tolerance: float = 0.0,
     split_targets: bool = False,
     ahead_rule: str = "half_plane",
+    mutual_rule: str = "keep",
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
@@ -218,9 +247,16 @@ def choose_neighbours(
     1.2-1.5 m off blue for 40 s, its back row pressed against the wall. 'nearer_target' closes the
     group in, but its lattice never converged (mean error 0.1-0.2 from 20 to 55 s, seed 1 through
     swarm_launch), so it stays off.
+
+    mutual_rule (docs/algorithms.md C.2, choice beyond the paper, issue 10): what happens when the s1
+    of A(f_max) would take this robot as its own s1 (:func:`mutual_s1`), the stall in which neither
+    has r_v. 'keep' is the paper's (nothing); 'nearer_virtual': the one of the two nearer the target
+    (|g| < |g - p_s1|) takes r_v instead, so it is a front robot; 'both_virtual': both do.
     """
     if ahead_rule not in AHEAD_RULES:
         raise ValueError(f"ahead_rule must be one of {AHEAD_RULES}, got {ahead_rule!r}")
+    if mutual_rule not in MUTUAL_S1_RULES:
+        raise ValueError(f"mutual_rule must be one of {MUTUAL_S1_RULES}, got {mutual_rule!r}")
     neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     in_boundary = np.linalg.norm(neighbours, axis=1) <= sensing_range
@@ -240,6 +276,16 @@ def choose_neighbours(
             to_target = np.linalg.norm(neighbours - target_position, axis=1)
             ahead &= to_target < np.linalg.norm(target_position) - tie_tolerance
         s1_index = _nearest(neighbours, ahead, force, tie_tolerance)
+        if (
+            s1_index is not None
+            and mutual_rule != "keep"
+            and mutual_s1(neighbours, s1_index, target_position, in_boundary, sensing_range, tie_tolerance)
+            and (
+                mutual_rule == "both_virtual"
+                or np.linalg.norm(target_position) < np.linalg.norm(target_position - neighbours[s1_index])
+            )
+        ):
+            s1_index = None  # this robot leads the pair: r_v is its s1
         if s1_index is None:  # nobody ahead: the virtual point r_v pulls the triangle forward
             d_v = d_u if virtual_distance is None else float(virtual_distance)
             norm = np.linalg.norm(force)

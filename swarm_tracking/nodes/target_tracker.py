@@ -18,7 +18,7 @@ import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Odometry
 
-from swarm_tracking.core.tracking import AHEAD_RULES, TrackingDecision, choose_neighbours
+from swarm_tracking.core.tracking import AHEAD_RULES, MUTUAL_S1_RULES, TrackingDecision, choose_neighbours
 from swarm_tracking.interfaces import (
     OBSERVATION_NEIGHBORS,
     OBSERVATION_TARGETS,
@@ -55,6 +55,7 @@ def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p) -> TrackingDeci
         tie_tolerance=p.tie_tolerance,
         split_targets=p.split_targets,
         ahead_rule=p.ahead_rule,
+        mutual_rule=p.mutual_s1,
     )
 
 
@@ -67,7 +68,7 @@ class TargetTracker(RobotNode):
         "moving_speed",
         "d_u",
     }
-    CHOICES = {**RobotNode.CHOICES, "ahead_rule": AHEAD_RULES}
+    CHOICES = {**RobotNode.CHOICES, "ahead_rule": AHEAD_RULES, "mutual_s1": MUTUAL_S1_RULES}
 
     def __init__(self, **node_kwargs):
         super().__init__("target_tracker", **node_kwargs)

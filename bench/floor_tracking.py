@@ -1,0 +1,153 @@
+"""The default scenario's tracking figures on bench/floor.py's chain (issue 10 rows 1 and 2), with
+node parameters overridden, for side-by-side runs of a behaviour parameter without the graph.
+
+Steps the floor (the world and every robot's eight nodes' core work in one process, bench/floor.py)
+and reads ground truth each tick, then judges it with the report's own measures
+(swarm_tracking.report.metrics): the lattice convergence time (the per-tick mean lattice error stays
+below 0.05 to the end), each target's nearest robot from 15 s after it was acquired (first within
+d_max of a robot) as mean / p95, robot-target contacts and the closest robot-target surface gap.
+
+    python bench/floor_tracking.py [--robots 7] [--ticks 1200] [--seed 1] [--set node.param=value ...]
+
+e.g. ``--set target_tracker.mutual_s1=keep``. Prints a table, then as its last line
+``{"seed": .., "ticks": .., "overrides": {..}, "convergence_s": .., "final_mean": .., "red_p95": .., "blue_p95": ..,
+"contacts_robot_target": .., "min_gap_robot_target": ..}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from floor import FloorRobot  # noqa: E402
+
+from swarm_tracking.core.scenario import load_scenario  # noqa: E402
+from swarm_tracking.core.world import World  # noqa: E402
+from swarm_tracking.report import metrics as m  # noqa: E402
+from swarm_tracking.report.sections.tracking import ACQUIRED_SETTLE  # noqa: E402
+
+
+def _value(text: str):
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def parse_overrides(items: list[str]) -> dict[str, dict]:
+    """``node.param=value`` strings -> {node: {param: value}}; a malformed item names itself."""
+    out: dict[str, dict] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        node, dot, name = key.partition(".")
+        if not sep or not dot or not node or not name:
+            raise SystemExit(f"--set {item!r}: expected node.param=value")
+        out.setdefault(node, {})[name] = _value(value)
+    return out
+
+
+def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
+    """Step the floor ``ticks`` times and judge the ground truth (module docstring)."""
+    world = World.from_scenario(scenario)
+    robots = [FloorRobot(scenario, world.camera) for _ in range(world.robot_count)]
+    for robot in robots:
+        for node, values in overrides.items():
+            if node not in robot.p:
+                raise SystemExit(f"--set: unknown node {node!r}")
+            for name, value in values.items():
+                if not hasattr(robot.p[node], name):
+                    raise SystemExit(f"--set: {node} has no parameter {name!r}")
+                setattr(robot.p[node], name, value)
+    dt = 1.0 / float(scenario.tick_rate)
+    ir = scenario.ir
+    tick_ns = round(1e9 * dt)
+    torques = np.zeros((world.robot_count, 3))
+    xy, gxy, times, gaps = [], [], [], []
+    for tick in range(ticks):
+        frame = world.sense()
+        for i, robot in enumerate(robots):
+            torques[i] = robot.tick(
+                tick * tick_ns, frame.ir_ranges[i], frame.images[i], frame.wheel_speeds[i], ir.d_min, ir.d_max, dt
+            )
+        world.step(torques, dt, int(scenario.physics_substeps))
+        times.append(world.time)
+        xy.append(world.poses()[:, :2].copy())
+        gxy.append(world.targets_at()[0].copy())
+        gaps.append(world.min_clearances()[2])
+    t, xy_a, gxy_a = np.array(times), np.array(xy), np.array(gxy)
+    d_u, d_max = float(scenario.swarm.d_u), float(ir.d_max)
+    errors, _ = m.lattice_errors(xy_a, d_u, d_max)
+    mean, _ = m.per_tick_stats(errors)
+    nearest = m.nearest_robot_distance(xy_a, gxy_a)
+    per_target = []
+    for j in range(gxy_a.shape[1]):
+        seen = np.nonzero(nearest[:, j] <= d_max)[0]
+        after = t >= t[seen[0]] + ACQUIRED_SETTLE if len(seen) else np.zeros(len(t), bool)
+        per_target.append({"acquired_s": float(t[seen[0]]) if len(seen) else None, **m.window_stats(nearest[after, j])})
+    # the longest episode above the threshold after 20 s, to tell a late blip from a lattice that never settled
+    above = np.where(np.isfinite(mean), mean >= m.CONVERGENCE_THRESHOLD, True) & (t >= 20.0)
+    return {
+        "convergence_s": m.convergence_time(t, mean),
+        "final_mean": float(mean[-1]),
+        "mean_after_30": float(np.nanmean(mean[t >= 30.0])) if (t >= 30.0).any() else None,
+        "ticks_above_after_20": int(above.sum()),
+        "targets": per_target,
+        "contacts_robot_target": int(world.contacts.robot_target.sum()),
+        "contacts_robot_wall": int(world.contacts.robot_wall.sum()),
+        "min_gap_robot_target": float(np.min(gaps)),
+        "travel_m": [float(v) for v in np.linalg.norm(np.diff(xy_a, axis=0), axis=-1).sum(axis=0)],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--robots", type=int, default=7, help="robots of the default scenario (default 7)")
+    parser.add_argument("--ticks", type=int, default=1200, help="ticks to step (default 1200, 60 s simulated)")
+    parser.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a parameter")
+    options = parser.parse_args()
+    overrides = parse_overrides(options.set)
+    scenario = load_scenario("default", {"robots.count": options.robots, "seed": options.seed})
+    r = run(scenario, options.ticks, overrides)
+    fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+    print(f"floor_tracking: {options.robots} robots, {options.ticks} ticks, seed {options.seed}, overrides {overrides}")
+    print(
+        f"lattice converged at {fmt(r['convergence_s'])} s, final mean {r['final_mean']:.3f}, "
+        f"mean after 30 s {fmt(r['mean_after_30'])}, ticks above 0.05 after 20 s {r['ticks_above_after_20']}"
+    )
+    for j, tg in enumerate(r["targets"]):
+        print(
+            f"target {j}: acquired {fmt(tg['acquired_s'])} s, nearest robot from +15 s mean {fmt(tg['mean'])} "
+            f"p95 {fmt(tg['p95'])} max {fmt(tg['max'])} m"
+        )
+    print(
+        f"robot-target contacts {r['contacts_robot_target']}, min gap {r['min_gap_robot_target']:.3f} m; "
+        f"robot-wall contacts {r['contacts_robot_wall']}"
+    )
+    print(
+        json.dumps(
+            {
+                "seed": options.seed,
+                "ticks": options.ticks,
+                "overrides": overrides,
+                "convergence_s": r["convergence_s"],
+                "final_mean": r["final_mean"],
+                "red_p95": r["targets"][0]["p95"] if r["targets"] else None,
+                "blue_p95": r["targets"][1]["p95"] if len(r["targets"]) > 1 else None,
+                "contacts_robot_target": r["contacts_robot_target"],
+                "min_gap_robot_target": r["min_gap_robot_target"],
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
