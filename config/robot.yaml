@@ -44,7 +44,7 @@
     tie_tolerance: 0.05            # [0.0, 1.0] m, s1 / s2 candidates this close to the best are tied: the one nearest in bearing to f_max (or h) wins
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
     ahead_rule: half_plane         # half_plane | nearer_target: A(f_max) is the paper's half disc, or only its neighbours nearer the target (core.tracking.choose_neighbours; nearer_target measured worse, docs/algorithms.md C.2)
-    mutual_s1: keep                # keep | nearer_virtual | both_virtual: when this robot and its s1 take each other as s1, nothing (the paper), the one nearer the target takes r_v, or both do (core.tracking.mutual_s1, docs/algorithms.md C.2)
+    mutual_s1: nearer_virtual      # keep | nearer_virtual | both_virtual: when this robot and its s1 would take each other as s1, nothing (the paper), the one nearer the target takes r_v, or both (core.tracking.mutual_s1; docs/algorithms.md C.2: nearer_virtual measured better on 3 seeds)
     split_targets: true            # s1 / s2 only among neighbours the 1/d^2 rule sends to the same target (core.tracking.same_target_neighbours); false = the paper's C.2-C.4
 
 /**/local_interaction:
