@@ -251,7 +251,11 @@ def choose_neighbours(
     mutual_rule (docs/algorithms.md C.2, choice beyond the paper, issue 10): what happens when the s1
     of A(f_max) would take this robot as its own s1 (:func:`mutual_s1`), the stall in which neither
     has r_v. 'keep' is the paper's (nothing); 'nearer_virtual': the one of the two nearer the target
-    (|g| < |g - p_s1|) takes r_v instead, so it is a front robot; 'both_virtual': both do.
+    (|g| < |g - p_s1|) takes r_v instead, so it is a front robot; 'both_virtual': both do. Default scenario,
+    60 s (docs/algorithms.md C.2): 'nearer_virtual' converged at 37.6 / 44.2 / 54.6 s on the floor (seeds
+    1-3) against 54.5 / 47.9 / 58.8 s with 'keep', and at 50.9 s against 58.2 s through swarm_launch
+    (seed 1), 0 contacts; 'both_virtual' never converged (floor) and touched a wall (swarm_launch). The
+    node's default (config/robot.yaml) is 'nearer_virtual'; this function's is the paper's.
     """
     if ahead_rule not in AHEAD_RULES:
         raise ValueError(f"ahead_rule must be one of {AHEAD_RULES}, got {ahead_rule!r}")
