@@ -20,7 +20,7 @@ The node modules are imported for their message-free helpers only: each node's "
 core config" function (nodes.observation.observation_params, nodes.hybrid_servo.servo_from_parameters,
 ...), so the floor cannot drift from what the nodes build.
 
-    python bench/floor.py [--robots 7] [--ticks 100] [--seed 1]
+    python bench/floor.py [--scenario default] [--robots 7] [--ticks 100] [--seed 1]
 
 prints per-node CPU ms per robot per tick, then as its last line
 ``{"robots": .., "ticks": .., "robot_ms": .., "world_ms": .., "tick_ms": .., "node_ms": {..}, "digest": ..}``.
@@ -238,19 +238,25 @@ def main() -> None:
     from swarm_tracking.core.scenario import load_scenario
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--robots", type=int, default=7, help="robots of the default scenario (default 7)")
+    parser.add_argument("--robots", type=int, default=None, help="robot count (default: the scenario's)")
     parser.add_argument("--ticks", type=int, default=100, help="ticks to step (default 100, 5 s simulated)")
     parser.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
+    parser.add_argument("--scenario", default="default", help="scenario name or YAML path (default 'default')")
     options = parser.parse_args()
-    result = run_floor(load_scenario("default", {"robots.count": options.robots, "seed": options.seed}), options.ticks)
-    print(f"floor: {options.robots} robots, {options.ticks} ticks, seed {options.seed} (CPU ms, process time)")
+    overrides = {"seed": options.seed} | ({} if options.robots is None else {"robots.count": options.robots})
+    scenario = load_scenario(options.scenario, overrides)
+    result = run_floor(scenario, options.ticks)
+    robots = scenario.robots.count
+    print(
+        f"floor: {options.scenario}, {robots} robots, {options.ticks} ticks, seed {options.seed} (CPU ms, process time)"
+    )
     print(f"{'node':<18} {'ms/robot/tick':>14}")
     for node, ms in result["node_ms"].items():
         print(f"{node:<18} {ms:>14.3f}")
     print(f"{'robot chain':<18} {result['robot_ms']:>14.3f}")
     print(f"{'world (per tick)':<18} {result['world_ms']:>14.3f}")
     print(f"{'whole tick':<18} {result['tick_ms']:>14.3f}")
-    print(json.dumps({"robots": options.robots, "seed": options.seed, **result}))
+    print(json.dumps({"robots": robots, "seed": options.seed, **result}))
 
 
 if __name__ == "__main__":

@@ -45,6 +45,7 @@
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
     ahead_rule: half_plane         # half_plane | nearer_target: A(f_max) is the paper's half disc, or only its neighbours nearer the target (core.tracking.choose_neighbours; nearer_target measured worse, docs/algorithms.md C.2)
     split_targets: true            # s1 / s2 only among neighbours the 1/d^2 rule sends to the same target (core.tracking.same_target_neighbours); false = the paper's C.2-C.4
+    split_margin: 0.0              # [0.0, 100.0] m, with split_targets also drop neighbours farther from the followed target than this robot by more than this, with or without their target in view (0 = off: the split by visible targets alone; docs/algorithms.md C "Split by target")
 
 /**/local_interaction:
   ros__parameters:

@@ -9,6 +9,7 @@ from swarm_tracking.core.tracking import (
     choose_neighbours,
     gravitational_preference,
     half_disc_mask,
+    same_target_neighbours,
     search_velocity,
     second_neighbour,
     tracking_goal,
@@ -282,6 +283,43 @@ def test_with_split_targets_a_robot_ties_itself_only_to_neighbours_of_its_own_ta
     assert split.s1_index != 0 and split.s2_index != 0 and 1 in (split.s1_index, split.s2_index)
     one = choose_neighbours(neighbours, targets[:1], d_u=D_U, sensing_range=SB, split_targets=True, **half)
     assert 0 in (one.s1_index, one.s2_index)  # one target in view: every neighbour counts
+
+
+def test_with_a_split_margin_a_neighbour_far_beyond_this_robot_is_dropped_with_one_target_in_view():
+    """core.tracking split_margin: only the followed target in view (+x, 1.5 m). A neighbour 1.6 m behind
+    this robot (3.1 m from the target, 1.6 m farther than this robot) is s2 without the margin, since
+    with one target in view the split cannot judge it; with a margin of 1.2 m it is bound elsewhere and
+    this robot keeps only its lattice neighbour ahead."""
+    target = np.array([[1.5, 0.0]])
+    neighbours = np.array([[-1.6, 0.3], [0.3, 1.0]])  # 0: far behind, bound elsewhere; 1: this target's
+    kw = {"d_u": D_U, "sensing_range": SB, "split_targets": True, "ahead_rule": "half_plane"}
+    plain = choose_neighbours(neighbours, target, **kw)
+    margin = choose_neighbours(neighbours, target, split_margin=1.2, **kw)
+    assert (plain.s1_index, plain.s2_index) == (1, 0)
+    assert (margin.s1_index, margin.s2_index) == (1, None)
+    # the paper's rule (no split) ignores the margin
+    paper = choose_neighbours(neighbours, target, **{**kw, "split_targets": False}, split_margin=1.2)
+    assert (paper.s1_index, paper.s2_index) == (1, 0)
+
+
+@given(
+    st.lists(st.tuples(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5)), min_size=1, max_size=8),
+    st.tuples(st.floats(-4.0, 4.0), st.floats(-4.0, 4.0)),
+    st.floats(0.0, 3.0),
+)
+def test_a_split_margin_never_drops_a_neighbour_nearer_than_the_margin(points, target, margin):
+    """Triangle inequality: a neighbour at |p| <= margin is at most |p| farther from the target than this
+    robot, so the margin keeps every neighbour the 1/d^2 rule gives this target within that distance
+    (every lattice link, for a margin above d_u); those it drops are farther than it, and farther
+    from the target by more than it."""
+    neighbours, targets = np.array(points), np.array([target])
+    kept = same_target_neighbours(neighbours, targets, 0, farther_margin=margin)
+    distance = np.linalg.norm(neighbours, axis=1)
+    assert kept[distance <= margin - 1e-9].all()  # 1e-9: round-off of a collinear neighbour
+    dropped = ~kept
+    beyond = np.linalg.norm(neighbours - targets[0], axis=1) - np.linalg.norm(targets[0])
+    assert (beyond[dropped] > margin).all() and (distance[dropped] > margin).all()
+    np.testing.assert_array_equal(same_target_neighbours(neighbours, targets, 0), np.ones(len(points), bool))
 
 
 def test_with_ahead_rule_nearer_target_the_robot_nearest_its_target_is_the_front_one():

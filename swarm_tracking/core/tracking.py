@@ -164,19 +164,29 @@ def second_neighbour(neighbours, s1, exclude: int | None = None, tolerance: floa
     return _tie_break(np.nonzero(np.isfinite(cost))[0], cost, neighbours, s1, tolerance, rule="ccw")
 
 
-def same_target_neighbours(neighbours, targets, target_index: int) -> np.ndarray:
+def same_target_neighbours(neighbours, targets, target_index: int, farther_margin: float = np.inf) -> np.ndarray:
     """Which neighbours (n,) bool the 1/d^2 rule (C.1) sends to ``target_index`` too, as seen from here.
 
     neighbours (n, 2), targets (m, 2) in the robot frame; each neighbour's preference is the
     nearest of these targets to *its* position (the largest 1/d^2), ties to the lower index as in
     :func:`gravitational_preference`. No message exchange: the robot judges from what it observes.
+
+    farther_margin (m, choice beyond the paper; inf = off): a neighbour farther from the followed
+    target than this robot (at the origin) by more than this is taken as bound elsewhere, whether
+    or not its target is in view: |g - p_j| - |g| > farther_margin. A neighbour of the same lattice
+    is at most its distance |p_j| farther (triangle inequality), so a margin above d_u keeps every
+    lattice link; what it drops is a robot well beyond this one on the far side of its target, as
+    a robot bound for a target this one does not see is once the targets move apart.
     """
     neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     if len(neighbours) == 0 or len(targets) == 0:
         return np.ones(len(neighbours), dtype=bool)
     distance = np.linalg.norm(neighbours[:, None, :] - targets[None, :, :], axis=-1)
-    return np.argmin(distance, axis=1) == target_index
+    same = np.argmin(distance, axis=1) == target_index
+    if np.isfinite(farther_margin):
+        same &= distance[:, target_index] - np.linalg.norm(targets[target_index]) <= farther_margin
+    return same
 
 
 def choose_neighbours(
@@ -190,6 +200,7 @@ def choose_neighbours(
     tie_tolerance: float = 0.0,
     split_targets: bool = False,
     ahead_rule: str = "half_plane",
+    split_margin: float = np.inf,
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
@@ -208,6 +219,10 @@ def choose_neighbours(
     the targets), so a swarm facing targets that move apart splits into one lattice per target
     instead of a robot staying tied to a neighbour that follows the other target. False: every
     neighbour in the sensing boundary counts (the paper's C.2-C.4).
+    split_margin (m; inf = off, the split by visible targets alone): with split_targets, also drop
+    the neighbours farther from the followed target than this robot by more than this, even with
+    only that target in view (``farther_margin`` of :func:`same_target_neighbours`; docs/algorithms.md
+    C, "Split by target").
 
     ahead_rule (docs/algorithms.md C.2, explored in issue 10): which neighbours A(f_max) holds.
     'half_plane' is the paper's half disc (default); 'nearer_target' keeps of it only the neighbours
@@ -225,8 +240,8 @@ def choose_neighbours(
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     in_boundary = np.linalg.norm(neighbours, axis=1) <= sensing_range
     forces, target_index = gravitational_preference(targets)
-    if split_targets and target_index is not None and len(targets) > 1:
-        in_boundary &= same_target_neighbours(neighbours, targets, target_index)
+    if split_targets and target_index is not None and (len(targets) > 1 or np.isfinite(split_margin)):
+        in_boundary &= same_target_neighbours(neighbours, targets, target_index, split_margin)
 
     s1_index: int | None = None
     s1: np.ndarray | None = None

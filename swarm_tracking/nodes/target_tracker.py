@@ -55,6 +55,7 @@ def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p) -> TrackingDeci
         tie_tolerance=p.tie_tolerance,
         split_targets=p.split_targets,
         ahead_rule=p.ahead_rule,
+        split_margin=p.split_margin or np.inf,
     )
 
 
@@ -66,6 +67,7 @@ class TargetTracker(RobotNode):
         "tie_tolerance",
         "moving_speed",
         "d_u",
+        "split_margin",
     }
     CHOICES = {**RobotNode.CHOICES, "ahead_rule": AHEAD_RULES}
 
