@@ -7,6 +7,8 @@ duration: 60.0
 robots:
   count: 9
   placement_box: [2.5, 2.5, 5.5, 5.5]
+swarm:
+  split_margin: 0.3       # m, drop neighbours > 0.3 m farther from the followed target (docs/algorithms.md C: 3 targets kept, seed 1)
 targets:
   - appearance: red
     radius: 0.15

@@ -118,6 +118,7 @@ def robot_parameters(scenario: Scenario) -> dict:
                 "sensing_range": float(scenario.ir.d_max),
                 "virtual_distance": float(swarm.virtual_distance),
                 "split_targets": bool(swarm.split_targets),
+                "split_margin": float(swarm.split_margin),
             }
         },
         node_section("local_interaction"): {

@@ -118,6 +118,7 @@ class Swarm(_Section):
     virtual_distance: float
     attraction_gain: float
     split_targets: bool
+    split_margin: float
     filter: str
 
 

@@ -78,6 +78,7 @@ CONSTRAINTS: dict[str, tuple[_Check, str]] = {
     "encoders.speed_noise_std": (_non_negative, "must be >= 0"),
     "swarm.d_u": (_positive, "must be > 0"),
     "swarm.virtual_distance": (_non_negative, "must be >= 0 (0 = d_u)"),
+    "swarm.split_margin": (_non_negative, "must be >= 0 (0 = off)"),
     "swarm.attraction_gain": (_non_negative, "must be >= 0"),
     "swarm.filter": (lambda v: v in ("nekf", "ekf"), "must be 'nekf' or 'ekf'"),
     "mismatch.wheel_radius_error": (lambda v: 0 <= v <= 0.1, "must be in [0, 0.1] (a relative std)"),
