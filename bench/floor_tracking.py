@@ -7,7 +7,7 @@ and reads ground truth each tick, then judges it with the report's own measures
 below 0.05 to the end), each target's nearest robot from 15 s after it was acquired (first within
 d_max of a robot) as mean / p95, robot-target contacts and the closest robot-target surface gap.
 
-    python bench/floor_tracking.py [--robots 7] [--ticks 1200] [--seed 1] [--set node.param=value ...]
+    python bench/floor_tracking.py [--scenario default] [--robots N] [--ticks 1200] [--seed 1] [--set node.param=value]
 
 e.g. ``--set target_tracker.mutual_s1=keep``. Prints a table, then as its last line
 ``{"seed": .., "ticks": .., "overrides": {..}, "convergence_s": .., "final_mean": .., "red_p95": .., "blue_p95": ..,
@@ -87,11 +87,15 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
     errors, _ = m.lattice_errors(xy_a, d_u, d_max)
     mean, _ = m.per_tick_stats(errors)
     nearest = m.nearest_robot_distance(xy_a, gxy_a)
+    cover = m.coverage(xy_a, gxy_a, d_max)
     per_target = []
     for j in range(gxy_a.shape[1]):
         seen = np.nonzero(nearest[:, j] <= d_max)[0]
         after = t >= t[seen[0]] + ACQUIRED_SETTLE if len(seen) else np.zeros(len(t), bool)
-        per_target.append({"acquired_s": float(t[seen[0]]) if len(seen) else None, **m.window_stats(nearest[after, j])})
+        kept = m.fraction(cover[t >= t[seen[0]], j]) if len(seen) else None  # within some robot's SB since acquired
+        per_target.append(
+            {"acquired_s": float(t[seen[0]]) if len(seen) else None, "kept": kept, **m.window_stats(nearest[after, j])}
+        )
     # the longest episode above the threshold after 20 s, to tell a late blip from a lattice that never settled
     above = np.where(np.isfinite(mean), mean >= m.CONVERGENCE_THRESHOLD, True) & (t >= 20.0)
     return {
@@ -102,6 +106,7 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
         "targets": per_target,
         "contacts_robot_target": int(world.contacts.robot_target.sum()),
         "contacts_robot_wall": int(world.contacts.robot_wall.sum()),
+        "contacts_robot_robot": int(world.contacts.robot_robot.sum()),
         "min_gap_robot_target": float(np.min(gaps)),
         "travel_m": [float(v) for v in np.linalg.norm(np.diff(xy_a, axis=0), axis=-1).sum(axis=0)],
     }
@@ -109,28 +114,35 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--robots", type=int, default=7, help="robots of the default scenario (default 7)")
+    parser.add_argument("--scenario", default="default", help="scenario name or YAML path (default 'default')")
+    parser.add_argument("--robots", type=int, default=None, help="robot count (default: the scenario's)")
     parser.add_argument("--ticks", type=int, default=1200, help="ticks to step (default 1200, 60 s simulated)")
     parser.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a parameter")
     options = parser.parse_args()
     overrides = parse_overrides(options.set)
-    scenario = load_scenario("default", {"robots.count": options.robots, "seed": options.seed})
+    scenario = load_scenario(
+        options.scenario, {"seed": options.seed} | ({} if options.robots is None else {"robots.count": options.robots})
+    )
     r = run(scenario, options.ticks, overrides)
     fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-    print(f"floor_tracking: {options.robots} robots, {options.ticks} ticks, seed {options.seed}, overrides {overrides}")
+    print(
+        f"floor_tracking: {options.scenario}, {scenario.robots.count} robots, {options.ticks} ticks, "
+        f"seed {options.seed}, overrides {overrides}"
+    )
     print(
         f"lattice converged at {fmt(r['convergence_s'])} s, final mean {r['final_mean']:.3f}, "
         f"mean after 30 s {fmt(r['mean_after_30'])}, ticks above 0.05 after 20 s {r['ticks_above_after_20']}"
     )
     for j, tg in enumerate(r["targets"]):
         print(
-            f"target {j}: acquired {fmt(tg['acquired_s'])} s, nearest robot from +15 s mean {fmt(tg['mean'])} "
+            f"target {j}: acquired {fmt(tg['acquired_s'])} s, kept {fmt(tg['kept'])}, "
+            f"nearest robot from +15 s mean {fmt(tg['mean'])} "
             f"p95 {fmt(tg['p95'])} max {fmt(tg['max'])} m"
         )
     print(
         f"robot-target contacts {r['contacts_robot_target']}, min gap {r['min_gap_robot_target']:.3f} m; "
-        f"robot-wall contacts {r['contacts_robot_wall']}"
+        f"robot-wall contacts {r['contacts_robot_wall']}, robot-robot contacts {r['contacts_robot_robot']}"
     )
     print(
         json.dumps(
@@ -144,6 +156,10 @@ def main() -> None:
                 "blue_p95": r["targets"][1]["p95"] if len(r["targets"]) > 1 else None,
                 "contacts_robot_target": r["contacts_robot_target"],
                 "min_gap_robot_target": r["min_gap_robot_target"],
+                "contacts_robot_wall": r["contacts_robot_wall"],
+                "contacts_robot_robot": r["contacts_robot_robot"],
+                "kept": [tg["kept"] for tg in r["targets"]],
+                "p95": [tg["p95"] for tg in r["targets"]],
             }
         )
     )

@@ -167,19 +167,29 @@ def second_neighbour(neighbours, s1, exclude: int | None = None, tolerance: floa
     return _tie_break(np.nonzero(np.isfinite(cost))[0], cost, neighbours, s1, tolerance, rule="ccw")
 
 
-def same_target_neighbours(neighbours, targets, target_index: int) -> np.ndarray:
+def same_target_neighbours(neighbours, targets, target_index: int, farther_margin: float = np.inf) -> np.ndarray:
     """Which neighbours (n,) bool the 1/d^2 rule (C.1) sends to ``target_index`` too, as seen from here.
 
     neighbours (n, 2), targets (m, 2) in the robot frame; each neighbour's preference is the
     nearest of these targets to *its* position (the largest 1/d^2), ties to the lower index as in
     :func:`gravitational_preference`. No message exchange: the robot judges from what it observes.
+
+    farther_margin (m, choice beyond the paper; inf = off): a neighbour farther from the followed
+    target than this robot (at the origin) by more than this is taken as bound elsewhere, whether
+    or not its target is in view: |g - p_j| - |g| > farther_margin. A neighbour of the same lattice
+    is at most its distance |p_j| farther (triangle inequality), so a margin above d_u keeps every
+    lattice link; what it drops is a robot well beyond this one on the far side of its target, as
+    a robot bound for a target this one does not see is once the targets move apart.
     """
     neighbours = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     if len(neighbours) == 0 or len(targets) == 0:
         return np.ones(len(neighbours), dtype=bool)
     distance = np.linalg.norm(neighbours[:, None, :] - targets[None, :, :], axis=-1)
-    return np.argmin(distance, axis=1) == target_index
+    same = np.argmin(distance, axis=1) == target_index
+    if np.isfinite(farther_margin):
+        same &= distance[:, target_index] - np.linalg.norm(targets[target_index]) <= farther_margin
+    return same
 
 
 def mutual_s1(
@@ -219,6 +229,7 @@ def choose_neighbours(
     split_targets: bool = False,
     ahead_rule: str = "half_plane",
     mutual_rule: str = "keep",
+    split_margin: float = np.inf,
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
@@ -237,6 +248,10 @@ def choose_neighbours(
     the targets), so a swarm facing targets that move apart splits into one lattice per target
     instead of a robot staying tied to a neighbour that follows the other target. False: every
     neighbour in the sensing boundary counts (the paper's C.2-C.4).
+    split_margin (m; inf = off, the split by visible targets alone): with split_targets, also drop
+    the neighbours farther from the followed target than this robot by more than this, even with
+    only that target in view (``farther_margin`` of :func:`same_target_neighbours`; docs/algorithms.md
+    C, "Split by target").
 
     ahead_rule (docs/algorithms.md C.2, explored in issue 10): which neighbours A(f_max) holds.
     'half_plane' is the paper's half disc (default); 'nearer_target' keeps of it only the neighbours
@@ -252,10 +267,11 @@ def choose_neighbours(
     of A(f_max) would take this robot as its own s1 (:func:`mutual_s1`), the stall in which neither
     has r_v. 'keep' is the paper's (nothing); 'nearer_virtual': the one of the two nearer the target
     (|g| < |g - p_s1|) takes r_v instead, so it is a front robot; 'both_virtual': both do. Default scenario,
-    60 s (docs/algorithms.md C.2): 'nearer_virtual' converged at 37.6 / 44.2 / 54.6 s on the floor (seeds
-    1-3) against 54.5 / 47.9 / 58.8 s with 'keep', and at 50.9 s against 58.2 s through swarm_launch
-    (seed 1), 0 contacts; 'both_virtual' never converged (floor) and touched a wall (swarm_launch). The
-    node's default (config/robot.yaml) is 'nearer_virtual'; this function's is the paper's.
+    60 s, seeds 1 / 2 / 3 (docs/algorithms.md C.2; bench/floor_tracking.py, whose ground truth is the
+    launcher's): 'nearer_virtual' converged at 50.9 s / never / 54.5 s against 58.2 s / never / 40.1 s
+    with 'keep', blue nearer on all three, red no better, 0 contacts; on three_targets it had 26
+    robot-wall contacts against 1. 'both_virtual' touched a wall (swarm_launch, seed 1). So the
+    default stays the paper's 'keep', here and in config/robot.yaml.
     """
     if ahead_rule not in AHEAD_RULES:
         raise ValueError(f"ahead_rule must be one of {AHEAD_RULES}, got {ahead_rule!r}")
@@ -265,8 +281,8 @@ def choose_neighbours(
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     in_boundary = np.linalg.norm(neighbours, axis=1) <= sensing_range
     forces, target_index = gravitational_preference(targets)
-    if split_targets and target_index is not None and len(targets) > 1:
-        in_boundary &= same_target_neighbours(neighbours, targets, target_index)
+    if split_targets and target_index is not None and (len(targets) > 1 or np.isfinite(split_margin)):
+        in_boundary &= same_target_neighbours(neighbours, targets, target_index, split_margin)
 
     s1_index: int | None = None
     s1: np.ndarray | None = None

@@ -56,6 +56,7 @@ def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p) -> TrackingDeci
         split_targets=p.split_targets,
         ahead_rule=p.ahead_rule,
         mutual_rule=p.mutual_s1,
+        split_margin=p.split_margin or np.inf,
     )
 
 
@@ -67,6 +68,7 @@ class TargetTracker(RobotNode):
         "tie_tolerance",
         "moving_speed",
         "d_u",
+        "split_margin",
     }
     CHOICES = {**RobotNode.CHOICES, "ahead_rule": AHEAD_RULES, "mutual_s1": MUTUAL_S1_RULES}
 
