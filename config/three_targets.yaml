@@ -8,7 +8,7 @@ robots:
   count: 9
   placement_box: [2.5, 2.5, 5.5, 5.5]
 swarm:
-  split_margin: 0.3       # m, drop neighbours > 0.3 m farther from the followed target (docs/algorithms.md C: 3 targets kept, seed 1)
+  split_margin: 0.3       # m, drop neighbours > 0.3 m farther from the followed target (docs/algorithms.md C: all 3 targets kept on seed 1; not on seeds 2 and 3)
 targets:
   - appearance: red
     radius: 0.15

@@ -6,8 +6,8 @@ sensing boundary, and the targets leave in three directions. One run through ``s
 (swarm_tracking.report, docs/architecture.md §7), never by the controllers' own view:
 
 - the split: groups of their own (robots nearest to a target within d_max) that keep their targets;
-- "once a target is within some robot's sensing boundary it stays within one" (>= 95 % of the ticks:
-  a strict xfail, not reached for one target of three, see its reason);
+- "once a target is within some robot's sensing boundary it stays within one" (>= 95 % of the ticks;
+  seed 1 with the scenario's split_margin 0.3 m; seeds 2 and 3 do not hold it, docs/algorithms.md C);
 - tracking error: each kept target's nearest robot, from 15 s after acquisition, at p95;
 - the standoff: no robot touches a target (world_sim counts every substep), and the closest
   robot-target surface gap stays near the 0.05 m standoff;
@@ -60,27 +60,19 @@ def test_every_target_once_within_a_sensing_boundary_stays_within_one(three_targ
         assert kept(target), target
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured (seed 1, split_margin 0.3 m): red's nearest robot p95 1.79 m, blue's 2.18 m, green's 1.26 m "
-    "(without the margin red 1.47, green 1.15, blue not kept); issue 10 open",
-)
 def test_each_kept_target_keeps_a_robot_close(three_targets_run):
     """Tracking error: from 15 s after acquisition, a kept target's nearest robot stays within 1.5 d_u
-    95 % of the time (measured, seed 1: red 1.47 m, green 1.15 m)."""
+    95 % of the time (measured, seed 1, split_margin 0.3 m: red 0.87 m, blue 0.87 m, green 0.88 m; without
+    the margin red 1.47 m, green 1.15 m, blue not kept)."""
     for target in three_targets_run["tracking"]["targets"]:
         if kept(target):
             assert target["nearest_robot_after_acquired"]["p95"] <= NEAREST_P95_M, target
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured (seed 1, split_margin 0.3 m): 0 robot-target contacts, closest gap 0.15 m, but world_sim "
-    "counted 1 robot-robot contact (0 without the margin); issue 10 open",
-)
 def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
     """world_sim's counters (every substep): no robot-target or robot-robot contact; the closest robot-target
-    surface gap stays above the standoff less what the dynamics undershoot (measured 0.24 m)."""
+    surface gap stays above the standoff less what the dynamics undershoot (measured, seed 1, split_margin
+    0.3 m: 0 contacts of either kind, closest gap 0.50 m; 0.24 m without the margin)."""
     safety = three_targets_run["safety"]
     assert safety["world_contacts"]["robot_target"] == 0, safety
     assert safety["world_contacts"]["robot_robot"] == 0, safety
@@ -89,8 +81,8 @@ def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured (seed 1): the lattice error ends at mean 0.17 (p95 0.41): three groups pulled apart, and "
-    "robots tied to neighbours of another group when they see one target only (issue 10 open)",
+    reason="measured (seed 1, split_margin 0.3 m): the lattice error ends at mean 0.11: each group trails its "
+    "front robot in a string (0.23 without the margin, its groups pulled apart); issue 10 open",
 )
 def test_the_lattice_converges(three_targets_run):
     lattice = three_targets_run["lattice"]
