@@ -99,8 +99,15 @@ class FloorRobot:
     what the graph runs.
     """
 
-    def __init__(self, scenario: Scenario, camera: PinholeCamera):
+    def __init__(self, scenario: Scenario, camera: PinholeCamera, overrides: dict[str, dict] | None = None):
         self.p = {node: node_params(node, scenario) for node in NODES}
+        for node, values in (overrides or {}).items():  # before the configs below are built from them
+            if node not in self.p:
+                raise ValueError(f"unknown node {node!r}")
+            for name, value in values.items():
+                if not hasattr(self.p[node], name):
+                    raise ValueError(f"{node} has no parameter {name!r}")
+                setattr(self.p[node], name, value)
         self.stage_s = dict.fromkeys(NODES, 0.0)  # CPU seconds spent in each node's core work
         cam, est = self.p["camera"], self.p["nekf_estimator"]
         self.intrinsics = CameraIntrinsics.from_camera_info(

@@ -57,15 +57,10 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
 def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
     """Step the floor ``ticks`` times and judge the ground truth (module docstring)."""
     world = World.from_scenario(scenario)
-    robots = [FloorRobot(scenario, world.camera) for _ in range(world.robot_count)]
-    for robot in robots:
-        for node, values in overrides.items():
-            if node not in robot.p:
-                raise SystemExit(f"--set: unknown node {node!r}")
-            for name, value in values.items():
-                if not hasattr(robot.p[node], name):
-                    raise SystemExit(f"--set: {node} has no parameter {name!r}")
-                setattr(robot.p[node], name, value)
+    try:  # the overrides reach the robots before their node configs are built (servo, filter, PID)
+        robots = [FloorRobot(scenario, world.camera, overrides) for _ in range(world.robot_count)]
+    except ValueError as exc:
+        raise SystemExit(f"--set: {exc}") from None
     dt = 1.0 / float(scenario.tick_rate)
     ir = scenario.ir
     tick_ns = round(1e9 * dt)
