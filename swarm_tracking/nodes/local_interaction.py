@@ -19,9 +19,7 @@ core functions the lattice error after 30 s averaged 0.19 with ``all`` against 0
 ``attraction_stop`` of the target (default 0.6 m, about d_u / sqrt(3): the distance from a
 lattice cell's vertices to its centre, so the front robots may close in until the target sits
 inside a cell). The price: behind a moving target the lattice trails it rather than surrounds it.
-``attraction_gain: 0`` leaves the paper's r_v rule alone. The gain is 1.0 m since issue 10's sweep on
-the exact floor (docs/algorithms.md C.5: every target's nearest robot within 0.95 m at p95 on seeds
-1-3 of the default scenario, against up to 1.57 m at 0.5 m, 0 contacts).
+``attraction_gain: 0`` leaves the paper's r_v rule alone.
 
 Standoff (``standoff``, core.tracking.keep_standoff): the goal is kept at least robot radius +
 target radius + standoff from the followed target's centre, so no robot is asked to touch it.
