@@ -12,9 +12,8 @@ Every variant runs the same seeds (same placement, same sensor noise, same per-r
 
 Why ``ff_tracking_ratio`` cannot reach 2 (measured, issue 10 §1): a tracking robot does not aim at its
 target but at a point short of it; a lone robot rests where its goal, d_u short of the target plus the
-pull (core.tracking.target_attraction), vanishes: D_hold = (d_u + gain stop) / (1 + gain) = 0.8 m at the
-default gain 1.0 (0.867 m at 0.5, where these figures were measured)
-(:func:`hold_distance`). The feed-forward removes the lag v / k_eff (k_eff = k (1 + gain) = 1.5 /s at 0.5,
+pull (core.tracking.target_attraction), vanishes: D_hold = (d_u + gain stop) / (1 + gain) = 0.867 m
+(:func:`hold_distance`). The feed-forward removes the lag v / k_eff (k_eff = k (1 + gain) = 1.5 /s,
 0.07 m at the default targets' 0.1 m/s) that a proportional law adds to it, so the nearest-robot distance
 without / with it is at most (D_hold + v / k_eff) / D_hold = 1.08 for these targets; and when a target moves
 towards its robot the lagging robot is *nearer*, the ratio below 1. ``ff_hold_error_ratio`` is the
@@ -90,7 +89,7 @@ targets:
 """
 
 
-def hold_distance(d_u: float = 1.0, gain: float = 1.0, stop: float = 0.6) -> float:
+def hold_distance(d_u: float = 1.0, gain: float = 0.5, stop: float = 0.6) -> float:
     """Where a lone robot rests from a static target (m): the distance D at which its goal, d_u short of the
     target (core.tracking.tracking_goal) plus the pull gain * clip(D - stop, 0, 1), vanishes. Bisection on the
     goal's component towards the target, which rises with D."""

@@ -51,7 +51,7 @@
 /**/local_interaction:
   ros__parameters:
     safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (docs/algorithms.md B)
-    attraction_gain: 1.0           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction; 1.0 since issue 10, docs/algorithms.md C.5)
+    attraction_gain: 0.5           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction)
     attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
     attraction_stop: 0.6           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); 0.6 ~ d_u / sqrt(3), a lattice cell's centre
     avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them

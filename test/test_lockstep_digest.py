@@ -10,9 +10,7 @@ target standoff, s1/s2 among robots bound for the same target) and recorded it a
 (288b9f61..., deterministic, three developers; not numpy 2.4.5 vs 2.4.6 nor OpenCV 5.0 vs 5.1, so
 another unpinned dependency or this machine's CPU, AMD EPYC without AVX-512): constraints.txt now
 pins every dependency and the constant is today's. The NEKF's closed-form Jacobians (equal to
-autograd to 1e-15) leave this 3 s run's ground truth unchanged. Issue 10's pull gain 0.5 -> 1.0 m
-(attraction_gain, docs/algorithms.md C.5) changed it on purpose (288b9f61... -> 60c1b2be..., computed
-by bench/floor.py, whose ground truth is the graph's, and which gives 288b9f61... with the old gain). A change
+autograd to 1e-15) leave this 3 s run's ground truth unchanged. A change
 that is meant to change behaviour (physics, controllers, sensor models, the scenario) must update
 the constant on purpose and say so in its commit; a speed change must leave it alone.
 """
@@ -27,7 +25,7 @@ pytestmark = [pytest.mark.timeout(600)]
 ROBOTS, SEED, DURATION = 3, 5, 3.0
 
 #: sha256 of the ground truth of 3 robots, seed 5, 3 s (60 ticks) of the default scenario.
-GROUND_TRUTH_SHA256 = "60c1b2be849490ef194be6d27eb9225de566f13191bc0b8a28969223716fe82d"
+GROUND_TRUTH_SHA256 = "288b9f6183560191fcc26980840c3e9dce0c66d58586f73ea37ee3d2f3d29d47"
 
 
 def test_short_lockstep_run_reproduces_the_recorded_ground_truth(tmp_path, ros_env):
