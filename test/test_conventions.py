@@ -213,7 +213,7 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
 
     from swarm_tracking.ros import convert
     from swarm_tracking.ros.qos import RELIABLE
-    from swarm_tracking.ros.tf import TF_QOS, TF_STATIC_QOS
+    from swarm_tracking.ros.tf import TF_QOS, TF_STATIC_LISTENER_QOS
 
     procs = [
         start(
@@ -237,14 +237,14 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
             wheels.publish(convert.joint_state(convert.stamp_from_ns(0), velocity=[0.0, 0.0, 0.0]))
             rclpy.spin_once(node, timeout_sec=0.2)
         time.sleep(1.0)
-        node.create_subscription(TFMessage, "/robot_0/tf_static", static.append, TF_STATIC_QOS)
+        node.create_subscription(TFMessage, "/robot_0/tf_static", static.append, TF_STATIC_LISTENER_QOS)
         wanted = {("robot_0/base_link", "robot_0/ir_link"), ("robot_0/base_link", "robot_0/camera_optical_frame")}
 
         def mounts() -> set:
             return {(t.header.frame_id, t.child_frame_id) for m in static for t in m.transforms}
 
-        # One latched message per publisher. Generous: under CI load (load average 20-90) ir_scanner's
-        # process was seen to take over 30 s to come up after nekf_estimator's first tf.
+        # One latched message per publisher, both delivered at once to this late joiner: a depth-1
+        # reader kept only one of them (the CI failures of this test), so the listener QoS has depth 100.
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and not wanted <= mounts():
             rclpy.spin_once(node, timeout_sec=0.2)

@@ -30,6 +30,15 @@ TF_STATIC_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+#: a tf_static *listener's* QoS, as tf2_ros's StaticListenerQoS: depth 100, because a late joiner gets
+#: every publisher's latched message at once (a robot has two: ir_scanner and camera), and a depth-1
+#: reader keeps only the last of them (seen in CI: one of the two mounts missing after 90 s)
+TF_STATIC_LISTENER_QOS = QoSProfile(
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 TF_AVAILABLE = TFMessage is not None
 
