@@ -42,6 +42,10 @@ pytestmark = [pytest.mark.timeout(1500)]
 
 ROBOTS, DURATION, SEED, OTHER_SEED = 3, 8.0, 7, 8
 TICKS = int(round(DURATION * 20))
+# the load swarm starts first and runs twice as long, so that it still ticks through the whole of
+# the repeat's ticking when the repeat's start-up is the slower (CI: with equal durations the load
+# once finished after overlapping 3.4 s of the repeat's 9.7 s)
+LOAD_DURATION = 2 * DURATION
 GROUND_TRUTH = ("/world/robots", "/world/targets")
 
 
@@ -52,10 +56,10 @@ def other_domain(env: dict, offset: int = 1) -> str:
     return str(mine + offset if mine + offset <= 101 else mine - offset)
 
 
-def launch(run_dir: Path, env: dict, seed: int, mode: str = "lockstep") -> subprocess.Popen:
+def launch(run_dir: Path, env: dict, seed: int, mode: str = "lockstep", duration: float = DURATION) -> subprocess.Popen:
     argv = [
         executable("swarm_launch"),
-        *("--robots", str(ROBOTS), "--duration", str(DURATION), "--seed", str(seed)),
+        *("--robots", str(ROBOTS), "--duration", str(duration), "--seed", str(seed)),
         *("--mode", mode, "--record", str(run_dir), "--quiet"),
         # a slow tick on a loaded 2-core machine must stay slow, not late (a late robot keeps
         # its last command, which would make the run depend on timing)
@@ -107,16 +111,16 @@ def bag_digests(run_dir: Path) -> dict:
     }
 
 
-def check_complete(summary: dict, name: str) -> None:
+def check_complete(summary: dict, name: str, ticks: int = TICKS) -> None:
     """Every tick ran, nobody was late (a late tick makes a run timing-dependent), and the bag
     holds the ground truth of every tick plus the final state, once each, in stamp order."""
-    assert summary["mode"] == "lockstep" and summary["ticks"] == TICKS, (name, summary["ticks"])
+    assert summary["mode"] == "lockstep" and summary["ticks"] == ticks, (name, summary["ticks"])
     late = {r["name"]: r["late_ticks"] for r in summary["robots"] if r["late_ticks"]}
     assert not late, f"{name}: late robot-ticks {late}"
-    assert all(r["commands"] == TICKS and r["distance_travelled"] > 0.01 for r in summary["robots"]), name
+    assert all(r["commands"] == ticks and r["distance_travelled"] > 0.01 for r in summary["robots"]), name
     dt_ns = 50_000_000
     for topic, bag in summary["bag"].items():
-        assert bag["stamps"] == [k * dt_ns for k in range(TICKS + 1)], f"{name}: {topic} stamps in the bag"
+        assert bag["stamps"] == [k * dt_ns for k in range(ticks + 1)], f"{name}: {topic} stamps in the bag"
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +139,7 @@ def runs(tmp_path_factory, ros_env) -> dict[str, dict]:
     # phase 2: the repeat in this domain while a second swarm (another seed, recorded too) runs
     # in the next domain: its processes load the cores and its DDS traffic shares the host
     load_env = dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env))
-    load = launch(tmp_path / "load", load_env, OTHER_SEED)
+    load = launch(tmp_path / "load", load_env, OTHER_SEED, duration=LOAD_DURATION)
     try:
         time.sleep(2.0)  # the load swarm's start-up (process spawn, discovery) runs beside ours too
         done["repeat"] = finish(launch(tmp_path / "repeat", ros_env, SEED), tmp_path / "repeat")
@@ -160,7 +164,7 @@ def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_diffe
     reference, repeat, loaded = runs["reference"], runs["repeat"], runs["load"]
     check_complete(reference, "reference")
     check_complete(repeat, "repeat")
-    check_complete(loaded, "load")
+    check_complete(loaded, "load", ticks=int(round(LOAD_DURATION * 20)))
 
     # the load really overlapped the repeat's ticking: summary.json is written at the last tick
     def ticking(s: dict) -> tuple[float, float]:

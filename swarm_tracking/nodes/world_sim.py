@@ -554,6 +554,13 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         summary = node.summary() if node is not None else None
         status = 130
+    except RuntimeError:  # rclpy's RCLError (private module) is a RuntimeError
+        # SIGINT's handler may shut the context down between run()'s ok() check and a publish
+        # ("publisher's context is invalid", seen once in CI): that is a stop, anything else is not
+        if rclpy.ok():
+            raise
+        summary = node.summary() if node is not None else None
+        status = 130
     finally:
         if node is not None and summary is not None:
             if node.summary_path:
