@@ -84,6 +84,11 @@ def reference_disc_contradictions(centre, radius, measurement, tolerance, d_max,
     return int(seen_through.sum()), int((unseen & ~next_to_ends).sum()), int((unseen & next_to_ends).sum())
 
 
+def reference_chord_length(distances, angles):
+    d_a, d_b = float(distances[0]), float(distances[-1])
+    return float(np.sqrt(max(d_a**2 + d_b**2 - 2.0 * d_a * d_b * np.cos(angles[-1] - angles[0]), 0.0)))
+
+
 # --------------------------------------------------------------------------- inputs
 
 coordinate = st.floats(-3.0, 3.0, allow_nan=False)
@@ -143,6 +148,18 @@ def test_free_radius_fit_of_straight_points_runs_away_like_the_reference():
     points = np.column_stack([np.full(8, 1.0), np.linspace(-0.2, 0.2, 8)])
     got, ref = fits.fit_circle_free_radius(points, [1.2, 0.0], 0.18), reference_free_radius(points, [1.2, 0.0], 0.18)
     assert got[1] == ref[1] == np.inf and all(same(a, b) for a, b in zip(got, ref))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 40))
+def test_chord_on_floats_matches_the_array_form(seed, cells):
+    rng = np.random.default_rng(seed)
+    distances = rng.uniform(0.05, 2.5, cells)
+    angles = rng.uniform(-np.pi, np.pi, cells)
+    distances[rng.random(cells) < 0.2] = distances[0]  # equal ends too: the clamp at 0
+    expected = reference_chord_length(distances, angles)
+    assert fits.chord_length(distances, angles) == expected
+    assert fits.chord_between(*distances[[0, -1]].tolist(), *angles[[0, -1]].tolist()) == expected
 
 
 @settings(max_examples=100, deadline=None)

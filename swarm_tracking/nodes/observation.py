@@ -13,6 +13,7 @@ centres; ``observation/targets`` PoseArray of target centres, position.z = appea
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 from geometry_msgs.msg import PoseArray
@@ -47,13 +48,27 @@ def observation_params(p) -> ObservationParams:
     )
 
 
+@functools.lru_cache(maxsize=16)
+def _cached_limits(params: ObservationParams, range_min: float, range_max: float) -> ObservationParams:
+    return dataclasses.replace(params, d_min=range_min, d_max=range_max)
+
+
+def _with_limits(params: ObservationParams, range_min: float, range_max: float) -> ObservationParams:
+    """params with the sweep's limits (d_min, d_max); the same few per run, so built once (speed, issue 9:
+    dataclasses.replace cost ~30 us a tick). Unhashable params (per-cell calibration lists) are built each time."""
+    try:
+        return _cached_limits(params, float(range_min), float(range_max))
+    except TypeError:
+        return dataclasses.replace(params, d_min=range_min, d_max=range_max)
+
+
 def observe_scan(
     ranges, range_min: float, range_max: float, features: np.ndarray, params: ObservationParams
 ) -> tuple[ObservationResult, TargetObservation]:
     """One tick's observation (A.3-A.5): targets located from the camera's features (FEATURE_DTYPE)
     and the updated sweep ``ranges`` (K,), then the rest recognised; the sweep's own limits are d_min, d_max
     (the consistency checks of A.4 depend on d_max)."""
-    p = dataclasses.replace(params, d_min=range_min, d_max=range_max)
+    p = _with_limits(params, range_min, range_max)
     measurement = measurement_arrays(ranges, range_min, range_max)
     located = locate_targets(
         np.arctan2(features["y"], features["x"]),

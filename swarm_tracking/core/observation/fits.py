@@ -62,9 +62,8 @@ def pinv_entry(a: np.ndarray, row: int, col: int) -> float:
         return float(np.linalg.pinv(a)[row, col])
     with np.errstate(invalid="ignore"):
         u, s, vt = _SVD_KERNEL(a, signature="d->ddd")
-    large = s > 1e-15 * s.max()
-    s = np.divide(1, s, where=large, out=s)
-    s[~large] = 0
+    cutoff = 1e-15 * float(s.max())  # NaN if the SVD failed: then no value is large, as in pinv
+    s = np.array([1.0 / value if value > cutoff else 0.0 for value in s.tolist()])  # IEEE 1 / s, on floats
     return float(np.matmul(vt.T, s[:, None] * u.T)[row, col])
 
 
@@ -114,26 +113,59 @@ def fit_circle_known_radius(points, radius: float, initial_centre, iterations: i
     it explains (a circle seen from inside is not a robot).
 
     Speed (issue 9): the same float operations as the plain form (offset, norm, -offset / norm,
-    lstsq, centre += step), written into preallocated buffers with fewer numpy calls.
+    lstsq, centre += step), on contiguous coordinate columns with fewer numpy calls: the negated
+    offset c - p is -(p - c) exactly (IEEE rounding is sign-symmetric), so -offset / norm is one
+    division, and its squares are the same; a row's squared norm is x^2 + y^2, the sum row_norms
+    takes; the lstsq kernel is called on the buffers directly (a column-major Jacobian holds the
+    same matrix, and the kernel copies it to LAPACK's layout either way).
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     centre = np.asarray(initial_centre, dtype=float).reshape(2).copy()
-    offset = np.empty_like(points)
-    jacobian = np.empty_like(points)
-    distance = np.empty(len(points))
+    n = len(points)
+    if _LSTSQ_KERNEL is None or n == 0:
+        return _fit_circle_known_radius_plain(points, radius, centre, iterations)
+    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    buffers = np.empty((5, n))
+    gx, gy, sq, distance = buffers[0], buffers[1], buffers[2], buffers[3:4].T  # distance: (n, 1), the lstsq rhs
+    norms = buffers[3]
+    jacobian = buffers[:2].T  # (n, 2), columns gx, gy
+    rcond = _EPS * max(n, 2)
+    cx, cy = centre.tolist()
     for _ in range(iterations):
-        np.subtract(points, centre, out=offset)
-        np.maximum(row_norms(offset), 1e-12, out=distance)
-        np.divide(offset, distance[:, None], out=jacobian)
-        np.negative(jacobian, out=jacobian)  # -(o / d) == (-o) / d exactly: rounding is sign-symmetric
-        np.subtract(radius, distance, out=distance)  # -(d - r) == r - d exactly, likewise
-        step = lstsq_solution(jacobian, distance)
+        np.subtract(cx, px, out=gx)  # c - p = -(p - c)
+        np.subtract(cy, py, out=gy)
+        np.multiply(gx, gx, out=sq)
+        np.multiply(gy, gy, out=norms)
+        np.add(sq, norms, out=norms)  # the row's squared norm, summed as row_norms does
+        np.sqrt(norms, out=norms)
+        np.maximum(norms, 1e-12, out=norms)
+        np.divide(gx, norms, out=gx)  # -(o / d)
+        np.divide(gy, norms, out=gy)
+        np.subtract(radius, norms, out=norms)  # -(d - r)
+        step = _LSTSQ_KERNEL(jacobian, distance, rcond, signature="ddd->ddid")[0][:, 0]
+        centre += step
+        cx, cy = centre.tolist()
+        if math.sqrt(float(step.dot(step))) < 1e-7:
+            break
+    residual = row_norms(points - centre) - radius
+    rms = math.sqrt(float(np.add.reduce(residual * residual) / n))  # np.mean(residual**2)
+    if vector_norm(centre) <= row_norms(points).min() or not math.isfinite(rms):
+        rms = np.inf
+    return CircleFit(centre, rms)
+
+
+def _fit_circle_known_radius_plain(points: np.ndarray, radius: float, centre: np.ndarray, iterations: int) -> CircleFit:
+    """fit_circle_known_radius through the public lstsq (no kernel, or no points)."""
+    for _ in range(iterations):
+        offset = points - centre
+        distance = np.maximum(row_norms(offset), 1e-12)
+        step = lstsq_solution(-offset / distance[:, None], radius - distance)
         centre += step
         if vector_norm(step) < 1e-7:
             break
     residual = row_norms(points - centre) - radius
-    rms = math.sqrt(float(np.add.reduce(residual * residual) / len(residual)))  # np.mean(residual**2)
-    if vector_norm(centre) <= row_norms(points).min() or not math.isfinite(rms):
+    rms = math.sqrt(float(np.add.reduce(residual * residual) / len(residual))) if len(residual) else math.nan
+    if not len(points) or vector_norm(centre) <= row_norms(points).min() or not math.isfinite(rms):
         rms = np.inf
     return CircleFit(centre, rms)
 
@@ -191,46 +223,74 @@ def fit_circle_free_radius(
     Gauss-Newton on (cx, cy, r); the standard error uses the residual variance, floored at the
     sensor noise. A fit that runs away (nearly straight points) returns radius inf, s.e. inf.
 
-    Speed (issue 9): the same float operations as the plain form, into preallocated buffers,
+    Speed (issue 9): the same float operations as the plain form, into preallocated buffers
+    (coordinate columns and the negated offset, as in :func:`fit_circle_known_radius`), the lstsq
+    kernel called on them,
     finiteness checked on Python floats, and the one entry of pinv(J^T J) it needs
     (:func:`pinv_entry`).
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = len(points)
     x = np.empty(3)
     x[:2] = np.asarray(initial_centre, dtype=float).reshape(2)
     x[2] = float(initial_radius)
-    jacobian = np.full((len(points), 3), -1.0)
-    offset = np.empty_like(points)
-    distance = np.empty(len(points))
-    residual = np.empty(len(points))
-    centre = x[:2]
+    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    buffers = np.empty((5, n))
+    buffers[2] = -1.0
+    gx, gy, distance, residual = buffers[0], buffers[1], buffers[3], buffers[4:5].T  # residual: (n, 1), the rhs
+    residual_flat = buffers[4]
+    jacobian = buffers[:3].T  # (n, 3), columns gx, gy, -1
+    kernel = _LSTSQ_KERNEL
+    rcond = _EPS * max(n, 3)
+    cx, cy, r = x.tolist()
+
+    def linearise(sign: float) -> None:  # the Jacobian at x, and sign * (r - distance) into residual
+        np.subtract(cx, px, out=gx)  # -(p - c) exactly
+        np.subtract(cy, py, out=gy)
+        np.multiply(gx, gx, out=distance)
+        np.multiply(gy, gy, out=residual_flat)
+        np.add(distance, residual_flat, out=distance)  # the row's squared norm, as row_norms sums it
+        np.sqrt(distance, out=distance)
+        np.maximum(distance, 1e-12, out=distance)
+        np.divide(gx, distance, out=gx)  # -(o / d); the last column stays -1
+        np.divide(gy, distance, out=gy)
+        if sign > 0.0:
+            np.subtract(x[2], distance, out=residual_flat)  # -(distance - r), exactly
+        else:
+            np.subtract(distance, x[2], out=residual_flat)
+
     for _ in range(iterations):
-        np.subtract(points, centre, out=offset)
-        np.maximum(row_norms(offset), 1e-12, out=distance)
-        np.divide(offset, distance[:, None], out=jacobian[:, :2])  # the last column stays -1
-        np.negative(jacobian[:, :2], out=jacobian[:, :2])
-        np.subtract(x[2], distance, out=residual)  # -(distance - r), exactly
-        step = lstsq_solution(jacobian, residual)
+        linearise(1.0)
+        if kernel is None or n == 0:
+            step = lstsq_solution(jacobian, residual_flat)
+        else:
+            step = kernel(jacobian, residual, rcond, signature="ddd->ddid")[0][:, 0]
         x += step
         cx, cy, r = x.tolist()
         if not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(r)) or abs(r) > 100.0:
             return x[:2], np.inf, np.inf
-        if vector_norm(step) < 1e-8:
+        if math.sqrt(float(step.dot(step))) < 1e-8:
             break
-    np.subtract(points, centre, out=offset)
-    np.maximum(row_norms(offset), 1e-12, out=distance)
-    np.divide(offset, distance[:, None], out=jacobian[:, :2])
-    np.negative(jacobian[:, :2], out=jacobian[:, :2])
-    np.subtract(distance, x[2], out=residual)
-    variance = max(float(residual @ residual) / max(len(points) - 3, 1), noise_floor**2)
-    radius_variance = variance * pinv_entry(jacobian.T @ jacobian, 2, 2)
+    linearise(-1.0)
+    variance = max(float(residual_flat @ residual_flat) / max(n - 3, 1), noise_floor**2)
+    rows = np.ascontiguousarray(jacobian)  # row-major, as the plain form's J: the same J^T J product
+    radius_variance = variance * pinv_entry(rows.T @ rows, 2, 2)
     return x[:2], abs(float(x[2])), math.sqrt(max(radius_variance, 0.0))
 
 
 def chord_length(distances, angles) -> float:
     """dist(r_min, r_max) by the law of cosines between a segment's end cells (A.4)."""
-    d_a, d_b = float(distances[0]), float(distances[-1])
-    return float(np.sqrt(max(d_a**2 + d_b**2 - 2.0 * d_a * d_b * np.cos(angles[-1] - angles[0]), 0.0)))
+    return chord_between(float(distances[0]), float(distances[-1]), float(angles[0]), float(angles[-1]))
+
+
+def chord_between(d_a: float, d_b: float, angle_a: float, angle_b: float) -> float:
+    """:func:`chord_length` of a segment whose end cells are (d_a, angle_a) and (d_b, angle_b), on floats.
+
+    Speed (issue 9): the same operations as the array form (numpy's cos, IEEE arithmetic and sqrt
+    on Python floats give the same bits), for the ~35 chords a sweep's split search takes.
+    """
+    cosine = float(np.cos(angle_b - angle_a))
+    return math.sqrt(max(d_a**2 + d_b**2 - 2.0 * d_a * d_b * cosine, 0.0))
 
 
 def central_cell(angles) -> int:

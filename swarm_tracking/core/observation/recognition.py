@@ -15,6 +15,7 @@ import numpy as np
 
 from swarm_tracking.core.observation.fits import (
     CircleFit,
+    chord_between,
     chord_length,
     disc_contradictions,
     fit_circle_free_radius,
@@ -174,21 +175,23 @@ def _best_split(cells: np.ndarray, measurement: IrMeasurement, params: Observati
     points = measurement.points[cells]
     distances, angles = measurement.distances[cells], measurement.angles[cells]
     n, m = len(cells), params.min_segment_cells
-    left_line = _prefix_line_sse(points)  # index j-1 -> cells[:j]
-    right_line = _prefix_line_sse(points[::-1])[::-1]  # index j -> cells[j:]
+    left_line = _prefix_line_sse(points).tolist()  # index j-1 -> cells[:j]
+    right_line = _prefix_line_sse(points[::-1])[::-1].tolist()  # index j -> cells[j:]
     diameter = 2.0 * params.robot_radius + params.chord_tolerance
+    # Python floats of the end cells (speed, issue 9): the chords come out the same (chord_between)
+    d_list, a_list = distances.tolist(), angles.tolist()
 
-    def circle_sse(part: slice) -> float:
-        if chord_length(distances[part], angles[part]) > diameter:
+    def circle_sse(start: int, stop: int) -> float:
+        if chord_between(d_list[start], d_list[stop - 1], a_list[start], a_list[stop - 1]) > diameter:
             return np.inf
-        p, d, a = points[part], distances[part], angles[part]
+        p, d, a = points[start:stop], distances[start:stop], angles[start:stop]
         fit = fit_circle_known_radius(p, params.robot_radius, paper_centre(d, a, params.robot_radius), iterations=10)
         return len(p) * fit.rms**2
 
     best_j, best_cost = m, np.inf
     for j in range(m, n - m + 1):
-        left = min(left_line[j - 1], circle_sse(slice(0, j)))
-        right = min(right_line[j], circle_sse(slice(j, n)))
+        left = min(left_line[j - 1], circle_sse(0, j))
+        right = min(right_line[j], circle_sse(j, n))
         if left + right < best_cost:
             best_j, best_cost = j, left + right
     return best_j

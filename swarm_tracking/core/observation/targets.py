@@ -81,25 +81,27 @@ def locate_targets(
     size_ranges = np.broadcast_to(np.asarray(ranges_from_size, dtype=float), bearings.shape)
     ids = np.zeros(len(bearings), dtype=int) if class_ids is None else np.asarray(class_ids, dtype=int).reshape(-1)
     valid = sweep > 0.0
-    ray = np.column_stack([np.cos(angles), np.sin(angles)])
-    returns = sweep[:, None] * ray
+    returns = None  # the return points (K, 2), computed for the first consistent target only
 
     ranges = size_ranges.astype(float).copy()
     from_ir = np.zeros(len(bearings), dtype=bool)
     cells = np.zeros(len(sweep), dtype=bool)
     for t, (bearing, size_range) in enumerate(zip(bearings, size_ranges)):
         delta = wrap_angle_unit_circle(angles - bearing)
+        cos_delta = np.cos(delta)  # once (speed, issue 9): the same array each use
         lateral = sweep * np.sin(delta)
-        central = valid & (np.cos(delta) > 0.0) & (np.abs(lateral) <= 0.5 * target_radius)
+        central = valid & (cos_delta > 0.0) & (np.abs(lateral) <= 0.5 * target_radius)
         nearest = int(np.argmin(np.abs(delta)))
         central[nearest] = central[nearest] or (valid[nearest] and np.cos(delta[nearest]) > 0.0)
         radicand = target_radius**2 - lateral**2
         with np.errstate(invalid="ignore"):
-            centre_range = sweep * np.cos(delta) + np.sqrt(np.where(radicand >= 0.0, radicand, np.nan))
+            centre_range = sweep * cos_delta + np.sqrt(np.where(radicand >= 0.0, radicand, np.nan))
         agrees = np.abs(centre_range - size_range) <= range_tolerance * size_range
         consistent = central & np.isfinite(centre_range) & agrees
         if not np.any(consistent):
             continue
+        if returns is None:
+            returns = sweep[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
         candidate = float(np.median(centre_range[consistent]))
         centre = candidate * np.array([np.cos(bearing), np.sin(bearing)])
         on_disc = valid & (row_norms(returns - centre) <= target_radius + cell_tolerance)
