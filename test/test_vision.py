@@ -184,3 +184,33 @@ def test_detected_feature_gives_the_ball_position():
     want = world_to_body([[target[0], target[1], BALL]], robot[:2], robot[2])[0]
     assert np.linalg.norm(centre - want) < 0.05
     assert vision.bearing_from_feature(d.u, CAM) == pytest.approx(0.35, abs=0.01)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(0, 255), st.integers(0, 255))
+def test_label_map_matches_the_numpy_form(seed, saturation_min, value_min):
+    """The OpenCV form of the per-pixel class map (speed, issue 9) against the plain numpy masks."""
+    rng = np.random.default_rng(seed)
+    hsv = rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)
+    hsv[..., 0] %= 180
+    base = vision.colour_classes()
+    classes = vision.ColourClasses(base.class_ids, base.hues, base.hue_lut, saturation_min, value_min, base.value_dark)
+    expected = classes.hue_lut[hsv[..., 0]]
+    expected[(hsv[..., 1] < saturation_min) | (hsv[..., 2] < value_min)] = 255
+    label, val = vision.label_map(hsv, classes)
+    assert np.array_equal(label, expected) and np.array_equal(val, hsv[..., 2])
+
+
+def test_detections_do_not_depend_on_opencv_threads_and_the_setting_is_restored():
+    rng = np.random.default_rng(3)
+    robot = (4.0, 4.0, 0.3)
+    targets = [place(robot, 1.5, 0.2), place(robot, 2.5, -0.3)]
+    image = render([robot, (5.2, 4.8, 0.0)], targets, NAMES[:2], rng)
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(2)
+        single = vision.detect_targets(image, CAM)  # opencv_threads=1, the default
+        assert cv2.getNumThreads() == 2
+        pooled = vision.detect_targets(image, CAM, opencv_threads=None)
+        assert single == pooled and len(single) > 0
+    finally:
+        cv2.setNumThreads(before)

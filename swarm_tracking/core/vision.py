@@ -200,47 +200,85 @@ def _outline(blob_pad: np.ndarray, kind_pad: np.ndarray, x0: int, y0: int) -> tu
     return np.vstack(points), np.concatenate(kinds)
 
 
+def label_map(hsv: np.ndarray, classes: ColourClasses) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel class index (H, W) uint8 of an OpenCV HSV image (255 = no class), and its value plane.
+
+    label = classes.hue_lut[hue], or 255 where saturation < saturation_min or value < value_min.
+    Speed (issue 9): OpenCV's integer kernels on contiguous planes instead of numpy masks on strided
+    channel views (~3x less CPU); every step is exact integer logic, so the map is the same
+    (test_vision checks it against the numpy form).
+    """
+    hue, sat, val = cv2.split(hsv)
+    label = cv2.LUT(hue, classes.hue_lut)
+    for plane, minimum in ((sat, classes.saturation_min), (val, classes.value_min)):
+        too_low = cv2.threshold(plane, minimum - 1, 255, cv2.THRESH_BINARY_INV)[1]  # 255 where plane < minimum
+        cv2.bitwise_or(label, too_low, dst=label)
+    return label, val
+
+
 def detect_targets(
     image_rgb: np.ndarray,
     camera: Intrinsics,
     min_area_px: int = 6,
     min_arc: float = math.pi / 2.0,
     classes: ColourClasses | None = None,
+    opencv_threads: int | None = 1,
 ) -> list[Detection]:
     """All target blobs in an rgb8 image (H, W, 3) uint8 (see the module docstring).
 
     camera: anything with fx, fy, cx, cy (core.camera: PinholeCamera, CameraIntrinsics). min_area_px: smaller
     blobs are ignored. min_arc: outline arc (rad) a cone fit needs. Sorted by class, then area
     (largest first).
+
+    opencv_threads: OpenCV's thread count during the call (the caller's setting is restored after;
+    None = leave it). Speed (issue 9): on a 160x120 image OpenCV's thread pool hands off more
+    than it computes: 1 thread costs half the CPU of the default 2 on these 2 cores, loaded
+    (0.57 against 1.17 ms per image, 1400 images of the 7-robot floor); the results are the same
+    (every step is exact integer work, or serial).
     """
+    if opencv_threads is None:
+        return _detect_targets(image_rgb, camera, min_area_px, min_arc, classes)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(opencv_threads)
+    try:
+        return _detect_targets(image_rgb, camera, min_area_px, min_arc, classes)
+    finally:
+        cv2.setNumThreads(threads)
+
+
+def _detect_targets(
+    image_rgb: np.ndarray, camera: Intrinsics, min_area_px: int, min_arc: float, classes: ColourClasses | None
+) -> list[Detection]:
     classes = classes or colour_classes()
     height, width = image_rgb.shape[:2]
     hsv = cv2.cvtColor(np.ascontiguousarray(image_rgb), cv2.COLOR_RGB2HSV)
-    hue, sat, val = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-    label = cv2.LUT(hue, classes.hue_lut)
-    label[(sat < classes.saturation_min) | (val < classes.value_min)] = _NO_CLASS
-    counts = np.bincount(label.ravel(), minlength=256)
-    present = [c for c in range(len(classes.class_ids)) if counts[c] >= min_area_px]
-    if not present:
+    label, val = label_map(hsv, classes)
+    masks = {}  # class index -> its pixels (255 / 0), for the classes with at least min_area_px pixels
+    for c in range(len(classes.class_ids)):
+        mask = cv2.compare(label, c, cv2.CMP_EQ)  # type: ignore[call-overload]  # a scalar operand: not in the stubs
+        if cv2.countNonZero(mask) >= min_area_px:
+            masks[c] = mask
+    if not masks:
         return []
 
-    # Padded (one-pixel ring) maps, so every blob window has its outside ring: the label (ring = no
-    # class) and what lies beyond each outline point (scenery, a possible occluder, the border).
-    label_pad = np.full((height + 2, width + 2), _NO_CLASS, dtype=np.uint8)
-    label_pad[1:-1, 1:-1] = label
-    kind_pad = np.full((height + 2, width + 2), _OUTSIDE, dtype=np.uint8)
-    kind_pad[1:-1, 1:-1] = (label != _NO_CLASS) | (val < classes.value_dark)
+    # Padded (one-pixel ring) maps, so every blob window has its outside ring: the class's pixels
+    # (ring = not the class) and what lies beyond each outline point (scenery, a possible occluder, the border).
+    occluder = cv2.bitwise_or(
+        cv2.compare(label, _NO_CLASS, cv2.CMP_NE),  # type: ignore[call-overload]
+        cv2.compare(val, classes.value_dark, cv2.CMP_LT),  # type: ignore[call-overload]
+    )
+    kind_pad = cv2.copyMakeBorder(
+        cv2.threshold(occluder, 0, _OCCLUDER, cv2.THRESH_BINARY)[1], 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=_OUTSIDE
+    )  # 0 scenery, 1 a possible occluder, 2 outside the image
 
     detections = []
-    for c in present:
-        mask = label_pad == c
-        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    for c, class_mask in masks.items():
+        mask = cv2.copyMakeBorder(class_mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+        box_x, box_y, box_w, box_h = cv2.boundingRect(mask)  # the class's pixels (exact, integer)
         # Label only the class's bounding box (+ ring): OpenCV's labelling costs ~55 us a full frame.
-        r_off, c_off = rows[0] - 1, cols[0] - 1
-        crop = mask[r_off : rows[-1] + 2, c_off : cols[-1] + 2]
-        n_blobs, blobs, stats, centroids = cv2.connectedComponentsWithStats(
-            crop.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
-        )
+        r_off, c_off = box_y - 1, box_x - 1
+        crop = mask[r_off : box_y + box_h + 1, c_off : box_x + box_w + 1]
+        n_blobs, blobs, stats, centroids = cv2.connectedComponentsWithStats(crop, connectivity=8, ltype=cv2.CV_32S)
         found = []
         for k in range(1, n_blobs):
             x, y, w, h, area = (int(s) for s in stats[k])
