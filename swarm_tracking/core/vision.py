@@ -181,6 +181,11 @@ def _arc_covered(points_uv: np.ndarray, centre_uv: tuple[float, float]) -> float
     return float(2.0 * np.pi - gaps.max())
 
 
+_CRACK_STEPS = ((0, 1), (0, -1), (1, 0), (-1, 0))  # (row, column) step to the pixel beyond a crack
+_CRACK_ROWS = np.array([step[0] for step in _CRACK_STEPS])
+_CRACK_COLS = np.array([step[1] for step in _CRACK_STEPS])
+
+
 def _outline(blob_pad: np.ndarray, kind_pad: np.ndarray, x0: int, y0: int) -> tuple[np.ndarray, np.ndarray]:
     """Crack points (n, 2) in image pixels and the kind of pixel beyond each.
 
@@ -188,16 +193,17 @@ def _outline(blob_pad: np.ndarray, kind_pad: np.ndarray, x0: int, y0: int) -> tu
     """
     inner = blob_pad[1:-1, 1:-1]
     h, w = inner.shape
-    points, kinds = [], []
-    for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-        beyond = blob_pad[1 + dr : h + 1 + dr, 1 + dc : w + 1 + dc]
-        rows, cols = np.nonzero(inner & ~beyond)
-        pts = np.empty((len(rows), 2))
-        pts[:, 0] = cols + (x0 + 0.5 * dc)
-        pts[:, 1] = rows + (y0 + 0.5 * dr)
-        points.append(pts)
-        kinds.append(kind_pad[1 + dr + rows, 1 + dc + cols])
-    return np.vstack(points), np.concatenate(kinds)
+    # Speed (issue 9): the four directions' crack masks in one (4, h, w) array, so one nonzero gives
+    # the points in the same order as one pass per direction (direction, then row, then column).
+    cracks = np.empty((4, h, w), dtype=bool)
+    for i, (dr, dc) in enumerate(_CRACK_STEPS):
+        np.greater(inner, blob_pad[1 + dr : h + 1 + dr, 1 + dc : w + 1 + dc], out=cracks[i])  # inner & ~beyond
+    direction, rows, cols = np.nonzero(cracks)
+    dr, dc = _CRACK_ROWS[direction], _CRACK_COLS[direction]
+    points = np.empty((len(rows), 2))
+    points[:, 0] = cols + (x0 + 0.5 * dc)
+    points[:, 1] = rows + (y0 + 0.5 * dr)
+    return points, kind_pad[1 + dr + rows, 1 + dc + cols]
 
 
 def label_map(hsv: np.ndarray, classes: ColourClasses) -> tuple[np.ndarray, np.ndarray]:
