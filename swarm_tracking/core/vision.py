@@ -196,8 +196,9 @@ def _outline(blob_pad: np.ndarray, kind_pad: np.ndarray, x0: int, y0: int) -> tu
     # Speed (issue 9): the four directions' crack masks in one (4, h, w) array, so one nonzero gives
     # the points in the same order as one pass per direction (direction, then row, then column).
     cracks = np.empty((4, h, w), dtype=bool)
-    for i, (dr, dc) in enumerate(_CRACK_STEPS):
-        np.greater(inner, blob_pad[1 + dr : h + 1 + dr, 1 + dc : w + 1 + dc], out=cracks[i])  # inner & ~beyond
+    for i, (step_r, step_c) in enumerate(_CRACK_STEPS):
+        beyond = blob_pad[1 + step_r : h + 1 + step_r, 1 + step_c : w + 1 + step_c]
+        np.greater(inner, beyond, out=cracks[i])  # inner & ~beyond
     direction, rows, cols = np.nonzero(cracks)
     dr, dc = _CRACK_ROWS[direction], _CRACK_COLS[direction]
     points = np.empty((len(rows), 2))
