@@ -194,14 +194,12 @@ def disc_contradictions(
     radicand += radius**2
     crosses = radicand > 0.0
     crosses &= along > 0.0
-    np.sqrt(radicand, out=radicand, where=crosses)
-    radicand[~crosses] = 0.0  # sqrt(where(crosses, radicand, 0))
-    r_hit = along - radicand
+    r_hit = along - np.sqrt(np.where(crosses, radicand, 0.0))
     judged = crosses & (r_hit <= d_max)
     judged &= r_hit > 0.0
     r_hit += tolerance
     seen_through = np.count_nonzero(judged & measurement.valid & (measurement.distances > r_hit))
-    unseen = judged & ~measurement.had_return
+    unseen = judged & measurement.no_return
     unseen_all = np.count_nonzero(unseen)
     unseen_at_ends = 0
     if segment_cells is not None and len(segment_cells):
@@ -303,4 +301,6 @@ def central_cell(angles) -> int:
 def paper_centre(distances, angles, radius: float) -> np.ndarray:
     """A.4 robot centre: (c_dis + rho) (cos c_ang, sin c_ang), c_ang the central cell's angle."""
     c = central_cell(angles)
-    return (float(distances[c]) + radius) * np.array([np.cos(angles[c]), np.sin(angles[c])])
+    angle = angles[c]
+    reach = float(distances[c]) + radius
+    return np.array([reach * np.cos(angle), reach * np.sin(angle)])  # the same products, one array

@@ -33,6 +33,11 @@ class IrMeasurement:
         """valid | returned (K,) bool (computed once: the visibility checks of A.4 use it per disc)."""
         return self.valid if self.returned is None else self.returned | self.valid
 
+    @cached_property
+    def no_return(self) -> np.ndarray:
+        """~had_return (K,) bool (computed once, for the visibility checks of A.4)."""
+        return ~self.had_return
+
     @property
     def cells(self) -> int:
         return len(self.distances)
