@@ -29,7 +29,11 @@ def camera_model(info: CameraInfo, mount_x: float, mount_z: float) -> CameraIntr
 
 
 def features_of(detections, camera, target_radius: float) -> np.ndarray:
+    """camera/features rows (convert.FEATURE_DTYPE) of a frame's detections: pixels, normalised
+    coordinates and the ball centre in the robot frame (x, y)."""
     rows = np.zeros(len(detections), convert.FEATURE_DTYPE)
+    if not len(detections):
+        return rows  # nothing seen: the same empty rows, without the conversions
     table = vision.detections_to_array(detections)
     for name in ("u", "v", "radius", "class_id", "area", "touches_border", "occluded", "fit"):
         rows[name] = table[name]
