@@ -293,6 +293,10 @@ class World:
         target_xy, target_v = self.targets_at()
         eps = 1e-9
         for _ in range(iterations):
+            # A pass that moves nothing (no overlap, nothing clipped at a wall) leaves the state as
+            # it found it, so every later pass would repeat it exactly: stop there (issue 9, the
+            # same result bit for bit; most substeps have no contact at all).
+            moved = False
             # robot-robot: each pushed half the overlap along the line of centres
             if n > 1:
                 diff = self.position[:, None, :] - self.position[None, :, :]
@@ -302,6 +306,7 @@ class World:
                 hit = overlap > -eps
                 touching_rr |= hit
                 if np.any(overlap > 0):
+                    moved = True
                     normal = diff / np.maximum(dist, 1e-12)[..., None]
                     push = np.where(overlap > 0, overlap, 0.0)[..., None] * normal * 0.5
                     self.position += push.sum(axis=1)
@@ -316,6 +321,7 @@ class World:
                 overlap = radius + self.target_radius[None, :] - dist
                 touching_rt |= overlap > -eps
                 if np.any(overlap > 0):
+                    moved = True
                     normal = diff / np.maximum(dist, 1e-12)[..., None]
                     self.position += (np.where(overlap > 0, overlap, 0.0)[..., None] * normal).sum(axis=1)
                     rel = self.velocity[:, None, :] - target_v[None, :, :]
@@ -326,9 +332,13 @@ class World:
             high = np.array([width - radius, height - radius])
             touching_rw |= np.any((self.position <= low + eps) | (self.position >= high - eps), axis=1)
             below, above = self.position < low, self.position > high
-            self.position = np.clip(self.position, low, high)
-            self.velocity[below & (self.velocity < 0)] = 0.0
-            self.velocity[above & (self.velocity > 0)] = 0.0
+            if below.any() or above.any():
+                moved = True
+                self.position = np.clip(self.position, low, high)
+                self.velocity[below & (self.velocity < 0)] = 0.0
+                self.velocity[above & (self.velocity > 0)] = 0.0
+            if not moved:
+                break
         self.contacts.robot_robot += (touching_rr & ~self._in_contact["rr"]).sum(axis=1)
         self.contacts.robot_target += (touching_rt & ~self._in_contact["rt"]).sum(axis=1)
         self.contacts.robot_wall += touching_rw & ~self._in_contact["rw"]
