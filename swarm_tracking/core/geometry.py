@@ -60,7 +60,9 @@ def rotation_derivative(theta: float) -> np.ndarray:
 def rotations(theta: ArrayLike) -> np.ndarray:
     """R(theta) for each angle: (N,) -> (N, 2, 2), body -> world."""
     c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    out = np.empty((*np.shape(c), 2, 2))
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
+    return out
 
 
 def rotate(vectors: ArrayLike, angle: ArrayLike) -> np.ndarray:

@@ -16,6 +16,7 @@ Nothing here knows about ROS; the world model and base_driver share these functi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -31,11 +32,15 @@ class OmniGeometry:
     wheel_distance: float = 0.135  # L, centre to wheel contact (choice, docs/algorithms.md F)
     wheel_angles: tuple[float, float, float] = DEFAULT_WHEEL_ANGLES
 
-    @property
+    @cached_property
     def jacobian(self) -> np.ndarray:
-        """J (3x3) with rows (-sin t_j, cos t_j, L): wheel rim speeds from the body twist."""
+        """J (3x3) with rows (-sin t_j, cos t_j, L): wheel rim speeds from the body twist.
+
+        Computed once and read-only (issue 9: the world's physics asks for it ~40 times a tick)."""
         t = np.asarray(self.wheel_angles, dtype=float)
-        return np.column_stack([-np.sin(t), np.cos(t), np.full(3, self.wheel_distance)])
+        j = np.column_stack([-np.sin(t), np.cos(t), np.full(3, self.wheel_distance)])
+        j.flags.writeable = False
+        return j
 
 
 def wheel_speeds_from_twist(twist: np.ndarray, geometry: OmniGeometry) -> np.ndarray:

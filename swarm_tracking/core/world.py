@@ -211,9 +211,11 @@ class World:
     def body_twist(self) -> np.ndarray:
         """(N, 3) twist (vx, vy, wz) in each robot's body frame."""
         c, s = np.cos(self.heading), np.sin(self.heading)
-        vx = c * self.velocity[:, 0] + s * self.velocity[:, 1]
-        vy = -s * self.velocity[:, 0] + c * self.velocity[:, 1]
-        return np.column_stack([vx, vy, self.yaw_rate])
+        twist = np.empty((len(c), 3))
+        np.add(c * self.velocity[:, 0], s * self.velocity[:, 1], out=twist[:, 0])
+        np.add(-s * self.velocity[:, 0], c * self.velocity[:, 1], out=twist[:, 1])
+        twist[:, 2] = self.yaw_rate
+        return twist
 
     def wheel_speeds(self) -> np.ndarray:
         """(N, 3) true wheel speeds (rad/s) from the rolling constraint (each wheel's own radius)."""
