@@ -93,13 +93,52 @@ def _fixed_point(camera: PinholeCamera, optical: np.ndarray) -> np.ndarray:
     return np.rint(uv).astype(np.int32)
 
 
+def _clip_depth(points: list, limit: float, keep_above: bool) -> list:
+    """:func:`_clip_polygon` on axis 2 for a polygon as a list of [X, Y, Z] floats: the same
+    arithmetic operation by operation (so the same vertices bit for bit), without numpy's per-call
+    cost on a 4-vertex polygon (issue 9)."""
+    n = len(points)
+    if n == 0:
+        return points
+    side = [p[2] - limit for p in points]
+    if not keep_above:
+        side = [-d for d in side]
+    inside = [d >= 0.0 for d in side]
+    if all(inside):
+        return points
+    if not any(inside):
+        return []
+    out = []
+    for i in range(n):
+        j = (i + 1) % n
+        if inside[i]:
+            out.append(points[i])
+        if inside[i] != inside[j]:
+            t = side[i] / (side[i] - side[j])
+            p, q = points[i], points[j]
+            out.append([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1]), p[2] + t * (q[2] - p[2])])
+    return out
+
+
+def _fixed_point_list(camera: PinholeCamera, optical: list) -> np.ndarray:
+    """:func:`_fixed_point` for vertices as [X, Y, Z] floats (the same operations, in Python:
+    round() and np.rint both round half to even)."""
+    scale = float(1 << _SHIFT)
+    fu, fv, cu, cv = camera.fx * scale, camera.fy * scale, camera.cx * scale, camera.cy * scale
+    out = []
+    for x, y, z in optical:
+        u, v = x / z * fu + cu, y / z * fv + cv
+        out.append((round(min(max(u, -1e6), 1e6)), round(min(max(v, -1e6), 1e6))))
+    return np.array(out, dtype=np.int32)
+
+
 def _draw_walls(image: np.ndarray, camera: PinholeCamera, corners_optical: np.ndarray) -> None:
     """Fill each wall quad (4, 4, 3), clipped to near <= Z <= max_range."""
-    for quad in corners_optical:
-        poly = _clip_polygon(quad, 2, camera.near, keep_above=True)
-        poly = _clip_polygon(poly, 2, camera.max_range, keep_above=False)
+    for quad in corners_optical.tolist():
+        poly = _clip_depth(quad, camera.near, keep_above=True)
+        poly = _clip_depth(poly, camera.max_range, keep_above=False)
         if len(poly) >= 3:
-            cv2.fillConvexPoly(image, _fixed_point(camera, poly), WALL_RGB, cv2.LINE_8, _SHIFT)
+            cv2.fillConvexPoly(image, _fixed_point_list(camera, poly), WALL_RGB, cv2.LINE_8, _SHIFT)
 
 
 def _draw_cylinder(image, camera, centre_xz, radius, height, with_top) -> None:
