@@ -217,3 +217,32 @@ def test_render_views_matches_render_view():
     assert np.array_equal(
         noisy[0], view(robots, targets, colours=[RED, BLUE], viewer=2, noise=2.0, rng=np.random.default_rng(5))
     )
+
+
+def test_uint16_draws_are_the_integers_stream():
+    """The fast noise draws (issue 9) are rng.integers' numbers, and leave the generator where
+    integers leaves it: interleaved with other draws, odd sizes and a buffered 32-bit half."""
+    fast, slow = np.random.default_rng(7), np.random.default_rng(7)
+    for shape in [(120, 160, 3), (4,), (2, 3), (120, 160, 3), (5,), (8,), (120, 160, 3)]:
+        a = cr._uint16_draws(fast, shape)
+        b = slow.integers(0, 65536, size=shape, dtype=np.uint16)
+        assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+        assert fast.random() == slow.random()
+        assert np.array_equal(fast.integers(0, 2**32, size=3, dtype=np.uint32), slow.integers(0, 2**32, 3, np.uint32))
+    assert fast.normal() == slow.normal()
+
+
+def test_wall_clip_in_floats_matches_the_array_clip():
+    """_clip_depth / _fixed_point_list (the walls' Python-float path, issue 9) give _clip_polygon's
+    and _fixed_point's vertices bit for bit, on random quads across the near and far planes."""
+    camera = CAM
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        quad = rng.uniform([-5, -1, -2], [5, 1, 6], (4, 3))
+        for limit, above in [(camera.near, True), (camera.max_range, False)]:
+            ref = cr._clip_polygon(quad, 2, limit, keep_above=above)
+            got = cr._clip_depth(quad.tolist(), limit, keep_above=above)
+            assert np.array_equal(np.asarray(got).reshape(-1, 3), ref.reshape(-1, 3))
+        poly = cr._clip_polygon(quad, 2, camera.near, keep_above=True)
+        if len(poly):
+            assert np.array_equal(cr._fixed_point_list(camera, poly.tolist()), cr._fixed_point(camera, poly))

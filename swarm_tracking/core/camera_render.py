@@ -26,6 +26,7 @@ true perspective ellipse, which core.vision measures to sub-pixel accuracy.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from functools import lru_cache
 
@@ -223,6 +224,26 @@ def _noise_table(std: float) -> np.ndarray:
     return levels[index].astype(np.int16)
 
 
+def _uint16_draws(rng: np.random.Generator, shape: tuple) -> np.ndarray:
+    """``rng.integers(0, 65536, size=shape, dtype=np.uint16)``, the same numbers and the same
+    generator state afterwards, at less than half the cost when it can be (issue 9).
+
+    For the full uint16 range numpy hands out the 16-bit halves of successive 32-bit draws, low
+    half first, and PCG64's 32-bit draws are the halves of its 64-bit outputs, low half first: so
+    with no 32-bit half buffered, 4k draws are the bytes of k raw 64-bit outputs (little-endian).
+    Any other case (another bit generator, a buffered half, a size not a multiple of 4) draws
+    through ``integers``. test_camera_render checks both give the same stream.
+    """
+    size = math.prod(shape)
+    bits = rng.bit_generator
+    if size % 4 == 0 and _LITTLE_ENDIAN and type(bits) is np.random.PCG64 and not bits.state["has_uint32"]:
+        return bits.random_raw(size // 4).view(np.uint16).reshape(shape)
+    return rng.integers(0, 65536, size=shape, dtype=np.uint16)
+
+
+_LITTLE_ENDIAN = sys.byteorder == "little"
+
+
 def add_pixel_noise(
     images: np.ndarray, std: float, rng: np.random.Generator, out: np.ndarray | None = None
 ) -> np.ndarray:
@@ -236,8 +257,9 @@ def add_pixel_noise(
             return images
         np.copyto(out, images)
         return out
-    idx = rng.integers(0, 65536, size=images.shape, dtype=np.uint16)
-    noisy = np.take(_noise_table(float(std)), idx)
+    idx = _uint16_draws(rng, images.shape)
+    # idx < 65536 = the table's length, so mode="wrap" is the identity (and numpy's fastest mode here)
+    noisy = np.take(_noise_table(float(std)), idx, mode="wrap")
     noisy += images
     np.clip(noisy, 0, 255, out=noisy)
     if out is None:
@@ -368,5 +390,5 @@ def render_views(
         if stds[slot] > 0.0:
             add_pixel_noise(images[slot], stds[slot], rng, out=images[slot])
         elif draws:
-            rng.integers(0, 65536, size=images[slot].shape, dtype=np.uint16)
+            _uint16_draws(rng, images[slot].shape)
     return list(images)
