@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
@@ -78,6 +79,29 @@ class EkfNoise:
     range_std: float = 0.05  # m
     bearing_std: float = 0.02  # rad
     init_target_velocity_std: float = 0.3  # m/s (targets are slower than robots)
+
+
+@lru_cache(maxsize=64)
+def _identity(n: int) -> np.ndarray:
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
+
+
+def _with_identity(block: np.ndarray, n: int) -> np.ndarray:
+    """The (n, n) identity with ``block`` as its top-left corner (F of the full state)."""
+    F = _identity(n).copy()
+    F[: len(block), : len(block)] = block
+    return F
+
+
+@lru_cache(maxsize=64)
+def _white_noise_acceleration(dt: float, var: float) -> np.ndarray:
+    """filterpy's Q_discrete_white_noise(2, dt, var, block_size=2, order_by_dim=False), read-only:
+    the same matrix for the same (dt, var), built once (lockstep's dt is always the tick)."""
+    Q = Q_discrete_white_noise(2, dt, var, block_size=2, order_by_dim=False)
+    Q.flags.writeable = False
+    return Q
 
 
 class _Filter(ExtendedKalmanFilter):
@@ -127,6 +151,7 @@ class TargetTrackingEkf:
         return STATE_DIM + self.extra_states
 
     def reset(self, pose=(0.0, 0.0, 0.0)) -> None:
+        self._plain_motion: tuple | None = None
         self._kf.x = np.zeros(self.state_dim)
         self._kf.x[POSE] = np.asarray(pose, dtype=float)
         self._kf.P = np.zeros((self.state_dim, self.state_dim))
@@ -187,8 +212,19 @@ class TargetTrackingEkf:
     def motion_model(self, x: np.ndarray, wheel_speeds: np.ndarray, dt: float):
         """f_true (eq. 3): (x_next, F = df/dx, G = df/du) for wheel speeds held over ``dt``."""
         twist = self._twist_per_wheel_speed @ np.asarray(wheel_speeds, dtype=float)
-        x_next, F, G_twist = self.twist_motion_model(x, twist, dt)
-        return x_next, F, G_twist @ self._twist_per_wheel_speed
+        x_next, F_block, G_twist = self._twist_motion(x, twist, dt)
+        # kept for a prediction_correction at the same point (the NEKF's plain term, issue 9)
+        self._plain_motion = (x.copy(), twist, dt, x_next, F_block)
+        return x_next, _with_identity(F_block, len(x)), G_twist @ self._twist_per_wheel_speed
+
+    def plain_motion(self, x: np.ndarray, twist: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x_next, F[:7, :7]) of :meth:`twist_motion_model`: the last :meth:`motion_model`'s when
+        it was at this very point (equal state, twist and dt: the same result), else computed."""
+        memo = self._plain_motion
+        if memo is not None and memo[2] == dt and np.array_equal(memo[1], twist) and np.array_equal(memo[0], x):
+            return memo[3], memo[4]
+        x_next, F_block, _ = self._twist_motion(x, twist, dt)
+        return x_next, F_block
 
     @staticmethod
     def twist_motion_model(x: np.ndarray, twist: np.ndarray, dt: float):
@@ -199,6 +235,13 @@ class TargetTrackingEkf:
         new frame is turned by ``phi = wz dt``, so ``q' = R(phi)^T (q + v dt - d)`` and
         ``v' = R(phi)^T v`` (constant velocity over the floor, exact for a constant twist).
         """
+        x_next, F_block, G = TargetTrackingEkf._twist_motion(x, twist, dt)
+        return x_next, _with_identity(F_block, len(x)), G
+
+    @staticmethod
+    def _twist_motion(x: np.ndarray, twist: np.ndarray, dt: float):
+        """:meth:`twist_motion_model` with F's first seven rows and columns only (the appended
+        states' block of F is the identity and their rows and columns zero elsewhere)."""
         vx, vy, wz = float(twist[0]), float(twist[1]), float(twist[2])
         phi = wz * dt
         theta_mid = x[2] + 0.5 * phi
@@ -216,7 +259,7 @@ class TargetTrackingEkf:
         x_next[TARGET_POSITION] = r_phi_t @ moved
         x_next[TARGET_VELOCITY] = r_phi_t @ v
 
-        F = np.eye(len(x))
+        F = np.eye(STATE_DIM)
         F[0:2, 2] = d_r_mid @ v_body * dt
         F[TARGET_POSITION, TARGET_POSITION] = r_phi_t
         F[TARGET_POSITION, TARGET_VELOCITY] = r_phi_t * dt
@@ -243,7 +286,7 @@ class TargetTrackingEkf:
         n = self.noise
         Q = G @ (np.eye(3) * n.wheel_speed_std**2) @ G.T
         Q[POSE, POSE] += np.diag(np.square(n.pose_drift_std)) * dt
-        Q[TARGET, TARGET] += Q_discrete_white_noise(2, dt, n.target_accel_std**2, block_size=2, order_by_dim=False)
+        Q[TARGET, TARGET] += _white_noise_acceleration(dt, n.target_accel_std**2)
         return Q
 
     def predict(self, wheel_speeds, dt: float) -> None:

@@ -346,8 +346,10 @@ class NeuralEkf(TargetTrackingEkf):
             out[3:], d_out_d_w[3:], d_out_d_v[3:] = 0.0, 0.0, 0.0
         self.last_correction = out.copy()
         twist_per_output = self._twist_per_wheel_speed * c.wheel_correction_scale
-        x_plain, F_plain, _ = self.twist_motion_model(x, twist, dt)
-        x_corrected, F_corrected, G_corrected = self.twist_motion_model(x, twist + twist_per_output @ out[:3], dt)
+        # the plain term is predict's own f_true (computed once: self.plain_motion); F's appended
+        # block cancels in the difference, so both are kept to their first seven rows and columns
+        x_plain, F_plain = self.plain_motion(x, twist, dt)
+        x_corrected, F_corrected, G_corrected = self._twist_motion(x, twist + twist_per_output @ out[:3], dt)
         a = c.acceleration_scale
         M = np.zeros((n, N_OUTPUTS))  # d delta / d out
         M[:, 0:3] = G_corrected @ twist_per_output
@@ -359,7 +361,8 @@ class NeuralEkf(TargetTrackingEkf):
         delta[TARGET_POSITION] += M[TARGET_POSITION, 3:5] @ out[3:5]
         delta[TARGET_VELOCITY] += M[TARGET_VELOCITY, 3:5] @ out[3:5]
 
-        jacobian = F_corrected - F_plain
+        jacobian = np.zeros((n, n))
+        jacobian[: len(F_plain), : len(F_plain)] = F_corrected - F_plain  # zero elsewhere: 1 - 1 and 0 - 0
         if self.has_target:
             jacobian[:, TARGET_VELOCITY] += M @ d_out_d_v / c.target_velocity_scale
         if not c.freeze:
