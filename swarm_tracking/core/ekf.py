@@ -112,6 +112,12 @@ class _Filter(ExtendedKalmanFilter):
     def predict_x(self, u=0):
         self.x = self.next_x
 
+    def predict(self, u=0):
+        """filterpy's predict (the same ``F P F^T + Q``) without its x_prior / P_prior copies,
+        which nothing here reads (issue 9)."""
+        self.predict_x(u)
+        self.P = np.dot(self.F, self.P).dot(self.F.T) + self.Q
+
 
 class TargetTrackingEkf:
     """Robot pose + tracked target EKF (docs/algorithms.md E without the NN; paper §6, eqs. 3, 5).

@@ -390,22 +390,28 @@ class NeuralEkf(TargetTrackingEkf):
         stats = np.zeros(2)
         # wheel block at normalised wheel speeds REFERENCE_WHEEL: out_j = sum_i w2_i tanh(w1_i u_j),
         # each wheel network's outputs there (one shared, or one per wheel)
-        outputs, rows = [], []
+        n_ref = len(REFERENCE_WHEEL)
+        outputs = np.empty(n_ref * self.net.wheel_nets)
+        rows = np.zeros((n_ref * self.net.wheel_nets, o))
         for j in range(self.net.wheel_nets):
             w1, w2 = x[2 * h * j : 2 * h * j + h], x[2 * h * j + h : 2 * h * (j + 1)]
             t = np.tanh(np.outer(REFERENCE_WHEEL, w1))  # (3, h)
-            row = np.zeros((len(REFERENCE_WHEEL), o))
-            row[:, 2 * h * j : 2 * h * (j + 1)] = np.hstack([w2 * (1.0 - t * t) * REFERENCE_WHEEL[:, None], t])
-            outputs.append(t @ w2)
-            rows.append(row)
-        stats[0] = _wald(np.concatenate(outputs), np.vstack(rows), P[self.net.wheel_block, self.net.wheel_block])
+            row = rows[n_ref * j : n_ref * (j + 1)]
+            row[:, 2 * h * j : 2 * h * j + h] = w2 * (1.0 - t * t) * REFERENCE_WHEEL[:, None]
+            row[:, 2 * h * j + h : 2 * h * (j + 1)] = t
+            outputs[n_ref * j : n_ref * (j + 1)] = t @ w2
+        stats[0] = _wald(outputs, rows, P[self.net.wheel_block, self.net.wheel_block])
         # target block at normalised velocity REFERENCE_VELOCITY: a = W2t tanh(W1t v)
         w1t, w2t = x[o : o + 2 * h].reshape(h, 2), x[o + 2 * h : o + 4 * h].reshape(2, h)
         tt = np.tanh(w1t @ REFERENCE_VELOCITY)  # (h,)
         d_first = (w2t * (1.0 - tt * tt))[:, :, None] * REFERENCE_VELOCITY[
             None, None, :
         ]  # (2, h, 2): d a_r / d W1t[i, k]
-        J = np.hstack([d_first.reshape(2, 2 * h), np.kron(np.eye(2), tt)])
+        # [d_first | kron(I2, tt)], the Kronecker block written out (0 * tt, not 0: the same signed zeros)
+        J = np.empty((2, 4 * h))
+        J[:, : 2 * h] = d_first.reshape(2, 2 * h)
+        J[0, 2 * h : 3 * h] = J[1, 3 * h :] = tt
+        J[0, 3 * h :] = J[1, 2 * h : 3 * h] = 0.0 * tt
         stats[1] = _wald(w2t @ tt, J, P[self.net.target_block, self.net.target_block])
         return stats
 
