@@ -246,3 +246,22 @@ def test_wall_clip_in_floats_matches_the_array_clip():
         poly = cr._clip_polygon(quad, 2, camera.near, keep_above=True)
         if len(poly):
             assert np.array_equal(cr._fixed_point_list(camera, poly.tolist()), cr._fixed_point(camera, poly))
+
+
+def test_batched_cylinders_match_one_by_one():
+    """_cylinder_vertices + _fill_cylinder (all of a view's robots at once, issue 9) paint what
+    _draw_cylinder paints, pixel for pixel; rings across the near plane are left to it (None)."""
+    rng = np.random.default_rng(11)
+    x, z = rng.uniform(-3, 3, 200), rng.uniform(-0.3, 4.0, 200)
+    radius = np.full(200, RADIUS)
+    batch = cr._cylinder_vertices(CAM, x, z, radius, HEIGHT)
+    assert any(p is None for p in batch) and any(p is not None for p in batch)
+    for i, pts in enumerate(batch):
+        a = np.zeros((CAM.height, CAM.width, 3), np.uint8)
+        b = a.copy()
+        cr._draw_cylinder(a, CAM, (x[i], z[i]), radius[i], HEIGHT, True)
+        if pts is None:
+            assert np.any((z[i] + radius[i] * cr._RING.imag) < CAM.near)
+            continue
+        cr._fill_cylinder(b, pts, True)
+        assert np.array_equal(a, b)

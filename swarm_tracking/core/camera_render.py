@@ -166,6 +166,33 @@ def _draw_cylinder(image, camera, centre_xz, radius, height, with_top) -> None:
         cv2.fillConvexPoly(image, pts[n:], ROBOT_TOP_RGB, cv2.LINE_8, _SHIFT)
 
 
+def _cylinder_vertices(camera: PinholeCamera, x: np.ndarray, z: np.ndarray, radius: np.ndarray, height: float) -> list:
+    """:func:`_draw_cylinder`'s fixed-point vertices (48, 2) of K cylinders at once (issue 9: one
+    set of numpy calls a view instead of one a robot), None for a cylinder whose ring crosses the
+    near plane (it needs the clip). The same elementwise operations, so the same vertices."""
+    k = len(x)
+    if k == 0:
+        return []
+    ring_x = x[:, None] + radius[:, None] * _RING.real[None, :]  # (K, 24)
+    ring_z = z[:, None] + radius[:, None] * _RING.imag[None, :]
+    whole = ((ring_z - camera.near) >= 0.0).all(axis=1)  # _clip_polygon keeps these rings as they are
+    points = np.empty((k, 2 * _RING_POINTS, 3))  # bottom circle, then top circle
+    points[:, :_RING_POINTS, 0] = points[:, _RING_POINTS:, 0] = ring_x
+    points[:, :_RING_POINTS, 2] = points[:, _RING_POINTS:, 2] = ring_z
+    points[:, :_RING_POINTS, 1] = camera.mount_z
+    points[:, _RING_POINTS:, 1] = camera.mount_z - height
+    points[~whole, :, 2] = 1.0  # placeholders, not drawn (no division by a zero depth)
+    pts = _fixed_point(camera, points.reshape(-1, 3)).reshape(k, 2 * _RING_POINTS, 2)
+    return [pts[i] if whole[i] else None for i in range(k)]
+
+
+def _fill_cylinder(image: np.ndarray, pts: np.ndarray, with_top: bool) -> None:
+    """Fill a cylinder from its fixed-point vertices (bottom circle, then top circle)."""
+    cv2.fillConvexPoly(image, cv2.convexHull(pts), ROBOT_RGB, cv2.LINE_8, _SHIFT)
+    if with_top:
+        cv2.fillConvexPoly(image, pts[len(pts) // 2 :], ROBOT_TOP_RGB, cv2.LINE_8, _SHIFT)
+
+
 def _draw_sphere(image, camera, centre, radius, rgb) -> None:
     """Paint the pixels whose centre ray meets the sphere (optical-frame centre (3,)): exact ellipse.
 
@@ -327,9 +354,20 @@ def _render_into(image: np.ndarray, camera: PinholeCamera, viewer: int, scene: S
     order = np.nonzero(visible)[0]
     order = order[np.argsort(-(X[order] ** 2 + Z[order] ** 2), kind="stable")]  # farthest first
     with_top = camera.mount_z > scene.robot_height
+    robots_seen = order[order < n_robots]
+    hulls = dict(
+        zip(
+            robots_seen.tolist(),
+            _cylinder_vertices(camera, X[robots_seen], Z[robots_seen], radii[robots_seen], scene.robot_height),
+        )
+    )
     for j in order:
         if j < n_robots:
-            _draw_cylinder(image, camera, (X[j], Z[j]), radii[j], scene.robot_height, with_top)
+            pts = hulls.get(int(j))
+            if pts is None:  # crosses the near plane: clipped one by one
+                _draw_cylinder(image, camera, (X[j], Z[j]), radii[j], scene.robot_height, with_top)
+            else:
+                _fill_cylinder(image, pts, with_top)
         else:
             centre = np.array([X[j], camera.mount_z - radii[j], Z[j]])  # resting on the floor
             _draw_sphere(image, camera, centre, radii[j], scene.target_rgb[j - n_robots])
