@@ -265,7 +265,7 @@ class TargetTrackingEkf:
         x_next[TARGET_POSITION] = r_phi_t @ moved
         x_next[TARGET_VELOCITY] = r_phi_t @ v
 
-        F = np.eye(STATE_DIM)
+        F = _identity(STATE_DIM).copy()
         F[0:2, 2] = d_r_mid @ v_body * dt
         F[TARGET_POSITION, TARGET_POSITION] = r_phi_t
         F[TARGET_POSITION, TARGET_VELOCITY] = r_phi_t * dt
@@ -338,7 +338,8 @@ class TargetTrackingEkf:
             return True
 
         H = self.measurement_jacobian(self._kf.x)
-        innovation = _measurement_residual(z, self.measurement_model(self._kf.x))
+        predicted = self.measurement_model(self._kf.x)
+        innovation = _measurement_residual(z, predicted)
         S = H @ self._kf.P @ H.T + R
         self.last_innovation = innovation
         try:
@@ -355,10 +356,11 @@ class TargetTrackingEkf:
                 return True
             return False
         self.gate_misses = 0
+        # filterpy evaluates H and h at this same (prior) state: hand it the ones computed above
         self._kf.update(
             z,
-            HJacobian=self.measurement_jacobian,
-            Hx=self.measurement_model,
+            HJacobian=lambda _x: H,
+            Hx=lambda _x: predicted,
             R=R,
             residual=_measurement_residual,
         )
