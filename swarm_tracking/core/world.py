@@ -47,6 +47,12 @@ from swarm_tracking.core.scenario.faults import per_robot
 from swarm_tracking.core.scene import Scene
 
 
+def _row_norm(v: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1)`` for real v, as numpy computes it (sqrt of the add.reduce of
+    v * v), without its per-call checks (issue 9: the contact pass calls it every substep)."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1))
+
+
 @dataclass
 class ContactCounts:
     """New contacts (rising edges) per robot since the start."""
@@ -274,7 +280,7 @@ class World:
             self.heading = wrap_angle(self.heading + h * self.yaw_rate)
             self.time += h
             self._resolve_contacts()
-            self.distance_travelled += np.linalg.norm(self.position - old, axis=1)
+            self.distance_travelled += _row_norm(self.position - old)
             self.wheel_positions += h * self.encoder_speeds()
             self.applied_torque = applied
 
@@ -294,6 +300,8 @@ class World:
         touching_rw = np.zeros(n, bool)
         target_xy, target_v = self.targets_at()
         eps = 1e-9
+        low = np.array([radius, radius])
+        high = np.array([width - radius, height - radius])
         for _ in range(iterations):
             # A pass that moves nothing (no overlap, nothing clipped at a wall) leaves the state as
             # it found it, so every later pass would repeat it exactly: stop there (issue 9, the
@@ -302,7 +310,7 @@ class World:
             # robot-robot: each pushed half the overlap along the line of centres
             if n > 1:
                 diff = self.position[:, None, :] - self.position[None, :, :]
-                dist = np.linalg.norm(diff, axis=-1)
+                dist = _row_norm(diff)
                 np.fill_diagonal(dist, np.inf)
                 overlap = 2 * radius - dist
                 hit = overlap > -eps
@@ -319,7 +327,7 @@ class World:
             # robot-target: targets are kinematic, the robot alone moves
             if len(self.target_radius):
                 diff = self.position[:, None, :] - target_xy[None, :, :]
-                dist = np.linalg.norm(diff, axis=-1)
+                dist = _row_norm(diff)
                 overlap = radius + self.target_radius[None, :] - dist
                 touching_rt |= overlap > -eps
                 if np.any(overlap > 0):
@@ -330,8 +338,6 @@ class World:
                     approach = np.minimum(np.einsum("ijk,ijk->ij", rel, normal), 0.0) * (overlap > 0)
                     self.velocity -= (approach[..., None] * normal).sum(axis=1)
             # walls last: a wall always wins
-            low = np.array([radius, radius])
-            high = np.array([width - radius, height - radius])
             touching_rw |= np.any((self.position <= low + eps) | (self.position >= high - eps), axis=1)
             below, above = self.position < low, self.position > high
             if below.any() or above.any():
