@@ -225,6 +225,11 @@ class CorrectionMlp:
         assert w_grad is not None and v_grad is not None  # both require grad and reach the output
         return out[0].detach().numpy().copy(), w_grad.numpy().copy(), v_grad.numpy().copy()
 
+    def wheel_output(self, w: np.ndarray, wheels: np.ndarray) -> np.ndarray:
+        """The wheel block's three outputs, computed as :meth:`evaluate_analytic` computes them."""
+        w1, w2 = self._wheel_layers(np.asarray(w, float))  # (3, h)
+        return (np.tanh(np.asarray(wheels, float)[:, None] * w1) * w2).sum(1)
+
     def evaluate_analytic(self, w: np.ndarray, wheels: np.ndarray, velocity: np.ndarray):
         """:meth:`evaluate` in closed form with numpy (the same network, the same three results).
 
@@ -313,10 +318,12 @@ class NeuralEkf(TargetTrackingEkf):
 
     def wheel_speed_correction(self, wheel_speeds) -> np.ndarray:
         """The learnt ``dw`` (rad/s) for these encoder wheel speeds (no target involved)."""
-        evaluate = self.net.evaluate_analytic if self.config.jacobian == "analytic" else self.net.output
-        out = evaluate(self.weights, np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale, np.zeros(2))
-        out = out[0] if isinstance(out, tuple) else out
-        return out[:3] * self.config.wheel_correction_scale
+        u = np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale
+        if self.config.jacobian == "analytic":  # the wheel outputs alone: no Jacobians (issue 9)
+            out = self.net.wheel_output(self._kf.x[self.weights_slice], u)
+        else:
+            out = self.net.output(self.weights, u, np.zeros(2))[:3]
+        return out * self.config.wheel_correction_scale
 
     def corrected_twist(self, wheel_speeds) -> np.ndarray:
         """Body twist (vx, vy, wz) with the learnt wheel correction (what odom publishes)."""
