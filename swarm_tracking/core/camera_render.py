@@ -26,6 +26,7 @@ true perspective ellipse, which core.vision measures to sub-pixel accuracy.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from functools import lru_cache
 
@@ -93,13 +94,52 @@ def _fixed_point(camera: PinholeCamera, optical: np.ndarray) -> np.ndarray:
     return np.rint(uv).astype(np.int32)
 
 
+def _clip_depth(points: list, limit: float, keep_above: bool) -> list:
+    """:func:`_clip_polygon` on axis 2 for a polygon as a list of [X, Y, Z] floats: the same
+    arithmetic operation by operation (so the same vertices bit for bit), without numpy's per-call
+    cost on a 4-vertex polygon (issue 9)."""
+    n = len(points)
+    if n == 0:
+        return points
+    side = [p[2] - limit for p in points]
+    if not keep_above:
+        side = [-d for d in side]
+    inside = [d >= 0.0 for d in side]
+    if all(inside):
+        return points
+    if not any(inside):
+        return []
+    out = []
+    for i in range(n):
+        j = (i + 1) % n
+        if inside[i]:
+            out.append(points[i])
+        if inside[i] != inside[j]:
+            t = side[i] / (side[i] - side[j])
+            p, q = points[i], points[j]
+            out.append([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1]), p[2] + t * (q[2] - p[2])])
+    return out
+
+
+def _fixed_point_list(camera: PinholeCamera, optical: list) -> np.ndarray:
+    """:func:`_fixed_point` for vertices as [X, Y, Z] floats (the same operations, in Python:
+    round() and np.rint both round half to even)."""
+    scale = float(1 << _SHIFT)
+    fu, fv, cu, cv = camera.fx * scale, camera.fy * scale, camera.cx * scale, camera.cy * scale
+    out = []
+    for x, y, z in optical:
+        u, v = x / z * fu + cu, y / z * fv + cv
+        out.append((round(min(max(u, -1e6), 1e6)), round(min(max(v, -1e6), 1e6))))
+    return np.array(out, dtype=np.int32)
+
+
 def _draw_walls(image: np.ndarray, camera: PinholeCamera, corners_optical: np.ndarray) -> None:
     """Fill each wall quad (4, 4, 3), clipped to near <= Z <= max_range."""
-    for quad in corners_optical:
-        poly = _clip_polygon(quad, 2, camera.near, keep_above=True)
-        poly = _clip_polygon(poly, 2, camera.max_range, keep_above=False)
+    for quad in corners_optical.tolist():
+        poly = _clip_depth(quad, camera.near, keep_above=True)
+        poly = _clip_depth(poly, camera.max_range, keep_above=False)
         if len(poly) >= 3:
-            cv2.fillConvexPoly(image, _fixed_point(camera, poly), WALL_RGB, cv2.LINE_8, _SHIFT)
+            cv2.fillConvexPoly(image, _fixed_point_list(camera, poly), WALL_RGB, cv2.LINE_8, _SHIFT)
 
 
 def _draw_cylinder(image, camera, centre_xz, radius, height, with_top) -> None:
@@ -124,6 +164,33 @@ def _draw_cylinder(image, camera, centre_xz, radius, height, with_top) -> None:
     cv2.fillConvexPoly(image, cv2.convexHull(pts), ROBOT_RGB, cv2.LINE_8, _SHIFT)
     if with_top:  # camera above the top: the lid shows, a projected convex polygon
         cv2.fillConvexPoly(image, pts[n:], ROBOT_TOP_RGB, cv2.LINE_8, _SHIFT)
+
+
+def _cylinder_vertices(camera: PinholeCamera, x: np.ndarray, z: np.ndarray, radius: np.ndarray, height: float) -> list:
+    """:func:`_draw_cylinder`'s fixed-point vertices (48, 2) of K cylinders at once (issue 9: one
+    set of numpy calls a view instead of one a robot), None for a cylinder whose ring crosses the
+    near plane (it needs the clip). The same elementwise operations, so the same vertices."""
+    k = len(x)
+    if k == 0:
+        return []
+    ring_x = x[:, None] + radius[:, None] * _RING.real[None, :]  # (K, 24)
+    ring_z = z[:, None] + radius[:, None] * _RING.imag[None, :]
+    whole = ((ring_z - camera.near) >= 0.0).all(axis=1)  # _clip_polygon keeps these rings as they are
+    points = np.empty((k, 2 * _RING_POINTS, 3))  # bottom circle, then top circle
+    points[:, :_RING_POINTS, 0] = points[:, _RING_POINTS:, 0] = ring_x
+    points[:, :_RING_POINTS, 2] = points[:, _RING_POINTS:, 2] = ring_z
+    points[:, :_RING_POINTS, 1] = camera.mount_z
+    points[:, _RING_POINTS:, 1] = camera.mount_z - height
+    points[~whole, :, 2] = 1.0  # placeholders, not drawn (no division by a zero depth)
+    pts = _fixed_point(camera, points.reshape(-1, 3)).reshape(k, 2 * _RING_POINTS, 2)
+    return [pts[i] if whole[i] else None for i in range(k)]
+
+
+def _fill_cylinder(image: np.ndarray, pts: np.ndarray, with_top: bool) -> None:
+    """Fill a cylinder from its fixed-point vertices (bottom circle, then top circle)."""
+    cv2.fillConvexPoly(image, cv2.convexHull(pts), ROBOT_RGB, cv2.LINE_8, _SHIFT)
+    if with_top:
+        cv2.fillConvexPoly(image, pts[len(pts) // 2 :], ROBOT_TOP_RGB, cv2.LINE_8, _SHIFT)
 
 
 def _draw_sphere(image, camera, centre, radius, rgb) -> None:
@@ -184,6 +251,26 @@ def _noise_table(std: float) -> np.ndarray:
     return levels[index].astype(np.int16)
 
 
+def _uint16_draws(rng: np.random.Generator, shape: tuple) -> np.ndarray:
+    """``rng.integers(0, 65536, size=shape, dtype=np.uint16)``, the same numbers and the same
+    generator state afterwards, at less than half the cost when it can be (issue 9).
+
+    For the full uint16 range numpy hands out the 16-bit halves of successive 32-bit draws, low
+    half first, and PCG64's 32-bit draws are the halves of its 64-bit outputs, low half first: so
+    with no 32-bit half buffered, 4k draws are the bytes of k raw 64-bit outputs (little-endian).
+    Any other case (another bit generator, a buffered half, a size not a multiple of 4) draws
+    through ``integers``. test_camera_render checks both give the same stream.
+    """
+    size = math.prod(shape)
+    bits = rng.bit_generator
+    if size % 4 == 0 and _LITTLE_ENDIAN and type(bits) is np.random.PCG64 and not bits.state["has_uint32"]:
+        return bits.random_raw(size // 4).view(np.uint16).reshape(shape)
+    return rng.integers(0, 65536, size=shape, dtype=np.uint16)
+
+
+_LITTLE_ENDIAN = sys.byteorder == "little"
+
+
 def add_pixel_noise(
     images: np.ndarray, std: float, rng: np.random.Generator, out: np.ndarray | None = None
 ) -> np.ndarray:
@@ -197,8 +284,9 @@ def add_pixel_noise(
             return images
         np.copyto(out, images)
         return out
-    idx = rng.integers(0, 65536, size=images.shape, dtype=np.uint16)
-    noisy = np.take(_noise_table(float(std)), idx)
+    idx = _uint16_draws(rng, images.shape)
+    # idx < 65536 = the table's length, so mode="wrap" is the identity (and numpy's fastest mode here)
+    noisy = np.take(_noise_table(float(std)), idx, mode="wrap")
     noisy += images
     np.clip(noisy, 0, 255, out=noisy)
     if out is None:
@@ -266,9 +354,20 @@ def _render_into(image: np.ndarray, camera: PinholeCamera, viewer: int, scene: S
     order = np.nonzero(visible)[0]
     order = order[np.argsort(-(X[order] ** 2 + Z[order] ** 2), kind="stable")]  # farthest first
     with_top = camera.mount_z > scene.robot_height
+    robots_seen = order[order < n_robots]
+    hulls = dict(
+        zip(
+            robots_seen.tolist(),
+            _cylinder_vertices(camera, X[robots_seen], Z[robots_seen], radii[robots_seen], scene.robot_height),
+        )
+    )
     for j in order:
         if j < n_robots:
-            _draw_cylinder(image, camera, (X[j], Z[j]), radii[j], scene.robot_height, with_top)
+            pts = hulls.get(int(j))
+            if pts is None:  # crosses the near plane: clipped one by one
+                _draw_cylinder(image, camera, (X[j], Z[j]), radii[j], scene.robot_height, with_top)
+            else:
+                _fill_cylinder(image, pts, with_top)
         else:
             centre = np.array([X[j], camera.mount_z - radii[j], Z[j]])  # resting on the floor
             _draw_sphere(image, camera, centre, radii[j], scene.target_rgb[j - n_robots])
@@ -329,5 +428,5 @@ def render_views(
         if stds[slot] > 0.0:
             add_pixel_noise(images[slot], stds[slot], rng, out=images[slot])
         elif draws:
-            rng.integers(0, 65536, size=images[slot].shape, dtype=np.uint16)
+            _uint16_draws(rng, images[slot].shape)
     return list(images)

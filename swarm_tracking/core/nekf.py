@@ -225,6 +225,11 @@ class CorrectionMlp:
         assert w_grad is not None and v_grad is not None  # both require grad and reach the output
         return out[0].detach().numpy().copy(), w_grad.numpy().copy(), v_grad.numpy().copy()
 
+    def wheel_output(self, w: np.ndarray, wheels: np.ndarray) -> np.ndarray:
+        """The wheel block's three outputs, computed as :meth:`evaluate_analytic` computes them."""
+        w1, w2 = self._wheel_layers(np.asarray(w, float))  # (3, h)
+        return (np.tanh(np.asarray(wheels, float)[:, None] * w1) * w2).sum(1)
+
     def evaluate_analytic(self, w: np.ndarray, wheels: np.ndarray, velocity: np.ndarray):
         """:meth:`evaluate` in closed form with numpy (the same network, the same three results).
 
@@ -313,10 +318,12 @@ class NeuralEkf(TargetTrackingEkf):
 
     def wheel_speed_correction(self, wheel_speeds) -> np.ndarray:
         """The learnt ``dw`` (rad/s) for these encoder wheel speeds (no target involved)."""
-        evaluate = self.net.evaluate_analytic if self.config.jacobian == "analytic" else self.net.output
-        out = evaluate(self.weights, np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale, np.zeros(2))
-        out = out[0] if isinstance(out, tuple) else out
-        return out[:3] * self.config.wheel_correction_scale
+        u = np.asarray(wheel_speeds, float) / self.config.wheel_speed_scale
+        if self.config.jacobian == "analytic":  # the wheel outputs alone: no Jacobians (issue 9)
+            out = self.net.wheel_output(self._kf.x[self.weights_slice], u)
+        else:
+            out = self.net.output(self.weights, u, np.zeros(2))[:3]
+        return out * self.config.wheel_correction_scale
 
     def corrected_twist(self, wheel_speeds) -> np.ndarray:
         """Body twist (vx, vy, wz) with the learnt wheel correction (what odom publishes)."""
@@ -346,8 +353,10 @@ class NeuralEkf(TargetTrackingEkf):
             out[3:], d_out_d_w[3:], d_out_d_v[3:] = 0.0, 0.0, 0.0
         self.last_correction = out.copy()
         twist_per_output = self._twist_per_wheel_speed * c.wheel_correction_scale
-        x_plain, F_plain, _ = self.twist_motion_model(x, twist, dt)
-        x_corrected, F_corrected, G_corrected = self.twist_motion_model(x, twist + twist_per_output @ out[:3], dt)
+        # the plain term is predict's own f_true (computed once: self.plain_motion); F's appended
+        # block cancels in the difference, so both are kept to their first seven rows and columns
+        x_plain, F_plain = self.plain_motion(x, twist, dt)
+        x_corrected, F_corrected, G_corrected = self._twist_motion(x, twist + twist_per_output @ out[:3], dt)
         a = c.acceleration_scale
         M = np.zeros((n, N_OUTPUTS))  # d delta / d out
         M[:, 0:3] = G_corrected @ twist_per_output
@@ -359,7 +368,8 @@ class NeuralEkf(TargetTrackingEkf):
         delta[TARGET_POSITION] += M[TARGET_POSITION, 3:5] @ out[3:5]
         delta[TARGET_VELOCITY] += M[TARGET_VELOCITY, 3:5] @ out[3:5]
 
-        jacobian = F_corrected - F_plain
+        jacobian = np.zeros((n, n))
+        jacobian[: len(F_plain), : len(F_plain)] = F_corrected - F_plain  # zero elsewhere: 1 - 1 and 0 - 0
         if self.has_target:
             jacobian[:, TARGET_VELOCITY] += M @ d_out_d_v / c.target_velocity_scale
         if not c.freeze:
@@ -387,22 +397,28 @@ class NeuralEkf(TargetTrackingEkf):
         stats = np.zeros(2)
         # wheel block at normalised wheel speeds REFERENCE_WHEEL: out_j = sum_i w2_i tanh(w1_i u_j),
         # each wheel network's outputs there (one shared, or one per wheel)
-        outputs, rows = [], []
+        n_ref = len(REFERENCE_WHEEL)
+        outputs = np.empty(n_ref * self.net.wheel_nets)
+        rows = np.zeros((n_ref * self.net.wheel_nets, o))
         for j in range(self.net.wheel_nets):
             w1, w2 = x[2 * h * j : 2 * h * j + h], x[2 * h * j + h : 2 * h * (j + 1)]
             t = np.tanh(np.outer(REFERENCE_WHEEL, w1))  # (3, h)
-            row = np.zeros((len(REFERENCE_WHEEL), o))
-            row[:, 2 * h * j : 2 * h * (j + 1)] = np.hstack([w2 * (1.0 - t * t) * REFERENCE_WHEEL[:, None], t])
-            outputs.append(t @ w2)
-            rows.append(row)
-        stats[0] = _wald(np.concatenate(outputs), np.vstack(rows), P[self.net.wheel_block, self.net.wheel_block])
+            row = rows[n_ref * j : n_ref * (j + 1)]
+            row[:, 2 * h * j : 2 * h * j + h] = w2 * (1.0 - t * t) * REFERENCE_WHEEL[:, None]
+            row[:, 2 * h * j + h : 2 * h * (j + 1)] = t
+            outputs[n_ref * j : n_ref * (j + 1)] = t @ w2
+        stats[0] = _wald(outputs, rows, P[self.net.wheel_block, self.net.wheel_block])
         # target block at normalised velocity REFERENCE_VELOCITY: a = W2t tanh(W1t v)
         w1t, w2t = x[o : o + 2 * h].reshape(h, 2), x[o + 2 * h : o + 4 * h].reshape(2, h)
         tt = np.tanh(w1t @ REFERENCE_VELOCITY)  # (h,)
         d_first = (w2t * (1.0 - tt * tt))[:, :, None] * REFERENCE_VELOCITY[
             None, None, :
         ]  # (2, h, 2): d a_r / d W1t[i, k]
-        J = np.hstack([d_first.reshape(2, 2 * h), np.kron(np.eye(2), tt)])
+        # [d_first | kron(I2, tt)], the Kronecker block written out (0 * tt, not 0: the same signed zeros)
+        J = np.empty((2, 4 * h))
+        J[:, : 2 * h] = d_first.reshape(2, 2 * h)
+        J[0, 2 * h : 3 * h] = J[1, 3 * h :] = tt
+        J[0, 3 * h :] = J[1, 2 * h : 3 * h] = 0.0 * tt
         stats[1] = _wald(w2t @ tt, J, P[self.net.target_block, self.net.target_block])
         return stats
 

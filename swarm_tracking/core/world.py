@@ -47,6 +47,12 @@ from swarm_tracking.core.scenario.faults import per_robot
 from swarm_tracking.core.scene import Scene
 
 
+def _row_norm(v: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1)`` for real v, as numpy computes it (sqrt of the add.reduce of
+    v * v), without its per-call checks (issue 9: the contact pass calls it every substep)."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1))
+
+
 @dataclass
 class ContactCounts:
     """New contacts (rising edges) per robot since the start."""
@@ -211,9 +217,11 @@ class World:
     def body_twist(self) -> np.ndarray:
         """(N, 3) twist (vx, vy, wz) in each robot's body frame."""
         c, s = np.cos(self.heading), np.sin(self.heading)
-        vx = c * self.velocity[:, 0] + s * self.velocity[:, 1]
-        vy = -s * self.velocity[:, 0] + c * self.velocity[:, 1]
-        return np.column_stack([vx, vy, self.yaw_rate])
+        twist = np.empty((len(c), 3))
+        np.add(c * self.velocity[:, 0], s * self.velocity[:, 1], out=twist[:, 0])
+        np.add(-s * self.velocity[:, 0], c * self.velocity[:, 1], out=twist[:, 1])
+        twist[:, 2] = self.yaw_rate
+        return twist
 
     def wheel_speeds(self) -> np.ndarray:
         """(N, 3) true wheel speeds (rad/s) from the rolling constraint (each wheel's own radius)."""
@@ -272,7 +280,7 @@ class World:
             self.heading = wrap_angle(self.heading + h * self.yaw_rate)
             self.time += h
             self._resolve_contacts()
-            self.distance_travelled += np.linalg.norm(self.position - old, axis=1)
+            self.distance_travelled += _row_norm(self.position - old)
             self.wheel_positions += h * self.encoder_speeds()
             self.applied_torque = applied
 
@@ -292,16 +300,23 @@ class World:
         touching_rw = np.zeros(n, bool)
         target_xy, target_v = self.targets_at()
         eps = 1e-9
+        low = np.array([radius, radius])
+        high = np.array([width - radius, height - radius])
         for _ in range(iterations):
+            # A pass that moves nothing (no overlap, nothing clipped at a wall) leaves the state as
+            # it found it, so every later pass would repeat it exactly: stop there (issue 9, the
+            # same result bit for bit; most substeps have no contact at all).
+            moved = False
             # robot-robot: each pushed half the overlap along the line of centres
             if n > 1:
                 diff = self.position[:, None, :] - self.position[None, :, :]
-                dist = np.linalg.norm(diff, axis=-1)
+                dist = _row_norm(diff)
                 np.fill_diagonal(dist, np.inf)
                 overlap = 2 * radius - dist
                 hit = overlap > -eps
                 touching_rr |= hit
                 if np.any(overlap > 0):
+                    moved = True
                     normal = diff / np.maximum(dist, 1e-12)[..., None]
                     push = np.where(overlap > 0, overlap, 0.0)[..., None] * normal * 0.5
                     self.position += push.sum(axis=1)
@@ -312,23 +327,26 @@ class World:
             # robot-target: targets are kinematic, the robot alone moves
             if len(self.target_radius):
                 diff = self.position[:, None, :] - target_xy[None, :, :]
-                dist = np.linalg.norm(diff, axis=-1)
+                dist = _row_norm(diff)
                 overlap = radius + self.target_radius[None, :] - dist
                 touching_rt |= overlap > -eps
                 if np.any(overlap > 0):
+                    moved = True
                     normal = diff / np.maximum(dist, 1e-12)[..., None]
                     self.position += (np.where(overlap > 0, overlap, 0.0)[..., None] * normal).sum(axis=1)
                     rel = self.velocity[:, None, :] - target_v[None, :, :]
                     approach = np.minimum(np.einsum("ijk,ijk->ij", rel, normal), 0.0) * (overlap > 0)
                     self.velocity -= (approach[..., None] * normal).sum(axis=1)
             # walls last: a wall always wins
-            low = np.array([radius, radius])
-            high = np.array([width - radius, height - radius])
             touching_rw |= np.any((self.position <= low + eps) | (self.position >= high - eps), axis=1)
             below, above = self.position < low, self.position > high
-            self.position = np.clip(self.position, low, high)
-            self.velocity[below & (self.velocity < 0)] = 0.0
-            self.velocity[above & (self.velocity > 0)] = 0.0
+            if below.any() or above.any():
+                moved = True
+                self.position = np.clip(self.position, low, high)
+                self.velocity[below & (self.velocity < 0)] = 0.0
+                self.velocity[above & (self.velocity > 0)] = 0.0
+            if not moved:
+                break
         self.contacts.robot_robot += (touching_rr & ~self._in_contact["rr"]).sum(axis=1)
         self.contacts.robot_target += (touching_rt & ~self._in_contact["rt"]).sum(axis=1)
         self.contacts.robot_wall += touching_rw & ~self._in_contact["rw"]
