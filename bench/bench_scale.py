@@ -187,6 +187,7 @@ def main() -> int:
         "isolation": {str(r["robots"]): r["isolation"] for r in results},
         "wall_s": per_size(lambda r: r["graph"]["wall_s"]),
         "load_average": round(load[0], 2),
+        "ground_truth_sha256": {str(r["robots"]): r["graph"]["ground_truth_sha256"] for r in results},
     }
     print(json.dumps(out))
     return 0
