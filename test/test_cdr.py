@@ -109,3 +109,65 @@ def test_world_markers(robots, targets):
     )
     stamp = 77_100_000_000
     assert same(markers.world_markers_cdr(stamp, *scene), markers.world_markers(convert.stamp_from_ns(stamp), *scene))
+
+
+# ---------------------------------------------------------------------- encoders of message objects
+# (the DDS copies of a robot's per-tick messages, ros.intra / LeanExecutor.flush_publishes)
+
+
+def _objects():
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import PointStamped, PoseArray, TwistStamped
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import LaserScan, PointCloud2
+
+    from swarm_tracking.ros.tf import TFMessage
+
+    rng = np.random.default_rng(7)
+    out = []
+    for frame in FRAMES:
+        stamp = convert.stamp_from_ns(12_345_678_901 + len(frame))
+        for n in (0, 1, 12):
+            out.append(convert.points_pose_array(rng.normal(size=(n, 2)), stamp, frame, z=rng.normal(size=n)))
+            out.append(convert.pose_array(rng.normal(size=(n, 3)), stamp, frame))
+            features = np.zeros(n, convert.FEATURE_DTYPE)
+            for name in convert.FEATURE_FIELDS:
+                features[name] = rng.normal(size=n)
+            out.append(convert.features_cloud(features, stamp, frame))
+            ranges = rng.uniform(-0.5, 3.0, 360 if n else 1)
+            out.append(convert.laser_scan(ranges, stamp, frame, 0.05, 3.0, 0.05))
+        out.append(convert.point_stamped(rng.normal(size=2), stamp, frame, tag=1.5))
+        out.append(convert.point_stamped(None, stamp, frame))
+        out.append(convert.twist_stamped(rng.normal(size=3), stamp, frame))
+        out.append(
+            convert.odometry(stamp, frame, frame + "/base_link", rng.normal(size=3), rng.normal(size=3), np.eye(3))
+        )
+        if TFMessage is not None:
+            t = convert.planar_transform(stamp, frame, frame + "_child", rng.normal(size=3))
+            out.append(TFMessage(transforms=[t] * (len(frame) % 3)))
+        status = DiagnosticStatus(name="n" + frame, hardware_id=frame, message=frame * 2, level=DiagnosticStatus.WARN)
+        status.values = [KeyValue(key=f"k{i}" * i, value=frame[:i]) for i in range(len(frame) % 4)]
+        out.append(DiagnosticArray(header=PointStamped().header, status=[status] * (len(frame) % 3)))
+        out.append(DiagnosticArray(status=[DiagnosticStatus()]))
+    out += [PoseArray(), PointStamped(), TwistStamped(), Odometry(), LaserScan(), PointCloud2(), DiagnosticArray()]
+    return out
+
+
+@pytest.mark.parametrize("msg", _objects(), ids=lambda m: type(m).__name__)
+def test_object_encoders_write_what_rclpy_writes(msg):
+    encode = cdr.encoder_for(type(msg))
+    assert encode is not None
+    assert same(encode(msg), msg)
+
+
+def test_robot_output_types_have_encoders():
+    """Every type a robot publishes every tick has one (a missing one only costs time: rclpy serialises)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, PoseArray, TwistStamped
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState as _JointState
+    from sensor_msgs.msg import LaserScan, PointCloud2
+
+    for t in (PoseArray, PointStamped, TwistStamped, Odometry, DiagnosticArray, LaserScan, PointCloud2):
+        assert cdr.encoder_for(t) is not None
+    assert cdr.encoder_for(_JointState) is None

@@ -150,3 +150,38 @@ def test_an_outside_publisher_still_reaches_a_same_process_node(context, ros_env
     names = [m.frame_id for m in got]
     assert names == ["before", *[f"outside_{i}" for i in range(5)], "during", "after"]  # each once
     executor.shutdown()
+
+
+def test_a_publish_inside_a_spin_goes_out_on_dds_at_its_end_in_order(context, ros_env):
+    """The DDS write of a publish from a callback waits for the end of the executor's spin
+    (LeanExecutor.flush_publishes); the outside subscriber still gets every message, in order,
+    and the inside one each object once."""
+    executor, pub, got = chain("/intra/deferred")
+    listener = peer(ros_env, "listen", "/intra/deferred")
+    queued_in_callback: list = []
+    sent = [0]
+    source = pub.node
+
+    def tick():
+        if sent[0] < 20:
+            pub.publish(Header(frame_id=f"m{sent[0]}"))
+            pub.publish(Header(frame_id=f"m{sent[0] + 1}"))
+            sent[0] += 2
+            queued_in_callback.append(len(executor._dds_queue))
+
+    try:
+        assert listener.stdout.readline().strip() == "ready"
+        spin_until(executor, lambda: pub.get_subscription_count() == 2, 60.0)
+        source.create_timer(0.02, tick)
+        spin_until(executor, lambda: sent[0] >= 20, 60.0)
+        assert not executor._dds_queue  # written at the end of the spin that queued them
+        spin_for(executor, 1.0)
+        out = listener.communicate(input="", timeout=60)[0].split("\n")
+    finally:
+        if listener.poll() is None:
+            listener.kill()
+    assert queued_in_callback and all(n >= 2 for n in queued_in_callback)  # deferred, not written in publish
+    assert [m.frame_id for m in got] == [f"m{i}" for i in range(20)]
+    assert [line for line in out if line.startswith("got")] == [f"got m{i}" for i in range(20)]
+    assert (pub.intra_delivered, pub.dds_published, pub.dds_skipped) == (20, 20, 0)
+    executor.shutdown()

@@ -219,7 +219,7 @@ class HybridServoNode(RobotNode):
         self.last_output: ServoOutput | None = None
         self.cmd_pub = self.create_output(TwistStamped, CMD_VEL)
         # not part of the robot's chain (nobody inside the robot listens): a plain reliable publisher
-        self.status_pub = self.create_publisher(DiagnosticArray, SERVO_STATUS, RELIABLE)
+        self.status_pub = self.create_record_output(DiagnosticArray, SERVO_STATUS, RELIABLE)
         keys = ["goal", "target", "estimate", "features", "odom", "info"]
         self.join = self.make_join(keys, self.on_tick, trigger="goal")
         self.subscribe_input(PointStamped, INTERACTION_GOAL, parse.point, self.join, "goal")

@@ -72,8 +72,8 @@ class NekfEstimator(RobotNode):
         if p.filter == "nekf" and p.shadow_ekf:
             self.shadow = make_filter("ekf", vars(p))
             # plain publishers, not create_output: nobody in the robot's chain subscribes
-            self.shadow_odom_pub = self.create_publisher(Odometry, ODOM_EKF, self.sensor_qos)
-            self.shadow_estimate_pub = self.create_publisher(Odometry, TARGET_ESTIMATE_EKF, self.sensor_qos)
+            self.shadow_odom_pub = self.create_record_output(Odometry, ODOM_EKF, self.sensor_qos)
+            self.shadow_estimate_pub = self.create_record_output(Odometry, TARGET_ESTIMATE_EKF, self.sensor_qos)
         self.tick = EstimatorTick()  # the per-tick use of the inputs (core.estimator_tick)
         self.odom_pub = self.create_output(Odometry, ODOM)
         self.tf = TfBroadcaster(self)  # not in the chain: nobody inside the robot listens

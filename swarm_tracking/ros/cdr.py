@@ -148,3 +148,193 @@ def pose_array(xy_yaw: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
     if len(rows):
         w.raw(rows.tobytes(), 8)
     return w.bytes()
+
+
+# ---------------------------------------------------------------------- from message objects
+# The DDS copy of a robot's per-tick messages (ros.intra: the in-process receivers get the object,
+# the recorder these bytes). rclpy's own publish(msg) converts a message field by field through
+# its C typesupport: ~80 us for a PoseArray of 12 poses, ~40 us for an Odometry (micro-benchmark,
+# hot caches); these write the same bytes in a few struct calls.
+
+_D3 = struct.Struct("<3d")
+_D6 = struct.Struct("<6d")
+_D7 = struct.Struct("<7d")
+_U32 = struct.Struct("<I")
+
+
+def _header_of(w: Writer, header) -> None:
+    stamp = header.stamp
+    w.pack(_STAMP, stamp.sec, stamp.nanosec)
+    w.string(header.frame_id)
+
+
+def _pose_values(pose) -> tuple:
+    p, q = pose.position, pose.orientation
+    return p.x, p.y, p.z, q.x, q.y, q.z, q.w
+
+
+def _twist_values(twist) -> tuple:
+    v, a = twist.linear, twist.angular
+    return v.x, v.y, v.z, a.x, a.y, a.z
+
+
+def _count(w: Writer, n: int) -> None:
+    w.pack(_U32, n)
+
+
+def encode_pose_array(msg) -> bytes:
+    """geometry_msgs/PoseArray."""
+    w = Writer()
+    _header_of(w, msg.header)
+    poses = msg.poses
+    _count(w, len(poses))
+    if poses:
+        w.raw(b"".join([_D7.pack(*_pose_values(pose)) for pose in poses]), 8)
+    return w.bytes()
+
+
+def encode_point_stamped(msg) -> bytes:
+    """geometry_msgs/PointStamped."""
+    w = Writer()
+    _header_of(w, msg.header)
+    p = msg.point
+    w.pack(_D3, p.x, p.y, p.z, align=8)
+    return w.bytes()
+
+
+def encode_twist_stamped(msg) -> bytes:
+    """geometry_msgs/TwistStamped."""
+    w = Writer()
+    _header_of(w, msg.header)
+    w.pack(_D6, *_twist_values(msg.twist), align=8)
+    return w.bytes()
+
+
+def _covariance(w: Writer, values) -> None:
+    w.raw(np.asarray(values, "<f8").tobytes(), 8)  # float64[36]: a fixed array, no count
+
+
+def encode_odometry(msg) -> bytes:
+    """nav_msgs/Odometry."""
+    w = Writer()
+    _header_of(w, msg.header)
+    w.string(msg.child_frame_id)
+    w.pack(_D7, *_pose_values(msg.pose.pose), align=8)
+    _covariance(w, msg.pose.covariance)
+    w.pack(_D6, *_twist_values(msg.twist.twist), align=8)
+    _covariance(w, msg.twist.covariance)
+    return w.bytes()
+
+
+def encode_diagnostic_array(msg) -> bytes:
+    """diagnostic_msgs/DiagnosticArray."""
+    w = Writer()
+    _header_of(w, msg.header)
+    _count(w, len(msg.status))
+    for status in msg.status:
+        w.raw(status.level)  # byte: one octet, no alignment
+        w.string(status.name)
+        w.string(status.message)
+        w.string(status.hardware_id)
+        _count(w, len(status.values))
+        for kv in status.values:
+            w.string(kv.key)
+            w.string(kv.value)
+    return w.bytes()
+
+
+def encode_tf_message(msg) -> bytes:
+    """tf2_msgs/TFMessage."""
+    w = Writer()
+    _count(w, len(msg.transforms))
+    for t in msg.transforms:
+        _header_of(w, t.header)
+        w.string(t.child_frame_id)
+        v, q = t.transform.translation, t.transform.rotation
+        w.pack(_D7, v.x, v.y, v.z, q.x, q.y, q.z, q.w, align=8)
+    return w.bytes()
+
+
+_SCAN_OBJ = struct.Struct("<7f")
+
+
+def _float32s(w: Writer, values) -> None:
+    data = np.asarray(values, "<f4")
+    _count(w, data.size)
+    if data.size:
+        w.raw(data.tobytes(), 4)
+
+
+def encode_laser_scan(msg) -> bytes:
+    """sensor_msgs/LaserScan."""
+    w = Writer()
+    _header_of(w, msg.header)
+    w.pack(
+        _SCAN_OBJ,
+        msg.angle_min,
+        msg.angle_max,
+        msg.angle_increment,
+        msg.time_increment,
+        msg.scan_time,
+        msg.range_min,
+        msg.range_max,
+    )
+    _float32s(w, msg.ranges)
+    _float32s(w, msg.intensities)
+    return w.bytes()
+
+
+_FIELD_TAIL = struct.Struct("<I")
+
+
+def encode_point_cloud2(msg) -> bytes:
+    """sensor_msgs/PointCloud2."""
+    w = Writer()
+    _header_of(w, msg.header)
+    w.pack(struct.Struct("<II"), msg.height, msg.width)
+    _count(w, len(msg.fields))
+    for field in msg.fields:
+        w.string(field.name)
+        w.pack(_U32, field.offset)
+        w.raw(struct.pack("<B", field.datatype))
+        w.pack(_U32, field.count)
+    w.raw(b"\x01" if msg.is_bigendian else b"\x00")
+    w.pack(struct.Struct("<II"), msg.point_step, msg.row_step)
+    data = memoryview(msg.data).cast("B") if not isinstance(msg.data, list) else bytes(msg.data)
+    _count(w, len(data))
+    w.raw(bytes(data))
+    w.raw(b"\x01" if msg.is_dense else b"\x00")
+    return w.bytes()
+
+
+def encoder_for(msg_type):
+    """A function message object -> serialised CDR for ``msg_type``, or None (rclpy serialises it)."""
+    return ENCODERS.get(msg_type)
+
+
+def _encoders() -> dict:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, PoseArray, TwistStamped
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import LaserScan, PointCloud2
+
+    found = {
+        PoseArray: encode_pose_array,
+        PointStamped: encode_point_stamped,
+        TwistStamped: encode_twist_stamped,
+        Odometry: encode_odometry,
+        DiagnosticArray: encode_diagnostic_array,
+        LaserScan: encode_laser_scan,
+        PointCloud2: encode_point_cloud2,
+    }
+    try:
+        from tf2_msgs.msg import TFMessage  # built by scripts/setup; optional (ros.tf)
+    except ImportError:
+        pass
+    else:
+        found[TFMessage] = encode_tf_message
+    return found
+
+
+#: message type -> encoder of its objects (the types a robot publishes every tick)
+ENCODERS: dict = _encoders()

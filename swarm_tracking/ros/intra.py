@@ -28,6 +28,13 @@ publisher, so a copy cannot be told from its sender either. Hence this module, o
   gone again; at that switch the copies of earlier in-process deliveries still queued in a
   reader are discarded by their source timestamp.
 
+- the DDS write of a publish made inside the executor's spin (a node's callback) is deferred to
+  the end of that spin (``LeanExecutor.flush_publishes``), where the process's writes go out back
+  to back, in publish order, each serialised by ros.cdr's encoder of its type when there is one:
+  one by one between the nodes' callbacks each cost 60-200 us (cold caches), in a burst ~15-20 us.
+  A latched publisher, a publish from another thread and one outside a spin write at once; so do
+  plain rclpy publishers (base_driver's wheel command, the lockstep barrier's input).
+
 Messages are handed over as objects, shared by every in-process receiver: a receiver must not
 mutate a received message (our nodes' parsers only read; ir_scanner shares the input's header in
 its output, unchanged). Off with ``SWARM_INTRA_PROCESS=0`` (every message over DDS, as before).
@@ -36,12 +43,15 @@ its output, unchanged). Off with ``SWARM_INTRA_PROCESS=0`` (every message over D
 from __future__ import annotations
 
 import os
+import threading
 import time
 import weakref
 
 from rclpy.exceptions import InvalidHandle
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.subscription import Subscription
+
+from swarm_tracking.ros import cdr
 
 #: the switch: "0", "false", "off" or "no" turns in-process delivery off
 ENV = "SWARM_INTRA_PROCESS"
@@ -93,6 +103,9 @@ class IntraPublisher:
         self._latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self._reliable = qos.reliability == ReliabilityPolicy.RELIABLE
         self.intra_delivered = self.dds_published = self.dds_skipped = 0
+        #: the executor spinning this node (set by the bus's refresh), which may defer the DDS write
+        self.executor = None
+        self._encode = cdr.encoder_for(publisher.msg_type)
         #: the publisher's matched subscriptions, as of the bus's last refresh (the executor's poll,
         #: every LeanExecutor.SERVICES_PERIOD) or publish. Asking rmw on every publish cost ~1 % of a
         #: robot's CPU: a publish asks only when this says nobody outside listens (a new subscriber
@@ -120,12 +133,34 @@ class IntraPublisher:
             if not self._latched and self.matched <= len(targets) and self._recount() <= len(targets):
                 self.dds_skipped += 1
                 return
-            topic.last_copy_ns = time.time_ns()
+            self._send(msg, True)
         elif self._bus.active and not self._latched and self.matched == 0 and self._recount() == 0:
             self.dds_skipped += 1
             return
-        self.publisher.publish(msg)
+        else:
+            self._send(msg, False)
         self.dds_published += 1
+
+    def _send(self, msg, intra_copy: bool) -> None:
+        """Out on DDS: now, or (inside a spin of the executor that spins this node, not latched) at
+        the end of that spin, with the other deferred publishes of the process (module docstring)."""
+        executor = self.executor
+        if (
+            executor is not None
+            and executor.deferring
+            and not self._latched
+            and executor._thread == threading.get_ident()  # another thread's publish goes out at once
+        ):
+            executor.defer_publish(self, msg, intra_copy)
+        else:
+            self.send_now(msg, intra_copy)
+
+    def send_now(self, msg, intra_copy: bool = False) -> None:
+        """Publish on DDS (serialised by ros.cdr's encoder of the type when there is one)."""
+        encode = self._encode
+        self.publisher.publish(msg if encode is None else encode(msg))
+        if intra_copy:  # after the write: a switch to DDS mode drops the copies up to this time
+            self._topic.last_copy_ns = time.time_ns()
 
     def __getattr__(self, name):  # topic_name, get_subscription_count, handle, ... of the rclpy Publisher
         return getattr(self.publisher, name)
@@ -191,6 +226,8 @@ class IntraBus:
                     sub.executor = self._executors.get(sub.node) if sub.capable else None
                 topic.targets = [s for s in topic.subscriptions if s.executor is not None and _valid(s.subscription)]
                 topic.live = [p for p in topic.publishers if p.node in self._executors and _valid(p.publisher)]
+                for publisher in topic.publishers:
+                    publisher.executor = self._executors.get(publisher.node)
             for publisher in topic.publishers:  # also those of nodes no executor of ours spins
                 publisher.count_matched()
             intra = bool(topic.live and topic.targets)

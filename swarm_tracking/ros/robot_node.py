@@ -150,7 +150,7 @@ class RobotNode(Node):
         self._joins: list[StampJoin] = []
         # health on the standard, absolute /diagnostics (what diagnostic_aggregator reads), the
         # robot named by hardware_id; nobody inside a robot subscribes to it
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self._diagnostics_pub = self.create_record_output(DiagnosticArray, "/diagnostics", RELIABLE)
         self.hardware_id = self.get_namespace().strip("/") or "robot"
         self.internal_publishers: list = []  # the robot's chain: the robot host waits until all are matched
         # Until its first tick, a node says on /diagnostics whether every input and chain
@@ -213,6 +213,13 @@ class RobotNode(Node):
         publisher = intra.create_publisher(self, msg_type, topic, self.sensor_qos)
         self.internal_publishers.append(publisher)
         return publisher
+
+    def create_record_output(self, msg_type, topic: str, qos):
+        """A publisher outside the robot's chain (diagnostics, status, tf, the shadow filter's
+        estimates: read by the recorder and by tools, by no node of the robot). Through ros.intra
+        all the same: its DDS write waits for the end of the executor's spin, where it goes out
+        back to back with the chain's copies for the recorder (LeanExecutor.flush_publishes)."""
+        return intra.create_publisher(self, msg_type, topic, qos)
 
     def frame(self, name: str) -> str:
         """A frame of this robot: ``robot_3/base_link`` in namespace /robot_3 (REP-105 style prefix)."""

@@ -128,6 +128,10 @@ class LeanExecutor(SingleThreadedExecutor):
         self._thread = None
         self._next_events = 0.0
         self._next_services = 0.0
+        #: True while spin_once runs callbacks: an IntraPublisher then queues its DDS write in
+        #: _dds_queue (publisher, message, intra_copy), written back to back at the end of the spin
+        self.deferring = False
+        self._dds_queue: list = []
 
     # ------------------------------------------------------------------ entities
     def add_node(self, node) -> bool:
@@ -140,6 +144,8 @@ class LeanExecutor(SingleThreadedExecutor):
         return added
 
     def remove_node(self, node) -> None:
+        if self._dds_queue:
+            self.flush_publishes()
         super().remove_node(node)
         if self.intra_process:
             intra.bus_of(node.context).detach(node)
@@ -163,6 +169,8 @@ class LeanExecutor(SingleThreadedExecutor):
             held.close()
 
     def shutdown(self, timeout_sec=None) -> bool:
+        if self._dds_queue:
+            self.flush_publishes()
         self._release()
         return super().shutdown(timeout_sec)
 
@@ -224,6 +232,33 @@ class LeanExecutor(SingleThreadedExecutor):
     # ------------------------------------------------------------------ spinning
     def spin_once(self, timeout_sec: float | None = None) -> None:
         self._thread = threading.get_ident()
+        self.deferring = True
+        try:
+            self._spin_once(timeout_sec)
+        finally:
+            self.deferring = False
+            if self._dds_queue:
+                self.flush_publishes()
+
+    def defer_publish(self, publisher, msg, intra_copy: bool) -> None:
+        self._dds_queue.append((publisher, msg, intra_copy))
+
+    def flush_publishes(self) -> None:
+        """Write the DDS publishes deferred during this spin, in publish order and back to back.
+
+        A robot's ~15 messages a tick that only the recorder reads cost 60-200 us each when
+        written one by one between the nodes' callbacks (cold caches in rclpy and Fast DDS), and
+        ~15-20 us each in a burst (issue 9; /tmp micro-benchmark in the commit message). The lockstep
+        chain does not wait for them: base_driver's wheel command is a plain publisher, written
+        at once; an in-process receiver got its object before this."""
+        queue, self._dds_queue = self._dds_queue, []
+        for publisher, msg, intra_copy in queue:
+            try:
+                publisher.send_now(msg, intra_copy)
+            except InvalidHandle:  # its node was destroyed by a callback of this spin
+                continue
+
+    def _spin_once(self, timeout_sec: float | None) -> None:
         self._run_pending_tasks()
         if self._dirty or self._held is None:
             self._rebuild()

@@ -57,7 +57,9 @@ class TfBroadcaster:
             )
             return
         topic, qos = ("tf_static", TF_STATIC_QOS) if static else ("tf", TF_QOS)
-        self.publisher = node.create_publisher(TFMessage, topic, qos)
+        # a RobotNode's record output: its DDS write goes out with the rest of its executor's spin
+        make = getattr(node, "create_record_output", node.create_publisher)
+        self.publisher = make(TFMessage, topic, qos)
 
     def send(self, transforms: list) -> None:
         if self.publisher is not None:
