@@ -171,3 +171,25 @@ def test_robot_output_types_have_encoders():
     for t in (PoseArray, PointStamped, TwistStamped, Odometry, DiagnosticArray, LaserScan, PointCloud2):
         assert cdr.encoder_for(t) is not None
     assert cdr.encoder_for(_JointState) is None
+
+
+@pytest.mark.parametrize("names", [[], ["w"], convert.WHEEL_NAMES, ["a", "bb", "ccc", "dddd", "eeeee"]])
+@pytest.mark.parametrize("present", [(0, 0, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1), (1, 1, 0)])
+@pytest.mark.parametrize("frame", ["", "a", "abcde"])
+def test_joint_state_effort_reads_what_rclpy_writes(names, present, frame):
+    """world_sim's raw wheel commands: stamp, frame and effort of rclpy's own serialisation."""
+    rng = np.random.default_rng(len(names) + 7 * sum(present))
+    values = [rng.normal(size=len(names) or 3) if p else None for p in present]
+    msg = convert.joint_state(convert.stamp_from_ns(12_345_678_901), *values, names=names)
+    msg.header.frame_id = frame
+    stamp, frame_id, effort = cdr.joint_state_effort(serialize_message(msg))
+    assert (stamp, frame_id) == (12_345_678_901, frame)
+    assert np.array_equal(effort, values[2] if values[2] is not None else np.zeros(0))
+
+
+def test_joint_state_effort_refuses_what_is_not_one():
+    good = cdr.joint_state(1, convert.WHEEL_NAMES, effort=np.ones(3))
+    with pytest.raises(ValueError):
+        cdr.joint_state_effort(good[:-8])  # truncated
+    with pytest.raises(ValueError):
+        cdr.joint_state_effort(b"\x00\x00\x00\x00" + good[4:])  # big-endian encapsulation

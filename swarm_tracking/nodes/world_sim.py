@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -161,8 +162,8 @@ class WorldSim(Node):
             self.wheel_pubs.append(self.create_publisher(JointState, f"{ns}/{WHEEL_STATE}", qos))
             self.command_topics.append(f"{ns}/{WHEEL_COMMAND}")
             self.command_subs.append(
-                self.create_subscription(
-                    JointState, f"{ns}/{WHEEL_COMMAND}", lambda msg, i=i: self._on_command(i, msg), RELIABLE
+                self.create_subscription(  # raw: parsed by ros.cdr, no message object per command
+                    JointState, f"{ns}/{WHEEL_COMMAND}", lambda data, i=i: self._on_command(i, data), RELIABLE, raw=True
                 )
             )
         self._camera_infos = [  # serialised once, restamped on every tick (ros.cdr.restamp)
@@ -212,19 +213,24 @@ class WorldSim(Node):
                 f"dropping wheel command of {robot_namespace(index)}: {detail} (counted; logged once per kind)"
             )
 
-    def _on_command(self, index: int, msg: JointState) -> None:
-        heard = convert.ns_from_stamp(msg.header.stamp)
+    def _on_command(self, index: int, data: bytes) -> None:
+        """A robot's wheel command, serialised (ros.cdr.joint_state_effort reads its stamp and
+        efforts: deserialising a JointState object cost ~50-100 us per command, 7 a tick)."""
+        try:
+            heard, _, effort = cdr.joint_state_effort(data)
+        except (ValueError, struct.error, UnicodeDecodeError) as bad:
+            self._drop(index, "malformed", f"not a JointState: {bad}")
+            return
         slot = self.commands[index]
         if heard <= self.time_ns:
             slot.heard_ns = max(slot.heard_ns, heard)
-        effort = np.frombuffer(memoryview(msg.effort), dtype=np.float64) if len(msg.effort) else np.zeros(0)
         if effort.shape != (3,):
             self._drop(index, "wrong_length", f"effort has {len(effort)} values, expected 3")
             return
         if not np.all(np.isfinite(effort)):
             self._drop(index, "not_finite", "effort contains NaN or inf")
             return
-        stamp = convert.ns_from_stamp(msg.header.stamp)
+        stamp = heard
         if self.mode == "lockstep" and stamp > self.time_ns:
             self._drop(
                 index, "future", f"stamp {stamp * 1e-9:.3f} s is ahead of the world ({self.time_ns * 1e-9:.3f} s)"

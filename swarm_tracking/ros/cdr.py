@@ -150,6 +150,45 @@ def pose_array(xy_yaw: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
     return w.bytes()
 
 
+_U32_IN = struct.Struct("<I")
+
+
+_U32 = struct.Struct("<I")
+
+
+def joint_state_effort(data: bytes) -> tuple[int, str, np.ndarray]:
+    """(stamp ns, frame_id, effort) of a serialised sensor_msgs/JointState (the inverse of joint_state
+    for what world_sim reads); ValueError if ``data`` is not one."""
+    if len(data) < 12 or data[:4] != HEADER:
+        raise ValueError("not little-endian CDR")
+    view = memoryview(data)[4:]
+    sec, nanosec = _STAMP.unpack_from(view, 0)
+    pos = 8
+
+    def count(pos):
+        pos += -pos % 4
+        return _U32_IN.unpack_from(view, pos)[0], pos + 4
+
+    n, pos = count(pos)
+    frame_id = bytes(view[pos : pos + n - 1]).decode() if n else ""
+    pos += n
+    names, pos = count(pos)
+    for _ in range(names):
+        n, pos = count(pos)
+        pos += n
+    for _ in range(2):  # position, velocity
+        n, pos = count(pos)
+        if n:
+            pos += -pos % 8 + 8 * n
+    n, pos = count(pos)
+    if n:
+        pos += -pos % 8
+    if pos + 8 * n > len(view):
+        raise ValueError("truncated JointState")
+    effort = np.frombuffer(view[pos : pos + 8 * n], "<f8").copy() if n else np.zeros(0)
+    return sec * 1_000_000_000 + nanosec, frame_id, effort
+
+
 # ---------------------------------------------------------------------- from message objects
 # The DDS copy of a robot's per-tick messages (ros.intra: the in-process receivers get the object,
 # the recorder these bytes). rclpy's own publish(msg) converts a message field by field through
