@@ -213,14 +213,19 @@ class WorldSim(Node):
                 f"dropping wheel command of {robot_namespace(index)}: {detail} (counted; logged once per kind)"
             )
 
-    def _on_command(self, index: int, data: bytes) -> None:
-        """A robot's wheel command, serialised (ros.cdr.joint_state_effort reads its stamp and
-        efforts: deserialising a JointState object cost ~50-100 us per command, 7 a tick)."""
-        try:
-            heard, _, effort = cdr.joint_state_effort(data)
-        except (ValueError, struct.error, UnicodeDecodeError) as bad:
-            self._drop(index, "malformed", f"not a JointState: {bad}")
-            return
+    def _on_command(self, index: int, data: bytes | JointState) -> None:
+        """A robot's wheel command: serialised, as the subscription takes it (ros.cdr.joint_state_effort
+        reads its stamp and efforts: deserialising a JointState object cost ~50-100 us per command,
+        7 a tick), or a JointState object (a caller in this process)."""
+        if isinstance(data, JointState):
+            heard = convert.ns_from_stamp(data.header.stamp)
+            effort = np.frombuffer(memoryview(data.effort), dtype=np.float64) if len(data.effort) else np.zeros(0)
+        else:
+            try:
+                heard, _, effort = cdr.joint_state_effort(data)
+            except (ValueError, struct.error, UnicodeDecodeError) as bad:
+                self._drop(index, "malformed", f"not a JointState: {bad}")
+                return
         slot = self.commands[index]
         if heard <= self.time_ns:
             slot.heard_ns = max(slot.heard_ns, heard)

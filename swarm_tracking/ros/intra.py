@@ -155,9 +155,10 @@ class IntraPublisher:
         else:
             self.send_now(msg, intra_copy)
 
-    def send_now(self, msg, intra_copy: bool = False) -> None:
-        """Publish on DDS (serialised by ros.cdr's encoder of the type when there is one)."""
-        encode = self._encode
+    def send_now(self, msg, intra_copy: bool = False, encoded: bool = False) -> None:
+        """Publish on DDS; ``encoded`` (the executor's flush): serialised by ros.cdr's encoder of the
+        type when there is one (a publish outside a spin hands rclpy the object, as before)."""
+        encode = self._encode if encoded else None
         self.publisher.publish(msg if encode is None else encode(msg))
         if intra_copy:  # after the write: a switch to DDS mode drops the copies up to this time
             self._topic.last_copy_ns = time.time_ns()

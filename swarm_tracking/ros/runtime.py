@@ -254,7 +254,7 @@ class LeanExecutor(SingleThreadedExecutor):
         queue, self._dds_queue = self._dds_queue, []
         for publisher, msg, intra_copy in queue:
             try:
-                publisher.send_now(msg, intra_copy)
+                publisher.send_now(msg, intra_copy, encoded=True)
             except InvalidHandle:  # its node was destroyed by a callback of this spin
                 continue
 
