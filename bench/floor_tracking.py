@@ -7,11 +7,15 @@ and reads ground truth each tick, then judges it with the report's own measures
 below 0.05 to the end), each target's nearest robot from 15 s after it was acquired (first within
 d_max of a robot) as mean / p95, robot-target contacts and the closest robot-target surface gap.
 
-    python bench/floor_tracking.py [--scenario default] [--robots N] [--ticks 1200] [--seed 1] [--set node.param=value]
+    python bench/floor_tracking.py [--scenario default] [--robots N] [--ticks 1200] [--seed 1]
+        [--scenario-set key=value] [--set node.param=value]
 
-e.g. ``--set target_tracker.mutual_s1=keep``. Prints a table, then as its last line
-``{"seed": .., "ticks": .., "overrides": {..}, "convergence_s": .., "final_mean": .., "red_p95": .., "blue_p95": ..,
-"contacts_robot_target": .., "min_gap_robot_target": ..}``.
+e.g. ``--set target_tracker.mutual_s1=keep`` or ``--scenario-set swarm.attraction_gain=0``. Also the figures
+test/test_swarm_e2e.py's slow-target run asserts at the last tick (the swarm's centroid to each target, its
+nearest robot, the mean distance over the start's, the largest nearest-neighbour distance), e.g.
+``--scenario one_slow_target --seed 2 --ticks 600``. Prints a table, then as its last line
+``{"seed": .., "ticks": .., "overrides": {..}, "scenario_overrides": [..], "convergence_s": .., "final_mean": ..,
+"red_p95": .., "blue_p95": .., "contacts_robot_target": .., "min_gap_robot_target": .., ..., "final": {..}}``.
 """
 
 from __future__ import annotations
@@ -54,6 +58,22 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
     return out
 
 
+def final_figures(xy: np.ndarray, gxy: np.ndarray, start_xy: np.ndarray, start_gxy: np.ndarray) -> dict:
+    """What test/test_swarm_e2e.py's slow-target run asserts, at the last tick: per target the swarm's
+    centroid distance to it, its nearest robot, and the robots' mean distance to it over their mean at
+    the start; and the largest nearest-neighbour distance (a robot that lost the lattice)."""
+    final, targets = xy[-1], gxy[-1]
+    out: dict = {"centroid_m": [], "nearest_m": [], "mean_ratio": []}
+    for j in range(targets.shape[0]):
+        distances = np.linalg.norm(final - targets[j], axis=1)
+        out["centroid_m"].append(float(np.linalg.norm(final.mean(axis=0) - targets[j])))
+        out["nearest_m"].append(float(distances.min()))
+        out["mean_ratio"].append(float(distances.mean() / np.linalg.norm(start_xy - start_gxy[j], axis=1).mean()))
+    pair = np.linalg.norm(final[:, None] - final[None], axis=-1) + np.diag(np.full(len(final), np.inf))
+    out["max_nearest_neighbour_m"] = float(pair.min(axis=1).max()) if len(final) > 1 else None
+    return out
+
+
 def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
     """Step the floor ``ticks`` times and judge the ground truth (module docstring)."""
     world = World.from_scenario(scenario)
@@ -65,6 +85,7 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
     ir = scenario.ir
     tick_ns = round(1e9 * dt)
     torques = np.zeros((world.robot_count, 3))
+    start_xy, start_gxy = world.position.copy(), world.targets_at()[0].copy()
     xy, gxy, times, gaps = [], [], [], []
     for tick in range(ticks):
         frame = world.sense()
@@ -104,6 +125,7 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
         "contacts_robot_robot": int(world.contacts.robot_robot.sum()),
         "min_gap_robot_target": float(np.min(gaps)),
         "travel_m": [float(v) for v in np.linalg.norm(np.diff(xy_a, axis=0), axis=-1).sum(axis=0)],
+        "final": final_figures(xy_a, gxy_a, start_xy, start_gxy),
     }
 
 
@@ -113,17 +135,28 @@ def main() -> None:
     parser.add_argument("--robots", type=int, default=None, help="robot count (default: the scenario's)")
     parser.add_argument("--ticks", type=int, default=1200, help="ticks to step (default 1200, 60 s simulated)")
     parser.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
+    parser.add_argument(
+        "--scenario-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. swarm.attraction_gain=0 (the launcher derives the node parameters)",
+    )
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a parameter")
     options = parser.parse_args()
     overrides = parse_overrides(options.set)
-    scenario = load_scenario(
-        options.scenario, {"seed": options.seed} | ({} if options.robots is None else {"robots.count": options.robots})
-    )
+    scenario_overrides = {"seed": options.seed} | ({} if options.robots is None else {"robots.count": options.robots})
+    for item in options.scenario_set:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--scenario-set {item!r}: expected key=value")
+        scenario_overrides[key] = _value(value)
+    scenario = load_scenario(options.scenario, scenario_overrides)
     r = run(scenario, options.ticks, overrides)
     fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
     print(
         f"floor_tracking: {options.scenario}, {scenario.robots.count} robots, {options.ticks} ticks, "
-        f"seed {options.seed}, overrides {overrides}"
+        f"seed {options.seed}, scenario {options.scenario_set}, overrides {overrides}"
     )
     print(
         f"lattice converged at {fmt(r['convergence_s'])} s, final mean {r['final_mean']:.3f}, "
@@ -139,12 +172,23 @@ def main() -> None:
         f"robot-target contacts {r['contacts_robot_target']}, min gap {r['min_gap_robot_target']:.3f} m; "
         f"robot-wall contacts {r['contacts_robot_wall']}, robot-robot contacts {r['contacts_robot_robot']}"
     )
+    f = r["final"]
+    print(
+        "at the end: centroid to target "
+        + ", ".join(f"{v:.3f}" for v in f["centroid_m"])
+        + " m, nearest robot "
+        + ", ".join(f"{v:.3f}" for v in f["nearest_m"])
+        + " m, mean distance / start "
+        + ", ".join(f"{v:.3f}" for v in f["mean_ratio"])
+        + f", largest nearest-neighbour distance {fmt(f['max_nearest_neighbour_m'])} m"
+    )
     print(
         json.dumps(
             {
                 "seed": options.seed,
                 "ticks": options.ticks,
                 "overrides": overrides,
+                "scenario_overrides": options.scenario_set,
                 "convergence_s": r["convergence_s"],
                 "final_mean": r["final_mean"],
                 "red_p95": r["targets"][0]["p95"] if r["targets"] else None,
@@ -155,6 +199,7 @@ def main() -> None:
                 "contacts_robot_robot": r["contacts_robot_robot"],
                 "kept": [tg["kept"] for tg in r["targets"]],
                 "p95": [tg["p95"] for tg in r["targets"]],
+                "final": f,
             }
         )
     )
