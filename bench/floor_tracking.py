@@ -13,7 +13,12 @@ d_max of a robot) as mean / p95, robot-target contacts and the closest robot-tar
 e.g. ``--set target_tracker.mutual_s1=keep`` or ``--scenario-set swarm.attraction_gain=0``. Also the figures
 test/test_swarm_e2e.py's slow-target run asserts at the last tick (the swarm's centroid to each target, its
 nearest robot, the mean distance over the start's, the largest nearest-neighbour distance), e.g.
-``--scenario one_slow_target --seed 2 --ticks 600``. Prints a table, then as its last line
+``--scenario one_slow_target --seed 2 --ticks 600``. With ``--fault`` (swarm_launch's syntax: kill, freeze,
+add) it also gives what test/test_faults_launch.py asserts of a killed body, its largest move in one tick from
+2 s after its death, and whether that step ever grew (a push) rather than shrank (coasting), e.g.
+``--robots 4 --ticks 200 --fault freeze:robot_0@3 --fault kill:robot_2@4 --fault add:robot_4@5`` (0.0078 m
+with the defaults, 0.0170 m with attraction_gain 1.0, as the launcher's CI run: the floor's take on the
+faults agreed here, but it is not checked bit for bit). Prints a table, then as its last line
 ``{"seed": .., "ticks": .., "overrides": {..}, "scenario_overrides": [..], "convergence_s": .., "final_mean": ..,
 "red_p95": .., "blue_p95": .., "contacts_robot_target": .., "min_gap_robot_target": .., ..., "final": {..}}``.
 """
@@ -33,6 +38,7 @@ from floor import FloorRobot  # noqa: E402
 
 from swarm_tracking.core.scenario import load_scenario  # noqa: E402
 from swarm_tracking.core.world import World  # noqa: E402
+from swarm_tracking.launcher.cli import with_cli_faults  # noqa: E402
 from swarm_tracking.report import metrics as m  # noqa: E402
 from swarm_tracking.report.sections.tracking import ACQUIRED_SETTLE  # noqa: E402
 
@@ -86,8 +92,17 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
     tick_ns = round(1e9 * dt)
     torques = np.zeros((world.robot_count, 3))
     start_xy, start_gxy = world.position.copy(), world.targets_at()[0].copy()
+    start_n = world.robot_count
     xy, gxy, times, gaps = [], [], [], []
+    dead_xy: list[np.ndarray] = []  # per tick, the killed robots' positions (nan before their death)
     for tick in range(ticks):
+        if world.faults is not None:
+            world.begin_tick(tick)
+            while len(robots) < world.robot_count:  # an add fault: the new robot's nodes start now
+                robots.append(FloorRobot(scenario, world.camera, overrides))
+                torques = np.vstack([torques, np.zeros((1, 3))])
+            dead = world.fault_state.dead
+            dead_xy.append(np.array([world.position[r] if r in dead else [np.nan, np.nan] for r in range(start_n)]))
         frame = world.sense()
         for i, robot in enumerate(robots):
             torques[i] = robot.tick(
@@ -95,7 +110,7 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
             )
         world.step(torques, dt, int(scenario.physics_substeps))
         times.append(world.time)
-        xy.append(world.poses()[:, :2].copy())
+        xy.append(world.poses()[:start_n, :2].copy())
         gxy.append(world.targets_at()[0].copy())
         gaps.append(world.min_clearances()[2])
     t, xy_a, gxy_a = np.array(times), np.array(xy), np.array(gxy)
@@ -114,7 +129,19 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
         )
     # the longest episode above the threshold after 20 s, to tell a late blip from a lattice that never settled
     above = np.where(np.isfinite(mean), mean >= m.CONVERGENCE_THRESHOLD, True) & (t >= 20.0)
+    dead_push = dead_growth = None
+    if dead_xy:  # test_faults_launch: a killed body's largest move between two ticks from 2 s after its death
+        d = np.array(dead_xy)
+        settled = np.isfinite(d[:, :, 0]) & (np.cumsum(np.isfinite(d[:, :, 0]), axis=0) > 2 * scenario.tick_rate)
+        moves = np.abs(np.diff(d, axis=0)).max(axis=-1)
+        moves = np.where(settled[1:] & settled[:-1], moves, np.nan)
+        dead_push = float(np.nanmax(moves)) if np.isfinite(moves).any() else None
+        # coasting (friction only) shrinks the step every tick; a step that grows was a push
+        growth = np.diff(moves, axis=0)
+        dead_growth = float(np.nanmax(growth)) if np.isfinite(growth).any() else None
     return {
+        "dead_body_max_step_m": dead_push,
+        "dead_body_step_growth_m": dead_growth if dead_xy else None,
         "convergence_s": m.convergence_time(t, mean),
         "final_mean": float(mean[-1]),
         "mean_after_30": float(np.nanmean(mean[t >= 30.0])) if (t >= 30.0).any() else None,
@@ -142,6 +169,13 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="override a scenario key, e.g. swarm.attraction_gain=0 (the launcher derives the node parameters)",
     )
+    parser.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND:ROBOTS@T",
+        help="swarm_launch's --fault (kill, freeze, add; the floor's take on it, not bit-exact with the launcher)",
+    )
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a parameter")
     options = parser.parse_args()
     overrides = parse_overrides(options.set)
@@ -151,7 +185,7 @@ def main() -> None:
         if not sep or not key:
             raise SystemExit(f"--scenario-set {item!r}: expected key=value")
         scenario_overrides[key] = _value(value)
-    scenario = load_scenario(options.scenario, scenario_overrides)
+    scenario = with_cli_faults(load_scenario(options.scenario, scenario_overrides), options.fault)
     r = run(scenario, options.ticks, overrides)
     fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
     print(
@@ -173,6 +207,11 @@ def main() -> None:
         f"robot-wall contacts {r['contacts_robot_wall']}, robot-robot contacts {r['contacts_robot_robot']}"
     )
     f = r["final"]
+    if r["dead_body_max_step_m"] is not None:
+        print(
+            f"a killed body's largest move in one tick, from 2 s after its death: {r['dead_body_max_step_m']:.4f} m "
+            f"(largest growth of that step from one tick to the next, a push: {r['dead_body_step_growth_m']:.5f} m)"
+        )
     print(
         "at the end: centroid to target "
         + ", ".join(f"{v:.3f}" for v in f["centroid_m"])
@@ -200,6 +239,8 @@ def main() -> None:
                 "kept": [tg["kept"] for tg in r["targets"]],
                 "p95": [tg["p95"] for tg in r["targets"]],
                 "final": f,
+                "dead_body_max_step_m": r["dead_body_max_step_m"],
+                "dead_body_step_growth_m": r["dead_body_step_growth_m"],
             }
         )
     )
