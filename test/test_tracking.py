@@ -68,6 +68,22 @@ def test_virtual_point_when_no_neighbour_faces_the_target():
     np.testing.assert_allclose(tracking_goal(decision, D_U), [-0.02825, -0.46951], atol=1e-4)
 
 
+def test_with_a_virtual_cap_the_virtual_point_does_not_pass_the_target():
+    """virtual_cap (issue 10's exploration of d_v): r_v at most |g| - cap from the robot; None is the paper's
+    r_v at d_v whatever the target's distance."""
+    targets = np.array([[2.0, 0.0]])
+    neighbours = np.array([[-0.8, 0.3]])
+    paper = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, virtual_distance=3.0)
+    np.testing.assert_allclose(paper.s1, [3.0, 0.0])  # beyond the target
+    at_target = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, virtual_distance=3.0, virtual_cap=0.0)
+    np.testing.assert_allclose(at_target.s1, [2.0, 0.0])
+    short = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, virtual_distance=3.0, virtual_cap=0.5)
+    np.testing.assert_allclose(short.s1, [1.5, 0.0])
+    near = choose_neighbours(neighbours, targets, d_u=D_U, sensing_range=SB, virtual_distance=1.0, virtual_cap=0.5)
+    np.testing.assert_allclose(near.s1, [1.0, 0.0])  # d_v already short of the cap: unchanged
+    assert at_target.s1_is_virtual and at_target.s2_index == 0
+
+
 def test_lone_robot_with_a_target_heads_for_it_and_holds_d_u_from_it():
     decision = choose_neighbours(np.zeros((0, 2)), [[0.0, -3.0]], d_u=D_U, sensing_range=SB)
     assert decision.mode == "target" and decision.s1_is_virtual and decision.s2 is None

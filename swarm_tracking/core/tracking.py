@@ -230,6 +230,7 @@ def choose_neighbours(
     ahead_rule: str = "half_plane",
     mutual_rule: str = "keep",
     split_margin: float = np.inf,
+    virtual_cap: float | None = None,
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
@@ -252,6 +253,11 @@ def choose_neighbours(
     the neighbours farther from the followed target than this robot by more than this, even with
     only that target in view (``farther_margin`` of :func:`same_target_neighbours`; docs/algorithms.md
     C, "Split by target").
+
+    virtual_cap (m; None = off, the paper's r_v at d_v whatever the target's distance): r_v no farther
+    than |g| - virtual_cap from the robot (never nearer than the robot itself), so the virtual point
+    does not pass the target: with 0 it stops at the target's centre, and a front robot whose s1 is
+    r_v holds its triangle with the target as the third vertex, d_u from it (docs/algorithms.md C.2).
 
     ahead_rule (docs/algorithms.md C.2, explored in issue 10): which neighbours A(f_max) holds.
     'half_plane' is the paper's half disc (default); 'nearer_target' keeps of it only the neighbours
@@ -308,6 +314,8 @@ def choose_neighbours(
             s1_index = None  # this robot leads the pair: r_v is its s1
         if s1_index is None:  # nobody ahead: the virtual point r_v pulls the triangle forward
             d_v = d_u if virtual_distance is None else float(virtual_distance)
+            if virtual_cap is not None:
+                d_v = min(d_v, max(float(np.linalg.norm(target_position)) - float(virtual_cap), 0.0))
             norm = np.linalg.norm(force)
             unit_force = force / norm if np.isfinite(norm) and norm > 0 else np.array([1.0, 0.0])
             s1 = d_v * unit_force

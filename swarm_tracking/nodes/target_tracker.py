@@ -57,6 +57,7 @@ def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p) -> TrackingDeci
         ahead_rule=p.ahead_rule,
         mutual_rule=p.mutual_s1,
         split_margin=p.split_margin or np.inf,
+        virtual_cap=None if p.virtual_cap < 0 else p.virtual_cap,
     )
 
 
@@ -69,6 +70,7 @@ class TargetTracker(RobotNode):
         "moving_speed",
         "d_u",
         "split_margin",
+        "virtual_cap",
     }
     CHOICES = {**RobotNode.CHOICES, "ahead_rule": AHEAD_RULES, "mutual_s1": MUTUAL_S1_RULES}
 
