@@ -129,7 +129,7 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
         )
     # the longest episode above the threshold after 20 s, to tell a late blip from a lattice that never settled
     above = np.where(np.isfinite(mean), mean >= m.CONVERGENCE_THRESHOLD, True) & (t >= 20.0)
-    dead_push = dead_growth = None
+    dead_push = dead_growth = dead_last = None
     if dead_xy:  # test_faults_launch: a killed body's largest move between two ticks from 2 s after its death
         d = np.array(dead_xy)
         settled = np.isfinite(d[:, :, 0]) & (np.cumsum(np.isfinite(d[:, :, 0]), axis=0) > 2 * scenario.tick_rate)
@@ -139,9 +139,12 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
         # coasting (friction only) shrinks the step every tick; a step that grows was a push
         growth = np.diff(moves, axis=0)
         dead_growth = float(np.nanmax(growth)) if np.isfinite(growth).any() else None
+        last = moves[-1][np.isfinite(moves[-1])]
+        dead_last = float(last.max()) if len(last) else None
     return {
         "dead_body_max_step_m": dead_push,
-        "dead_body_step_growth_m": dead_growth if dead_xy else None,
+        "dead_body_step_growth_m": dead_growth,
+        "dead_body_last_step_m": dead_last,
         "convergence_s": m.convergence_time(t, mean),
         "final_mean": float(mean[-1]),
         "mean_after_30": float(np.nanmean(mean[t >= 30.0])) if (t >= 30.0).any() else None,
@@ -210,7 +213,8 @@ def main() -> None:
     if r["dead_body_max_step_m"] is not None:
         print(
             f"a killed body's largest move in one tick, from 2 s after its death: {r['dead_body_max_step_m']:.4f} m "
-            f"(largest growth of that step from one tick to the next, a push: {r['dead_body_step_growth_m']:.5f} m)"
+            f"(largest growth of that step from one tick to the next, a push: {r['dead_body_step_growth_m']:.5f} m; "
+            f"at the last tick {r['dead_body_last_step_m']:.4f} m)"
         )
     print(
         "at the end: centroid to target "
@@ -241,6 +245,7 @@ def main() -> None:
                 "final": f,
                 "dead_body_max_step_m": r["dead_body_max_step_m"],
                 "dead_body_step_growth_m": r["dead_body_step_growth_m"],
+                "dead_body_last_step_m": r["dead_body_last_step_m"],
             }
         )
     )
