@@ -55,6 +55,7 @@ from pathlib import Path
 import nekf_swarm
 import numpy as np
 
+from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.report import compute as comp
 from swarm_tracking.report.load import load_run
 
@@ -89,7 +90,11 @@ targets:
 """
 
 
-def hold_distance(d_u: float = 1.0, gain: float = 0.5, stop: float = 0.6) -> float:
+#: the pull's fade-out distance every robot runs with (config/robot.yaml; the launcher does not derive it)
+ATTRACTION_STOP = float(node_parameter_defaults("local_interaction")["attraction_stop"][0])
+
+
+def hold_distance(d_u: float = 1.0, gain: float = 0.75, stop: float = 0.8) -> float:
     """Where a lone robot rests from a static target (m): the distance D at which its goal, d_u short of the
     target (core.tracking.tracking_goal) plus the pull gain * clip(D - stop, 0, 1), vanishes. Bisection on the
     goal's component towards the target, which rises with D."""
@@ -175,7 +180,7 @@ def measure(bag: Path, settle: float) -> dict:
                 entry["nearest_mean"] = float(near.mean())
                 entry["nearest_p95"] = float(np.percentile(near, 95))
                 entry["kept_fraction"] = float((nearest[t >= acquired, j] <= d_max).mean())
-                hold = hold_distance(float(scenario.swarm.d_u), float(scenario.swarm.attraction_gain))
+                hold = hold_distance(float(scenario.swarm.d_u), float(scenario.swarm.attraction_gain), ATTRACTION_STOP)
                 entry["hold_error_mean"] = float(np.abs(near - hold).mean())
                 if np.isfinite(cen).any():
                     entry["centroid_mean"] = float(np.nanmean(cen))

@@ -16,6 +16,7 @@ import signal
 import subprocess
 import time
 
+import numpy as np
 import pytest
 from bag_run import clean_fastdds_shm
 from rosproc import executable, start, stop
@@ -111,8 +112,13 @@ def test_the_killed_robots_body_stays_in_the_world(fault_runs):
         TICKS + 1 - ADD_TICK
     ), [len(p.poses) for p in poses]
     after = [(p.poses[2].position.x, p.poses[2].position.y) for p in poses[int(KILL_AT * 20) + 40 :]]
-    # without torque it comes to rest (it coasts a little, friction only), and stays there
-    assert max(abs(a - b) for xy in zip(after, after[1:]) for a, b in zip(*xy)) < 0.01
+    steps = [float(np.hypot(b[0] - a[0], b[1] - a[1])) for a, b in zip(after, after[1:])]
+    # without torque it coasts on wheel friction only, and nobody pushes it: its step shrinks every tick. How
+    # fast it coasts is how fast robot_2 moved when it was killed (bench/floor_tracking.py's take on this run:
+    # the largest step 0.0078 m with the pull at 0.5 m, 0.0125 m at 0.75 m, 0.0170 m at 1.0 m, the launcher CI's
+    # figure; no robot-robot contact in any; the step halves over the 4 s: 0.0125 -> 0.0065 m)
+    assert all(b <= a + 1e-4 for a, b in zip(steps, steps[1:])), steps
+    assert steps[0] < 0.03 and steps[-1] < 0.7 * steps[0], steps
 
 
 def test_a_run_with_a_kill_a_freeze_and_an_add_is_deterministic(fault_runs):

@@ -10,7 +10,9 @@ target standoff, s1/s2 among robots bound for the same target) and recorded it a
 (288b9f61..., deterministic, three developers; not numpy 2.4.5 vs 2.4.6 nor OpenCV 5.0 vs 5.1, so
 another unpinned dependency or this machine's CPU, AMD EPYC without AVX-512): constraints.txt now
 pins every dependency and the constant is today's. The NEKF's closed-form Jacobians (equal to
-autograd to 1e-15) leave this 3 s run's ground truth unchanged. A change
+autograd to 1e-15) leave this 3 s run's ground truth unchanged. Issue 10's target pull 0.75 m fading within
+0.8 m (was 0.5 m within 0.6 m) changed it on purpose (288b9f61... -> 1a67b548..., bench/floor.py --robots 3
+--ticks 60 --seed 5, whose digest is world_sim's). A change
 that is meant to change behaviour (physics, controllers, sensor models, the scenario) must update
 the constant on purpose and say so in its commit; a speed change must leave it alone.
 """
@@ -25,7 +27,7 @@ pytestmark = [pytest.mark.timeout(600)]
 ROBOTS, SEED, DURATION = 3, 5, 3.0
 
 #: sha256 of the ground truth of 3 robots, seed 5, 3 s (60 ticks) of the default scenario.
-GROUND_TRUTH_SHA256 = "288b9f6183560191fcc26980840c3e9dce0c66d58586f73ea37ee3d2f3d29d47"
+GROUND_TRUTH_SHA256 = "1a67b5488a2ad79ec6c6a6c6b926e6d682a47a43c8760c1be5144f708bea11f1"
 
 
 def test_short_lockstep_run_reproduces_the_recorded_ground_truth(tmp_path, ros_env):

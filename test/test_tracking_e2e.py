@@ -62,8 +62,9 @@ def test_every_target_once_within_a_sensing_boundary_stays_within_one(three_targ
 
 def test_each_kept_target_keeps_a_robot_close(three_targets_run):
     """Tracking error: from 15 s after acquisition, a kept target's nearest robot stays within 1.5 d_u
-    95 % of the time (measured, seed 1, split_margin 0.3 m: red 0.87 m, blue 0.87 m, green 0.88 m; without
-    the margin red 1.47 m, green 1.15 m, blue not kept)."""
+    95 % of the time (measured, seed 1, split_margin 0.3 m, the pull 0.75 m within 0.8 m: red 0.92 m, blue 0.92 m,
+    green 0.97 m; with the pull 0.5 m within 0.6 m 0.87 / 0.87 / 0.88 m; without the margin red 1.47 m, green
+    1.15 m, blue not kept)."""
     for target in three_targets_run["tracking"]["targets"]:
         if kept(target):
             assert target["nearest_robot_after_acquired"]["p95"] <= NEAREST_P95_M, target
@@ -72,7 +73,8 @@ def test_each_kept_target_keeps_a_robot_close(three_targets_run):
 def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
     """world_sim's counters (every substep): no robot-target or robot-robot contact; the closest robot-target
     surface gap stays above the standoff less what the dynamics undershoot (measured, seed 1, split_margin
-    0.3 m: 0 contacts of either kind, closest gap 0.50 m; 0.24 m without the margin)."""
+    0.3 m: 0 contacts of either kind, closest gap 0.21 m with the pull 0.75 m within 0.8 m, 0.50 m with 0.5 m
+    within 0.6 m; 0.24 m without the margin)."""
     safety = three_targets_run["safety"]
     assert safety["world_contacts"]["robot_target"] == 0, safety
     assert safety["world_contacts"]["robot_robot"] == 0, safety
@@ -81,8 +83,9 @@ def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured (seed 1, split_margin 0.3 m): the lattice error ends at mean 0.11: each group trails its "
-    "front robot in a string (0.23 without the margin, its groups pulled apart); issue 10 open",
+    reason="measured (seed 1, split_margin 0.3 m): the lattice error ends at mean 0.26 (0.11 with the pull 0.5 m "
+    "within 0.6 m): each group trails its front robot in a string (0.23 without the margin, its groups pulled "
+    "apart); issue 10 open",
 )
 def test_the_lattice_converges(three_targets_run):
     lattice = three_targets_run["lattice"]

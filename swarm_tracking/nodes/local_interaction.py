@@ -15,11 +15,19 @@ Pulling every robot that sees its target (``all``) offsets each goal from the la
 ``attraction_gain``, a permanent distortion: in a kinematic run of the default scenario over the
 core functions the lattice error after 30 s averaged 0.19 with ``all`` against 0.036 with
 ``front``; through swarm_launch (default scenario) ``all`` never converged (mean 0.3) and
-``front`` converged at 48 s with a per-tick p95 of 0.06 after it. The pull fades out within
-``attraction_stop`` of the target (default 0.6 m, about d_u / sqrt(3): the distance from a
-lattice cell's vertices to its centre, so the front robots may close in until the target sits
-inside a cell). The price: behind a moving target the lattice trails it rather than surrounds it.
-``attraction_gain: 0`` leaves the paper's r_v rule alone.
+``front`` converged at 48 s with a per-tick p95 of 0.06 after it. The pull, ``attraction_gain`` (default
+0.75 m), fades out within ``attraction_stop`` of the target (default 0.8 m): a front robot rests about
+0.9-1.0 m off its target. Why these values (issue 10, docs/algorithms.md C.5, bench/floor_tracking.py on the
+default scenario, seeds 1 / 2 / 3, 60 s): a robot alone on a target but tied to a neighbour of another
+group right behind it holds that link at d_v + 3 gain and is freed only beyond the sensing boundary, so
+0.5 m (with 0.6 m) held red's robot back (its p95 1.57 / 0.87 / 1.53 m); 0.75 m with 0.8 m keeps every
+target's nearest robot within 1.35 / 1.27 / 1.43 m at p95 and converges at 58.0 s / never (0.053) / 36.6 s
+against 58.2 s / never (0.057) / 40.1 s; 0.75 m with 0.6 m converged on seed 2 only (the front robot
+pulled nearer than its lattice rests distorts its triangle), and 1.0 m tore the lattice of
+test_swarm_e2e's slow target (centroid 3.15 m off). The price: behind a moving target the lattice
+trails it rather than surrounds it. ``attraction_gain: 0`` leaves the paper's r_v rule alone (0.5 m
+within 0.6 m is the previous default); the paper's rule alone falls short side by side (red's robot
+held back with d_v up to 2 d_u, front robots driven into the target beyond it, C.5).
 
 Standoff (``standoff``, core.tracking.keep_standoff): the goal is kept at least robot radius +
 target radius + standoff from the followed target's centre, so no robot is asked to touch it.
