@@ -40,7 +40,7 @@
   ros__parameters:
     sensing_range: 2.5             # [0.1, 100.0] m, the sensing boundary SB (docs/algorithms.md C)
     virtual_distance: 0.0          # [0.0, 10.0] m, distance of the virtual point r_v (0 = d_u, docs/algorithms.md C.2)
-    virtual_cap: -1.0              # [-1.0, 10.0] m, r_v no farther than the target's distance less this (0: at most at the target; < 0 off: the paper's d_v whatever the distance, docs/algorithms.md C.2)
+    virtual_cap: -1.0              # [-1.0, 10.0] m, r_v no farther than the target's distance less this (0: at most at the target; < 0 off: the paper's d_v whatever the distance; measured worse, docs/algorithms.md C.5)
     target_half_angle: 1.5708      # [0.05, 1.5708] rad, half-angle of A(f_max) (pi/2 = the paper's half disc)
     tie_tolerance: 0.05            # [0.0, 1.0] m, s1 / s2 candidates this close to the best are tied: the one nearest in bearing to f_max (or h) wins
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x

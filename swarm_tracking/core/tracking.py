@@ -257,7 +257,9 @@ def choose_neighbours(
     virtual_cap (m; None = off, the paper's r_v at d_v whatever the target's distance): r_v no farther
     than |g| - virtual_cap from the robot (never nearer than the robot itself), so the virtual point
     does not pass the target: with 0 it stops at the target's centre, and a front robot whose s1 is
-    r_v holds its triangle with the target as the third vertex, d_u from it (docs/algorithms.md C.2).
+    r_v holds its triangle with the target as the third vertex, d_u from it. Measured worse than the pull
+    (docs/algorithms.md C.5: no pull, d_v 3 d_u, cap 0: red's p95 2.03 m on seed 1, the slow target's nearest
+    robot 1.31 m), so off.
 
     ahead_rule (docs/algorithms.md C.2, explored in issue 10): which neighbours A(f_max) holds.
     'half_plane' is the paper's half disc (default); 'nearer_target' keeps of it only the neighbours
