@@ -40,6 +40,7 @@
   ros__parameters:
     sensing_range: 2.5             # [0.1, 100.0] m, the sensing boundary SB (docs/algorithms.md C)
     virtual_distance: 0.0          # [0.0, 10.0] m, distance of the virtual point r_v (0 = d_u, docs/algorithms.md C.2)
+    virtual_cap: -1.0              # [-1.0, 10.0] m, r_v no farther than the target's distance less this (0: at most at the target; < 0 off: the paper's d_v whatever the distance; measured worse, docs/algorithms.md C.5)
     target_half_angle: 1.5708      # [0.05, 1.5708] rad, half-angle of A(f_max) (pi/2 = the paper's half disc)
     tie_tolerance: 0.05            # [0.0, 1.0] m, s1 / s2 candidates this close to the best are tied: the one nearest in bearing to f_max (or h) wins
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
@@ -51,9 +52,9 @@
 /**/local_interaction:
   ros__parameters:
     safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (docs/algorithms.md B)
-    attraction_gain: 0.5           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction)
+    attraction_gain: 0.75          # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction; 0 = the paper's r_v rule alone)
     attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
-    attraction_stop: 0.6           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); 0.6 ~ d_u / sqrt(3), a lattice cell's centre
+    attraction_stop: 0.8           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); with gain 0.75 a front robot rests ~0.9-1.0 m off (docs/algorithms.md C.5)
     avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them
     standoff: 0.05                 # [-1.0, 5.0] m, the goal keeps the robot surface this far from the followed target's surface (< 0: off)
 
