@@ -90,5 +90,6 @@ def test_every_target_keeps_a_close_robot_and_no_robot_touches_one(default_run):
     assert report["safety"]["min_clearance"]["robot_target"] > 0.03, report["safety"]  # the 0.05 m standoff
 
 
-#: each target's nearest robot at p95 (m), from 15 s after acquisition; issue 10 aims at 1.5 (1.5 d_u)
-NEAREST_P95_M = 2.0
+#: each target's nearest robot at p95 (m), from 15 s after acquisition: issue 10's 1.5 (1.5 d_u); measured on
+#: this run (seed 1) with the pull at 0.75 m within 0.8 m: red 1.353, blue 1.279 m (docs/algorithms.md C.5)
+NEAREST_P95_M = 1.5
