@@ -75,6 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--ready-timeout", type=float, default=60.0, help="say ready anyway after this many s (0 = never)"
     )
     parser.add_argument("--poll-period", type=float, default=1.0, help="s between graph polls for new topics")
+    parser.add_argument(
+        "--poll-period-max",
+        type=float,
+        default=4.0,
+        help="once ready, each poll that finds nothing new doubles the period up to this many s; "
+        "one that finds a topic resets it to --poll-period (default 4; = --poll-period: fixed)",
+    )
     parser.add_argument("--queue-depth", type=int, default=1000, help="depth of each subscription's queue")
     parser.add_argument(
         "--drain-quiet",
@@ -87,10 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--batch-period",
         type=float,
-        default=0.05,
+        default=0.2,
         help="when caught up, sleep this many s before the next wait, to take messages in batches "
-        "(one wait over 148 subscriptions costs ~0.15-0.2 ms of CPU: at most 1/period waits a "
-        "wall second; 0 = off; default 0.05)",
+        "(one wait costs a pass over every subscription, ~0.15-0.2 ms of CPU at 148 (7 robots), "
+        "~1-2 ms at 750 (30 robots): at most 1/period waits a wall second; 0 = off; default 0.2, "
+        "was 0.05: the queues are 1000 deep, a lockstep run does not wait for the recorder)",
     )
     return parser
 

@@ -59,6 +59,7 @@ class RawTaker:
         self._stack: ExitStack | None = None
         self._wait_set = None
         self._entries: list = []
+        self._by_pointer: dict = {}
 
     def set_subscriptions(self, subscriptions: list) -> None:
         """Wait on these (rclpy Subscriptions; the first is taken first on every wake)."""
@@ -73,12 +74,13 @@ class RawTaker:
                 continue
             entries.append((sub.handle, sub.handle.pointer, sub.msg_type, sub.callback))
         self._entries = entries
+        self._by_pointer = {entry[1]: entry for entry in entries}
         self._wait_set = _rclpy.WaitSet(len(entries), 0, 0, 0, 0, 0, self.context.handle)
         self._stack = stack
 
     def close(self) -> None:
         stack, self._stack = self._stack, None
-        self._wait_set, self._entries = None, []
+        self._wait_set, self._entries, self._by_pointer = None, [], {}
         if stack is not None:
             stack.close()
 
@@ -93,13 +95,24 @@ class RawTaker:
         for handle, _, _, _ in self._entries:
             ws.add_subscription(handle)
         ws.wait(int(timeout_sec * 1e9))
-        ready = set(ws.get_ready_entities("subscription"))
+        ready = ws.get_ready_entities("subscription")
         if not ready:
             return 0
+        # only the ready ones are visited (a wake at 30 robots has ~750 entries and a few ready),
+        # the first entry (/clock) first, the others in wait-set order as before
+        entries = self._entries
+        by_pointer = self._by_pointer
+        first = entries[0][1]
+        if first in ready:
+            order = [first] + [p for p in ready if p != first]
+        else:
+            order = ready
         taken = 0
-        for handle, pointer, msg_type, callback in self._entries:
-            if pointer not in ready:
+        for pointer in order:
+            entry = by_pointer.get(pointer)
+            if entry is None:
                 continue
+            handle, _, msg_type, callback = entry
             take = handle.take_message
             while (got := take(msg_type, True)) is not None:
                 callback(got[0])
@@ -130,6 +143,7 @@ class Recorder:
         self._batch: list = []  # messages of the current wake: one queue item for the writer thread
         self._next_service = 0.0
         self.wakes = 0  # waits that took at least one recorded message
+        self.polls = 0  # graph polls made
         self.poll_cpu = 0.0  # CPU s in graph polls (they run every --poll-period wall s)
         self.poll_graph_query_cpu = 0.0  # of which in get_topic_names_and_types
         self.unsubscribed_checks: Counter = Counter()  # topics polled that had no subscription yet
@@ -336,8 +350,16 @@ class Recorder:
         subscriptions (in Python and in rcl), and a recorder that is caught up would wait once
         per arriving message. So when a wait blocked (nothing was ready), the recorder sleeps
         ``batch_period`` before the next wait, which then takes what arrived meanwhile in one
-        go. Log times are the messages' stamps, so a few ms of delay change none."""
+        go. Log times are the messages' stamps, so a few ms of delay change none.
+
+        Graph polls (issue 9): one costs a query of the whole graph (~800 topics at 30 robots,
+        tens of ms of CPU under load) and they ran every ``--poll-period`` wall s, so their cost
+        per tick grew with the graph times the wall time of a tick (N^2 in lockstep). Once
+        ready, a poll that found nothing new doubles the period, up to ``--poll-period-max``;
+        one that found a topic goes back to ``--poll-period`` (``--poll-period-max`` equal to
+        ``--poll-period``: the fixed period of before)."""
         next_poll = 0.0
+        period = self.options.poll_period
         batch = self.options.batch_period
         while not stop.is_set() and rclpy.ok(context=self.node.context):
             before = time.monotonic()
@@ -347,9 +369,17 @@ class Recorder:
                 time.sleep(batch)
             if now >= next_poll:
                 cpu = time.process_time()
+                known = len(self.subscriptions) + len(self.skipped_topics)
                 self.poll_graph()
                 self.poll_cpu += time.process_time() - cpu
-                next_poll = now + (self.options.poll_period if self.ready else min(0.2, self.options.poll_period))
+                self.polls += 1
+                if not self.ready:
+                    period = min(0.2, self.options.poll_period)
+                elif len(self.subscriptions) + len(self.skipped_topics) != known:
+                    period = self.options.poll_period  # the graph is changing: poll at the base rate
+                else:
+                    period = min(2 * period, max(self.options.poll_period, self.options.poll_period_max))
+                next_poll = now + period
             if not self.ready:
                 self.check_ready()
             if self.sink.error is not None:
@@ -397,6 +427,7 @@ class Recorder:
             "cpu_per_tick_ms": round(1e3 * cpu_run / ticks_run, 4) if cpu_run is not None and ticks_run > 0 else None,
             "ticks": ticks,
             "wakes": self.wakes,
+            "graph_polls": self.polls,
             "graph_poll_cpu_seconds": round(self.poll_cpu, 3),
             "graph_query_cpu_seconds": round(self.poll_graph_query_cpu, 3),
             "unsubscribed_checks": dict(self.unsubscribed_checks.most_common(10)),
