@@ -15,7 +15,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Header, String
 
-from swarm_tracking.bag.recorder import RawTaker
+from swarm_tracking.bag.recorder import RawTaker, next_poll_period
 from swarm_tracking.bag.sink import BagSink
 from swarm_tracking.bag.writer import BagWriter
 
@@ -71,6 +71,52 @@ def test_one_wake_takes_every_queued_message_clock_first(node):
     assert all(isinstance(d, bytes) for _, d in order)
     assert taker.take(0.01) == 0  # nothing left
     taker.close()
+
+
+def test_only_the_ready_subscriptions_are_taken_first_one_first_when_ready(node):
+    got: list[tuple[int, str]] = []
+    subs, pubs = [], []
+    for i in range(6):
+        subs.append(
+            node.create_subscription(
+                String,
+                f"/taker/many_{i}",
+                lambda d, i=i: got.append((i, deserialize_message(d, String).data)),
+                QOS,
+                raw=True,
+            )
+        )
+        pubs.append(node.create_publisher(String, f"/taker/many_{i}", QOS))
+    taker = RawTaker(node.context)
+    taker.set_subscriptions(subs)
+    wait_matched(pubs)
+    for k in range(5):  # the first subscription idle: the others in wait-set order, each in order
+        pubs[4].publish(String(data=f"d{k}"))
+        pubs[2].publish(String(data=f"b{k}"))
+    time.sleep(1.0)
+    take_until(taker, 10, got)
+    assert [d for i, d in got if i == 2] == [f"b{k}" for k in range(5)]
+    assert [d for i, d in got if i == 4] == [f"d{k}" for k in range(5)]
+    assert {i for i, _ in got} == {2, 4}
+    got.clear()
+    pubs[3].publish(String(data="c"))
+    pubs[0].publish(String(data="a"))  # published last, taken first
+    time.sleep(1.0)
+    take_until(taker, 2, got)
+    assert got[0] == (0, "a") and got[1:] == [(3, "c")]
+    assert taker.take(0.01) == 0
+    taker.close()
+
+
+def test_graph_polls_back_off_once_ready_and_reset_on_a_new_topic():
+    assert next_poll_period(1.0, False, False, 1.0, 4.0) == 0.2  # until ready: 0.2 s
+    assert next_poll_period(0.2, True, False, 1.0, 4.0) == 1.0  # never below the base period
+    periods = [1.0]
+    for _ in range(4):
+        periods.append(next_poll_period(periods[-1], True, False, 1.0, 4.0))
+    assert periods == [1.0, 2.0, 4.0, 4.0, 4.0]  # nothing new: doubling up to the cap
+    assert next_poll_period(4.0, True, True, 1.0, 4.0) == 1.0  # a new topic: back to the base
+    assert next_poll_period(1.0, True, False, 1.0, 1.0) == 1.0  # cap = base: the fixed period
 
 
 def test_a_wake_takes_a_burst_in_one_go(node):

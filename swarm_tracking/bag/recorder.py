@@ -40,6 +40,17 @@ BLOCKED_S = 0.001
 SERVICE_PERIOD = 1.0
 
 
+def next_poll_period(period: float, ready: bool, found: bool, base: float, cap: float) -> float:
+    """The wall s to the next graph poll (:meth:`Recorder.run`): 0.2 s (at most ``base``) until
+    ready; then ``base`` after a poll that found a new topic, else twice ``period``, at most
+    ``cap`` (never below ``base``: ``cap`` <= ``base`` is the fixed period)."""
+    if not ready:
+        return min(0.2, base)
+    if found:
+        return base
+    return min(max(2 * period, base), max(base, cap))
+
+
 class RawTaker:
     """The recorder's own wait on its raw subscriptions (issue 9), instead of the executor's.
 
@@ -373,12 +384,10 @@ class Recorder:
                 self.poll_graph()
                 self.poll_cpu += time.process_time() - cpu
                 self.polls += 1
-                if not self.ready:
-                    period = min(0.2, self.options.poll_period)
-                elif len(self.subscriptions) + len(self.skipped_topics) != known:
-                    period = self.options.poll_period  # the graph is changing: poll at the base rate
-                else:
-                    period = min(2 * period, max(self.options.poll_period, self.options.poll_period_max))
+                found = len(self.subscriptions) + len(self.skipped_topics) != known
+                period = next_poll_period(
+                    period, self.ready, found, self.options.poll_period, self.options.poll_period_max
+                )
                 next_poll = now + period
             if not self.ready:
                 self.check_ready()
