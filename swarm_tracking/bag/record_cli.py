@@ -100,6 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
         "~1-2 ms at 750 (30 robots): at most 1/period waits a wall second; 0 = off; default 0.2, "
         "was 0.05: the queues are 1000 deep, a lockstep run does not wait for the recorder)",
     )
+    parser.add_argument(
+        "--batch-ticks",
+        type=float,
+        default=1.0,
+        help="when caught up, sleep at least this many ticks of wall time (from the /clock rate, "
+        "at most 1 s) before the next wait, so that the waits per tick do not grow with the wall "
+        "time of a tick (default 1; 0 = --batch-period only)",
+    )
     return parser
 
 

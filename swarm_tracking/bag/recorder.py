@@ -35,6 +35,9 @@ NO_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 #: a spin that took longer than this waited for its message: the recorder is caught up
 BLOCKED_S = 0.001
 
+#: at most this many wall s of sleep between two waits (stop and drain stay responsive)
+BATCH_MAX_S = 1.0
+
 #: wall s between spins of the node's executor (its parameter and type-description services,
 #: the time source's /clock): the recorded topics are taken by :class:`RawTaker`, not by it
 SERVICE_PERIOD = 1.0
@@ -165,6 +168,7 @@ class Recorder:
         self.unreadable_stamps: Counter = Counter()
         self.skipped_topics: dict[str, str] = {}
         self.clock_ns = 0
+        self.clock_count = 0  # /clock messages taken (recorded or followed): the ticks
         self.clock_only = None
         self.ready = False
         self.ready_at: float | None = None
@@ -274,6 +278,7 @@ class Recorder:
 
     def _on_clock_value(self, stamp: int, info=None) -> None:
         self.clock_ns = stamp
+        self.clock_count += 1
 
     def _callback(self, topic: str, typename: str, channel: int):
         is_clock = topic == "/clock" and typename == "rosgraph_msgs/msg/Clock"
@@ -292,6 +297,7 @@ class Recorder:
                     self.unreadable_stamps[topic] += 1
                 else:
                     self.clock_ns = stamp
+                self.clock_count += 1
                 put((channel, self.clock_ns, data, self.clock_ns, index))
                 written[topic] += 1
                 return
@@ -368,16 +374,28 @@ class Recorder:
         per tick grew with the graph times the wall time of a tick (N^2 in lockstep). Once
         ready, a poll that found nothing new doubles the period, up to ``--poll-period-max``;
         one that found a topic goes back to ``--poll-period`` (``--poll-period-max`` equal to
-        ``--poll-period``: the fixed period of before)."""
+        ``--poll-period``: the fixed period of before).
+
+        Waits paced by the tick (issue 9): with ``--batch-ticks`` K > 0 the sleep after a
+        blocked wait is at least K ticks of wall time (measured from the /clock rate, at most
+        ``BATCH_MAX_S``), so the waits per tick stay about 1/K as the swarm, and the wall time
+        of a lockstep tick, grows: with a fixed sleep their number per tick grew with the wall
+        time of a tick and the cost of each with the number of subscriptions (N^2)."""
         next_poll = 0.0
         period = self.options.poll_period
         batch = self.options.batch_period
+        batch_ticks = getattr(self.options, "batch_ticks", 0.0)
+        mark_wall, mark_ticks, tick_wall = time.monotonic(), 0, 0.0
         while not stop.is_set() and rclpy.ok(context=self.node.context):
             before = time.monotonic()
             self.spin_once(0.05)
             now = time.monotonic()
+            if now - mark_wall >= 1.0:
+                ticks = self.clock_count - mark_ticks
+                tick_wall = (now - mark_wall) / ticks if ticks > 0 else tick_wall
+                mark_wall, mark_ticks = now, self.clock_count
             if batch > 0 and now - before > BLOCKED_S and self.ready:
-                time.sleep(batch)
+                time.sleep(min(BATCH_MAX_S, max(batch, batch_ticks * tick_wall)))
             if now >= next_poll:
                 cpu = time.process_time()
                 known = len(self.subscriptions) + len(self.skipped_topics)
