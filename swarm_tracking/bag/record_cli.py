@@ -78,9 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--poll-period-max",
         type=float,
-        default=4.0,
+        default=1.0,
         help="once ready, each poll that finds nothing new doubles the period up to this many s; "
-        "one that finds a topic resets it to --poll-period (default 4; = --poll-period: fixed)",
+        "one that finds a topic resets it to --poll-period (default 1 = --poll-period: fixed; more "
+        "saves CPU in a large graph, but a robot added mid-run is then recorded up to this late)",
     )
     parser.add_argument("--queue-depth", type=int, default=1000, help="depth of each subscription's queue")
     parser.add_argument(
