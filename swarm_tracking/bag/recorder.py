@@ -384,7 +384,7 @@ class Recorder:
         next_poll = 0.0
         period = self.options.poll_period
         batch = self.options.batch_period
-        batch_ticks = getattr(self.options, "batch_ticks", 0.0)
+        batch_ticks = self.options.batch_ticks
         mark_wall, mark_ticks, tick_wall = time.monotonic(), 0, 0.0
         while not stop.is_set() and rclpy.ok(context=self.node.context):
             before = time.monotonic()

@@ -160,10 +160,7 @@ def _draw_cylinder(image, camera, centre_xz, radius, height, with_top) -> None:
     points[:n, 2] = points[n:, 2] = ring[:, 1]
     points[:n, 1] = camera.mount_z
     points[n:, 1] = camera.mount_z - height
-    pts = _fixed_point(camera, points)
-    cv2.fillConvexPoly(image, cv2.convexHull(pts), ROBOT_RGB, cv2.LINE_8, _SHIFT)
-    if with_top:  # camera above the top: the lid shows, a projected convex polygon
-        cv2.fillConvexPoly(image, pts[n:], ROBOT_TOP_RGB, cv2.LINE_8, _SHIFT)
+    _fill_cylinder(image, _fixed_point(camera, points), with_top)
 
 
 def _cylinder_vertices(camera: PinholeCamera, x: np.ndarray, z: np.ndarray, radius: np.ndarray, height: float) -> list:
@@ -189,7 +186,7 @@ def _cylinder_vertices(camera: PinholeCamera, x: np.ndarray, z: np.ndarray, radi
 def _fill_cylinder(image: np.ndarray, pts: np.ndarray, with_top: bool) -> None:
     """Fill a cylinder from its fixed-point vertices (bottom circle, then top circle)."""
     cv2.fillConvexPoly(image, cv2.convexHull(pts), ROBOT_RGB, cv2.LINE_8, _SHIFT)
-    if with_top:
+    if with_top:  # camera above the top: the lid shows, a projected convex polygon
         cv2.fillConvexPoly(image, pts[len(pts) // 2 :], ROBOT_TOP_RGB, cv2.LINE_8, _SHIFT)
 
 

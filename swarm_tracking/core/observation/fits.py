@@ -103,6 +103,33 @@ def fit_line(points) -> LineFit:
     return LineFit(mean, eigenvectors[:, 1], math.sqrt(max(float(eigenvalues[0]), 0.0)))
 
 
+def _linearise_distance(
+    cx: float,
+    cy: float,
+    px: np.ndarray,
+    py: np.ndarray,
+    gx: np.ndarray,
+    gy: np.ndarray,
+    d: np.ndarray,
+    scratch: np.ndarray,
+) -> None:
+    """The circle fits' Gauss-Newton linearisation of d_j = |p_j - c| at c = (cx, cy), into buffers (n,).
+
+    d := |p_j - c| (the squared norm x^2 + y^2 summed as row_norms sums it, floored at 1e-12) and
+    (gx, gy) := -(p_j - c) / d_j, the negated unit offsets (c - p is -(p - c) exactly: IEEE rounding
+    is sign-symmetric). ``scratch`` is overwritten.
+    """
+    np.subtract(cx, px, out=gx)
+    np.subtract(cy, py, out=gy)
+    np.multiply(gx, gx, out=d)
+    np.multiply(gy, gy, out=scratch)
+    np.add(d, scratch, out=d)
+    np.sqrt(d, out=d)
+    np.maximum(d, 1e-12, out=d)
+    np.divide(gx, d, out=gx)
+    np.divide(gy, d, out=gy)
+
+
 def fit_circle_known_radius(points, radius: float, initial_centre, iterations: int = 20) -> CircleFit:
     """Least-squares centre of a circle of known radius through points (n, 2) (choice for A.4).
 
@@ -132,15 +159,7 @@ def fit_circle_known_radius(points, radius: float, initial_centre, iterations: i
     rcond = _EPS * max(n, 2)
     cx, cy = centre.tolist()
     for _ in range(iterations):
-        np.subtract(cx, px, out=gx)  # c - p = -(p - c)
-        np.subtract(cy, py, out=gy)
-        np.multiply(gx, gx, out=sq)
-        np.multiply(gy, gy, out=norms)
-        np.add(sq, norms, out=norms)  # the row's squared norm, summed as row_norms does
-        np.sqrt(norms, out=norms)
-        np.maximum(norms, 1e-12, out=norms)
-        np.divide(gx, norms, out=gx)  # -(o / d)
-        np.divide(gy, norms, out=gy)
+        _linearise_distance(cx, cy, px, py, gx, gy, norms, sq)
         np.subtract(radius, norms, out=norms)  # -(d - r)
         step = _LSTSQ_KERNEL(jacobian, distance, rcond, signature="ddd->ddid")[0][:, 0]
         centre += step
@@ -243,15 +262,7 @@ def fit_circle_free_radius(
     cx, cy, r = x.tolist()
 
     def linearise(sign: float) -> None:  # the Jacobian at x, and sign * (r - distance) into residual
-        np.subtract(cx, px, out=gx)  # -(p - c) exactly
-        np.subtract(cy, py, out=gy)
-        np.multiply(gx, gx, out=distance)
-        np.multiply(gy, gy, out=residual_flat)
-        np.add(distance, residual_flat, out=distance)  # the row's squared norm, as row_norms sums it
-        np.sqrt(distance, out=distance)
-        np.maximum(distance, 1e-12, out=distance)
-        np.divide(gx, distance, out=gx)  # -(o / d); the last column stays -1
-        np.divide(gy, distance, out=gy)
+        _linearise_distance(cx, cy, px, py, gx, gy, distance, residual_flat)  # the last column stays -1
         if sign > 0.0:
             np.subtract(x[2], distance, out=residual_flat)  # -(distance - r), exactly
         else:
