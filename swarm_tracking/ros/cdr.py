@@ -82,6 +82,8 @@ def clock(stamp_ns: int) -> bytes:
 
 
 _SCAN_FIELDS = struct.Struct("<7f")
+_U32 = struct.Struct("<I")
+_U32X2 = struct.Struct("<II")
 
 
 def laser_scan(ranges: np.ndarray, stamp_ns: int, frame_id: str, range_min, range_max, scan_time) -> bytes:
@@ -112,10 +114,10 @@ def image_rgb8(pixels: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
     height, width = int(pixels.shape[0]), int(pixels.shape[1])
     w = Writer()
     w.header(stamp_ns, frame_id)
-    w.pack(struct.Struct("<II"), height, width)
+    w.pack(_U32X2, height, width)
     w.string("rgb8")
     w.raw(b"\x00")  # is_bigendian
-    w.pack(struct.Struct("<I"), width * 3)
+    w.pack(_U32, width * 3)
     w.array(np.ascontiguousarray(pixels, np.uint8).ravel(), "u1")
     return w.bytes()
 
@@ -150,12 +152,6 @@ def pose_array(xy_yaw: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
     return w.bytes()
 
 
-_U32_IN = struct.Struct("<I")
-
-
-_U32 = struct.Struct("<I")
-
-
 def joint_state_effort(data: bytes) -> tuple[int, str, np.ndarray]:
     """(stamp ns, frame_id, effort) of a serialised sensor_msgs/JointState (the inverse of joint_state
     for what world_sim reads); ValueError if ``data`` is not one."""
@@ -167,7 +163,7 @@ def joint_state_effort(data: bytes) -> tuple[int, str, np.ndarray]:
 
     def count(pos):
         pos += -pos % 4
-        return _U32_IN.unpack_from(view, pos)[0], pos + 4
+        return _U32.unpack_from(view, pos)[0], pos + 4
 
     n, pos = count(pos)
     frame_id = bytes(view[pos : pos + n - 1]).decode() if n else ""
@@ -198,7 +194,6 @@ def joint_state_effort(data: bytes) -> tuple[int, str, np.ndarray]:
 _D3 = struct.Struct("<3d")
 _D6 = struct.Struct("<6d")
 _D7 = struct.Struct("<7d")
-_U32 = struct.Struct("<I")
 
 
 def _header_of(w: Writer, header) -> None:
@@ -294,9 +289,6 @@ def encode_tf_message(msg) -> bytes:
     return w.bytes()
 
 
-_SCAN_OBJ = struct.Struct("<7f")
-
-
 def _float32s(w: Writer, values) -> None:
     data = np.asarray(values, "<f4")
     _count(w, data.size)
@@ -309,7 +301,7 @@ def encode_laser_scan(msg) -> bytes:
     w = Writer()
     _header_of(w, msg.header)
     w.pack(
-        _SCAN_OBJ,
+        _SCAN_FIELDS,
         msg.angle_min,
         msg.angle_max,
         msg.angle_increment,
@@ -323,14 +315,11 @@ def encode_laser_scan(msg) -> bytes:
     return w.bytes()
 
 
-_FIELD_TAIL = struct.Struct("<I")
-
-
 def encode_point_cloud2(msg) -> bytes:
     """sensor_msgs/PointCloud2."""
     w = Writer()
     _header_of(w, msg.header)
-    w.pack(struct.Struct("<II"), msg.height, msg.width)
+    w.pack(_U32X2, msg.height, msg.width)
     _count(w, len(msg.fields))
     for field in msg.fields:
         w.string(field.name)
@@ -338,7 +327,7 @@ def encode_point_cloud2(msg) -> bytes:
         w.raw(struct.pack("<B", field.datatype))
         w.pack(_U32, field.count)
     w.raw(b"\x01" if msg.is_bigendian else b"\x00")
-    w.pack(struct.Struct("<II"), msg.point_step, msg.row_step)
+    w.pack(_U32X2, msg.point_step, msg.row_step)
     data = memoryview(msg.data).cast("B") if not isinstance(msg.data, list) else bytes(msg.data)
     _count(w, len(data))
     w.raw(bytes(data))
