@@ -555,14 +555,14 @@ class Driven:
             self.callbacks[relative] = sub.callback
         self.published = defaultdict(list)
         for pub in node.publishers:
-            pub.publish = self._recorder(pub.topic_name.removeprefix(f"/{NS}/"), pub.publish)
+            pub.publish = self._recorder(pub.topic_name.removeprefix(f"/{NS}/"), pub.publish, pub.msg_type)
         # each case a fresh stretch of ticks: what a failed case left pending is in the past
         self.ticks = itertools.count(1000, 100)
         self.answered = 0  # the last valid tick answered
 
-    def _recorder(self, topic, publish):
-        def record(msg):
-            self.published[topic].append(msg)
+    def _recorder(self, topic, publish, msg_type):
+        def record(msg):  # base_driver publishes serialised CDR (ros.cdr): what a receiver decodes
+            self.published[topic].append(deserialize_message(msg, msg_type) if isinstance(msg, bytes) else msg)
             publish(msg)
 
         return record

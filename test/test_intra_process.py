@@ -43,11 +43,17 @@ else:
     pub = node.create_publisher(Header, topic, RELIABLE)
     while pub.get_subscription_count() == 0:
         time.sleep(0.05)
-    time.sleep(1.0)  # the other side's poll (50 ms) sees this publisher
+    time.sleep(1.0)  # the other side's poll (LeanExecutor.REFRESH_PERIOD, 0.5 s) sees this publisher
     for i in range(count):
         pub.publish(Header(frame_id=f"outside_{i}"))
         time.sleep(0.05)
     print("sent", flush=True)
+    if role == "talk2":  # a second batch once told (a line on stdin)
+        sys.stdin.readline()
+        for i in range(count, 2 * count):
+            pub.publish(Header(frame_id=f"outside_{i}"))
+            time.sleep(0.05)
+        print("sent", flush=True)
     sys.stdin.read()
 """
 
@@ -184,4 +190,43 @@ def test_a_publish_inside_a_spin_goes_out_on_dds_at_its_end_in_order(context, ro
     assert [m.frame_id for m in got] == [f"m{i}" for i in range(20)]
     assert [line for line in out if line.startswith("got")] == [f"got m{i}" for i in range(20)]
     assert (pub.intra_delivered, pub.dds_published, pub.dds_skipped) == (20, 20, 0)
+    executor.shutdown()
+
+
+def test_a_topic_two_nodes_subscribe_is_taken_once_and_a_new_leader_repeats_nothing(context, ros_env):
+    """An outside publisher's topic subscribed by two nodes of the process (world_sim's camera_info
+    and wheels/state in a robot): one reader is taken and each message handed to both callbacks
+    (LeanExecutor._fanout_groups); the other reader stays matched, out of the wait set. Once the
+    first node is gone, the second's reader takes over without delivering again what it holds."""
+    executor = LeanExecutor(intra_process=True)
+    first, second = rclpy.create_node("fanout_first"), rclpy.create_node("fanout_second")
+    got_first: list = []
+    got_second: list = []
+    sub_first = first.create_subscription(Header, "/fanout/topic", got_first.append, RELIABLE)
+    sub_second = second.create_subscription(Header, "/fanout/topic", got_second.append, RELIABLE)
+    executor.add_node(first)
+    executor.add_node(second)
+    talker = peer(ros_env, "talk2", "/fanout/topic", count=5)
+    try:
+        spin_until(executor, lambda: len(got_second) == 5, 60.0)
+        assert talker.stdout.readline().strip() == "sent"
+        spin_for(executor, 0.5)
+        batch = [f"outside_{i}" for i in range(5)]
+        assert [m.frame_id for m in got_first] == batch and [m.frame_id for m in got_second] == batch
+        assert all(a is b for a, b in zip(got_first, got_second))  # one take, one object for both
+        assert id(sub_second) in executor._fanout_muted and id(sub_first) not in executor._fanout_muted
+        assert sub_second.get_publisher_count() == 1  # still matched: the graph is unchanged
+        executor.remove_node(first)
+        first.destroy_node()
+        spin_for(executor, 0.5)  # the second's reader holds the first batch: not delivered again
+        assert [m.frame_id for m in got_second] == batch
+        talker.stdin.write("more\n")
+        talker.stdin.flush()
+        spin_until(executor, lambda: len(got_second) >= 10, 60.0)
+        spin_for(executor, 0.5)
+    finally:
+        talker.kill()
+        talker.wait(timeout=60)
+    assert [m.frame_id for m in got_second] == [f"outside_{i}" for i in range(10)]
+    assert len(got_first) == 5
     executor.shutdown()

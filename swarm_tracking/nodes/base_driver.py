@@ -32,7 +32,7 @@ from swarm_tracking.core.base_control import WheelPid, wheel_inertia_matrix, whe
 from swarm_tracking.core.omni import OmniGeometry
 from swarm_tracking.interfaces import CMD_VEL, WHEEL_COMMAND, WHEEL_STATE
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.qos import RELIABLE
 from swarm_tracking.ros.robot_node import DropInput, RobotNode, check_frame
 
@@ -170,10 +170,9 @@ class BaseDriver(RobotNode):
             dt = 1.0 / self.params.tick_rate
         torques = self.pid.step(setpoints, speeds, dt)
         self.last_command_stamp = stamp_ns
-        if self.command_pub is not None:
-            self.command_pub.publish(
-                convert.joint_state(convert.stamp_from_ns(stamp_ns), velocity=setpoints, effort=torques)
-            )
+        if self.command_pub is not None:  # serialised by ros.cdr (the bytes of convert.joint_state, test_cdr):
+            # rclpy's conversion of a JointState object cost ~20 us more per command
+            self.command_pub.publish(cdr.joint_state(stamp_ns, convert.WHEEL_NAMES, None, setpoints, torques))
         self.ticks += 1
         if self.ticks % self.DIAGNOSTICS_EVERY == 0:
             self.publish_diagnostics(stamp_ns)

@@ -22,7 +22,7 @@ publisher, so a copy cannot be told from its sender either. Hence this module, o
   transient-local publisher always publishes (a late joiner needs its last message);
 - the DDS subscriptions of in-process subscribers stay (``ros2 topic echo``, the recorder and the
   graph audit see the graph they saw), but are kept out of the wait set while every publisher of
-  the topic is in-process (:meth:`IntraBus.refresh`, every poll of the executor, 50 ms): a copy the
+  the topic is in-process (:meth:`IntraBus.refresh`, every LeanExecutor.REFRESH_PERIOD, 0.5 s): a copy the
   recorder's subscription causes is never delivered twice. When a publisher outside the process
   appears (``ros2 topic pub``), the topic falls back to DDS delivery for everyone until it is
   gone again; at that switch the copies of earlier in-process deliveries still queued in a
@@ -107,7 +107,7 @@ class IntraPublisher:
         self.executor = None
         self._encode = cdr.encoder_for(publisher.msg_type)
         #: the publisher's matched subscriptions, as of the bus's last refresh (the executor's poll,
-        #: every LeanExecutor.SERVICES_PERIOD) or publish. Asking rmw on every publish cost ~1 % of a
+        #: every LeanExecutor.REFRESH_PERIOD) or publish. Asking rmw on every publish cost ~1 % of a
         #: robot's CPU: a publish asks only when this says nobody outside listens (a new subscriber
         #: gets every message from its match on); one that left is noticed at the next refresh
         self.matched = 0
@@ -179,6 +179,11 @@ class IntraBus:
 
     def topic(self, name: str, msg_type) -> _Topic:
         return self._topics.setdefault((name, msg_type), _Topic())
+
+    def has_publishers(self, name: str, msg_type) -> bool:
+        """Some node of this context publishes the topic through ros.intra."""
+        topic = self._topics.get((name, msg_type))
+        return topic is not None and bool(topic.publishers)
 
     def add_publisher(self, node, publisher) -> IntraPublisher:
         wrapped = IntraPublisher(self, node, publisher)

@@ -24,6 +24,7 @@ import rclpy
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import DurabilityPolicy
 from rclpy.subscription import Subscription
 from rclpy.time_source import TimeSource
 from rclpy.utilities import timeout_sec_to_nsec
@@ -89,6 +90,17 @@ class LeanExecutor(SingleThreadedExecutor):
       robot process, against ~20 subscriptions) likewise once every :attr:`SERVICES_PERIOD`
       seconds: a request waits in its queue until then (a wait is cut short to that moment), so
       ``ros2 param`` answers within that period, and a lockstep wake-up no longer walks them all.
+      Each poll costs ~0.1-0.2 ms in a robot process (56 handles added, attached to and detached
+      from Fast DDS's wait set); at 0.05 s it was polled 1.3-1.4 times per lockstep tick of the
+      7-robot swarm (issue 9, measured with thread_time around the executor's phases);
+    - the in-process bus's refresh (every publisher's matched count, every in-process topic's
+      publisher count: ~40 rmw graph queries in a robot process) once every
+      :attr:`REFRESH_PERIOD` seconds, not on every service poll (ros.intra: a publisher that
+      believes nobody outside listens asks again on each publish, so a new subscriber is served
+      from its match on; one that left, or an outside publisher that appeared, is noticed within
+      the period);
+    - the handles of the timers, guard conditions, clients and services are looked up once per
+      rebuild, not per wait (a Python property call each).
 
     - in-process delivery (ros.intra, on unless ``SWARM_INTRA_PROCESS=0`` or ``intra_process=False``):
       a message published in-process to a subscription of a node this executor spins is queued
@@ -100,14 +112,16 @@ class LeanExecutor(SingleThreadedExecutor):
 
     - /clock: every node's TimeSource subscribes it (8 in a robot process); one reader is taken
       and its message handed to every TimeSource, the others stay matched but out of the wait set
-      (with in-process delivery on; 7 takes and wake-up entries fewer per tick and robot).
+      (with in-process delivery on; 7 takes and wake-up entries fewer per tick and robot); so are
+      the other topics of an outside publisher that several nodes subscribe (:meth:`_fanout_groups`).
 
     Lockstep results do not depend on the order callbacks run in: each node joins its inputs by
     stamp (ros.robot_node.StampJoin), and the ground-truth digest test guards that.
     """
 
     EVENTS_PERIOD = 0.5
-    SERVICES_PERIOD = 0.05
+    SERVICES_PERIOD = 0.2
+    REFRESH_PERIOD = 0.5
     INTRA_BUDGET = 1000
 
     def __init__(self, *, context=None, intra_process: bool | None = None):
@@ -115,8 +129,12 @@ class LeanExecutor(SingleThreadedExecutor):
         self.intra_process = intra.enabled() if intra_process is None else intra_process
         self._intra_queue: deque = deque()  # (IntraSubscription, message), filled by IntraPublisher.publish
         self._muted: set[int] = set()
-        self._fanout: dict[int, list] = {}  # id(first /clock subscription) -> the other time sources' ones
+        self._fanout: dict[int, list] = {}  # id(a group's leader subscription) -> the group's others
         self._fanout_muted: set[int] = set()
+        self._fanout_key: dict[int, tuple] = {}  # id(leader) -> its group's (topic, type)
+        self._fanout_leader: dict[tuple, int] = {}  # (topic, type) -> id(its leader), kept across rebuilds
+        self._fanout_last: dict[tuple, int] = {}  # (topic, type) -> source timestamp of the last take
+        self._fanout_floor: dict[int, int] = {}  # id(new leader) -> skip its messages up to this source timestamp
         self._muted_version = -1
         self._waited_muted = None  # the muted set _wait_handles was computed for
         self._wait_handles: list = []
@@ -128,6 +146,7 @@ class LeanExecutor(SingleThreadedExecutor):
         self._thread = None
         self._next_events = 0.0
         self._next_services = 0.0
+        self._next_refresh = 0.0
         #: True while spin_once runs callbacks: an IntraPublisher then queues its DDS write in
         #: _dds_queue (publisher, message, intra_copy), written back to back at the end of the spin
         self.deferring = False
@@ -195,17 +214,27 @@ class LeanExecutor(SingleThreadedExecutor):
         self._clients = entered([c for n in nodes for c in n.clients])
         self._services = entered([v for n in nodes for v in n.services])
         self._own_guards = entered([g for g in (self._guard, self._sigint_gc) if g is not None])
+        self._timer_handles = [t.handle for t in self._timers]
+        self._guard_handles = [g.handle for g in (*self._guards, *self._own_guards)]
+        self._client_handles = [c.handle for c in self._clients]
+        self._service_handles = [v.handle for v in self._services]
         self._waitables = entered([w for n in nodes for w in n.waitables], handle=lambda w: w)
-        # /clock: every node's TimeSource subscribes it (8 in a robot process). The first one's
-        # reader is taken and its message handed to the others' callbacks; theirs stay matched (the
-        # graph is unchanged) but out of the wait set. /clock keeps only its newest message
-        # (depth 1), so a new first (the old one destroyed) delivers at most that again.
+        # one reader per topic subscribed several times (/clock, world_sim's camera_info and
+        # wheels/state: _fanout_groups); the others' callbacks get the leader's message
         self._fanout: dict[int, list] = {}
         self._fanout_muted: set[int] = set()
-        clock_subs = [s for s in self._subs if _is_time_source(s)] if self.intra_process else []
-        if len(clock_subs) > 1:
-            self._fanout[id(clock_subs[0])] = clock_subs[1:]
-            self._fanout_muted = {id(s) for s in clock_subs[1:]}
+        self._fanout_key: dict[int, tuple] = {}
+        for key, group in self._fanout_groups().items():
+            leader = group[0]
+            if len(group) > 1:
+                self._fanout[id(leader)] = group[1:]
+                self._fanout_muted.update(id(s) for s in group[1:])
+                self._fanout_key[id(leader)] = key
+            if self._fanout_leader.get(key, id(leader)) != id(leader) and key in self._fanout_last:
+                # a new leader (the old one destroyed): its reader still holds what the old one
+                # delivered to the group; those are skipped by their source timestamp
+                self._fanout_floor[id(leader)] = self._fanout_last[key]
+            self._fanout_leader[key] = id(leader)
         self._muted_version = -1  # recompute the skipped subscriptions
         self._waited_muted = None
         self._sub_position = {sub.handle.pointer: i for i, sub in enumerate(self._subs)}
@@ -228,6 +257,42 @@ class LeanExecutor(SingleThreadedExecutor):
             self._context.handle,
         )
         self._held, self._dirty = stack, False
+
+    def _fanout_groups(self) -> dict[tuple, list]:
+        """Subscriptions of one topic read by one reader, the others muted (with in-process delivery on).
+
+        - /clock: every node's TimeSource subscribes it (8 in a robot process);
+        - a topic of an outside publisher subscribed by several nodes of this process with the
+          same type and QoS, message-only, volatile and not raw: world_sim's ``camera/camera_info``
+          (camera, hybrid_servo) and ``wheels/state`` (base_driver, nekf_estimator). A take costs
+          ~90 us of a robot process's CPU under the 7-robot lockstep load (the copy out of
+          shared memory, deserialisation, the message object), two of its seven takes a tick.
+          Topics with a publisher in this process are left to ros.intra (its mode switches drain
+          every reader).
+
+        The first subscription (creation order) is the leader: its reader is taken and each message
+        handed to every callback of the group in that order; the others stay matched (the graph is
+        unchanged) but out of the wait set. Their readers keep the last ``depth`` messages, unread.
+        """
+        if not self.intra_process:
+            return {}
+        bus = intra.bus_of(self._context)
+        groups: dict[tuple, list] = {}
+        for sub in self._subs:
+            if _is_time_source(sub):
+                groups.setdefault(("/clock", "time_source"), []).append(sub)
+                continue
+            if (
+                sub.raw
+                or sub._callback_type is not Subscription.CallbackType.MessageOnly
+                or sub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                or bus.has_publishers(sub.topic_name, sub.msg_type)
+            ):
+                continue
+            group = groups.setdefault((sub.topic_name, sub.msg_type), [])
+            if not group or group[0].qos_profile == sub.qos_profile:
+                group.append(sub)
+        return groups  # a group of one: its reader may have been a muted one (a new leader)
 
     # ------------------------------------------------------------------ spinning
     def spin_once(self, timeout_sec: float | None = None) -> None:
@@ -266,7 +331,8 @@ class LeanExecutor(SingleThreadedExecutor):
         with_services = now >= self._next_services
         bus = intra.bus_of(self._context) if self.intra_process else None
         if bus is not None:
-            if with_services:
+            if now >= self._next_refresh or bus.stale:  # stale: an entity came or went, recompute at once
+                self._next_refresh = now + self.REFRESH_PERIOD
                 bus.refresh()  # an outside publisher may have appeared on a topic delivered here
             if bus.version != self._muted_version:
                 self._muted, self._muted_version = bus.muted() | self._fanout_muted, bus.version
@@ -279,18 +345,16 @@ class LeanExecutor(SingleThreadedExecutor):
         ws.clear_entities()
         for handle in self._wait_handles:
             ws.add_subscription(handle)
-        for tmr in self._timers:
-            ws.add_timer(tmr.handle)
-        for gc in self._guards:
-            ws.add_guard_condition(gc.handle)
-        for gc in self._own_guards:
-            ws.add_guard_condition(gc.handle)
-        for cli in self._clients:
-            ws.add_client(cli.handle)
+        for handle in self._timer_handles:
+            ws.add_timer(handle)
+        for handle in self._guard_handles:
+            ws.add_guard_condition(handle)
+        for handle in self._client_handles:
+            ws.add_client(handle)
         if with_services:
             self._next_services = now + self.SERVICES_PERIOD
-            for srv in self._services:
-                ws.add_service(srv.handle)
+            for handle in self._service_handles:
+                ws.add_service(handle)
         elif self._services and (timeout_sec is None or timeout_sec < 0 or now + timeout_sec > self._next_services):
             timeout_sec = max(self._next_services - now, 0.0)  # wake up for the next service check
         with_events = now >= self._next_events
@@ -358,9 +422,17 @@ class LeanExecutor(SingleThreadedExecutor):
             return
         if msg_info is None:
             return
+        if self._fanout_floor:
+            floor = self._fanout_floor.get(id(sub))
+            if floor is not None:
+                if msg_info[1]["source_timestamp"] <= floor:  # the group got it from the old leader
+                    return
+                del self._fanout_floor[id(sub)]
+        fanout = self._fanout.get(id(sub))
+        if fanout:
+            self._fanout_last[self._fanout_key[id(sub)]] = msg_info[1]["source_timestamp"]
         args = (msg_info[0],) if sub._callback_type is Subscription.CallbackType.MessageOnly else msg_info
         result = sub.callback(*args)
-        fanout = self._fanout.get(id(sub))
         if fanout:
             for other in fanout:
                 other.callback(msg_info[0])
