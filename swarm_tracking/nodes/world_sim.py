@@ -262,9 +262,11 @@ class WorldSim(Node):
         message objects; nothing in this process receives them)."""
         now = self.time_ns
         stamp = convert.stamp_from_ns(now)
+        # sensed before /clock goes out: the robots, woken by /clock, find their sensors of the tick
+        # right behind it rather than a render later (fewer wake-ups per robot and tick, issue 9)
+        frame = self.world.sense()
         self.clock_pub.publish(cdr.clock(now))
         sc = self.scenario
-        frame = self.world.sense()
         for i in range(self.world.robot_count):
             ns = robot_namespace(i)
             self.sweep_pubs[i].publish(
