@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_tracking.core.camera_render import add_pixel_noise
-from swarm_tracking.core.observation import fits
+from swarm_tracking.core.observation import fits, recognition
 from swarm_tracking.core.observation.measurement import IrMeasurement, cell_angles, next_cells, previous_cells
 
 # --------------------------------------------------------------------------- the reference forms
@@ -207,6 +207,40 @@ def test_disc_contradictions_match_the_reference(seed, cells, radius, with_segme
         segment = (start + np.arange(length)) % cells
     got = fits.disc_contradictions(centre, radius, measurement, 0.03, 2.5, segment)
     assert got == reference_disc_contradictions(centre, radius, measurement, 0.03, 2.5, segment)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(6, 40), st.sampled_from([90, 180, 360]), st.booleans())
+def test_split_chords_decide_as_chord_between(seed, cells, sweep_cells, near_diameter):
+    rng = np.random.default_rng(seed)
+    run = (int(rng.integers(0, sweep_cells)) + np.arange(cells)) % sweep_cells
+    distances, angles = rng.uniform(0.05, 2.5, cells), cell_angles(sweep_cells)[run]
+    diameter = 0.42
+    if near_diameter:  # prefixes whose chord is the diameter to the last bits: the guard's recomputation decides
+        for stop in range(3, cells - 2, 2):
+            distances[stop - 1] = distances[0]
+            diameter = fits.chord_between(distances[0], distances[stop - 1], angles[0], angles[stop - 1])
+    left, right = recognition._chords_within(distances, angles, distances.tolist(), angles.tolist(), 3, cells, diameter)
+    js = range(3, cells - 3 + 1)
+    chord = fits.chord_between
+    assert left == [not chord(distances[0], distances[j - 1], angles[0], angles[j - 1]) > diameter for j in js]
+    assert right == [not chord(distances[j], distances[-1], angles[j], angles[-1]) > diameter for j in js]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([36, 90, 180, 360]), st.integers(1, 120))
+def test_run_middle_is_the_central_cell(seed, sweep_cells, cells):
+    rng = np.random.default_rng(seed)
+    cells = min(cells, sweep_cells)
+    run = (int(rng.integers(0, sweep_cells)) + np.arange(cells)) % sweep_cells
+    measurement = IrMeasurement(np.ones(sweep_cells), cell_angles(sweep_cells), np.ones(sweep_cells, bool))
+    middle = fits.run_middle(run, measurement)
+    if cells % 2 and 4 * cells <= sweep_cells:
+        assert middle == fits.central_cell(measurement.angles[run]) == cells // 2
+    else:
+        assert middle is None
+    shifted = IrMeasurement(measurement.distances, measurement.angles + 1e-3, measurement.valid)
+    assert fits.run_middle(run, shifted) is None  # not the uniform cell angles: computed
 
 
 @settings(max_examples=50, deadline=None)

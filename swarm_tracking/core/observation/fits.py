@@ -104,30 +104,22 @@ def fit_line(points) -> LineFit:
 
 
 def _linearise_distance(
-    cx: float,
-    cy: float,
-    px: np.ndarray,
-    py: np.ndarray,
-    gx: np.ndarray,
-    gy: np.ndarray,
-    d: np.ndarray,
-    scratch: np.ndarray,
+    centre_column: np.ndarray, columns: np.ndarray, g: np.ndarray, d: np.ndarray, sq: np.ndarray
 ) -> None:
-    """The circle fits' Gauss-Newton linearisation of d_j = |p_j - c| at c = (cx, cy), into buffers (n,).
+    """The circle fits' Gauss-Newton linearisation of d_j = |p_j - c| at c, into buffers.
 
-    d := |p_j - c| (the squared norm x^2 + y^2 summed as row_norms sums it, floored at 1e-12) and
-    (gx, gy) := -(p_j - c) / d_j, the negated unit offsets (c - p is -(p - c) exactly: IEEE rounding
-    is sign-symmetric). ``scratch`` is overwritten.
+    ``centre_column`` (2, 1) c, ``columns`` (2, n) the points' x and y rows; d (n,) := |p_j - c|
+    (the squared norm x^2 + y^2 summed as row_norms sums it, floored at 1e-12) and g (2, n) :=
+    -(p_j - c) / d_j, the negated unit offsets (c - p is -(p - c) exactly: IEEE rounding is
+    sign-symmetric). ``sq`` (2, n) is overwritten. Speed (issue 9): six numpy calls on both
+    coordinates at once (nine on one coordinate at a time before), the same operation on every element.
     """
-    np.subtract(cx, px, out=gx)
-    np.subtract(cy, py, out=gy)
-    np.multiply(gx, gx, out=d)
-    np.multiply(gy, gy, out=scratch)
-    np.add(d, scratch, out=d)
+    np.subtract(centre_column, columns, out=g)
+    np.multiply(g, g, out=sq)
+    np.add(sq[0], sq[1], out=d)
     np.sqrt(d, out=d)
     np.maximum(d, 1e-12, out=d)
-    np.divide(gx, d, out=gx)
-    np.divide(gy, d, out=gy)
+    np.divide(g, d, out=g)
 
 
 def fit_circle_known_radius(points, radius: float, initial_centre, iterations: int = 20) -> CircleFit:
@@ -140,7 +132,7 @@ def fit_circle_known_radius(points, radius: float, initial_centre, iterations: i
     it explains (a circle seen from inside is not a robot).
 
     Speed (issue 9): the same float operations as the plain form (offset, norm, -offset / norm,
-    lstsq, centre += step), on contiguous coordinate columns with fewer numpy calls: the negated
+    lstsq, centre += step), on the points' coordinate rows (2, n) with fewer numpy calls: the negated
     offset c - p is -(p - c) exactly (IEEE rounding is sign-symmetric), so -offset / norm is one
     division, and its squares are the same; a row's squared norm is x^2 + y^2, the sum row_norms
     takes; the lstsq kernel is called on the buffers directly (a column-major Jacobian holds the
@@ -151,24 +143,31 @@ def fit_circle_known_radius(points, radius: float, initial_centre, iterations: i
     n = len(points)
     if _LSTSQ_KERNEL is None or n == 0:
         return _fit_circle_known_radius_plain(points, radius, centre, iterations)
-    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    columns = np.ascontiguousarray(points.T)
     buffers = np.empty((5, n))
-    gx, gy, sq, distance = buffers[0], buffers[1], buffers[2], buffers[3:4].T  # distance: (n, 1), the lstsq rhs
-    norms = buffers[3]
-    jacobian = buffers[:2].T  # (n, 2), columns gx, gy
+    g, sq, norms = buffers[:2], buffers[2:4], buffers[4]
+    distance = buffers[4:5].T  # (n, 1), the lstsq rhs
+    jacobian = g.T  # (n, 2), columns gx, gy
+    centre_column = centre[:, None]
     rcond = _EPS * max(n, 2)
-    cx, cy = centre.tolist()
+    kernel = _LSTSQ_KERNEL
     for _ in range(iterations):
-        _linearise_distance(cx, cy, px, py, gx, gy, norms, sq)
+        _linearise_distance(centre_column, columns, g, norms, sq)
         np.subtract(radius, norms, out=norms)  # -(d - r)
-        step = _LSTSQ_KERNEL(jacobian, distance, rcond, signature="ddd->ddid")[0][:, 0]
+        step = kernel(jacobian, distance, rcond, signature="ddd->ddid")[0][:, 0]
         centre += step
-        cx, cy = centre.tolist()
         if math.sqrt(float(step.dot(step))) < 1e-7:
             break
-    residual = row_norms(points - centre) - radius
+    # residual |p - c| - r, and |p|: squares of the coordinate rows summed x^2 + y^2 as row_norms does
+    np.subtract(columns, centre_column, out=g)
+    np.multiply(g, g, out=sq)
+    np.add(sq[0], sq[1], out=norms)
+    residual = np.sqrt(norms, out=norms)
+    residual -= radius
     rms = math.sqrt(float(np.add.reduce(residual * residual) / n))  # np.mean(residual**2)
-    if vector_norm(centre) <= row_norms(points).min() or not math.isfinite(rms):
+    np.multiply(columns, columns, out=sq)
+    np.add(sq[0], sq[1], out=norms)
+    if vector_norm(centre) <= math.sqrt(float(norms.min())) or not math.isfinite(rms):
         rms = np.inf
     return CircleFit(centre, rms)
 
@@ -251,18 +250,19 @@ def fit_circle_free_radius(
     x = np.empty(3)
     x[:2] = np.asarray(initial_centre, dtype=float).reshape(2)
     x[2] = float(initial_radius)
-    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    columns = np.ascontiguousarray(points.T)
     buffers = np.empty((5, n))
     buffers[2] = -1.0
-    gx, gy, distance, residual = buffers[0], buffers[1], buffers[3], buffers[4:5].T  # residual: (n, 1), the rhs
+    g, distance, residual = buffers[:2], buffers[3], buffers[4:5].T  # residual: (n, 1), the rhs
     residual_flat = buffers[4]
+    sq = np.empty((2, n))
     jacobian = buffers[:3].T  # (n, 3), columns gx, gy, -1
     kernel = _LSTSQ_KERNEL
     rcond = _EPS * max(n, 3)
-    cx, cy, r = x.tolist()
+    centre_column = x[:2, None]
 
     def linearise(sign: float) -> None:  # the Jacobian at x, and sign * (r - distance) into residual
-        _linearise_distance(cx, cy, px, py, gx, gy, distance, residual_flat)  # the last column stays -1
+        _linearise_distance(centre_column, columns, g, distance, sq)  # the last column stays -1
         if sign > 0.0:
             np.subtract(x[2], distance, out=residual_flat)  # -(distance - r), exactly
         else:
@@ -309,9 +309,26 @@ def central_cell(angles) -> int:
     return int(np.argmin(np.abs(wrap_angle_unit_circle(angles - mean))))
 
 
-def paper_centre(distances, angles, radius: float) -> np.ndarray:
-    """A.4 robot centre: (c_dis + rho) (cos c_ang, sin c_ang), c_ang the central cell's angle."""
-    c = central_cell(angles)
+def run_middle(cells: np.ndarray, measurement: IrMeasurement) -> int | None:
+    """:func:`central_cell` of the cells' angles, when it is known without computing it, else None.
+
+    Speed (issue 9), exact: for an odd number n of consecutive cells (mod K) of the uniform cell
+    angles (:func:`~swarm_tracking.core.observation.measurement.cell_angles`), n <= K / 4, the
+    circular mean is the middle cell's angle up to rounding (the angles are symmetric about it,
+    and their cosines about it sum to more than 0), and every other cell is at least one cell
+    spacing from it: the argmin is the middle cell n // 2, with no tie to break. (An even n has
+    two cells equally near the mean and needs the rounding of central_cell.)
+    """
+    n, k = len(cells), measurement.cells
+    if n % 2 == 0 or 4 * n > k or not measurement.uniform_angles or (int(cells[-1]) - int(cells[0])) % k != n - 1:
+        return None
+    return n // 2
+
+
+def paper_centre(distances, angles, radius: float, middle: int | None = None) -> np.ndarray:
+    """A.4 robot centre: (c_dis + rho) (cos c_ang, sin c_ang), c_ang the central cell's angle
+    (``middle``: that cell's position when known, :func:`run_middle`)."""
+    c = central_cell(angles) if middle is None else middle
     angle = angles[c]
     reach = float(distances[c]) + radius
     return np.array([reach * np.cos(angle), reach * np.sin(angle)])  # the same products, one array

@@ -43,6 +43,11 @@ class IrMeasurement:
         return len(self.distances)
 
     @cached_property
+    def uniform_angles(self) -> bool:
+        """True if the angles are :func:`cell_angles` (K,) themselves (computed once; A.4's central cell uses it)."""
+        return bool(np.array_equal(self.angles, cell_angles(len(self.angles))))
+
+    @cached_property
     def rays(self) -> np.ndarray:
         """Unit direction (K, 2) of every cell (computed once: the visibility checks of A.4 use it per disc)."""
         return np.column_stack([np.cos(self.angles), np.sin(self.angles)])

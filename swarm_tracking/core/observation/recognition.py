@@ -23,6 +23,7 @@ from swarm_tracking.core.observation.fits import (
     fit_line,
     paper_centre,
     row_norms,
+    run_middle,
     vector_norm,
 )
 from swarm_tracking.core.observation.measurement import IrMeasurement
@@ -58,13 +59,13 @@ class Segment:
     rms: float = float("inf")
 
 
-def _fits(points, distances, angles, params: ObservationParams):
-    """(chord, line fit, circle fit or None when the chord rules a single robot out)."""
+def _fits(points, distances, angles, params: ObservationParams, middle: int | None = None):
+    """(chord, line fit, circle fit or None when the chord rules a single robot out); ``middle``: run_middle."""
     chord = chord_length(distances, angles)
     line = fit_line(points)
     circle = None
     if chord <= 2.0 * params.robot_radius + params.chord_tolerance:
-        start = paper_centre(distances, angles, params.robot_radius)
+        start = paper_centre(distances, angles, params.robot_radius, middle)
         circle = fit_circle_known_radius(points, params.robot_radius, start)
     return chord, line, circle
 
@@ -89,7 +90,7 @@ def classify_segment(cells, measurement: IrMeasurement, params: ObservationParam
         return Segment(cells, "unknown")
     distances, angles = measurement.distances[cells], measurement.angles[cells]
     points = measurement.points[cells]
-    chord, line, circle = _fits(points, distances, angles, params)
+    chord, line, circle = _fits(points, distances, angles, params, run_middle(cells, measurement))
     line_ok = line.rms <= params.fit_tolerance
     circle_ok = circle is not None and circle.rms <= params.fit_tolerance
     if circle_ok:
@@ -166,6 +167,38 @@ def _prefix_line_sse(points: np.ndarray) -> np.ndarray:
     return n * np.maximum(smallest, 0.0)
 
 
+#: A chord this close to the diameter (m) is decided by :func:`chord_between` itself; farther, the array form decides.
+_CHORD_GUARD = 1e-9
+
+
+def _chords_within(
+    distances: np.ndarray, angles: np.ndarray, d_list: list, a_list: list, m: int, n: int, diameter: float
+) -> tuple[list[bool], list[bool]]:
+    """Whether chord_between(cells[:j]) and chord_between(cells[j:]) are <= diameter, for j = m..n-m.
+
+    Speed (issue 9), exact: the chords of all prefixes and suffixes in a few array operations
+    (law of cosines, as chord_between); they differ from chord_between's floats by a few ulp at
+    most (numpy's square and cos on arrays against pow and cos on one value), so only a chord
+    within _CHORD_GUARD of the diameter is recomputed by chord_between, and every decision is the
+    same as chord_between's.
+    """
+    j = np.arange(m, n - m + 1)
+    d0, d_end, a0, a_end = distances[0], distances[n - 1], angles[0], angles[n - 1]
+    left_far, right_near = distances[j - 1], distances[j]
+    left = np.sqrt(np.maximum(d0 * d0 + left_far * left_far - 2.0 * d0 * left_far * np.cos(angles[j - 1] - a0), 0.0))
+    right = np.sqrt(
+        np.maximum(right_near * right_near + d_end * d_end - 2.0 * right_near * d_end * np.cos(a_end - angles[j]), 0.0)
+    )
+    left_may, right_may = (~(left > diameter)).tolist(), (~(right > diameter)).tolist()  # NaN: may, as there
+    for i in np.flatnonzero(np.abs(left - diameter) <= _CHORD_GUARD).tolist():
+        stop = m + i
+        left_may[i] = not chord_between(d_list[0], d_list[stop - 1], a_list[0], a_list[stop - 1]) > diameter
+    for i in np.flatnonzero(np.abs(right - diameter) <= _CHORD_GUARD).tolist():
+        start = m + i
+        right_may[i] = not chord_between(d_list[start], d_list[n - 1], a_list[start], a_list[n - 1]) > diameter
+    return left_may, right_may
+
+
 def _best_split(cells: np.ndarray, measurement: IrMeasurement, params: ObservationParams) -> int:
     """Split position j (left = cells[:j]) minimising the two parts' best single-model SSE.
 
@@ -180,18 +213,19 @@ def _best_split(cells: np.ndarray, measurement: IrMeasurement, params: Observati
     diameter = 2.0 * params.robot_radius + params.chord_tolerance
     # Python floats of the end cells (speed, issue 9): the chords come out the same (chord_between)
     d_list, a_list = distances.tolist(), angles.tolist()
+    # which parts may be one robot (chord <= diameter): cells[:j] for j = m..n-m, cells[j:] likewise
+    left_may, right_may = _chords_within(distances, angles, d_list, a_list, m, n, diameter)
 
     def circle_sse(start: int, stop: int) -> float:
-        if chord_between(d_list[start], d_list[stop - 1], a_list[start], a_list[stop - 1]) > diameter:
-            return np.inf
         p, d, a = points[start:stop], distances[start:stop], angles[start:stop]
-        fit = fit_circle_known_radius(p, params.robot_radius, paper_centre(d, a, params.robot_radius), iterations=10)
+        centre = paper_centre(d, a, params.robot_radius, run_middle(cells[start:stop], measurement))
+        fit = fit_circle_known_radius(p, params.robot_radius, centre, iterations=10)
         return len(p) * fit.rms**2
 
     best_j, best_cost = m, np.inf
     for j in range(m, n - m + 1):
-        left = min(left_line[j - 1], circle_sse(0, j))
-        right = min(right_line[j], circle_sse(j, n))
+        left = min(left_line[j - 1], circle_sse(0, j)) if left_may[j - m] else left_line[j - 1]
+        right = min(right_line[j], circle_sse(j, n)) if right_may[j - m] else right_line[j]
         if left + right < best_cost:
             best_j, best_cost = j, left + right
     return best_j
