@@ -223,7 +223,14 @@ def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
     ``ground_truth_sha256``: world_sim's digest of the same ticks (core.run_summary.GroundTruthDigest
     over the ground truth of every tick's stamp, then the final state), which a lockstep run of the
     graph for ``ticks`` ticks must reproduce. ``per_tick``: also ``robots`` (ticks + 1, N, 3) and
-    ``targets`` (ticks + 1, M, 3), the ground truth at each stamp, as a bag's /world/robots has it."""
+    ``targets`` (ticks + 1, M, 3), the ground truth at each stamp, as a bag's /world/robots has it
+    (a robot added mid-run NaN before it enters), ``min_clearances`` (ticks, 3) after each step (world_sim's
+    MinClearance order), the stepped ``world`` (its contact counters), ``fault_applied_tick`` per scenario
+    fault and ``dead_ns`` (killed robot -> simulated ns of its death), what world_sim's summary says.
+
+    The scenario's faults (kill, freeze, add, ...) are applied as world_sim applies them: ``World.begin_tick``
+    before the tick's sensors, a killed or frozen robot's torques masked by ``World.step``, an added robot's
+    chain started at its tick (test/test_floor_matches_graph.py checks the kill and the freeze bit for bit)."""
     world = World.from_scenario(scenario)
     robots = [FloorRobot(scenario, world.camera) for _ in range(world.robot_count)]
     dt = 1.0 / float(scenario.tick_rate)
@@ -234,9 +241,21 @@ def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
     digest = hashlib.sha256()
     truth = GroundTruthDigest()
     truth_robots, truth_targets = [], []
+    applied: list[int | None] = [None] * len(scenario.faults)
+    dead_ns: dict[int, int] = {}
+    gaps = []
     wall = time.monotonic()
     tick_ns = round(1e9 * dt)
     for tick in range(ticks):
+        if world.faults is not None:  # as world_sim.apply_faults, before the tick's sensors
+            for index in world.begin_tick(tick):
+                applied[index] = tick
+                if scenario.faults[index].kind == "kill":  # the barrier's kill: dead from this tick
+                    for r in scenario.faults[index].robot_indices:
+                        dead_ns.setdefault(r, tick * tick_ns)
+            while len(robots) < world.robot_count:  # an add fault: the new robot's nodes start now
+                robots.append(FloorRobot(scenario, world.camera))
+                torques = np.vstack([torques, np.zeros((1, 3))])
         robots_gt, targets_gt = ground_truth(world)  # world_sim publishes it with the tick's sensors
         truth.update(robots_gt, targets_gt)
         if per_tick:
@@ -253,6 +272,8 @@ def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
         world.step(torques, dt, int(scenario.physics_substeps))
         t3 = time.process_time()
         world_s += (t1 - t0) + (t3 - t2)
+        if per_tick:
+            gaps.append(world.min_clearances())
         digest.update(world.poses().tobytes())
         digest.update(torques.tobytes())
         robots_s += t2 - t1
@@ -261,7 +282,14 @@ def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
     n = world.robot_count
     extra = {}
     if per_tick:
-        extra = {"robots": np.array([*truth_robots, robots_gt]), "targets": np.array([*truth_targets, targets_gt])}
+        extra = {
+            "robots": _padded([*truth_robots, robots_gt]),
+            "targets": np.array([*truth_targets, targets_gt]),
+            "min_clearances": np.array(gaps).reshape(-1, 3),
+            "world": world,
+            "fault_applied_tick": applied,
+            "dead_ns": dead_ns,
+        }
     return {
         "ticks": ticks,
         "wall_s": time.monotonic() - wall,
@@ -273,6 +301,13 @@ def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
         "node_ms": {node: 1e3 * sum(r.stage_s[node] for r in robots) / ticks / n for node in NODES},
         **extra,
     }
+
+
+def _padded(poses: list[np.ndarray]) -> np.ndarray:
+    """(T, N, 3) of per-tick (N_t, 3) poses, a robot added mid-run NaN before it enters (as the
+    report reads a bag's /world/robots)."""
+    width = max(len(p) for p in poses)
+    return np.array([np.vstack([p, np.full((width - len(p), 3), np.nan)]) for p in poses]).reshape(len(poses), -1, 3)
 
 
 def main() -> None:
