@@ -20,8 +20,14 @@ Per run:
 ``--reduced`` runs the CI version (test/test_fault_recovery.py): 5 robots in a 2.2 m box, robot_2
 killed (or frozen) at 12 s, 30 s in all. Targets (issue 11): recovery below 0.10 within 30 s, no contact.
 
-    .venv/bin/python bench/bench_faults.py [--only kill freeze] [--seed 1] [--reduced] [--out DIR] [--keep]
-        [--measure-only]
+``--floor`` steps each run on the floor instead of the graph (bench/floor_report.py: the same world and
+the same eight nodes' core work in one process, bit for bit with the graph, faults included: the
+reduced kill and freeze runs of seed 1 have the graph's ground-truth digest, and test/test_faults_launch.py
+checks a kill, a freeze and an add) and judges it by the same report sections (test/test_fault_recovery.py);
+no processes, no bag, no late ticks to count (0), wall_s is the floor's.
+
+    .venv/bin/python bench/bench_faults.py [--only kill freeze] [--seed 1] [--reduced] [--floor] [--out DIR]
+        [--keep] [--measure-only]
 
 Prints a table, and as the very last line one JSON object:
 ``{"kill": {"recovery_s", "contacts", "converged_s", ...}, "freeze": {...}}``.
@@ -41,6 +47,7 @@ from pathlib import Path
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 SCENARIOS = {"kill": ROOT / "config" / "faults_kill.yaml", "freeze": ROOT / "config" / "faults_freeze.yaml"}
 #: the CI version: fewer robots, one fault, a shorter run (test/test_fault_recovery.py)
 #: (a smaller placement box keeps the density of the 12-robot scenario: 5 robots in 2.2 m x 2.2 m; measured
@@ -97,15 +104,34 @@ def run_one(kind: str, out: Path, seed: int, reduced: bool, extra: list[str]) ->
     return {**measure(bag), "wall_s": round(wall, 1)}
 
 
+def floor_one(kind: str, out: Path, seed: int, reduced: bool) -> dict:
+    """One run of ``kind`` on the floor (module docstring), judged as :func:`measure` judges a graph run."""
+    from floor_report import floor_report
+
+    from swarm_tracking.core.scenario import load_scenario
+
+    run_dir = out / kind
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    scenario = load_scenario(str(scenario_file(kind, reduced, out)), {"seed": seed})
+    started = time.perf_counter()
+    report, summary = floor_report(scenario, int(round(scenario.duration * scenario.tick_rate)), run_dir)
+    return {**figures(report, summary), "wall_s": round(time.perf_counter() - started, 1)}
+
+
 def measure(bag: Path) -> dict:
     """The figures of a finished run directory (its bag, summary.json, scenario.yaml)."""
     from swarm_tracking.report.cli import make_report
 
     report = make_report(bag, plots=True)
-    summary = json.loads((bag / "summary.json").read_text())
+    return figures(report, json.loads((bag / "summary.json").read_text()))
+
+
+def figures(report: dict, summary: dict) -> dict:
+    """The figures of a run from its report and world_sim's summary (module docstring)."""
     events = report["faults"]["events"]
     if not events:
-        raise RuntimeError(f"{bag}: the report found no fault ({report['faults']['source']})")
+        raise RuntimeError(f"{report.get('bag')}: the report found no fault ({report['faults']['source']})")
     fault = events[0]
     robots = summary.get("robots") or []
     contacts = {"robot_robot": 0, "robot_wall": 0, "robot_target": 0}
@@ -138,7 +164,7 @@ def measure(bag: Path) -> dict:
         "late_ticks": sum(int(r.get("late_ticks") or 0) for r in robots),
         "dead_robots": summary.get("dead_robots"),
         "real_time_factor": summary.get("real_time_factor"),
-        "report": str(Path(report["out"])),
+        "report": str(Path(report["out"])) if "out" in report else None,
     }
 
 
@@ -151,6 +177,7 @@ def main(argv=None) -> int:
     p.add_argument("--only", nargs="+", choices=sorted(SCENARIOS), default=["kill", "freeze"])
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--reduced", action="store_true", help="the CI version: 5 robots, one fault at 12 s, 30 s")
+    p.add_argument("--floor", action="store_true", help="step the runs on the floor (bench/floor_report.py)")
     p.add_argument("--out", default=None, help="run directories (default: a temporary directory, removed)")
     p.add_argument("--keep", action="store_true", help="keep the temporary run directories")
     p.add_argument("--set", action="append", default=[], help="KEY=VALUE passed to swarm_launch --set")
@@ -168,6 +195,8 @@ def main(argv=None) -> int:
         for kind in options.only:
             if options.measure_only:
                 results[kind] = {**measure(out / kind), "wall_s": 0.0}
+            elif options.floor:
+                results[kind] = floor_one(kind, out, options.seed, options.reduced)
             else:
                 results[kind] = run_one(kind, out, options.seed, options.reduced, extra)
     finally:

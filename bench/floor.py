@@ -230,7 +230,8 @@ def run_floor(scenario: Scenario, ticks: int, per_tick: bool = False) -> dict:
 
     The scenario's faults (kill, freeze, add, ...) are applied as world_sim applies them: ``World.begin_tick``
     before the tick's sensors, a killed or frozen robot's torques masked by ``World.step``, an added robot's
-    chain started at its tick (test/test_floor_matches_graph.py checks the kill and the freeze bit for bit)."""
+    chain started at its tick (test/test_fault_recovery.py checks a kill and a freeze against the graph bit for
+    bit)."""
     world = World.from_scenario(scenario)
     robots = [FloorRobot(scenario, world.camera) for _ in range(world.robot_count)]
     dt = 1.0 / float(scenario.tick_rate)

@@ -46,6 +46,11 @@ from swarm_tracking.report.load import Run  # noqa: E402
 SOURCE = "bench/floor.py (the floor: no bag)"
 
 
+def robot_name(index: int) -> str:
+    """A robot's name in world_sim's summary: its namespace without the leading slash."""
+    return robot_namespace(index).lstrip("/")
+
+
 def floor_run(scenario: Scenario, ticks: int, out: Path) -> tuple[Run, dict]:
     """Step the floor ``ticks`` ticks; write ``out``/summary.json (world_sim's shape) and
     ``out``/scenario.yaml; return the ground truth as the report's :class:`Run` and the summary."""
@@ -71,7 +76,7 @@ def floor_run(scenario: Scenario, ticks: int, out: Path) -> tuple[Run, dict]:
         "min_clearance": clear.as_dict(),
         "robots": [
             robot_entry(
-                robot_namespace(i),
+                robot_name(i),
                 world.poses()[i],
                 world.distance_travelled[i],
                 (world.contacts.robot_robot[i], world.contacts.robot_wall[i], world.contacts.robot_target[i]),
@@ -85,7 +90,7 @@ def floor_run(scenario: Scenario, ticks: int, out: Path) -> tuple[Run, dict]:
         "faults": [
             {**fault.to_dict(), "applied_tick": tick} for fault, tick in zip(scenario.faults, r["fault_applied_tick"])
         ],
-        "dead_robots": {robot_namespace(i): t_ns * 1e-9 for i, t_ns in sorted(r["dead_ns"].items())},
+        "dead_robots": {robot_name(i): t_ns * 1e-9 for i, t_ns in sorted(r["dead_ns"].items())},
     }
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     (out / SCENARIO_FILE).write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False))
@@ -110,17 +115,22 @@ def floor_run(scenario: Scenario, ticks: int, out: Path) -> tuple[Run, dict]:
 
 def floor_report(scenario: Scenario, ticks: int, out: Path, plots: bool = False) -> tuple[dict, dict]:
     """The report (swarm_tracking.report.compute, as swarm_report computes it from a bag) of ``ticks``
-    ticks of ``scenario`` on the floor, and world_sim's summary of them; with ``plots`` the report's
-    figures of ground truth into ``out``/report/."""
+    ticks of ``scenario`` on the floor, and world_sim's summary of them; the report also into
+    ``out``/report/report.json, with ``plots`` the report's figures of ground truth beside it."""
+    from swarm_tracking.report import rundir
+    from swarm_tracking.report.cli import _jsonable
+
     run, summary = floor_run(scenario, ticks, out)
     report, derived = comp.compute(run, scenario, SOURCE)
     report["plots"] = []
+    report_dir = rundir.default_out_dir(out)
+    report_dir.mkdir(exist_ok=True)
     if plots:
         from swarm_tracking.report import plots as plotting
 
         sv = comp.scenario_values(scenario)
-        (out / "report").mkdir(exist_ok=True)
-        report["plots"] = [p.name for p in plotting.all_plots(run, derived, report, sv, out / "report", 9)]
+        report["plots"] = [p.name for p in plotting.all_plots(run, derived, report, sv, report_dir, 9)]
+    rundir.write_report(report_dir, _jsonable(report))
     return report, summary
 
 
