@@ -12,20 +12,39 @@ robots, robot_3's command of tick 9 differed (its pose at t = 0.50 s by 1.6 mm, 
 ticks covers that tick twice over (the old floor's 20-tick digest was 7e70d762..., this one's is
 bfba36bc...). A failure names no tick: ``python bench/floor.py --ticks N --ground-truth f.npz`` beside a
 recorded ``swarm_launch --duration`` run's /world/robots finds it.
+
+The floor also stands for the graph in the suite's long runs: test_tracking_e2e judges 60 s of
+config/three_targets.yaml (9 robots, seed 1) on the floor (bench/floor_report.py: the report's own
+sections of the floor's ground truth), and test_swarm_e2e its slow-target run. That rests on the second
+test here: a short run of that scenario and seed through ``swarm_launch --record --report`` (the user's
+command: launcher, the 9 robots in one process, world_sim, recorder, report) has the floor's ground-truth digest,
+and its report's lattice, tracking and safety sections are the floor report's, value for value (the bag's
+ground truth is the floor's, and the floor's contact counters are world_sim's). 100 ticks (5 s): a
+digest that holds for 100 ticks of the chain holds for 1200 unless the chain depends on time or load,
+which lockstep rules out and test_determinism checks; the three groups start to part within them (the
+targets start within the robots' sensing boundary). This run is also test_lockstep_under_load's
+unloaded reference (the same scenario, seed and length). The faults (kill, freeze, add) are checked
+the same way in test_faults_launch, on its launcher runs.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from rosproc import executable
 from swarm_run import run_swarm
 
 from swarm_tracking.core.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from floor import run_floor  # noqa: E402
+from floor_report import floor_report  # noqa: E402
+
+from swarm_tracking.report.cli import _jsonable  # noqa: E402
 
 pytestmark = [pytest.mark.timeout(900)]
 
@@ -42,3 +61,39 @@ def test_the_floor_reproduces_the_graphs_lockstep_ground_truth(tmp_path, ros_env
     assert not late, f"late ticks {late}: a late tick makes the graph's run depend on timing"
     floor = run_floor(load_scenario("default", {"robots.count": ROBOTS, "seed": SEED}), ticks)
     assert floor["ground_truth_sha256"] == summary["ground_truth_sha256"]
+
+
+#: the three_targets run of test_tracking_e2e, shortened (module docstring)
+THREE_TARGETS, THREE_TARGETS_SEED, THREE_TARGETS_DURATION = "three_targets", 1, 5.0
+
+
+def test_a_launcher_run_of_three_targets_is_the_floors_and_so_is_its_report(tmp_path, ros_env):
+    run_dir = tmp_path / "run"
+    argv = [executable("swarm_launch"), "--scenario", THREE_TARGETS, "--seed", str(THREE_TARGETS_SEED)]
+    argv += ["--duration", str(THREE_TARGETS_DURATION), "--record", str(run_dir), "--report", "--quiet"]
+    argv += ["--images", "none", "--set", "lockstep_timeout=60"]  # a slow tick must stay slow, not late
+    # the 9 robots in one process (a robot process's start-up, ~6 s of CPU, is most of a short run's cost);
+    # the default robot isolation's graph is the first test's and test_lockstep_under_load's
+    argv += ["--isolation", "group:9"]
+    proc = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, f"swarm_launch exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    ticks = int(round(THREE_TARGETS_DURATION * 20))
+    assert summary["ticks"] == ticks and len(summary["robots"]) == 9
+    late = {r["name"]: r["late_ticks"] for r in summary["robots"] if r["late_ticks"]}
+    assert not late, f"late ticks {late}: a late tick makes the graph's run depend on timing"
+    scenario = load_scenario(THREE_TARGETS, {"seed": THREE_TARGETS_SEED, "duration": THREE_TARGETS_DURATION})
+    report, floor_summary = floor_report(scenario, ticks, tmp_path / "floor")
+    assert floor_summary["ground_truth_sha256"] == summary["ground_truth_sha256"]
+    assert floor_summary["min_clearance"] == summary["min_clearance"]
+    graph = json.loads((run_dir / "report" / "report.json").read_text())
+    assert graph["run"]["ticks"] == ticks + 1  # every stamp and the final state: what the floor reports
+    for section in ("lattice", "tracking", "safety"):
+        floor_section = json.loads(json.dumps(_jsonable(report[section])))
+        # what the robots' own topics add (their declared targets), which the floor does not publish
+        assert set(graph[section]) - set(floor_section) <= FROM_ROBOT_TOPICS, section
+        assert floor_section == {k: graph[section][k] for k in floor_section}, section
+
+
+#: report keys computed from the robots' own topics (a bag has them, the floor not)
+FROM_ROBOT_TOPICS = {"declared_agreement"}

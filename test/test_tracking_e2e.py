@@ -1,43 +1,51 @@
-"""End-to-end (issue 10): a swarm facing targets that move apart splits and tracks every one of them.
+"""End-to-end on the floor (issue 10): a swarm facing targets that move apart splits and tracks every one of them.
 
 config/three_targets.yaml: 9 robots start in the middle of the arena with three targets within their
-sensing boundary, and the targets leave in three directions. One run through ``swarm_launch --record
---report`` (real processes, real DDS, lockstep), judged by the report's ground-truth metrics
-(swarm_tracking.report, docs/architecture.md §7), never by the controllers' own view:
+sensing boundary, and the targets leave in three directions. What runs: 60 simulated seconds of seed 1
+on the floor (bench/floor_report.py: the world and the 9 robots' eight nodes' core work stepped in one
+process), judged by the report's own ground-truth metrics (swarm_tracking.report.compute,
+docs/architecture.md §7), never by the controllers' own view. Why it stands for the graph: the floor is
+bit for bit the lockstep graph, and test/test_floor_matches_graph.py shows it on this very scenario and
+seed (a short ``swarm_launch --scenario three_targets --record --report`` run: the same ground-truth
+digest as the floor's, and the same lattice, tracking and safety sections of the report). The whole run
+through the launcher costs about 4 core-minutes (9 robot processes, world_sim, the recorder); the
+floor about 1.
 
 - the split: groups of their own (robots nearest to a target within d_max) that keep their targets;
 - "once a target is within some robot's sensing boundary it stays within one" (>= 95 % of the ticks;
   seed 1 with the scenario's split_margin 0.3 m; seeds 2 and 3 do not hold it, docs/algorithms.md C);
 - tracking error: each kept target's nearest robot, from 15 s after acquisition, at p95;
-- the standoff: no robot touches a target (world_sim counts every substep), and the closest
-  robot-target surface gap stays near the 0.05 m standoff;
+- the standoff: no robot touches a target (world_sim's counters, every substep, the floor's the same
+  World's), and the closest robot-target surface gap stays near the 0.05 m standoff;
 - convergence: the lattice error (eq. 1 on ground truth) settles below 0.05 (a strict xfail: not reached).
 """
 
 from __future__ import annotations
 
-import json
-import subprocess
+import sys
+from pathlib import Path
 
 import pytest
-from rosproc import executable
 
-SCENARIO = "three_targets"
+from swarm_tracking.core.scenario import load_scenario
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from floor_report import floor_report  # noqa: E402
+
+SCENARIO, SEED, DURATION = "three_targets", 1, 60.0
 D_U = 1.0  # config/default.yaml swarm.d_u (three_targets.yaml keeps it)
 
-# 60 simulated seconds of 9 robots, recorded and reported: about 2 wall minutes idle, 10+ when loaded
-pytestmark = [pytest.mark.timeout(2400)]
+# 60 simulated seconds of 9 robots on the floor: about 1 CPU minute, several wall minutes when loaded
+pytestmark = [pytest.mark.timeout(1800)]
 
 
 @pytest.fixture(scope="module")
-def three_targets_run(tmp_path_factory, ros_env):
-    run_dir = tmp_path_factory.mktemp("three_targets") / "run"
-    # a generous barrier timeout: on a loaded machine a slow tick must stay slow, not late
-    argv = [executable("swarm_launch"), "--scenario", SCENARIO, "--seed", "1", "--record", str(run_dir)]
-    argv += ["--report", "--quiet", "--images", "none", "--set", "lockstep_timeout=60"]
-    proc = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=2400)
-    assert proc.returncode == 0, f"swarm_launch exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return json.loads((run_dir / "report" / "report.json").read_text())
+def three_targets_run(tmp_path_factory):
+    scenario = load_scenario(SCENARIO, {"seed": SEED})
+    report, _ = floor_report(
+        scenario, int(round(DURATION * scenario.tick_rate)), tmp_path_factory.mktemp("three_targets")
+    )
+    return report
 
 
 def kept(target) -> bool:
