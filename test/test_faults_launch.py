@@ -6,7 +6,11 @@ barrier stops waiting for it after one timeout and says so once.
 
 The kill, the freeze and the add are faults of the same two runs (:func:`fault_runs`): the
 freeze and the add had a third launcher run of their own before, and sharing the kill runs
-also makes the determinism check cover all three kinds."""
+also makes the determinism check cover all three kinds.
+
+The same recorded run also shows what test_fault_recovery (which judges its 30 s runs on the floor)
+rests on: the floor (bench/floor.py) steps these faults bit for bit as world_sim does (the same
+ground-truth digest over all 200 ticks), and the report of the recorded bag marks each fault."""
 
 from __future__ import annotations
 
@@ -14,12 +18,19 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 from bag_run import clean_fastdds_shm
 from rosproc import executable, start, stop
+
+from swarm_tracking.core.scenario import load_scenario
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from floor import run_floor  # noqa: E402
 
 ROBOTS, DURATION, TICKS = 4, 10.0, 200
 KILL_AT = 4.0
@@ -143,6 +154,28 @@ def test_freeze_and_add(fault_runs):
     # frozen: its pose at the end is where it stood at 3 s; compare with a run without the freeze
     log = (run_dir / "logs" / "world_sim.log").read_text()
     assert "fault freeze of robot_0" in log and f"fault add of robot_{ROBOTS}" in log
+
+
+def test_the_floor_steps_these_faults_bit_for_bit(fault_runs):
+    """A kill, a freeze and an add on the floor (World.begin_tick, the masked torques, the added
+    robot's chain from its tick) give world_sim's ground truth of the launcher run."""
+    (_, summary, _), _, run_dir = fault_runs
+    scenario = load_scenario(str(run_dir / "scenario.yaml"))
+    assert [f.kind for f in scenario.faults] == ["freeze", "kill", "add"]
+    assert run_floor(scenario, summary["ticks"])["ground_truth_sha256"] == summary["ground_truth_sha256"]
+
+
+def test_the_report_of_the_recorded_run_marks_each_fault(fault_runs):
+    from swarm_tracking.report.cli import make_report
+
+    _, _, run_dir = fault_runs
+    report = make_report(run_dir, plots=True)
+    events = {e["kind"]: e for e in report["faults"]["events"]}
+    assert set(events) == {"freeze", "kill", "add"}, report["faults"]
+    assert events["kill"]["applied_s"] == KILL_AT and events["freeze"]["applied_s"] == 3.0
+    assert events["kill"]["working_robots_after"] == ROBOTS - 2, events["kill"]  # robot_0 frozen, robot_2 dead
+    assert report["faults"]["dead_robots"] == {"robot_2": KILL_AT}
+    assert "lattice_error.png" in report["plots"]
 
 
 def test_an_unplanned_death_costs_one_timeout_and_is_reported_once(tmp_path, ros_env):
