@@ -1,48 +1,59 @@
 """The lockstep barrier never waits on a healthy robot, even on a loaded machine (issue 9).
 
-Nine robots (one process each) and world_sim with the scenario's own 2 s lockstep_timeout, once
-on the machine as it is and once with two CPU hogs beside them (a busy loop per core): both runs
-must have zero late robot-ticks and the same ground truth (world_sim's sha256 of every tick's
-poses). Before the Fast DDS profile and base_driver's join (docs/dependency-costs.md), 9 robots
-under load lost ticks to the timeout, and a late tick changes the run.
+Nine robots (config/three_targets.yaml, seed 1: one process each) and world_sim through
+``swarm_launch`` with the scenario's own 2 s lockstep_timeout, beside a CPU hog (a busy loop at
+normal priority, and the other pytest-xdist worker's tests): the run must have zero late robot-ticks
+and the ground truth of an unloaded run of the same seed (world_sim's sha256 of every tick's
+poses). Before the Fast DDS profile and base_driver's join (docs/dependency-costs.md), 9 robots under
+load lost ticks to the timeout, and a late tick changes the run.
+
+The unloaded run is the floor's (bench/floor.py: no processes, no DDS, no timing at all): for this
+scenario, seed and length test_floor_matches_graph shows it equal to an unloaded ``swarm_launch`` run,
+bit for bit. An unloaded graph run of its own here cost as much again as the loaded one. 100 ticks:
+issue 9's 9-robot run lost 5 % of robot_0's ticks under load, so a barrier that still waited on a
+healthy robot would show in 100 ticks of 9 robots; one hog, not one per core: it loads the cores the
+9 robots share, and every hog burns a core for the whole run.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
-from swarm_run import run_swarm
+from rosproc import executable
 
-pytestmark = [pytest.mark.timeout(1800)]
+from swarm_tracking.core.scenario import load_scenario
 
-ROBOTS, SEED, DURATION = 9, 4242, 5.0
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from floor import run_floor  # noqa: E402
+
+pytestmark = [pytest.mark.timeout(1200)]
+
+#: test_floor_matches_graph's three_targets run: the same scenario, seed and length
+SCENARIO, SEED, DURATION = "three_targets", 1, 5.0
 HOG = "while True: pass"
 
 
-def run(tmp_path, env, name):
-    out = tmp_path / name
-    out.mkdir()
-    params = ["-p", f"duration:={DURATION}", "-p", f"seed:={SEED}", "-p", "targets.count:=3"]
-    # the scenario's own timeout, after run_swarm's generous one: the later -p wins
-    return run_swarm(out, env, ROBOTS, params + ["-p", "lockstep_timeout:=2.0"], timeout=900.0)
-
-
-def test_nine_robots_beside_cpu_hogs_miss_no_tick_and_keep_the_ground_truth(tmp_path, ros_env):
-    quiet = run(tmp_path, ros_env, "quiet")
-    hogs = [subprocess.Popen([sys.executable, "-c", HOG], start_new_session=True) for _ in range(os.cpu_count() or 2)]
+def test_nine_robots_beside_a_cpu_hog_miss_no_tick_and_keep_the_ground_truth(tmp_path, ros_env):
+    hog = subprocess.Popen([sys.executable, "-c", HOG], start_new_session=True)
     try:
-        loaded = run(tmp_path, ros_env, "loaded")
+        argv = [executable("swarm_launch"), "--scenario", SCENARIO, "--seed", str(SEED), "--duration", str(DURATION)]
+        argv += ["--log-dir", str(tmp_path), "--quiet", "--set", "lockstep_timeout=2.0"]  # the scenario's own
+        proc = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=900)
     finally:
-        for hog in hogs:
-            os.killpg(hog.pid, signal.SIGKILL)
-            hog.wait()
-    for summary in (quiet, loaded):
-        assert summary["ticks"] == int(DURATION * 20)
-        late = {r["name"]: r["late_ticks"] for r in summary["robots"] if r["late_ticks"]}
-        assert not late, f"late robot-ticks {late}"
-        assert all(r["commands"] == summary["ticks"] for r in summary["robots"])
-    assert loaded["ground_truth_sha256"] == quiet["ground_truth_sha256"]
+        os.killpg(hog.pid, signal.SIGKILL)
+        hog.wait()
+    assert proc.returncode == 0, f"swarm_launch exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    loaded = json.loads((tmp_path / "summary.json").read_text())
+    ticks = int(DURATION * 20)
+    assert loaded["ticks"] == ticks and len(loaded["robots"]) == 9
+    late = {r["name"]: r["late_ticks"] for r in loaded["robots"] if r["late_ticks"]}
+    assert not late, f"late robot-ticks {late}"
+    assert all(r["commands"] == ticks for r in loaded["robots"])
+    unloaded = run_floor(load_scenario(SCENARIO, {"seed": SEED, "duration": DURATION}), ticks)
+    assert loaded["ground_truth_sha256"] == unloaded["ground_truth_sha256"]
