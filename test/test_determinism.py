@@ -37,16 +37,25 @@ import yaml
 from mcap.reader import make_reader
 from rosproc import executable
 
-# each run is 3 robots x 8 simulated s (160 ticks): 0.5-3 wall minutes on a loaded 2-core machine
+# each run is 3 robots x 4 simulated s (80 ticks): 0.5-2 wall minutes on a loaded 2-core machine
 pytestmark = [pytest.mark.timeout(1500)]
 
-ROBOTS, DURATION, SEED, OTHER_SEED = 3, 8.0, 7, 8
+#: 4 simulated s (80 ticks) a run: the verdict is per tick (world_sim's digest and the bag's hash cover every
+#: tick's poses, and any tick whose commands depended on timing would change every later one), the robots move
+#: from the first tick on (seed 7's lattice forms in the first seconds), and the load overlaps the repeat's
+#: ticking (asserted below). The runs were 8 s (160 ticks) before: twice the CPU of the ticking, and the
+#: realtime pair twice the wall, for no tick of another kind.
+ROBOTS, DURATION, SEED, OTHER_SEED = 3, 4.0, 7, 8
 TICKS = int(round(DURATION * 20))
 # the load swarm starts first and runs twice as long, so that it still ticks through the whole of
 # the repeat's ticking when the repeat's start-up is the slower (CI: with equal durations the load
 # once finished after overlapping 3.4 s of the repeat's 9.7 s)
 LOAD_DURATION = 2 * DURATION
 GROUND_TRUTH = ("/world/robots", "/world/targets")
+#: the supporting swarms (the realtime pair, the load) keep their 3 robots in one process: a robot process's
+#: start-up (~6 s of CPU) is most of a short run's cost, and what they show (load, realtime's seeded parts)
+#: does not depend on the layout
+LOAD_ISOLATION = "group:3"
 
 
 def other_domain(env: dict, offset: int = 1) -> str:
@@ -56,11 +65,13 @@ def other_domain(env: dict, offset: int = 1) -> str:
     return str(mine + offset if mine + offset <= 101 else mine - offset)
 
 
-def launch(run_dir: Path, env: dict, seed: int, mode: str = "lockstep", duration: float = DURATION) -> subprocess.Popen:
+def launch(
+    run_dir: Path, env: dict, seed: int, mode: str = "lockstep", duration: float = DURATION, isolation: str = "robot"
+) -> subprocess.Popen:
     argv = [
         executable("swarm_launch"),
         *("--robots", str(ROBOTS), "--duration", str(duration), "--seed", str(seed)),
-        *("--mode", mode, "--record", str(run_dir), "--quiet"),
+        *("--mode", mode, "--record", str(run_dir), "--quiet", "--isolation", isolation),
         # a slow tick on a loaded 2-core machine must stay slow, not late (a late robot keeps
         # its last command, which would make the run depend on timing)
         *("--set", "lockstep_timeout=60"),
@@ -139,7 +150,7 @@ def runs(tmp_path_factory, ros_env) -> dict[str, dict]:
     # phase 2: the repeat in this domain while a second swarm (another seed, recorded too) runs
     # in the next domain: its processes load the cores and its DDS traffic shares the host
     load_env = dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env))
-    load = launch(tmp_path / "load", load_env, OTHER_SEED, duration=LOAD_DURATION)
+    load = launch(tmp_path / "load", load_env, OTHER_SEED, duration=LOAD_DURATION, isolation=LOAD_ISOLATION)
     try:
         time.sleep(2.0)  # the load swarm's start-up (process spawn, discovery) runs beside ours too
         done["repeat"] = finish(launch(tmp_path / "repeat", ros_env, SEED), tmp_path / "repeat")
@@ -150,7 +161,12 @@ def runs(tmp_path_factory, ros_env) -> dict[str, dict]:
 
 def run_at_once(tmp_path: Path, plan: dict[str, tuple[dict, int, str]]) -> dict[str, dict]:
     """Launch every run of ``plan`` (name -> env, seed, mode) at once; their summaries by name."""
-    procs = {name: launch(tmp_path / name, env, seed, mode=mode) for name, (env, seed, mode) in plan.items()}
+    # the realtime pair and the load swarm with their robots in one process (LOAD_ISOLATION), the
+    # reference and the repeat in the default robot isolation
+    procs = {
+        name: launch(tmp_path / name, env, seed, mode=mode, isolation="robot" if mode == "lockstep" else LOAD_ISOLATION)
+        for name, (env, seed, mode) in plan.items()
+    }
     try:
         return {name: finish(proc, tmp_path / name) for name, proc in procs.items()}
     finally:

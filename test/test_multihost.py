@@ -38,7 +38,11 @@ from swarm_tracking.report.metrics import CONVERGENCE_THRESHOLD, lattice_errors
 pytestmark = [pytest.mark.timeout(600)]
 
 SEED = 3
-DURATION = 10.0
+#: simulated s: the triangle (seed 3, no targets) is within 2.4 % of d_u at 3 s and within 1 % from 4 s on
+#: (test_swarm_e2e's TRIANGLE_DURATION), so at 5 s its lattice error is below the 0.05 asserted below; the
+#: traffic checks count per tick (every tick's frames crossed the veths), so they need no length of their own.
+#: It was 10 s: twice the ticking of both swarms for the same verdict.
+DURATION = 5.0
 #: host role -> the robot namespaces one `robot` process on it hosts; world_sim runs on "w"
 ROBOT_HOSTS = {"a": ["/robot_0", "/robot_1"], "b": ["/robot_2"]}
 ROBOTS = sum(len(v) for v in ROBOT_HOSTS.values())

@@ -1,8 +1,17 @@
-"""End-to-end: world_sim + robot processes in lockstep; the swarm behaves as the paper says."""
+"""End-to-end: the swarm behaves as the paper says. The triangle runs on the graph (world_sim + robot
+processes in lockstep, real DDS); the slow-target run on the floor (bench/floor.py: the same world and
+the same eight nodes' core work for 7 robots in one process), judged by world_sim's summary of it
+(bench/floor_report.py writes it in world_sim's shape). The floor stands for the graph: it is bit for bit
+the lockstep graph, which test_floor_matches_graph shows on the default scenario (7 robots) and on
+three_targets (targets moving on lines, as one_slow_target's); one_slow_target differs from the default
+scenario only in the world (its placement box and one target's line), none of the robots' parameters.
+The graph's 30 s run of 7 robots cost 2-3 core-minutes; the floor's about half of one."""
 
 from __future__ import annotations
 
 import itertools
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,12 +20,16 @@ from swarm_run import run_swarm
 from swarm_tracking.core.scenario import load_scenario
 from swarm_tracking.core.world import World
 
-# 30 simulated seconds of 7 robots take 1-3 wall minutes on 2 cores, more when loaded
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from floor_report import floor_run  # noqa: E402
+
+# 6 simulated seconds of 3 robots on the graph and 30 of 7 on the floor: a wall minute or two idle, more loaded
 pytestmark = [pytest.mark.timeout(1500)]
 
 #: simulated s of the triangle run: seed 3's triangle is within 2.4 % of d_u at 3 s and within 1 %
-#: from 4 s to 30 s (recorded run, /world/robots per tick), so 10 s leave it 7 s to hold
-TRIANGLE_DURATION = 10.0
+#: from 4 s to 30 s (recorded run, /world/robots per tick), so 6 s leave it 2 s to hold below the 5 %
+#: asserted (it was 10 s: 7 s to hold, two thirds more ticking for the same verdict)
+TRIANGLE_DURATION = 6.0
 #: simulated s of the slow-target run: every figure asserted below is flat from about 18 s on
 #: (a recorded 60 s run of seed 2, /world/robots and /world/targets per tick: from 18 s to 60 s
 #: the nearest robot stays 0.84-0.88 m from the target, the centroid 2.25-2.35 m, the mean
@@ -43,21 +56,15 @@ def test_three_robots_form_an_equilateral_triangle_without_collisions(tmp_path, 
     assert all(sum(r["contacts"].values()) == 0 for r in summary["robots"])
 
 
-def test_seven_robots_track_a_slow_target_closely_without_touching_it(tmp_path, ros_env):
+def test_seven_robots_track_a_slow_target_closely_without_touching_it(tmp_path):
     """docs/algorithms.md C, D; issue 10: the front robots are drawn to the target, the others keep
     the lattice with them, and every tracking robot's translation carries eq. 2's v_p_hat, so the
     lattice moves with the target instead of trailing it. The goal standoff keeps every robot
-    surface 0.05 m off the target's. Start: the target 3.5 m on average from the robots."""
-    summary = run_swarm(
-        tmp_path,
-        ros_env,
-        7,
-        [
-            *("-p", f"duration:={SLOW_TARGET_DURATION}", "-p", "seed:=2"),
-            *("-p", "scenario:=one_slow_target", "-p", "targets.count:=1"),
-        ],
-    )
-    scenario = load_scenario("one_slow_target", {"seed": 2})
+    surface 0.05 m off the target's. Start: the target 3.5 m on average from the robots. On the
+    floor (module docstring)."""
+    scenario = load_scenario("one_slow_target", {"seed": 2, "targets.count": 1, "duration": SLOW_TARGET_DURATION})
+    _, summary = floor_run(scenario, int(round(SLOW_TARGET_DURATION * scenario.tick_rate)), tmp_path)
+    assert summary["ticks"] == int(SLOW_TARGET_DURATION * 20) and len(summary["robots"]) == 7
     start_xy = World.from_scenario(scenario).position
     target_start = np.array(scenario.targets[0].trajectory["start"])
     poses = np.array([r["final_pose"] for r in summary["robots"]])[:, :2]
