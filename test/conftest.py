@@ -156,21 +156,26 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     items[:] = selected
 
 
-#: The modules that take longest (whole swarm runs), longest first; the rest follow by tier
-#: (e2e, proc, ros, unit), each in collection order. scripts/test passes --no-loadscope-reorder, or
-#: pytest-xdist would reorder the modules by their number of tests. Measured (slow tier,
-#: 2 workers): test_tracking_e2e (9 robots x 60 s, recorded and reported) and test_fault_recovery
-#: (two 5-robot 30 s runs, each reported) are the longest; xdist hands each worker two modules at
-#: the start (the 1st and 3rd, the 2nd and 4th).
+#: The modules that take longest, longest first; the rest follow by tier (e2e, proc, ros, unit), each
+#: in collection order. scripts/test passes --no-loadscope-reorder, or pytest-xdist would reorder the
+#: modules by their number of tests. xdist hands each worker two modules at the start (the 1st and
+#: 3rd, the 2nd and 4th), then the next module to whichever worker is free. The main job
+#: (test_swarm_launch_e2e: 7 robots x 60 s through swarm_launch, recorded and reported) is the one whole
+#: run left and the longest by far, so it starts first and the other worker works through the rest
+#: beside it; the long floor runs (test_tracking_e2e, test_fault_recovery, the slow-target run of
+#: test_swarm_e2e: one process, one core each) and the short swarms follow, the longest first, so that
+#: the last module to finish is a short one. The CPU each takes: the table of the slow tier in
+#: scripts/test.
 LONGEST_MODULES = (
-    "test_tracking_e2e",
     "test_swarm_launch_e2e",
+    "test_floor_matches_graph",
+    "test_faults_launch",
+    "test_lockstep_under_load",
+    "test_tracking_e2e",
+    "test_determinism",
     "test_fault_recovery",
     "test_swarm_e2e",
-    "test_determinism",
-    "test_lockstep_under_load",
     "test_multihost",
-    "test_faults_launch",
 )
 
 
