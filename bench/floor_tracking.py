@@ -18,9 +18,11 @@ add) it also gives what test/test_faults_launch.py asserts of a killed body, its
 2 s after its death, and whether that step ever grew (a push) rather than shrank (coasting), e.g.
 ``--robots 4 --ticks 200 --fault freeze:robot_0@3 --fault kill:robot_2@4 --fault add:robot_4@5`` (0.0078 m
 with the defaults, 0.0170 m with attraction_gain 1.0, as the launcher's CI run: the floor's take on the
-faults agreed here, but it is not checked bit for bit). Prints a table, then as its last line
-``{"seed": .., "ticks": .., "overrides": {..}, "scenario_overrides": [..], "convergence_s": .., "final_mean": ..,
-"red_p95": .., "blue_p95": .., "contacts_robot_target": .., "min_gap_robot_target": .., ..., "final": {..}}``.
+faults agreed here, but this loop is not checked bit for bit; bench/floor_report.py steps faults through
+floor.run_floor, which test/test_faults_launch.py checks against the graph's digest). Prints a table, then as
+its last line ``{"seed": .., "ticks": .., "overrides": {..}, "scenario_overrides": [..], "convergence_s": ..,
+"final_mean": .., "red_p95": .., "blue_p95": .., "contacts_robot_target": .., "min_gap_robot_target": .., ...,
+"final": {..}}``.
 """
 
 from __future__ import annotations
