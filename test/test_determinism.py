@@ -72,6 +72,8 @@ def launch(
         executable("swarm_launch"),
         *("--robots", str(ROBOTS), "--duration", str(duration), "--seed", str(seed)),
         *("--mode", mode, "--record", str(run_dir), "--quiet", "--isolation", isolation),
+        # a group process brings up its robots' nodes one after the other: minutes on a loaded machine
+        *("--startup-timeout", "600"),
         # a slow tick on a loaded 2-core machine must stay slow, not late (a late robot keeps
         # its last command, which would make the run depend on timing)
         *("--set", "lockstep_timeout=60"),

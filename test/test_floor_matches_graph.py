@@ -46,7 +46,7 @@ from floor_report import floor_report  # noqa: E402
 
 from swarm_tracking.report.cli import _jsonable  # noqa: E402
 
-pytestmark = [pytest.mark.timeout(900)]
+pytestmark = [pytest.mark.timeout(1800)]
 
 ROBOTS, SEED, DURATION = 7, 1, 1.0
 
@@ -74,8 +74,10 @@ def test_a_launcher_run_of_three_targets_is_the_floors_and_so_is_its_report(tmp_
     argv += ["--images", "none", "--set", "lockstep_timeout=60"]  # a slow tick must stay slow, not late
     # the 9 robots in one process (a robot process's start-up, ~6 s of CPU, is most of a short run's cost);
     # the default robot isolation's graph is the first test's and test_lockstep_under_load's
-    argv += ["--isolation", "group:9"]
-    proc = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=600)
+    # and one process brings up 72 nodes one after the other: minutes on a loaded machine (CI once timed out
+    # at the default 90 s with 0 of 9 robots connected, load average 59)
+    argv += ["--isolation", "group:9", "--startup-timeout", "900"]
+    proc = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, f"swarm_launch exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     summary = json.loads((run_dir / "summary.json").read_text())
     ticks = int(round(THREE_TARGETS_DURATION * 20))
