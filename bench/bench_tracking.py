@@ -31,10 +31,17 @@ Summary (last-line JSON):
 - ``nekf_swarm_ratio`` = {"mismatch": NEKF/EKF target-velocity RMSE with the mismatch on, "none": ... off}
   (null for a pair that was not run), ``nekf_odom_ratio`` the same for the odometry position RMSE.
 
-A 60 s, 7-robot lockstep run takes minutes of wall time on a loaded 2-core machine; ``--variants`` picks
-the pairs to run.
+Engines (``--engine``): ``floor`` (the default) steps bench/floor.py's chain in this process, the world
+and every robot's eight nodes' core work, which reproduces the lockstep graph's ground truth bit for bit
+(test/test_floor_matches_graph.py); :func:`floor_run` hands report.compute what a recorded run holds for
+these metrics (ground truth, each robot's ``odom`` and ``tracking/target_estimate``, the shadow EKF's
+``odom_ekf`` and ``tracking/target_estimate_ekf``) and world_sim's contact counters, so every figure is
+the one a bag of the same run gives (world_sim publishes the final state too, so the floor's ground
+truth has ticks + 1 stamps; not yet compared with a recorded run of this code). ``graph`` records
+each run through swarm_launch: minutes of wall time for a 60 s, 7-robot run on a loaded 2-core machine,
+where the floor takes about a minute of CPU. ``--variants`` picks the pairs to run.
 
-    .venv/bin/python bench/bench_tracking.py [--seeds 1 2 3] [--duration 60] [--robots 7]
+    .venv/bin/python bench/bench_tracking.py [--seeds 1 2 3] [--duration 60] [--robots 7] [--engine floor|graph]
         [--variants ff no_ff ekf nekf_nomis ekf_nomis] [--settle 15] [--out DIR]
 
 Prints a table, and as the very last line one JSON object.
@@ -51,11 +58,13 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import nekf_swarm
 import numpy as np
 
 from swarm_tracking.core.config_files import node_parameter_defaults
+from swarm_tracking.interfaces import ODOM, ODOM_EKF, TARGET_ESTIMATE, TARGET_ESTIMATE_EKF
 from swarm_tracking.report import compute as comp
 from swarm_tracking.report.load import load_run
 
@@ -117,17 +126,26 @@ def swarm_launch() -> str:
     return str(found) if found.exists() else (shutil.which("swarm_launch") or "swarm_launch")
 
 
+def lone_scenario_file(out: Path, options) -> Path:
+    """LONE_SCENARIO with the target at ``--lone-speed`` along the diagonal, written into ``out``."""
+    speed = options.lone_speed / math.sqrt(2.0)  # along the diagonal, away from the robot
+    scenario = out / "lone_follower.yaml"
+    scenario.write_text(LONE_SCENARIO.format(vx=round(speed, 6), vy=round(speed, 6)))
+    return scenario
+
+
 def run_one(out: Path, seed: int, variant: str, options) -> dict:
-    """One recorded swarm run of ``variant``; returns its metrics (see the module docstring)."""
+    """One run of ``variant``; returns its metrics (see the module docstring): on the floor
+    (``--engine floor``, :func:`run_floor_variant`) or a recorded swarm_launch run (``graph``)."""
+    if getattr(options, "engine", "graph") == "floor":
+        return run_floor_variant(out, seed, variant, options)
     bag = out / f"seed{seed}_{variant}"
     if options.reuse and (bag / "summary.json").exists():  # a finished run of the same settings
         return {**measure(bag, options.settle), "wall_s": 0.0, "cpu_s": cpu_seconds(bag)}
     if bag.exists():
         shutil.rmtree(bag)
     if variant in LONE_VARIANTS:
-        speed = options.lone_speed / math.sqrt(2.0)  # along the diagonal, away from the robot
-        scenario = out / "lone_follower.yaml"
-        scenario.write_text(LONE_SCENARIO.format(vx=round(speed, 6), vy=round(speed, 6)))
+        scenario = lone_scenario_file(out, options)
         cmd = [swarm_launch(), "--scenario", str(scenario), "--robots", "1", "--targets", "1"]
     else:
         cmd = [swarm_launch(), "--robots", str(options.robots), "--targets", str(options.targets)]
@@ -158,8 +176,15 @@ def cpu_seconds(bag: Path) -> float | None:
 
 
 def measure(bag: Path, settle: float) -> dict:
+    """The metrics of a recorded run (module docstring), through the report's own computation."""
     run = load_run(bag)
     scenario, source = comp.scenario_for(bag, None)
+    return measure_run(run, scenario, source, settle)
+
+
+def measure_run(run, scenario, source: str, settle: float, contacts: dict | None = None) -> dict:
+    """The metrics of one run (a bag's, or the floor's :func:`floor_run`) by report.compute;
+    ``contacts``: world_sim's counters when the run has no summary.json (the floor's world)."""
     report, derived = comp.compute(run, scenario, source)
     d_max = float(scenario.ir.d_max)
     t = derived.t
@@ -187,7 +212,7 @@ def measure(bag: Path, settle: float) -> dict:
                     entry["centroid_p95"] = float(np.nanpercentile(cen, 95))
         targets.append(entry)
     safety, estimation = report.get("safety", {}), report.get("estimation", {})
-    world = safety.get("world_contacts") or {}
+    world = safety.get("world_contacts") or contacts or {}
     lattice = report.get("lattice") or {}
     return {
         "targets": targets,
@@ -200,6 +225,139 @@ def measure(bag: Path, settle: float) -> dict:
         "target_velocity_rmse": estimation.get("target_velocity_rmse"),
         **nekf_swarm.shadow_metrics(estimation),  # the estimator's shadow EKF of the same run
     }
+
+
+def _value(text: str):
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def variant_scenario(out: Path, seed: int, variant: str, options):
+    """The scenario a graph run of ``variant`` runs: what swarm_launch builds from its options."""
+    from swarm_tracking.core.scenario import load_scenario
+
+    overrides: dict = {"seed": seed, "duration": float(options.duration)}
+    if variant in LONE_VARIANTS:
+        name, overrides["robots.count"] = str(lone_scenario_file(out, options)), 1
+    else:
+        name, overrides["robots.count"] = "default", int(options.robots)
+    for setting in VARIANTS[variant]:
+        key, _, text = setting.partition("=")
+        overrides[key] = _value(text)
+    scenario = load_scenario(name, overrides)
+    targets = 1 if variant in LONE_VARIANTS else int(options.targets)
+    if len(scenario.targets) != targets:
+        raise SystemExit(f"--engine floor runs the scenario's {len(scenario.targets)} targets, not --targets {targets}")
+    return scenario
+
+
+#: the estimator outputs a floor run records per robot, as the graph's topics (report.load's names)
+FLOOR_ESTIMATES = ((ODOM, TARGET_ESTIMATE, "filter"), (ODOM_EKF, TARGET_ESTIMATE_EKF, "shadow"))
+
+
+def floor_run(scenario, ticks: int, overrides: dict | None = None):
+    """Step bench/floor.py's chain (bit-exact with the lockstep graph, test_floor_matches_graph) for
+    ``ticks`` ticks; returns a report.load.Run of what a recorded graph run of the same ticks holds for
+    these metrics (ground truth at every stamp and the final state; each robot's ``odom`` and
+    ``tracking/target_estimate``, and with the NEKF its shadow EKF's ``odom_ekf`` and
+    ``tracking/target_estimate_ekf``, as nekf_estimator publishes them: yaw through the message's
+    quaternion, no estimate as child "" with zeros), and world_sim's contact counters."""
+    from floor import FloorRobot, ground_truth
+
+    from swarm_tracking.core.geometry import yaw_from_quaternion, yaw_quaternion
+    from swarm_tracking.core.world import World
+    from swarm_tracking.report.load import Run, Series
+
+    def through_quaternion(yaw: float) -> float:
+        x, y, z, w = yaw_quaternion(float(yaw))
+        return yaw_from_quaternion(SimpleNamespace(x=x, y=y, z=z, w=w))
+
+    world = World.from_scenario(scenario)
+    robots = [FloorRobot(scenario, world.camera, overrides) for _ in range(world.robot_count)]
+    dt = 1.0 / float(scenario.tick_rate)
+    tick_ns = round(1e9 * dt)
+    d_min, d_max = (float(np.float32(limit)) for limit in (scenario.ir.d_min, scenario.ir.d_max))
+    torques = np.zeros((world.robot_count, 3))
+    truth_r, truth_g = [], []
+    rows: dict = {(i, topic): [] for i in range(len(robots)) for pair in FLOOR_ESTIMATES for topic in pair[:2]}
+
+    def truth() -> None:
+        r, g = ground_truth(world)
+        r = r.copy()
+        r[:, 2] = [through_quaternion(v) for v in r[:, 2]]
+        truth_r.append(r)
+        truth_g.append(g.copy())
+
+    for tick in range(ticks):
+        truth()
+        frame = world.sense()
+        for i, robot in enumerate(robots):
+            torques[i] = robot.tick(
+                tick * tick_ns, frame.ir_ranges[i], frame.images[i], frame.wheel_speeds[i], d_min, d_max, dt
+            )
+            for odom_topic, estimate_topic, attr in FLOOR_ESTIMATES:
+                f = getattr(robot, attr)
+                if f is None:
+                    continue
+                pose = f.pose
+                rows[(i, odom_topic)].append((pose[0], pose[1], through_quaternion(pose[2]), 0.0, 0.0, True))
+                if f.has_target:
+                    x = f.target_in_robot_frame()[0]
+                    rows[(i, estimate_topic)].append((x[0], x[1], 0.0, x[2], x[3], True))
+                else:
+                    rows[(i, estimate_topic)].append((0.0, 0.0, 0.0, 0.0, 0.0, False))
+        world.step(torques, dt, int(scenario.physics_substeps))
+    truth()  # world_sim's final state
+    stamps = tick_ns * np.arange(ticks, dtype=np.int64)
+    per_robot: dict = {i: {} for i in range(len(robots))}
+    for (i, topic), values in rows.items():
+        if not values:
+            continue
+        a = np.array([v[:5] for v in values], float)
+        twist = np.zeros((len(a), 3))
+        twist[:, :2] = a[:, 3:5]
+        series_values = {"pose": a[:, :3], "twist": twist, "valid": np.array([v[5] for v in values], bool)}
+        per_robot[i][topic] = Series(stamp=stamps.copy(), log=stamps.copy(), values=series_values)
+    run = Run(
+        path=Path("/nonexistent/floor"),
+        files=[],
+        topics={},
+        truth_ns=tick_ns * np.arange(ticks + 1, dtype=np.int64),
+        robots=np.array(truth_r),
+        targets=np.array(truth_g),
+        robot=per_robot,
+        diagnostics=[],
+        clock=None,
+        recorder_metadata=None,
+        dropped={},
+        truncated=False,
+    )
+    contacts = {
+        "robot_robot": int(world.contacts.robot_robot.sum()) // 2,
+        "robot_wall": int(world.contacts.robot_wall.sum()),
+        "robot_target": int(world.contacts.robot_target.sum()),
+        "source": "the floor's world (world_sim's counters)",
+    }
+    return run, contacts
+
+
+def run_floor_variant(out: Path, seed: int, variant: str, options) -> dict:
+    """:func:`run_one` on the floor: the variant's scenario stepped by :func:`floor_run`, measured as a bag is."""
+    scenario = variant_scenario(out, seed, variant, options)
+    ticks = int(round(float(options.duration) * float(scenario.tick_rate)))
+    started, cpu = time.perf_counter(), time.process_time()
+    run, contacts = floor_run(scenario, ticks)
+    metrics = measure_run(run, scenario, f"floor: {scenario.name}", options.settle, contacts)
+    metrics["wall_s"] = time.perf_counter() - started
+    metrics["cpu_s"] = time.process_time() - cpu
+    return metrics
 
 
 def _mean(values) -> float | None:
@@ -271,6 +429,13 @@ def main(argv=None) -> int:
     p.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
     p.add_argument("--lone-speed", type=float, default=0.1, help="m/s of the target in the lone_* variants")
     p.add_argument("--lone-seeds", type=int, nargs="+", help="seeds of the lone_* variants (default: the first seed)")
+    p.add_argument(
+        "--engine",
+        choices=["floor", "graph"],
+        default="floor",
+        help="floor: bench/floor.py's chain in this process (bit-exact with the lockstep graph; seconds per run); "
+        "graph: recorded swarm_launch runs (minutes per run)",
+    )
     p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
     p.add_argument("--reuse", action="store_true", help="measure a finished run found in --out instead of rerunning it")
     options = p.parse_args(argv)

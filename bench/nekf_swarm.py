@@ -11,7 +11,11 @@ bench/bench_tracking.py calls :func:`shadow_metrics` from ``measure`` and :func:
 ``summarize``. Run alone it runs only the two variants it needs (through bench_tracking) and prints
 per run the NEKF and shadow-EKF RMSE, then one JSON line::
 
-    .venv/bin/python bench/nekf_swarm.py [--seeds 1 2 3] [--duration 60] [--robots 7] [--out DIR] [--reuse]
+    .venv/bin/python bench/nekf_swarm.py [--seeds 1 2 3] [--duration 60] [--robots 7] [--engine floor|graph]
+        [--out DIR] [--reuse]
+
+``--engine floor`` (the default) runs bench_tracking's floor (bench/floor.py's chain, bit-exact with
+the lockstep graph, the shadow EKF included); ``graph`` records swarm_launch runs.
 
 Last line: ``{"nekf_swarm_ratio": {"mismatch": .., "none": ..}, "nekf_odom_ratio": {..}, ...}``; a
 ratio is (NEKF RMSE pooled over seeds) / (shadow EKF RMSE pooled over the same seeds), the mean of the
@@ -91,6 +95,13 @@ def main(argv=None) -> int:
     p.add_argument("--targets", type=int, default=2)
     p.add_argument("--settle", type=float, default=15.0)
     p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    p.add_argument(
+        "--engine",
+        choices=["floor", "graph"],
+        default="floor",
+        help="floor: bench/floor.py's chain in this process (bit-exact with the lockstep graph; seconds per run); "
+        "graph: recorded swarm_launch runs (minutes per run)",
+    )
     p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
     p.add_argument("--reuse", action="store_true", help="measure a finished run found in --out instead of rerunning")
     options = p.parse_args(argv)
