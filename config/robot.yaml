@@ -97,6 +97,7 @@
     target_weight_std: 0.1         # [0.0, 10.0] NEKF: prior std of the target block's output weights (hidden layer: 0.1 of it)
     network_seed: 0                # [0, 1000000] NEKF: seed of the hidden layer's initial weights
     per_wheel_network: false       # NEKF: one wheel network per wheel (the swarm world's per-wheel mismatch); false = one shared by the three wheels
+    per_target_network: false      # NEKF: one target-motion network per target class id, kept while another is followed; false = one shared by every target
 
 /**/base_driver:
   ros__parameters:

@@ -225,3 +225,40 @@ def test_evidence_gate_stays_closed_without_mismatch_and_opens_under_it():
     assert abs(consistent.wheel_speed_correction([5.0, -5.0, 2.5])[0] / 5.0) < 0.01
     _, opened = gate_log("wheel_radius")
     assert np.mean(opened[:, 0] > 0.0) > 0.05  # 14 % of the ticks measured (seed 0)
+
+
+def test_per_target_models_keep_each_targets_learnt_motion_across_switches():
+    """``per_target`` (core.nekf): the target block learnt on one class id is stored when the filter
+    switches to another id (which starts from the prior), and restored, weights and covariance, when
+    the first id is followed again; the wheel block is one model throughout. Shared (the default),
+    the second target inherits the first one's learnt block."""
+    run = simulate("manoeuvre", 0, CaseSettings(duration=20.0))
+    half = len(run.measurements) // 2
+
+    def follow(filt, ids):
+        for k, target_id in ids:
+            if k > 0:
+                filt.predict(run.wheel_speeds[k], run.tick)
+            filt.update_target(*run.measurements[k], target_id=target_id)
+
+    nekf = NeuralEkf(config=NekfConfig(per_target=True))
+    block = np.arange(7 + nekf.net.target_block.start, 7 + nekf.net.target_block.stop)
+    prior = nekf.weights[nekf.net.target_block].copy()
+    follow(nekf, [(k, 0) for k in range(half)])
+    learnt, learnt_cov = nekf.x[block], nekf.P[np.ix_(block, block)]
+    assert np.linalg.norm(learnt - prior) > 1e-3  # the manoeuvre was learnt into the block
+    follow(nekf, [(half, 1)])  # another target: its own block, from the prior, uncorrelated
+    np.testing.assert_array_equal(nekf.x[block], prior)
+    others = np.setdiff1d(np.arange(len(nekf.x)), block)
+    assert np.all(nekf.P[np.ix_(block, others)] == 0.0)
+    follow(nekf, [(half + 1, 0)])  # back: what was learnt on target 0 is restored
+    np.testing.assert_array_equal(nekf.x[block], learnt)
+    # (its covariance as stored at the switch: one prediction's Q_w later, < 1 %)
+    np.testing.assert_allclose(nekf.P[np.ix_(block, block)], learnt_cov, rtol=0.01, atol=1e-9)
+    assert set(nekf.target_models) == {1}
+
+    shared = NeuralEkf()
+    follow(shared, [(k, 0) for k in range(half)])
+    before = shared.weights[shared.net.target_block].copy()
+    follow(shared, [(half, 1)])
+    np.testing.assert_array_equal(shared.weights[shared.net.target_block], before)

@@ -45,7 +45,11 @@ def make_filter(kind: str, params: Mapping, **nekf_overrides) -> TargetTrackingE
         wheel_weight_std=params["wheel_weight_std"],
         target_weight_std=params["target_weight_std"],
         seed=params["network_seed"],
-        **{"per_wheel": bool(params.get("per_wheel_network", False)), **nekf_overrides},
+        **{
+            "per_wheel": bool(params.get("per_wheel_network", False)),
+            "per_target": bool(params.get("per_target_network", False)),
+            **nekf_overrides,
+        },
     )
     return NeuralEkf(geometry, noise, config, reinit_after=params["lost_after"])
 

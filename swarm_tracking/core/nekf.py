@@ -117,6 +117,9 @@ class NekfConfig:
     per_wheel: bool = False
     # the network's Jacobians: "analytic" (CorrectionMlp.evaluate_analytic, numpy) or "autograd" (torch)
     jacobian: str = "analytic"
+    # target block: one per target identity (True: each class id keeps its own learnt motion model,
+    # stored while another target is followed) or one shared by every target followed (False, the first design)
+    per_target: bool = False
 
 
 class CorrectionMlp:
@@ -311,6 +314,32 @@ class NeuralEkf(TargetTrackingEkf):
         self._kf.x[self.weights_slice] = self._initial_weights
         std = 0.0 if self.config.freeze else self._weight_std
         self._kf.P[self.weights_slice, self.weights_slice] = np.diag(np.square(std) * np.ones(self.net.size))
+        #: per_target: the target block (weights, covariance) of each target identity not followed now
+        self.target_models: dict = {}
+
+    def _initialise_target(self, z: np.ndarray, R: np.ndarray, target_id) -> None:
+        """core.ekf's re-initialisation; with ``per_target`` a different target identity also swaps
+        the target block of the network: the outgoing target's learnt motion model (weights and
+        their covariance) is stored under its id, the incoming one's restored (a target not seen
+        before starts from the prior). The swapped block is uncorrelated with the rest of the state
+        (a model of another target says nothing about this one, nor about the robot)."""
+        outgoing = self.target_id
+        if self.config.per_target and target_id != outgoing and not self.config.freeze:
+            x, P = self._kf.x, self._kf.P
+            block = np.arange(STATE_DIM + self.net.target_block.start, STATE_DIM + self.net.target_block.stop)
+            if outgoing is not None:
+                self.target_models[outgoing] = (x[block].copy(), P[np.ix_(block, block)].copy())
+            stored = self.target_models.pop(target_id, None)
+            if stored is None:
+                weights = self._initial_weights[self.net.target_block]
+                covariance = np.diag(np.square(self._weight_std[self.net.target_block]))
+            else:
+                weights, covariance = stored
+            x[block] = weights
+            P[block, :] = 0.0
+            P[:, block] = 0.0
+            P[np.ix_(block, block)] = covariance
+        super()._initialise_target(z, R, target_id)
 
     @property
     def weights(self) -> np.ndarray:
