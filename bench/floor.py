@@ -158,9 +158,11 @@ class FloorRobot:
         self.estimator_tick.step(self.filters, stamp_ns, wheel_speeds, targets)
         corrected = getattr(self.filter, "corrected_twist", None)
         odom_twist = corrected(wheel_speeds) if corrected else twist_from_wheel_speeds(wheel_speeds, self.geometry)
-        estimate = None
+        estimate = velocity_covariance = None
         if self.filter.has_target:
-            estimate = np.asarray(self.filter.target_in_robot_frame()[0][:4], float)
+            state, covariance = self.filter.target_in_robot_frame()
+            estimate = np.asarray(state[:4], float)
+            velocity_covariance = np.asarray(covariance[2:4, 2:4], float)
         t, spent["nekf_estimator"] = _lap(clock, t, spent["nekf_estimator"])
         # target_tracker: the graph joins odom by exact stamp, so the heading comes from the estimator's
         # odometry of this very tick (the estimator needs only the wheels and the targets, not the tracker)
@@ -192,6 +194,7 @@ class FloorRobot:
             estimate,
             dt,
             ir_depth=ir_depth_of(target, row, self.servo.camera.mount_x),
+            velocity_covariance=velocity_covariance,
         )
         t, spent["hybrid_servo"] = _lap(clock, t, spent["hybrid_servo"])
         # base_driver

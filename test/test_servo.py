@@ -20,6 +20,7 @@ from swarm_tracking.core.servo import (
     desired_feature_y,
     feature_from_point,
     feature_velocity_of_target,
+    feedforward_weight,
     point_interaction_matrix,
     project_point,
     robot_interaction_matrix,
@@ -371,6 +372,50 @@ def test_translation_is_the_saturated_sum_of_the_goal_term_and_the_feed_forward(
     assert far == pytest.approx(np.array([3.1, 3.95]) * 0.5 / math.hypot(3.1, 3.95))
     gain2 = HybridServo(ServoConfig(min_dwell_ticks=1, position_gain=2.0))
     assert gain2.step((0.1, 0.0), None, estimate, TICK).twist[:2] == pytest.approx([0.3, -0.05])
+
+
+def test_feedforward_gate_shrinks_v_p_hat_by_the_velocity_covariance():
+    """docs/algorithms.md D, the gate (feedforward_velocity_std s): v = sat(k r_ti + w v_p_hat) with
+    w = s^2 / (s^2 + trace(P_v) / 2); s = 0 (default) or no covariance: w = 1, eq. 2. Hand-computed."""
+    assert feedforward_weight(np.diag([0.01, 0.01]), 0.0) == 1.0
+    assert feedforward_weight(None, 0.1) == 1.0
+    # sigma^2 = (0.01 + 0.03) / 2 = 0.02; s^2 = 0.01 -> w = 0.01 / 0.03 = 1/3
+    assert feedforward_weight(np.array([[0.01, 0.005], [0.005, 0.03]]), 0.1) == pytest.approx(1.0 / 3.0)
+    assert feedforward_weight(np.zeros((2, 2)), 0.1) == 1.0  # a certain estimate passes whole
+    assert feedforward_weight(np.diag([1e6, 1e6]), 0.1) < 1e-7  # an unknown one is dropped
+    estimate = (2.0, 0.0, 0.24, -0.12)
+    cov = np.diag([0.02, 0.02])  # sigma^2 = 0.02, s = 0.1: w = 1/3, w v_p_hat = (0.08, -0.04)
+    gated = HybridServo(ServoConfig(min_dwell_ticks=1, feedforward_velocity_std=0.1))
+    assert gated.step((0.2, 0.0), None, estimate, TICK, velocity_covariance=cov).twist[:2] == pytest.approx(
+        [0.28, -0.04]
+    )
+    # without a covariance, or with the gate off, the whole v_p_hat
+    assert gated.step((0.2, 0.0), None, estimate, TICK).twist[:2] == pytest.approx([0.44, -0.12])
+    whole = HybridServo(ServoConfig(min_dwell_ticks=1))
+    assert whole.step((0.2, 0.0), None, estimate, TICK, velocity_covariance=cov).twist[:2] == pytest.approx(
+        [0.44, -0.12]
+    )
+    with pytest.raises(ValueError):
+        ServoConfig(feedforward_velocity_std=-0.1)
+
+
+def test_node_hands_the_servo_the_estimators_velocity_covariance():
+    """What the gate reads in the graph: nekf_estimator's tracking/target_estimate carries P_v in the
+    twist covariance (its estimate_message), hybrid_servo takes back the same 2x2 numbers the floor
+    passes from the filter (bit for bit), and nothing for "no estimate"."""
+    pytest.importorskip("nav_msgs")
+    from swarm_tracking.nodes.hybrid_servo import target_estimate, target_velocity_covariance
+    from swarm_tracking.ros import convert
+
+    p_v = np.array([[0.0031, -0.0004], [-0.0004, 0.0027]])
+    twist_cov = np.zeros((3, 3))
+    twist_cov[:2, :2] = p_v
+    stamp = convert.stamp_from_ns(50_000_000)
+    msg = convert.odometry(stamp, "base_link", "target", [1.0, 0.5, 0.0], [0.1, -0.05, 0.0], np.eye(3), twist_cov)
+    assert np.array_equal(target_velocity_covariance(msg), p_v)
+    assert target_estimate(msg) == pytest.approx([1.0, 0.5, 0.1, -0.05])
+    none = convert.odometry(stamp, "base_link", "", [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert target_velocity_covariance(none) is None and target_estimate(none) is None
 
 
 def test_feature_at_the_margin_is_pbvs():

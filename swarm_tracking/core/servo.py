@@ -44,7 +44,9 @@ Control laws (``HybridServo``)
   v_p_hat = the estimator's target velocity (feed-forward), L_r^+ the Moore-Penrose
   pseudo-inverse (min-norm over the 3 robot velocities for the 2 feature rows).
 - 'hybrid' (docs/algorithms.md D): translation by PBVS towards the swarm goal r_ti,
-  v = sat(k r_ti + v_p_hat) (``translation_feedforward``, default; false: sat(k r_ti)); rotation by IBVS on x with the
+  v = sat(k r_ti + w v_p_hat) (``translation_feedforward``, default; false: sat(k r_ti)); w = 1 (eq. 2) unless the
+  gate ``feedforward_velocity_std`` shrinks it by the estimate's velocity covariance (:func:`feedforward_weight`,
+  off by default: measured, docs/algorithms.md D); rotation by IBVS on x with the
   translation as known motion and the target's motion fed forward:
   wz = (-lambda x - L_x[vx, vy] . (v - v_p_hat)) / L_x[wz] (the pseudo-inverse of the wz column).
 - 'pbvs': translation as in 'hybrid'; rotation turns the robot x axis (and so the optical axis)
@@ -148,6 +150,29 @@ def feature_velocity_of_target(x: float, y: float, depth: float, mount_x: float,
 def desired_feature_y(camera: MountedCamera, desired_range: float, target_height: float) -> float:
     """y_d: normalised image row of a target centre ``desired_range`` straight ahead of the robot."""
     return (camera.mount_z - target_height) / max(desired_range - camera.mount_x, 1e-3)
+
+
+def feedforward_weight(velocity_covariance, prior_std: float) -> float:
+    """The share w in [0, 1] of v_p_hat the hybrid translation feeds forward (choice, beyond eq. 2).
+
+    eq. 2 adds the estimator's v_p_hat whole (``prior_std`` 0: w = 1, also without a covariance). With
+    ``prior_std`` = s > 0 the estimate is shrunk towards zero by its own uncertainty, the linear
+    minimum-variance weight for a velocity of prior variance s^2 measured with variance
+    sigma^2 = trace(P_v) / 2: w = s^2 / (s^2 + sigma^2). A robot that estimates its target well
+    (sigma << s) keeps nearly all of it, one whose estimate is as uncertain as s gets half. Measured
+    (docs/algorithms.md D, issue 10, default scenario): the swarm's covariances hardly tell its robots
+    apart (sigma ~0.05 m/s for all but just after a re-acquisition), so the gate shrinks every robot's
+    v_p_hat nearly alike; it lowers the lattice error after 30 s but converges no earlier, and with less
+    feed-forward blue's nearest robot lagged to 1.55 m at p95 on seed 3. So off by default.
+    """
+    if not prior_std > 0.0 or velocity_covariance is None:
+        return 1.0
+    cov = np.asarray(velocity_covariance, dtype=float).reshape(2, 2)
+    variance = 0.5 * float(cov[0, 0] + cov[1, 1])
+    if not math.isfinite(variance) or variance <= 0.0:
+        return 1.0 if variance <= 0.0 else 0.0
+    prior = prior_std * prior_std
+    return prior / (prior + variance)
 
 
 def saturate_norm(vector: np.ndarray, limit: float) -> np.ndarray:
@@ -304,6 +329,8 @@ class ServoConfig:
     strategy : 'hybrid', 'ibvs' or 'pbvs' (STRATEGIES)
     feedforward : eq. 2's [v_p_hat; 0] (and its share in the hybrid rotation)
     translation_feedforward : v_p_hat added to the PBVS translation too
+    feedforward_velocity_std : m/s, gate of the translation's v_p_hat by the estimator's velocity
+        covariance (:func:`feedforward_weight`); 0 = off, the full v_p_hat (eq. 2)
     desired_range : m, target centre from the robot centre in 'ibvs' (s_d)
     target_height : m, target centre above the floor (None: target_radius)
     gain_at_infinity : adaptive gain (vpAdaptiveGain); None: constant
@@ -327,6 +354,7 @@ class ServoConfig:
     strategy: str = "hybrid"
     feedforward: bool = True
     translation_feedforward: bool = True
+    feedforward_velocity_std: float = 0.0
     desired_range: float = 1.0
     target_height: float | None = None
     gain_at_infinity: float | None = None
@@ -337,6 +365,8 @@ class ServoConfig:
             raise ValueError("margin_exit_px must be >= margin_enter_px (hysteresis)")
         if self.strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
+        if not self.feedforward_velocity_std >= 0.0:
+            raise ValueError(f"feedforward_velocity_std must be >= 0, got {self.feedforward_velocity_std}")
 
 
 class HybridServo:
@@ -369,6 +399,7 @@ class HybridServo:
         self.strategy = config.strategy
         self.feedforward = bool(config.feedforward)
         self.translation_feedforward = bool(config.translation_feedforward)
+        self.feedforward_velocity_std = float(config.feedforward_velocity_std)
         self.desired_range = float(config.desired_range)
         self.target_height = self.target_radius if config.target_height is None else float(config.target_height)
         self.depth_observer = depth_observer if depth_observer is not None else DepthObserver()
@@ -392,13 +423,23 @@ class HybridServo:
 
     # -- the control law -------------------------------------------------------------------
 
-    def step(self, goal_xy, feature, target_estimate, dt: float, ir_depth: float | None = None) -> ServoOutput:
+    def step(
+        self,
+        goal_xy,
+        feature,
+        target_estimate,
+        dt: float,
+        ir_depth: float | None = None,
+        velocity_covariance=None,
+    ) -> ServoOutput:
         """One control tick.
 
         goal_xy: r_ti in base_link (m) or None; feature: (u_px, v_px, radius_px) of the tracked
         target or None; target_estimate: (x, y, vx, vy) in base_link (position relative to the
         robot centre, velocity over the floor) or None; dt: tick (s); ir_depth: camera depth of
-        the target from the IR this tick (m) or None when the IR has no return at its bearing.
+        the target from the IR this tick (m) or None when the IR has no return at its bearing;
+        velocity_covariance: the estimate's 2x2 velocity covariance (m^2/s^2) or None (unknown: the
+        gate ``feedforward_velocity_std`` then passes v_p_hat whole).
         """
         if not dt > 0.0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -427,7 +468,7 @@ class HybridServo:
             goal = np.asarray(goal_xy, dtype=float).reshape(2)
             translation = self.position_gain * goal
             if self.translation_feedforward:
-                translation = translation + v_t
+                translation = translation + feedforward_weight(velocity_covariance, self.feedforward_velocity_std) * v_t
             translation = saturate_norm(translation, self.max_speed)
 
         f = self.camera.fx

@@ -98,6 +98,13 @@ def target_estimate(msg: Odometry):
     return np.array([values[0], values[1], values[3], values[4]])
 
 
+def target_velocity_covariance(msg: Odometry):
+    """The 2x2 covariance of the estimate's (vx, vy) (m^2/s^2; the servo's feed-forward gate), or None."""
+    if not msg.child_frame_id:
+        return None
+    return convert.planar_covariance(msg.twist.covariance)[:2, :2].copy()
+
+
 def tracked_feature(features: np.ndarray, target):
     """The feature row of the followed target: its class, nearest to its position (or None)."""
     if target is None or features is None or not len(features):
@@ -200,6 +207,7 @@ def servo_from_parameters(p, width: int, height: int, fx: float) -> HybridServo:
         strategy=p.strategy,
         feedforward=p.feedforward,
         translation_feedforward=p.translation_feedforward,
+        feedforward_velocity_std=p.feedforward_velocity_std,
         desired_range=p.desired_range,
         gain_at_infinity=p.ibvs_gain_at_infinity if p.ibvs_gain_at_infinity >= 0.0 else None,
         gain_slope=p.ibvs_gain_slope,
@@ -234,7 +242,7 @@ class HybridServoNode(RobotNode):
         estimate = target_estimate(msg)
         if estimate is not None and not np.all(np.isfinite(estimate)):
             raise DropInput("not_finite", "target estimate contains NaN or inf")
-        return ("estimate", estimate)
+        return ("estimate", estimate, target_velocity_covariance(msg))
 
     def _servo_for(self, info: CameraInfo) -> HybridServo:
         size = (info.width, info.height, info.k[0])
@@ -260,10 +268,11 @@ class HybridServoNode(RobotNode):
         self.last_stamp_ns = stamp_ns
         goal = inputs["goal"][:2] if inputs["goal"] is not None else None
         estimate = inputs["estimate"][1] if inputs["estimate"] is not None else None
+        velocity_covariance = inputs["estimate"][2] if inputs["estimate"] is not None else None
         row = tracked_feature(inputs["features"], inputs["target"])
         feature = None if row is None else (float(row["u"]), float(row["v"]), float(row["radius"]))
         ir_depth = ir_depth_of(inputs["target"], row, servo.camera.mount_x)
-        out = servo.step(goal, feature, estimate, dt, ir_depth=ir_depth)
+        out = servo.step(goal, feature, estimate, dt, ir_depth=ir_depth, velocity_covariance=velocity_covariance)
         self.last_output = out
         self.cmd_pub.publish(convert.twist_stamped(out.twist, convert.stamp_from_ns(stamp_ns), self.frame("base_link")))
         self.status_pub.publish(
