@@ -429,13 +429,7 @@ def main(argv=None) -> int:
     p.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
     p.add_argument("--lone-speed", type=float, default=0.1, help="m/s of the target in the lone_* variants")
     p.add_argument("--lone-seeds", type=int, nargs="+", help="seeds of the lone_* variants (default: the first seed)")
-    p.add_argument(
-        "--engine",
-        choices=["floor", "graph"],
-        default="floor",
-        help="floor: bench/floor.py's chain in this process (bit-exact with the lockstep graph; seconds per run); "
-        "graph: recorded swarm_launch runs (minutes per run)",
-    )
+    nekf_swarm.add_engine_option(p)
     p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
     p.add_argument("--reuse", action="store_true", help="measure a finished run found in --out instead of rerunning it")
     options = p.parse_args(argv)

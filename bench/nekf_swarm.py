@@ -82,6 +82,17 @@ def _f(v, fmt=".4f") -> str:
     return "-" if v is None else format(v, fmt)
 
 
+def add_engine_option(p) -> None:
+    """``--engine floor|graph``, this bench's and bench_tracking's."""
+    p.add_argument(
+        "--engine",
+        choices=["floor", "graph"],
+        default="floor",
+        help="floor: bench/floor.py's chain in this process (bit-exact with the lockstep graph; seconds per run); "
+        "graph: recorded swarm_launch runs (minutes per run)",
+    )
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import argparse
@@ -95,13 +106,7 @@ def main(argv=None) -> int:
     p.add_argument("--targets", type=int, default=2)
     p.add_argument("--settle", type=float, default=15.0)
     p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
-    p.add_argument(
-        "--engine",
-        choices=["floor", "graph"],
-        default="floor",
-        help="floor: bench/floor.py's chain in this process (bit-exact with the lockstep graph; seconds per run); "
-        "graph: recorded swarm_launch runs (minutes per run)",
-    )
+    add_engine_option(p)
     p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
     p.add_argument("--reuse", action="store_true", help="measure a finished run found in --out instead of rerunning")
     options = p.parse_args(argv)
