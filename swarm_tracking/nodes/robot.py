@@ -97,7 +97,8 @@ def parse_kill(text: str) -> tuple[str, float]:
 def spin_with_kills(runtime: ProcessRuntime, nodes: list, kills: dict[str, float]) -> None:
     """Spin until shutdown; destroy each robot's nodes once the simulated time reaches its kill time."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+
+    from swarm_tracking.ros.runtime import STOP_ERRORS, is_stop
 
     pending = dict(kills)
     try:
@@ -116,7 +117,9 @@ def spin_with_kills(runtime: ProcessRuntime, nodes: list, kills: dict[str, float
                     runtime.executor.remove_node(node)
                     runtime.nodes.remove(node)
                     node.destroy_node()
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except STOP_ERRORS as err:  # Ctrl-C, or a spin racing SIGINT's shutdown (runtime.is_stop)
+        if not is_stop(err):
+            raise
         return
     runtime.spin()
 

@@ -77,7 +77,7 @@ from swarm_tracking.ros import cdr, convert
 from swarm_tracking.ros.markers import world_markers_cdr
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
-from swarm_tracking.ros.runtime import make_executor
+from swarm_tracking.ros.runtime import STOP_ERRORS, is_stop, make_executor
 
 #: world_sim's own parameters (besides the scenario keys): name -> (default, description)
 OWN_PARAMETERS = {
@@ -564,13 +564,8 @@ def main(args=None) -> int:
     except StartGateTimeout as err:
         print(f"world_sim: start gate {err} was not opened; not starting", file=sys.stderr)
         status = 3
-    except (KeyboardInterrupt, ExternalShutdownException):
-        summary = node.summary() if node is not None else None
-        status = 130
-    except RuntimeError:  # rclpy's RCLError (private module) is a RuntimeError
-        # SIGINT's handler may shut the context down between run()'s ok() check and a publish
-        # ("publisher's context is invalid", seen once in CI): that is a stop, anything else is not
-        if rclpy.ok():
+    except STOP_ERRORS as err:  # Ctrl-C, or a publish racing SIGINT's shutdown: a stop, with the summary
+        if not is_stop(err):
             raise
         summary = node.summary() if node is not None else None
         status = 130

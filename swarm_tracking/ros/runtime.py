@@ -40,13 +40,24 @@ def spin_until_shutdown(executor, context=None) -> None:
     try:
         while rclpy.ok(context=context):
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:  # rclpy's RCLError (private module) is a RuntimeError
-        # SIGINT's handler may shut the context down between the ok() check and the wait set
-        # (seen once in CI at the end of a run): that is a normal stop, anything else is not
-        if rclpy.ok(context=context):
+    except STOP_ERRORS as err:
+        if not is_stop(err, context):
             raise
+
+
+#: what a Ctrl-C or a shutdown raises out of a spin or a publish (sorted out by :func:`is_stop`)
+STOP_ERRORS = (KeyboardInterrupt, ExternalShutdownException, RuntimeError)
+
+
+def is_stop(err: BaseException, context=None) -> bool:
+    """The error is a normal stop: Ctrl-C, an external shutdown, or an rcl error raised because
+    the context was shut down under the call. rclpy's RCLError (a private module's) is a
+    RuntimeError: SIGINT's handler may shut the context down between an ``ok()`` check and the
+    wait set or a publish (seen in CI: "publisher's context is invalid"); any other RuntimeError,
+    with the context still up, is a failure."""
+    if isinstance(err, (KeyboardInterrupt, ExternalShutdownException)):
+        return True
+    return isinstance(err, RuntimeError) and not rclpy.ok(context=context)
 
 
 def _is_in(entity, ready: set) -> bool:
