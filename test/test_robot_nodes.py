@@ -98,7 +98,9 @@ class Harness:
     def listen(self, msg_type, topic):
         with self.lock:
             self.received[topic] = []
-            self.node.create_subscription(msg_type, topic, lambda m, t=topic: self.received[t].append(m), RELIABLE)
+            return self.node.create_subscription(
+                msg_type, topic, lambda m, t=topic: self.received[t].append(m), RELIABLE
+            )
 
     def wait(self, predicate, timeout=20.0) -> bool:
         deadline = time.monotonic() + timeout
@@ -109,13 +111,19 @@ class Harness:
         return False
 
     def connect(self, inputs: dict, outputs: dict, timeout=30.0):
-        for topic, msg_type in outputs.items():
-            self.listen(msg_type, topic)
+        """Publishers of ``inputs`` and subscriptions of ``outputs``, once each is matched: the inputs'
+        publishers and /clock's with the nodes' subscriptions (every node's TimeSource: a tick's
+        /clock lost to a late match leaves a node's clock behind the stamps it is sent), the outputs'
+        subscriptions with the node's publisher (an output published before its match is lost:
+        volatile, and ros.intra writes to DDS only for a matched outside subscriber). CI once
+        lost ir_scanner's first tick so: no output in 20 s, under the other worker's swarm."""
+        subs = {topic: self.listen(msg_type, topic) for topic, msg_type in outputs.items()}
         pubs = {topic: self.publisher(msg_type, topic) for topic, msg_type in inputs.items()}
         ok = self.wait(
             lambda: (
                 all(p.get_subscription_count() > 0 for p in pubs.values())
-                and all(self.node.count_publishers(t) > 0 for t in outputs)
+                and all(sub.get_publisher_count() > 0 for sub in subs.values())
+                and self.clock.get_subscription_count() >= len(NODES)
             ),
             timeout,
         )
