@@ -227,31 +227,18 @@ def measure_run(run, scenario, source: str, settle: float, contacts: dict | None
     }
 
 
-def _value(text: str):
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
-
-
 def variant_scenario(out: Path, seed: int, variant: str, options):
-    """The scenario a graph run of ``variant`` runs: what swarm_launch builds from its options."""
+    """The scenario a graph run of ``variant`` runs: swarm_launch's own parsing of its options."""
     from swarm_tracking.core.scenario import load_scenario
+    from swarm_tracking.launcher.cli import build_parser, scenario_overrides
 
-    overrides: dict = {"seed": seed, "duration": float(options.duration)}
-    if variant in LONE_VARIANTS:
-        name, overrides["robots.count"] = str(lone_scenario_file(out, options)), 1
-    else:
-        name, overrides["robots.count"] = "default", int(options.robots)
+    lone = variant in LONE_VARIANTS
+    name = str(lone_scenario_file(out, options)) if lone else "default"
+    argv = ["--seed", str(seed), "--duration", str(float(options.duration))]
+    argv += ["--robots", "1" if lone else str(int(options.robots))]
     for setting in VARIANTS[variant]:
-        key, _, text = setting.partition("=")
-        overrides[key] = _value(text)
-    scenario = load_scenario(name, overrides)
+        argv += ["--set", setting]
+    scenario = load_scenario(name, scenario_overrides(build_parser().parse_args(argv)))
     targets = 1 if variant in LONE_VARIANTS else int(options.targets)
     if len(scenario.targets) != targets:
         raise SystemExit(f"--engine floor runs the scenario's {len(scenario.targets)} targets, not --targets {targets}")
