@@ -279,3 +279,65 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
     with AnyReader([run_dir]) as reader:
         assert reader.message_count == summary.statistics.message_count
         assert "/robot_2/cmd_vel" in reader.topics
+
+
+# ---------------------------------------------------------------------------------------------
+# --spawn fork (launcher/spawn.py) against --spawn exec
+
+
+@pytest.mark.proc  # starts child processes
+def test_a_launcher_with_another_thread_execs_instead_of_forking(tmp_path):
+    """fork_blockers: a second Python thread (its lock state would be copied half-way) makes the
+    launcher exec the child, and say why; a command that is not one of ours is exec'd too."""
+    import sys
+    import threading
+
+    from swarm_tracking.launcher.children import start_child
+    from swarm_tracking.launcher.plan import ChildSpec
+    from swarm_tracking.launcher.spawn import entry_point, fork_blockers
+
+    release = threading.Event()
+    worker = threading.Thread(target=release.wait, name="worker")
+    worker.start()
+    try:
+        assert "Python threads" in (fork_blockers() or "") and "worker" in fork_blockers()
+        spec = ChildSpec("bag", [executable("swarm_bag"), "--help"], "robot", executable="swarm_bag")
+        assert entry_point(spec) == ("swarm_tracking.bag.cli:main", spec.argv)
+        child = start_child(spec, tmp_path, dict(os.environ), spawn="fork")
+        assert child.spawn == "exec" and "Python threads" in child.spawn_note
+        assert child.proc.wait(timeout=120) == 0
+    finally:
+        release.set()
+        worker.join()
+    other = ChildSpec("true", [sys.executable, "-c", "pass"], "robot")
+    child = start_child(other, tmp_path, dict(os.environ), spawn="fork")
+    assert child.spawn == "exec" and child.spawn_note == "not one of our executables"
+    assert child.proc.wait(timeout=60) == 0
+
+
+def test_fork_and_exec_spawned_runs_give_the_same_ground_truth_and_reap_every_child(tmp_path, ros_env):
+    """The same short lockstep run, its children forked from the launcher and exec'd: the same
+    ground-truth digest, every child forked (resp. exec'd) as asked, exited 0 and reaped by the
+    launcher (its exit code read by waitpid), each log's command line written once, the
+    launcher's own lines once, and a forked robot cheaper to start than an exec'd one."""
+    digests, robot_cpu = {}, {}
+    for spawn in ("fork", "exec"):
+        run_dir = tmp_path / spawn
+        args = ["--robots", "2", "--duration", "2", "--seed", "5", "--spawn", spawn]
+        result = launch([*args, "--set", "lockstep_timeout=60", "--log-dir", str(run_dir)], ros_env)
+        assert result.returncode == 0, result.stderr[-3000:]
+        assert result.stdout.count("swarm_launch: scenario 'default'") == 1, result.stdout
+        record = json.loads((run_dir / "launch.json").read_text())
+        assert record["spawn"] == spawn
+        assert [c["spawn"] for c in record["children"]] == [spawn] * 3, record["children"]
+        for child in record["children"]:
+            assert child["exit_code"] == 0 and not alive(child["pid"]), child
+            log = Path(child["log"]).read_text()
+            assert log.count("$ ") == 1 and "Traceback" not in log, log[-2000:]
+        summary = json.loads((run_dir / "summary.json").read_text())
+        assert summary["ticks"] == 40 and all(r["late_ticks"] == 0 for r in summary["robots"])
+        digests[spawn] = summary["ground_truth_sha256"]
+        robot_cpu[spawn] = [c["cpu_seconds"] for c in record["children"] if c["role"] == "robot"]
+    assert digests["fork"] == digests["exec"]
+    # a forked robot skips Python's start-up and the imports (~4 s of CPU an exec'd one spends)
+    assert max(robot_cpu["fork"]) < min(robot_cpu["exec"]), robot_cpu

@@ -1,6 +1,7 @@
 """Child processes of swarm_launch: start each in its own process group with its output in a
 log file, notice when one dies, and stop them all so that none survives the launcher.
 
+A child is forked from the launcher's imported code or exec'd (``--spawn``, launcher/spawn.py).
 Each child is a session leader (``start_new_session``), so a terminal's Ctrl-C reaches only the
 launcher, which then stops the children in order (the recorder last, so it sees every message).
 A child also asks the kernel for SIGTERM should the launcher itself die without cleaning up
@@ -19,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm_tracking.launcher.plan import ChildSpec
+from swarm_tracking.launcher.spawn import ForkedProcess, entry_point, fork_blockers, fork_child
 from swarm_tracking.ros.transport import apply_dds_defaults
 
 _PR_SET_PDEATHSIG = 1
@@ -33,8 +35,9 @@ BUSY_WINDOW = 2.0
 
 
 def process_resources(pid: int) -> dict:
-    """CPU seconds (user + system) and peak resident memory (MB) of a live process, from /proc;
-    {} when it is gone or not on Linux. (The report's "CPU and memory per robot": once a child is
+    """CPU seconds (user + system), peak resident memory (MB) and, where the kernel has it, the
+    proportional set size now (``pss_mb``) of a live process, from /proc; {} when it is gone or
+    not on Linux. (The report's "CPU and memory per robot": once a child is
     reaped nothing is left to read, so the launcher samples each child just before stopping it.)"""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -44,9 +47,22 @@ def process_resources(pid: int) -> dict:
             for line in Path(f"/proc/{pid}/status").read_text().splitlines()
             if line.startswith("VmHWM:")
         )
-        return {"cpu_seconds": round(cpu, 3), "max_rss_mb": round(hwm / 1024, 1)}
+        found = {"cpu_seconds": round(cpu, 3), "max_rss_mb": round(hwm / 1024, 1)}
     except (OSError, StopIteration, ValueError, IndexError):
         return {}
+    try:  # the pages it shares (a forked child with the launcher) counted once between the sharers
+        found["pss_mb"] = round(
+            next(
+                int(line.split()[1])
+                for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()
+                if line.startswith("Pss:")
+            )
+            / 1024,
+            1,
+        )
+    except (OSError, StopIteration, ValueError, IndexError):
+        pass
+    return found
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -59,10 +75,12 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
 @dataclass
 class Child:
     spec: ChildSpec
-    proc: subprocess.Popen
+    proc: subprocess.Popen | ForkedProcess
     log_path: Path
     started: float
     resources: dict = field(default_factory=dict)  # cpu_seconds, max_rss_mb: measured just before the stop
+    spawn: str = "exec"  # how it was started: fork (launcher/spawn.py) or exec
+    spawn_note: str | None = None  # why a child asked to fork was exec'd
 
     @property
     def name(self) -> str:
@@ -95,27 +113,44 @@ _EXEC_WITH_PDEATHSIG = (
 )
 
 
-def start_child(spec: ChildSpec, log_dir: Path, env: dict, threads_running: bool = False) -> Child:
+def start_child(spec: ChildSpec, log_dir: Path, env: dict, threads_running: bool = False, spawn: str = "exec") -> Child:
     """Start one child; its environment gets the project's DDS defaults (the Fast DDS profile)
     where ``env`` does not choose its own. ``threads_running``: the launcher already runs rclpy
-    (a child started mid-run): the parent-death signal is then set by a small exec wrapper."""
+    (a child started mid-run): the parent-death signal is then set by a small exec wrapper.
+    ``spawn="fork"``: fork it from the launcher's imported code (launcher/spawn.py) when it is one
+    of our executables and the launcher has no other thread; else (and always for ``"exec"``, or
+    with ``threads_running``) subprocess.Popen. Child.spawn says which it got, Child.spawn_note why
+    not fork."""
     env = apply_dds_defaults(dict(env))
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / (spec.name.replace("/", "__").replace("..", "-") + ".log")
+    note = None
+    if spawn == "fork":
+        if threads_running:
+            note = "started mid-run, beside the launcher's rclpy threads"
+        elif entry_point(spec) is None:
+            note = "not one of our executables"
+        else:
+            note = fork_blockers()
     with open(log_path, "w") as log:
         log.write("$ " + " ".join(spec.argv) + "\n")
         log.flush()
-        argv = [sys.executable, "-c", _EXEC_WITH_PDEATHSIG, *spec.argv] if threads_running else spec.argv
-        proc = subprocess.Popen(
-            argv,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-            preexec_fn=None if threads_running else _die_with_parent,
-        )
-    return Child(spec, proc, log_path, time.monotonic())
+        proc: subprocess.Popen | ForkedProcess
+        if spawn == "fork" and note is None:
+            proc = fork_child(spec, log, env)
+        else:
+            argv = [sys.executable, "-c", _EXEC_WITH_PDEATHSIG, *spec.argv] if threads_running else spec.argv
+            proc = subprocess.Popen(
+                argv,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=None if threads_running else _die_with_parent,
+            )
+    used = "fork" if isinstance(proc, ForkedProcess) else "exec"
+    return Child(spec, proc, log_path, time.monotonic(), spawn=used, spawn_note=note if spawn == "fork" else None)
 
 
 def _cpu_seconds(child: Child) -> float | None:

@@ -67,6 +67,7 @@ from swarm_tracking.launcher.plan import (
     write_yaml,
 )
 from swarm_tracking.launcher.progress import milestones_passed, progress_line
+from swarm_tracking.launcher.spawn import SPAWN_METHODS, default_spawn, preload
 
 #: the longest the launcher waits for a recorder that is still busy (CPU) finalising its bag
 #: after SIGINT (children.stop_children's busy_max); a hung recorder gets SIGTERM after 20 s
@@ -146,6 +147,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=90.0,
         metavar="S",
         help="wall seconds to wait for every process to connect (default 90)",
+    )
+    p.add_argument(
+        "--spawn",
+        choices=SPAWN_METHODS,
+        default=default_spawn(),
+        help="how the children start: fork them from the launcher, which imported their code once "
+        "(no Python start-up and imports per child), or exec each as its own command "
+        "(subprocess); a child started mid-run (add fault) is always exec'd "
+        f"(default: $SWARM_SPAWN, else fork on Linux: {default_spawn()})",
     )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--dry-run", action="store_true", help="print the command line of every child and exit")
@@ -255,11 +265,21 @@ class Launch:
 
     def start(self, specs: list[ChildSpec]) -> None:
         env = child_env()
-        for spec in specs:  # before rclpy.init: no DDS threads exist yet while we fork
-            if spec.start_at is None:
-                self.children.append(start_child(spec, self.run_dir / LOG_DIR, env))
-            else:
-                self.later.append(spec)
+        spawn = self.options.spawn
+        now = [spec for spec in specs if spec.start_at is None]
+        self.later = [spec for spec in specs if spec.start_at is not None]
+        # the children's imports, once, before any thread (the launcher's rclpy.init comes later)
+        failed = preload(now) if spawn == "fork" else {}
+        for name, why in failed.items():
+            print(f"swarm_launch: {name} is exec'd: its import failed in the launcher ({why})", file=sys.stderr)
+        for spec in now:  # before rclpy.init: no DDS threads exist yet while we fork
+            if self.interrupted:
+                break  # Ctrl-C during the imports: the ending stops those already started
+            how = "exec" if spec.executable in failed else spawn
+            child = start_child(spec, self.run_dir / LOG_DIR, env, spawn=how)
+            if child.spawn != how and child.spawn_note:
+                print(f"swarm_launch: {child.name} is exec'd, not forked: {child.spawn_note}", file=sys.stderr)
+            self.children.append(child)
 
     def apply_faults(self) -> None:
         """At /clock: start the robots added by faults, SIGKILL the process groups of killed ones."""
@@ -428,6 +448,7 @@ class Launch:
             "interrupted": bool(self.interrupted),
             "failure": self.failure,
             "isolation": str(self.isolation),
+            "spawn": self.options.spawn,
             "wall_time": wall,
             "children": [
                 {
@@ -436,6 +457,8 @@ class Launch:
                     "pid": c.proc.pid,
                     "argv": c.spec.argv,
                     "exit_code": c.proc.poll(),
+                    "spawn": c.spawn,
+                    **({"spawn_note": c.spawn_note} if c.spawn_note else {}),
                     "planned_kill": c.name in self.planned_kills,
                     "log": str(c.log_path),
                     **c.resources,

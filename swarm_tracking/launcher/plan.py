@@ -74,6 +74,9 @@ class ChildSpec:
     start_at: float | None = None
     #: simulated time (s) at which the launcher kills it (a kill fault, planned: not a failure)
     kill_at: float | None = None
+    #: which of our executables (swarm_tracking/executables.py) argv starts: what lets the
+    #: launcher fork it from its own imported code (launcher/spawn.py); None = any other command
+    executable: str | None = None
 
 
 def executable_argv(name: str, search_dirs: list[Path] | None = None) -> list[str]:
@@ -192,6 +195,7 @@ def plan_children(
                     *(record_args or []),
                 ],
                 "recorder",
+                executable="swarm_record",
             )
         )
     params = ["--params-file", str(robot_params_file)]
@@ -205,6 +209,7 @@ def plan_children(
                 [ns],
                 start_at=start_at,
                 kill_at=kills.get(ns),
+                executable=node,
             )
             for node in ROBOT_NODES
         ]
@@ -223,6 +228,7 @@ def plan_children(
             group,
             start_at=start_at,
             kill_at=kill_at,
+            executable="robot",
         )
 
     if isolation.kind == "node":
@@ -252,6 +258,7 @@ def plan_children(
                 "print_summary:=false",
             ],
             "world",
+            executable="world_sim",
         )
     )
     for ns, start_at in added:  # its own process(es) in every layout, started when /clock reaches start_at
