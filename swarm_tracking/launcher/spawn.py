@@ -270,6 +270,8 @@ def fork_child(spec: ChildSpec, log, env: dict) -> ForkedProcess:
     parent = os.getpid()
     lttng = _lttng()
     sigset = ctypes.create_string_buffer(256)  # a sigset_t (128 bytes on Linux) for LTTng's fork protocol
+    # no signal reaches the child before it has dropped the launcher's handlers (_become_child)
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, signal.valid_signals())
     if lttng is not None:
         lttng.ust_before_fork(sigset)
     try:
@@ -277,23 +279,51 @@ def fork_child(spec: ChildSpec, log, env: dict) -> ForkedProcess:
     except BaseException:
         if lttng is not None:
             lttng.ust_after_fork_parent(sigset)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         raise
     if pid == 0:  # the child: never returns
         code = 1
         try:
+            _close_inherited_fds(keep=log.fileno())
             if lttng is not None:
                 lttng.ust_after_fork_child(sigset)  # its listener threads anew, as an exec'd child has
-            code = _become_child(spec, entry, log.fileno(), env, parent, libc)
+            code = _become_child(spec, entry, log.fileno(), env, parent, libc, mask)
         finally:
             os._exit(code)
     if lttng is not None:
         lttng.ust_after_fork_parent(sigset)
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     return ForkedProcess(pid, spec.argv)
 
 
-def _become_child(spec: ChildSpec, entry: tuple[str, list[str]], log_fd: int, env: dict, parent: int, libc) -> int:
+def _close_inherited_fds(keep: int) -> None:
+    """Close the descriptors above 2 that an exec would keep (no FD_CLOEXEC): those the launcher
+    inherited from whoever started it (a test's or a shell's pipes), which subprocess's
+    ``close_fds`` keeps out of an exec'd child; one left open in a long-lived child would keep
+    its reader waiting for EOF. The ones with FD_CLOEXEC (Python opens every file so, PEP 446)
+    belong to the launcher's imported libraries and objects, which the child shares: closed
+    under them, a number reused later could be closed twice."""
+    import fcntl
+
+    try:
+        fds = [int(fd) for fd in os.listdir("/proc/self/fd")]
+    except OSError:
+        return
+    for fd in fds:
+        if fd > 2 and fd != keep:
+            try:
+                if not fcntl.fcntl(fd, fcntl.F_GETFD) & fcntl.FD_CLOEXEC:
+                    os.close(fd)
+            except OSError:
+                pass  # the directory's own descriptor, gone already
+
+
+def _become_child(
+    spec: ChildSpec, entry: tuple[str, list[str]], log_fd: int, env: dict, parent: int, libc, mask
+) -> int:
     """In the forked child: become the process an exec'd child would be, run the entry point,
-    return the exit status."""
+    return the exit status. Signals are blocked until the launcher's handlers are gone, then
+    ``mask`` (the launcher's own) is restored."""
     os.setsid()
     if libc is not None:
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
@@ -301,7 +331,6 @@ def _become_child(spec: ChildSpec, entry: tuple[str, list[str]], log_fd: int, en
     if os.getppid() != parent:  # the launcher died before PR_SET_PDEATHSIG took hold
         return 1
     # Python's start-up dispositions: the launcher's own handlers go, SIGINT raises KeyboardInterrupt
-    signal.pthread_sigmask(signal.SIG_SETMASK, [])
     for sig in signal.valid_signals():
         handler = signal.getsignal(sig)
         if callable(handler) and handler is not signal.default_int_handler:
@@ -309,6 +338,7 @@ def _become_child(spec: ChildSpec, entry: tuple[str, list[str]], log_fd: int, en
     if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.set_wakeup_fd(-1)
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)
     os.close(null)
