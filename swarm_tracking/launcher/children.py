@@ -132,6 +132,8 @@ def start_child(spec: ChildSpec, log_dir: Path, env: dict, threads_running: bool
             note = "not one of our executables"
         else:
             note = fork_blockers()
+            # other threads: a preexec_fn is no safer than a fork then; the wrapper sets PDEATHSIG
+            threads_running = note is not None
     with open(log_path, "w") as log:
         log.write("$ " + " ".join(spec.argv) + "\n")
         log.flush()

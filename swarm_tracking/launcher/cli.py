@@ -285,7 +285,11 @@ class Launch:
         """At /clock: start the robots added by faults, SIGKILL the process groups of killed ones."""
         for spec in [s for s in self.later if s.start_at is not None and self.sim_time >= s.start_at]:
             self.later.remove(spec)
-            self.children.append(start_child(spec, self.run_dir / LOG_DIR, child_env(), threads_running=True))
+            # exec'd beside the launcher's rclpy threads; with --spawn fork its launch.json entry says so
+            child = start_child(
+                spec, self.run_dir / LOG_DIR, child_env(), threads_running=True, spawn=self.options.spawn
+            )
+            self.children.append(child)
             print(f"swarm_launch: t = {self.sim_time:.2f} s: started {spec.name} (add fault)", file=sys.stderr)
         for child in self.children:
             at = child.spec.kill_at
