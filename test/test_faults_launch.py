@@ -6,7 +6,14 @@ barrier stops waiting for it after one timeout and says so once.
 
 The kill, the freeze and the add are faults of the same two runs (:func:`fault_runs`): the
 freeze and the add had a third launcher run of their own before, and sharing the kill runs
-also makes the determinism check cover all three kinds.
+also makes the determinism check cover all three kinds. The first run is in robot isolation (the
+launcher SIGKILLs robot_2's own process); the second keeps robots 0-3 in one process
+(``--isolation group:4``: that process destroys robot_2's nodes itself at the kill, ``robot --kill``;
+the added robot has a process of its own in any layout). Equal digests of the two thus show the
+faulted run repeats and that it does not depend on how the kill is carried out (docs/architecture.md
+§4: a lockstep run is a pure function of scenario and seed, whatever the layout). It was a second
+robot-isolated run before: 5 robot processes' start-up (imports, DDS discovery) against 2 (measured at
+load 14: the children of the robot-isolated run 46.4 s of CPU, of the group run 23.4 s).
 
 The same recorded run also shows what test_fault_recovery (which judges its 30 s runs on the floor)
 rests on: the floor (bench/floor.py) steps these faults bit for bit as world_sim does (the same
@@ -37,6 +44,8 @@ KILL_AT = 4.0
 #: the module's faults: robot_0 frozen at 3 s, robot_2 killed at KILL_AT, robot_<ROBOTS> added at 5 s
 FAULTS = ("--fault", "freeze:robot_0@3", "--fault", f"kill:robot_2@{KILL_AT}", "--fault", f"add:robot_{ROBOTS}@5")
 ADD_TICK = 100
+#: the second run's layout (module docstring): robots 0-3 in one process, the added robot in its own
+SECOND_ISOLATION = f"group:{ROBOTS}"
 
 pytestmark = [pytest.mark.timeout(900)]
 
@@ -83,7 +92,7 @@ def shm_cleanup():
 def fault_runs(tmp_path_factory, ros_env):
     first_dir = tmp_path_factory.mktemp("faults") / "a"
     first = launch(first_dir, ros_env, *FAULTS, record=True)
-    second = launch(tmp_path_factory.mktemp("faults") / "b", ros_env, *FAULTS)
+    second = launch(tmp_path_factory.mktemp("faults") / "b", ros_env, *FAULTS, "--isolation", SECOND_ISOLATION)
     return first, second, first_dir
 
 
@@ -133,7 +142,15 @@ def test_the_killed_robots_body_stays_in_the_world(fault_runs):
 
 
 def test_a_run_with_a_kill_a_freeze_and_an_add_is_deterministic(fault_runs):
-    (_, first, _), (_, second, _), _ = fault_runs
+    """The same ground truth from the robot-isolated run (robot_2's process SIGKILLed) and the group run
+    (robot_2's nodes destroyed inside the group process): the kill took effect at the same tick in both."""
+    (_, first, _), (_, second, second_record), _ = fault_runs
+    robots = {c["name"]: c for c in second_record["children"] if c["name"].startswith("robot")}
+    assert set(robots) == {f"robot_0..{ROBOTS - 1}", f"robot_{ROBOTS}"}, list(robots)
+    group = robots[f"robot_0..{ROBOTS - 1}"]
+    assert "--kill" in group["argv"] and f"/robot_2@{KILL_AT:g}" in group["argv"], group["argv"]
+    assert not group.get("planned_kill"), group  # the group process ended robot_2's nodes, nobody killed it
+    assert second["ticks"] == TICKS and all(r["late_ticks"] == 0 for r in second["robots"])
     assert first["ground_truth_sha256"] == second["ground_truth_sha256"]
     assert first["dead_robots"] == second["dead_robots"]
 
