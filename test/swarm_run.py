@@ -36,9 +36,16 @@ def world_sim_command(
     return [executable("world_sim"), "--ros-args", *own, *extra]
 
 
-def start_robots(robots: int, env: dict, robot_args: Sequence[str] = ()) -> list[subprocess.Popen]:
-    """One `robot` process per robot, /robot_0 .. /robot_{robots-1}."""
-    return [start([executable("robot"), "--namespace", f"/robot_{i}", *robot_args], env=env) for i in range(robots)]
+def start_robots(
+    robots: int, env: dict, robot_args: Sequence[str] = (), robots_per_process: int = 1
+) -> list[subprocess.Popen]:
+    """`robot` processes for /robot_0 .. /robot_{robots-1}: one per robot, or ``robots_per_process``
+    robots to a process (as ``swarm_launch --isolation group:K`` lays them out)."""
+    namespaces = [f"/robot_{i}" for i in range(robots)]
+    return [
+        start([executable("robot"), "--namespace", *namespaces[k : k + robots_per_process], *robot_args], env=env)
+        for k in range(0, robots, robots_per_process)
+    ]
 
 
 def run_swarm(
@@ -48,9 +55,10 @@ def run_swarm(
     world_params: list[str],
     timeout: float = 900.0,
     robot_args: list[str] | None = None,
+    robots_per_process: int = 1,
 ) -> dict:
     summary_path = tmp_path / "summary.json"
-    robot_procs = start_robots(robots, env, robot_args or [])
+    robot_procs = start_robots(robots, env, robot_args or [], robots_per_process)
     world = start(world_sim_command(robots, summary_path, world_params), env=env)
     try:
         out, err = world.communicate(timeout=timeout)

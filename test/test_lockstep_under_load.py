@@ -9,7 +9,8 @@ load lost ticks to the timeout, and a late tick changes the run.
 
 The unloaded run is the floor's (bench/floor.py: no processes, no DDS, no timing at all): for this
 scenario, seed and length test_floor_matches_graph shows it equal to an unloaded ``swarm_launch`` run,
-bit for bit. An unloaded graph run of its own here cost as much again as the loaded one. 100 ticks:
+bit for bit, on the very same floor run (test/floor_once.py steps it once a session for both). An
+unloaded graph run of its own here cost as much again as the loaded one. 100 ticks:
 issue 9's 9-robot run lost 5 % of robot_0's ticks under load, so a barrier that still waited on a
 healthy robot would show in 100 ticks of 9 robots; one hog, not one per core: it loads the cores the
 9 robots share, and every hog burns a core for the whole run.
@@ -22,15 +23,10 @@ import os
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from floor_once import floor_report_once
 from rosproc import executable
-
-from swarm_tracking.core.scenario import load_scenario
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from floor import run_floor  # noqa: E402
 
 pytestmark = [pytest.mark.timeout(1200)]
 
@@ -39,7 +35,7 @@ SCENARIO, SEED, DURATION = "three_targets", 1, 5.0
 HOG = "while True: pass"
 
 
-def test_nine_robots_beside_a_cpu_hog_miss_no_tick_and_keep_the_ground_truth(tmp_path, ros_env):
+def test_nine_robots_beside_a_cpu_hog_miss_no_tick_and_keep_the_ground_truth(tmp_path, tmp_path_factory, ros_env):
     hog = subprocess.Popen([sys.executable, "-c", HOG], start_new_session=True)
     try:
         argv = [executable("swarm_launch"), "--scenario", SCENARIO, "--seed", str(SEED), "--duration", str(DURATION)]
@@ -55,5 +51,6 @@ def test_nine_robots_beside_a_cpu_hog_miss_no_tick_and_keep_the_ground_truth(tmp
     late = {r["name"]: r["late_ticks"] for r in loaded["robots"] if r["late_ticks"]}
     assert not late, f"late robot-ticks {late}"
     assert all(r["commands"] == ticks for r in loaded["robots"])
-    unloaded = run_floor(load_scenario(SCENARIO, {"seed": SEED, "duration": DURATION}), ticks)
+    # test/floor_once.py: the floor run of these ticks is stepped once a session (test_floor_matches_graph's too)
+    _, unloaded = floor_report_once(tmp_path_factory, SCENARIO, {"seed": SEED, "duration": DURATION}, ticks)
     assert loaded["ground_truth_sha256"] == unloaded["ground_truth_sha256"]
