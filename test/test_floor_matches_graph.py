@@ -80,7 +80,7 @@ def test_a_launcher_run_of_three_targets_is_the_floors_and_so_is_its_report(tmp_
     argv += ["--duration", str(THREE_TARGETS_DURATION), "--record", str(run_dir), "--quiet"]
     argv += ["--images", "none", "--set", "lockstep_timeout=60"]  # a slow tick must stay slow, not late
     # the 9 robots in one process (a robot process's start-up, ~6 s of CPU, is most of a short run's cost);
-    # the default robot isolation's graph is the first test's and test_lockstep_under_load's
+    # the default robot isolation's graph is test_lockstep_under_load's (9 robot processes, the floor's digest)
     # and one process brings up 72 nodes one after the other: minutes on a loaded machine (CI once timed out
     # at the default 90 s with 0 of 9 robots connected, load average 59)
     argv += ["--isolation", "group:9", "--startup-timeout", "900"]
