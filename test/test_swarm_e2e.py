@@ -44,8 +44,12 @@ def side_errors(poses: np.ndarray, d_u: float) -> np.ndarray:
 
 
 def test_three_robots_form_an_equilateral_triangle_without_collisions(tmp_path, ros_env):
+    """The three robots in one ``robot`` process (``--isolation group:3``'s layout): the lattice is the
+    chain's, whatever the layout (test_launch: the same trajectories in every layout), and two robot
+    processes fewer are two start-ups (imports, DDS discovery) fewer."""
     params = ["-p", f"duration:={TRIANGLE_DURATION}", "-p", "seed:=3", "-p", "targets.count:=0"]
-    summary = run_swarm(tmp_path, ros_env, 3, params)
+    params += ["-p", "startup_timeout:=300.0"]  # one process brings up 24 nodes one after the other
+    summary = run_swarm(tmp_path, ros_env, 3, params, robots_per_process=3)
     poses = np.array([r["final_pose"] for r in summary["robots"]])
     ticks = int(TRIANGLE_DURATION * 20)
     assert summary["ticks"] == ticks
