@@ -17,6 +17,7 @@ is ``proc``, and a test may carry its own tier mark, which wins.
 
 import os
 import random
+import resource
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 if "ROS_DOMAIN_ID" not in os.environ:
@@ -116,6 +117,60 @@ PROCESS_TESTS = frozenset(
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--tier", default="", help="comma-separated tiers to run (unit, ros, proc, e2e); default all")
+    parser.addoption(
+        "--cpu-durations",
+        type=int,
+        default=None,
+        metavar="N",
+        help="list the N test phases that took most CPU (the test process and every child it reaped), "
+        "and the sums of CPU and wall time over all phases (0: the sums only)",
+    )
+
+
+def cpu_seconds() -> float:
+    """User + system CPU of this process and of every child process it has reaped (a child's own
+    reaped children included: swarm_launch waits for its robots, world_sim and recorder)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    """Each phase's CPU (cpu_seconds between its start and its report) goes into the report's
+    user_properties as ``("cpu_s", seconds)``: pytest-xdist carries it to the controller, which sums it up
+    (--cpu-durations). Wall time on a shared 2-core machine says how loaded it was; CPU what a test costs."""
+    outcome = yield
+    start = getattr(item, "_cpu_mark", None)
+    now = cpu_seconds()
+    item._cpu_mark = now  # the next phase starts where this one's report is made
+    if start is not None:
+        outcome.get_result().user_properties.append(("cpu_s", now - start))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    item._cpu_mark = cpu_seconds()  # before any fixture of the item is set up
+
+
+_phases: list[tuple[float, float, str, str]] = []  # (cpu s, wall s, phase, nodeid), on the controller
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    cpu = dict(report.user_properties).get("cpu_s")
+    if cpu is not None:
+        _phases.append((float(cpu), float(report.duration), report.when, report.nodeid))
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
+    n = config.getoption("--cpu-durations")
+    if n is None or not _phases:
+        return
+    tr = terminalreporter
+    tr.write_sep("=", f"CPU of the {min(n, len(_phases))} costliest phases (the test process and its reaped children)")
+    for cpu, wall, when, nodeid in sorted(_phases, reverse=True)[:n]:
+        tr.write_line(f"{cpu:8.2f}s cpu {wall:8.2f}s wall  {when:8s} {nodeid}")
+    total_cpu, total_wall = sum(p[0] for p in _phases), sum(p[1] for p in _phases)
+    tr.write_line(f"sum over {len(_phases)} phases: {total_cpu:.1f} s of CPU, {total_wall:.1f} s of wall time")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -150,40 +205,70 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         (selected if not wanted or tier in wanted else deselected).append(item)
     if deselected:
         config.hook.pytest_deselected(items=deselected)
-    # whole modules, the longest first: pytest-xdist (--dist loadscope) hands each worker the next
-    # module in this order, so the long runs start at once and the short modules fill in beside them
-    selected.sort(key=lambda item: module_rank(item.module.__name__.rsplit(".", 1)[-1] if item.module else ""))
+    # the longest work units first (see UNIT_SECONDS): pytest-xdist (--dist loadgroup) hands each worker the
+    # next unit in this order, so the long runs start at once and the short tests fill in at the end
+    for item in selected:
+        group = shared_fixture_group(item)
+        if group:
+            item.add_marker(pytest.mark.xdist_group(group))
+    costs: dict[str, float] = {}
+    for item in selected:
+        costs[unit_of(item)] = costs.get(unit_of(item), 0.0) + DEFAULT_SECONDS[tier_of(item)]
+    for item in selected:  # a measured figure replaces the defaults
+        key = shared_fixture_group(item) or f"{module_name(item)}::{getattr(item, 'originalname', item.name)}"
+        if key in UNIT_SECONDS:
+            costs[unit_of(item)] = UNIT_SECONDS[key]
+    first_seen = {unit: i for i, unit in reversed(list(enumerate(unit_of(item) for item in selected)))}
+    selected.sort(key=lambda item: (-costs[unit_of(item)], first_seen[unit_of(item)]))
     items[:] = selected
 
 
-#: The modules that take longest, longest first; the rest follow by tier (e2e, proc, ros, unit), each
-#: in collection order. scripts/test passes --no-loadscope-reorder, or pytest-xdist would reorder the
-#: modules by their number of tests. xdist hands each worker two modules at the start (the 1st and
-#: 3rd, the 2nd and 4th), then the next module to whichever worker is free. The main job
-#: (test_swarm_launch_e2e: 7 robots x 60 s through swarm_launch, recorded and reported) is the one whole
-#: run left and the longest by far, so it starts first and the other worker works through the rest
-#: beside it; the long floor runs (test_tracking_e2e, test_fault_recovery, the slow-target run of
-#: test_swarm_e2e: one process, one core each) and the short swarms follow, the longest first, so that
-#: the last module to finish is a short one. The CPU each takes: the table of the slow tier in
-#: scripts/test.
-LONGEST_MODULES = (
-    "test_swarm_launch_e2e",
-    "test_floor_matches_graph",
-    "test_faults_launch",
-    "test_lockstep_under_load",
-    "test_tracking_e2e",
-    "test_determinism",
-    "test_fault_recovery",
-    "test_swarm_e2e",
-    "test_multihost",
-)
+def module_name(item: pytest.Item) -> str:
+    return item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
 
 
-def module_rank(module: str) -> tuple[int, int]:
-    if module in LONGEST_MODULES:
-        return (0, LONGEST_MODULES.index(module))
-    tier = MODULE_TIERS.get(module, "unit")
-    return (1, ("e2e", "proc", "ros", "unit").index(tier))
+def shared_fixture_group(item: pytest.Item) -> str | None:
+    """The module's name when the test uses a module- or session-scoped fixture of its own module (a run
+    the module's tests share): pytest-xdist's loadgroup then keeps all of them on one worker, and the run
+    happens once. Other tests are units of their own."""
+    module_id = item.nodeid.split("::", 1)[0]
+    info = getattr(item, "_fixtureinfo", None)
+    for defs in info.name2fixturedefs.values() if info else ():
+        for fixture in defs:
+            if fixture.scope in ("module", "package", "session") and fixture.baseid == module_id:
+                return module_name(item)
+    return None
+
+
+def unit_of(item: pytest.Item) -> str:
+    """The work unit pytest-xdist schedules as one: the module's group, or the test itself."""
+    return shared_fixture_group(item) or item.nodeid
+
+
+#: wall seconds (setup + call) of the slow tier's long tests in a clean CI run (two workers, so each ran beside
+#: another), by module (its tests share one run) or by module::test (each test's own run; all its parameters):
+#: the order of scripts/test's schedule, longest unit first (longest-processing-time-first keeps the two workers
+#: finishing together). A test missing here counts DEFAULT_SECONDS of its tier. Only the order matters: update
+#: it from ``scripts/test --slow --durations=40`` when a unit moves by more than its neighbours' gap.
+UNIT_SECONDS = {
+    "test_swarm_launch_e2e": 195.0,  # the main job: 7 robots x 60 s through swarm_launch --record --report
+    "test_tracking_e2e": 140.0,  # 60 s of three_targets on the floor
+    "test_faults_launch": 130.0,  # two launcher runs with faults, the floor of one, its report, an unplanned death
+    "test_floor_matches_graph::test_a_launcher_run_of_three_targets_is_the_floors_and_so_is_its_report": 110.0,
+    "test_lockstep_under_load::test_nine_robots_beside_a_cpu_hog_miss_no_tick_and_keep_the_ground_truth": 75.0,
+    "test_determinism": 72.0,
+    "test_fault_recovery": 68.0,
+    "test_floor_matches_graph::test_the_floor_reproduces_the_graphs_lockstep_ground_truth": 54.0,
+    "test_launch::test_process_layouts_give_the_same_lockstep_trajectories": 52.0,
+    "test_replay": 100.0,  # the recorded run and its replays
+    "test_swarm_e2e::test_seven_robots_track_a_slow_target_closely_without_touching_it": 40.0,
+    "test_bag::test_sigint_mid_run_finalises_the_bag": 31.0,
+    "test_multihost::test_world_and_robots_on_three_hosts_match_the_one_host_run": 26.0,
+    "test_multihost::test_static_peers_join_the_hosts_where_multicast_does_not_pass": 26.0,
+    "test_lockstep_digest::test_short_lockstep_run_reproduces_the_recorded_ground_truth": 17.0,
+    "test_swarm_e2e::test_three_robots_form_an_equilateral_triangle_without_collisions": 16.0,
+}
+DEFAULT_SECONDS = {"e2e": 15.0, "proc": 4.0, "ros": 1.0, "unit": 0.2}
 
 
 @pytest.fixture(scope="session")
