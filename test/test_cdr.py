@@ -193,3 +193,48 @@ def test_joint_state_effort_refuses_what_is_not_one():
         cdr.joint_state_effort(good[:-8])  # truncated
     with pytest.raises(ValueError):
         cdr.joint_state_effort(b"\x00\x00\x00\x00" + good[4:])  # big-endian encapsulation
+
+
+# ---------------------------------------------------------------------- record outputs built from numbers
+# (nekf_estimator's TF and shadow estimates, hybrid_servo's servo/status: serialised with no message object)
+
+
+@pytest.mark.parametrize("stamp_ns", STAMPS)
+@pytest.mark.parametrize("frame", FRAMES)
+def test_planar_odometry_and_tf(stamp_ns, frame):
+    rng = np.random.default_rng(len(frame) + stamp_ns % 97)
+    stamp = convert.stamp_from_ns(stamp_ns)
+    pose, twist = rng.normal(size=3), rng.normal(size=3)
+    cov_p, cov_t = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+    for covariances in ((None, None), (cov_p, None), (cov_p, cov_t)):
+        ours = cdr.odometry(stamp_ns, frame, frame + "/child", pose, twist, *covariances)
+        assert same(ours, convert.odometry(stamp, frame, frame + "/child", pose, twist, *covariances))
+    from swarm_tracking.ros.tf import TFMessage
+
+    if TFMessage is not None:
+        transform = convert.planar_transform(stamp, frame, frame + "_child", pose)
+        assert same(cdr.planar_tf(stamp_ns, frame, frame + "_child", pose), TFMessage(transforms=[transform]))
+
+
+def test_servo_status_without_objects():
+    """hybrid_servo publishes status_cdr: the bytes of status_message (the report decodes that message)."""
+    from swarm_tracking.core.servo import ServoOutput
+    from swarm_tracking.nodes.hybrid_servo import status_cdr, status_message
+
+    cases = [("robot_0", None, "hybrid", 0, float("nan")), ("", None, "ibvs", 3, 1.5)]
+    fields = {f.name: f for f in __import__("dataclasses").fields(ServoOutput)}
+    for mode in ("ibvs", "hybrid", "pbvs", "search"):
+        values = {name: 0.25 for name in fields}
+        values.update(
+            mode=mode,
+            depth_source="ir",
+            feedforward=mode == "ibvs",
+            twist=np.array([0.1, -0.2, np.nan]),
+            vp_hat=np.array([0.3, 0.0]),
+            vp_image_hat=np.array([1.0, -2.0]),
+        )
+        out = ServoOutput(**{k: v for k, v in values.items() if k in fields})
+        cases.append(("robot_12", out, "hybrid", 7, -3.25))
+    for stamp_ns in STAMPS:
+        for args in cases:
+            assert same(status_cdr(stamp_ns, *args), status_message(stamp_ns, *args))

@@ -60,7 +60,7 @@ from swarm_tracking.interfaces import (
     TRACKING_TARGET,
 )
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.qos import RELIABLE
 from swarm_tracking.ros.robot_node import DropInput, RobotNode
 
@@ -135,16 +135,15 @@ def _fmt(value) -> str:
     return "nan" if not math.isfinite(value) else f"{value:.6g}"
 
 
-def status_message(
-    stamp_ns: int,
+def status_fields(
     hardware_id: str,
     out: ServoOutput | None,
     strategy: str,
     switches: int,
     desired_v_px: float = math.nan,
-) -> DiagnosticArray:
-    """servo/status of one tick (keys: STATUS_KEYS; out None = idle, nothing to servo with)."""
-    status = DiagnosticStatus(name="hybrid_servo", hardware_id=hardware_id)
+) -> tuple:
+    """servo/status's one DiagnosticStatus as ``(level, name, message, hardware_id, [(key, value), ...])``
+    (keys: STATUS_KEYS; out None = idle, nothing to servo with)."""
     if out is None:
         values = dict(
             mode="idle",
@@ -175,12 +174,32 @@ def status_message(
             switches=switches,
             desired_v_px=desired_v_px,
         )
-    status.values = [KeyValue(key=key, value=_fmt(values.get(key, math.nan))) for key in STATUS_KEYS]
-    status.level = DiagnosticStatus.OK if values["mode"] in ("ibvs", "hybrid", "pbvs") else DiagnosticStatus.WARN
-    status.message = values["mode"]
+    pairs = [(key, _fmt(values.get(key, math.nan))) for key in STATUS_KEYS]
+    level = DiagnosticStatus.OK if values["mode"] in ("ibvs", "hybrid", "pbvs") else DiagnosticStatus.WARN
+    return level, "hybrid_servo", values["mode"], hardware_id, pairs
+
+
+def status_message(
+    stamp_ns: int,
+    hardware_id: str,
+    out: ServoOutput | None,
+    strategy: str,
+    switches: int,
+    desired_v_px: float = math.nan,
+) -> DiagnosticArray:
+    """servo/status of one tick (keys: STATUS_KEYS; out None = idle, nothing to servo with)."""
+    level, name, message, hardware_id, pairs = status_fields(hardware_id, out, strategy, switches, desired_v_px)
+    status = DiagnosticStatus(name=name, hardware_id=hardware_id, level=level, message=message)
+    status.values = [KeyValue(key=key, value=value) for key, value in pairs]
     msg = DiagnosticArray(status=[status])
     msg.header.stamp = convert.stamp_from_ns(stamp_ns)
     return msg
+
+
+def status_cdr(stamp_ns: int, *args, **kwargs) -> bytes:
+    """status_message serialised, built without the message objects (ros.cdr; nobody in the robot
+    subscribes to servo/status: the recorder and tools get these bytes)."""
+    return cdr.diagnostic_array(stamp_ns, [status_fields(*args, **kwargs)])
 
 
 def servo_from_parameters(p, width: int, height: int, fx: float) -> HybridServo:
@@ -252,12 +271,12 @@ class HybridServoNode(RobotNode):
         return self.servo
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
-        hardware_id = self.get_namespace().strip("/") or "robot"
+        hardware_id = self.hardware_id
         if inputs["info"] is None and self.servo is None:  # nothing to servo with yet: stand still this tick
             self.cmd_pub.publish(
                 convert.twist_stamped((0.0, 0.0, 0.0), convert.stamp_from_ns(stamp_ns), self.frame("base_link"))
             )
-            self.status_pub.publish(status_message(stamp_ns, hardware_id, None, self.params.strategy, 0))
+            self.status_pub.publish(status_cdr(stamp_ns, hardware_id, None, self.params.strategy, 0))
             return
         servo = self.servo if inputs["info"] is None else self._servo_for(inputs["info"])
         dt = (
@@ -276,7 +295,7 @@ class HybridServoNode(RobotNode):
         self.last_output = out
         self.cmd_pub.publish(convert.twist_stamped(out.twist, convert.stamp_from_ns(stamp_ns), self.frame("base_link")))
         self.status_pub.publish(
-            status_message(
+            status_cdr(
                 stamp_ns, hardware_id, out, servo.strategy, servo.switch_count, servo.camera.fx * servo.desired_y
             )
         )

@@ -50,7 +50,7 @@ from swarm_tracking.interfaces import (
     WHEEL_STATE,
 )
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
 from swarm_tracking.ros.tf import TfBroadcaster
 
@@ -95,28 +95,32 @@ class NekfEstimator(RobotNode):
             corrected_twist(wheel_speeds) if corrected_twist else twist_from_wheel_speeds(wheel_speeds, self.geometry)
         )
         self.odom_pub.publish(self.odometry_message(stamp, self.filter, twist))
-        self.tf.send([convert.planar_transform(stamp, self.frame("odom"), self.frame("base_link"), self.filter.pose)])
+        # TF and the shadow filter's estimates: nobody in the robot subscribes, so serialised straight
+        # from the numbers (ros.cdr, the bytes of the message objects: test_cdr)
+        self.tf.send_serialised(cdr.planar_tf(stamp_ns, self.frame("odom"), self.frame("base_link"), self.filter.pose))
         self.estimate_pub.publish(self.estimate_message(stamp, self.filter))
         if self.shadow is not None:
             plain_twist = twist_from_wheel_speeds(wheel_speeds, self.geometry)
-            self.shadow_odom_pub.publish(self.odometry_message(stamp, self.shadow, plain_twist))
-            self.shadow_estimate_pub.publish(self.estimate_message(stamp, self.shadow))
+            self.shadow_odom_pub.publish(self.odometry_message(stamp_ns, self.shadow, plain_twist, cdr.odometry))
+            self.shadow_estimate_pub.publish(self.estimate_message(stamp_ns, self.shadow, cdr.odometry))
 
-    def odometry_message(self, stamp, estimator: TargetTrackingEkf, twist) -> Odometry:
-        """``odom``: the pose in robot_i/odom, child robot_i/base_link, with this body twist."""
-        return convert.odometry(
+    def odometry_message(self, stamp, estimator: TargetTrackingEkf, twist, build=convert.odometry) -> Odometry | bytes:
+        """``odom``: the pose in robot_i/odom, child robot_i/base_link, with this body twist (``build``:
+        convert.odometry, an object stamped with a Time, or cdr.odometry, its bytes stamped in ns)."""
+        return build(
             stamp, self.frame("odom"), self.frame("base_link"), estimator.pose, twist, estimator.pose_covariance
         )
 
-    def estimate_message(self, stamp, estimator: TargetTrackingEkf) -> Odometry:
-        """``tracking/target_estimate``: the relative target and its velocity (child "" = none)."""
+    def estimate_message(self, stamp, estimator: TargetTrackingEkf, build=convert.odometry) -> Odometry | bytes:
+        """``tracking/target_estimate``: the relative target and its velocity (child "" = none; ``build``
+        as in odometry_message)."""
         if estimator.has_target:
             estimate, cov = estimator.target_in_robot_frame()
             position_cov = np.zeros((3, 3))
             position_cov[:2, :2] = cov[:2, :2]
             velocity_cov = np.zeros((3, 3))
             velocity_cov[:2, :2] = cov[2:, 2:]
-            return convert.odometry(
+            return build(
                 stamp,
                 self.frame("base_link"),
                 self.frame("target"),
@@ -125,7 +129,7 @@ class NekfEstimator(RobotNode):
                 position_cov,
                 velocity_cov,
             )
-        return convert.odometry(stamp, self.frame("base_link"), NO_ESTIMATE, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        return build(stamp, self.frame("base_link"), NO_ESTIMATE, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
 
 
 def main(args=None) -> int:

@@ -315,23 +315,102 @@ def encode_laser_scan(msg) -> bytes:
     return w.bytes()
 
 
+#: id(a tuple of PointFields) -> (the tuple, its serialised sequence): convert.FEATURE_POINT_FIELDS is
+#: serialised once, not on every features cloud (~12 strings and 36 numbers; a third of the encoding)
+_FIELDS_CACHE: dict[int, tuple] = {}
+
+
+def _point_fields(fields) -> bytes:
+    """sensor_msgs/PointField[] with its count, from a 4-aligned position (its bytes do not depend on it)."""
+    if isinstance(fields, tuple):  # a tuple shared by many messages (a list may be changed in place)
+        cached = _FIELDS_CACHE.get(id(fields))
+        if cached is not None and cached[0] is fields:
+            return cached[1]
+    w = Writer()
+    _count(w, len(fields))
+    for field in fields:
+        w.string(field.name)
+        w.pack(_U32, field.offset)
+        w.raw(struct.pack("<B", field.datatype))
+        w.pack(_U32, field.count)
+    data = w.bytes()[len(HEADER) :]
+    if isinstance(fields, tuple) and len(_FIELDS_CACHE) < 16:
+        _FIELDS_CACHE[id(fields)] = (fields, data)  # kept alive here, so its id is never reused
+    return data
+
+
 def encode_point_cloud2(msg) -> bytes:
     """sensor_msgs/PointCloud2."""
     w = Writer()
     _header_of(w, msg.header)
     w.pack(_U32X2, msg.height, msg.width)
-    _count(w, len(msg.fields))
-    for field in msg.fields:
-        w.string(field.name)
-        w.pack(_U32, field.offset)
-        w.raw(struct.pack("<B", field.datatype))
-        w.pack(_U32, field.count)
+    w.raw(_point_fields(msg.fields), 4)
     w.raw(b"\x01" if msg.is_bigendian else b"\x00")
     w.pack(_U32X2, msg.point_step, msg.row_step)
     data = memoryview(msg.data).cast("B") if not isinstance(msg.data, list) else bytes(msg.data)
     _count(w, len(data))
     w.raw(bytes(data))
     w.raw(b"\x01" if msg.is_dense else b"\x00")
+    return w.bytes()
+
+
+# ---------------------------------------------------------------------- record outputs from numpy
+# Messages nobody in a robot subscribes to (the shadow filter's odometry, TF, servo/status): their only
+# receivers are outside the process (the recorder, tools), so they are built as CDR straight from the
+# numbers, with no message object (building an Odometry object and encoding it cost ~65 us, hot caches).
+
+#: (x, y, yaw) inside the 6x6 covariance, row-major (convert._PLANAR_FLAT)
+_PLANAR_FLAT = np.array([6 * r + c for r in (0, 1, 5) for c in (0, 1, 5)])
+
+
+def _planar_covariance(cov3) -> bytes:
+    full = np.zeros(36)
+    if cov3 is not None:
+        full[_PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
+    return full.tobytes()
+
+
+def odometry(
+    stamp_ns: int, frame_id: str, child_frame_id: str, xy_yaw, twist_xyw, pose_cov3=None, twist_cov3=None
+) -> bytes:
+    """nav_msgs/Odometry of a planar state, as convert.odometry (3x3 covariances over x, y, yaw)."""
+    x, y, yaw = (float(v) for v in xy_yaw)
+    vx, vy, wz = (float(v) for v in twist_xyw)
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.string(child_frame_id)
+    w.pack(_D7, x, y, 0.0, *yaw_quaternion(yaw), align=8)
+    w.raw(_planar_covariance(pose_cov3), 8)
+    w.pack(_D6, vx, vy, 0.0, 0.0, 0.0, wz, align=8)
+    w.raw(_planar_covariance(twist_cov3), 8)
+    return w.bytes()
+
+
+def planar_tf(stamp_ns: int, parent: str, child: str, pose) -> bytes:
+    """tf2_msgs/TFMessage of one transform parent -> child of a planar pose (x, y, yaw), as
+    ``TFMessage(transforms=[convert.planar_transform(...)])``."""
+    w = Writer()
+    _count(w, 1)
+    w.header(stamp_ns, parent)
+    w.string(child)
+    w.pack(_D7, float(pose[0]), float(pose[1]), 0.0, *yaw_quaternion(float(pose[2])), align=8)
+    return w.bytes()
+
+
+def diagnostic_array(stamp_ns: int, statuses) -> bytes:
+    """diagnostic_msgs/DiagnosticArray of ``(level (bytes), name, message, hardware_id, [(key, value), ...])``."""
+    w = Writer()
+    w.header(stamp_ns, "")
+    _count(w, len(statuses))
+    for level, name, message, hardware_id, values in statuses:
+        w.raw(level)
+        w.string(name)
+        w.string(message)
+        w.string(hardware_id)
+        _count(w, len(values))
+        for key, value in values:
+            w.string(key)
+            w.string(value)
     return w.bytes()
 
 

@@ -138,18 +138,26 @@ FEATURE_FIELDS = ("u", "v", "radius", "class_id", "area", "touches_border", "occ
 FEATURE_DTYPE = np.dtype([(name, "<f4") for name in FEATURE_FIELDS])
 
 
+#: the fields of every features cloud (shared by the messages, never changed; a tuple: cdr.encode_point_cloud2
+#: serialises it once, features_from_cloud knows its layout by identity)
+FEATURE_POINT_FIELDS = tuple(
+    PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate(FEATURE_FIELDS)
+)
+
+
 def features_cloud(features: np.ndarray, stamp: Time, frame_id: str) -> PointCloud2:
     """features: structured array with (at least) FEATURE_FIELDS; u, v in pixels about the
     principal point (right, down), radius in pixels, class_id the appearance class."""
-    rows = np.zeros(len(features), FEATURE_DTYPE)
-    for name in FEATURE_FIELDS:
-        rows[name] = features[name]
+    if features.dtype == FEATURE_DTYPE:
+        rows = features  # already the cloud's layout (nodes.camera.features_of): its bytes as they are
+    else:
+        rows = np.zeros(len(features), FEATURE_DTYPE)
+        for name in FEATURE_FIELDS:
+            rows[name] = features[name]
     msg = PointCloud2()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
     msg.height, msg.width = 1, len(rows)
-    msg.fields = [
-        PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate(FEATURE_FIELDS)
-    ]
+    msg.fields = FEATURE_POINT_FIELDS
     msg.is_bigendian, msg.point_step = False, FEATURE_DTYPE.itemsize
     msg.row_step, msg.is_dense = FEATURE_DTYPE.itemsize * len(rows), True
     msg.data = rows.tobytes()
@@ -158,11 +166,18 @@ def features_cloud(features: np.ndarray, stamp: Time, frame_id: str) -> PointClo
 
 def features_from_cloud(msg: PointCloud2) -> np.ndarray:
     """Structured array of FEATURE_DTYPE; ValueError if the cloud lacks a field or is truncated."""
+    count = msg.width * msg.height
+    if msg.fields is FEATURE_POINT_FIELDS and msg.point_step == FEATURE_DTYPE.itemsize:
+        # features_cloud's own message (in-process): its layout is known, no field table to read
+        if len(msg.data) < count * msg.point_step:
+            raise ValueError(
+                f"features cloud holds {len(msg.data)} bytes, {count} points of {msg.point_step} need more"
+            )
+        return np.frombuffer(msg.data, FEATURE_DTYPE, count).copy()
     offsets = {f.name: f.offset for f in msg.fields if f.datatype == PointField.FLOAT32}
     missing = [n for n in ("u", "v", "radius", "class_id") if n not in offsets]
     if missing:
         raise ValueError(f"features cloud lacks float32 field(s) {missing}")
-    count = msg.width * msg.height
     if msg.point_step <= 0 or len(msg.data) < count * msg.point_step:
         raise ValueError(f"features cloud holds {len(msg.data)} bytes, {count} points of {msg.point_step} need more")
     if msg.point_step == FEATURE_DTYPE.itemsize and all(offsets.get(n) == 4 * i for i, n in enumerate(FEATURE_FIELDS)):

@@ -49,6 +49,7 @@ import weakref
 
 from rclpy.exceptions import InvalidHandle
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 
 from swarm_tracking.ros import cdr
@@ -124,9 +125,13 @@ class IntraPublisher:
         return self.matched
 
     def publish(self, msg) -> None:
+        """Publish a message object, or its serialised CDR (``bytes``: a record output built by ros.cdr;
+        an in-process receiver, if one ever subscribes, gets it deserialised)."""
         topic = self._topic
         if topic.intra:
             targets = topic.targets
+            if isinstance(msg, bytes):
+                msg = deserialize_message(msg, self.publisher.msg_type)
             for sub in targets:
                 sub.executor._intra_queue.append((sub, msg))
             self.intra_delivered += len(targets)
@@ -158,7 +163,7 @@ class IntraPublisher:
     def send_now(self, msg, intra_copy: bool = False, encoded: bool = False) -> None:
         """Publish on DDS; ``encoded`` (the executor's flush): serialised by ros.cdr's encoder of the
         type when there is one (a publish outside a spin hands rclpy the object, as before)."""
-        encode = self._encode if encoded else None
+        encode = self._encode if encoded and not isinstance(msg, bytes) else None
         self.publisher.publish(msg if encode is None else encode(msg))
         if intra_copy:  # after the write: a switch to DDS mode drops the copies up to this time
             self._topic.last_copy_ns = time.time_ns()

@@ -223,8 +223,12 @@ class RobotNode(Node):
 
     def frame(self, name: str) -> str:
         """A frame of this robot: ``robot_3/base_link`` in namespace /robot_3 (REP-105 style prefix)."""
-        prefix = self.get_namespace().strip("/")
-        return f"{prefix}/{name}" if prefix else name
+        frames = self.__dict__.setdefault("_frames", {})  # a node's namespace never changes: asked once a name
+        frame = frames.get(name)
+        if frame is None:
+            prefix = self.get_namespace().strip("/")
+            frame = frames[name] = f"{prefix}/{name}" if prefix else name
+        return frame
 
     # ------------------------------------------------------------------ inputs
     def drop(self, kind: str, detail: str) -> None:

@@ -64,3 +64,8 @@ class TfBroadcaster:
     def send(self, transforms: list) -> None:
         if self.publisher is not None:
             self.publisher.publish(TFMessage(transforms=list(transforms)))
+
+    def send_serialised(self, data: bytes) -> None:
+        """A TFMessage already serialised (ros.cdr.planar_tf): the per-tick odom -> base_link."""
+        if self.publisher is not None:
+            self.publisher.publish(data)
