@@ -74,7 +74,9 @@ class BaseDriver(RobotNode):
         self.plain_twists: deque[np.ndarray] = deque(maxlen=self.MAX_UNANSWERED)
         self.twist = np.zeros(3)
         self.create_subscription(TwistStamped, CMD_VEL, self.on_cmd_vel, self.sensor_qos)
-        self.create_subscription(JointState, WHEEL_STATE, self.on_wheel_state, self.sensor_qos)
+        # world_sim's wheel state serialised, one take shared with nekf_estimator (raw_parse there)
+        state = self.create_subscription(JointState, WHEEL_STATE, self.on_wheel_state, self.sensor_qos, raw=True)
+        state.shared_raw_take = True
         if activate_now:
             self.activate()
 
@@ -85,16 +87,23 @@ class BaseDriver(RobotNode):
         if self.command_pub is None:
             self.command_pub = self.create_publisher(JointState, WHEEL_COMMAND, RELIABLE)
 
-    def on_wheel_state(self, msg: JointState) -> None:
+    def on_wheel_state(self, data: bytes) -> None:
+        """A serialised wheels/state (ros.parse.wheel_state_cdr reads it)."""
         try:
-            stamp_ns = self.check_stamp(msg.header.stamp)
+            body = cdr.body(data)
+            stamp_ns, _, pos = cdr.read_header(body)
+        except ValueError as err:
+            self.drop("malformed", f"wheels/state: {err}")
+            return
+        try:
+            self.check_stamp_ns(stamp_ns)
             if self.last_state_stamp is not None and stamp_ns <= self.last_state_stamp:
                 raise DropInput("past", f"stamp {stamp_ns * 1e-9:.3f} s is not after the last state's")
         except DropInput as drop:
             self.drop(drop.kind, f"wheels/state: {drop.detail}")
             return
         try:
-            _, speeds = parse.wheel_state(msg)
+            _, speeds = parse.wheel_state_cdr(data, body, pos)
         except DropInput as drop:
             self.drop(drop.kind, f"wheels/state: {drop.detail}")
             if self.mode != "lockstep" or self.last_speeds is None:

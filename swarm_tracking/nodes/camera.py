@@ -60,8 +60,18 @@ class Camera(RobotNode):
         self.tf_static = TfBroadcaster(self, static=True)
         self.parameters_changed("camera_mount_x")
         self.join = self.make_join(["image", "info"], self.on_tick, trigger="image")
-        self.subscribe_input(Image, CAMERA_IMAGE, lambda m: (m, parse.rgb_image(m)), self.join, "image")
-        self.subscribe_input(CameraInfo, CAMERA_INFO, parse.camera_intrinsics, self.join, "info")
+        # world_sim's image and camera_info taken serialised (RobotNode.subscribe_input's raw_parse)
+        self.subscribe_input(
+            Image, CAMERA_IMAGE, lambda m: (m, parse.rgb_image(m)), self.join, "image", raw_parse=parse.rgb_image_cdr
+        )
+        self.subscribe_input(
+            CameraInfo,
+            CAMERA_INFO,
+            parse.camera_intrinsics,
+            self.join,
+            "info",
+            raw_parse=parse.UnchangedBody(CameraInfo, parse.camera_intrinsics),
+        )
 
     def parameters_changed(self, name: str) -> None:
         if name in ("camera_mount_x", "camera_mount_z"):

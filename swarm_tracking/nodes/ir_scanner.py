@@ -20,7 +20,7 @@ from swarm_tracking.core.observation import IrMeasurement, edge_gradient, measur
 from swarm_tracking.interfaces import IR_SCAN, IR_SWEEP
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import convert
-from swarm_tracking.ros.parse import sweep_ranges
+from swarm_tracking.ros.parse import sweep_ranges, sweep_ranges_cdr
 from swarm_tracking.ros.robot_node import RobotNode
 from swarm_tracking.ros.tf import TfBroadcaster
 
@@ -60,7 +60,7 @@ class IrScanner(RobotNode):
             ]
         )
         self.join = self.make_join(["sweep"], self.on_tick)
-        self.subscribe_input(LaserScan, IR_SWEEP, sweep_ranges, self.join, "sweep")
+        self.subscribe_input(LaserScan, IR_SWEEP, sweep_ranges, self.join, "sweep", raw_parse=sweep_ranges_cdr)
         self.last_geometry = None  # (cells, range_min, range_max) of the last good sweep
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:

@@ -79,7 +79,9 @@ class NekfEstimator(RobotNode):
         self.tf = TfBroadcaster(self)  # not in the chain: nobody inside the robot listens
         self.estimate_pub = self.create_output(Odometry, TARGET_ESTIMATE)
         self.join = self.make_join(["wheels", "targets"], self.on_tick, trigger="wheels")
-        self.subscribe_input(JointState, WHEEL_STATE, parse.wheel_state, self.join, "wheels")
+        self.subscribe_input(
+            JointState, WHEEL_STATE, parse.wheel_state, self.join, "wheels", raw_parse=parse.wheel_state_cdr
+        )
         self.subscribe_input(PoseArray, OBSERVATION_TARGETS, parse.points, self.join, "targets")
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:

@@ -185,6 +185,68 @@ def joint_state_effort(data: bytes) -> tuple[int, str, np.ndarray]:
     return sec * 1_000_000_000 + nanosec, frame_id, effort
 
 
+# ---------------------------------------------------------------------- reading serialised inputs
+# A robot's inputs from world_sim taken raw (ros.robot_node.subscribe_input's raw_parse): rclpy's take
+# of a message object converts every field into Python (~30-45 us for an Image, a LaserScan, a
+# JointState or a CameraInfo, hot caches); these read the fields a node uses straight from the bytes.
+# Offsets are relative to the end of the encapsulation header, as CDR aligns them.
+
+_F32X7 = struct.Struct("<7f")
+
+
+def body(data: bytes) -> memoryview:
+    """The message after its encapsulation header; ValueError unless little-endian CDR."""
+    if len(data) < 12 or data[:4] != HEADER:
+        raise ValueError("not little-endian CDR")
+    return memoryview(data)[4:]
+
+
+def read_u32(view: memoryview, pos: int) -> tuple[int, int]:
+    pos += -pos % 4
+    if pos + 4 > len(view):
+        raise ValueError("truncated message")
+    return _U32.unpack_from(view, pos)[0], pos + 4
+
+
+def read_string(view: memoryview, pos: int) -> tuple[str, int]:
+    n, pos = read_u32(view, pos)
+    if pos + n > len(view):
+        raise ValueError("truncated string")
+    return (bytes(view[pos : pos + n - 1]).decode() if n else ""), pos + n
+
+
+def read_header(view: memoryview) -> tuple[int, str, int]:
+    """(stamp ns, frame_id, position after it) of a message that starts with a std_msgs/Header."""
+    sec, nanosec = _STAMP.unpack_from(view, 0)
+    frame_id, pos = read_string(view, 8)
+    return sec * 1_000_000_000 + nanosec, frame_id, pos
+
+
+def read_array(view: memoryview, pos: int, dtype: str) -> tuple[np.ndarray, int]:
+    """A numeric sequence (uint32 count, then the values aligned to their size), as a read-only view."""
+    n, pos = read_u32(view, pos)
+    size = np.dtype(dtype).itemsize
+    if n:
+        pos += -pos % size
+    end = pos + size * n
+    if end > len(view):
+        raise ValueError("truncated sequence")
+    return np.frombuffer(view[pos:end], dtype), end
+
+
+def read_f32x7(view: memoryview, pos: int) -> tuple[tuple, int]:
+    pos += -pos % 4
+    if pos + 28 > len(view):
+        raise ValueError("truncated message")
+    return _F32X7.unpack_from(view, pos), pos + 28
+
+
+def read_u8(view: memoryview, pos: int) -> tuple[int, int]:
+    if pos >= len(view):
+        raise ValueError("truncated message")
+    return view[pos], pos + 1
+
+
 # ---------------------------------------------------------------------- from message objects
 # The DDS copy of a robot's per-tick messages (ros.intra: the in-process receivers get the object,
 # the recorder these bytes). rclpy's own publish(msg) converts a message field by field through

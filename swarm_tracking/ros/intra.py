@@ -73,10 +73,12 @@ class IntraSubscription:
         self.callback = subscription.callback
         self.executor = None  # the executor that dispatches to it (None: not live, DDS only)
         self.delivered = 0  # messages handed over in-process
-        #: a message-only callback on a volatile subscription (a transient-local one needs DDS's history)
+        #: a message-only callback on a volatile subscription (a transient-local one needs DDS's history),
+        #: taking message objects (a raw one takes serialised messages from DDS)
         self.capable = (
             subscription._callback_type is Subscription.CallbackType.MessageOnly
             and subscription.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
+            and not subscription.raw
         )
 
 

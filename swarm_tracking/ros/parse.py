@@ -5,10 +5,14 @@ shared by several nodes."""
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
+from builtin_interfaces.msg import Time
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Header
 
-from swarm_tracking.ros import convert
+from swarm_tracking.ros import cdr, convert
 from swarm_tracking.ros.robot_node import DropInput
 
 
@@ -18,7 +22,35 @@ def sweep_ranges(msg):
     No return is +inf on the wire (REP-117; -inf, "too close", also counts as none); 0 is still
     read as no return, as bags recorded before the change carry it. NaN (an erroneous
     measurement) drops the scan."""
-    ranges = np.asarray(msg.ranges, dtype=np.float64)
+    return _sweep(msg, np.asarray(msg.ranges, dtype=np.float64))
+
+
+class ScanFields(NamedTuple):
+    """What the nodes read of a LaserScan taken raw (sweep_ranges_cdr), by the message's field names."""
+
+    header: Header
+    angle_min: float
+    angle_max: float
+    angle_increment: float
+    time_increment: float
+    scan_time: float
+    range_min: float
+    range_max: float
+
+
+def sweep_ranges_cdr(data: bytes, view: memoryview, pos: int):
+    """sweep_ranges of a serialised LaserScan (``pos``: after its header): (ScanFields, ranges), the same numbers."""
+    try:
+        fields, pos = cdr.read_f32x7(view, pos)
+        ranges, _ = cdr.read_array(view, pos, "<f4")
+    except ValueError as err:
+        raise DropInput("malformed", f"scan: {err}") from None
+    stamp_ns, frame_id, _ = cdr.read_header(view)
+    stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+    return _sweep(ScanFields(Header(stamp=stamp, frame_id=frame_id), *fields), ranges.astype(np.float64))
+
+
+def _sweep(msg, ranges: np.ndarray):
     if ranges.size == 0:
         raise DropInput("empty", "scan has no ranges")
     if np.any(np.isnan(ranges)):
@@ -42,20 +74,39 @@ def sweep_ranges(msg):
 
 def rgb_image(msg):
     """(H, W, 3) uint8 view of an rgb8 / bgr8 image (bgr8 converted)."""
-    if msg.encoding not in ("rgb8", "bgr8"):
-        raise DropInput("encoding", f"image encoding {msg.encoding!r} is not rgb8 or bgr8")
-    if msg.width == 0 or msg.height == 0:
+    return _pixels(msg.encoding, msg.width, msg.height, msg.step, bytes(msg.data))
+
+
+class ImageSize(NamedTuple):
+    """What the camera reads of an Image taken raw (rgb_image_cdr) beside its pixels."""
+
+    width: int
+    height: int
+
+
+def rgb_image_cdr(data: bytes, view: memoryview, pos: int):
+    """(ImageSize, pixels) of a serialised Image (``pos``: after its header); the pixels are a view of ``data``."""
+    try:
+        height, pos = cdr.read_u32(view, pos)
+        width, pos = cdr.read_u32(view, pos)
+        encoding, pos = cdr.read_string(view, pos)
+        _, pos = cdr.read_u8(view, pos)  # is_bigendian: no meaning for 8-bit channels
+        step, pos = cdr.read_u32(view, pos)
+        pixels, _ = cdr.read_array(view, pos, "u1")
+    except ValueError as err:
+        raise DropInput("malformed", f"image: {err}") from None
+    return ImageSize(width, height), _pixels(encoding, width, height, step, pixels)
+
+
+def _pixels(encoding: str, width: int, height: int, step: int, data):
+    if encoding not in ("rgb8", "bgr8"):
+        raise DropInput("encoding", f"image encoding {encoding!r} is not rgb8 or bgr8")
+    if width == 0 or height == 0:
         raise DropInput("empty", "image has no pixels")
-    if msg.step < msg.width * 3 or len(msg.data) != msg.step * msg.height:
-        raise DropInput(
-            "size", f"image {msg.width}x{msg.height} step {msg.step} does not match its {len(msg.data)} bytes"
-        )
-    pixels = (
-        np.frombuffer(bytes(msg.data), np.uint8)
-        .reshape(msg.height, msg.step)[:, : msg.width * 3]
-        .reshape(msg.height, msg.width, 3)
-    )
-    return pixels[:, :, ::-1] if msg.encoding == "bgr8" else pixels
+    if step < width * 3 or len(data) != step * height:
+        raise DropInput("size", f"image {width}x{height} step {step} does not match its {len(data)} bytes")
+    pixels = np.frombuffer(data, np.uint8).reshape(height, step)[:, : width * 3].reshape(height, width, 3)
+    return pixels[:, :, ::-1] if encoding == "bgr8" else pixels
 
 
 def camera_intrinsics(msg):
@@ -109,10 +160,43 @@ def odometry(msg):
 
 def wheel_state(msg):
     """(positions or None, velocities (3,), efforts or None) of the three wheels."""
-    velocity = np.asarray(msg.velocity, float)
+    return _wheels(np.asarray(msg.position, float), np.asarray(msg.velocity, float))
+
+
+def wheel_state_cdr(data: bytes, view: memoryview, pos: int):
+    """wheel_state of a serialised JointState (``pos``: after its header), the same numbers."""
+    try:
+        names, pos = cdr.read_u32(view, pos)
+        for _ in range(names):
+            _, pos = cdr.read_string(view, pos)
+        position, pos = cdr.read_array(view, pos, "<f8")
+        velocity, pos = cdr.read_array(view, pos, "<f8")
+    except ValueError as err:
+        raise DropInput("malformed", f"wheel state: {err}") from None
+    return _wheels(position.astype(float), velocity.astype(float))
+
+
+def _wheels(position: np.ndarray, velocity: np.ndarray):
     if velocity.shape != (3,):
         raise DropInput("size", f"wheel state has {velocity.size} velocities, expected 3")
     if not np.all(np.isfinite(velocity)):
         raise DropInput("not_finite", "wheel velocities contain NaN or inf")
-    position = np.asarray(msg.position, float) if len(msg.position) == 3 else None
-    return position, velocity
+    return (position if len(position) == 3 else None), velocity
+
+
+class UnchangedBody:
+    """A raw parser of a message that is the same but for its stamp tick after tick (camera_info):
+    ``parse`` of the deserialised message, run again only when the bytes after the stamp change.
+    The value it returns keeps the header of the message it was parsed from (nobody reads it)."""
+
+    def __init__(self, msg_type, parse):
+        self.msg_type, self.parse = msg_type, parse
+        self._key: bytes | None = None
+        self._value = None
+
+    def __call__(self, data: bytes, view: memoryview, pos: int):
+        key = data[12:]  # after the encapsulation header and the stamp
+        if key != self._key:
+            value = self.parse(deserialize_message(data, self.msg_type))  # may raise DropInput: not kept
+            self._key, self._value = key, value
+        return self._value

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from swarm_tracking.core.config_files import node_parameter_defaults
-from swarm_tracking.ros import convert, intra
+from swarm_tracking.ros import cdr, convert, intra
 from swarm_tracking.ros.params import declare_all, watch_parameters
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
 
@@ -239,10 +239,17 @@ class RobotNode(Node):
 
     def check_stamp(self, stamp) -> int:
         """The stamp in ns; raises DropInput for a stamp from the future (beyond the tolerance)."""
-        stamp_ns = convert.ns_from_stamp(stamp)
+        return self.check_stamp_ns(convert.ns_from_stamp(stamp))
+
+    def check_stamp_ns(self, stamp_ns: int) -> int:
+        """check_stamp of a stamp in ns."""
         # the clock's integer time, as Clock.now().nanoseconds without building an rclpy Time
-        # (~3 % of a robot process's CPU: every input message asks)
-        now_ns = self.get_clock().handle.get_now().nanoseconds
+        # (~3 % of a robot process's CPU: every input message asks); the node's clock and its
+        # handle never change (the TimeSource sets the time on that handle)
+        handle = self.__dict__.get("_clock_handle")
+        if handle is None:
+            handle = self._clock_handle = self.get_clock().handle
+        now_ns = handle.get_now().nanoseconds
         if stamp_ns > now_ns + int(self.params.future_tolerance * 1e9):
             raise DropInput("future", f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the clock ({now_ns * 1e-9:.3f} s)")
         return stamp_ns
@@ -255,11 +262,25 @@ class RobotNode(Node):
         return join
 
     def subscribe_input(
-        self, msg_type, topic: str, parse: Callable[[Any], Any], join: StampJoin, key: str, qos=None
+        self,
+        msg_type,
+        topic: str,
+        parse: Callable[[Any], Any],
+        join: StampJoin,
+        key: str,
+        qos=None,
+        raw_parse: Callable[[bytes, memoryview, int], Any] | None = None,
     ) -> None:
         """Subscribe ``topic``; each message goes through ``parse`` (which may raise DropInput)
         into ``join`` under ``key``. A publisher of the same process delivers in-process
         (ros.intra): ``parse`` gets the publisher's own object and must not change it.
+
+        ``raw_parse`` (an input from world_sim, which no node of the process publishes): the
+        subscription takes the serialised message (``raw``, no message object built; the graph
+        sees the same subscription) and ``raw_parse(data, body, pos)`` reads what ``parse`` would
+        return from the bytes (ros.parse's ``*_cdr``; ``body``: ros.cdr.body, ``pos``: after the
+        header). Several nodes of the process taking one topic raw share one take (the
+        executor's fan-out groups).
 
         A message dropped for its content (NaN, size, encoding) still ends its tick in lockstep:
         the join gets None for it, so the node answers that tick with "no data" instead of
@@ -270,17 +291,17 @@ class RobotNode(Node):
 
         newest = [None]  # realtime: the newest stamp taken on this topic (lockstep: the join judges)
 
-        def on_message(msg) -> None:
+        def take(stamp_ns: int, frame_id: str, parse_body: Callable, *args) -> None:
             try:
-                stamp_ns = self.check_stamp(msg.header.stamp)
+                self.check_stamp_ns(stamp_ns)
                 if self.mode != "lockstep" and newest[0] is not None and stamp_ns <= newest[0]:
                     raise DropInput("past", f"stamp {stamp_ns * 1e-9:.3f} s is not after the last one taken")
             except DropInput as drop:
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
                 return
             try:
-                check_frame(topic, msg.header.frame_id)
-                parsed = parse(msg)
+                check_frame(topic, frame_id)
+                parsed = parse_body(*args)
             except DropInput as drop:
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
                 if self.mode == "lockstep":
@@ -289,7 +310,28 @@ class RobotNode(Node):
             newest[0] = stamp_ns
             join.add(key, stamp_ns, parsed)
 
-        self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
+        if raw_parse is None:
+
+            def on_message(msg) -> None:
+                header = msg.header
+                take(convert.ns_from_stamp(header.stamp), header.frame_id, parse, msg)
+
+            self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
+            return
+
+        def on_serialised(data: bytes) -> None:
+            try:
+                body = cdr.body(data)
+                stamp_ns, frame_id, pos = cdr.read_header(body)
+            except ValueError as err:  # not a message at all: no stamp to end a tick with
+                self.drop("malformed", f"{topic}: {err}")
+                return
+            take(stamp_ns, frame_id, raw_parse, data, body, pos)
+
+        subscription = self.create_subscription(
+            msg_type, topic, on_serialised, qos if qos is not None else self.sensor_qos, raw=True
+        )
+        subscription.shared_raw_take = True  # runtime.LeanExecutor._fanout_groups
 
     def _guarded(self, callback: Callable[[int, dict], None]) -> Callable[[int, dict], None]:
         def run(stamp_ns: int, values: dict) -> None:

@@ -278,6 +278,9 @@ class LeanExecutor(SingleThreadedExecutor):
           (camera, hybrid_servo) and ``wheels/state`` (base_driver, nekf_estimator). A take costs
           ~90 us of a robot process's CPU under the 7-robot lockstep load (the copy out of
           shared memory, deserialisation, the message object), two of its seven takes a tick.
+          A raw subscription joins a group only when its node asked for it
+          (RobotNode.subscribe_input's ``raw_parse``: ``shared_raw_take``), with raw ones only;
+          the recorder's raw readers stay their own.
           Topics with a publisher in this process are left to ros.intra (its mode switches drain
           every reader).
 
@@ -294,14 +297,14 @@ class LeanExecutor(SingleThreadedExecutor):
                 groups.setdefault(("/clock", "time_source"), []).append(sub)
                 continue
             if (
-                sub.raw
+                (sub.raw and not getattr(sub, "shared_raw_take", False))
                 or sub._callback_type is not Subscription.CallbackType.MessageOnly
                 or sub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                 or bus.has_publishers(sub.topic_name, sub.msg_type)
             ):
                 continue
             group = groups.setdefault((sub.topic_name, sub.msg_type), [])
-            if not group or group[0].qos_profile == sub.qos_profile:
+            if not group or (group[0].qos_profile == sub.qos_profile and group[0].raw == sub.raw):
                 group.append(sub)
         return groups  # a group of one: its reader may have been a muted one (a new leader)
 
