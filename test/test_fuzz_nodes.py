@@ -552,7 +552,10 @@ class Driven:
             assert sub.msg_type is TOPIC_TYPES.get(relative, sub.msg_type), (
                 f"{node.get_name()} subscribes {relative} as {sub.msg_type.__name__}: update TOPIC_TYPES"
             )
-            self.callbacks[relative] = sub.callback
+            # a raw subscription (world_sim's inputs, RobotNode.subscribe_input's raw_parse) takes the bytes
+            self.callbacks[relative] = (
+                (lambda msg, cb=sub.callback: cb(serialize_message(msg))) if sub.raw else sub.callback
+            )
         self.published = defaultdict(list)
         for pub in node.publishers:
             pub.publish = self._recorder(pub.topic_name.removeprefix(f"/{NS}/"), pub.publish, pub.msg_type)

@@ -202,17 +202,20 @@ def points_pose_array(points: np.ndarray, stamp: Time, frame_id: str, z: np.ndar
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
     points = np.asarray(points, float).reshape(-1, 2)
     tags = np.zeros(len(points)) if z is None else np.asarray(z, float)
-    for (x, y), tag in zip(points, tags):
+    poses = msg.poses
+    for (x, y), tag in zip(points.tolist(), tags.tolist()):  # Python floats, as float() of each
         pose = Pose()
-        pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(tag)
+        position = pose.position
+        position.x, position.y, position.z = x, y, tag
         pose.orientation.w = 1.0
-        msg.poses.append(pose)
+        poses.append(pose)
     return msg
 
 
 def points_from_pose_array(msg: PoseArray) -> np.ndarray:
     """(n, 3): x, y and the z tag."""
-    return np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses], float).reshape(-1, 3)
+    positions = [p.position for p in msg.poses]
+    return np.array([(q.x, q.y, q.z) for q in positions], float).reshape(-1, 3)
 
 
 NO_POINT = -1.0  # PointStamped.point.z of "nothing this tick" (no target chosen, no goal)

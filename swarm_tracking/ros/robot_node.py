@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from types import SimpleNamespace
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -343,15 +343,12 @@ class RobotNode(Node):
         return run
 
     def publish_diagnostics(self, stamp_ns: int) -> None:
-        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id=self.hardware_id)
+        """The node's counters on /diagnostics, serialised straight from them (ros.cdr; nobody in
+        the robot subscribes): level WARN with "dropped inputs" or "incomplete ticks", else OK."""
         incomplete = sum(j.incomplete_ticks for j in self._joins)
-        status.level = DiagnosticStatus.WARN if (self.drops or incomplete) else DiagnosticStatus.OK
-        status.message = "dropped inputs" if self.drops else ("incomplete ticks" if incomplete else "ok")
-        status.values = [
-            KeyValue(key="ticks", value=str(self.ticks)),
-            KeyValue(key="incomplete_ticks", value=str(incomplete)),
-        ]
-        status.values += [KeyValue(key=f"dropped.{k}", value=str(v)) for k, v in sorted(self.drops.items())]
-        arr = DiagnosticArray(status=[status])
-        arr.header.stamp = convert.stamp_from_ns(stamp_ns)
-        self._diagnostics_pub.publish(arr)
+        level = DiagnosticStatus.WARN if (self.drops or incomplete) else DiagnosticStatus.OK
+        message = "dropped inputs" if self.drops else ("incomplete ticks" if incomplete else "ok")
+        values = [("ticks", str(self.ticks)), ("incomplete_ticks", str(incomplete))]
+        values += [(f"dropped.{k}", str(v)) for k, v in sorted(self.drops.items())]
+        status = (level, self.get_fully_qualified_name(), message, self.hardware_id, values)
+        self._diagnostics_pub.publish(cdr.diagnostic_array(stamp_ns, [status]))
