@@ -19,7 +19,8 @@ from types import SimpleNamespace
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -145,6 +146,13 @@ class RobotNode(Node):
         self.mode = self.params.mode
         self.sensor_qos = sensor_qos(self.mode)
         self.drops: Counter = Counter()
+        # check_stamp_ns asks the clock only for a stamp ahead of the last time it read (~15 us a
+        # read under load, every input message asked: 2 % of a robot's callbacks); a clock that
+        # goes back (a restarted simulation) or changes source makes it forget that time
+        self._clock_jumps = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=True),
+            pre_callback=self._forget_now,
+        )
         self._logged_kinds: set[str] = set()
         self.ticks = 0
         self._joins: list[StampJoin] = []
@@ -246,13 +254,24 @@ class RobotNode(Node):
         # the clock's integer time, as Clock.now().nanoseconds without building an rclpy Time
         # (~3 % of a robot process's CPU: every input message asks); the node's clock and its
         # handle never change (the TimeSource sets the time on that handle)
+        tolerance_ns = int(self.params.future_tolerance * 1e9)
+        if stamp_ns <= self._known_now_ns + tolerance_ns:
+            return stamp_ns  # not ahead of a time the clock has already reached (_forget_now)
         handle = self.__dict__.get("_clock_handle")
         if handle is None:
             handle = self._clock_handle = self.get_clock().handle
-        now_ns = handle.get_now().nanoseconds
-        if stamp_ns > now_ns + int(self.params.future_tolerance * 1e9):
+        now_ns = self._known_now_ns = handle.get_now().nanoseconds
+        if stamp_ns > now_ns + tolerance_ns:
             raise DropInput("future", f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the clock ({now_ns * 1e-9:.3f} s)")
         return stamp_ns
+
+    #: no time known yet: the first stamp asks the clock
+    _NO_TIME = -(1 << 62)
+    _known_now_ns = _NO_TIME
+
+    def _forget_now(self) -> None:
+        """The clock jumped back or changed source (its jump callback): ask it again."""
+        self._known_now_ns = self._NO_TIME
 
     def make_join(
         self, keys: Sequence[str], callback: Callable[[int, dict], None], trigger: str | None = None
