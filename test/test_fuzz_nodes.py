@@ -29,7 +29,7 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray, Twist, TwistStamped
-from hypothesis import HealthCheck, given, note, settings
+from hypothesis import HealthCheck, given, note, reject, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
@@ -553,15 +553,24 @@ class Driven:
                 f"{node.get_name()} subscribes {relative} as {sub.msg_type.__name__}: update TOPIC_TYPES"
             )
             # a raw subscription (world_sim's inputs, RobotNode.subscribe_input's raw_parse) takes the bytes
-            self.callbacks[relative] = (
-                (lambda msg, cb=sub.callback: cb(serialize_message(msg))) if sub.raw else sub.callback
-            )
+            self.callbacks[relative] = self._serialised(sub.callback) if sub.raw else sub.callback
         self.published = defaultdict(list)
         for pub in node.publishers:
             pub.publish = self._recorder(pub.topic_name.removeprefix(f"/{NS}/"), pub.publish, pub.msg_type)
         # each case a fresh stretch of ticks: what a failed case left pending is in the past
         self.ticks = itertools.count(1000, 100)
         self.answered = 0  # the last valid tick answered
+
+    @staticmethod
+    def _serialised(callback):
+        def deliver(msg):
+            try:
+                data = serialize_message(msg)
+            except UnicodeEncodeError:  # a lone surrogate: no publisher can send it (DDS strings are UTF-8)
+                reject()
+            callback(data)
+
+        return deliver
 
     def _recorder(self, topic, publish, msg_type):
         def record(msg):  # base_driver publishes serialised CDR (ros.cdr): what a receiver decodes

@@ -64,14 +64,7 @@ class Camera(RobotNode):
         self.subscribe_input(
             Image, CAMERA_IMAGE, lambda m: (m, parse.rgb_image(m)), self.join, "image", raw_parse=parse.rgb_image_cdr
         )
-        self.subscribe_input(
-            CameraInfo,
-            CAMERA_INFO,
-            parse.camera_intrinsics,
-            self.join,
-            "info",
-            raw_parse=parse.UnchangedBody(CameraInfo, parse.camera_intrinsics),
-        )
+        self.subscribe_input(CameraInfo, CAMERA_INFO, join=self.join, key="info", **parse.camera_info_parsers())
 
     def parameters_changed(self, name: str) -> None:
         if name in ("camera_mount_x", "camera_mount_z"):

@@ -254,14 +254,7 @@ class HybridServoNode(RobotNode):
         self.subscribe_input(Odometry, TARGET_ESTIMATE, self._parse_estimate, self.join, "estimate")
         self.subscribe_input(PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features")
         self.subscribe_input(Odometry, ODOM, parse.odometry, self.join, "odom")
-        self.subscribe_input(
-            CameraInfo,
-            CAMERA_INFO,
-            parse.camera_intrinsics,
-            self.join,
-            "info",
-            raw_parse=parse.UnchangedBody(CameraInfo, parse.camera_intrinsics),  # world_sim's, serialised
-        )
+        self.subscribe_input(CameraInfo, CAMERA_INFO, join=self.join, key="info", **parse.camera_info_parsers())
 
     @staticmethod
     def _parse_estimate(msg):

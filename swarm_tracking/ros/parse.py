@@ -10,6 +10,7 @@ from typing import NamedTuple
 import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
 from swarm_tracking.ros import cdr, convert
@@ -116,6 +117,12 @@ def camera_intrinsics(msg):
     if msg.width == 0 or msg.height == 0:
         raise DropInput("camera_info", "camera_info has no image size")
     return msg
+
+
+def camera_info_parsers() -> dict:
+    """RobotNode.subscribe_input's ``parse`` and ``raw_parse`` of world_sim's camera_info (serialised,
+    parsed again only when it changes; a cache of its own for each subscription)."""
+    return {"parse": camera_intrinsics, "raw_parse": UnchangedBody(CameraInfo, camera_intrinsics)}
 
 
 def features(msg):
