@@ -18,13 +18,14 @@ from collections.abc import Callable, Sequence
 from types import SimpleNamespace
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from swarm_tracking.core.config_files import node_parameter_defaults
-from swarm_tracking.ros import convert, intra
+from swarm_tracking.ros import cdr, convert, intra
 from swarm_tracking.ros.params import declare_all, watch_parameters
 from swarm_tracking.ros.qos import RELIABLE, sensor_qos
 
@@ -145,6 +146,13 @@ class RobotNode(Node):
         self.mode = self.params.mode
         self.sensor_qos = sensor_qos(self.mode)
         self.drops: Counter = Counter()
+        # check_stamp_ns asks the clock only for a stamp ahead of the last time it read (~15 us a
+        # read under load, every input message asked: 2 % of a robot's callbacks); a clock that
+        # goes back (a restarted simulation) or changes source makes it forget that time
+        self._clock_jumps = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=True),
+            pre_callback=self._forget_now,
+        )
         self._logged_kinds: set[str] = set()
         self.ticks = 0
         self._joins: list[StampJoin] = []
@@ -223,8 +231,12 @@ class RobotNode(Node):
 
     def frame(self, name: str) -> str:
         """A frame of this robot: ``robot_3/base_link`` in namespace /robot_3 (REP-105 style prefix)."""
-        prefix = self.get_namespace().strip("/")
-        return f"{prefix}/{name}" if prefix else name
+        frames = self.__dict__.setdefault("_frames", {})  # a node's namespace never changes: asked once a name
+        frame = frames.get(name)
+        if frame is None:
+            prefix = self.get_namespace().strip("/")
+            frame = frames[name] = f"{prefix}/{name}" if prefix else name
+        return frame
 
     # ------------------------------------------------------------------ inputs
     def drop(self, kind: str, detail: str) -> None:
@@ -235,13 +247,31 @@ class RobotNode(Node):
 
     def check_stamp(self, stamp) -> int:
         """The stamp in ns; raises DropInput for a stamp from the future (beyond the tolerance)."""
-        stamp_ns = convert.ns_from_stamp(stamp)
+        return self.check_stamp_ns(convert.ns_from_stamp(stamp))
+
+    def check_stamp_ns(self, stamp_ns: int) -> int:
+        """check_stamp of a stamp in ns."""
         # the clock's integer time, as Clock.now().nanoseconds without building an rclpy Time
-        # (~3 % of a robot process's CPU: every input message asks)
-        now_ns = self.get_clock().handle.get_now().nanoseconds
-        if stamp_ns > now_ns + int(self.params.future_tolerance * 1e9):
+        # (~3 % of a robot process's CPU: every input message asks); the node's clock and its
+        # handle never change (the TimeSource sets the time on that handle)
+        tolerance_ns = int(self.params.future_tolerance * 1e9)
+        if stamp_ns <= self._known_now_ns + tolerance_ns:
+            return stamp_ns  # not ahead of a time the clock has already reached (_forget_now)
+        handle = self.__dict__.get("_clock_handle")
+        if handle is None:
+            handle = self._clock_handle = self.get_clock().handle
+        now_ns = self._known_now_ns = handle.get_now().nanoseconds
+        if stamp_ns > now_ns + tolerance_ns:
             raise DropInput("future", f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the clock ({now_ns * 1e-9:.3f} s)")
         return stamp_ns
+
+    #: no time known yet: the first stamp asks the clock
+    _NO_TIME = -(1 << 62)
+    _known_now_ns = _NO_TIME
+
+    def _forget_now(self) -> None:
+        """The clock jumped back or changed source (its jump callback): ask it again."""
+        self._known_now_ns = self._NO_TIME
 
     def make_join(
         self, keys: Sequence[str], callback: Callable[[int, dict], None], trigger: str | None = None
@@ -251,11 +281,25 @@ class RobotNode(Node):
         return join
 
     def subscribe_input(
-        self, msg_type, topic: str, parse: Callable[[Any], Any], join: StampJoin, key: str, qos=None
+        self,
+        msg_type,
+        topic: str,
+        parse: Callable[[Any], Any],
+        join: StampJoin,
+        key: str,
+        qos=None,
+        raw_parse: Callable[[bytes, memoryview, int], Any] | None = None,
     ) -> None:
         """Subscribe ``topic``; each message goes through ``parse`` (which may raise DropInput)
         into ``join`` under ``key``. A publisher of the same process delivers in-process
         (ros.intra): ``parse`` gets the publisher's own object and must not change it.
+
+        ``raw_parse`` (an input from world_sim, which no node of the process publishes): the
+        subscription takes the serialised message (``raw``, no message object built; the graph
+        sees the same subscription) and ``raw_parse(data, body, pos)`` reads what ``parse`` would
+        return from the bytes (ros.parse's ``*_cdr``; ``body``: ros.cdr.body, ``pos``: after the
+        header). Several nodes of the process taking one topic raw share one take (the
+        executor's fan-out groups).
 
         A message dropped for its content (NaN, size, encoding) still ends its tick in lockstep:
         the join gets None for it, so the node answers that tick with "no data" instead of
@@ -266,17 +310,17 @@ class RobotNode(Node):
 
         newest = [None]  # realtime: the newest stamp taken on this topic (lockstep: the join judges)
 
-        def on_message(msg) -> None:
+        def take(stamp_ns: int, frame_id: str, parse_body: Callable, *args) -> None:
             try:
-                stamp_ns = self.check_stamp(msg.header.stamp)
+                self.check_stamp_ns(stamp_ns)
                 if self.mode != "lockstep" and newest[0] is not None and stamp_ns <= newest[0]:
                     raise DropInput("past", f"stamp {stamp_ns * 1e-9:.3f} s is not after the last one taken")
             except DropInput as drop:
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
                 return
             try:
-                check_frame(topic, msg.header.frame_id)
-                parsed = parse(msg)
+                check_frame(topic, frame_id)
+                parsed = parse_body(*args)
             except DropInput as drop:
                 self.drop(drop.kind, f"{topic}: {drop.detail}")
                 if self.mode == "lockstep":
@@ -285,7 +329,28 @@ class RobotNode(Node):
             newest[0] = stamp_ns
             join.add(key, stamp_ns, parsed)
 
-        self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
+        if raw_parse is None:
+
+            def on_message(msg) -> None:
+                header = msg.header
+                take(convert.ns_from_stamp(header.stamp), header.frame_id, parse, msg)
+
+            self.create_subscription(msg_type, topic, on_message, qos if qos is not None else self.sensor_qos)
+            return
+
+        def on_serialised(data: bytes) -> None:
+            try:
+                body = cdr.body(data)
+                stamp_ns, frame_id, pos = cdr.read_header(body)
+            except ValueError as err:  # not a message at all: no stamp to end a tick with
+                self.drop("malformed", f"{topic}: {err}")
+                return
+            take(stamp_ns, frame_id, raw_parse, data, body, pos)
+
+        subscription = self.create_subscription(
+            msg_type, topic, on_serialised, qos if qos is not None else self.sensor_qos, raw=True
+        )
+        subscription.shared_raw_take = True  # runtime.LeanExecutor._fanout_groups
 
     def _guarded(self, callback: Callable[[int, dict], None]) -> Callable[[int, dict], None]:
         def run(stamp_ns: int, values: dict) -> None:
@@ -297,15 +362,12 @@ class RobotNode(Node):
         return run
 
     def publish_diagnostics(self, stamp_ns: int) -> None:
-        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id=self.hardware_id)
+        """The node's counters on /diagnostics, serialised straight from them (ros.cdr; nobody in
+        the robot subscribes): level WARN with "dropped inputs" or "incomplete ticks", else OK."""
         incomplete = sum(j.incomplete_ticks for j in self._joins)
-        status.level = DiagnosticStatus.WARN if (self.drops or incomplete) else DiagnosticStatus.OK
-        status.message = "dropped inputs" if self.drops else ("incomplete ticks" if incomplete else "ok")
-        status.values = [
-            KeyValue(key="ticks", value=str(self.ticks)),
-            KeyValue(key="incomplete_ticks", value=str(incomplete)),
-        ]
-        status.values += [KeyValue(key=f"dropped.{k}", value=str(v)) for k, v in sorted(self.drops.items())]
-        arr = DiagnosticArray(status=[status])
-        arr.header.stamp = convert.stamp_from_ns(stamp_ns)
-        self._diagnostics_pub.publish(arr)
+        level = DiagnosticStatus.WARN if (self.drops or incomplete) else DiagnosticStatus.OK
+        message = "dropped inputs" if self.drops else ("incomplete ticks" if incomplete else "ok")
+        values = [("ticks", str(self.ticks)), ("incomplete_ticks", str(incomplete))]
+        values += [(f"dropped.{k}", str(v)) for k, v in sorted(self.drops.items())]
+        status = (level, self.get_fully_qualified_name(), message, self.hardware_id, values)
+        self._diagnostics_pub.publish(cdr.diagnostic_array(stamp_ns, [status]))
