@@ -169,6 +169,7 @@ class TargetTrackingEkf:
         self.time_since_target_update = math.inf
         self.gate_misses = 0
         self.last_innovation: np.ndarray | None = None  # (2,) range, bearing of the last fused measurement
+        self.initialisations = 0  # of the target block since the reset (the first acquisition included)
 
     def reset_extra_states(self) -> None:
         """Initial value and covariance of the appended states (none here)."""
@@ -390,6 +391,7 @@ class TargetTrackingEkf:
         self.target_id = target_id
         self.time_since_target_update = 0.0
         self.gate_misses = 0
+        self.initialisations += 1
 
     def _symmetrise(self) -> None:
         self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
