@@ -119,6 +119,12 @@ def bag_inputs(bag: Path) -> dict:
             targets = None if poses_k is None else np.asarray(poses_k, float).reshape(-1, 4)[:, :3]
             ticks.append((int(stamp), np.asarray(wheels["velocity"][k], float), targets))
         inputs[i] = ticks
+    return captured_inputs(run, scenario, inputs)
+
+
+def captured_inputs(run, scenario, inputs: dict) -> dict:
+    """What :func:`replay_inputs` takes: a run's ground truth, its robots' wheel mismatch and
+    ``inputs`` {robot: [(stamp_ns, wheel speeds, targets), ...]}, from a bag or a floor run."""
     return {
         "truth_ns": run.truth_ns,
         "truth_t": run.truth_t,
@@ -164,12 +170,7 @@ def floor_inputs(seed: int, settings: list[str], duration: float, robots: int) -
     est = estimation(run, [])
     shadow = est.get("plain_ekf_baseline") or {}
     return {
-        "truth_ns": run.truth_ns,
-        "truth_t": run.truth_t,
-        "robots": run.robots,
-        "targets": run.targets,
-        "mismatch": robot_mismatch(scenario),
-        "inputs": dict(enumerate(recorded.values())),  # robots in creation order
+        **captured_inputs(run, scenario, dict(enumerate(recorded.values()))),  # robots in creation order
         "run_figures": {
             "nekf": {k: est.get(k) for k in ("odom_position_rmse", "target_velocity_rmse")},
             "ekf": {k: shadow.get(k) for k in ("odom_position_rmse", "target_velocity_rmse")},
