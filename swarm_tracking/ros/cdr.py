@@ -155,34 +155,10 @@ def pose_array(xy_yaw: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
 def joint_state_effort(data: bytes) -> tuple[int, str, np.ndarray]:
     """(stamp ns, frame_id, effort) of a serialised sensor_msgs/JointState (the inverse of joint_state
     for what world_sim reads); ValueError if ``data`` is not one."""
-    if len(data) < 12 or data[:4] != HEADER:
-        raise ValueError("not little-endian CDR")
-    view = memoryview(data)[4:]
-    sec, nanosec = _STAMP.unpack_from(view, 0)
-    pos = 8
-
-    def count(pos):
-        pos += -pos % 4
-        return _U32.unpack_from(view, pos)[0], pos + 4
-
-    n, pos = count(pos)
-    frame_id = bytes(view[pos : pos + n - 1]).decode() if n else ""
-    pos += n
-    names, pos = count(pos)
-    for _ in range(names):
-        n, pos = count(pos)
-        pos += n
-    for _ in range(2):  # position, velocity
-        n, pos = count(pos)
-        if n:
-            pos += -pos % 8 + 8 * n
-    n, pos = count(pos)
-    if n:
-        pos += -pos % 8
-    if pos + 8 * n > len(view):
-        raise ValueError("truncated JointState")
-    effort = np.frombuffer(view[pos : pos + 8 * n], "<f8").copy() if n else np.zeros(0)
-    return sec * 1_000_000_000 + nanosec, frame_id, effort
+    view = body(data)
+    stamp_ns, frame_id, pos = read_header(view)
+    _, _, effort = read_joint_state(view, pos)
+    return stamp_ns, frame_id, effort.copy()
 
 
 # ---------------------------------------------------------------------- reading serialised inputs
@@ -232,6 +208,18 @@ def read_array(view: memoryview, pos: int, dtype: str) -> tuple[np.ndarray, int]
     if end > len(view):
         raise ValueError("truncated sequence")
     return np.frombuffer(view[pos:end], dtype), end
+
+
+def read_joint_state(view: memoryview, pos: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(position, velocity, effort) of a sensor_msgs/JointState from ``pos`` (after its header), read-only
+    float64 views; its names are skipped."""
+    names, pos = read_u32(view, pos)
+    for _ in range(names):
+        _, pos = read_string(view, pos)
+    position, pos = read_array(view, pos, "<f8")
+    velocity, pos = read_array(view, pos, "<f8")
+    effort, _ = read_array(view, pos, "<f8")
+    return position, velocity, effort
 
 
 def read_f32x7(view: memoryview, pos: int) -> tuple[tuple, int]:
@@ -421,14 +409,16 @@ def encode_point_cloud2(msg) -> bytes:
 # receivers are outside the process (the recorder, tools), so they are built as CDR straight from the
 # numbers, with no message object (building an Odometry object and encoding it cost ~65 us, hot caches).
 
-#: (x, y, yaw) inside the 6x6 covariance, row-major (convert._PLANAR_FLAT)
-_PLANAR_FLAT = np.array([6 * r + c for r in (0, 1, 5) for c in (0, 1, 5)])
+PLANAR = (0, 1, 5)  # x, y, yaw inside the 6x6 (x, y, z, roll, pitch, yaw)
+#: their 3x3 block's places in the row-major 36 (np.ix_ per message cost more than the rest of the conversion)
+PLANAR_FLAT = np.array([6 * r + c for r in PLANAR for c in PLANAR])
 
 
-def _planar_covariance(cov3) -> bytes:
+def planar_covariance_bytes(cov3) -> bytes:
+    """The row-major 6x6 covariance (float64 bytes) holding a 3x3 (x, y, yaw) one (None: zeros)."""
     full = np.zeros(36)
     if cov3 is not None:
-        full[_PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
+        full[PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
     return full.tobytes()
 
 
@@ -442,9 +432,9 @@ def odometry(
     w.header(stamp_ns, frame_id)
     w.string(child_frame_id)
     w.pack(_D7, x, y, 0.0, *yaw_quaternion(yaw), align=8)
-    w.raw(_planar_covariance(pose_cov3), 8)
+    w.raw(planar_covariance_bytes(pose_cov3), 8)
     w.pack(_D6, vx, vy, 0.0, 0.0, 0.0, wz, align=8)
-    w.raw(_planar_covariance(twist_cov3), 8)
+    w.raw(planar_covariance_bytes(twist_cov3), 8)
     return w.bytes()
 
 

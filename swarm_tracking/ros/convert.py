@@ -13,6 +13,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image, JointState, LaserScan, PointCloud2, PointField
 
 from swarm_tracking.core.geometry import yaw_from_quaternion, yaw_quaternion
+from swarm_tracking.ros import cdr
 
 WHEEL_NAMES = ["wheel_0", "wheel_1", "wheel_2"]
 
@@ -260,18 +261,10 @@ def odometry(
     return msg
 
 
-_PLANAR = (0, 1, 5)  # x, y, yaw inside the 6x6 (x, y, z, roll, pitch, yaw)
-#: their 3x3 block's places in the row-major 36 (np.ix_ per message cost more than the rest of the conversion)
-_PLANAR_FLAT = np.array([6 * r + c for r in _PLANAR for c in _PLANAR])
-
-
 def _planar_covariance(cov3: np.ndarray | None) -> array.array:
-    full = np.zeros(36)
-    if cov3 is not None:
-        full[_PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
-    return array.array("d", full.tobytes())
+    return array.array("d", cdr.planar_covariance_bytes(cov3))
 
 
 def planar_covariance(values) -> np.ndarray:
     """The (x, y, yaw) 3x3 block of a 36-element covariance."""
-    return np.asarray(values, float).reshape(36)[_PLANAR_FLAT].reshape(3, 3)
+    return np.asarray(values, float).reshape(36)[cdr.PLANAR_FLAT].reshape(3, 3)

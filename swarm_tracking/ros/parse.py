@@ -173,11 +173,7 @@ def wheel_state(msg):
 def wheel_state_cdr(data: bytes, view: memoryview, pos: int):
     """wheel_state of a serialised JointState (``pos``: after its header), the same numbers."""
     try:
-        names, pos = cdr.read_u32(view, pos)
-        for _ in range(names):
-            _, pos = cdr.read_string(view, pos)
-        position, pos = cdr.read_array(view, pos, "<f8")
-        velocity, pos = cdr.read_array(view, pos, "<f8")
+        position, velocity, _ = cdr.read_joint_state(view, pos)
     except ValueError as err:
         raise DropInput("malformed", f"wheel state: {err}") from None
     return _wheels(position.astype(float), velocity.astype(float))
