@@ -227,18 +227,23 @@ def measure_run(run, scenario, source: str, settle: float, contacts: dict | None
     }
 
 
-def variant_scenario(out: Path, seed: int, variant: str, options):
-    """The scenario a graph run of ``variant`` runs: swarm_launch's own parsing of its options."""
+def launcher_scenario(name: str, seed: int, duration: float, robots: int, settings) -> object:
+    """The scenario ``swarm_launch --scenario name --seed --duration --robots --set ...`` runs: the
+    launcher's own parsing of those options."""
     from swarm_tracking.core.scenario import load_scenario
     from swarm_tracking.launcher.cli import build_parser, scenario_overrides
 
+    argv = ["--seed", str(seed), "--duration", str(float(duration)), "--robots", str(int(robots))]
+    for setting in settings:
+        argv += ["--set", setting]
+    return load_scenario(name, scenario_overrides(build_parser().parse_args(argv)))
+
+
+def variant_scenario(out: Path, seed: int, variant: str, options):
+    """The scenario a graph run of ``variant`` runs: swarm_launch's own parsing of its options."""
     lone = variant in LONE_VARIANTS
     name = str(lone_scenario_file(out, options)) if lone else "default"
-    argv = ["--seed", str(seed), "--duration", str(float(options.duration))]
-    argv += ["--robots", "1" if lone else str(int(options.robots))]
-    for setting in VARIANTS[variant]:
-        argv += ["--set", setting]
-    scenario = load_scenario(name, scenario_overrides(build_parser().parse_args(argv)))
+    scenario = launcher_scenario(name, seed, options.duration, 1 if lone else options.robots, VARIANTS[variant])
     targets = 1 if variant in LONE_VARIANTS else int(options.targets)
     if len(scenario.targets) != targets:
         raise SystemExit(f"--engine floor runs the scenario's {len(scenario.targets)} targets, not --targets {targets}")

@@ -97,11 +97,6 @@ def parse_filter(spec: str) -> tuple[str, dict, dict]:
     return kind, overrides, param_overrides
 
 
-def replay(bag: Path, specs: list[str], robots: list[int] | None = None) -> dict:
-    """:func:`replay_inputs` of a recorded run (a bag)."""
-    return replay_inputs(bag_inputs(bag), specs, robots)
-
-
 def bag_inputs(bag: Path) -> dict:
     """A recorded run's estimator inputs and ground truth, as :func:`replay_inputs` takes them."""
     run = load_run(bag)
@@ -145,14 +140,9 @@ def floor_inputs(seed: int, settings: list[str], duration: float, robots: int) -
     import bench_tracking as bt
 
     from swarm_tracking.core import estimator_tick
-    from swarm_tracking.core.scenario import load_scenario
-    from swarm_tracking.launcher.cli import build_parser, scenario_overrides
     from swarm_tracking.report.sections.estimation import estimation
 
-    argv = ["--seed", str(seed), "--duration", str(float(duration)), "--robots", str(int(robots))]
-    for setting in settings:
-        argv += ["--set", setting]
-    scenario = load_scenario("default", scenario_overrides(build_parser().parse_args(argv)))
+    scenario = bt.launcher_scenario("default", seed, duration, robots, settings)
     recorded: dict = {}
     original = estimator_tick.EstimatorTick.step
 
@@ -335,8 +325,9 @@ def main(argv=None) -> int:
         f"{'tv settl':>9}{'share':>7}{'re-init id/lost':>16}{'ms/tick':>8}{'gate':>7}{'scale e':>8}"
     )
     for name, data in sources.items():
-        if "run_figures" in data:
-            rf = data["run_figures"]
+        rf = data.get("run_figures")
+        if rf and all(rf[f][k] for f in ("nekf", "ekf") for k in ("odom_position_rmse", "target_velocity_rmse")):
+            # the run's own figures (none without its shadow EKF), which the replay must reproduce
             print(
                 f"{name:<28}{'(the run: nekf / ekf)':<44}{rf['nekf']['odom_position_rmse']:>10.4f}"
                 f"{rf['nekf']['odom_position_rmse'] / rf['ekf']['odom_position_rmse']:>7.3f}"
