@@ -182,7 +182,7 @@ def tier_of(item: pytest.Item) -> str:
     own = [m.name for m in item.iter_markers() if m.name in TIERS]
     if own:
         return own[0]  # the closest mark: the test's own, then its module's
-    module = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
+    module = module_name(item)
     if module not in MODULE_TIERS:
         raise pytest.UsageError(f"{item.nodeid}: module {module!r} has no tier in test/conftest.py MODULE_TIERS")
     tier = MODULE_TIERS[module]
@@ -198,8 +198,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     if unknown:
         raise pytest.UsageError(f"--tier: unknown tier(s) {sorted(unknown)}; choose from {', '.join(TIERS)}")
     selected, deselected = [], []
+    tiers: dict[str, str] = {}  # nodeid -> tier, each item's worked out once
     for item in items:
-        tier = tier_of(item)
+        tier = tiers[item.nodeid] = tier_of(item)
         if not any(m.name == tier for m in item.iter_markers()):
             item.add_marker(getattr(pytest.mark, tier))
         (selected if not wanted or tier in wanted else deselected).append(item)
@@ -207,19 +208,21 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         config.hook.pytest_deselected(items=deselected)
     # the longest work units first (see UNIT_SECONDS): pytest-xdist (--dist loadgroup) hands each worker the
     # next unit in this order, so the long runs start at once and the short tests fill in at the end
-    for item in selected:
-        group = shared_fixture_group(item)
+    groups = {item.nodeid: shared_fixture_group(item) for item in selected}
+    units = {nodeid: group or nodeid for nodeid, group in groups.items()}  # what xdist schedules as one
+    costs: dict[str, float] = {}
+    first_seen: dict[str, int] = {}
+    for i, item in enumerate(selected):
+        group, unit = groups[item.nodeid], units[item.nodeid]
         if group:
             item.add_marker(pytest.mark.xdist_group(group))
-    costs: dict[str, float] = {}
-    for item in selected:
-        costs[unit_of(item)] = costs.get(unit_of(item), 0.0) + DEFAULT_SECONDS[tier_of(item)]
+        costs[unit] = costs.get(unit, 0.0) + DEFAULT_SECONDS[tiers[item.nodeid]]
+        first_seen.setdefault(unit, i)
     for item in selected:  # a measured figure replaces the defaults
-        key = shared_fixture_group(item) or f"{module_name(item)}::{getattr(item, 'originalname', item.name)}"
+        key = groups[item.nodeid] or f"{module_name(item)}::{getattr(item, 'originalname', item.name)}"
         if key in UNIT_SECONDS:
-            costs[unit_of(item)] = UNIT_SECONDS[key]
-    first_seen = {unit: i for i, unit in reversed(list(enumerate(unit_of(item) for item in selected)))}
-    selected.sort(key=lambda item: (-costs[unit_of(item)], first_seen[unit_of(item)]))
+            costs[units[item.nodeid]] = UNIT_SECONDS[key]
+    selected.sort(key=lambda item: (-costs[units[item.nodeid]], first_seen[units[item.nodeid]]))
     items[:] = selected
 
 
@@ -238,11 +241,6 @@ def shared_fixture_group(item: pytest.Item) -> str | None:
             if fixture.scope in ("module", "package", "session") and fixture.baseid == module_id:
                 return module_name(item)
     return None
-
-
-def unit_of(item: pytest.Item) -> str:
-    """The work unit pytest-xdist schedules as one: the module's group, or the test itself."""
-    return shared_fixture_group(item) or item.nodeid
 
 
 #: wall seconds (setup + call) of the slow tier's long tests in a clean CI run (two workers, so each ran beside
