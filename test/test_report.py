@@ -684,6 +684,175 @@ def test_not_a_bag_exits_2_with_one_line(tmp_path):
     assert proc.returncode == 2 and "no .mcap file" in proc.stderr
 
 
+# ---------------------------------------------------------------------------------------------
+# the loader's raw CDR readers against rclpy's deserialiser
+
+
+def _loader_messages() -> list[tuple[str, object]]:
+    """A message of every type report.load decodes, with its edge cases: empty and long sequences,
+    a NaN, an empty child_frame_id (an invalid odometry), multi-byte strings, odd string lengths
+    (alignment), PointCloud2 fields of every datatype."""
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Quaternion, Twist, TwistStamped
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState, PointCloud2, PointField
+    from std_msgs.msg import Header
+
+    def header(ns: int, frame: str = "odom") -> Header:
+        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
+
+    def pose(k: float) -> Pose:
+        q = Quaternion(x=0.01 * k, y=-0.02 * k, z=math.sin(0.3 * k), w=math.cos(0.3 * k))
+        return Pose(position=Point(x=1.5 * k, y=-0.25 * k, z=0.125), orientation=q)
+
+    out: list[tuple[str, object]] = []
+    for n, frame in ((0, ""), (1, "w"), (7, "world")):
+        out.append(
+            (
+                "geometry_msgs/msg/PoseArray",
+                PoseArray(header=header(5 * 10**7 * n, frame), poses=[pose(k) for k in range(n)]),
+            )
+        )
+    bad = PoseArray(header=header(10**9), poses=[pose(1), pose(2)])
+    bad.poses[1].position.y = math.nan
+    out.append(("geometry_msgs/msg/PoseArray", bad))
+    for names in ([], ["w0", "wheel_1", "ö"]):
+        k = len(names)
+        js = JointState(header=header(123_456_789, "ab"), name=names, position=[0.5] * k, velocity=[-1.25] * k)
+        js.effort = [0.1 * i for i in range(k)]
+        out.append(("sensor_msgs/msg/JointState", js))
+    out.append(("sensor_msgs/msg/JointState", JointState(header=header(1), position=[math.inf])))
+    tw = Twist()
+    tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z = 0.1, -0.2, 0.3, 0.4, 0.5, -0.6
+    out.append(("geometry_msgs/msg/Twist", tw))
+    for frame in ("", "bas", "base_link"):
+        out.append(("geometry_msgs/msg/TwistStamped", TwistStamped(header=header(7 * 10**8, frame), twist=tw)))
+    for child in ("", "b", "base_link"):
+        odom = Odometry(header=header(2 * 10**9 + 5, "odom"), child_frame_id=child)
+        odom.pose.pose = pose(3)
+        odom.pose.covariance = [float(i) for i in range(36)]
+        odom.twist.twist = tw
+        out.append(("nav_msgs/msg/Odometry", odom))
+    nan_odom = Odometry(header=header(3), child_frame_id="base_link")
+    nan_odom.twist.twist.angular.z = math.nan
+    out.append(("nav_msgs/msg/Odometry", nan_odom))
+    out.append(
+        ("geometry_msgs/msg/PointStamped", PointStamped(header=header(9, "map"), point=Point(x=1.0, y=2.0, z=-3.0)))
+    )
+    out.append(("geometry_msgs/msg/PointStamped", PointStamped(header=header(9), point=Point(x=math.nan))))
+    statuses = [
+        DiagnosticStatus(
+            level=b"\x01",
+            name="hybrid_servo",
+            message="ibvs",
+            hardware_id="r0",
+            values=[KeyValue(key="feature_error_px", value="3.5"), KeyValue(key="mode", value="ibvs")],
+        ),
+        DiagnosticStatus(level=b"\x00", name="world_sim", message="", hardware_id="", values=[]),
+        DiagnosticStatus(
+            level=b"\x02", name="hybrid_servo", message="twice: the later wins", values=[KeyValue(key="k", value="é")]
+        ),
+    ]
+    out.append(("diagnostic_msgs/msg/DiagnosticArray", DiagnosticArray(header=header(10**9, "x"), status=statuses)))
+    out.append(("diagnostic_msgs/msg/DiagnosticArray", DiagnosticArray(header=header(0))))
+    out.append(("rosgraph_msgs/msg/Clock", Clock(clock=Time(sec=12, nanosec=345))))
+    fields = [
+        PointField(name=name, offset=4 * k, datatype=dt, count=1)
+        for k, (name, dt) in enumerate([("u", 7), ("v", 7), ("radius", 7), ("class_id", 6), ("i8", 1), ("u8", 2)])
+    ]
+    fields.append(PointField(name="vector", offset=24, datatype=7, count=3))  # count 3: left out
+    data = np.arange(2 * 40, dtype=np.uint8).tobytes()
+    for width, payload in ((2, data), (0, b""), (3, data)):  # the last: short data
+        cloud = PointCloud2(
+            header=header(4, "cam"),
+            height=1,
+            width=width,
+            fields=fields,
+            is_bigendian=False,
+            point_step=40,
+            row_step=40 * width,
+            data=payload,
+            is_dense=True,
+        )
+        out.append(("sensor_msgs/msg/PointCloud2", cloud))
+    return out
+
+
+def _outcome(read, type_name: str, data: bytes):
+    from swarm_tracking.report.load import Malformed
+
+    try:
+        return read(type_name, data)
+    except Malformed:
+        return "undecodable"
+    except ValueError as err:
+        return f"dropped: {err}"
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, str) or isinstance(b, str):
+        return a == b
+    (stamp_a, values_a), (stamp_b, values_b) = a, b
+    if stamp_a != stamp_b or set(values_a) != set(values_b):
+        return False
+    for key, va in values_a.items():
+        vb = values_b[key]
+        if isinstance(va, np.ndarray):
+            if va.dtype != vb.dtype or va.shape != vb.shape:
+                return False
+            # field by field: a structured array's gaps (PointCloud2's point_step) hold no value
+            if any(va[f].tobytes() != vb[f].tobytes() for f in va.dtype.names or [None]):
+                return False
+        elif va != vb or type(va) is not type(vb):
+            return False
+    return True
+
+
+def test_the_raw_cdr_readers_read_what_rclpys_deserialiser_reads():
+    """report.load reads its topics straight from the CDR bytes (RAW_EXTRACTORS). From rclpy's own
+    serialisation of each message it must give what rclpy's deserialised message gives through the
+    object extractors (EXTRACTORS): the same stamp and values bit for bit, the same drop (not_finite,
+    short_data). Every truncation of a message is undecodable (the hard rule: truncated messages are
+    dropped and counted); rclpy's deserialiser, where it also refuses the bytes, agrees, but it reads
+    some truncated sequences as empty ones ("sequence size exceeds remaining buffer" on stderr) and
+    would keep such a message."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from swarm_tracking.report import load
+
+    def raw(type_name: str, data: bytes):
+        return load.extract(type_name, data, {})
+
+    def reference(type_name: str, data: bytes):
+        try:
+            msg = deserialize_message(data, load.message_class(type_name))
+        except Exception as err:  # noqa: BLE001 - rclpy's failure to deserialise
+            raise load.Malformed(str(err)) from err
+        return load.EXTRACTORS[type_name](msg)
+
+    messages = _loader_messages()
+    assert {t for t, _ in messages} == set(load.EXTRACTORS) == set(load.RAW_EXTRACTORS)
+    outcomes, refused_by_both = set(), 0
+    for type_name, msg in messages:
+        data = serialize_message(msg)
+        expected = _outcome(reference, type_name, data)
+        assert _same(_outcome(raw, type_name, data), expected), (type_name, msg)
+        outcomes.add(expected if isinstance(expected, str) else "read")
+        # rclpy's buffer may end in up to 8 bytes of alignment padding that no field needs
+        whole = _outcome(raw, type_name, data)
+        needed = len(data)
+        while needed > len(data) - 8 and _same(_outcome(raw, type_name, data[: needed - 1]), whole):
+            needed -= 1
+        for cut in range(needed - 1, 3, -1):  # every truncation
+            assert _outcome(raw, type_name, data[:cut]) == "undecodable", (type_name, cut, len(data), msg)
+            refused_by_both += _outcome(reference, type_name, data[:cut]) == "undecodable"
+    # the edge cases reached every outcome, and rclpy refuses most truncations too
+    assert outcomes == {"read", "dropped: not_finite", "dropped: short_data"}
+    assert refused_by_both > 1000, refused_by_both
+
+
 def test_metrics_do_not_import_the_controllers():
     """docs/architecture.md §7: the judge does not share the controllers' internals."""
     code = (

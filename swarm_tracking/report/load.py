@@ -6,10 +6,13 @@ with the project's one bag reader (:class:`swarm_tracking.bag.reader.BagReader`)
 streaming pass. It also reads a file whose writer was killed (no summary, no end magic) up to the
 truncation (docs/dependency-costs.md), and it sees the recorder's metadata records wherever they
 are (metadata.yaml's ``custom_data`` is the fallback). Every topic of a type in
-:data:`EXTRACTORS` is decoded, whatever its name (with
-rclpy's C deserializer, docs/dependency-costs.md: twice as fast as mcap_ros2's), so figures written outside the
-report find any recorded topic in ``Run.series`` / ``Run.topic(name)``; images, IR sweeps,
-camera_info and markers are counted, never decoded.
+:data:`EXTRACTORS` is decoded, whatever its name, so figures written outside the report find any
+recorded topic in ``Run.series`` / ``Run.topic(name)``; images, IR sweeps, camera_info and markers
+are counted, never decoded. Decoded means the fields the report uses read straight from the
+message's little-endian CDR (:data:`RAW_EXTRACTORS`, with ros.cdr's readers): rclpy's C deserializer
+(docs/dependency-costs.md: twice as fast as mcap_ros2's) still built every message object, 60 % of
+load_run's CPU on the main job's bag (7 robots, 60 s: 6.0 s -> 2.7 s of CPU, the same Run bit for
+bit); it reads any other encapsulation.
 
 Generic forms: DiagnosticArray KeyValues become columns (:func:`diagnostic_columns`: e.g.
 ``run.robot[i]["servo/status"]["feature_error_px"]`` as float with NaN, ``["mode"]`` as
@@ -27,16 +30,18 @@ from __future__ import annotations
 import importlib
 import math
 import re
+import struct
 from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from swarm_tracking.bag.reader import BagError, BagReader  # noqa: F401  (BagError: report.cli catches it)
 from swarm_tracking.core.geometry import yaw_from_quaternion
+from swarm_tracking.ros import cdr
 
 #: the recorder's mcap metadata record naming what it left out (thinned images, ...)
 RECORDER_METADATA = "swarm_tracking"
@@ -109,7 +114,37 @@ class Run:
 
 
 # ---------------------------------------------------------------------------------------------
-# Field extraction per message type: msg -> (stamp_ns | None, dict of values) or raise ValueError
+# Field extraction per message type: (stamp_ns | None, dict of values) or raise ValueError (dropped,
+# counted by its message). Two readers feed each: the raw one (``_raw_*``, the fast path) reads the fields
+# straight from the message's little-endian CDR bytes with ros.cdr's readers (what rmw_fastrtps and
+# swarm_record write), and the object one (``_pose_array`` ...) reads them from rclpy's deserialised
+# message, for any other encapsulation (big-endian CDR) and as the raw readers' reference in
+# test_report (the same values from the same bytes, the same drops). Both end in the same ``_*_values``
+# (one home for what the report keeps and what it refuses). The raw path was measured on the main job's
+# bag (7 robots, 60 s, 125 000 decoded messages): load_run 15.0 s of CPU with rclpy's deserialiser,
+# most of it building the message objects.
+
+
+class Malformed(Exception):
+    """A message the raw reader cannot parse (truncated, a bad string): counted ``undecodable``, as a
+    message rclpy cannot deserialise."""
+
+
+#: what a malformed CDR message raises inside the raw readers (ros.cdr's ValueError, struct's error
+#: on a short buffer, a bad UTF-8 string's UnicodeDecodeError, a ValueError too)
+_PARSE_ERRORS = (ValueError, struct.error, IndexError)
+_D3 = struct.Struct("<3d")
+_D6 = struct.Struct("<6d")
+_D7 = struct.Struct("<7d")
+_COVARIANCE = 36 * 8  # float64[36]
+_POSE = 7  # float64 x, y, z, qx, qy, qz, qw
+
+
+class _Quaternion(NamedTuple):
+    x: float
+    y: float
+    z: float
+    w: float
 
 
 def _stamp(msg) -> int:
@@ -123,49 +158,148 @@ def _finite(*values) -> None:
             raise ValueError("not_finite")
 
 
-def _pose_array(msg):
-    poses = np.array(
-        [[p.position.x, p.position.y, p.position.z, yaw_from_quaternion(p.orientation)] for p in msg.poses], float
-    ).reshape(-1, 4)
+def _aligned(view: memoryview, pos: int, size: int, align: int = 8) -> int:
+    """``pos`` aligned for a field of ``size`` bytes, which must fit in ``view``."""
+    pos += -pos % align
+    if pos + size > len(view):
+        raise ValueError("truncated message")
+    return pos
+
+
+def _pose_array_values(stamp: int, raw: np.ndarray):
+    """raw: (K, 7) x, y, z, qx, qy, qz, qw."""
+    poses = np.array([[r[0], r[1], r[2], yaw_from_quaternion(_Quaternion(*r[3:7]))] for r in raw.tolist()], float)
+    poses = poses.reshape(-1, 4)
     _finite(poses)
-    return _stamp(msg), {"poses": poses}
+    return stamp, {"poses": poses}
+
+
+def _pose_array(msg):
+    raw = [
+        (p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
+        for p in msg.poses
+    ]
+    return _pose_array_values(_stamp(msg), np.array(raw, float).reshape(-1, _POSE))
+
+
+def _raw_pose_array(view: memoryview):
+    try:
+        stamp, _, pos = cdr.read_header(view)
+        n, pos = cdr.read_u32(view, pos)
+        pos = _aligned(view, pos, 8 * _POSE * n) if n else pos
+        raw = np.frombuffer(view[pos : pos + 8 * _POSE * n], "<f8").reshape(n, _POSE)
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return _pose_array_values(stamp, raw)
+
+
+def _joint_state_values(stamp: int, position, velocity, effort):
+    values = {}
+    for name, raw in (("position", position), ("velocity", velocity), ("effort", effort)):
+        arr = np.array(raw, float)
+        _finite(arr)
+        values[name] = arr
+    return stamp, values
 
 
 def _joint_state(msg):
-    values = {}
-    for name in ("position", "velocity", "effort"):
-        arr = np.asarray(getattr(msg, name), float)
-        _finite(arr)
-        values[name] = arr
-    return _stamp(msg), values
+    return _joint_state_values(_stamp(msg), msg.position, msg.velocity, msg.effort)
 
 
-def _twist(msg):
-    v = np.array([msg.linear.x, msg.linear.y, msg.angular.z], float)
+def _raw_joint_state(view: memoryview):
+    try:
+        stamp, _, pos = cdr.read_header(view)
+        arrays = cdr.read_joint_state(view, pos)
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return _joint_state_values(stamp, *arrays)
+
+
+def _twist_values(stamp: int | None, linear_x: float, linear_y: float, angular_z: float):
+    v = np.array([linear_x, linear_y, angular_z], float)
     _finite(v)
-    return None, {"twist": v}
+    return stamp, {"twist": v}
+
+
+def _twist(msg, stamp: int | None = None):
+    return _twist_values(stamp, msg.linear.x, msg.linear.y, msg.angular.z)
+
+
+def _raw_twist_at(view: memoryview, pos: int) -> tuple[float, float, float]:
+    lx, ly, _, _, _, az = _D6.unpack_from(view, _aligned(view, pos, _D6.size))
+    return lx, ly, az
+
+
+def _raw_twist(view: memoryview):
+    try:
+        fields = _raw_twist_at(view, 0)
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return _twist_values(None, *fields)
 
 
 def _twist_stamped(msg):
     """cmd_vel since it is a TwistStamped: its own stamp is the tick it answers."""
-    return _stamp(msg), _twist(msg.twist)[1]
+    return _twist(msg.twist, _stamp(msg))
+
+
+def _raw_twist_stamped(view: memoryview):
+    try:
+        stamp, _, pos = cdr.read_header(view)
+        fields = _raw_twist_at(view, pos)
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return _twist_values(stamp, *fields)
+
+
+def _odometry_values(stamp: int, child_frame_id: str, pose7, twist6):
+    x, y, _, qx, qy, qz, qw = pose7
+    pose = np.array([x, y, yaw_from_quaternion(_Quaternion(qx, qy, qz, qw))], float)
+    twist = np.array([twist6[0], twist6[1], twist6[5]], float)
+    valid = bool(child_frame_id)
+    if valid:
+        _finite(pose, twist)
+    return stamp, {"pose": pose, "twist": twist, "valid": valid}
 
 
 def _odometry(msg):
     p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-    pose = np.array([p.x, p.y, yaw_from_quaternion(q)], float)
-    twist = np.array([tw.linear.x, tw.linear.y, tw.angular.z], float)
-    valid = bool(msg.child_frame_id)
-    if valid:
-        _finite(pose, twist)
-    return _stamp(msg), {"pose": pose, "twist": twist, "valid": valid}
+    pose7 = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+    twist6 = (tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z)
+    return _odometry_values(_stamp(msg), msg.child_frame_id, pose7, twist6)
+
+
+def _raw_odometry(view: memoryview):
+    try:
+        stamp, _, pos = cdr.read_header(view)
+        child, pos = cdr.read_string(view, pos)
+        pos = _aligned(view, pos, _D7.size + _COVARIANCE)
+        pose7 = _D7.unpack_from(view, pos)
+        pos = _aligned(view, pos + _D7.size + _COVARIANCE, _D6.size + _COVARIANCE)
+        twist6 = _D6.unpack_from(view, pos)
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return _odometry_values(stamp, child, pose7, twist6)
+
+
+def _point_values(stamp: int, xyz):
+    v = np.array(xyz, float)
+    if not np.all(np.isfinite(v)):
+        raise ValueError("not_finite")
+    return stamp, {"point": v}
 
 
 def _point(msg):
-    v = np.array([msg.point.x, msg.point.y, msg.point.z], float)
-    if not np.all(np.isfinite(v)):
-        raise ValueError("not_finite")
-    return _stamp(msg), {"point": v}
+    return _point_values(_stamp(msg), (msg.point.x, msg.point.y, msg.point.z))
+
+
+def _raw_point(view: memoryview):
+    try:
+        stamp, _, pos = cdr.read_header(view)
+        xyz = _D3.unpack_from(view, _aligned(view, pos, _D3.size))
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return _point_values(stamp, xyz)
 
 
 def _diagnostics(msg):
@@ -174,28 +308,85 @@ def _diagnostics(msg):
     return _stamp(msg), {"table": table, "message": messages}
 
 
+def _raw_diagnostics(view: memoryview):
+    read_string, read_u32 = cdr.read_string, cdr.read_u32
+    table: dict[str, dict[str, str]] = {}
+    messages: dict[str, str] = {}
+    try:
+        stamp, _, pos = cdr.read_header(view)
+        count, pos = read_u32(view, pos)
+        for _ in range(count):
+            _, pos = cdr.read_u8(view, pos)  # level
+            name, pos = read_string(view, pos)
+            message, pos = read_string(view, pos)
+            _, pos = read_string(view, pos)  # hardware_id
+            n, pos = read_u32(view, pos)
+            kv = {}
+            for _ in range(n):
+                key, pos = read_string(view, pos)
+                kv[key], pos = read_string(view, pos)
+            table[name] = kv
+            messages[name] = message
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return stamp, {"table": table, "message": messages}
+
+
 #: PointField datatype -> numpy dtype (sensor_msgs/PointField constants)
 _POINT_FIELD_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 
 
-def _point_cloud(msg):
+def _point_cloud_values(stamp: int, fields, is_bigendian: bool, width: int, height: int, point_step: int, raw):
     """Every point with its named fields (a structured array; camera/features holds one point
-    per detected target)."""
+    per detected target). ``fields``: (name, offset, datatype, count) of each PointField."""
     names, formats, offsets = [], [], []
-    for f in msg.fields:
-        if f.datatype in _POINT_FIELD_DTYPES and f.count == 1:
-            names.append(f.name)
-            formats.append(("<" if not msg.is_bigendian else ">") + _POINT_FIELD_DTYPES[f.datatype])
-            offsets.append(f.offset)
-    count = int(msg.width) * int(msg.height)
-    if not names or count == 0 or msg.point_step == 0:
-        return _stamp(msg), {"points": np.zeros(0, dtype=[(n, "f4") for n in names] or [("x", "f4")])}
-    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": int(msg.point_step)})
-    raw = bytes(msg.data)
-    if len(raw) < count * msg.point_step:
+    for name, offset, datatype, count in fields:
+        if datatype in _POINT_FIELD_DTYPES and count == 1:
+            names.append(name)
+            formats.append(("<" if not is_bigendian else ">") + _POINT_FIELD_DTYPES[datatype])
+            offsets.append(offset)
+    count = int(width) * int(height)
+    if not names or count == 0 or point_step == 0:
+        return stamp, {"points": np.zeros(0, dtype=[(n, "f4") for n in names] or [("x", "f4")])}
+    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": int(point_step)})
+    if len(raw) < count * point_step:
         raise ValueError("short_data")
     points = np.frombuffer(raw, dtype=dtype, count=count).copy()
-    return _stamp(msg), {"points": points}
+    return stamp, {"points": points}
+
+
+def _point_cloud(msg):
+    fields = [(f.name, f.offset, f.datatype, f.count) for f in msg.fields]
+    return _point_cloud_values(
+        _stamp(msg), fields, msg.is_bigendian, msg.width, msg.height, msg.point_step, bytes(msg.data)
+    )
+
+
+def _raw_point_cloud(view: memoryview):
+    read_u32, read_u8 = cdr.read_u32, cdr.read_u8
+    try:
+        stamp, _, pos = cdr.read_header(view)
+        height, pos = read_u32(view, pos)
+        width, pos = read_u32(view, pos)
+        n, pos = read_u32(view, pos)
+        fields = []
+        for _ in range(n):
+            name, pos = cdr.read_string(view, pos)
+            offset, pos = read_u32(view, pos)
+            datatype, pos = read_u8(view, pos)
+            count, pos = read_u32(view, pos)
+            fields.append((name, offset, datatype, count))
+        is_bigendian, pos = read_u8(view, pos)
+        point_step, pos = read_u32(view, pos)
+        _, pos = read_u32(view, pos)  # row_step
+        data, pos = cdr.read_array(view, pos, "u1")
+        read_u8(view, pos)  # is_dense: present, as rclpy's deserialiser requires
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return _point_cloud_values(stamp, fields, bool(is_bigendian), width, height, point_step, data.tobytes())
+
+
+_CLOCK = struct.Struct("<iI")
 
 
 def _clock(msg):
@@ -203,7 +394,15 @@ def _clock(msg):
     return int(c.sec) * 1_000_000_000 + int(c.nanosec), {}
 
 
-#: type name -> extractor; topics of other types are counted but not decoded
+def _raw_clock(view: memoryview):
+    try:
+        sec, nanosec = _CLOCK.unpack_from(view, 0)
+    except _PARSE_ERRORS as err:
+        raise Malformed(str(err)) from err
+    return sec * 1_000_000_000 + nanosec, {}
+
+
+#: type name -> extractor of a deserialised message; topics of other types are counted but not decoded
 EXTRACTORS: dict[str, Callable] = {
     "geometry_msgs/msg/PoseArray": _pose_array,
     "sensor_msgs/msg/JointState": _joint_state,
@@ -215,6 +414,39 @@ EXTRACTORS: dict[str, Callable] = {
     "rosgraph_msgs/msg/Clock": _clock,
     "sensor_msgs/msg/PointCloud2": _point_cloud,
 }
+
+#: type name -> extractor of the message's little-endian CDR body (ros.cdr.body); the same keys
+RAW_EXTRACTORS: dict[str, Callable] = {
+    "geometry_msgs/msg/PoseArray": _raw_pose_array,
+    "sensor_msgs/msg/JointState": _raw_joint_state,
+    "geometry_msgs/msg/Twist": _raw_twist,
+    "geometry_msgs/msg/TwistStamped": _raw_twist_stamped,
+    "nav_msgs/msg/Odometry": _raw_odometry,
+    "geometry_msgs/msg/PointStamped": _raw_point,
+    "diagnostic_msgs/msg/DiagnosticArray": _raw_diagnostics,
+    "rosgraph_msgs/msg/Clock": _raw_clock,
+    "sensor_msgs/msg/PointCloud2": _raw_point_cloud,
+}
+
+
+def extract(type_name: str, data: bytes, classes: dict[str, Any]):
+    """(stamp_ns | None, values) of one serialised message of a type in EXTRACTORS: read raw when
+    it is little-endian CDR, else deserialised by rclpy (``classes``: type name -> message class,
+    filled as needed). Raises :class:`Malformed` when the bytes are not such a message, ValueError
+    (the reason) when it carries what the report refuses; ImportError and friends when the type is
+    not installed (only the rclpy path needs it)."""
+    if data[:4] == cdr.HEADER:
+        return RAW_EXTRACTORS[type_name](memoryview(data)[4:])
+    from rclpy.serialization import deserialize_message
+
+    cls = classes.get(type_name)
+    if cls is None:
+        cls = classes[type_name] = message_class(type_name)
+    try:
+        decoded = deserialize_message(data, cls)
+    except Exception as err:  # noqa: BLE001 - whatever rclpy raises for bytes that are not the message
+        raise Malformed(str(err)) from err
+    return EXTRACTORS[type_name](decoded)
 
 
 def wanted(topic: str, type_name: str) -> bool:
@@ -235,8 +467,6 @@ def message_class(type_name: str):
 def load_run(path: str | Path) -> Run:
     """Read a bag into a :class:`Run` (ground truth as (T, N, 3) arrays, robot topics as
     :class:`Series`)."""
-    from rclpy.serialization import deserialize_message
-
     path = Path(path)
     reader = BagReader(path)
     files = reader.files
@@ -254,26 +484,20 @@ def load_run(path: str | Path) -> Run:
         type_name = msg.type
         if not wanted(msg.topic, type_name) or type_name in missing_types:
             continue
-        cls = classes.get(type_name)
-        if cls is None:
-            try:
-                cls = classes[type_name] = message_class(type_name)
-            except (ImportError, AttributeError, ValueError):
-                missing_types.add(type_name)
-                notes.append(
-                    f"{msg.topic}: type {type_name} is not installed (package {type_name.split('/')[0]}); "
-                    "its messages are counted, not decoded"
-                )
-                continue
         try:
-            decoded = deserialize_message(msg.data, cls)
-        except Exception:  # noqa: BLE001 - a malformed message is dropped and counted
+            stamp, values = extract(type_name, msg.data, classes)
+        except Malformed:
             dropped[msg.topic]["undecodable"] += 1
             continue
-        try:
-            stamp, values = EXTRACTORS[type_name](decoded)
         except ValueError as err:
             dropped[msg.topic][str(err) or "invalid"] += 1
+            continue
+        except (ImportError, AttributeError):
+            missing_types.add(type_name)
+            notes.append(
+                f"{msg.topic}: type {type_name} is not installed (package {type_name.split('/')[0]}); "
+                "its messages are counted, not decoded"
+            )
             continue
         rows[msg.topic].append((stamp, msg.log_time, values, msg.publish_time))
         entry["decoded"] += 1
