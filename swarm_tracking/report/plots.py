@@ -42,6 +42,52 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+#: margins of a fixed layout (inches): room for the tick labels and axis label at the left and
+#: bottom of a panel, the panel's title above it, and the figure's title (:func:`fixed_layout`)
+LEFT_IN, RIGHT_IN, BOTTOM_IN, TOP_IN, WSPACE_IN, HSPACE_IN = 0.8, 0.15, 0.55, 0.6, 0.85, 0.75
+
+
+def fixed_layout(
+    fig,
+    rows: int,
+    cols: int,
+    legends=(),
+    left=LEFT_IN,
+    right=RIGHT_IN,
+    bottom=BOTTOM_IN,
+    top=TOP_IN,
+    wspace=WSPACE_IN,
+    hspace=HSPACE_IN,
+) -> None:
+    """Place a figure's grid of panels by fixed margins in inches (``wspace``, ``hspace``: the gaps
+    between panels), plus the widest of ``legends`` (placed outside the axes, to their right) on
+    the right. Why not matplotlib's constrained layout: it measures every tick label of every
+    panel to place them, two passes before the drawing measures them again, and that was a third of
+    the small-multiple figures' CPU (the main job's report: its 7-panel figures and the servo figures
+    4.2 -> 2.9 s of CPU, the same figures in the same size). Constrained layout stays for the
+    one-panel figures, whose legends beside the axes vary with the run (cheap: one axes)."""
+    width, height = fig.get_size_inches()
+    if legends:
+        renderer = fig.canvas.get_renderer()
+        right += max(leg.get_window_extent(renderer).width for leg in legends) / fig.dpi
+    panel_w = (width - left - right - (cols - 1) * wspace) / cols
+    panel_h = (height - bottom - top - (rows - 1) * hspace) / rows
+    fig.subplots_adjust(
+        left=left / width,
+        right=1 - right / width,
+        bottom=bottom / height,
+        top=1 - top / height,
+        wspace=wspace / panel_w if cols > 1 else 0.0,
+        hspace=hspace / panel_h if rows > 1 else 0.0,
+    )
+
+
+def suptitle(fig, text: str, fontsize: float = 12) -> None:
+    """The figure's title in the top margin of :func:`fixed_layout`, a fixed 0.1 in from the top edge
+    (matplotlib's default is a fraction of the height: in a tall figure it met the panels' titles)."""
+    fig.suptitle(text, fontsize=fontsize, y=1 - 0.1 / fig.get_figheight(), va="top")
+
+
 def _grid(indices: list[int], max_panels: int, title: str, panel_w=4.6, panel_h=2.9, sharex=True):
     shown = indices[:max_panels]
     n = len(shown)
@@ -53,14 +99,14 @@ def _grid(indices: list[int], max_panels: int, title: str, panel_w=4.6, panel_h=
         figsize=(panel_w * cols + 0.4, panel_h * rows + 0.9),
         sharex=sharex,
         squeeze=False,
-        constrained_layout=True,
     )
+    fixed_layout(fig, rows, cols)
     for ax in axes.ravel()[n:]:
         ax.set_visible(False)
     for ax in axes.ravel()[:n]:  # shared x: a panel above a hidden one still needs its tick labels
         ax.xaxis.set_tick_params(labelbottom=True)
     left_out = len(indices) - n
-    fig.suptitle(title + (f"  (first {n} of {len(indices)} robots)" if left_out > 0 else ""), fontsize=12)
+    suptitle(fig, title + (f"  (first {n} of {len(indices)} robots)" if left_out > 0 else ""))
     return fig, [axes.ravel()[k] for k in range(n)], shown
 
 

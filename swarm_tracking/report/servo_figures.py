@@ -223,14 +223,13 @@ def plot_feature_velocity(path: Path, panels: list[dict], title: str, faults: li
 
     A panel: dict(label, t, vp_true (N, 2), vp_hat (N, 2), [t_velocity, velocity_true (N, 2),
     velocity_hat (N, 2)]). ``faults``: report["faults"]["events"], marked on every time axis."""
-    from swarm_tracking.report.plots import mark_faults
+    from swarm_tracking.report.plots import fixed_layout, mark_faults, suptitle
 
     with_velocity = any(p.get("velocity_true") is not None for p in panels)
     cols = 2 if with_velocity else 1
-    fig, axes = plt.subplots(
-        len(panels), cols, figsize=(6.2 * cols, 3.1 * len(panels) + 0.8), squeeze=False, constrained_layout=True
-    )
-    fig.suptitle(title, fontsize=12)
+    fig, axes = plt.subplots(len(panels), cols, figsize=(6.2 * cols, 3.1 * len(panels) + 0.8), squeeze=False)
+    fixed_layout(fig, len(panels), cols)
+    suptitle(fig, title)
     for r, p in enumerate(panels):
         ax = axes[r, 0]
         for c, (name, colour) in enumerate((("u", "tab:blue"), ("v", "tab:orange"))):
@@ -296,12 +295,10 @@ def plot_feature_error(
     """Image feature error over time, log scale (values below ``FLOOR_PX`` drawn at it). A panel: dict(label, t,
     errors {name: (N,)}, [colours {name: colour}], [styles {name: line style}], [modes (N,) str:
     shaded in the background]). ``faults``: report["faults"]["events"], marked on every time axis."""
-    from swarm_tracking.report.plots import mark_faults
+    from swarm_tracking.report.plots import fixed_layout, mark_faults, suptitle
 
-    fig, axes = plt.subplots(
-        len(panels), 1, figsize=(10, 2.9 * len(panels) + 0.9), squeeze=False, sharex=True, constrained_layout=True
-    )
-    fig.suptitle(title, fontsize=12)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(10, 2.9 * len(panels) + 0.9), squeeze=False, sharex=True)
+    suptitle(fig, title)
     for r, p in enumerate(panels):
         ax = axes[r, 0]
         handles = _shade_modes(ax, p["t"], p.get("modes"))
@@ -334,6 +331,8 @@ def plot_feature_error(
             bbox_to_anchor=(1.005, 1.0),
         )
     axes[-1, 0].set_xlabel("time (s)")
+    # shared x: only the bottom panel has tick labels, so the panels sit closer than a grid's
+    fixed_layout(fig, len(panels), 1, [ax.get_legend() for ax in axes[:, 0]], right=0.2, hspace=0.45)
     return _save(fig, path)
 
 
