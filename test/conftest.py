@@ -243,28 +243,40 @@ def shared_fixture_group(item: pytest.Item) -> str | None:
     return None
 
 
-#: wall seconds (setup + call) of the slow tier's long tests in a clean CI run (two workers, so each ran beside
-#: another), by module (its tests share one run) or by module::test (each test's own run; all its parameters):
-#: the order of scripts/test's schedule, longest unit first (longest-processing-time-first keeps the two workers
-#: finishing together). A test missing here counts DEFAULT_SECONDS of its tier. Only the order matters: update
-#: it from ``scripts/test --slow --durations=40`` when a unit moves by more than its neighbours' gap.
+#: wall seconds (setup + call) of the slow tier's long work units, by module (its tests share one run) or by
+#: module::test (each test's own run; all its parameters): the order of scripts/test's schedule, longest unit
+#: first (longest-processing-time-first keeps the two workers finishing together). From two runs of
+#: ``scripts/test --slow --durations=60`` on a shared 2-core machine (load average 14-22), the shorter wall of
+#: the two: each ran beside the other worker's tests and other sessions, so the figures are inflated, by how
+#: much depends on how much of a unit is CPU (a floor run) and how much waiting (test_replay: 15-18 s of CPU in
+#: 122-148 s; its robots' start-up, its player's tick timeouts). A test missing here counts DEFAULT_SECONDS of
+#: its tier. Only the order matters: update it from ``scripts/test --slow --durations=60`` when a unit moves by
+#: more than its neighbours' gap (test_launch's fork/exec, layout, graph-audit and dead-robot runs were missing
+#: and counted 4 s each: three of them started last, behind a minute of short tests).
 UNIT_SECONDS = {
-    "test_swarm_launch_e2e": 195.0,  # the main job: 7 robots x 60 s through swarm_launch --record --report
-    "test_tracking_e2e": 140.0,  # 60 s of three_targets on the floor
-    "test_faults_launch": 130.0,  # two launcher runs with faults, the floor of one, its report, an unplanned death
-    "test_floor_matches_graph::test_a_launcher_run_of_three_targets_is_the_floors_and_so_is_its_report": 110.0,
-    "test_lockstep_under_load::test_nine_robots_beside_a_cpu_hog_miss_no_tick_and_keep_the_ground_truth": 75.0,
-    "test_determinism": 72.0,
-    "test_fault_recovery": 68.0,
-    "test_floor_matches_graph::test_the_floor_reproduces_the_graphs_lockstep_ground_truth": 54.0,
-    "test_launch::test_process_layouts_give_the_same_lockstep_trajectories": 52.0,
-    "test_replay": 100.0,  # the recorded run and its replays
-    "test_swarm_e2e::test_seven_robots_track_a_slow_target_closely_without_touching_it": 40.0,
-    "test_bag::test_sigint_mid_run_finalises_the_bag": 31.0,
-    "test_multihost::test_world_and_robots_on_three_hosts_match_the_one_host_run": 26.0,
-    "test_multihost::test_static_peers_join_the_hosts_where_multicast_does_not_pass": 26.0,
-    "test_lockstep_digest::test_short_lockstep_run_reproduces_the_recorded_ground_truth": 17.0,
-    "test_swarm_e2e::test_three_robots_form_an_equilateral_triangle_without_collisions": 16.0,
+    "test_replay": 122.0,  # the recorded run and its replays
+    "test_tracking_e2e": 88.0,  # 60 s of three_targets on the floor
+    "test_swarm_launch_e2e": 75.0,  # the main job: 7 robots x 60 s through swarm_launch --record --report
+    "test_launch::test_fork_and_exec_spawned_runs_give_the_same_ground_truth_and_reap_every_child": 56.0,
+    "test_faults_launch": 55.0,  # two launcher runs with faults, the floor of one, its report, an unplanned death
+    "test_launch::test_process_layouts_give_the_same_lockstep_trajectories": 54.0,
+    "test_determinism": 48.0,
+    "test_bag::test_sigint_mid_run_finalises_the_bag": 28.0,
+    "test_floor_matches_graph::test_a_launcher_run_of_three_targets_is_the_floors_and_so_is_its_report": 27.0,
+    "test_lockstep_under_load::test_nine_robots_beside_a_cpu_hog_miss_no_tick_and_keep_the_ground_truth": 26.0,
+    "test_fault_recovery": 25.0,
+    "test_launch::test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_all": 23.0,
+    "test_multihost::test_world_and_robots_on_three_hosts_match_the_one_host_run": 22.0,
+    "test_floor_matches_graph::test_the_floor_reproduces_the_graphs_lockstep_ground_truth": 20.0,
+    "test_multihost::test_static_peers_join_the_hosts_where_multicast_does_not_pass": 18.0,
+    "test_swarm_e2e::test_seven_robots_track_a_slow_target_closely_without_touching_it": 17.0,
+    "test_bag": 15.0,  # the recorded run its tests share
+    "test_launch::test_a_dead_robot_stops_the_run_and_says_which": 14.0,
+    "test_replay_rosbag2::test_a_five_file_rosbag2_split_bag_replays_all_its_messages": 11.0,
+    "test_robot_nodes": 11.0,  # its node processes, shared (by its tests' defaults: 30 s, an eighth place)
+    "test_report": 9.0,  # the report's command line on the synthetic bag
+    "test_lockstep_digest::test_short_lockstep_run_reproduces_the_recorded_ground_truth": 9.0,
+    "test_swarm_e2e::test_three_robots_form_an_equilateral_triangle_without_collisions": 8.0,
 }
 DEFAULT_SECONDS = {"e2e": 15.0, "proc": 4.0, "ros": 1.0, "unit": 0.2}
 
