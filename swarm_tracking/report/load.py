@@ -430,13 +430,14 @@ RAW_EXTRACTORS: dict[str, Callable] = {
 
 
 def extract(type_name: str, data: bytes, classes: dict[str, Any]):
-    """(stamp_ns | None, values) of one serialised message of a type in EXTRACTORS: read raw when
-    it is little-endian CDR, else deserialised by rclpy (``classes``: type name -> message class,
-    filled as needed). Raises :class:`Malformed` when the bytes are not such a message, ValueError
-    (the reason) when it carries what the report refuses; ImportError and friends when the type is
-    not installed (only the rclpy path needs it)."""
-    if data[:4] == cdr.HEADER:
-        return RAW_EXTRACTORS[type_name](memoryview(data)[4:])
+    """(stamp_ns | None, values) of one serialised message of a type in EXTRACTORS: read raw when it
+    is little-endian CDR and the type has a raw reader, else deserialised by rclpy (``classes``: type
+    name -> message class, filled as needed). Raises :class:`Malformed` when the bytes are not such a
+    message, ValueError (the reason) when it carries what the report refuses; ImportError and friends
+    when the type is not installed (only the rclpy path needs it)."""
+    raw = RAW_EXTRACTORS.get(type_name)
+    if raw is not None and data[:4] == cdr.HEADER:
+        return raw(memoryview(data)[4:])
     from rclpy.serialization import deserialize_message
 
     cls = classes.get(type_name)
