@@ -93,6 +93,7 @@ MODULE_TIERS = {
     "test_tracking_e2e": "e2e",
     "test_vision": "unit",
     "test_world": "unit",
+    "test_world_step": "unit",
     "test_world_sim_node": "proc",
 }
 

@@ -31,7 +31,7 @@ import numpy as np
 from swarm_tracking.core import camera_render, sensors
 from swarm_tracking.core.appearance import appearance_id, appearance_rgb
 from swarm_tracking.core.camera import PinholeCamera
-from swarm_tracking.core.geometry import rotations, wrap_angle
+from swarm_tracking.core.geometry import wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, body_wrench_from_torques, wheel_speeds_from_twist
 from swarm_tracking.core.scenario import (
     FaultSchedule,
@@ -45,6 +45,13 @@ from swarm_tracking.core.scenario import (
 )
 from swarm_tracking.core.scenario.faults import per_robot
 from swarm_tracking.core.scene import Scene
+
+
+def _rotations(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """geometry.rotations of the headings whose cos and sin are c and s: (N, 2, 2), body -> world."""
+    out = np.empty((len(c), 2, 2))
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, -s, s, c
+    return out
 
 
 def _row_norm(v: np.ndarray) -> np.ndarray:
@@ -216,7 +223,10 @@ class World:
     # ------------------------------------------------------------------ state views
     def body_twist(self) -> np.ndarray:
         """(N, 3) twist (vx, vy, wz) in each robot's body frame."""
-        c, s = np.cos(self.heading), np.sin(self.heading)
+        return self._body_twist(np.cos(self.heading), np.sin(self.heading))
+
+    def _body_twist(self, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """:meth:`body_twist` with cos and sin of the headings given (step computes them once a substep)."""
         twist = np.empty((len(c), 3))
         np.add(c * self.velocity[:, 0], s * self.velocity[:, 1], out=twist[:, 0])
         np.add(-s * self.velocity[:, 0], c * self.velocity[:, 1], out=twist[:, 1])
@@ -225,9 +235,13 @@ class World:
 
     def wheel_speeds(self) -> np.ndarray:
         """(N, 3) true wheel speeds (rad/s) from the rolling constraint (each wheel's own radius)."""
+        return self._wheel_speeds(np.cos(self.heading), np.sin(self.heading))
+
+    def _wheel_speeds(self, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+        twist = self._body_twist(c, s)
         if self.mismatch is None:
-            return wheel_speeds_from_twist(self.body_twist(), self.geometry)
-        return self.body_twist() @ self.geometry.jacobian.T / self.mismatch["wheel_radius"]
+            return wheel_speeds_from_twist(twist, self.geometry)
+        return twist @ self.geometry.jacobian.T / self.mismatch["wheel_radius"]
 
     def _wrench(self, applied: np.ndarray) -> np.ndarray:
         """(N, 3) body wrench of the applied wheel torques (each wheel's own radius)."""
@@ -264,28 +278,36 @@ class World:
         if stopped is not None:
             commanded = np.where(stopped[:, None], 0.0, commanded)
         h = dt / substeps
+        # cos and sin of the headings once a substep (they were taken four times), and the wheel
+        # speeds the encoders integrate at the end of a substep are the next one's (nothing moves
+        # in between): the same operations on the same values, so the same state bit for bit
+        # (issue 9: 0.85-0.89 -> 0.79-0.81 ms a tick at 7 robots, best of 60 ten-tick blocks, load 15)
+        c, s = np.cos(self.heading), np.sin(self.heading)
+        wheel_speeds = self._wheel_speeds(c, s)
         for _ in range(substeps):
-            wheel_speeds = self.wheel_speeds()
             applied = commanded - robot.wheel_friction * wheel_speeds
             wrench = self._wrench(applied)
-            force_world = np.einsum("nij,nj->ni", rotations(self.heading), wrench[:, :2])
+            force_world = np.einsum("nij,nj->ni", _rotations(c, s), wrench[:, :2])
             self.velocity += h * force_world / robot.mass
             self.yaw_rate += h * wrench[:, 2] / robot.inertia
             if locked is not None:  # a frozen driver holds its wheels: the robot stands
                 self.velocity[locked] = 0.0
                 self.yaw_rate[locked] = 0.0
-            self._limit_wheel_speeds(robot.max_wheel_speed)
+            self._limit_wheel_speeds(robot.max_wheel_speed, c, s)
             old = self.position.copy()
             self.position += h * self.velocity
             self.heading = wrap_angle(self.heading + h * self.yaw_rate)
             self.time += h
             self._resolve_contacts()
             self.distance_travelled += _row_norm(self.position - old)
-            self.wheel_positions += h * self.encoder_speeds()
+            c, s = np.cos(self.heading), np.sin(self.heading)
+            wheel_speeds = self._wheel_speeds(c, s)  # as encoder_speeds
+            encoder = wheel_speeds if self.mismatch is None else wheel_speeds * self.mismatch["encoder_scale"]
+            self.wheel_positions += h * encoder
             self.applied_torque = applied
 
-    def _limit_wheel_speeds(self, max_wheel_speed: float) -> None:
-        busiest = np.abs(self.wheel_speeds()).max(axis=1)
+    def _limit_wheel_speeds(self, max_wheel_speed: float, c: np.ndarray, s: np.ndarray) -> None:
+        busiest = np.abs(self._wheel_speeds(c, s)).max(axis=1)
         scale = np.where(busiest > max_wheel_speed, max_wheel_speed / np.maximum(busiest, 1e-12), 1.0)
         self.velocity *= scale[:, None]
         self.yaw_rate *= scale
