@@ -94,6 +94,7 @@ MODULE_TIERS = {
     "test_vision": "unit",
     "test_world": "unit",
     "test_world_step": "unit",
+    "test_world_render": "unit",
     "test_world_sim_node": "proc",
 }
 

@@ -316,9 +316,26 @@ def _background(shape: tuple, horizon: int) -> np.ndarray:
     return image
 
 
-def _render_into(image: np.ndarray, camera: PinholeCamera, viewer: int, scene: Scene, walls_world: np.ndarray) -> None:
-    """Draw viewer's noise-free view into image (H, W, 3) uint8."""
+def _bodies(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Every robot then every target as vertical discs: centres (N + M, 2) and radii (N + M,),
+    built once a scene (render_views) rather than once a view without the viewer (issue 9)."""
+    centres = np.vstack([scene.robot_xy, scene.target_xy.reshape(-1, 2)])
+    radii = np.concatenate([np.full(scene.robot_count, scene.robot_radius), scene.target_radius.reshape(-1)])
+    return centres, radii
+
+
+def _render_into(
+    image: np.ndarray,
+    camera: PinholeCamera,
+    viewer: int,
+    scene: Scene,
+    walls_world: np.ndarray,
+    bodies: tuple[np.ndarray, np.ndarray] | None = None,
+) -> None:
+    """Draw viewer's noise-free view into image (H, W, 3) uint8 (``bodies``: :func:`_bodies` of scene)."""
     robot_xy, target_xy = scene.robot_xy, scene.target_xy
+    if not 0 <= viewer < len(robot_xy):  # (the viewer is masked by its index below: no negative one)
+        raise IndexError(f"viewer {viewer} of a scene with {len(robot_xy)} robots")
     theta = float(scene.robot_theta[viewer])
     c, s = math.cos(theta), math.sin(theta)
     cam_xy = robot_xy[viewer] + camera.mount_x * np.array([c, s])
@@ -335,19 +352,20 @@ def _render_into(image: np.ndarray, camera: PinholeCamera, viewer: int, scene: S
     walls_optical = np.stack([wx, camera.mount_z - walls_world[..., 2], wz], axis=-1)
     _draw_walls(image, camera, walls_optical)
 
-    # Robots (all but the viewer) then targets, as one list of vertical discs to sort.
-    others = np.delete(np.arange(len(robot_xy)), viewer)
-    n_robots, n_targets = len(others), len(target_xy)
-    if n_robots + n_targets == 0:
+    # Robots (all but the viewer) then targets, as one list of vertical discs to sort. The viewer
+    # stays in the list, never visible: the others keep their order, so the sort below (stable)
+    # draws them in the same order as a list without it, and each disc's X, Z are elementwise.
+    n_robots, n_targets = len(robot_xy), len(target_xy)
+    if n_robots + n_targets <= 1:
         return
-    centres = np.vstack([robot_xy[others].reshape(-1, 2), target_xy.reshape(-1, 2)])
-    radii = np.concatenate([np.full(n_robots, scene.robot_radius), scene.target_radius.reshape(-1)])
+    centres, radii = _bodies(scene) if bodies is None else bodies
     X, Z = to_optical_xz(centres)
     # Cull: beyond max_range, wholly behind the near plane, or wholly outside the horizontal FOV
     # (the left edge u = -0.5 is the wider half-angle: use it on both sides).
     half = math.atan((camera.cx + 0.5) / camera.fx)
     ch, sh = math.cos(half), math.sin(half)
     visible = (Z <= camera.max_range) & (Z + radii > camera.near) & (np.abs(X) * ch - Z * sh < radii)
+    visible[viewer] = False
     order = np.nonzero(visible)[0]
     order = order[np.argsort(-(X[order] ** 2 + Z[order] ** 2), kind="stable")]  # farthest first
     with_top = camera.mount_z > scene.robot_height
@@ -416,11 +434,12 @@ def render_views(
     camera = _checked(camera, scene, max_range)
     chosen = range(scene.robot_count) if viewers is None else [int(v) for v in viewers]
     walls = _wall_corners(scene.arena)
+    bodies = _bodies(scene)
     images = np.empty((len(chosen), camera.height, camera.width, 3), dtype=np.uint8)
     stds = [float(s) for s in np.broadcast_to(np.asarray(pixel_noise_std, float), (len(chosen),))]
     draws = any(s > 0.0 for s in stds)
     for slot, viewer in enumerate(chosen):
-        _render_into(images[slot], camera, viewer, scene, walls)
+        _render_into(images[slot], camera, viewer, scene, walls, bodies)
         # Noise view by view (cache-friendly: measured faster than one draw for all views).
         if stds[slot] > 0.0:
             add_pixel_noise(images[slot], stds[slot], rng, out=images[slot])
