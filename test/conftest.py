@@ -95,6 +95,7 @@ MODULE_TIERS = {
     "test_world": "unit",
     "test_world_step": "unit",
     "test_world_render": "unit",
+    "test_world_cdr": "unit",
     "test_world_sim_node": "proc",
 }
 

@@ -166,6 +166,17 @@ class WorldSim(Node):
                     JointState, f"{ns}/{WHEEL_COMMAND}", lambda data, i=i: self._on_command(i, data), RELIABLE, raw=True
                 )
             )
+        # each sensor's fixed fields serialised once (ros.cdr writers): a tick's message is a join
+        sc_ir, camera = sc.ir, self.world.camera
+        self._sweep_cdr = [
+            cdr.LaserScanWriter(f"{robot_namespace(i)}/ir_link", sc_ir.cells, sc_ir.d_min, sc_ir.d_max, self.dt)
+            for i in range(self.max_robots)
+        ]
+        self._image_cdr = [
+            cdr.ImageWriter(f"{robot_namespace(i)}/camera_optical_frame", camera.height, camera.width)
+            for i in range(self.max_robots)
+        ]
+        self._wheel_cdr = cdr.JointStateWriter(convert.WHEEL_NAMES)
         self._camera_infos = [  # serialised once, restamped on every tick (ros.cdr.restamp)
             serialize_message(
                 convert.camera_info(
@@ -266,18 +277,13 @@ class WorldSim(Node):
         # right behind it rather than a render later (fewer wake-ups per robot and tick, issue 9)
         frame = self.world.sense()
         self.clock_pub.publish(cdr.clock(now))
-        sc = self.scenario
+        wheels = self._wheel_cdr
         for i in range(self.world.robot_count):
-            ns = robot_namespace(i)
-            self.sweep_pubs[i].publish(
-                cdr.laser_scan(frame.ir_ranges[i], now, f"{ns}/ir_link", sc.ir.d_min, sc.ir.d_max, self.dt)
-            )
-            self.image_pubs[i].publish(cdr.image_rgb8(frame.images[i], now, f"{ns}/camera_optical_frame"))
+            self.sweep_pubs[i].publish(self._sweep_cdr[i](frame.ir_ranges[i], now))
+            self.image_pubs[i].publish(self._image_cdr[i](frame.images[i], now))
             self.info_pubs[i].publish(cdr.restamp(self._camera_infos[i], now))  # constant but for its stamp
             self.wheel_pubs[i].publish(
-                cdr.joint_state(
-                    now, convert.WHEEL_NAMES, frame.wheel_positions[i], frame.wheel_speeds[i], frame.wheel_efforts[i]
-                )
+                wheels(now, frame.wheel_positions[i], frame.wheel_speeds[i], frame.wheel_efforts[i])
             )
         self.publish_ground_truth(stamp)
         if self.ticks_done % self.markers_every == 0:

@@ -134,6 +134,92 @@ def joint_state(stamp_ns: int, names, position=None, velocity=None, effort=None)
     return w.bytes()
 
 
+def _stamp(stamp_ns: int) -> bytes:
+    return _STAMP.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+
+
+class LaserScanWriter:
+    """:func:`laser_scan` of one sensor (its frame, cell count, limits and scan time fixed):
+    everything but the stamp and the ranges serialised once, so a tick's message is one join
+    (issue 9: world_sim writes one per robot and tick; the same bytes, test_cdr)."""
+
+    __slots__ = ("cells", "_middle", "_tail")
+
+    def __init__(self, frame_id: str, cells: int, range_min, range_max, scan_time) -> None:
+        self.cells = int(cells)
+        whole = laser_scan(np.zeros(self.cells, np.float32), 0, frame_id, range_min, range_max, scan_time)
+        end = len(whole) - 4  # the empty intensities: their count
+        self._middle, self._tail = whole[12 : end - 4 * self.cells], whole[end:]
+
+    def __call__(self, ranges: np.ndarray, stamp_ns: int) -> bytes:
+        ranges = np.asarray(ranges, np.float32)
+        if ranges.shape != (self.cells,):
+            raise ValueError(f"LaserScanWriter of {self.cells} cells: ranges of shape {ranges.shape}")
+        data = np.where(ranges > 0, ranges, np.float32(np.inf)).astype("<f4", copy=False)
+        return b"".join((HEADER, _stamp(stamp_ns), self._middle, data.tobytes(), self._tail))
+
+
+class ImageWriter:
+    """:func:`image_rgb8` of one camera (frame and size fixed): the fields before the pixels
+    serialised once; a tick's message joins the stamp, them and the pixels (no copy of the pixels
+    before the join)."""
+
+    __slots__ = ("shape", "_middle")
+
+    def __init__(self, frame_id: str, height: int, width: int) -> None:
+        self.shape = (int(height), int(width), 3)
+        whole = image_rgb8(np.zeros(self.shape, np.uint8), 0, frame_id)
+        self._middle = whole[12 : len(whole) - self.shape[0] * self.shape[1] * 3]
+
+    def __call__(self, pixels: np.ndarray, stamp_ns: int) -> bytes:
+        pixels = np.ascontiguousarray(pixels, np.uint8)
+        if pixels.shape != self.shape:
+            raise ValueError(f"ImageWriter of {self.shape}: pixels of shape {pixels.shape}")
+        return b"".join((HEADER, _stamp(stamp_ns), self._middle, memoryview(pixels).cast("B")))
+
+
+class JointStateWriter:
+    """:func:`joint_state` with position, velocity and effort of fixed joints (frame_id empty):
+    the names, counts and padding serialised once; a tick's message joins the stamp and the three
+    float64 arrays between them."""
+
+    __slots__ = ("joints", "_parts")
+
+    def __init__(self, names) -> None:
+        self.joints = len(names)
+        if not self.joints:
+            raise ValueError("JointStateWriter needs at least one joint")
+        zeros = np.zeros(self.joints)
+        whole = joint_state(0, names, zeros, zeros, zeros)
+        # the three arrays are the message's last 3 x (count, padding, data) fields: find their
+        # data offsets as Writer aligns them (from the end of the encapsulation header)
+        w = Writer()
+        w.header(0, "")
+        w.raw(struct.pack("<I", self.joints), 4)
+        for name in names:
+            w.string(name)
+        size, cuts = w.size, []
+        for _ in range(3):
+            size += -size % 4 + 4  # the count
+            size += -size % 8  # float64 alignment
+            cuts.append(size + 4)  # + the encapsulation header
+            size += 8 * self.joints
+        data = 8 * self.joints
+        bounds = [12, *[c for cut in cuts for c in (cut, cut + data)], len(whole)]
+        self._parts = [whole[bounds[k] : bounds[k + 1]] for k in range(0, len(bounds), 2)]
+
+    def __call__(self, stamp_ns: int, position, velocity, effort) -> bytes:
+        head, between_pv, between_ve, tail = self._parts
+        arrays = []
+        for values in (position, velocity, effort):
+            values = np.ascontiguousarray(values, "<f8")
+            if values.shape != (self.joints,):
+                raise ValueError(f"JointStateWriter of {self.joints} joints: values of shape {values.shape}")
+            arrays.append(values.tobytes())
+        p, v, e = arrays
+        return b"".join((HEADER, _stamp(stamp_ns), head, p, between_pv, v, between_ve, e, tail))
+
+
 _POSE = np.dtype([("p", "<f8", 3), ("q", "<f8", 4)])
 
 
