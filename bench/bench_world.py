@@ -15,6 +15,7 @@
     python bench/bench_world.py [--ticks 100] [--pacing-seconds 5]
 
 Last line: one JSON object, {"world_step_ms": {"7": .., "30": .., "100": ..}, "world_step_no_camera_ms": {..},
+"world_step_cpu_ms": {..} (the same ticks in CPU ms of this thread), "world_step_no_camera_cpu_ms": {..},
 "pacing_error_ms": {"rtf_1": {"mean": .., "p95": .., "max": ..}, "rtf_2": {..}}, ...}.
 """
 
@@ -57,18 +58,20 @@ def scenario_for(count: int) -> Scenario:
     )
 
 
-def tick_cost_ms(count: int, ticks: int, camera: bool) -> float:
+def tick_cost_ms(count: int, ticks: int, camera: bool) -> tuple[float, float]:
+    """Wall and CPU (this thread) ms of one tick, sense + step: on a shared machine the CPU
+    figure is the one to compare (a preempted tick costs wall time, not CPU)."""
     scenario = scenario_for(count)
     world = World.from_scenario(scenario)
     dt = 1.0 / scenario.tick_rate
     substeps = int(scenario.physics_substeps)
     torques = np.tile([0.05, -0.02, 0.03], (count, 1))
     world.sense(render_camera=camera)  # warm-up: caches, first OpenCV calls
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.thread_time()
     for _ in range(ticks):
         world.sense(render_camera=camera)
         world.step(torques, dt, substeps)
-    return (time.perf_counter() - started) / ticks * 1e3
+    return (time.perf_counter() - started) / ticks * 1e3, (time.thread_time() - cpu) / ticks * 1e3
 
 
 def pacing_errors_ms(real_time_factor: float, seconds: float, robots: int = 1) -> dict:
@@ -131,35 +134,52 @@ def pacing_errors_ms(real_time_factor: float, seconds: float, robots: int = 1) -
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ticks", type=int, default=100, help="ticks timed per robot count")
-    parser.add_argument("--pacing-seconds", type=float, default=5.0, help="wall seconds of each realtime run")
+    parser.add_argument(
+        "--pacing-seconds", type=float, default=5.0, help="wall seconds of each realtime run (0: no pacing runs)"
+    )
     args = parser.parse_args(argv)
 
-    step = {str(n): round(tick_cost_ms(n, args.ticks, camera=True), 3) for n in COUNTS}
-    no_camera = {str(n): round(tick_cost_ms(n, args.ticks, camera=False), 3) for n in COUNTS}
+    with_camera = {n: tick_cost_ms(n, args.ticks, camera=True) for n in COUNTS}
+    without = {n: tick_cost_ms(n, args.ticks, camera=False) for n in COUNTS}
+    step = {str(n): round(with_camera[n][0], 3) for n in COUNTS}
+    no_camera = {str(n): round(without[n][0], 3) for n in COUNTS}
+    step_cpu = {str(n): round(with_camera[n][1], 3) for n in COUNTS}
+    no_camera_cpu = {str(n): round(without[n][1], 3) for n in COUNTS}
     tick_budget_ms = 1e3 / load_scenario("default").tick_rate
     print(f"world tick with sensors (core, {args.ticks} ticks each; budget at 20 Hz: {tick_budget_ms:.0f} ms)")
-    print(f"{'robots':>7} {'tick ms':>9} {'no camera ms':>13} {'per robot ms':>13} {'x 20 Hz budget':>15}")
+    print(
+        f"{'robots':>7} {'tick ms':>9} {'CPU ms':>8} {'no camera ms':>13} {'CPU ms':>8} {'per robot CPU ms':>17} "
+        f"{'x 20 Hz budget':>15}"
+    )
     for n in COUNTS:
+        k = str(n)
         print(
-            f"{n:>7} {step[str(n)]:>9.2f} {no_camera[str(n)]:>13.2f} {step[str(n)] / n:>13.3f} "
-            f"{step[str(n)] / tick_budget_ms:>15.2f}"
+            f"{n:>7} {step[k]:>9.2f} {step_cpu[k]:>8.2f} {no_camera[k]:>13.2f} {no_camera_cpu[k]:>8.2f} "
+            f"{step_cpu[k] / n:>17.3f} {step[k] / tick_budget_ms:>15.2f}"
         )
 
-    pacing = {f"rtf_{rtf:g}": pacing_errors_ms(rtf, args.pacing_seconds) for rtf in (1.0, 2.0)}
-    seven = pacing_errors_ms(1.0, args.pacing_seconds, robots=7)
-    print("\nrealtime pacing of world_sim (no robot processes): |wall arrival - due| of /clock")
-    print(f"{'robots':>7} {'rtf':>5} {'mean ms':>9} {'p95 ms':>8} {'max ms':>8} {'messages':>9} {'rtf reached':>12}")
-    for (robots, key), p in [((1, k), v) for k, v in pacing.items()] + [((7, "rtf_1"), seven)]:
-        print(
-            f"{robots:>7} {key[4:]:>5} {p['mean']:>9.2f} {p['p95']:>8.2f} {p['max']:>8.2f} {p['messages']:>9d} "
-            f"{p['real_time_factor_reached']:>12.3f}"
-        )
+    pacing: dict = {}
+    seven = None
+    if args.pacing_seconds > 0:
+        pacing = {f"rtf_{rtf:g}": pacing_errors_ms(rtf, args.pacing_seconds) for rtf in (1.0, 2.0)}
+        seven = pacing_errors_ms(1.0, args.pacing_seconds, robots=7)
+        print("\nrealtime pacing of world_sim (no robot processes): |wall arrival - due| of /clock")
+        heads = [("robots", 7), ("rtf", 5), ("mean ms", 9), ("p95 ms", 8), ("max ms", 8), ("messages", 9)]
+        heads.append(("rtf reached", 12))
+        print(" ".join(f"{head:>{width}}" for head, width in heads))
+        for (robots, key), p in [((1, k), v) for k, v in pacing.items()] + [((7, "rtf_1"), seven)]:
+            print(
+                f"{robots:>7} {key[4:]:>5} {p['mean']:>9.2f} {p['p95']:>8.2f} {p['max']:>8.2f} {p['messages']:>9d} "
+                f"{p['real_time_factor_reached']:>12.3f}"
+            )
 
     print(
         json.dumps(
             {
                 "world_step_ms": step,
                 "world_step_no_camera_ms": no_camera,
+                "world_step_cpu_ms": step_cpu,
+                "world_step_no_camera_cpu_ms": no_camera_cpu,
                 "per_robot_ms": {k: round(v / int(k), 4) for k, v in step.items()},
                 "step_over_tick_budget": {k: round(v / tick_budget_ms, 3) for k, v in step.items()},
                 "pacing_error_ms": pacing,
