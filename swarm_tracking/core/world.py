@@ -251,7 +251,9 @@ class World:
 
     def encoder_speeds(self) -> np.ndarray:
         """(N, 3) what the encoders would read without noise: true speed times each encoder's scale."""
-        speeds = self.wheel_speeds()
+        return self._encoder(self.wheel_speeds())
+
+    def _encoder(self, speeds: np.ndarray) -> np.ndarray:
         return speeds if self.mismatch is None else speeds * self.mismatch["encoder_scale"]
 
     def targets_at(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -301,9 +303,8 @@ class World:
             self._resolve_contacts()
             self.distance_travelled += _row_norm(self.position - old)
             c, s = np.cos(self.heading), np.sin(self.heading)
-            wheel_speeds = self._wheel_speeds(c, s)  # as encoder_speeds
-            encoder = wheel_speeds if self.mismatch is None else wheel_speeds * self.mismatch["encoder_scale"]
-            self.wheel_positions += h * encoder
+            wheel_speeds = self._wheel_speeds(c, s)
+            self.wheel_positions += h * self._encoder(wheel_speeds)  # encoder_speeds()
             self.applied_torque = applied
 
     def _limit_wheel_speeds(self, max_wheel_speed: float, c: np.ndarray, s: np.ndarray) -> None:
