@@ -93,6 +93,9 @@ MODULE_TIERS = {
     "test_tracking_e2e": "e2e",
     "test_vision": "unit",
     "test_world": "unit",
+    "test_world_step": "unit",
+    "test_world_render": "unit",
+    "test_world_cdr": "unit",
     "test_world_sim_node": "proc",
 }
 
