@@ -42,7 +42,7 @@ each run through swarm_launch: minutes of wall time for a 60 s, 7-robot run on a
 where the floor takes about a minute of CPU. ``--variants`` picks the pairs to run.
 
     .venv/bin/python bench/bench_tracking.py [--seeds 1 2 3] [--duration 60] [--robots 7] [--engine floor|graph]
-        [--variants ff no_ff ekf nekf_nomis ekf_nomis] [--settle 15] [--out DIR]
+        [--variants ff no_ff ekf nekf_nomis ekf_nomis] [--settle 15] [--out DIR] [--set NODE.PARAM=VALUE]
 
 Prints a table, and as the very last line one JSON object.
 """
@@ -345,7 +345,7 @@ def run_floor_variant(out: Path, seed: int, variant: str, options) -> dict:
     scenario = variant_scenario(out, seed, variant, options)
     ticks = int(round(float(options.duration) * float(scenario.tick_rate)))
     started, cpu = time.perf_counter(), time.process_time()
-    run, contacts = floor_run(scenario, ticks)
+    run, contacts = floor_run(scenario, ticks, getattr(options, "node_overrides", None))
     metrics = measure_run(run, scenario, f"floor: {scenario.name}", options.settle, contacts)
     metrics["wall_s"] = time.perf_counter() - started
     metrics["cpu_s"] = time.process_time() - cpu
@@ -424,7 +424,21 @@ def main(argv=None) -> int:
     nekf_swarm.add_engine_option(p)
     p.add_argument("--out", type=Path, help="keep the bags here (default: a temporary directory)")
     p.add_argument("--reuse", action="store_true", help="measure a finished run found in --out instead of rerunning it")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="--engine floor: override a robot node parameter in every variant (bench/floor_tracking.py's --set), "
+        "e.g. nekf_estimator.occluded_measurement=coast",
+    )
     options = p.parse_args(argv)
+    if options.set:
+        if options.engine != "floor":
+            raise SystemExit("--set needs --engine floor (the graph's runs take scenario settings only)")
+        from floor_tracking import parse_overrides
+
+        options.node_overrides = parse_overrides(options.set)
 
     out = options.out or Path(tempfile.mkdtemp(prefix="bench_tracking_"))
     out.mkdir(parents=True, exist_ok=True)
@@ -457,6 +471,7 @@ def main(argv=None) -> int:
         robots=options.robots,
         targets=options.targets,
         settle_s=options.settle,
+        node_overrides=options.set,
         bags=str(out),
     )
     (out / "bench_tracking.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))

@@ -155,7 +155,8 @@ class FloorRobot:
         targets = np.column_stack([located.positions, np.asarray(located.class_ids, float)]).reshape(-1, 3)
         t, spent["observation"] = _lap(clock, t, spent["observation"])
         # nekf_estimator (and its shadow EKF)
-        self.estimator_tick.step(self.filters, stamp_ns, wheel_speeds, targets)
+        flagged = np.column_stack([targets, located.occluded]) if len(targets) else targets  # + occlusion flag
+        self.estimator_tick.step(self.filters, stamp_ns, wheel_speeds, flagged)
         corrected = getattr(self.filter, "corrected_twist", None)
         odom_twist = corrected(wheel_speeds) if corrected else twist_from_wheel_speeds(wheel_speeds, self.geometry)
         estimate = velocity_covariance = None

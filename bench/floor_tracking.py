@@ -82,6 +82,15 @@ def final_figures(xy: np.ndarray, gxy: np.ndarray, start_xy: np.ndarray, start_g
     return out
 
 
+def estimator_counts(robots) -> dict:
+    """The robots' configured filters' re-initialisations of the target block by cause (core.ekf
+    REINIT_CAUSES), and the measurements flagged partly occluded / of them coasted, summed over robots."""
+    out = {cause: sum(r.filter.reinit_causes[cause] for r in robots) for cause in robots[0].filter.reinit_causes}
+    out["occluded"] = sum(r.filter.occluded_measurements for r in robots)
+    out["occluded_coasted"] = sum(r.filter.occluded_coasted for r in robots)
+    return out
+
+
 def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
     """Step the floor ``ticks`` times and judge the ground truth (module docstring)."""
     world = World.from_scenario(scenario)
@@ -96,6 +105,7 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
     start_xy, start_gxy = world.position.copy(), world.targets_at()[0].copy()
     start_n = world.robot_count
     xy, gxy, times, gaps = [], [], [], []
+    counts_20 = estimator_counts(robots)
     dead_xy: list[np.ndarray] = []  # per tick, the killed robots' positions (nan before their death)
     for tick in range(ticks):
         if world.faults is not None:
@@ -111,6 +121,8 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
                 tick * tick_ns, frame.ir_ranges[i], frame.images[i], frame.wheel_speeds[i], ir.d_min, ir.d_max, dt
             )
         world.step(torques, dt, int(scenario.physics_substeps))
+        if tick + 1 == int(round(20.0 / dt)):  # the estimators' counts up to 20 s (docs/algorithms.md C.5)
+            counts_20 = estimator_counts(robots)
         times.append(world.time)
         xy.append(world.poses()[:start_n, :2].copy())
         gxy.append(world.targets_at()[0].copy())
@@ -143,7 +155,10 @@ def run(scenario, ticks: int, overrides: dict[str, dict]) -> dict:
         dead_growth = float(np.nanmax(growth)) if np.isfinite(growth).any() else None
         last = moves[-1][np.isfinite(moves[-1])]
         dead_last = float(last.max()) if len(last) else None
+    counts_end = estimator_counts(robots)
     return {
+        "estimator_counts": counts_end,
+        "estimator_counts_after_20": {k: counts_end[k] - counts_20.get(k, 0) for k in counts_end},
         "dead_body_max_step_m": dead_push,
         "dead_body_step_growth_m": dead_growth,
         "dead_body_last_step_m": dead_last,
@@ -211,6 +226,10 @@ def main() -> None:
         f"robot-target contacts {r['contacts_robot_target']}, min gap {r['min_gap_robot_target']:.3f} m; "
         f"robot-wall contacts {r['contacts_robot_wall']}, robot-robot contacts {r['contacts_robot_robot']}"
     )
+    print(
+        "target re-initialisations (whole run / after 20 s): "
+        + ", ".join(f"{k} {v} / {r['estimator_counts_after_20'][k]}" for k, v in r["estimator_counts"].items())
+    )
     f = r["final"]
     if r["dead_body_max_step_m"] is not None:
         print(
@@ -244,6 +263,9 @@ def main() -> None:
                 "contacts_robot_robot": r["contacts_robot_robot"],
                 "kept": [tg["kept"] for tg in r["targets"]],
                 "p95": [tg["p95"] for tg in r["targets"]],
+                "mean_after_30": r["mean_after_30"],
+                "estimator_counts": r["estimator_counts"],
+                "estimator_counts_after_20": r["estimator_counts_after_20"],
                 "final": f,
                 "dead_body_max_step_m": r["dead_body_max_step_m"],
                 "dead_body_step_growth_m": r["dead_body_step_growth_m"],

@@ -35,6 +35,7 @@
     min_segment_cells: 3           # [2, 360] segments with fewer cells are not recognised
     target_range_tolerance: 0.3    # [0.0, 1.0] IR range accepted for a target within this fraction of the size range
     target_cell_tolerance: 0.04    # [0.0, 1.0] m, IR returns this close to a target's disc belong to it
+    occlusion_margin: 0.0          # [-0.5, 1.0] m, a target is flagged partly occluded when a nearer neighbour's disc widened by this covers part of its angular extent (core.observation.partly_occluded; what the flag changes: nekf_estimator occluded_measurement)
 
 /**/target_tracker:
   ros__parameters:
@@ -92,6 +93,8 @@
     range_std: 0.05                # [0.0, 10.0] m, measurement noise of the target range
     bearing_std: 0.03              # [0.0, 3.2] rad, measurement noise of the target bearing
     lost_after: 2.0                # [0.0, 3600.0] s without a measurement before the target is re-initialised
+    occluded_measurement: gate     # gate | coast | skip | inflate: a target measurement flagged partly occluded is gated as any other (a miss counts towards the re-initialisation), fused only inside the gate and otherwise coasted without counting a miss, never fused, or fused with R times occluded_noise_scale^2 (core.ekf; docs/algorithms.md E)
+    occluded_noise_scale: 3.0      # [1.0, 100.0] with occluded_measurement inflate: the flagged measurement's noise std is this times range_std / bearing_std
     hidden: 8                      # [1, 64] NEKF: tanh units of each block (wheel, target) of the MLP's hidden layer
     weight_noise: 1.0e-8           # [0.0, 1.0] NEKF: Q_w, random-walk variance per second of each weight (times its prior variance)
     wheel_weight_std: 0.06         # [0.0, 10.0] NEKF: prior std of the wheel block's output weights (hidden layer: 0.1 of it)

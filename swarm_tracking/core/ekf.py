@@ -30,6 +30,14 @@ move by ``v dt``, the robot by ``d``, and the new frame is turned by ``wz dt`` (
   consecutive measurements outside the chi-square gate (a new target with no id). The new
   target block is set from the inverse measurement (uncorrelated with the pose: the
   measurement is relative); velocity 0 with ``init_target_velocity_std``.
+- Partly occluded measurements (choice, issue 10; docs/algorithms.md E "Occluded measurements"):
+  the caller flags a measurement taken with a neighbour on the target's line of sight
+  (core.observation.partly_occluded). ``occluded_measurement``: ``gate`` treats it as any other
+  (the behaviour before the flag: a miss counts towards the gate-miss re-initialisation);
+  ``coast`` fuses it if it passes the gate and otherwise skips it without counting a miss, so the
+  track coasts on its prediction (and is still re-initialised after ``reinit_after`` s without
+  an update); ``skip`` never fuses it; ``inflate`` fuses and gates it with R scaled by
+  ``occluded_noise_scale`` squared.
 
 The pose is only dead-reckoned (range and bearing to a moving target carry no absolute
 information), so its covariance grows like odometry's; what the measurements pin down is the
@@ -54,6 +62,10 @@ TARGET_POSITION = slice(3, 5)
 TARGET_VELOCITY = slice(5, 7)
 TARGET = slice(3, 7)
 STATE_DIM = 7
+#: what update_target does with a measurement flagged partly occluded (module docstring)
+OCCLUDED_MEASUREMENT = ("gate", "coast", "skip", "inflate")
+#: the causes of a re-initialisation of the target block, as counted in ``reinit_causes``
+REINIT_CAUSES = ("first", "new_id", "lost", "gate", "degenerate")
 
 
 def range_bearing(target_xy_robot) -> tuple[float, float]:
@@ -139,10 +151,18 @@ class TargetTrackingEkf:
         reinit_after: float = 3.0,  # s without an update
         gate_chi2: float = 13.8,  # 2 dof, 99.9 %
         gate_misses_to_reinit: int = 5,
+        occluded_measurement: str = "gate",
+        occluded_noise_scale: float = 3.0,
     ) -> None:
         self.geometry = geometry if geometry is not None else OmniGeometry()
         self.noise = noise if noise is not None else EkfNoise()
         self.reinit_after = float(reinit_after)
+        if occluded_measurement not in OCCLUDED_MEASUREMENT:
+            raise ValueError(f"occluded_measurement: one of {OCCLUDED_MEASUREMENT}, got {occluded_measurement!r}")
+        if not occluded_noise_scale > 0.0:
+            raise ValueError(f"occluded_noise_scale must be positive, got {occluded_noise_scale}")
+        self.occluded_measurement = occluded_measurement
+        self.occluded_noise_scale = float(occluded_noise_scale)
         self.gate_chi2 = float(gate_chi2)
         self.gate_misses_to_reinit = int(gate_misses_to_reinit)
         self.initial_pose_std = tuple(float(v) for v in initial_pose_std)
@@ -170,6 +190,9 @@ class TargetTrackingEkf:
         self.gate_misses = 0
         self.last_innovation: np.ndarray | None = None  # (2,) range, bearing of the last fused measurement
         self.initialisations = 0  # of the target block since the reset (the first acquisition included)
+        self.reinit_causes = dict.fromkeys(REINIT_CAUSES, 0)  # the initialisations by cause
+        self.occluded_measurements = 0  # flagged measurements handed to update_target
+        self.occluded_coasted = 0  # of them, skipped without counting a gate miss (coast, skip)
 
     def reset_extra_states(self) -> None:
         """Initial value and covariance of the appended states (none here)."""
@@ -329,14 +352,28 @@ class TargetTrackingEkf:
         H[1, [3, 4]] = [-qy / q, qx / q]
         return H
 
-    def update_target(self, range_m: float, bearing: float, target_id=None, R=None) -> bool:
-        """Fuse one target measurement; returns False if gated out (state unchanged)."""
+    def update_target(self, range_m: float, bearing: float, target_id=None, R=None, occluded: bool = False) -> bool:
+        """Fuse one target measurement; returns False if gated out or skipped (state unchanged).
+
+        occluded: the observation function flagged it partly occluded (module docstring,
+        ``occluded_measurement``). A first, new-id or lost-track measurement initialises the
+        target block whatever the flag."""
         z = np.array([float(range_m), float(wrap_angle(bearing))])
         R = self._kf.R if R is None else np.asarray(R, dtype=float)
         new_id = target_id is not None and self.target_id is not None and target_id != self.target_id
-        if not self.has_target or new_id or self.time_since_target_update > self.reinit_after:
-            self._initialise_target(z, R, target_id)
+        lost = self.time_since_target_update > self.reinit_after
+        if not self.has_target or new_id or lost:
+            cause = "first" if not self.has_target else ("new_id" if new_id else "lost")
+            self._initialise_target(z, R, target_id, cause)
             return True
+        policy = self.occluded_measurement if occluded else "gate"
+        if occluded:
+            self.occluded_measurements += 1
+            if policy == "skip":
+                self.occluded_coasted += 1
+                return False
+            if policy == "inflate":
+                R = R * self.occluded_noise_scale**2
 
         H = self.measurement_jacobian(self._kf.x)
         predicted = self.measurement_model(self._kf.x)
@@ -348,12 +385,15 @@ class TargetTrackingEkf:
         except np.linalg.LinAlgError:
             nis = math.nan
         if not math.isfinite(nis):  # a degenerate covariance (found by test_fuzz_nodes): the track is lost
-            self._initialise_target(z, R, target_id)
+            self._initialise_target(z, R, target_id, "degenerate")
             return True
         if nis > self.gate_chi2:
+            if policy == "coast":  # a partly hidden target: not evidence that the track is wrong
+                self.occluded_coasted += 1
+                return False
             self.gate_misses += 1
             if self.gate_misses >= self.gate_misses_to_reinit:
-                self._initialise_target(z, R, target_id)
+                self._initialise_target(z, R, target_id, "gate")
                 return True
             return False
         self.gate_misses = 0
@@ -372,9 +412,10 @@ class TargetTrackingEkf:
             self.target_id = target_id
         return True
 
-    def _initialise_target(self, z: np.ndarray, R: np.ndarray, target_id) -> None:
+    def _initialise_target(self, z: np.ndarray, R: np.ndarray, target_id, cause: str = "first") -> None:
         """Target block from the inverse measurement; uncorrelated with everything else (the
-        measurement is relative: it says nothing about the pose or the appended states)."""
+        measurement is relative: it says nothing about the pose or the appended states). cause:
+        one of REINIT_CAUSES, counted in ``reinit_causes``."""
         x, P = self._kf.x, self._kf.P
         rho, bearing = z
         direction = np.array([math.cos(bearing), math.sin(bearing)])
@@ -392,6 +433,7 @@ class TargetTrackingEkf:
         self.time_since_target_update = 0.0
         self.gate_misses = 0
         self.initialisations += 1
+        self.reinit_causes[cause] += 1
 
     def _symmetrise(self) -> None:
         self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)

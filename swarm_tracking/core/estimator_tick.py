@@ -8,7 +8,8 @@ Per tick: predict over the interval since the last tick with the *mean* of the e
 both ends (encoders give instantaneous speeds: their mean over the interval is the better input);
 then, if the observation function saw targets, update with the range and bearing of the one the
 tracker follows (the largest 1/d^2 preference, core.tracking.gravitational_preference), its class
-id as the filter's target identity.
+id as the filter's target identity, and its occlusion flag (A.5 "Occlusion": a neighbour on its
+line of sight; the filter's ``occluded_measurement`` says what that changes, docs/algorithms.md E).
 """
 
 from __future__ import annotations
@@ -27,6 +28,12 @@ def make_filter(kind: str, params: Mapping, **nekf_overrides) -> TargetTrackingE
     ``nekf`` the NeuralEkf (imports torch), ``ekf`` the plain EKF. ``nekf_overrides``: further
     NekfConfig fields (replays that try settings the node does not expose)."""
     geometry = OmniGeometry(params["wheel_radius"], params["wheel_distance"])
+    ekf_kwargs = {
+        "reinit_after": params["lost_after"],
+        # absent from older parameter sets (replays of recorded runs): the behaviour before the flag
+        "occluded_measurement": params.get("occluded_measurement", "gate"),
+        "occluded_noise_scale": params.get("occluded_noise_scale", 3.0),
+    }
     noise = EkfNoise(
         wheel_speed_std=params["wheel_speed_std"],
         target_accel_std=params["target_accel_std"],
@@ -34,7 +41,7 @@ def make_filter(kind: str, params: Mapping, **nekf_overrides) -> TargetTrackingE
         bearing_std=params["bearing_std"],
     )
     if kind == "ekf":
-        return TargetTrackingEkf(geometry, noise, reinit_after=params["lost_after"])
+        return TargetTrackingEkf(geometry, noise, **ekf_kwargs)
     if kind != "nekf":
         raise ValueError(f"filter must be 'nekf' or 'ekf', got {kind!r}")
     from swarm_tracking.core.nekf import NekfConfig, NeuralEkf  # imports torch
@@ -51,7 +58,7 @@ def make_filter(kind: str, params: Mapping, **nekf_overrides) -> TargetTrackingE
             **nekf_overrides,
         },
     )
-    return NeuralEkf(geometry, noise, config, reinit_after=params["lost_after"])
+    return NeuralEkf(geometry, noise, config, **ekf_kwargs)
 
 
 class EstimatorTick:
@@ -71,7 +78,8 @@ class EstimatorTick:
         """Advance every filter to ``stamp_ns`` on the same inputs; returns the wheel speeds used.
 
         wheel_speeds (3,) rad/s (None: this tick had none, the last ones hold); targets (n, 3)
-        x, y in base_link and the class id (None or empty: nothing seen)."""
+        x, y in base_link and the class id, or (n, 4) with the occlusion flag (nonzero: partly
+        occluded, core.observation.partly_occluded) as a fourth column (None or empty: nothing seen)."""
         speeds = self.last_wheel_speeds if wheel_speeds is None else np.asarray(wheel_speeds, float)
         if self.last_stamp_ns is not None and stamp_ns > self.last_stamp_ns:
             dt = (stamp_ns - self.last_stamp_ns) * 1e-9
@@ -84,6 +92,7 @@ class EstimatorTick:
             if followed is not None:
                 range_m, bearing = range_bearing(targets[followed, :2])
                 target_id = int(targets[followed, 2])
+                occluded = targets.shape[1] > 3 and bool(targets[followed, 3])
                 for f in filters:
-                    f.update_target(range_m, bearing, target_id=target_id)
+                    f.update_target(range_m, bearing, target_id=target_id, occluded=occluded)
         return speeds

@@ -317,10 +317,10 @@ class NeuralEkf(TargetTrackingEkf):
         #: per_target: the target block (weights, covariance) of each target identity not followed now
         self.target_models: dict = {}
 
-    def _initialise_target(self, z: np.ndarray, R: np.ndarray, target_id) -> None:
-        """core.ekf's re-initialisation; with ``per_target`` a different target identity also swaps
-        the target block of the network: the outgoing target's learnt motion model (weights and
-        their covariance) is stored under its id, the incoming one's restored (a target not seen
+    def _initialise_target(self, z: np.ndarray, R: np.ndarray, target_id, cause: str = "first") -> None:
+        """core.ekf's re-initialisation (cause: core.ekf.REINIT_CAUSES); with ``per_target`` a different
+        target identity also swaps the target block of the network: the outgoing target's learnt motion
+        model (weights and their covariance) is stored under its id, the incoming one's restored (a target not seen
         before starts from the prior). The swapped block is uncorrelated with the rest of the state
         (a model of another target says nothing about this one, nor about the robot)."""
         outgoing = self.target_id
@@ -339,7 +339,7 @@ class NeuralEkf(TargetTrackingEkf):
             P[block, :] = 0.0
             P[:, block] = 0.0
             P[np.ix_(block, block)] = covariance
-        super()._initialise_target(z, R, target_id)
+        super()._initialise_target(z, R, target_id, cause)
 
     @property
     def weights(self) -> np.ndarray:

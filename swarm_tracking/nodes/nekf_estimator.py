@@ -38,7 +38,7 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
-from swarm_tracking.core.ekf import TargetTrackingEkf
+from swarm_tracking.core.ekf import OCCLUDED_MEASUREMENT, TargetTrackingEkf
 from swarm_tracking.core.estimator_tick import EstimatorTick, make_filter
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
 from swarm_tracking.interfaces import (
@@ -60,7 +60,7 @@ NO_ESTIMATE = ""  # child_frame_id of a target estimate that does not exist
 
 class NekfEstimator(RobotNode):
     #: the filter is built from its parameters at start-up: all read_only
-    CHOICES = {**RobotNode.CHOICES, "filter": FILTERS}
+    CHOICES = {**RobotNode.CHOICES, "filter": FILTERS, "occluded_measurement": OCCLUDED_MEASUREMENT}
 
     def __init__(self, **node_kwargs):
         super().__init__("nekf_estimator", **node_kwargs)
@@ -82,7 +82,7 @@ class NekfEstimator(RobotNode):
         self.subscribe_input(
             JointState, WHEEL_STATE, parse.wheel_state, self.join, "wheels", raw_parse=parse.wheel_state_cdr
         )
-        self.subscribe_input(PoseArray, OBSERVATION_TARGETS, parse.points, self.join, "targets")
+        self.subscribe_input(PoseArray, OBSERVATION_TARGETS, parse.flagged_points, self.join, "targets")
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         wheel_speeds = inputs["wheels"][1] if inputs["wheels"] is not None else None

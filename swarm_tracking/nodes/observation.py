@@ -5,7 +5,8 @@ camera bearing and IR (or apparent-size) range, their IR cells taken out, and th
 scan segmented and recognised into robot centres vs arena border.
 
 Publishes (robot frame ``robot_i/base_link``): ``observation/neighbors`` PoseArray of robot
-centres; ``observation/targets`` PoseArray of target centres, position.z = appearance class id.
+centres; ``observation/targets`` PoseArray of target centres, position.z = appearance class id, the
+orientation a half-turn about x (convert.OCCLUDED_ORIENTATION) for a target a neighbour partly hides.
 
     ros2 run swarm_tracking observation --ros-args -r __ns:=/robot_3
 """
@@ -25,6 +26,7 @@ from swarm_tracking.core.observation import (
     TargetObservation,
     locate_targets,
     measurement_arrays,
+    partly_occluded,
     recognise,
 )
 from swarm_tracking.interfaces import CAMERA_FEATURES, IR_SCAN, OBSERVATION_NEIGHBORS, OBSERVATION_TARGETS
@@ -45,6 +47,7 @@ def observation_params(p) -> ObservationParams:
         target_radius=p.target_ir_radius,
         target_range_tolerance=p.target_range_tolerance,
         target_cell_tolerance=p.target_cell_tolerance,
+        occlusion_margin=p.occlusion_margin,
     )
 
 
@@ -67,7 +70,8 @@ def observe_scan(
 ) -> tuple[ObservationResult, TargetObservation]:
     """One tick's observation (A.3-A.5): targets located from the camera's features (FEATURE_DTYPE)
     and the updated sweep ``ranges`` (K,), then the rest recognised; the sweep's own limits are d_min, d_max
-    (the consistency checks of A.4 depend on d_max)."""
+    (the consistency checks of A.4 depend on d_max). The targets a recognised neighbour partly hides are
+    flagged (``located.occluded``, A.5 "Occlusion")."""
     p = _with_limits(params, range_min, range_max)
     measurement = measurement_arrays(ranges, range_min, range_max)
     located = locate_targets(
@@ -80,7 +84,13 @@ def observe_scan(
         p.target_range_tolerance,
         p.target_cell_tolerance,
     )
-    return recognise(measurement, p, located), located
+    result = recognise(measurement, p, located)
+    if len(located.bearings) and len(result.robot_centres):
+        occluded = partly_occluded(
+            located.positions, result.robot_centres, p.robot_radius, p.target_radius, p.occlusion_margin
+        )
+        located = dataclasses.replace(located, occluded=occluded)
+    return result, located
 
 
 class Observation(RobotNode):
@@ -94,6 +104,7 @@ class Observation(RobotNode):
         "target_ir_radius",
         "target_range_tolerance",
         "target_cell_tolerance",
+        "occlusion_margin",
     }
 
     def __init__(self, **node_kwargs):
@@ -114,13 +125,16 @@ class Observation(RobotNode):
         if inputs["scan"] is None:  # no usable scan this tick: no neighbours; targets from the camera alone
             centres = np.zeros((0, 2))
             targets = np.column_stack([features["x"], features["y"]]) if len(features) else np.zeros((0, 2))
-            class_ids = features["class_id"]
+            class_ids, occluded = features["class_id"], None
         else:
             msg, ranges = inputs["scan"]
             result, located = observe_scan(ranges, msg.range_min, msg.range_max, features, self.observation_params)
             centres, targets, class_ids = result.robot_centres, located.positions, located.class_ids
+            occluded = located.occluded
         self.neighbors_pub.publish(convert.points_pose_array(centres, stamp, frame))
-        self.targets_pub.publish(convert.points_pose_array(targets, stamp, frame, z=np.asarray(class_ids, float)))
+        self.targets_pub.publish(
+            convert.points_pose_array(targets, stamp, frame, z=np.asarray(class_ids, float), occluded=occluded)
+        )
 
 
 def main(args=None) -> int:

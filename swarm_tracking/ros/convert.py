@@ -196,9 +196,13 @@ def features_from_cloud(msg: PointCloud2) -> np.ndarray:
 # point sets and points in a robot's own frame
 
 
-def points_pose_array(points: np.ndarray, stamp: Time, frame_id: str, z: np.ndarray | None = None) -> PoseArray:
+def points_pose_array(
+    points: np.ndarray, stamp: Time, frame_id: str, z: np.ndarray | None = None, occluded: np.ndarray | None = None
+) -> PoseArray:
     """(n, 2) points as a PoseArray; position.z carries a per-point tag where a topic needs one
-    (observation/targets: the appearance class id; tracking/neighbors: 1 = virtual point)."""
+    (observation/targets: the appearance class id; tracking/neighbors: 1 = virtual point).
+    occluded (n,) bool (observation/targets): a flagged point's orientation is OCCLUDED_ORIENTATION
+    instead of the identity."""
     msg = PoseArray()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
     points = np.asarray(points, float).reshape(-1, 2)
@@ -210,7 +214,23 @@ def points_pose_array(points: np.ndarray, stamp: Time, frame_id: str, z: np.ndar
         position.x, position.y, position.z = x, y, tag
         pose.orientation.w = 1.0
         poses.append(pose)
+    if occluded is not None:
+        for pose, flag in zip(poses, np.asarray(occluded, bool).tolist()):
+            if flag:
+                pose.orientation.x, pose.orientation.w = OCCLUDED_ORIENTATION
     return msg
+
+
+#: observation/targets: (orientation.x, orientation.w) of a target flagged partly occluded, a half-turn
+#: about x (a unit quaternion; docs/algorithms.md A.5 "Occlusion"); an unflagged one has the identity
+OCCLUDED_ORIENTATION = (1.0, 0.0)
+
+
+def flagged_points_from_pose_array(msg: PoseArray) -> np.ndarray:
+    """(n, 4): x, y, the z tag and the occlusion flag (1.0 if the orientation is OCCLUDED_ORIENTATION's
+    half-turn, 0.0 for the identity; points_pose_array's ``occluded``)."""
+    rows = [(p.position.x, p.position.y, p.position.z, 1.0 if p.orientation.x > 0.5 else 0.0) for p in msg.poses]
+    return np.array(rows, float).reshape(-1, 4)
 
 
 def points_from_pose_array(msg: PoseArray) -> np.ndarray:

@@ -145,6 +145,14 @@ def points(msg):
     return values
 
 
+def flagged_points(msg):
+    """(n, 4) x, y, tag and occlusion flag of a PoseArray (observation/targets; convert's flagged reader)."""
+    values = convert.flagged_points_from_pose_array(msg)
+    if not np.all(np.isfinite(values)):
+        raise DropInput("not_finite", "pose array contains NaN or inf")
+    return values
+
+
 def point(msg):
     """(x, y, tag) of a PointStamped, or None for the "nothing" point."""
     values = np.array([msg.point.x, msg.point.y, msg.point.z], float)

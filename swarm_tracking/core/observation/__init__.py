@@ -76,7 +76,7 @@ from swarm_tracking.core.observation.recognition import (
     recognise,
 )
 from swarm_tracking.core.observation.segmentation import edge_gradient, segment_cuts, segment_sweep
-from swarm_tracking.core.observation.targets import TargetObservation, locate_targets
+from swarm_tracking.core.observation.targets import TargetObservation, locate_targets, partly_occluded
 
 __all__ = [
     "CELL_BORDER",
@@ -105,6 +105,7 @@ __all__ = [
     "measurement_arrays",
     "observe",
     "paper_centre",
+    "partly_occluded",
     "recognise",
     "segment_cuts",
     "segment_sweep",

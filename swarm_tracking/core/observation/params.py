@@ -54,6 +54,9 @@ class ObservationParams:
     target_range_tolerance: float = 0.3
     #: A.5: an IR return within target_radius + this (m) of the target centre is the target's.
     target_cell_tolerance: float = 0.04
+    #: A.5 occlusion flag: a recognised neighbour whose disc, widened by this (m), covers part of a
+    #: target's angular extent from nearer than it marks the target partly occluded (partly_occluded).
+    occlusion_margin: float = 0.0
 
     @classmethod
     def from_scenario(cls, scenario: dict, **overrides) -> ObservationParams:

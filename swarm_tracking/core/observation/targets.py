@@ -5,7 +5,7 @@ target is not counted as a robot."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,7 +19,9 @@ class TargetObservation:
 
     positions (m, 2); ranges (m,) centre distances; bearings (m,); class_ids (m,) int;
     from_ir (m,) bool: range from the IR (else from the apparent size); cells (K,) bool: the
-    IR cells explained by a target disc (taken out of robot recognition).
+    IR cells explained by a target disc (taken out of robot recognition); occluded (m,) bool: a
+    recognised neighbour stands on the target's line of sight (:func:`partly_occluded`; all False
+    until recognition has run, ``nodes.observation.observe_scan``).
     """
 
     positions: np.ndarray
@@ -28,6 +30,11 @@ class TargetObservation:
     class_ids: np.ndarray
     from_ir: np.ndarray
     cells: np.ndarray
+    occluded: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    def __post_init__(self) -> None:
+        if len(self.occluded) != len(self.bearings):  # not given: nothing known to stand in the way
+            object.__setattr__(self, "occluded", np.zeros(len(self.bearings), dtype=bool))
 
     @classmethod
     def empty(cls, cells: int) -> TargetObservation:
@@ -113,6 +120,41 @@ def locate_targets(
         cells[run] = True
     positions = ranges[:, None] * np.column_stack([np.cos(bearings), np.sin(bearings)])
     return TargetObservation(positions, ranges, bearings.copy(), ids, from_ir, cells)
+
+
+def partly_occluded(
+    positions,
+    robot_centres,
+    robot_radius: float = 0.185,
+    target_radius: float = 0.11,
+    margin: float = 0.0,
+) -> np.ndarray:
+    """(m,) bool: which located targets a neighbour partly hides (docs/algorithms.md A.5, "Occlusion").
+
+    positions (m, 2) target centres, robot_centres (n, 2) the recognised neighbours, both in
+    base_link. A target is flagged if some neighbour nearer than it (centre range below the
+    target's) covers part of its angular extent: the bearing between the two centres is below
+    asin((robot_radius + margin) / d_n) + asin(target_radius / d_t), the half-widths of the
+    neighbour's disc (widened by ``margin``) and of the target's disc as the robot sees them.
+    Such a target's camera blob is cut and its IR return may be the neighbour's, so its
+    measurement can be off by more than the filter's noise model says (core.ekf
+    ``occluded_measurement``). margin < 0 shrinks the neighbour's disc (at -robot_radius only a
+    neighbour centre right on the target's extent flags).
+    """
+    targets = np.asarray(positions, dtype=float).reshape(-1, 2)
+    centres = np.asarray(robot_centres, dtype=float).reshape(-1, 2)
+    flagged = np.zeros(len(targets), dtype=bool)
+    if not len(targets) or not len(centres):
+        return flagged
+    d_t = row_norms(targets)
+    d_n = row_norms(centres)
+    b_t = np.arctan2(targets[:, 1], targets[:, 0])
+    b_n = np.arctan2(centres[:, 1], centres[:, 0])
+    half_t = np.arcsin(np.clip(target_radius / np.maximum(d_t, 1e-9), 0.0, 1.0))
+    half_n = np.arcsin(np.clip((robot_radius + margin) / np.maximum(d_n, 1e-9), 0.0, 1.0))
+    separation = np.abs(wrap_angle_unit_circle(b_n[None, :] - b_t[:, None]))
+    nearer = d_n[None, :] < d_t[:, None]
+    return np.any(nearer & (separation < half_n[None, :] + half_t[:, None]), axis=1)
 
 
 def _run_around(mask: np.ndarray, seed: int) -> np.ndarray:
