@@ -15,6 +15,12 @@ autograd to 1e-15) leave this 3 s run's ground truth unchanged. Issue 10's targe
 --ticks 60 --seed 5, whose digest is world_sim's). A change
 that is meant to change behaviour (physics, controllers, sensor models, the scenario) must update
 the constant on purpose and say so in its commit; a speed change must leave it alone.
+The partly-occluded flag of issue 10 (observation -> nekf_estimator, occluded_measurement default gate) left it
+unchanged (and the 7-robot, 10 s, seed 1 floor digest eff6b979...; with occluded_measurement coast that one
+becomes a64a6ef9..., this 3 s run stays the same). numpy picks its SIMD kernels at run time: on a CPU with
+AVX-512 (found 2026-12-23, AMD EPYC with avx512f/bw/vl/ifma/vbmi) the same code and pinned versions give
+b3e236ea... for this run; NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" in the environment gives the recorded
+constant back (bench/floor.py --robots 3 --ticks 60 --seed 5).
 """
 
 from __future__ import annotations

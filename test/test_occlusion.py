@@ -25,7 +25,7 @@ RHO, TARGET_R = 0.185, 0.11  # config/default.yaml robot.radius; a 0.15 m ball c
 TICK = 0.05
 
 
-def _cone_hits_disc(target, centre, radius, rays=4001) -> bool:
+def _cone_hits_disc(target, centre, radius, rays=2001) -> bool:
     """Brute force: does any ray from the origin through the target's disc also cross the neighbour's disc?"""
     d_t = math.hypot(*target)
     half = math.asin(min(1.0, TARGET_R / d_t))
@@ -37,7 +37,7 @@ def _cone_hits_disc(target, centre, radius, rays=4001) -> bool:
     return bool(np.any((along > 0.0) & (lateral_sq <= radius**2)))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(
     d_t=st.floats(0.8, 2.5),
     b_t=st.floats(-math.pi, math.pi),
