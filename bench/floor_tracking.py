@@ -5,7 +5,9 @@ Steps the floor (the world and every robot's eight nodes' core work in one proce
 and reads ground truth each tick, then judges it with the report's own measures
 (swarm_tracking.report.metrics): the lattice convergence time (the per-tick mean lattice error stays
 below 0.05 to the end), each target's nearest robot from 15 s after it was acquired (first within
-d_max of a robot) as mean / p95, robot-target contacts and the closest robot-target surface gap.
+d_max of a robot) as mean / p95, robot-target contacts and the closest robot-target surface gap; and the
+robots' estimators' re-initialisations of the target block by cause (core.ekf REINIT_CAUSES) with the target
+measurements flagged partly occluded and those coasted (``estimator_counts``, whole run and after 20 s).
 
     python bench/floor_tracking.py [--scenario default] [--robots N] [--ticks 1200] [--seed 1]
         [--scenario-set key=value] [--set node.param=value]
