@@ -18,8 +18,16 @@ is ``proc``, and a test may carry its own tier mark, which wins.
 import os
 import random
 import resource
+import sys
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# numpy picks its SIMD kernels when it is imported: on a CPU with AVX-512 its sin, cos, exp... differ from the
+# AVX2 ones in the last bits, and so do the lockstep digests (docs/architecture.md, Determinism). The digests of
+# record are of the kernels below AVX-512, so the suite runs with those on every x86 host, and its children
+# inherit the setting; NPY_DISABLE_CPU_FEATURES="" in the environment keeps numpy's own choice.
+os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", "X86_V4 AVX512_ICL AVX512_SPR")
+if "numpy" in sys.modules and os.environ["NPY_DISABLE_CPU_FEATURES"]:
+    raise RuntimeError("test/conftest.py: numpy was imported before NPY_DISABLE_CPU_FEATURES could be set")
 if "ROS_DOMAIN_ID" not in os.environ:
     os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
 

@@ -20,7 +20,7 @@ unchanged (and the 7-robot, 10 s, seed 1 floor digest eff6b979...; with occluded
 becomes a64a6ef9..., this 3 s run stays the same). numpy picks its SIMD kernels at run time: on a CPU with
 AVX-512 (found 2026-12-23, AMD EPYC with avx512f/bw/vl/ifma/vbmi) the same code and pinned versions give
 b3e236ea... for this run; NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" in the environment gives the recorded
-constant back (bench/floor.py --robots 3 --ticks 60 --seed 5).
+constant back (bench/floor.py --robots 3 --ticks 60 --seed 5), and test/conftest.py sets it for the suite.
 """
 
 from __future__ import annotations
