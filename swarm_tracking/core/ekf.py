@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+import scipy.linalg
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import ExtendedKalmanFilter
 
@@ -117,6 +118,21 @@ class _Filter(ExtendedKalmanFilter):
         which nothing here reads (issue 9)."""
         self.predict_x(u)
         self.P = np.dot(self.F, self.P).dot(self.F.T) + self.Q
+
+    def update_with(self, z: np.ndarray, H: np.ndarray, hx: np.ndarray, R: np.ndarray, residual) -> None:
+        """filterpy's ``update(z, HJacobian, Hx, R, residual=...)`` for an H and h(x) already evaluated at
+        this (prior) state: the same products in the same order (``P H^T``, ``S``, scipy's ``inv(S)``,
+        ``K``, ``x + K y``, Joseph form), without its copies of z, x and P into ``z``, ``x_post`` and
+        ``P_post`` and its likelihood resets, which nothing here reads (issue 9; test_chain_ekf checks it
+        against filterpy's update bit for bit)."""
+        PHT = np.dot(self.P, H.T)
+        self.S = np.dot(H, PHT) + R
+        self.SI = scipy.linalg.inv(self.S)
+        self.K = PHT.dot(self.SI)
+        self.y = residual(z, hx)
+        self.x = self.x + np.dot(self.K, self.y)
+        I_KH = self._I - np.dot(self.K, H)
+        self.P = np.dot(I_KH, self.P).dot(I_KH.T) + np.dot(self.K, R).dot(self.K.T)
 
 
 class TargetTrackingEkf:
@@ -357,14 +373,8 @@ class TargetTrackingEkf:
                 return True
             return False
         self.gate_misses = 0
-        # filterpy evaluates H and h at this same (prior) state: hand it the ones computed above
-        self._kf.update(
-            z,
-            HJacobian=lambda _x: H,
-            Hx=lambda _x: predicted,
-            R=R,
-            residual=_measurement_residual,
-        )
+        # filterpy's update with H and h at this same (prior) state, the ones computed above
+        self._kf.update_with(z, H, predicted, R, _measurement_residual)
         self._kf.x[2] = wrap_angle(self._kf.x[2])
         self._symmetrise()
         self.time_since_target_update = 0.0

@@ -42,6 +42,14 @@ class OmniGeometry:
         j.flags.writeable = False
         return j
 
+    @cached_property
+    def inverse_jacobian(self) -> np.ndarray:
+        """``np.linalg.inv(jacobian)``, computed once and read-only (issue 9: the estimator and the PID's
+        feed-forward inverted the same matrix two to three times a tick)."""
+        j_inv = np.linalg.inv(self.jacobian)
+        j_inv.flags.writeable = False
+        return j_inv
+
 
 def wheel_speeds_from_twist(twist: np.ndarray, geometry: OmniGeometry) -> np.ndarray:
     """Inverse kinematics (docs/algorithms.md F): body twist (..., 3) -> wheel speeds (..., 3) in rad/s."""
@@ -50,7 +58,7 @@ def wheel_speeds_from_twist(twist: np.ndarray, geometry: OmniGeometry) -> np.nda
 
 def twist_from_wheel_speeds(wheel_speeds: np.ndarray, geometry: OmniGeometry) -> np.ndarray:
     """Forward kinematics: wheel speeds (..., 3) in rad/s -> body twist (vx, vy, wz) (..., 3)."""
-    j_inv = np.linalg.inv(geometry.jacobian)
+    j_inv = geometry.inverse_jacobian
     return geometry.wheel_radius * (np.asarray(wheel_speeds, dtype=float) @ j_inv.T)
 
 

@@ -81,6 +81,15 @@ class Camera(RobotNode):
                 ]
             )
 
+    def _camera_for(self, info: CameraInfo) -> CameraIntrinsics:
+        """camera_model of this camera_info and the mount parameters, built again only when either changes
+        (speed, issue 9: the same camera_info object arrives every tick, ros.parse.camera_info_parsers)."""
+        key = (info, self.params.camera_mount_x, self.params.camera_mount_z)
+        cached = self.__dict__.get("_camera_cache")
+        if cached is None or cached[0][0] is not info or cached[0][1:] != key[1:]:
+            cached = self._camera_cache = (key, camera_model(info, key[1], key[2]))
+        return cached[1]
+
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         info, image = inputs["info"], inputs["image"]
         rows = np.zeros(0, convert.FEATURE_DTYPE)  # a dropped image or camera_info: this tick sees nothing
@@ -91,7 +100,7 @@ class Camera(RobotNode):
                     "size", f"image {msg.width}x{msg.height} does not match camera_info {info.width}x{info.height}"
                 )
             else:
-                camera = camera_model(info, self.params.camera_mount_x, self.params.camera_mount_z)
+                camera = self._camera_for(info)
                 detections = vision.detect_targets(pixels, camera, min_area_px=self.params.min_area_px)
                 rows = features_of(detections, camera, self.params.target_radius)
         elif image is not None and self.mode != "lockstep":

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -45,17 +45,31 @@ class IrMeasurement:
     @cached_property
     def uniform_angles(self) -> bool:
         """True if the angles are :func:`cell_angles` (K,) themselves (computed once; A.4's central cell uses it)."""
+        if self.angles is _uniform_geometry(len(self.angles))[0]:  # measurement_arrays' default angles
+            return True
         return bool(np.array_equal(self.angles, cell_angles(len(self.angles))))
 
     @cached_property
     def rays(self) -> np.ndarray:
         """Unit direction (K, 2) of every cell (computed once: the visibility checks of A.4 use it per disc)."""
-        return np.column_stack([np.cos(self.angles), np.sin(self.angles)])
+        return self._cos_sin()
 
     @cached_property
     def points(self) -> np.ndarray:
         """Return points (K, 2) in the robot frame; (0, 0) for invalid cells (computed once)."""
-        return self.distances[:, None] * np.column_stack([np.cos(self.angles), np.sin(self.angles)])
+        return self.distances[:, None] * self._cos_sin()
+
+    def _cos_sin(self) -> np.ndarray:
+        """(K, 2) cos and sin of the angles: the shared read-only table of the default angles, else computed.
+
+        Speed (issue 9): every sweep of a run has the same K angles, and the ir_scanner, observation and
+        local_interaction nodes each built their cos, sin and (K, 2) stack anew every tick (~50 us a
+        sweep); the table holds the same numbers (np.cos, np.sin of the same array), so results are
+        identical (test_chain_measurement)."""
+        uniform = _uniform_geometry(len(self.angles))
+        if self.angles is uniform[0]:
+            return uniform[1]
+        return np.column_stack([np.cos(self.angles), np.sin(self.angles)])
 
 
 def previous_cells(values: np.ndarray) -> np.ndarray:
@@ -84,6 +98,17 @@ def cell_angles(cells: int) -> np.ndarray:
     return -np.pi + np.arange(cells) * (2.0 * np.pi / cells)
 
 
+@lru_cache(maxsize=8)
+def _uniform_geometry(cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`cell_angles` (K,), their cos and sin (K, 2)), computed once per K and read-only (shared by
+    every IrMeasurement that :func:`measurement_arrays` builds with the default angles)."""
+    angles = cell_angles(cells)
+    cos_sin = np.column_stack([np.cos(angles), np.sin(angles)])
+    angles.flags.writeable = False
+    cos_sin.flags.writeable = False
+    return angles, cos_sin
+
+
 def measurement_arrays(ranges, d_min: float, d_max: float, angles=None) -> IrMeasurement:
     """Distance and angle arrays of one sweep (docs/algorithms.md A.1, paper §3.1 "measurement step").
 
@@ -91,7 +116,10 @@ def measurement_arrays(ranges, d_min: float, d_max: float, angles=None) -> IrMea
     [d_min, d_max] are invalid and set to 0. angles default to :func:`cell_angles`.
     """
     distances = np.asarray(ranges, dtype=float).reshape(-1)
-    angles = cell_angles(len(distances)) if angles is None else np.asarray(angles, dtype=float).reshape(-1)
+    if angles is None:
+        angles = _uniform_geometry(len(distances))[0]  # shared, read-only (speed, issue 9: IrMeasurement._cos_sin)
+    else:
+        angles = np.asarray(angles, dtype=float).reshape(-1)
     if len(angles) != len(distances):
         raise ValueError(f"{len(distances)} ranges but {len(angles)} angles")
     with np.errstate(invalid="ignore"):
