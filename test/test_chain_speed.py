@@ -96,3 +96,50 @@ def test_ekf_update_with_is_filterpys_update(seed):
     )
     for name in ("x", "P", "S", "SI", "K", "y"):
         assert _bits_equal(getattr(ours, name), getattr(theirs, name)), name
+
+
+def test_wheel_state_parsed_once_per_message_object():
+    from swarm_tracking.ros import cdr, parse
+    from swarm_tracking.ros.robot_node import DropInput
+
+    def parsed(data):
+        view = cdr.body(data)
+        _, _, pos = cdr.read_header(view)
+        return parse.wheel_state_cdr(data, view, pos)
+
+    first = cdr.joint_state(10, ["a", "b", "c"], [1.0, 2.0, 3.0], [0.5, -0.25, 4.0], None)
+    position, velocity = parsed(first)
+    assert position.tolist() == [1.0, 2.0, 3.0] and velocity.tolist() == [0.5, -0.25, 4.0]
+    assert parsed(first)[1] is velocity  # the fan-out's second receiver: the same result
+    with pytest.raises(ValueError):
+        velocity[0] = 0.0  # shared: read-only
+    second = cdr.joint_state(20, ["a", "b", "c"], None, [7.0, 8.0, 9.0], None)
+    position, velocity = parsed(second)
+    assert position is None and velocity.tolist() == [7.0, 8.0, 9.0]
+    bad = cdr.joint_state(30, ["a", "b"], None, [1.0, float("nan"), 2.0], None)
+    for _ in range(2):  # a dropped message is not kept
+        with pytest.raises(DropInput):
+            parsed(bad)
+    assert parsed(second)[1].tolist() == [7.0, 8.0, 9.0]
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(1, 12).flatmap(lambda n: arrays(np.float64, (n, n + 1), elements=st.floats(-1e3, 1e3))))
+def test_solve_vector_is_numpys_solve(ab):
+    from swarm_tracking.core.observation.fits import solve_vector
+
+    a, b = np.ascontiguousarray(ab[:, :-1]), np.ascontiguousarray(ab[:, -1])
+    try:
+        expected = np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        with pytest.raises(np.linalg.LinAlgError):
+            solve_vector(a, b)
+        return
+    assert _bits_equal(solve_vector(a, b), expected)
+
+
+def test_solve_vector_raises_on_a_singular_matrix():
+    from swarm_tracking.core.observation.fits import solve_vector
+
+    with pytest.raises(np.linalg.LinAlgError):
+        solve_vector(np.zeros((2, 2)), np.ones(2))

@@ -48,6 +48,7 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import ExtendedKalmanFilter
 
 from swarm_tracking.core.geometry import rotation, rotation_derivative, wrap_angle
+from swarm_tracking.core.observation.fits import solve_vector
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
 
 POSE = slice(0, 3)
@@ -360,7 +361,7 @@ class TargetTrackingEkf:
         S = H @ self._kf.P @ H.T + R
         self.last_innovation = innovation
         try:
-            nis = float(innovation @ np.linalg.solve(S, innovation)) if np.all(np.isfinite(S)) else math.nan
+            nis = float(innovation @ solve_vector(S, innovation)) if np.isfinite(S).all() else math.nan
         except np.linalg.LinAlgError:
             nis = math.nan
         if not math.isfinite(nis):  # a degenerate covariance (found by test_fuzz_nodes): the track is lost

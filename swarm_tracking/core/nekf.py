@@ -88,6 +88,7 @@ from swarm_tracking.core.ekf import (
     TargetTrackingEkf,
 )
 from swarm_tracking.core.geometry import wrap_angle
+from swarm_tracking.core.observation.fits import solve_vector
 from swarm_tracking.core.omni import OmniGeometry
 
 N_OUTPUTS = 5  # wheel speed corrections (3), target acceleration (2)
@@ -279,7 +280,7 @@ REFERENCE_VELOCITY = np.array([0.6, 0.6])  # normalised target velocity (0.3, 0.
 def _wald(o: np.ndarray, J: np.ndarray, P: np.ndarray) -> float:
     S = J @ P @ J.T
     S = S + np.eye(len(S)) * (1e-12 + 1e-9 * np.trace(S))
-    return float(o @ np.linalg.solve(S, o))
+    return float(o @ solve_vector(S, o))  # np.linalg.solve, bit for bit
 
 
 class NeuralEkf(TargetTrackingEkf):

@@ -171,12 +171,29 @@ def wheel_state(msg):
 
 
 def wheel_state_cdr(data: bytes, view: memoryview, pos: int):
-    """wheel_state of a serialised JointState (``pos``: after its header), the same numbers."""
+    """wheel_state of a serialised JointState (``pos``: after its header), the same numbers.
+
+    Speed (issue 9): base_driver and nekf_estimator get the same message object of one take (the
+    executor's fan-out, ros.runtime), so the last message's result is kept and handed out again for
+    that very object, read-only (a receiver must not change its input, ros.intra). A dropped message is
+    parsed, and raises, every time."""
+    last = _last_wheel_state
+    if last[0] is data:
+        return last[1]
     try:
         position, velocity, _ = cdr.read_joint_state(view, pos)
     except ValueError as err:
         raise DropInput("malformed", f"wheel state: {err}") from None
-    return _wheels(position.astype(float), velocity.astype(float))
+    result = _wheels(position.astype(float), velocity.astype(float))
+    for values in result:
+        if values is not None:
+            values.flags.writeable = False
+    last[:] = [data, result]
+    return result
+
+
+#: [the serialised message, its wheel_state_cdr]: the last one parsed (held, so its id is not reused)
+_last_wheel_state: list = [None, None]
 
 
 def _wheels(position: np.ndarray, velocity: np.ndarray):

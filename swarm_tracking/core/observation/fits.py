@@ -19,9 +19,26 @@ try:  # numpy's own LAPACK kernels (gelsd, syevd, gesdd), without np.linalg's wr
     _LSTSQ_KERNEL: Any = _lapack_module.lstsq
     _EIGH_KERNEL: Any = _lapack_module.eigh_lo
     _SVD_KERNEL: Any = _lapack_module.svd_s
+    _SOLVE1_KERNEL: Any = _lapack_module.solve1
 except (ImportError, AttributeError):  # a numpy without them: the public functions
-    _LSTSQ_KERNEL = _EIGH_KERNEL = _SVD_KERNEL = None
+    _LSTSQ_KERNEL = _EIGH_KERNEL = _SVD_KERNEL = _SOLVE1_KERNEL = None
 _EPS = float(np.finfo(float).eps)
+
+
+def _raise_singular(err, flag):
+    raise np.linalg.LinAlgError("Singular matrix")
+
+
+def solve_vector(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(a, b)`` for float64 a (n, n) and b (n,), bit for bit (LinAlgError on a singular a).
+
+    Speed (issue 9): the estimator solves two or three such systems a tick (NIS gate, the NEKF's
+    evidence gate); np.linalg.solve's array checks, type promotion and wrapping cost more than the
+    solve. The kernel it calls (gesv), in the same error state (a singular matrix raises)."""
+    if _SOLVE1_KERNEL is None or a.dtype != np.float64 or b.dtype != np.float64 or a.ndim != 2 or b.ndim != 1:
+        return np.linalg.solve(a, b)
+    with np.errstate(call=_raise_singular, invalid="call", over="ignore", divide="ignore", under="ignore"):
+        return _SOLVE1_KERNEL(a, b, signature="dd->d")
 
 
 def lstsq_solution(a: np.ndarray, b: np.ndarray) -> np.ndarray:
