@@ -96,7 +96,10 @@ class LeanExecutor(SingleThreadedExecutor):
       plain functions; a coroutine callback is run to its end as rclpy would);
     - timers, services, clients and guard conditions go through rclpy's own handlers;
     - QoS event handlers (incompatible QoS warnings, nothing our lockstep waits for) are in the
-      wait set once every :attr:`EVENTS_PERIOD` wall seconds; their status stays set until taken;
+      wait set once every :attr:`EVENTS_PERIOD` wall seconds; their status stays set until taken.
+      A robot process has 124 of them (two per publisher and subscription); each poll added them
+      to the wait set and asked each whether it was ready, ~1 % of a robot's CPU at 0.5 s (issue
+      9, cProfile of a 7-robot run): at 2 s a warning comes that much later;
     - services (every node's six parameter services and its type-description service: 56 in a
       robot process, against ~20 subscriptions) likewise once every :attr:`SERVICES_PERIOD`
       seconds: a request waits in its queue until then (a wait is cut short to that moment), so
@@ -130,7 +133,7 @@ class LeanExecutor(SingleThreadedExecutor):
     stamp (ros.robot_node.StampJoin), and the ground-truth digest test guards that.
     """
 
-    EVENTS_PERIOD = 0.5
+    EVENTS_PERIOD = 2.0
     SERVICES_PERIOD = 0.2
     REFRESH_PERIOD = 0.5
     INTRA_BUDGET = 1000
