@@ -54,6 +54,7 @@ MODULE_TIERS = {
     "test_base_control": "unit",
     "test_base_driver_join": "ros",
     "test_camera_render": "unit",
+    "test_chain_flush": "ros",
     "test_chain_speed": "unit",
     "test_conventions": "proc",
     "test_dds_profile": "unit",

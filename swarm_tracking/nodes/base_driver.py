@@ -32,7 +32,7 @@ from swarm_tracking.core.base_control import WheelPid, wheel_inertia_matrix, whe
 from swarm_tracking.core.omni import OmniGeometry
 from swarm_tracking.interfaces import CMD_VEL, WHEEL_COMMAND, WHEEL_STATE
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import cdr, convert, parse
+from swarm_tracking.ros import cdr, convert, intra, parse
 from swarm_tracking.ros.qos import RELIABLE
 from swarm_tracking.ros.robot_node import DropInput, RobotNode, check_frame
 
@@ -85,7 +85,11 @@ class BaseDriver(RobotNode):
     def activate(self) -> None:
         """Offer wheels/command: from now on world_sim waits for this robot (lockstep)."""
         if self.command_pub is None:
-            self.command_pub = self.create_publisher(JointState, WHEEL_COMMAND, RELIABLE)
+            # through ros.intra (no in-process receiver): inside a spin its DDS write is deferred to the
+            # spin's end and written first there, with the recorder's copies after it in one burst
+            # (LeanExecutor.flush_publishes; issue 9: measured, below)
+            self.command_pub = intra.create_publisher(self, JointState, WHEEL_COMMAND, RELIABLE)
+            self.command_pub.flush_first = True
 
     def on_wheel_state(self, data: bytes) -> None:
         """A serialised wheels/state (ros.parse.wheel_state_cdr reads it)."""

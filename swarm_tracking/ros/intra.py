@@ -33,7 +33,8 @@ publisher, so a copy cannot be told from its sender either. Hence this module, o
   to back, in publish order, each serialised by ros.cdr's encoder of its type when there is one:
   one by one between the nodes' callbacks each cost 60-200 us (cold caches), in a burst ~15-20 us.
   A latched publisher, a publish from another thread and one outside a spin write at once; so do
-  plain rclpy publishers (base_driver's wheel command, the lockstep barrier's input).
+  plain rclpy publishers. A publisher with ``flush_first`` (base_driver's wheel command, the
+  lockstep barrier's input) is written first in that burst.
 
 Messages are handed over as objects, shared by every in-process receiver: a receiver must not
 mutate a received message (our nodes' parsers only read; ir_scanner shares the input's header in
@@ -106,6 +107,9 @@ class IntraPublisher:
         self._latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self._reliable = qos.reliability == ReliabilityPolicy.RELIABLE
         self.intra_delivered = self.dds_published = self.dds_skipped = 0
+        #: a deferred write of this publisher goes out ahead of the others at the end of the spin
+        #: (LeanExecutor.flush_publishes: base_driver's wheel command, which world_sim waits for)
+        self.flush_first = False
         #: the executor spinning this node (set by the bus's refresh), which may defer the DDS write
         self.executor = None
         self._encode = cdr.encoder_for(publisher.msg_type)

@@ -165,6 +165,8 @@ class LeanExecutor(SingleThreadedExecutor):
         #: _dds_queue (publisher, message, intra_copy), written back to back at the end of the spin
         self.deferring = False
         self._dds_queue: list = []
+        #: the deferred writes of publishers with ``flush_first`` (base_driver's wheel command): ahead of the rest
+        self._dds_first: list = []
 
     # ------------------------------------------------------------------ entities
     def add_node(self, node) -> bool:
@@ -177,7 +179,7 @@ class LeanExecutor(SingleThreadedExecutor):
         return added
 
     def remove_node(self, node) -> None:
-        if self._dds_queue:
+        if self._dds_queue or self._dds_first:
             self.flush_publishes()
         super().remove_node(node)
         if self.intra_process:
@@ -202,7 +204,7 @@ class LeanExecutor(SingleThreadedExecutor):
             held.close()
 
     def shutdown(self, timeout_sec=None) -> bool:
-        if self._dds_queue:
+        if self._dds_queue or self._dds_first:
             self.flush_publishes()
         self._release()
         return super().shutdown(timeout_sec)
@@ -319,11 +321,12 @@ class LeanExecutor(SingleThreadedExecutor):
             self._spin_once(timeout_sec)
         finally:
             self.deferring = False
-            if self._dds_queue:
+            if self._dds_queue or self._dds_first:
                 self.flush_publishes()
 
     def defer_publish(self, publisher, msg, intra_copy: bool) -> None:
-        self._dds_queue.append((publisher, msg, intra_copy))
+        queue = self._dds_first if getattr(publisher, "flush_first", False) else self._dds_queue
+        queue.append((publisher, msg, intra_copy))
 
     def flush_publishes(self) -> None:
         """Write the DDS publishes deferred during this spin, in publish order and back to back.
@@ -331,9 +334,16 @@ class LeanExecutor(SingleThreadedExecutor):
         A robot's ~15 messages a tick that only the recorder reads cost 60-200 us each when
         written one by one between the nodes' callbacks (cold caches in rclpy and Fast DDS), and
         ~15-20 us each in a burst (issue 9; /tmp micro-benchmark in the commit message). The lockstep
-        chain does not wait for them: base_driver's wheel command is a plain publisher, written
-        at once; an in-process receiver got its object before this."""
-        queue, self._dds_queue = self._dds_queue, []
+        chain does not wait for them; an in-process receiver got its object before this.
+
+        base_driver's wheel command, which world_sim's lockstep barrier waits for, is deferred too
+        (its publisher's ``flush_first``) and written first, ahead of the recorder's copies. The
+        chain's last callback publishes it, so it goes out when the spin ends, within microseconds
+        of where it went out before. Measured (thread_time around Publisher.publish, 7-robot lockstep
+        run, load 17-21, one run each): the command alone 115-123 us, first in the burst ~100 us
+        (waking world_sim's reader is most of it), all of a tick's writes 0.52 -> 0.46 ms."""
+        queue = self._dds_first + self._dds_queue if self._dds_first else self._dds_queue
+        self._dds_first, self._dds_queue = [], []
         for publisher, msg, intra_copy in queue:
             try:
                 publisher.send_now(msg, intra_copy, encoded=True)
