@@ -83,6 +83,7 @@ MODULE_TIERS = {
     "test_multihost": "e2e",
     "test_nekf": "unit",
     "test_observation": "unit",
+    "test_occlusion": "unit",
     "test_observation_speed": "unit",
     "test_record_taker": "ros",
     "test_replay": "proc",
