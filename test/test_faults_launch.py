@@ -227,7 +227,9 @@ def test_an_unplanned_death_costs_one_timeout_and_is_reported_once(tmp_path, ros
             line = world.stderr.readline()
             if "robots connected; starting" in line:
                 break
-        time.sleep(3.0)
+        # soon after the start, so that the kill lands mid-run on a fast host too: the 8 s (160 ticks) took
+        # under 3 s of wall on 2026-12-23's AVX-512 hosts (RTF ~3), and a kill 3 s in came after the last tick
+        time.sleep(0.5)
         robots[1].send_signal(signal.SIGKILL)
         out, err = world.communicate(timeout=600)
     finally:
