@@ -14,7 +14,8 @@ Five runs in two phases, shared by the tests of this module (:func:`runs`):
 - phase 1: the lockstep reference (this domain) and the realtime pair (the two domains above),
   all three at once: the realtime swarms load the reference and each other;
 - phase 2: the lockstep repeat (this domain) and the load swarm (the next domain, another seed,
-  lockstep) at once; the test checks that their ticking overlapped.
+  lockstep) at once; the test checks that the load ran (from its launch to its last tick) beside
+  the repeat's ticking.
 
 So the reference and the repeat ran under different loads (two realtime swarms paced to wall
 time, against a lockstep swarm running flat out). The realtime pair ran in a phase of its own
@@ -47,10 +48,11 @@ pytestmark = [pytest.mark.timeout(1500)]
 #: realtime pair twice the wall, for no tick of another kind.
 ROBOTS, DURATION, SEED, OTHER_SEED = 3, 4.0, 7, 8
 TICKS = int(round(DURATION * 20))
-# the load swarm starts first and runs twice as long, so that it still ticks through the whole of
+# the load swarm starts first and runs four times as long, so that it still runs through the whole of
 # the repeat's ticking when the repeat's start-up is the slower (CI: with equal durations the load
-# once finished after overlapping 3.4 s of the repeat's 9.7 s)
-LOAD_DURATION = 2 * DURATION
+# once finished after overlapping 3.4 s of the repeat's 9.7 s; on 2026-12-23's fast hosts, at twice as long,
+# its 160 ticks were over in 3 of 5 runs before the repeat, launched 2 s after it, ticked at all)
+LOAD_DURATION = 4 * DURATION
 GROUND_TRUTH = ("/world/robots", "/world/targets")
 #: the supporting swarms (the realtime pair, the load) keep their 3 robots in one process: a robot process's
 #: start-up (~6 s of CPU) is most of a short run's cost, and what they show (load, realtime's seeded parts)
@@ -152,12 +154,14 @@ def runs(tmp_path_factory, ros_env) -> dict[str, dict]:
     # phase 2: the repeat in this domain while a second swarm (another seed, recorded too) runs
     # in the next domain: its processes load the cores and its DDS traffic shares the host
     load_env = dict(ros_env, ROS_DOMAIN_ID=other_domain(ros_env))
+    load_launched_at = time.time()
     load = launch(tmp_path / "load", load_env, OTHER_SEED, duration=LOAD_DURATION, isolation=LOAD_ISOLATION)
     try:
         time.sleep(2.0)  # the load swarm's start-up (process spawn, discovery) runs beside ours too
         done["repeat"] = finish(launch(tmp_path / "repeat", ros_env, SEED), tmp_path / "repeat")
     finally:
         done["load"] = finish(load, tmp_path / "load")
+    done["load"]["launched_at"] = load_launched_at
     return done
 
 
@@ -165,12 +169,16 @@ def run_at_once(tmp_path: Path, plan: dict[str, tuple[dict, int, str]]) -> dict[
     """Launch every run of ``plan`` (name -> env, seed, mode) at once; their summaries by name."""
     # the realtime pair and the load swarm with their robots in one process (LOAD_ISOLATION), the
     # reference and the repeat in the default robot isolation
+    launched_at = time.time()
     procs = {
         name: launch(tmp_path / name, env, seed, mode=mode, isolation="robot" if mode == "lockstep" else LOAD_ISOLATION)
         for name, (env, seed, mode) in plan.items()
     }
     try:
-        return {name: finish(proc, tmp_path / name) for name, proc in procs.items()}
+        done = {name: finish(proc, tmp_path / name) for name, proc in procs.items()}
+        for summary in done.values():
+            summary["launched_at"] = launched_at
+        return done
     finally:
         for proc in procs.values():  # a failed first run must not leave the others running
             if proc.poll() is None:
@@ -184,17 +192,21 @@ def test_same_seed_same_ground_truth_beside_another_swarm_and_another_seed_diffe
     check_complete(repeat, "repeat")
     check_complete(loaded, "load", ticks=int(round(LOAD_DURATION * 20)))
 
-    # the load really overlapped the repeat's ticking: summary.json is written at the last tick
+    # the load really ran beside the repeat's ticking: summary.json is written at the last tick. "Ran" is from
+    # its launch (its processes' start-up loads the cores too) to its last tick: on a fast host (RTF ~3,
+    # 2026-12-23) the repeat's 80 ticks took 1.0 s, before the load swarm's group process began to tick
     def ticking(s: dict) -> tuple[float, float]:
         return s["finished_at"] - s["wall_time"], s["finished_at"]
 
-    (r0, r1), (l0, l1) = ticking(repeat), ticking(loaded)
+    (r0, r1), (l0, l1) = ticking(repeat), (loaded["launched_at"], loaded["finished_at"])
     overlap = max(0.0, min(r1, l1) - max(r0, l0))
-    assert overlap >= 0.5 * (r1 - r0), f"the load swarm overlapped only {overlap:.1f} s of the repeat's {r1 - r0:.1f} s"
-    # and the realtime pair overlapped the reference's ticking
+    assert overlap >= 0.5 * (r1 - r0), f"the load swarm ran beside only {overlap:.1f} s of the repeat's {r1 - r0:.1f} s"
+    # and each of the realtime pair was up (starting its processes, or ticking) while the reference ticked:
+    # both load it. Their ticking alone need not overlap it: on a fast host (RTF ~3, 2026-12-23) the
+    # reference's 80 ticks took ~1.5 s and were over 0.35 s before realtime_b's group process began to tick
     for name in ("realtime_a", "realtime_b"):
-        (f0, f1), (o0, o1) = ticking(reference), ticking(runs[name])
-        assert min(f1, o1) - max(f0, o0) > 0.0, f"{name} did not tick beside the reference"
+        (f0, f1), (o0, o1) = ticking(reference), (runs[name]["launched_at"], runs[name]["finished_at"])
+        assert min(f1, o1) - max(f0, o0) > 0.0, f"{name} was not running beside the reference's ticking"
 
     # same scenario and seed: bit-identical ground truth, by both witnesses
     assert repeat["ground_truth_sha256"] == reference["ground_truth_sha256"], "world_sim's ground-truth digest"

@@ -32,7 +32,11 @@ role, topic, count = sys.argv[1], sys.argv[2], int(sys.argv[3])
 rclpy.init()
 node = rclpy.create_node("intra_peer_" + role)
 if role == "listen":
-    node.create_subscription(Header, topic, lambda m: print("got", m.frame_id, flush=True), RELIABLE)
+    sub = node.create_subscription(Header, topic, lambda m: print("got", m.frame_id, flush=True), RELIABLE)
+    # ready once this reader matched the test's publisher too: the publisher's own count can see this
+    # reader first, and a sample written then is dropped here (seen under load: m0-m9 of 20 lost)
+    while sub.get_publisher_count() == 0:
+        rclpy.spin_once(node, timeout_sec=0.05)
     print("ready", flush=True)
     threading.Thread(target=lambda: (sys.stdin.read(), rclpy.try_shutdown()), daemon=True).start()
     try:
