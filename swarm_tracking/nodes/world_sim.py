@@ -366,7 +366,13 @@ class WorldSim(Node):
         )
 
     def robot_ready(self, i: int) -> bool:
-        """Robot i's command publisher exists and each of its sensor topics reaches it."""
+        """Robot i's command publisher exists and /clock and each of its sensor topics reach it.
+
+        /clock too: a robot added mid-run (an ``add`` fault) whose nodes had not yet matched /clock
+        when the add's tick went out read its sensors, stamped t > 0, as ahead of their clock (0 s),
+        dropped them and never answered: a lockstep_timeout stall, a late tick and another ground
+        truth (test_faults_launch in 2 of 3 CI runs on 2026-12-23's hosts; robots at tick 0 are not
+        affected, their stamps are the clock's 0)."""
 
         def reaches(pub, i: int) -> bool:
             # Lockstep: a count > 0 is not enough, the recorder subscribes every sensor topic too,
@@ -380,8 +386,10 @@ class WorldSim(Node):
             readers = self.get_subscriptions_info_by_topic(pub.topic_name)
             return any(r.node_namespace in robot_ns for r in readers) and pub.get_subscription_count() >= len(readers)
 
-        return self.count_publishers(self.command_topics[i]) > 0 and all(
-            reaches(pubs[i], i) for pubs in (self.sweep_pubs, self.wheel_pubs, self.image_pubs, self.info_pubs)
+        return (
+            self.count_publishers(self.command_topics[i]) > 0
+            and reaches(self.clock_pub, i)
+            and all(reaches(pubs[i], i) for pubs in (self.sweep_pubs, self.wheel_pubs, self.image_pubs, self.info_pubs))
         )
 
     # ------------------------------------------------------------------ faults
@@ -403,6 +411,12 @@ class WorldSim(Node):
                 self.get_logger().warning(
                     f"added {', '.join(missing)} not connected after {self.scenario.startup_timeout} s; adding anyway"
                 )
+            # the new robot's clock must read this tick before its sensors arrive: it missed the /clock
+            # above (it did not exist yet) and, still at 0 s, dropped the tick's sensors as ahead of its
+            # clock, so it never answered the tick (a lockstep_timeout stall and a late tick; test_faults_launch,
+            # 2 of 3 CI runs on 2026-12-23's hosts). So /clock again, acknowledged by every reader first.
+            self.clock_pub.publish(Clock(clock=convert.stamp_from_ns(self.time_ns)))
+            self.clock_pub.wait_for_all_acked(Duration(seconds=self.scenario.startup_timeout))
         started = self.world.begin_tick(tick)
         for index in started:
             fault = self.scenario.faults[index]
