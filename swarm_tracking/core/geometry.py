@@ -59,7 +59,12 @@ def rotation_derivative(theta: float) -> np.ndarray:
 
 def rotations(theta: ArrayLike) -> np.ndarray:
     """R(theta) for each angle: (N,) -> (N, 2, 2), body -> world."""
-    c, s = np.cos(theta), np.sin(theta)
+    return rotations_from_cos_sin(np.cos(theta), np.sin(theta))
+
+
+def rotations_from_cos_sin(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """:func:`rotations` of the angles whose cos and sin are c and s (N,): (N, 2, 2), for a caller
+    that has them already (core.world.World.step takes them once a substep)."""
     out = np.empty((*np.shape(c), 2, 2))
     out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
     return out

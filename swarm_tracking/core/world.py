@@ -31,7 +31,7 @@ import numpy as np
 from swarm_tracking.core import camera_render, sensors
 from swarm_tracking.core.appearance import appearance_id, appearance_rgb
 from swarm_tracking.core.camera import PinholeCamera
-from swarm_tracking.core.geometry import wrap_angle
+from swarm_tracking.core.geometry import rotations_from_cos_sin, wrap_angle
 from swarm_tracking.core.omni import OmniGeometry, body_wrench_from_torques, wheel_speeds_from_twist
 from swarm_tracking.core.scenario import (
     FaultSchedule,
@@ -45,13 +45,6 @@ from swarm_tracking.core.scenario import (
 )
 from swarm_tracking.core.scenario.faults import per_robot
 from swarm_tracking.core.scene import Scene
-
-
-def _rotations(c: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """geometry.rotations of the headings whose cos and sin are c and s: (N, 2, 2), body -> world."""
-    out = np.empty((len(c), 2, 2))
-    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, -s, s, c
-    return out
 
 
 def _row_norm(v: np.ndarray) -> np.ndarray:
@@ -289,7 +282,7 @@ class World:
         for _ in range(substeps):
             applied = commanded - robot.wheel_friction * wheel_speeds
             wrench = self._wrench(applied)
-            force_world = np.einsum("nij,nj->ni", _rotations(c, s), wrench[:, :2])
+            force_world = np.einsum("nij,nj->ni", rotations_from_cos_sin(c, s), wrench[:, :2])
             self.velocity += h * force_world / robot.mass
             self.yaw_rate += h * wrench[:, 2] / robot.inertia
             if locked is not None:  # a frozen driver holds its wheels: the robot stands
