@@ -115,7 +115,7 @@ def floor_one(kind: str, out: Path, seed: int, reduced: bool) -> dict:
         shutil.rmtree(run_dir)
     scenario = load_scenario(str(scenario_file(kind, reduced, out)), {"seed": seed})
     started = time.perf_counter()
-    report, summary = floor_report(scenario, int(round(scenario.duration * scenario.tick_rate)), run_dir)
+    report, summary = floor_report(scenario, scenario.tick_count, run_dir)
     return {**figures(report, summary), "wall_s": round(time.perf_counter() - started, 1)}
 
 

@@ -343,7 +343,7 @@ def floor_run(scenario, ticks: int, overrides: dict | None = None):
 def run_floor_variant(out: Path, seed: int, variant: str, options) -> dict:
     """:func:`run_one` on the floor: the variant's scenario stepped by :func:`floor_run`, measured as a bag is."""
     scenario = variant_scenario(out, seed, variant, options)
-    ticks = int(round(float(options.duration) * float(scenario.tick_rate)))
+    ticks = scenario.tick_count
     started, cpu = time.perf_counter(), time.process_time()
     run, contacts = floor_run(scenario, ticks, getattr(options, "node_overrides", None))
     metrics = measure_run(run, scenario, f"floor: {scenario.name}", options.settle, contacts)

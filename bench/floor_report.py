@@ -150,7 +150,7 @@ def main() -> None:
     options = parser.parse_args()
     overrides = {"seed": options.seed} | ({} if options.robots is None else {"robots.count": options.robots})
     scenario = with_cli_faults(load_scenario(options.scenario, overrides), options.fault)
-    ticks = options.ticks if options.ticks is not None else int(round(scenario.duration * scenario.tick_rate))
+    ticks = options.ticks if options.ticks is not None else scenario.tick_count
     out = Path(options.out) if options.out else Path(tempfile.mkdtemp(prefix="floor_report_"))
     report, _ = floor_report(scenario, ticks, out, plots=options.plots)
     print(format_table(report))

@@ -154,7 +154,7 @@ def floor_inputs(seed: int, settings: list[str], duration: float, robots: int) -
 
     estimator_tick.EstimatorTick.step = step  # type: ignore[method-assign]
     try:
-        run, _ = bt.floor_run(scenario, int(round(float(duration) * float(scenario.tick_rate))))
+        run, _ = bt.floor_run(scenario, scenario.tick_count)
     finally:
         estimator_tick.EstimatorTick.step = original  # type: ignore[method-assign]
     est = estimation(run, [])

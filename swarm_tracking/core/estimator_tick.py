@@ -28,12 +28,12 @@ def make_filter(kind: str, params: Mapping, **nekf_overrides) -> TargetTrackingE
     ``nekf`` the NeuralEkf (imports torch), ``ekf`` the plain EKF. ``nekf_overrides``: further
     NekfConfig fields (replays that try settings the node does not expose)."""
     geometry = OmniGeometry(params["wheel_radius"], params["wheel_distance"])
-    ekf_kwargs = {
-        "reinit_after": params["lost_after"],
-        # absent from older parameter sets (replays of recorded runs): the behaviour before the flag
-        "occluded_measurement": params.get("occluded_measurement", "gate"),
-        "occluded_noise_scale": params.get("occluded_noise_scale", 3.0),
-    }
+    # the occlusion keys are absent from older parameter sets (replays of recorded runs): then the
+    # filter's own defaults, the behaviour before the flag
+    ekf_kwargs = {"reinit_after": params["lost_after"]}
+    for key in ("occluded_measurement", "occluded_noise_scale"):
+        if key in params:
+            ekf_kwargs[key] = params[key]
     noise = EkfNoise(
         wheel_speed_std=params["wheel_speed_std"],
         target_accel_std=params["target_accel_std"],

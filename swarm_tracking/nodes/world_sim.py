@@ -123,7 +123,7 @@ class WorldSim(Node):
         self.mode = sc.mode
         self.dt_ns = int(round(1e9 / sc.tick_rate))
         self.dt = self.dt_ns * 1e-9
-        self.tick_count = int(round(sc.duration * sc.tick_rate))
+        self.tick_count = sc.tick_count
         self.substeps = int(sc.physics_substeps)
         self.time_ns = 0
         self.ticks_done = 0

@@ -174,6 +174,11 @@ class Scenario:
     faults: tuple[Fault, ...] = ()
     source: str = "scenario"
 
+    @property
+    def tick_count(self) -> int:
+        """The ticks of a whole run: ``duration`` s at ``tick_rate`` Hz, to the nearest tick."""
+        return int(round(self.duration * self.tick_rate))
+
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str) -> Scenario:
         """From a validated mapping (core.scenario.validate has checked every key)."""
