@@ -18,7 +18,7 @@ from swarm_tracking.core import vision
 from swarm_tracking.core.camera import CameraIntrinsics
 from swarm_tracking.interfaces import CAMERA_FEATURES, CAMERA_IMAGE, CAMERA_INFO
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
 from swarm_tracking.ros.tf import TfBroadcaster
 
@@ -105,9 +105,10 @@ class Camera(RobotNode):
                 rows = features_of(detections, camera, self.params.target_radius)
         elif image is not None and self.mode != "lockstep":
             return  # realtime, before the first camera_info
-        self.features_pub.publish(
-            convert.features_cloud(rows, convert.stamp_from_ns(stamp_ns), self.frame("camera_optical_frame"))
-        )
+        # serialised as it is built (ros.cdr): observation and hybrid_servo parse these bytes
+        # (parse.features_cdr), the recorder gets them
+        frame = self.frame("camera_optical_frame")
+        self.features_pub.publish(cdr.cloud(stamp_ns, frame, convert.feature_rows(rows), convert.FEATURE_POINT_FIELDS))
 
 
 def main(args=None) -> int:

@@ -249,11 +249,16 @@ class HybridServoNode(RobotNode):
         self.status_pub = self.create_record_output(DiagnosticArray, SERVO_STATUS, RELIABLE)
         keys = ["goal", "target", "estimate", "features", "odom", "info"]
         self.join = self.make_join(keys, self.on_tick, trigger="goal")
-        self.subscribe_input(PointStamped, INTERACTION_GOAL, parse.point, self.join, "goal")
-        self.subscribe_input(PointStamped, TRACKING_TARGET, parse.point, self.join, "target")
-        self.subscribe_input(Odometry, TARGET_ESTIMATE, self._parse_estimate, self.join, "estimate")
-        self.subscribe_input(PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features")
-        self.subscribe_input(Odometry, ODOM, parse.odometry, self.join, "odom")
+        # the chain's outputs arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
+        self.subscribe_input(PointStamped, INTERACTION_GOAL, parse.point, self.join, "goal", raw_parse=parse.point_cdr)
+        self.subscribe_input(PointStamped, TRACKING_TARGET, parse.point, self.join, "target", raw_parse=parse.point_cdr)
+        self.subscribe_input(
+            Odometry, TARGET_ESTIMATE, self._parse_estimate, self.join, "estimate", raw_parse=self._parse_estimate_cdr
+        )
+        self.subscribe_input(
+            PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features", raw_parse=parse.features_cdr
+        )
+        self.subscribe_input(Odometry, ODOM, parse.odometry, self.join, "odom", raw_parse=parse.odometry_cdr)
         self.subscribe_input(CameraInfo, CAMERA_INFO, join=self.join, key="info", **parse.camera_info_parsers())
 
     @staticmethod
@@ -262,6 +267,16 @@ class HybridServoNode(RobotNode):
         if estimate is not None and not np.all(np.isfinite(estimate)):
             raise DropInput("not_finite", "target estimate contains NaN or inf")
         return ("estimate", estimate, target_velocity_covariance(msg))
+
+    @staticmethod
+    def _parse_estimate_cdr(data: bytes, view, pos: int):
+        """_parse_estimate of a serialised Odometry (ros.parse's odometry_doubles_cdr), the same numbers."""
+        child, doubles = parse.odometry_doubles_cdr(view, pos)
+        if not child:  # no target: nothing else is read (target_estimate)
+            return ("estimate", None, None)
+        values = parse.odometry_values(doubles)
+        estimate = np.array([values[0], values[1], values[3], values[4]])
+        return ("estimate", estimate, convert.planar_covariance(doubles[49:85])[:2, :2].copy())
 
     def _servo_for(self, info: CameraInfo) -> HybridServo:
         size = (info.width, info.height, info.k[0])

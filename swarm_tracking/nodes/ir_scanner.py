@@ -11,15 +11,13 @@ Also the static TF ``robot_i/base_link -> robot_i/ir_link`` (0, 0, ir_mount_z) o
 
 from __future__ import annotations
 
-import array
-
 import numpy as np
 from sensor_msgs.msg import LaserScan
 
 from swarm_tracking.core.observation import IrMeasurement, edge_gradient, measurement_arrays, update_measurement
 from swarm_tracking.interfaces import IR_SCAN, IR_SWEEP
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import convert
+from swarm_tracking.ros import cdr, convert
 from swarm_tracking.ros.parse import sweep_ranges, sweep_ranges_cdr
 from swarm_tracking.ros.robot_node import RobotNode
 from swarm_tracking.ros.tf import TfBroadcaster
@@ -77,19 +75,29 @@ class IrScanner(RobotNode):
             msg, ranges = inputs["sweep"]
             self.last_geometry = (len(ranges), msg.range_min, msg.range_max)
         updated, gradient = updated_scan(ranges, msg.range_min, msg.range_max, p)
-        out = LaserScan(
-            header=msg.header,
-            angle_min=msg.angle_min,
-            angle_max=msg.angle_max,
-            angle_increment=msg.angle_increment,
-            time_increment=msg.time_increment,
-            scan_time=msg.scan_time,
-            range_min=msg.range_min,
-            range_max=msg.range_max,
-        )
-        out.ranges = array.array("f", np.where(updated.valid, updated.distances, np.inf).astype(np.float32).tobytes())
-        out.intensities = array.array("f", np.abs(gradient).astype(np.float32).tobytes())
-        self.scan_pub.publish(out)
+        self.scan_pub.publish(scan_message(msg, updated, gradient))
+
+
+def scan_fields(msg) -> tuple:
+    """The LaserScan's fields between header and ranges, as ros.cdr.scan takes them."""
+    return (
+        msg.angle_min,
+        msg.angle_max,
+        msg.angle_increment,
+        msg.time_increment,
+        msg.scan_time,
+        msg.range_min,
+        msg.range_max,
+    )
+
+
+def scan_message(msg, updated, gradient) -> bytes:
+    """ir/scan: the input sweep's header and fields with the updated ranges (no return: +inf) and
+    |gradient| as intensities, serialised as it is built (ros.cdr: the in-process readers parse these
+    bytes with parse.sweep_ranges_cdr, the recorder gets them)."""
+    ranges = np.where(updated.valid, updated.distances, np.inf).astype(np.float32)
+    stamp_ns = convert.ns_from_stamp(msg.header.stamp)
+    return cdr.scan(stamp_ns, msg.header.frame_id, scan_fields(msg), ranges, np.abs(gradient).astype(np.float32))
 
 
 def main(args=None) -> int:

@@ -49,7 +49,7 @@ from swarm_tracking.core.observation import measurement_arrays
 from swarm_tracking.core.tracking import TrackingDecision, keep_standoff, target_attraction, tracking_goal
 from swarm_tracking.interfaces import INTERACTION_GOAL, IR_SCAN, TRACKING_NEIGHBORS, TRACKING_TARGET
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
 
 
@@ -98,9 +98,14 @@ class LocalInteraction(RobotNode):
         super().__init__("local_interaction", **node_kwargs)
         self.goal_pub = self.create_output(PointStamped, INTERACTION_GOAL)
         self.join = self.make_join(["neighbors", "target", "scan"], self.on_tick, trigger="neighbors")
-        self.subscribe_input(PoseArray, TRACKING_NEIGHBORS, parse.points, self.join, "neighbors")
-        self.subscribe_input(PointStamped, TRACKING_TARGET, parse.point, self.join, "target")
-        self.subscribe_input(LaserScan, IR_SCAN, parse.sweep_ranges, self.join, "scan")
+        # the chain's outputs arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
+        self.subscribe_input(
+            PoseArray, TRACKING_NEIGHBORS, parse.points, self.join, "neighbors", raw_parse=parse.points_cdr
+        )
+        self.subscribe_input(PointStamped, TRACKING_TARGET, parse.point, self.join, "target", raw_parse=parse.point_cdr)
+        self.subscribe_input(
+            LaserScan, IR_SCAN, parse.sweep_ranges, self.join, "scan", raw_parse=parse.sweep_ranges_cdr
+        )
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         p = self.params
@@ -111,7 +116,7 @@ class LocalInteraction(RobotNode):
             measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
             obstacles = measurement.points[measurement.valid]
         goal = interaction_goal_with_avoidance(neighbours, inputs["target"], obstacles, p)
-        self.goal_pub.publish(convert.point_stamped(goal, convert.stamp_from_ns(stamp_ns), self.frame("base_link")))
+        self.goal_pub.publish(cdr.point_stamped(stamp_ns, self.frame("base_link"), *convert.point_values(goal)))
 
 
 def main(args=None) -> int:

@@ -82,7 +82,9 @@ class NekfEstimator(RobotNode):
         self.subscribe_input(
             JointState, WHEEL_STATE, parse.wheel_state, self.join, "wheels", raw_parse=parse.wheel_state_cdr
         )
-        self.subscribe_input(PoseArray, OBSERVATION_TARGETS, parse.flagged_points, self.join, "targets")
+        # observation's targets arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
+        targets = dict(parse=parse.flagged_points, raw_parse=parse.flagged_points_cdr)
+        self.subscribe_input(PoseArray, OBSERVATION_TARGETS, join=self.join, key="targets", **targets)
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         wheel_speeds = inputs["wheels"][1] if inputs["wheels"] is not None else None
@@ -91,16 +93,17 @@ class NekfEstimator(RobotNode):
         self.publish(stamp_ns, used)
 
     def publish(self, stamp_ns: int, wheel_speeds: np.ndarray) -> None:
-        stamp = convert.stamp_from_ns(stamp_ns)
         corrected_twist = getattr(self.filter, "corrected_twist", None)
         twist = (
             corrected_twist(wheel_speeds) if corrected_twist else twist_from_wheel_speeds(wheel_speeds, self.geometry)
         )
-        self.odom_pub.publish(self.odometry_message(stamp, self.filter, twist))
+        # odom and the estimate serialised as they are built (ros.cdr): the in-process readers parse these
+        # bytes (ros.parse's odometry_cdr), the recorder gets them
+        self.odom_pub.publish(self.odometry_message(stamp_ns, self.filter, twist, cdr.odometry))
         # TF and the shadow filter's estimates: nobody in the robot subscribes, so serialised straight
         # from the numbers (ros.cdr, the bytes of the message objects: test_cdr)
         self.tf.send_serialised(cdr.planar_tf(stamp_ns, self.frame("odom"), self.frame("base_link"), self.filter.pose))
-        self.estimate_pub.publish(self.estimate_message(stamp, self.filter))
+        self.estimate_pub.publish(self.estimate_message(stamp_ns, self.filter, cdr.odometry))
         if self.shadow is not None:
             plain_twist = twist_from_wheel_speeds(wheel_speeds, self.geometry)
             self.shadow_odom_pub.publish(self.odometry_message(stamp_ns, self.shadow, plain_twist, cdr.odometry))

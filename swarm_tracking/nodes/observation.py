@@ -31,7 +31,7 @@ from swarm_tracking.core.observation import (
 )
 from swarm_tracking.interfaces import CAMERA_FEATURES, IR_SCAN, OBSERVATION_NEIGHBORS, OBSERVATION_TARGETS
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
 
 
@@ -113,14 +113,18 @@ class Observation(RobotNode):
         self.neighbors_pub = self.create_output(PoseArray, OBSERVATION_NEIGHBORS)
         self.targets_pub = self.create_output(PoseArray, OBSERVATION_TARGETS)
         self.join = self.make_join(["scan", "features"], self.on_tick, trigger="scan")
-        self.subscribe_input(LaserScan, IR_SCAN, parse.sweep_ranges, self.join, "scan")
-        self.subscribe_input(PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features")
+        self.subscribe_input(
+            LaserScan, IR_SCAN, parse.sweep_ranges, self.join, "scan", raw_parse=parse.sweep_ranges_cdr
+        )
+        self.subscribe_input(
+            PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features", raw_parse=parse.features_cdr
+        )
 
     def parameters_changed(self, name: str) -> None:
         self.observation_params = observation_params(self.params)
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
-        stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
+        frame = self.frame("base_link")
         features = inputs["features"] if inputs["features"] is not None else np.zeros(0, convert.FEATURE_DTYPE)
         if inputs["scan"] is None:  # no usable scan this tick: no neighbours; targets from the camera alone
             centres = np.zeros((0, 2))
@@ -131,9 +135,10 @@ class Observation(RobotNode):
             result, located = observe_scan(ranges, msg.range_min, msg.range_max, features, self.observation_params)
             centres, targets, class_ids = result.robot_centres, located.positions, located.class_ids
             occluded = located.occluded
-        self.neighbors_pub.publish(convert.points_pose_array(centres, stamp, frame))
+        # serialised as they are built (ros.cdr): the in-process readers parse these bytes, the recorder gets them
+        self.neighbors_pub.publish(cdr.points_pose_array(centres, stamp_ns, frame))
         self.targets_pub.publish(
-            convert.points_pose_array(targets, stamp, frame, z=np.asarray(class_ids, float), occluded=occluded)
+            cdr.points_pose_array(targets, stamp_ns, frame, z=np.asarray(class_ids, float), occluded=occluded)
         )
 
 

@@ -27,7 +27,7 @@ from swarm_tracking.interfaces import (
     TRACKING_TARGET,
 )
 from swarm_tracking.nodes import run_node
-from swarm_tracking.ros import convert, parse
+from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
 
 
@@ -79,16 +79,21 @@ class TargetTracker(RobotNode):
         self.neighbors_pub = self.create_output(PoseArray, TRACKING_NEIGHBORS)
         self.target_pub = self.create_output(PointStamped, TRACKING_TARGET)
         self.join = self.make_join(["neighbors", "targets", "odom"], self.on_tick, trigger="neighbors")
-        self.subscribe_input(PoseArray, OBSERVATION_NEIGHBORS, parse.points, self.join, "neighbors")
-        self.subscribe_input(PoseArray, OBSERVATION_TARGETS, parse.points, self.join, "targets")
-        self.subscribe_input(Odometry, ODOM, parse.odometry, self.join, "odom")
+        # the chain's outputs arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
+        self.subscribe_input(
+            PoseArray, OBSERVATION_NEIGHBORS, parse.points, self.join, "neighbors", raw_parse=parse.points_cdr
+        )
+        self.subscribe_input(
+            PoseArray, OBSERVATION_TARGETS, parse.points, self.join, "targets", raw_parse=parse.points_cdr
+        )
+        self.subscribe_input(Odometry, ODOM, parse.odometry, self.join, "odom", raw_parse=parse.odometry_cdr)
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         p = self.params
         neighbours = inputs["neighbors"] if inputs["neighbors"] is not None else np.zeros((0, 3))
         targets = inputs["targets"] if inputs["targets"] is not None else np.zeros((0, 3))
         decision = decide(neighbours, targets, inputs["odom"], p)
-        stamp, frame = convert.stamp_from_ns(stamp_ns), self.frame("base_link")
+        frame = self.frame("base_link")
         chosen, tags = [], []
         if decision.s1 is not None:
             chosen.append(decision.s1)
@@ -97,14 +102,13 @@ class TargetTracker(RobotNode):
             chosen.append(decision.s2)
             tags.append(0.0)
         self.neighbors_pub.publish(
-            convert.points_pose_array(np.array(chosen).reshape(-1, 2), stamp, frame, z=np.array(tags))
+            cdr.points_pose_array(np.array(chosen).reshape(-1, 2), stamp_ns, frame, z=np.array(tags))
         )
         if decision.target_index is None:
-            self.target_pub.publish(convert.point_stamped(None, stamp, frame))
+            point = convert.point_values(None)
         else:
-            self.target_pub.publish(
-                convert.point_stamped(decision.target_position, stamp, frame, tag=targets[decision.target_index, 2])
-            )
+            point = convert.point_values(decision.target_position, targets[decision.target_index, 2])
+        self.target_pub.publish(cdr.point_stamped(stamp_ns, frame, *point))
 
 
 def main(args=None) -> int:

@@ -502,10 +502,14 @@ PLANAR_FLAT = np.array([6 * r + c for r in PLANAR for c in PLANAR])
 
 def planar_covariance_bytes(cov3) -> bytes:
     """The row-major 6x6 covariance (float64 bytes) holding a 3x3 (x, y, yaw) one (None: zeros)."""
+    if cov3 is None:
+        return _ZERO_COVARIANCE
     full = np.zeros(36)
-    if cov3 is not None:
-        full[PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
+    full[PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
     return full.tobytes()
+
+
+_ZERO_COVARIANCE = bytes(8 * 36)  # 36 float64 zeros
 
 
 def odometry(
@@ -549,6 +553,83 @@ def diagnostic_array(stamp_ns: int, statuses) -> bytes:
         for key, value in values:
             w.string(key)
             w.string(value)
+    return w.bytes()
+
+
+# ---------------------------------------------------------------------- the robot chain's messages as CDR
+# A chain output built as its serialised bytes (issue 9, docs/architecture.md §5 performance notes): the
+# in-process receivers get these bytes (ros.intra hands a raw subscription the bytes as they are) and read
+# them with ros.parse's ``*_cdr`` parsers; the recorder's DDS copy is the same bytes, written with no
+# encoding. Building the message objects, encoding them at the flush and reading their fields back cost
+# four Python passes over each pose; these are one numpy fill and one frombuffer. The same bytes as
+# ``encode_pose_array(convert.points_pose_array(...))`` (test_cdr).
+
+_POSE_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+#: convert.OCCLUDED_ORIENTATION's quaternion (x, y, z, w): a half-turn about x
+_POSE_OCCLUDED = (1.0, 0.0, 0.0, 0.0)
+
+
+def points_pose_array(points, stamp_ns: int, frame_id: str, z=None, occluded=None) -> bytes:
+    """geometry_msgs/PoseArray of (n, 2) points, as convert.points_pose_array: position.z the tag ``z``
+    (zeros if None), orientation the identity, or the occlusion half-turn where ``occluded``."""
+    points = np.asarray(points, float).reshape(-1, 2)
+    n = len(points)
+    rows = np.zeros(n, _POSE)
+    rows["p"][:, :2] = points
+    if z is not None:
+        tags = np.asarray(z, float).reshape(-1)
+        if len(tags) != n:
+            raise ValueError(f"points_pose_array: {len(tags)} tags for {n} points")
+        rows["p"][:, 2] = tags
+    rows["q"] = _POSE_IDENTITY
+    if occluded is not None:
+        flags = np.asarray(occluded, bool).reshape(-1)
+        if len(flags) != n:
+            raise ValueError(f"points_pose_array: {len(flags)} occlusion flags for {n} points")
+        rows["q"][flags] = _POSE_OCCLUDED
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.pack(_U32, n)
+    if n:
+        w.raw(rows.tobytes(), 8)
+    return w.bytes()
+
+
+def scan(stamp_ns: int, frame_id: str, fields, ranges, intensities) -> bytes:
+    """sensor_msgs/LaserScan of ``fields`` (angle_min, angle_max, angle_increment, time_increment,
+    scan_time, range_min, range_max) and float32 ranges and intensities, as encode_laser_scan of that
+    message (ir_scanner's ir/scan)."""
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.pack(_SCAN_FIELDS, *fields)
+    _float32s(w, ranges)
+    _float32s(w, intensities)
+    return w.bytes()
+
+
+def cloud(stamp_ns: int, frame_id: str, rows: np.ndarray, fields: tuple) -> bytes:
+    """sensor_msgs/PointCloud2 of one row of structured ``rows`` (their bytes as the points, little endian,
+    dense) described by ``fields`` (a tuple of PointField, serialised once: _point_fields), as
+    encode_point_cloud2 of that message (the camera's features: convert.features_cloud)."""
+    data = np.ascontiguousarray(rows).tobytes()
+    step = rows.dtype.itemsize
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.pack(_U32X2, 1, len(rows))
+    w.raw(_point_fields(fields), 4)
+    w.raw(b"\x00")  # is_bigendian
+    w.pack(_U32X2, step, step * len(rows))
+    _count(w, len(data))
+    w.raw(data)
+    w.raw(b"\x01")  # is_dense
+    return w.bytes()
+
+
+def point_stamped(stamp_ns: int, frame_id: str, x: float, y: float, z: float) -> bytes:
+    """geometry_msgs/PointStamped, as encode_point_stamped of that message."""
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.pack(_D3, float(x), float(y), float(z), align=8)
     return w.bytes()
 
 

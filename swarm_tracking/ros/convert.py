@@ -149,12 +149,7 @@ FEATURE_POINT_FIELDS = tuple(
 def features_cloud(features: np.ndarray, stamp: Time, frame_id: str) -> PointCloud2:
     """features: structured array with (at least) FEATURE_FIELDS; u, v in pixels about the
     principal point (right, down), radius in pixels, class_id the appearance class."""
-    if features.dtype == FEATURE_DTYPE:
-        rows = features  # already the cloud's layout (nodes.camera.features_of): its bytes as they are
-    else:
-        rows = np.zeros(len(features), FEATURE_DTYPE)
-        for name in FEATURE_FIELDS:
-            rows[name] = features[name]
+    rows = feature_rows(features)
     msg = PointCloud2()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
     msg.height, msg.width = 1, len(rows)
@@ -163,6 +158,16 @@ def features_cloud(features: np.ndarray, stamp: Time, frame_id: str) -> PointClo
     msg.row_step, msg.is_dense = FEATURE_DTYPE.itemsize * len(rows), True
     msg.data = rows.tobytes()
     return msg
+
+
+def feature_rows(features: np.ndarray) -> np.ndarray:
+    """The features in the cloud's layout (FEATURE_DTYPE): themselves when they have it (nodes.camera.features_of)."""
+    if features.dtype == FEATURE_DTYPE:
+        return features
+    rows = np.zeros(len(features), FEATURE_DTYPE)
+    for name in FEATURE_FIELDS:
+        rows[name] = features[name]
+    return rows
 
 
 def features_from_cloud(msg: PointCloud2) -> np.ndarray:
@@ -246,11 +251,16 @@ def point_stamped(xy, stamp: Time, frame_id: str, tag: float = 0.0) -> PointStam
     """A point in the robot frame; xy None -> the "nothing" point (0, 0, NO_POINT)."""
     msg = PointStamped()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
-    if xy is None:
-        msg.point = Point(x=0.0, y=0.0, z=NO_POINT)
-    else:
-        msg.point = Point(x=float(xy[0]), y=float(xy[1]), z=float(tag))
+    x, y, z = point_values(xy, tag)
+    msg.point = Point(x=x, y=y, z=z)
     return msg
+
+
+def point_values(xy, tag: float = 0.0) -> tuple[float, float, float]:
+    """(x, y, z) of point_stamped's point: xy and the tag, or the "nothing" point (0, 0, NO_POINT)."""
+    if xy is None:
+        return 0.0, 0.0, NO_POINT
+    return float(xy[0]), float(xy[1]), float(tag)
 
 
 def odometry(

@@ -36,9 +36,11 @@ publisher, so a copy cannot be told from its sender either. Hence this module, o
   plain rclpy publishers. A publisher with ``flush_first`` (base_driver's wheel command, the
   lockstep barrier's input) is written first in that burst.
 
-Messages are handed over as objects, shared by every in-process receiver: a receiver must not
-mutate a received message (our nodes' parsers only read; ir_scanner shares the input's header in
-its output, unchanged). Off with ``SWARM_INTRA_PROCESS=0`` (every message over DDS, as before).
+Messages are handed over as they were published, shared by every in-process receiver: an object
+to a subscription that takes objects, bytes (a chain output built by ros.cdr) to a raw one; the
+other kind is made once per publish (deserialised, or serialised by ros.cdr's encoder) for the
+receivers that need it. A receiver must not mutate a received message (our nodes' parsers only
+read). Off with ``SWARM_INTRA_PROCESS=0`` (every message over DDS, as before).
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ import weakref
 
 from rclpy.exceptions import InvalidHandle
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.subscription import Subscription
 
 from swarm_tracking.ros import cdr
@@ -67,19 +69,20 @@ def enabled(environ=os.environ) -> bool:
 class IntraSubscription:
     """An in-process subscriber: the rclpy Subscription (kept for DDS and for the graph) and its callback."""
 
-    __slots__ = ("node", "subscription", "callback", "executor", "delivered", "capable", "__weakref__")
+    __slots__ = ("node", "subscription", "callback", "executor", "delivered", "capable", "raw", "__weakref__")
 
     def __init__(self, node, subscription: Subscription):
         self.node, self.subscription = node, subscription
         self.callback = subscription.callback
         self.executor = None  # the executor that dispatches to it (None: not live, DDS only)
         self.delivered = 0  # messages handed over in-process
-        #: a message-only callback on a volatile subscription (a transient-local one needs DDS's history),
-        #: taking message objects (a raw one takes serialised messages from DDS)
+        #: a raw subscription takes serialised messages: in-process, the bytes of a publish of bytes (a
+        #: chain output built by ros.cdr), or an object's serialisation
+        self.raw = bool(subscription.raw)
+        #: a message-only callback on a volatile subscription (a transient-local one needs DDS's history)
         self.capable = (
             subscription._callback_type is Subscription.CallbackType.MessageOnly
             and subscription.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
-            and not subscription.raw
         )
 
 
@@ -131,15 +134,27 @@ class IntraPublisher:
         return self.matched
 
     def publish(self, msg) -> None:
-        """Publish a message object, or its serialised CDR (``bytes``: a record output built by ros.cdr;
-        an in-process receiver, if one ever subscribes, gets it deserialised)."""
+        """Publish a message object, or its serialised CDR (``bytes``: an output built by ros.cdr). An
+        in-process receiver gets what it takes: a raw subscription bytes (these, or the object's
+        serialisation), any other an object (this one, or these bytes deserialised), each made once
+        per publish and shared."""
         topic = self._topic
         if topic.intra:
             targets = topic.targets
-            if isinstance(msg, bytes):
-                msg = deserialize_message(msg, self.publisher.msg_type)
-            for sub in targets:
-                sub.executor._intra_queue.append((sub, msg))
+            if targets:
+                if isinstance(msg, bytes):
+                    data, obj = msg, None
+                else:
+                    data, obj = None, msg
+                for sub in targets:
+                    if sub.raw:
+                        if data is None:
+                            data = self._serialise(obj)
+                        sub.executor._intra_queue.append((sub, data))
+                    else:
+                        if obj is None:
+                            obj = deserialize_message(data, self.publisher.msg_type)
+                        sub.executor._intra_queue.append((sub, obj))
             self.intra_delivered += len(targets)
             if not self._latched and self.matched <= len(targets) and self._recount() <= len(targets):
                 self.dds_skipped += 1
@@ -151,6 +166,10 @@ class IntraPublisher:
         else:
             self._send(msg, False)
         self.dds_published += 1
+
+    def _serialise(self, msg) -> bytes:
+        """The CDR of a message object (ros.cdr's encoder of its type, else rclpy's)."""
+        return self._encode(msg) if self._encode is not None else serialize_message(msg)
 
     def _send(self, msg, intra_copy: bool) -> None:
         """Out on DDS: now, or (inside a spin of the executor that spins this node, not latched) at
@@ -264,7 +283,7 @@ class IntraBus:
             while True:
                 try:
                     with sub.subscription.handle:
-                        taken = sub.subscription.handle.take_message(sub.subscription.msg_type, False)
+                        taken = sub.subscription.handle.take_message(sub.subscription.msg_type, sub.raw)
                 except InvalidHandle:
                     break
                 if taken is None:

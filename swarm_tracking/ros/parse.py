@@ -5,12 +5,13 @@ shared by several nodes."""
 from __future__ import annotations
 
 import math
+import struct
 from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import CameraInfo
+from sensor_msgs.msg import CameraInfo, PointCloud2
 from std_msgs.msg import Header
 
 from swarm_tracking.ros import cdr, convert
@@ -130,11 +131,47 @@ def features(msg):
         rows = convert.features_from_cloud(msg)
     except ValueError as err:
         raise DropInput("malformed", str(err)) from None
+    return _finite_features(rows)
+
+
+def _finite_features(rows: np.ndarray) -> np.ndarray:
     finite = np.isfinite(rows.view("<f4").reshape(len(rows), len(convert.FEATURE_FIELDS)))
     if not finite.all():  # x, y too: observation and hybrid_servo use them
         name = convert.FEATURE_FIELDS[int(np.argmin(finite.all(axis=0)))]
         raise DropInput("not_finite", f"feature field {name} contains NaN or inf")
     return rows
+
+
+def features_cdr(data: bytes, view: memoryview, pos: int):
+    """features of a serialised PointCloud2: with the camera's own field table (convert.FEATURE_POINT_FIELDS,
+    compared as bytes) the points are read straight from the bytes; any other is deserialised and parsed."""
+    try:
+        height, pos = cdr.read_u32(view, pos)
+        width, pos = cdr.read_u32(view, pos)
+    except ValueError as err:
+        raise DropInput("malformed", f"features cloud: {err}") from None
+    table = _feature_fields_cdr()
+    if view[pos : pos + len(table)] != table:  # another layout: the plain parser's general path
+        return features(deserialize_message(data, PointCloud2))
+    try:
+        _, pos = cdr.read_u8(view, pos + len(table))  # is_bigendian: the plain parser ignores it too
+        point_step, pos = cdr.read_u32(view, pos)
+        _, pos = cdr.read_u32(view, pos)  # row_step
+        size, pos = cdr.read_u32(view, pos)
+        if pos + size > len(view):
+            raise ValueError("truncated sequence")
+    except ValueError as err:
+        raise DropInput("malformed", f"features cloud: {err}") from None
+    if point_step != convert.FEATURE_DTYPE.itemsize:
+        return features(deserialize_message(data, PointCloud2))
+    count = width * height
+    if size < count * point_step:
+        raise DropInput("malformed", f"features cloud holds {size} bytes, {count} points of {point_step} need more")
+    return _finite_features(np.frombuffer(view[pos : pos + size], convert.FEATURE_DTYPE, count).copy())
+
+
+def _feature_fields_cdr() -> bytes:
+    return cdr._point_fields(convert.FEATURE_POINT_FIELDS)
 
 
 def points(msg):
@@ -153,9 +190,66 @@ def flagged_points(msg):
     return values
 
 
+# ---------------------------------------------------------------------- chain outputs taken as CDR
+# The robot's own PoseArray, PointStamped and Odometry outputs are published as serialised bytes (ros.cdr's
+# chain section) and handed in-process as they are; these read what points, flagged_points, point and
+# odometry read from the objects, the same numbers (test_chain_speed compares each with its plain parser).
+
+#: one geometry_msgs/Pose on the wire: position (x, y, z), orientation (x, y, z, w), float64, no padding
+_POSE_ROW = np.dtype([("p", "<f8", 3), ("q", "<f8", 4)])
+
+
+def _poses_cdr(view: memoryview, pos: int) -> np.ndarray:
+    """The poses of a serialised PoseArray (``pos``: after its header), a read-only structured view."""
+    try:
+        n, pos = cdr.read_u32(view, pos)
+        if n:
+            pos += -pos % 8
+        end = pos + _POSE_ROW.itemsize * n
+        if end > len(view):
+            raise ValueError("truncated sequence")
+    except ValueError as err:
+        raise DropInput("malformed", f"pose array: {err}") from None
+    return np.frombuffer(view[pos:end], _POSE_ROW)
+
+
+def points_cdr(data: bytes, view: memoryview, pos: int):
+    """points of a serialised PoseArray."""
+    values = _poses_cdr(view, pos)["p"].copy()
+    if not np.all(np.isfinite(values)):
+        raise DropInput("not_finite", "pose array contains NaN or inf")
+    return values
+
+
+def flagged_points_cdr(data: bytes, view: memoryview, pos: int):
+    """flagged_points of a serialised PoseArray."""
+    rows = _poses_cdr(view, pos)
+    values = np.empty((len(rows), 4))
+    values[:, :3] = rows["p"]
+    values[:, 3] = rows["q"][:, 0] > 0.5
+    if not np.all(np.isfinite(values)):
+        raise DropInput("not_finite", "pose array contains NaN or inf")
+    return values
+
+
+_D3 = struct.Struct("<3d")
+
+
+def point_cdr(data: bytes, view: memoryview, pos: int):
+    """point of a serialised PointStamped."""
+    pos += -pos % 8
+    if pos + 24 > len(view):
+        raise DropInput("malformed", "point: truncated message")
+    return _point_values(_D3.unpack_from(view, pos))
+
+
 def point(msg):
     """(x, y, tag) of a PointStamped, or None for the "nothing" point."""
-    values = np.array([msg.point.x, msg.point.y, msg.point.z], float)
+    return _point_values((msg.point.x, msg.point.y, msg.point.z))
+
+
+def _point_values(xyz):
+    values = np.array(xyz, float)
     if not np.all(np.isfinite(values)):
         raise DropInput("not_finite", "point contains NaN or inf")
     return None if values[2] == convert.NO_POINT else values
@@ -171,6 +265,48 @@ def odometry(msg):
     if not np.all(np.isfinite(values)) or not np.all(np.isfinite([q.x, q.y, q.z, q.w])):
         raise DropInput("not_finite", "odometry contains NaN or inf")
     return values, convert.planar_covariance(msg.pose.covariance)
+
+
+class _Quaternion(NamedTuple):
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+#: nav_msgs/Odometry after child_frame_id, float64: pose (7), its covariance (36), twist (6), its covariance (36)
+_ODOMETRY_DOUBLES = 85
+
+
+def odometry_doubles_cdr(view: memoryview, pos: int) -> tuple[str, np.ndarray]:
+    """(child_frame_id, the 85 float64 after it: pose, pose covariance [7:43], twist, twist covariance
+    [49:85], a read-only view) of a serialised Odometry (``pos``: after its header)."""
+    try:
+        child, pos = cdr.read_string(view, pos)
+    except ValueError as err:
+        raise DropInput("malformed", f"odometry: {err}") from None
+    pos += -pos % 8
+    end = pos + 8 * _ODOMETRY_DOUBLES
+    if end > len(view):
+        raise DropInput("malformed", "odometry: truncated message")
+    return child, np.frombuffer(view[pos:end], "<f8")
+
+
+def odometry_values(doubles: np.ndarray) -> np.ndarray:
+    """odometry's first value (x, y, yaw, vx, vy, wz) from odometry_doubles_cdr's doubles, with its checks."""
+    x, y, _, qx, qy, qz, qw = doubles[:7].tolist()
+    vx, vy, _, _, _, wz = doubles[43:49].tolist()
+    yaw = convert.yaw_from_quaternion(_Quaternion(qx, qy, qz, qw))
+    # odometry's two np.isfinite checks on Python floats (the same test; numpy's cost ~10x more on 10 numbers)
+    if not all(map(math.isfinite, (x, y, yaw, vx, vy, wz, qx, qy, qz, qw))):
+        raise DropInput("not_finite", "odometry contains NaN or inf")
+    return np.array([x, y, yaw, vx, vy, wz])
+
+
+def odometry_cdr(data: bytes, view: memoryview, pos: int):
+    """odometry of a serialised Odometry."""
+    _, doubles = odometry_doubles_cdr(view, pos)
+    return odometry_values(doubles), convert.planar_covariance(doubles[7:43])
 
 
 def wheel_state(msg):

@@ -294,12 +294,13 @@ class RobotNode(Node):
         into ``join`` under ``key``. A publisher of the same process delivers in-process
         (ros.intra): ``parse`` gets the publisher's own object and must not change it.
 
-        ``raw_parse`` (an input from world_sim, which no node of the process publishes): the
-        subscription takes the serialised message (``raw``, no message object built; the graph
-        sees the same subscription) and ``raw_parse(data, body, pos)`` reads what ``parse`` would
-        return from the bytes (ros.parse's ``*_cdr``; ``body``: ros.cdr.body, ``pos``: after the
-        header). Several nodes of the process taking one topic raw share one take (the
-        executor's fan-out groups).
+        ``raw_parse``: the subscription takes the serialised message (``raw``, no message object
+        built; the graph sees the same subscription) and ``raw_parse(data, body, pos)`` reads what
+        ``parse`` would return from the bytes (ros.parse's ``*_cdr``; ``body``: ros.cdr.body,
+        ``pos``: after the header). For an input from world_sim, several nodes of the process
+        taking one topic raw share one take (the executor's fan-out groups). For a chain output
+        of the same process (published as ros.cdr bytes), ros.intra hands over those bytes as
+        they are; one published as an object is serialised once for the raw receivers.
 
         A message dropped for its content (NaN, size, encoding) still ends its tick in lockstep:
         the join gets None for it, so the node answers that tick with "no data" instead of
