@@ -238,3 +238,36 @@ def test_servo_status_without_objects():
     for stamp_ns in STAMPS:
         for args in cases:
             assert same(status_cdr(stamp_ns, *args), status_message(stamp_ns, *args))
+
+
+def test_diagnostic_array_of_any_strings_is_rclpys():
+    """cdr.diagnostic_array's inline padding and its kept strings (keys, names, hardware ids): rclpy's
+    bytes for strings of every length mod 4, non-ASCII text, several statuses, none and empty values."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    texts = ["", "a", "ab", "abc", "abcd", "grüße", "/robot_3/hybrid_servo", "nan", "-1.25e-07"]
+    rng = np.random.default_rng(4)
+    for stamp_ns in STAMPS:
+        for _ in range(12):
+            statuses = []
+            for _ in range(int(rng.integers(0, 4))):
+                pick = lambda: texts[int(rng.integers(len(texts)))]  # noqa: E731
+                level = bytes([int(rng.integers(0, 4))])
+                values = [(pick(), pick()) for _ in range(int(rng.integers(0, 6)))]
+                statuses.append((level, pick(), pick(), pick(), values))
+            msg = DiagnosticArray(
+                status=[
+                    DiagnosticStatus(
+                        level=level,
+                        name=name,
+                        message=message,
+                        hardware_id=hardware_id,
+                        values=[KeyValue(key=k, value=v) for k, v in values],
+                    )
+                    for level, name, message, hardware_id, values in statuses
+                ]
+            )
+            msg.header.stamp = convert.stamp_from_ns(stamp_ns)
+            ours = cdr.diagnostic_array(stamp_ns, statuses)
+            assert same(ours, msg)
+            assert ours == cdr.encode_diagnostic_array(msg)  # the object encoder (Writer.string per string)

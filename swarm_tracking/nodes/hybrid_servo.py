@@ -127,6 +127,8 @@ def ir_depth_of(target, feature_row, mount_x: float) -> float | None:
 
 
 def _fmt(value) -> str:
+    if type(value) is float:  # most of servo/status's values (speed: 18 a tick); the general path's result
+        return f"{value:.6g}" if math.isfinite(value) else "nan"
     if isinstance(value, (bool, np.bool_)):
         return "true" if value else "false"
     if isinstance(value, str):
@@ -174,7 +176,7 @@ def status_fields(
             switches=switches,
             desired_v_px=desired_v_px,
         )
-    pairs = [(key, _fmt(values.get(key, math.nan))) for key in STATUS_KEYS]
+    pairs = list(zip(STATUS_KEYS, map(_fmt, [values.get(key, math.nan) for key in STATUS_KEYS])))
     level = DiagnosticStatus.OK if values["mode"] in ("ibvs", "hybrid", "pbvs") else DiagnosticStatus.WARN
     return level, "hybrid_servo", values["mode"], hardware_id, pairs
 

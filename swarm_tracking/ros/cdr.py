@@ -540,20 +540,62 @@ def planar_tf(stamp_ns: int, parent: str, child: str, pose) -> bytes:
 
 
 def diagnostic_array(stamp_ns: int, statuses) -> bytes:
-    """diagnostic_msgs/DiagnosticArray of ``(level (bytes), name, message, hardware_id, [(key, value), ...])``."""
+    """diagnostic_msgs/DiagnosticArray of ``(level (bytes), name, message, hardware_id, [(key, value), ...])``.
+
+    Speed (issue 9: servo/status, 18 key/value strings a tick): one loop over the strings with the
+    padding counted inline, and each key's, name's and hardware_id's serialisation (length, text, NUL)
+    kept once (:func:`_cached_string`); the same bytes as Writer.string of each (test_cdr)."""
     w = Writer()
     w.header(stamp_ns, "")
-    _count(w, len(statuses))
+    parts, size = w.parts, w.size
+    size += -size % 4
+    parts.append(b"\x00" * (size - w.size))
+    parts.append(_U32.pack(len(statuses)))
+    size += 4
     for level, name, message, hardware_id, values in statuses:
-        w.raw(level)
-        w.string(name)
-        w.string(message)
-        w.string(hardware_id)
-        _count(w, len(values))
+        parts.append(level)
+        size += 1
+        for data in (_cached_string(name), _string(message), _cached_string(hardware_id)):
+            pad = -size % 4
+            if pad:
+                parts.append(_PADS[pad])
+            parts.append(data)
+            size += pad + len(data)
+        pad = -size % 4
+        if pad:
+            parts.append(_PADS[pad])
+        parts.append(_U32.pack(len(values)))
+        size += pad + 4
         for key, value in values:
-            w.string(key)
-            w.string(value)
-    return w.bytes()
+            for data in (_cached_string(key), _string(value)):
+                pad = -size % 4
+                if pad:
+                    parts.append(_PADS[pad])
+                parts.append(data)
+                size += pad + len(data)
+    return b"".join(parts)
+
+
+_PADS = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00")
+
+
+def _string(text: str) -> bytes:
+    """A CDR string (uint32 length with its NUL, the UTF-8 text, NUL), from a 4-aligned position."""
+    data = text.encode()
+    return _U32.pack(len(data) + 1) + data + b"\x00"
+
+
+#: _string of the keys, names and hardware ids diagnostic_array writes again and again (bounded)
+_STRINGS: dict[str, bytes] = {}
+
+
+def _cached_string(text: str) -> bytes:
+    data = _STRINGS.get(text)
+    if data is None:
+        data = _string(text)
+        if len(_STRINGS) < 1024:
+            _STRINGS[text] = data
+    return data
 
 
 # ---------------------------------------------------------------------- the robot chain's messages as CDR
