@@ -518,25 +518,51 @@ def odometry(
     """nav_msgs/Odometry of a planar state, as convert.odometry (3x3 covariances over x, y, yaw)."""
     x, y, yaw = (float(v) for v in xy_yaw)
     vx, vy, wz = (float(v) for v in twist_xyw)
-    w = Writer()
-    w.header(stamp_ns, frame_id)
-    w.string(child_frame_id)
-    w.pack(_D7, x, y, 0.0, *yaw_quaternion(yaw), align=8)
-    w.raw(planar_covariance_bytes(pose_cov3), 8)
-    w.pack(_D6, vx, vy, 0.0, 0.0, 0.0, wz, align=8)
-    w.raw(planar_covariance_bytes(twist_cov3), 8)
-    return w.bytes()
+    return b"".join(
+        (
+            HEADER,
+            _stamp(stamp_ns),
+            _after_stamp(frame_id, child_frame_id, 8),
+            _D7.pack(x, y, 0.0, *yaw_quaternion(yaw)),
+            planar_covariance_bytes(pose_cov3),
+            _D6.pack(vx, vy, 0.0, 0.0, 0.0, wz),
+            planar_covariance_bytes(twist_cov3),
+        )
+    )
 
 
 def planar_tf(stamp_ns: int, parent: str, child: str, pose) -> bytes:
     """tf2_msgs/TFMessage of one transform parent -> child of a planar pose (x, y, yaw), as
     ``TFMessage(transforms=[convert.planar_transform(...)])``."""
-    w = Writer()
-    _count(w, 1)
-    w.header(stamp_ns, parent)
-    w.string(child)
-    w.pack(_D7, float(pose[0]), float(pose[1]), 0.0, *yaw_quaternion(float(pose[2])), align=8)
-    return w.bytes()
+    transform = _D7.pack(float(pose[0]), float(pose[1]), 0.0, *yaw_quaternion(float(pose[2])))
+    return b"".join((HEADER, _ONE, _stamp(stamp_ns), _after_stamp(parent, child, 8, lead=4), transform))
+
+
+_ONE = _U32.pack(1)
+
+#: _after_stamp's results by (frame_id, child_frame_id, align, lead): a publisher's frames never change (bounded)
+_FRAMED: dict[tuple, bytes] = {}
+
+
+def _after_stamp(frame_id: str, child_frame_id: str | None, align: int, lead: int = 0) -> bytes:
+    """What follows a header's stamp up to the next field: frame_id (and child_frame_id) serialised,
+    padded so that a field aligned to ``align`` comes next; ``lead``: the bytes before the stamp
+    (after the encapsulation header). Kept per publisher's frames: the same bytes as Writer's
+    header and string (speed, issue 9: odom, the estimates, tf, the chain's PoseArrays and points,
+    ~10 a robot and tick)."""
+    key = (frame_id, child_frame_id, align, lead)
+    data = _FRAMED.get(key)
+    if data is None:
+        w = Writer()
+        w.parts, w.size = [], lead + _STAMP.size
+        w.string(frame_id)
+        if child_frame_id is not None:
+            w.string(child_frame_id)
+        w._align(align)
+        data = b"".join(w.parts)
+        if len(_FRAMED) < 1024:
+            _FRAMED[key] = data
+    return data
 
 
 def diagnostic_array(stamp_ns: int, statuses) -> bytes:
@@ -629,12 +655,11 @@ def points_pose_array(points, stamp_ns: int, frame_id: str, z=None, occluded=Non
         if len(flags) != n:
             raise ValueError(f"points_pose_array: {len(flags)} occlusion flags for {n} points")
         rows["q"][flags] = _POSE_OCCLUDED
-    w = Writer()
-    w.header(stamp_ns, frame_id)
-    w.pack(_U32, n)
-    if n:
-        w.raw(rows.tobytes(), 8)
-    return w.bytes()
+    head = _after_stamp(frame_id, None, 4)
+    if not n:
+        return b"".join((HEADER, _stamp(stamp_ns), head, _U32.pack(0)))
+    pad = -(_STAMP.size + len(head) + 4) % 8  # the poses are float64: 8-aligned after their count
+    return b"".join((HEADER, _stamp(stamp_ns), head, _U32.pack(n), b"\x00" * pad, rows.tobytes()))
 
 
 def scan(stamp_ns: int, frame_id: str, fields, ranges, intensities) -> bytes:
@@ -669,10 +694,7 @@ def cloud(stamp_ns: int, frame_id: str, rows: np.ndarray, fields: tuple) -> byte
 
 def point_stamped(stamp_ns: int, frame_id: str, x: float, y: float, z: float) -> bytes:
     """geometry_msgs/PointStamped, as encode_point_stamped of that message."""
-    w = Writer()
-    w.header(stamp_ns, frame_id)
-    w.pack(_D3, float(x), float(y), float(z), align=8)
-    return w.bytes()
+    return b"".join((HEADER, _stamp(stamp_ns), _after_stamp(frame_id, None, 8), _D3.pack(float(x), float(y), float(z))))
 
 
 def encoder_for(msg_type):
