@@ -502,10 +502,14 @@ PLANAR_FLAT = np.array([6 * r + c for r in PLANAR for c in PLANAR])
 
 def planar_covariance_bytes(cov3) -> bytes:
     """The row-major 6x6 covariance (float64 bytes) holding a 3x3 (x, y, yaw) one (None: zeros)."""
+    if cov3 is None:
+        return _ZERO_COVARIANCE
     full = np.zeros(36)
-    if cov3 is not None:
-        full[PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
+    full[PLANAR_FLAT] = np.asarray(cov3, float).reshape(9)
     return full.tobytes()
+
+
+_ZERO_COVARIANCE = bytes(8 * 36)  # 36 float64 zeros
 
 
 def odometry(
@@ -514,42 +518,183 @@ def odometry(
     """nav_msgs/Odometry of a planar state, as convert.odometry (3x3 covariances over x, y, yaw)."""
     x, y, yaw = (float(v) for v in xy_yaw)
     vx, vy, wz = (float(v) for v in twist_xyw)
-    w = Writer()
-    w.header(stamp_ns, frame_id)
-    w.string(child_frame_id)
-    w.pack(_D7, x, y, 0.0, *yaw_quaternion(yaw), align=8)
-    w.raw(planar_covariance_bytes(pose_cov3), 8)
-    w.pack(_D6, vx, vy, 0.0, 0.0, 0.0, wz, align=8)
-    w.raw(planar_covariance_bytes(twist_cov3), 8)
-    return w.bytes()
+    return b"".join(
+        (
+            HEADER,
+            _stamp(stamp_ns),
+            _after_stamp(frame_id, child_frame_id, 8),
+            _D7.pack(x, y, 0.0, *yaw_quaternion(yaw)),
+            planar_covariance_bytes(pose_cov3),
+            _D6.pack(vx, vy, 0.0, 0.0, 0.0, wz),
+            planar_covariance_bytes(twist_cov3),
+        )
+    )
 
 
 def planar_tf(stamp_ns: int, parent: str, child: str, pose) -> bytes:
     """tf2_msgs/TFMessage of one transform parent -> child of a planar pose (x, y, yaw), as
     ``TFMessage(transforms=[convert.planar_transform(...)])``."""
-    w = Writer()
-    _count(w, 1)
-    w.header(stamp_ns, parent)
-    w.string(child)
-    w.pack(_D7, float(pose[0]), float(pose[1]), 0.0, *yaw_quaternion(float(pose[2])), align=8)
-    return w.bytes()
+    transform = _D7.pack(float(pose[0]), float(pose[1]), 0.0, *yaw_quaternion(float(pose[2])))
+    return b"".join((HEADER, _ONE, _stamp(stamp_ns), _after_stamp(parent, child, 8, lead=4), transform))
+
+
+_ONE = _U32.pack(1)
+
+#: _after_stamp's results by (frame_id, child_frame_id, align, lead): a publisher's frames never change (bounded)
+_FRAMED: dict[tuple, bytes] = {}
+
+
+def _after_stamp(frame_id: str, child_frame_id: str | None, align: int, lead: int = 0) -> bytes:
+    """What follows a header's stamp up to the next field: frame_id (and child_frame_id) serialised,
+    padded so that a field aligned to ``align`` comes next; ``lead``: the bytes before the stamp
+    (after the encapsulation header). Kept per publisher's frames: the same bytes as Writer's
+    header and string (speed, issue 9: odom, the estimates, tf, the chain's PoseArrays and points,
+    ~10 a robot and tick)."""
+    key = (frame_id, child_frame_id, align, lead)
+    data = _FRAMED.get(key)
+    if data is None:
+        w = Writer()
+        w.parts, w.size = [], lead + _STAMP.size
+        w.string(frame_id)
+        if child_frame_id is not None:
+            w.string(child_frame_id)
+        w._align(align)
+        data = b"".join(w.parts)
+        if len(_FRAMED) < 1024:
+            _FRAMED[key] = data
+    return data
 
 
 def diagnostic_array(stamp_ns: int, statuses) -> bytes:
-    """diagnostic_msgs/DiagnosticArray of ``(level (bytes), name, message, hardware_id, [(key, value), ...])``."""
+    """diagnostic_msgs/DiagnosticArray of ``(level (bytes), name, message, hardware_id, [(key, value), ...])``.
+
+    Speed (issue 9: servo/status, 18 key/value strings a tick): one loop over the strings with the
+    padding counted inline, and each key's, name's and hardware_id's serialisation (length, text, NUL)
+    kept once (:func:`_cached_string`); the same bytes as Writer.string of each (test_cdr)."""
     w = Writer()
     w.header(stamp_ns, "")
-    _count(w, len(statuses))
+    parts, size = w.parts, w.size
+    size += -size % 4
+    parts.append(b"\x00" * (size - w.size))
+    parts.append(_U32.pack(len(statuses)))
+    size += 4
     for level, name, message, hardware_id, values in statuses:
-        w.raw(level)
-        w.string(name)
-        w.string(message)
-        w.string(hardware_id)
-        _count(w, len(values))
+        parts.append(level)
+        size += 1
+        for data in (_cached_string(name), _string(message), _cached_string(hardware_id)):
+            pad = -size % 4
+            if pad:
+                parts.append(_PADS[pad])
+            parts.append(data)
+            size += pad + len(data)
+        pad = -size % 4
+        if pad:
+            parts.append(_PADS[pad])
+        parts.append(_U32.pack(len(values)))
+        size += pad + 4
         for key, value in values:
-            w.string(key)
-            w.string(value)
+            for data in (_cached_string(key), _string(value)):
+                pad = -size % 4
+                if pad:
+                    parts.append(_PADS[pad])
+                parts.append(data)
+                size += pad + len(data)
+    return b"".join(parts)
+
+
+_PADS = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00")
+
+
+def _string(text: str) -> bytes:
+    """A CDR string (uint32 length with its NUL, the UTF-8 text, NUL), from a 4-aligned position."""
+    data = text.encode()
+    return _U32.pack(len(data) + 1) + data + b"\x00"
+
+
+#: _string of the keys, names and hardware ids diagnostic_array writes again and again (bounded)
+_STRINGS: dict[str, bytes] = {}
+
+
+def _cached_string(text: str) -> bytes:
+    data = _STRINGS.get(text)
+    if data is None:
+        data = _string(text)
+        if len(_STRINGS) < 1024:
+            _STRINGS[text] = data
+    return data
+
+
+# ---------------------------------------------------------------------- the robot chain's messages as CDR
+# A chain output built as its serialised bytes (issue 9, docs/architecture.md §5 performance notes): the
+# in-process receivers get these bytes (ros.intra hands a raw subscription the bytes as they are) and read
+# them with ros.parse's ``*_cdr`` parsers; the recorder's DDS copy is the same bytes, written with no
+# encoding. Building the message objects, encoding them at the flush and reading their fields back cost
+# four Python passes over each pose; these are one numpy fill and one frombuffer. The same bytes as
+# ``encode_pose_array(convert.points_pose_array(...))`` (test_cdr).
+
+_POSE_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+#: convert.OCCLUDED_ORIENTATION's quaternion (x, y, z, w): a half-turn about x
+_POSE_OCCLUDED = (1.0, 0.0, 0.0, 0.0)
+
+
+def points_pose_array(points, stamp_ns: int, frame_id: str, z=None, occluded=None) -> bytes:
+    """geometry_msgs/PoseArray of (n, 2) points, as convert.points_pose_array: position.z the tag ``z``
+    (zeros if None), orientation the identity, or the occlusion half-turn where ``occluded``."""
+    points = np.asarray(points, float).reshape(-1, 2)
+    n = len(points)
+    rows = np.zeros(n, _POSE)
+    rows["p"][:, :2] = points
+    if z is not None:
+        tags = np.asarray(z, float).reshape(-1)
+        if len(tags) != n:
+            raise ValueError(f"points_pose_array: {len(tags)} tags for {n} points")
+        rows["p"][:, 2] = tags
+    rows["q"] = _POSE_IDENTITY
+    if occluded is not None:
+        flags = np.asarray(occluded, bool).reshape(-1)
+        if len(flags) != n:
+            raise ValueError(f"points_pose_array: {len(flags)} occlusion flags for {n} points")
+        rows["q"][flags] = _POSE_OCCLUDED
+    head = _after_stamp(frame_id, None, 4)
+    if not n:
+        return b"".join((HEADER, _stamp(stamp_ns), head, _U32.pack(0)))
+    pad = -(_STAMP.size + len(head) + 4) % 8  # the poses are float64: 8-aligned after their count
+    return b"".join((HEADER, _stamp(stamp_ns), head, _U32.pack(n), b"\x00" * pad, rows.tobytes()))
+
+
+def scan(stamp_ns: int, frame_id: str, fields, ranges, intensities) -> bytes:
+    """sensor_msgs/LaserScan of ``fields`` (angle_min, angle_max, angle_increment, time_increment,
+    scan_time, range_min, range_max) and float32 ranges and intensities, as encode_laser_scan of that
+    message (ir_scanner's ir/scan)."""
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.pack(_SCAN_FIELDS, *fields)
+    _float32s(w, ranges)
+    _float32s(w, intensities)
     return w.bytes()
+
+
+def cloud(stamp_ns: int, frame_id: str, rows: np.ndarray, fields: tuple) -> bytes:
+    """sensor_msgs/PointCloud2 of one row of structured ``rows`` (their bytes as the points, little endian,
+    dense) described by ``fields`` (a tuple of PointField, serialised once: _point_fields), as
+    encode_point_cloud2 of that message (the camera's features: convert.features_cloud)."""
+    data = np.ascontiguousarray(rows).tobytes()
+    step = rows.dtype.itemsize
+    w = Writer()
+    w.header(stamp_ns, frame_id)
+    w.pack(_U32X2, 1, len(rows))
+    w.raw(_point_fields(fields), 4)
+    w.raw(b"\x00")  # is_bigendian
+    w.pack(_U32X2, step, step * len(rows))
+    _count(w, len(data))
+    w.raw(data)
+    w.raw(b"\x01")  # is_dense
+    return w.bytes()
+
+
+def point_stamped(stamp_ns: int, frame_id: str, x: float, y: float, z: float) -> bytes:
+    """geometry_msgs/PointStamped, as encode_point_stamped of that message."""
+    return b"".join((HEADER, _stamp(stamp_ns), _after_stamp(frame_id, None, 8), _D3.pack(float(x), float(y), float(z))))
 
 
 def encoder_for(msg_type):
