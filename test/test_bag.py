@@ -128,6 +128,84 @@ def test_writer_makes_a_rosbag2_mcap_bag(tmp_path):
     assert goals == [(k * 50_000_000, float(k)) for k in range(50)]
 
 
+def _mixed_messages() -> tuple[list, list]:
+    """Messages ``(channel, log time, CDR, publish time, sequence)`` for :func:`_write_mixed_bag`:
+    small and image-sized ones, log times out of order; the second list has a fourth channel,
+    added mid-run. Serialised once (rclpy leaves CDR padding bytes unset, so two serialisations
+    of one message may differ)."""
+    from sensor_msgs.msg import Image
+
+    image = Image()
+    image.height, image.width, image.encoding, image.step = 120, 160, "rgb8", 480
+    messages = []
+    for k in range(120):
+        t = k * 50_000_000 + (7_000_000 if k % 5 == 0 else 0) - (3_000_000 if k % 7 == 0 else 0)
+        image.header.stamp.sec, image.header.stamp.nanosec = divmod(t, 1_000_000_000)
+        image.data = bytes([k % 251]) * (57_600 if k % 3 == 0 else 9_000)
+        messages.append((1, t, serialize_message(_twist(k * 0.1)), t + 1, k))
+        messages.append((2, t + 2, serialize_message(_point(0, t % 1_000_000_000, x=float(k))), None, 0))
+        messages.append((3, t, serialize_message(image), t, k // 2))
+    late = [(4, 6_000_000_000 + k, serialize_message(_twist(-k)), None, k) for k in range(30)]
+    return messages, late
+
+
+def _write_mixed_bag(bag: Path, how: str, messages: tuple[list, list]) -> None:
+    """:func:`_mixed_messages` through BagWriter.write one by one (``plain``) or write_batch
+    (``batch``), in chunks of 64 kB so that several close inside a batch."""
+    first, late = messages
+    with BagWriter(bag, chunk_size=64 * 1024, flush_period=None) as writer:
+        assert writer.add_topic("/robot_0/cmd_vel", "geometry_msgs/msg/Twist", [DEFAULT_QOS]) == 1
+        assert writer.add_topic("/robot_0/interaction/goal", "geometry_msgs/msg/PointStamped", [DEFAULT_QOS]) == 2
+        assert writer.add_topic("/robot_0/camera/image_raw", "sensor_msgs/msg/Image", [DEFAULT_QOS]) == 3
+        if how == "plain":
+            for m in first[:150]:
+                writer.write(*m)
+        else:
+            for i in range(0, 150, 40):
+                writer.write_batch(first[i : min(i + 40, 150)])
+        assert writer.add_topic("/robot_1/cmd_vel", "geometry_msgs/msg/Twist", [DEFAULT_QOS]) == 4  # mid-chunk
+        second = first[150:] + late
+        if how == "plain":
+            for m in second:
+                writer.write(*m)
+        else:
+            writer.write_batch(second)
+            writer.write_batch([])
+
+
+def test_batch_writes_give_the_same_bag_byte_for_byte(tmp_path, monkeypatch):
+    """BagWriter.write_batch (the recorder's writer thread, issue 9) against write, message by
+    message: the same .mcap bytes and metadata.yaml, and the bag reads back the same with mcap's
+    seeking reader and with rosbags."""
+    import swarm_tracking.bag.writer as writer_module
+
+    bags, messages = {}, _mixed_messages()
+    for how in ("plain", "batch", "fallback"):
+        bags[how] = tmp_path / how / "mixed"
+        with monkeypatch.context() as patch:
+            if how == "fallback":
+                patch.setattr(writer_module._FastChunks, "of", classmethod(lambda cls, w: None))
+            _write_mixed_bag(bags[how], "plain" if how == "plain" else "batch", messages)
+    files = {how: (bag / "mixed_0.mcap").read_bytes() for how, bag in bags.items()}
+    meta = {how: (bag / "metadata.yaml").read_text() for how, bag in bags.items()}
+    assert files["batch"] == files["plain"] and files["fallback"] == files["plain"]
+    assert meta["batch"] == meta["plain"] and meta["fallback"] == meta["plain"]
+    with open(bags["batch"] / "mixed_0.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+        assert summary.statistics.chunk_count > 10 and summary.statistics.message_count == 390
+    assert _mcap_reader_counts(bags["batch"] / "mixed_0.mcap") == {
+        "/robot_0/cmd_vel": 120,
+        "/robot_0/interaction/goal": 120,
+        "/robot_0/camera/image_raw": 120,
+        "/robot_1/cmd_vel": 30,
+    }
+    plain, batch = _anyreader_messages(bags["plain"]), _anyreader_messages(bags["batch"])
+    assert len(batch) == 390
+    assert [(t, ts) for t, ts, _ in batch] == [(t, ts) for t, ts, _ in plain]
+    goals = [m.point.x for t, _, m in batch if t.endswith("goal")]
+    assert goals == [float(k) for k in range(120)]
+
+
 def test_message_definitions_cover_every_table_type():
     for typ in {**WORLD_TOPICS, **ROBOT_TOPICS}.values():
         text = message_definition(typ)

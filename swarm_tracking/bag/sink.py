@@ -33,9 +33,7 @@ class BagSink(threading.Thread):
                 continue
             try:
                 if type(item) is list:
-                    write = self.writer.write
-                    for message in item:
-                        write(*message)
+                    self.writer.write_batch(item)
                 elif callable(item):
                     item()
                 else:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import time
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
@@ -29,6 +30,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from swarm_tracking.bag import _zstd  # noqa: F401
@@ -161,6 +164,53 @@ def existing_bag_files(path: Path) -> list[str]:
     return sorted(p.name for p in path.iterdir() if p.suffix == ".mcap" or p.name == "metadata.yaml")
 
 
+class _PackedIndex(MessageIndex):
+    """A chunk's MessageIndex record written in two writes (``MessageIndex.write``: two
+    ``struct.pack`` and two writes a message): the same bytes."""
+
+    def write(self, stream) -> None:
+        records = self.records
+        size = 16 * len(records)
+        stream.write(_INDEX_HEADER.pack(_INDEX_OPCODE, 6 + size, self.channel_id, size))
+        stream.write(struct.pack(f"<{2 * len(records)}Q", *[v for record in records for v in record]))
+
+
+_INDEX_HEADER = struct.Struct("<BQHI")
+_INDEX_OPCODE = int(Opcode.MESSAGE_INDEX)
+
+#: a Message record's opcode, length, channel id, sequence, log and publish time (MCAP spec)
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+_MESSAGE_OPCODE = int(Opcode.MESSAGE)
+
+
+class _FastChunks:
+    """The private state of an ``mcap.writer.Writer`` (mcap 1.6) that
+    :meth:`BagWriter.write_batch` writes messages into, or None from :meth:`of` when the writer
+    has not got it (no chunking, another mcap version)."""
+
+    __slots__ = ("builder", "chunk_size", "finalize", "stats")
+
+    @classmethod
+    def of(cls, writer: Writer) -> _FastChunks | None:
+        builder = getattr(writer, "_Writer__chunk_builder", None)
+        stats = getattr(writer, "_Writer__statistics", None)
+        chunk_size = getattr(writer, "_Writer__chunk_size", None)
+        finalize = getattr(writer, "_Writer__finalize_chunk", None)
+        record_writer = getattr(builder, "record_writer", None)
+        if (
+            builder is None
+            or stats is None
+            or not isinstance(chunk_size, int)
+            or finalize is None
+            or not hasattr(record_writer, "_buffer")
+            or not isinstance(getattr(builder, "message_indices", None), dict)
+        ):
+            return None
+        fast = cls()
+        fast.builder, fast.stats, fast.chunk_size, fast.finalize = builder, stats, chunk_size, finalize
+        return fast
+
+
 class BagWriter:
     """Write a rosbag2 MCAP bag directory.
 
@@ -252,6 +302,75 @@ class BagWriter:
         self.counts[channel_id] += 1
         self.start_ns = log_time if self.start_ns is None else min(self.start_ns, log_time)
         self.end_ns = log_time if self.end_ns is None else max(self.end_ns, log_time)
+        if self.flush_period is not None and time.monotonic() - self._last_flush >= self.flush_period:
+            self.flush()
+
+    def write_batch(self, messages: Iterable[tuple]) -> None:
+        """Write messages ``(channel_id, log_time, data, publish_time, sequence)`` in order: the
+        same file, byte for byte, as :meth:`write` of each (test_bag_fast_writer), at a fraction
+        of the Python per message (issue 9; ``bench/bench_recorder.py``).
+
+        ``mcap.Writer.add_message`` builds a Message dataclass and writes a record in eight
+        small writes, six ``struct.pack`` and two seeks; here a message is one ``struct.pack``
+        of its 31-byte record header and two writes into the chunk in progress, with the
+        writer's statistics and the chunk's message index kept as ``add_message`` keeps them.
+        That reaches into ``mcap.Writer``'s private state (mcap 1.6): when it is not there (an
+        unchunked writer, another mcap), every message goes through :meth:`write`. The
+        ``flush_period`` is checked once a batch (a batch is one recorder wake's messages,
+        written in well under a ms), not once a message."""
+        fast = _FastChunks.of(self._writer)
+        if fast is None:
+            for message in messages:
+                self.write(*message)
+            return
+        counts = self.counts
+        start, end = self.start_ns, self.end_ns
+        stats, builder = fast.stats, fast.builder
+        channel_counts, indices = stats.channel_message_counts, builder.message_indices
+        chunk_size, finalize = fast.chunk_size, fast.finalize
+        pack = _MESSAGE_HEADER.pack
+        opcode = _MESSAGE_OPCODE
+        buffer = builder.record_writer._buffer
+        offset = buffer.tell()
+        for channel_id, log_time, data, publish_time, sequence in messages:
+            log_time = int(log_time)
+            publish_time = log_time if publish_time is None else int(publish_time)
+            record = pack(opcode, 22 + len(data), channel_id, sequence, log_time, publish_time)
+            # mcap.Writer.add_message's statistics
+            if stats.message_count == 0:
+                stats.message_start_time = log_time
+            elif log_time < stats.message_start_time:
+                stats.message_start_time = log_time
+            if log_time > stats.message_end_time:
+                stats.message_end_time = log_time
+            channel_counts[channel_id] += 1
+            stats.message_count += 1
+            # ChunkBuilder.add_message's
+            if builder.num_messages == 0:
+                builder.message_start_time = log_time
+            elif log_time < builder.message_start_time:
+                builder.message_start_time = log_time
+            if log_time > builder.message_end_time:
+                builder.message_end_time = log_time
+            index = indices.get(channel_id)
+            if index is None:
+                index = indices[channel_id] = _PackedIndex(channel_id=channel_id, records=[])
+            index.records.append((log_time, offset))
+            builder.num_messages += 1
+            buffer.write(record)
+            buffer.write(data)
+            offset += 31 + len(data)
+            # BagWriter.write's
+            counts[channel_id] += 1
+            if start is None or log_time < start:
+                start = log_time
+            if end is None or log_time > end:
+                end = log_time
+            if offset > chunk_size:  # Writer.__maybe_finalize_chunk
+                finalize()
+                buffer = builder.record_writer._buffer  # reset() gave the builder a new one
+                offset = buffer.tell()
+        self.start_ns, self.end_ns = start, end
         if self.flush_period is not None and time.monotonic() - self._last_flush >= self.flush_period:
             self.flush()
 
