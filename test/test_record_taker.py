@@ -136,6 +136,42 @@ def test_a_wake_takes_a_burst_in_one_go(node):
     taker.close()
 
 
+def test_the_executor_leaves_the_recorders_subscriptions_to_the_taker(node):
+    """A subscription marked ``taken_elsewhere`` (the recorder's: Recorder.subscribe) is not in
+    the node's executor's wait set (ros.runtime.LeanExecutor), which the recorder spins once a
+    second for its services: it took one queued message of each of them (~600 at 30 robots)
+    through its own path. The taker takes them all; a plain subscription of the node still
+    goes through the executor."""
+    from swarm_tracking.ros.runtime import LeanExecutor
+
+    taken: list[bytes] = []
+    via_executor: list[bytes] = []
+    recorded = node.create_subscription(String, "/taker/recorded", taken.append, QOS, raw=True)
+    recorded.taken_elsewhere = True
+    node.create_subscription(String, "/taker/plain", via_executor.append, QOS, raw=True)
+    pub_recorded = node.create_publisher(String, "/taker/recorded", QOS)
+    pub_plain = node.create_publisher(String, "/taker/plain", QOS)
+    executor = LeanExecutor(context=node.context, intra_process=False)
+    executor.add_node(node)
+    taker = RawTaker(node.context)
+    taker.set_subscriptions([recorded])
+    wait_matched([pub_recorded, pub_plain])
+    for i in range(5):
+        pub_recorded.publish(String(data=f"r{i}"))
+        pub_plain.publish(String(data=f"p{i}"))
+    deadline = time.monotonic() + 10.0
+    while len(via_executor) < 5:
+        assert time.monotonic() < deadline, f"the executor took {len(via_executor)} of 5"
+        executor.spin_once(timeout_sec=0.05)
+    for _ in range(5):
+        executor.spin_once(timeout_sec=0.01)
+    assert taken == []  # the executor never took the recorder's
+    take_until(taker, 5, taken)
+    assert [deserialize_message(d, String).data for d in taken] == [f"r{i}" for i in range(5)]
+    taker.close()
+    executor.shutdown()
+
+
 def test_batched_queue_items_make_a_bag_mcap_and_rosbags_read(tmp_path: Path):
     from rosbags.highlevel import AnyReader
 

@@ -211,6 +211,7 @@ class Recorder:
         self.clock_only = self.node.create_subscription(
             Clock, "/clock", on_clock, qos, raw=True, event_callbacks=NO_EVENTS
         )
+        self.clock_only.taken_elsewhere = True  # RawTaker's, not the executor's
         self._update_taker()
 
     def subscribe(self, topic: str, graph_types: list[str]) -> None:
@@ -244,9 +245,12 @@ class Recorder:
             durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
         )
         callback = self._callback(topic, typename, channel)
-        self.subscriptions[topic] = self.node.create_subscription(
-            cls, topic, callback, qos, raw=True, event_callbacks=NO_EVENTS
-        )
+        sub = self.node.create_subscription(cls, topic, callback, qos, raw=True, event_callbacks=NO_EVENTS)
+        # taken by RawTaker only: the executor (spun once a SERVICE_PERIOD for the node's services)
+        # waited on every one of them too, and took one message of each (~600 at 30 robots) through
+        # its own, costlier path: 11.8 % of the recorder's CPU at 30 robots (py-spy)
+        sub.taken_elsewhere = True
+        self.subscriptions[topic] = sub
         self.types[topic] = typename
         self._update_taker()
 

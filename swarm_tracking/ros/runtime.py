@@ -225,7 +225,9 @@ class LeanExecutor(SingleThreadedExecutor):
             return kept
 
         self._timers = entered([t for n in nodes for t in n.timers])
-        self._subs = entered([s for n in nodes for s in n.subscriptions])
+        # a subscription marked taken_elsewhere (the recorder's raw ones: bag.recorder.RawTaker
+        # takes them) is not this executor's to wait on
+        self._subs = entered([s for n in nodes for s in n.subscriptions if not getattr(s, "taken_elsewhere", False)])
         self._guards = entered([g for n in nodes for g in n.guards])
         self._clients = entered([c for n in nodes for c in n.clients])
         self._services = entered([v for n in nodes for v in n.services])
