@@ -12,7 +12,8 @@ The two bags are checked to be the same, byte for byte. The messages are those o
 wakes of ``--wake`` messages, or by default a synthetic tick of ``--robots`` robots: every topic of
 the topic table with the size it has in a 30-robot run (bench_scale), one /clock, and one image
 in ten (``--images every:10``, the default), each message a valid stamp and pseudo-random bytes.
-zstd chunks of 1 MB as the recorder writes them; ``--compression none`` shows the Python alone.
+zstd chunks of 1 MB as the recorder writes them (``--zstd-level``, default the bags' 1: bag/_zstd.py);
+``--compression none`` shows the Python alone.
 
     python bench/bench_recorder.py [--robots 30] [--ticks 200] [--repeat 3] [--bag PATH]
 
@@ -37,7 +38,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import mcap.writer  # noqa: E402
+
 import swarm_tracking.bag  # noqa: E402,F401  (zstd for mcap)
+from swarm_tracking.bag import _zstd  # noqa: E402
 from swarm_tracking.bag.writer import BagWriter  # noqa: E402
 
 #: per robot and tick: (topic below /robot_i/, type, CDR bytes), as measured in a 30-robot bag
@@ -156,7 +160,11 @@ def main() -> int:
     parser.add_argument("--wake", type=int, default=600, help="messages a wake with --bag (default 600)")
     parser.add_argument("--repeat", type=int, default=3, help="interleaved plain/batch pairs (default 3)")
     parser.add_argument("--compression", default="zstd", choices=("zstd", "none"))
+    parser.add_argument(
+        "--zstd-level", type=int, default=_zstd.WRITE_LEVEL, help=f"zstd level (default {_zstd.WRITE_LEVEL}: the bags')"
+    )
     options = parser.parse_args()
+    mcap.writer.zstandard.level = options.zstd_level
     if options.bag is not None:
         topics, wakes, ticks = from_bag(options.bag, options.wake)
         source = str(options.bag)
@@ -178,7 +186,8 @@ def main() -> int:
     same = len(digests["plain"] | digests["batch"]) == 1
     best = {how: min(v) for how, v in cpu.items()}
     rate = messages / ticks
-    print(f"{source}: {len(topics)} topics, {ticks} ticks, {rate:.0f} messages a tick, {options.compression}")
+    level = f" level {options.zstd_level}" if options.compression == "zstd" else ""
+    print(f"{source}: {len(topics)} topics, {ticks} ticks, {rate:.0f} messages a tick, {options.compression}{level}")
     print(f"{'path':>6}  {'ms per tick (min)':>17}  {'max':>6}  {'us per message':>14}")
     for how in ("plain", "batch"):
         print(
@@ -189,6 +198,7 @@ def main() -> int:
     out = {
         "source": source,
         "compression": options.compression,
+        "zstd_level": options.zstd_level,
         "messages_per_tick": round(messages / ticks, 1),
         "plain_ms_per_tick": round(1e3 * best["plain"] / ticks, 3),
         "batch_ms_per_tick": round(1e3 * best["batch"] / ticks, 3),

@@ -5,7 +5,8 @@ is not among our dependencies, while ``backports.zstd`` (the standard library's 
 from Python 3.14; a dependency of ``rosbags``) is. When ``zstandard`` is missing, this module gives
 ``mcap.writer`` and ``mcap.stream_reader`` a two-function stand-in built on it; the bytes are plain
 zstd frames either way, so any MCAP reader opens the files. Readers that do not import
-``swarm_tracking.bag`` need ``zstandard`` installed to read zstd chunks.
+``swarm_tracking.bag`` need ``zstandard`` installed to read zstd chunks. Either way the writer
+compresses at :data:`WRITE_LEVEL`.
 """
 
 from __future__ import annotations
@@ -26,6 +27,16 @@ except ImportError:  # pragma: no cover
     from backports import zstd as _zstd
 
 
+#: the zstd level of the chunks our bags are written with: 1, the level of mcap C++'s
+#: ``CompressionLevel::Default`` (``ZStdCompressionLevel``), which rosbag2's mcap plugin writes
+#: with, where python-mcap calls ``zstandard.compress(chunk)`` at zstandard's default 3. On the
+#: chunks of a 30-robot run (bench_scale, 200 ticks, 87 MB) level 3 cost 1.60 ms of CPU per tick
+#: and level 1 0.56 ms (a third of the recorder's writer thread after write_batch), for a bag
+#: 12 % larger (ratio 2.89 -> 2.57). The same messages in the same chunks; only the compressed
+#: bytes differ, and every zstd reader opens them.
+WRITE_LEVEL = 1
+
+
 class ZstdShim:
     """The subset of the ``zstandard`` module API that ``mcap`` calls."""
 
@@ -38,9 +49,21 @@ class ZstdShim:
         return _zstd.decompress(data)
 
 
+class LevelledCompress:
+    """``mcap.writer``'s ``zstandard``: ``compress(data)`` at :data:`WRITE_LEVEL` (``codec``: the
+    ``zstandard`` module or :class:`ZstdShim`)."""
+
+    def __init__(self, codec, level: int = WRITE_LEVEL):
+        self.codec, self.level = codec, int(level)
+
+    def compress(self, data: bytes) -> bytes:
+        return self.codec.compress(data, self.level)
+
+
 def install() -> None:
-    if getattr(mcap.writer, "zstandard", None) is None:
-        mcap.writer.zstandard = ZstdShim
+    codec = getattr(mcap.writer, "zstandard", None)
+    if not isinstance(codec, LevelledCompress):
+        mcap.writer.zstandard = LevelledCompress(ZstdShim if codec is None else codec)
     if getattr(mcap.stream_reader, "zstandard", None) is None:
         mcap.stream_reader.zstandard = ZstdShim
 
