@@ -136,6 +136,38 @@ def test_a_wake_takes_a_burst_in_one_go(node):
     taker.close()
 
 
+def test_a_poll_takes_every_queued_message_of_every_subscription_in_order(node):
+    """RawTaker.poll (the recorder after a batch sleep): no wait; every queued message of every
+    subscription, the first subscription's first, then the others in order, each in publish
+    order; 0 when nothing is queued."""
+    order: list[tuple[str, str]] = []
+    subs = [
+        node.create_subscription(String, f"/taker/poll{k}", lambda d, k=k: order.append((k, d)), QOS, raw=True)
+        for k in ("a", "b", "c")
+    ]
+    pubs = {k: node.create_publisher(String, f"/taker/poll{k}", QOS) for k in ("a", "b", "c")}
+    taker = RawTaker(node.context)
+    taker.set_subscriptions(subs)
+    wait_matched(list(pubs.values()))
+    assert taker.poll() == 0
+    for i in range(4):
+        for k in ("c", "b", "a"):
+            pubs[k].publish(String(data=f"{k}{i}"))
+    time.sleep(1.0)
+    taken = taker.poll()
+    while len(order) < 12:  # a loaded machine may deliver late: poll again
+        taken += taker.poll()
+        time.sleep(0.05)
+    assert taken == 12
+    got = [(k, deserialize_message(d, String).data) for k, d in order]
+    for k in ("a", "b", "c"):
+        assert [v for kk, v in got if kk == k] == [f"{k}{i}" for i in range(4)]
+    if len({k for k, _ in got[:4]}) == 1:  # all delivered before the first poll: a's, then b's, then c's
+        assert [k for k, _ in got] == ["a"] * 4 + ["b"] * 4 + ["c"] * 4
+    assert taker.poll() == 0
+    taker.close()
+
+
 def test_the_executor_leaves_the_recorders_subscriptions_to_the_taker(node):
     """A subscription marked ``taken_elsewhere`` (the recorder's: Recorder.subscribe) is not in
     the node's executor's wait set (ros.runtime.LeanExecutor), which the recorder spins once a

@@ -98,6 +98,19 @@ class RawTaker:
         if stack is not None:
             stack.close()
 
+    def poll(self) -> int:
+        """Take every message queued on every subscription, in order (the first, /clock, first),
+        with no wait; returns how many were taken. After the recorder slept a tick nearly every
+        subscription has a message, and a wait over all of them (~600 at 30 robots: rcl and
+        rmw_wait attach and detach each one) only said so."""
+        taken = 0
+        for handle, _, msg_type, callback in self._entries:
+            take = handle.take_message
+            while (got := take(msg_type, True)) is not None:
+                callback(got[0])
+                taken += 1
+        return taken
+
     def take(self, timeout_sec: float) -> int:
         """Wait up to ``timeout_sec`` for a message, then take every message queued on each
         ready subscription; returns how many were taken."""
@@ -353,15 +366,18 @@ class Recorder:
             self.sink.queue.put(self._batch.copy())
             self._batch.clear()
 
-    def spin_once(self, timeout_sec: float) -> int:
-        """One wait on the recorded topics (:class:`RawTaker`), and, every ``SERVICE_PERIOD``,
-        one non-blocking spin of the node's executor (services, the time source); returns how
-        many recorded messages were taken."""
+    def spin_once(self, timeout_sec: float, poll: bool = False) -> int:
+        """One wait on the recorded topics (:class:`RawTaker`; with ``poll``, a pass that takes
+        from every one first, and the wait only if it found nothing), and, every
+        ``SERVICE_PERIOD``, one non-blocking spin of the node's executor (services, the time
+        source); returns how many recorded messages were taken."""
         now = time.monotonic()
         if now >= self._next_service:
             self._next_service = now + SERVICE_PERIOD
             self.executor.spin_once(timeout_sec=0.0)
-        taken = self.taker.take(timeout_sec)
+        taken = self.taker.poll() if poll else 0
+        if not taken:
+            taken = self.taker.take(timeout_sec)
         self.wakes += taken > 0
         self.flush_batch()
         return taken
@@ -390,15 +406,18 @@ class Recorder:
         batch = self.options.batch_period
         batch_ticks = self.options.batch_ticks
         mark_wall, mark_ticks, tick_wall = time.monotonic(), 0, 0.0
+        poll = False  # after a batch sleep: take from every subscription without a wait first
         while not stop.is_set() and rclpy.ok(context=self.node.context):
             before = time.monotonic()
-            self.spin_once(0.05)
+            taken = self.spin_once(0.05, poll=poll)
             now = time.monotonic()
             if now - mark_wall >= 1.0:
                 ticks = self.clock_count - mark_ticks
                 tick_wall = (now - mark_wall) / ticks if ticks > 0 else tick_wall
                 mark_wall, mark_ticks = now, self.clock_count
-            if batch > 0 and now - before > BLOCKED_S and self.ready:
+            # sleep when the wait blocked (caught up) or a poll took the whole queue
+            poll = batch > 0 and self.ready and (now - before > BLOCKED_S or (poll and taken > 0))
+            if poll:
                 time.sleep(min(BATCH_MAX_S, max(batch, batch_ticks * tick_wall)))
             if now >= next_poll:
                 cpu = time.process_time()
