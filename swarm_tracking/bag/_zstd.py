@@ -27,14 +27,14 @@ except ImportError:  # pragma: no cover
     from backports import zstd as _zstd
 
 
-#: the zstd level of the chunks our bags are written with: 1, the level of mcap C++'s
-#: ``CompressionLevel::Default`` (``ZStdCompressionLevel``), which rosbag2's mcap plugin writes
-#: with, where python-mcap calls ``zstandard.compress(chunk)`` at zstandard's default 3. On the
-#: chunks of a 30-robot run (bench_scale, 200 ticks, 87 MB) level 3 cost 1.60 ms of CPU per tick
-#: and level 1 0.56 ms (a third of the recorder's writer thread after write_batch), for a bag
-#: 12 % larger (ratio 2.89 -> 2.57). The same messages in the same chunks; only the compressed
-#: bytes differ, and every zstd reader opens them.
-WRITE_LEVEL = 1
+#: the zstd level of the chunks our bags are written with: 3, python-mcap's (it calls
+#: ``zstandard.compress(chunk)`` at zstandard's default 3). Level 1 (mcap C++'s
+#: ``CompressionLevel::Default``, which rosbag2's mcap plugin writes with) costs less: on the chunks
+#: of a 30-robot run (bench_scale, 200 ticks, 87 MB) 0.56 ms of CPU per tick against 1.60, under 1 %
+#: of that tick's CPU; but the bag is 12 % larger (ratio 2.89 -> 2.57), and the main job's 60 s,
+#: 7-robot bag grew to 51.1 MB, past test_swarm_launch_e2e's 50 MB. Users keep bags, so 3 stays.
+#: ``bench/bench_recorder.py --zstd-level`` compares them.
+WRITE_LEVEL = 3
 
 
 class ZstdShim:
