@@ -78,26 +78,13 @@ class IrScanner(RobotNode):
         self.scan_pub.publish(scan_message(msg, updated, gradient))
 
 
-def scan_fields(msg) -> tuple:
-    """The LaserScan's fields between header and ranges, as ros.cdr.scan takes them."""
-    return (
-        msg.angle_min,
-        msg.angle_max,
-        msg.angle_increment,
-        msg.time_increment,
-        msg.scan_time,
-        msg.range_min,
-        msg.range_max,
-    )
-
-
 def scan_message(msg, updated, gradient) -> bytes:
     """ir/scan: the input sweep's header and fields with the updated ranges (no return: +inf) and
     |gradient| as intensities, serialised as it is built (ros.cdr: the in-process readers parse these
     bytes with parse.sweep_ranges_cdr, the recorder gets them)."""
     ranges = np.where(updated.valid, updated.distances, np.inf).astype(np.float32)
     stamp_ns = convert.ns_from_stamp(msg.header.stamp)
-    return cdr.scan(stamp_ns, msg.header.frame_id, scan_fields(msg), ranges, np.abs(gradient).astype(np.float32))
+    return cdr.scan(stamp_ns, msg.header.frame_id, cdr.scan_fields(msg), ranges, np.abs(gradient).astype(np.float32))
 
 
 def main(args=None) -> int:

@@ -432,12 +432,9 @@ def _float32s(w: Writer, values) -> None:
         w.raw(data.tobytes(), 4)
 
 
-def encode_laser_scan(msg) -> bytes:
-    """sensor_msgs/LaserScan."""
-    w = Writer()
-    _header_of(w, msg.header)
-    w.pack(
-        _SCAN_FIELDS,
+def scan_fields(msg) -> tuple:
+    """A LaserScan's fields between header and ranges, in their order (:func:`scan` takes them)."""
+    return (
         msg.angle_min,
         msg.angle_max,
         msg.angle_increment,
@@ -446,6 +443,13 @@ def encode_laser_scan(msg) -> bytes:
         msg.range_min,
         msg.range_max,
     )
+
+
+def encode_laser_scan(msg) -> bytes:
+    """sensor_msgs/LaserScan."""
+    w = Writer()
+    _header_of(w, msg.header)
+    w.pack(_SCAN_FIELDS, *scan_fields(msg))
     _float32s(w, msg.ranges)
     _float32s(w, msg.intensities)
     return w.bytes()
