@@ -2,7 +2,8 @@
 
 Runs ``swarm_launch --record`` on the default scenario (7 robots unless ``--robots``), and
 measures, over the ticking part of the run only (from the first /clock message, received by a
-node of this process, to the end; the startup's imports and discovery are not counted):
+node of this process, to the end; the startup's imports and discovery are not counted, nor the
+ticks before that message, which its reader can miss while it matches):
 
 - RTF: simulated seconds over wall seconds (world_sim's summary);
 - CPU ms per tick of each robot's chain: the CPU of every robot process (all threads, /proc)
@@ -76,11 +77,14 @@ def run(
     argv += ["--startup-timeout", str(startup_timeout), *(extra or [])]  # a loaded machine connects slowly
     rclpy.init()
     node = rclpy.create_node("bench_speed")
+    # the simulated time of the first /clock this process received: its reader can match world_sim's
+    # writer after the run has begun (a fast start-up: 1.8 s, 36 ticks, seen), and the CPU sampled
+    # then leaves those ticks out, so they are not counted either
     first_tick: list[float] = []
     node.create_subscription(
         Clock,
         "/clock",
-        lambda _msg: first_tick.append(time.monotonic()) if not first_tick else None,
+        lambda msg: first_tick.append(msg.clock.sec + msg.clock.nanosec * 1e-9) if not first_tick else None,
         QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
     )
     executor = make_executor()
@@ -106,7 +110,11 @@ def run(
         raise SystemExit(f"swarm_launch exited {proc.returncode}; see {out / 'launch.log'}")
     record = json.loads((bag / "launch.json").read_text())
     summary = json.loads((bag / "summary.json").read_text())
-    ticks = summary["ticks"]
+    # the ticks the CPU samples span: from the tick of the first /clock seen to the end
+    all_ticks = summary["ticks"]
+    ticks = all_ticks
+    if first_tick and all_ticks:
+        ticks -= int(round(first_tick[0] / (summary["sim_time"] / all_ticks)))
 
     def run_cpu(role: str) -> float:
         children = [c for c in record["children"] if c["role"] == role]
@@ -119,16 +127,18 @@ def run(
     # world_sim's CPU: launch.json's (sampled by the launcher while it runs) from the first tick on,
     # else the summary's own figure (world_sim's process time over its ticking part)
     world_cpu = run_cpu("world") if "cpu_seconds" in world else summary.get("cpu_seconds", float("nan"))
+    world_ticks = ticks if "cpu_seconds" in world else all_ticks
 
     return {
         "robots": robots,
         "isolation": isolation,
-        "ticks": ticks,
+        "ticks": all_ticks,
+        "ticks_measured": ticks,
         "wall_s": summary["wall_time"],
         "rtf": summary["real_time_factor"],
         "robot_cpu_ms_per_tick": 1e3 * run_cpu("robot") / ticks / robots,
         "recorder_cpu_ms_per_tick": 1e3 * run_cpu("recorder") / ticks,
-        "world_cpu_ms_per_tick": 1e3 * world_cpu / ticks,
+        "world_cpu_ms_per_tick": 1e3 * world_cpu / world_ticks,
         "late_ticks": sum(r["late_ticks"] for r in summary["robots"]),
         "commands": sum(r["commands"] for r in summary["robots"]),
         "peak_rss_mb": max((c.get("max_rss_mb", 0.0) for c in record["children"]), default=0.0),
