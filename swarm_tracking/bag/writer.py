@@ -302,8 +302,7 @@ class BagWriter:
         self.counts[channel_id] += 1
         self.start_ns = log_time if self.start_ns is None else min(self.start_ns, log_time)
         self.end_ns = log_time if self.end_ns is None else max(self.end_ns, log_time)
-        if self.flush_period is not None and time.monotonic() - self._last_flush >= self.flush_period:
-            self.flush()
+        self._flush_if_due()
 
     def write_batch(self, messages: Iterable[tuple]) -> None:
         """Write messages ``(channel_id, log_time, data, publish_time, sequence)`` in order: the
@@ -371,6 +370,10 @@ class BagWriter:
                 buffer = builder.record_writer._buffer  # reset() gave the builder a new one
                 offset = buffer.tell()
         self.start_ns, self.end_ns = start, end
+        self._flush_if_due()
+
+    def _flush_if_due(self) -> None:
+        """:meth:`flush` once ``flush_period`` s have passed since the last one (None: never)."""
         if self.flush_period is not None and time.monotonic() - self._last_flush >= self.flush_period:
             self.flush()
 
