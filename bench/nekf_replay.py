@@ -107,11 +107,19 @@ def bag_inputs(bag: Path) -> dict:
         wheels, seen = topics.get("wheels/state"), topics.get("observation/targets")
         if wheels is None or not len(wheels):
             continue
-        seen_at = {int(s): seen["poses"][k] for k, s in enumerate(seen.stamp)} if seen is not None else {}
+        # x, y, class id and the occlusion flag: what the estimator was handed (EstimatorTick.step)
+        seen_at = (
+            {int(s): (seen["poses"][k], seen["occluded"][k]) for k, s in enumerate(seen.stamp)}
+            if seen is not None
+            else {}
+        )
         ticks = []
         for k, stamp in enumerate(wheels.stamp):
-            poses_k = seen_at.get(int(stamp))
-            targets = None if poses_k is None else np.asarray(poses_k, float).reshape(-1, 4)[:, :3]
+            seen_k = seen_at.get(int(stamp))
+            targets = None
+            if seen_k is not None:
+                poses_k, occluded_k = (np.asarray(a, float) for a in seen_k)
+                targets = np.column_stack([poses_k.reshape(-1, 4)[:, :3], occluded_k.reshape(-1)])
             ticks.append((int(stamp), np.asarray(wheels["velocity"][k], float), targets))
         inputs[i] = ticks
     return captured_inputs(run, scenario, inputs)

@@ -715,6 +715,9 @@ def _loader_messages() -> list[tuple[str, object]]:
                 PoseArray(header=header(5 * 10**7 * n, frame), poses=[pose(k) for k in range(n)]),
             )
         )
+    flagged = PoseArray(header=header(10**8, "base_link"), poses=[pose(1), pose(2)])
+    flagged.poses[1].orientation = Quaternion(x=1.0, y=0.0, z=0.0, w=0.0)  # observation/targets' occlusion flag
+    out.append(("geometry_msgs/msg/PoseArray", flagged))
     bad = PoseArray(header=header(10**9), poses=[pose(1), pose(2)])
     bad.poses[1].position.y = math.nan
     out.append(("geometry_msgs/msg/PoseArray", bad))
@@ -939,3 +942,21 @@ def test_latency_from_wall_clock_publish_times_and_process_figures_beside_the_ba
     pr = cp["per_robot_process"]
     assert pr["processes"] == 2 and pr["cpu_seconds_mean"] == 4.0 and pr["max_rss_mb_max"] == 190.0
     assert pr["cpu_ms_per_tick_mean"] == pytest.approx(4000.0 / 20)
+
+
+def test_the_loader_keeps_observation_targets_occlusion_flag():
+    """observation/targets marks a target a nearer neighbour partly hides by a half-turn about x
+    (docs/algorithms.md A.5), which reads as yaw 0 like the identity: the loader keeps the flag as
+    ``occluded`` beside the poses (bench/nekf_replay.py hands it to the estimator as the node did)."""
+    from swarm_tracking.report import load
+    from swarm_tracking.ros import cdr
+
+    data = cdr.points_pose_array(
+        [[1.0, 0.5], [2.0, -0.5], [3.0, 0.0]], 10**8, "base_link", z=[0.0, 1.0, 0.0], occluded=[False, True, True]
+    )
+    stamp, values = load.extract("geometry_msgs/msg/PoseArray", data, {})
+    assert stamp == 10**8
+    assert values["occluded"].tolist() == [0.0, 1.0, 1.0]
+    np.testing.assert_array_equal(values["poses"][:, :3], [[1.0, 0.5, 0.0], [2.0, -0.5, 1.0], [3.0, 0.0, 0.0]])
+    _, empty = load.extract("geometry_msgs/msg/PoseArray", cdr.points_pose_array(np.zeros((0, 2)), 0, "b"), {})
+    assert empty["occluded"].shape == (0,)
