@@ -55,6 +55,7 @@
     safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (docs/algorithms.md B)
     attraction_gain: 0.75          # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction; 0 = the paper's r_v rule alone)
     attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
+    front_goal: triangle           # triangle | target: a front robot (s1 = r_v) forms the paper's triangle with r_v and s2, or leaves s2 out and heads for d_u short of its target like a lone robot (core.tracking.tracking_goal; docs/algorithms.md C.5)
     attraction_stop: 0.8           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); with gain 0.75 a front robot rests ~0.9-1.0 m off (docs/algorithms.md C.5)
     avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them
     standoff: 0.05                 # [-1.0, 5.0] m, the goal keeps the robot surface this far from the followed target's surface (< 0: off)

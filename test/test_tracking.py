@@ -189,6 +189,7 @@ def test_only_robots_at_the_front_are_pulled_by_their_target():
         attraction_gain=0.5,
         attraction_stop=0.0,
         attraction_robots="front",
+        front_goal="triangle",
         safety_distance=0.5,
         avoidance_gain=1.0,
         standoff=-1.0,
@@ -208,8 +209,41 @@ def test_only_robots_at_the_front_are_pulled_by_their_target():
     # gain * clip(3 - d_u, 0, 1) = 0.5 m towards the target (attraction_stop 0 = d_u)
     goal = interaction_goal_with_avoidance(front, target, no_obstacles, p)
     np.testing.assert_allclose(goal, [0.5, 0.0], atol=1e-12)
+    # front_goal 'target': s2 left out, the lone robot's goal (d_u short of the target) plus the pull
+    p.front_goal = "target"
+    np.testing.assert_allclose(interaction_goal_with_avoidance(front, target, no_obstacles, p), [2.5, 0.0], atol=1e-12)
+    np.testing.assert_allclose(
+        interaction_goal_with_avoidance(follower, target, no_obstacles, p), [0.0, 0.0], atol=1e-12
+    )
+    p.front_goal = "triangle"
     p.attraction_robots = "all"
     assert interaction_goal_with_avoidance(follower, target, no_obstacles, p)[0] == pytest.approx(0.5)
+
+
+def test_a_front_robot_with_front_goal_target_heads_for_its_target_whatever_its_s2():
+    """core.tracking.tracking_goal, ``front_goal`` (docs/algorithms.md C.5, "The front robot's tension"):
+    'triangle' (the paper's) gives a front robot (s1 = r_v) B's goal with r_v and s2; 'target' leaves s2
+    out and gives the lone robot's goal, d_u short of the target on the line to it. A robot whose s1 is
+    real keeps B's goal either way, and an unknown choice names itself."""
+    from swarm_tracking.core.interaction import interaction_goal
+    from swarm_tracking.core.tracking import TrackingDecision, tracking_goal
+
+    target = np.array([2.4, 1.8])  # 3 m off
+    r_v = target / np.linalg.norm(target) * D_U
+    rng = np.random.default_rng(11)
+    for s2 in rng.uniform(-2.0, 2.0, (50, 2)):
+        front = TrackingDecision("target", 0, target, None, r_v, None, True, s2, 1)
+        np.testing.assert_allclose(tracking_goal(front, D_U, target), interaction_goal(r_v, s2, D_U))
+        lone_goal = tracking_goal(front, D_U, target, front_goal="target")
+        np.testing.assert_allclose(lone_goal, target / 3.0 * (3.0 - D_U), atol=1e-12)
+        s1 = rng.uniform(-2.0, 2.0, 2)
+        follower = TrackingDecision("target", 0, target, None, s1, 0, False, s2, 1)
+        for choice in ("triangle", "target"):
+            np.testing.assert_allclose(
+                tracking_goal(follower, D_U, target, front_goal=choice), interaction_goal(s1, s2, D_U)
+            )
+    with pytest.raises(ValueError, match="front_goal"):
+        tracking_goal(front, D_U, target, front_goal="ahead")
 
 
 def lattice_choice_flips(rotation: float, tie_tolerance: float, rng, trials: int = 8) -> bool:
@@ -270,6 +304,7 @@ def test_the_pull_and_the_lattice_never_ask_for_a_goal_inside_the_standoff():
         attraction_gain=0.5,
         attraction_stop=0.01,
         attraction_robots="all",
+        front_goal="triangle",
         safety_distance=0.0,
         avoidance_gain=1.0,
         standoff=0.05,

@@ -355,10 +355,22 @@ def choose_neighbours(
     )
 
 
-def tracking_goal(decision: TrackingDecision, d_u: float, target_position=None) -> np.ndarray | None:
+#: the front robot's goal (s1 = r_v): the paper's triangle with r_v and s2, or the lone robot's goal
+FRONT_GOALS = ("triangle", "target")
+
+
+def tracking_goal(
+    decision: TrackingDecision, d_u: float, target_position=None, front_goal: str = "triangle"
+) -> np.ndarray | None:
     """Next position r_ti (2,) for a decision (docs/algorithms.md C.5 -> B), or None in 'search'.
 
     - s1 and s2: the local interaction goal of B (with r_v as s1 the triangle drifts to the target).
+    - ``front_goal`` 'target' (choice, beyond the paper; default 'triangle', the paper's): a front
+      robot (s1 = r_v) leaves s2 out and takes the lone robot's goal below, d_u short of its
+      target; its neighbours still take it as their s1 and build the lattice on it. Measured
+      (docs/algorithms.md C.5, "The front robot's tension"): with the triangle, C.5's pull and the
+      front robot's one real link balance (seed 2, 20 s: lattice term -0.168 m, pull +0.174 m), so
+      that link stays stretched (1.37 -> 1.12 m over 15-35 s) and the lattice error above 0.05.
     - only a virtual s1 (no neighbour at all, a target in view): (choice; the B rule is undefined
       with one vertex) the point on the line to the target at d_u short of it, so a lone robot
       heads for its target and holds d_u from it, the side it would keep to a neighbour. Aiming
@@ -367,9 +379,11 @@ def tracking_goal(decision: TrackingDecision, d_u: float, target_position=None) 
       target position (``target_position`` or the decision's), r_v.
     - only a real s1: hold the link at d_u (:func:`interaction.single_neighbour_goal`, choice).
     """
+    if front_goal not in FRONT_GOALS:
+        raise ValueError(f"front_goal must be one of {FRONT_GOALS}, got {front_goal!r}")
     if decision.s1 is None:
         return None
-    if decision.s2 is not None:
+    if decision.s2 is not None and not (decision.s1_is_virtual and front_goal == "target"):
         return interaction_goal(decision.s1, decision.s2, d_u)
     if decision.s1_is_virtual:
         g = decision.target_position if target_position is None else target_position

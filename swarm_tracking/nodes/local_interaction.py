@@ -29,6 +29,11 @@ trails it rather than surrounds it. ``attraction_gain: 0`` leaves the paper's r_
 within 0.6 m is the previous default); the paper's rule alone falls short side by side (red's robot
 held back with d_v up to 2 d_u, front robots driven into the target beyond it, C.5).
 
+Front goal (``front_goal``, core.tracking.tracking_goal; default ``triangle``, the paper's): with
+``target`` a front robot leaves its s2 out and heads for d_u short of its target, as a lone robot does,
+instead of balancing the pull against its one real link (docs/algorithms.md C.5, "The front robot's
+tension"; an opt-in: it converges earlier on the default scenario but loses targets on three_targets).
+
 Standoff (``standoff``, core.tracking.keep_standoff): the goal is kept at least robot radius +
 target radius + standoff from the followed target's centre, so no robot is asked to touch it.
 
@@ -46,7 +51,13 @@ from sensor_msgs.msg import LaserScan
 
 from swarm_tracking.core.interaction import collision_avoidance
 from swarm_tracking.core.observation import measurement_arrays
-from swarm_tracking.core.tracking import TrackingDecision, keep_standoff, target_attraction, tracking_goal
+from swarm_tracking.core.tracking import (
+    FRONT_GOALS,
+    TrackingDecision,
+    keep_standoff,
+    target_attraction,
+    tracking_goal,
+)
 from swarm_tracking.interfaces import INTERACTION_GOAL, IR_SCAN, TRACKING_NEIGHBORS, TRACKING_TARGET
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import cdr, convert, parse
@@ -70,7 +81,7 @@ def interaction_goal_with_avoidance(neighbours: np.ndarray, target, obstacle_poi
     only, unless p.attraction_robots is 'all') and pushed away from close IR returns; None when
     there is neither goal nor obstacle (search)."""
     decision = decision_from_neighbours(neighbours)
-    goal = tracking_goal(decision, p.d_u, None if target is None else target[:2])
+    goal = tracking_goal(decision, p.d_u, None if target is None else target[:2], p.front_goal)
     at_front = decision.s1 is None or decision.s1_is_virtual
     if target is not None and (at_front or p.attraction_robots == "all"):
         pull = target_attraction(target[:2], p.attraction_gain, p.d_u if p.attraction_stop <= 0 else p.attraction_stop)
@@ -91,8 +102,9 @@ class LocalInteraction(RobotNode):
         "attraction_robots",
         "attraction_stop",
         "avoidance_gain",
+        "front_goal",
     }
-    CHOICES = {**RobotNode.CHOICES, "attraction_robots": ATTRACTION_ROBOTS}
+    CHOICES = {**RobotNode.CHOICES, "attraction_robots": ATTRACTION_ROBOTS, "front_goal": FRONT_GOALS}
 
     def __init__(self, **node_kwargs):
         super().__init__("local_interaction", **node_kwargs)
