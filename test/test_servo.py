@@ -337,6 +337,40 @@ def test_search_turns_until_the_target_appears():
     assert abs(history[-1][1]) < 1.0
 
 
+def test_the_initial_survey_finds_the_nearest_target_behind_the_camera():
+    """HybridServo ``initial_survey`` (docs/algorithms.md D): a target 4 m ahead is in view at the start,
+    a nearer one 1.5 m behind is not. The servo is handed, each tick, the feature and estimate of the
+    target a tracker would follow, the largest 1/d^2 among those in view (C.1). Without the survey the
+    robot keeps the one ahead; with it, it turns once round (at max_yaw_rate) and ends on the nearer one."""
+    targets = [np.array([4.0, 0.2, TARGET_HEIGHT]), np.array([-1.5, -0.3, TARGET_HEIGHT])]
+
+    def run(survey: bool) -> tuple[int, list]:
+        servo = HybridServo(ServoConfig(initial_survey=survey))
+        pose, followed, rates = np.array([0.0, 0.0, 0.0]), None, []
+        for _ in range(200):
+            seen = []
+            for k, target in enumerate(targets):
+                rel = in_robot_frame(target, pose)
+                feature = feature_from_point(rel, CAMERA, TARGET_RADIUS)
+                if feature is not None:
+                    seen.append((1.0 / float(rel[0] ** 2 + rel[1] ** 2), k, rel, feature))
+            feature = estimate = None
+            if seen:
+                _, followed, rel, feature = max(seen, key=lambda c: c[0])
+                estimate = np.r_[rel[:2], 0.0, 0.0]
+            out = servo.step(None, feature, estimate, TICK)
+            rates.append(out.twist[2])
+            pose = integrate(pose, out.twist, TICK)
+        return followed, rates
+
+    kept, rates = run(False)
+    assert kept == 0 and max(abs(r) for r in rates) < 1.0
+    found, rates = run(True)
+    assert found == 1
+    turn = int(math.ceil(2 * math.pi / (ServoConfig().max_yaw_rate * TICK)))
+    assert rates[: turn - 1] == [ServoConfig().max_yaw_rate] * (turn - 1)  # once round, then the laws
+
+
 def test_mode_selection():
     servo = HybridServo(ServoConfig(min_dwell_ticks=1))
     assert servo.step(None, None, None, TICK).mode == "search"

@@ -53,6 +53,8 @@ Control laws (``HybridServo``)
   to the target bearing b of the estimate, with the bearing rate of the known translation and
   of the target's motion compensated: wz = k_b b + (p_x (v_ty - v_y) - p_y (v_tx - v_x)) / |p|^2.
 - 'search': nothing known: turn in place at ``search_yaw_rate``, translation follows the goal.
+- ``initial_survey`` (off by default): before the laws, one turn at ``max_yaw_rate`` and a turn to the
+  nearest target seen (``HybridServo._survey_yaw_rate``; docs/algorithms.md D "Initial survey").
 
 Gain lambda: constant, or adaptive as ViSP's vpAdaptiveGain (``AdaptiveGain``):
 lambda(e) = (l0 - linf) exp(-l0' e / (l0 - linf)) + linf with e = ||s - s_d||_inf.
@@ -331,6 +333,8 @@ class ServoConfig:
     translation_feedforward : v_p_hat added to the PBVS translation too
     feedforward_velocity_std : m/s, gate of the translation's v_p_hat by the estimator's velocity
         covariance (:func:`feedforward_weight`); 0 = off, the full v_p_hat (eq. 2)
+    initial_survey : turn once round at the start and face the nearest target seen
+        (``HybridServo._survey_yaw_rate``); False = the paper's laws from the first tick
     desired_range : m, target centre from the robot centre in 'ibvs' (s_d)
     target_height : m, target centre above the floor (None: target_radius)
     gain_at_infinity : adaptive gain (vpAdaptiveGain); None: constant
@@ -355,6 +359,7 @@ class ServoConfig:
     feedforward: bool = True
     translation_feedforward: bool = True
     feedforward_velocity_std: float = 0.0
+    initial_survey: bool = False
     desired_range: float = 1.0
     target_height: float | None = None
     gain_at_infinity: float | None = None
@@ -400,6 +405,7 @@ class HybridServo:
         self.feedforward = bool(config.feedforward)
         self.translation_feedforward = bool(config.translation_feedforward)
         self.feedforward_velocity_std = float(config.feedforward_velocity_std)
+        self.initial_survey = bool(config.initial_survey)
         self.desired_range = float(config.desired_range)
         self.target_height = self.target_radius if config.target_height is None else float(config.target_height)
         self.depth_observer = depth_observer if depth_observer is not None else DepthObserver()
@@ -414,6 +420,10 @@ class HybridServo:
         self._ticks_since_known = self.memory_ticks  # since the last feature or estimate
         self._held_feature: tuple[float, ...] | None = None  # (u, v, radius) predicted for this tick
         self._last_twist = np.zeros(3)
+        # the initial survey: radians still to turn, then the bearing (base_link) and 1/d^2 of the
+        # nearest target it saw, to face before the laws take over
+        self._survey_left = 2.0 * math.pi if self.initial_survey else 0.0
+        self._survey_best: tuple[float, float] | None = None
         self.depth_observer.reset()
         self.switch_count = 0
 
@@ -486,6 +496,8 @@ class HybridServo:
             yaw_rate = float(np.clip(yaw_rate, -self.max_yaw_rate, self.max_yaw_rate))
             twist = np.array([translation[0], translation[1], yaw_rate])
 
+        if self._survey_left > 0.0 or self._survey_best is not None:
+            twist = np.array([twist[0], twist[1], self._survey_yaw_rate(measured, estimate, dt)])
         self._held_feature = None if feature is None else self._propagate(feature, depth, twist, v_t, dt)
         if self._last_bearing is not None:  # a static target seen from a turning robot
             self._last_bearing = float(wrap_angle(self._last_bearing - twist[2] * dt))
@@ -557,6 +569,35 @@ class HybridServo:
         r2 = max(px * px + py * py, 0.25)
         drift = (px * (v_t[1] - translation[1]) - py * (v_t[0] - translation[0])) / r2
         return self.bearing_gain * bearing + drift
+
+    def _survey_yaw_rate(self, measured, estimate, dt: float) -> float:
+        """The initial survey's turn rate (``initial_survey``, choice beyond the paper; docs/algorithms.md D).
+
+        The paper's robot scans its surroundings with its IR and camera on a servo motor (§3.1); ours
+        has a body-fixed 90 deg camera that the laws keep on the followed target, so a target behind
+        the robot at the start is never seen. The survey turns the robot once round at
+        ``max_yaw_rate`` (the translation follows its goal meanwhile), keeps the bearing of the
+        target of largest 1/d^2 (§4.2's preference, the tracker's own rule) that the estimate
+        showed while the camera had it, then turns to face it; then the laws take over.
+        """
+        if self._survey_left > 0.0:
+            rate = self.max_yaw_rate
+            if self._survey_best is not None:  # held in base_link: the robot turns under it
+                bearing, score = self._survey_best
+                self._survey_best = (float(wrap_angle(bearing - rate * dt)), score)
+            if measured is not None and estimate is not None:
+                distance_sq = float(estimate[0] ** 2 + estimate[1] ** 2)
+                score = 1.0 / max(distance_sq, 1e-6)
+                if self._survey_best is None or score > self._survey_best[1]:
+                    self._survey_best = (math.atan2(estimate[1], estimate[0]), score)
+            self._survey_left -= rate * dt
+            return rate
+        assert self._survey_best is not None
+        bearing, score = self._survey_best
+        rate = float(np.clip(self.bearing_gain * bearing, -self.max_yaw_rate, self.max_yaw_rate))
+        bearing = float(wrap_angle(bearing - rate * dt))
+        self._survey_best = None if abs(bearing) < 0.1 else (bearing, score)
+        return rate
 
     def _search_yaw_rate(self) -> float:
         side = 1.0 if self._last_bearing is None or self._last_bearing >= 0.0 else -1.0

@@ -229,6 +229,7 @@ def servo_from_parameters(p, width: int, height: int, fx: float) -> HybridServo:
         feedforward=p.feedforward,
         translation_feedforward=p.translation_feedforward,
         feedforward_velocity_std=p.feedforward_velocity_std,
+        initial_survey=p.initial_survey,
         desired_range=p.desired_range,
         gain_at_infinity=p.ibvs_gain_at_infinity if p.ibvs_gain_at_infinity >= 0.0 else None,
         gain_slope=p.ibvs_gain_slope,
