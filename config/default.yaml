@@ -90,6 +90,11 @@ mismatch:                 # per-robot unmodelled dynamics, seeded per robot and 
   wheel_slip: 0.05        # each wheel loses U(0, this) of its torque to slip, on top of robot.wheel_slip
   encoder_scale_error: 0.02 # std of each encoder's relative scale error (it reads (1 + k) times the true speed)
 
+# robot node parameters this scenario sets, by node as in config/robot.yaml (which declares them, with ranges):
+# e.g. {hybrid_servo: {position_gain: 2.0}, local_interaction: {front_goal: target}}; the launcher writes them into
+# the run's robot_params.yaml (docs/architecture.md §6); those it derives from the keys above are set there
+robot_parameters: {}
+
 # faults injected during the run (docs/architecture.md "Faults"; swarm_launch --fault adds to this list):
 # each {kind, robots, start, end, value}: kind kill | freeze | ir_dropout | camera_dropout | noise | target_speed | add
 faults: []                # e.g. [{kind: kill, robots: [robot_2], start: 40.0}]

@@ -128,8 +128,9 @@ def test_swarm_launch_set_reaches_the_robot_nodes_with_stamped_commands_and_diag
     tmp_path, ros_env, params_client
 ):
     """`swarm_launch --set ir.d_max=1.9` -> /robot_0/target_tracker sensing_range 1.9 (and the
-    robot model reaches base_driver); the live graph has /robot_0/cmd_vel as TwistStamped and the
-    robot's health on /diagnostics with hardware_id robot_0, stamped with simulated time."""
+    robot model reaches base_driver, and the scenario's robot_parameters their nodes); the live
+    graph has /robot_0/cmd_vel as TwistStamped and the robot's health on /diagnostics with
+    hardware_id robot_0, stamped with simulated time."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     run_dir = tmp_path / "run"
@@ -145,6 +146,10 @@ def test_swarm_launch_set_reaches_the_robot_nodes_with_stamped_commands_and_diag
             "ir.d_max=1.9",
             "--set",
             "robot.mass=12.5",
+            "--set",
+            "robot_parameters.hybrid_servo.position_gain=2",
+            "--set",
+            "robot_parameters.local_interaction.front_goal=target",
             "--log-dir",
             str(run_dir),
         ],
@@ -156,6 +161,9 @@ def test_swarm_launch_set_reaches_the_robot_nodes_with_stamped_commands_and_diag
     try:
         assert params_client.get("/robot_0/target_tracker", ["sensing_range"], timeout=120) == [1.9]
         assert params_client.get("/robot_0/base_driver", ["mass"]) == [12.5]
+        # a scenario's robot_parameters: any robot node parameter of config/robot.yaml (YAML's 2 for a float)
+        assert params_client.get("/robot_0/hybrid_servo", ["position_gain"]) == [2.0]
+        assert params_client.get("/robot_0/local_interaction", ["front_goal"]) == ["target"]
         deadline = time.monotonic() + 90
         robot_ticks = []
         while time.monotonic() < deadline and not robot_ticks:
@@ -396,3 +404,28 @@ def test_launcher_fallback_command_line_runs_the_executable(tmp_path):
 
 if __name__ == "__main__":
     sys.exit(pytest.main([os.path.abspath(__file__), "-q"]))
+
+
+def test_robot_yaml_lists_each_choice_parameter_as_its_node_accepts_it():
+    """core.scenario.robot_parameters reads a parameter's choices from its config/robot.yaml description
+    ("a | b: ..."), and validates a scenario's robot_parameters with them; each robot node declares its
+    own (RobotNode.CHOICES). The two must agree, so a scenario the validator passes is one the node takes."""
+    import importlib
+
+    from swarm_tracking.core.scenario.robot_parameters import robot_parameter_specs
+    from swarm_tracking.executables import EXECUTABLES
+    from swarm_tracking.ros.robot_node import RobotNode
+
+    specs = robot_parameter_specs()
+    checked = 0
+    for node, params in specs.items():
+        module = importlib.import_module(EXECUTABLES[node].split(":")[0])
+        classes = [
+            c for c in vars(module).values() if isinstance(c, type) and issubclass(c, RobotNode) and c is not RobotNode
+        ]
+        assert len(classes) == 1, (node, classes)
+        for name, (_, _, choices) in params.items():
+            declared = classes[0].CHOICES.get(name)
+            assert (None if declared is None else tuple(declared)) == choices, (node, name, choices, declared)
+            checked += choices is not None
+    assert checked >= 7  # strategy, ahead_rule, mutual_s1, attraction_robots, front_goal, filter, occluded_measurement

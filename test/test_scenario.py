@@ -222,3 +222,85 @@ def test_circle_and_waypoint_trajectories_are_continuous(t):
         p1, _ = traj(t + 1e-3)
         assert np.linalg.norm(p1 - p0) <= speed * 1e-3 * 1.01 + 1e-9
         assert math.isclose(np.linalg.norm(v0), speed, rel_tol=1e-9)
+
+
+def test_robot_parameters_reach_the_robots_params_file_and_the_floor(tmp_path):
+    """core.scenario.robot_parameters: a scenario sets any robot node parameter config/robot.yaml
+    declares, in its YAML or as an override; the launcher's robot_params.yaml carries it (an integer
+    given for a float parameter as a float) and bench/floor.py's chain runs with it."""
+    import sys
+
+    from swarm_tracking.launcher.plan import robot_parameters
+
+    path = tmp_path / "s.yaml"
+    path.write_text("robot_parameters:\n  local_interaction:\n    front_goal: target\n")
+    scenario = load_scenario(path, {"robot_parameters.hybrid_servo.position_gain": 2})
+    assert scenario.to_dict()["robot_parameters"] == {
+        "local_interaction": {"front_goal": "target"},
+        "hybrid_servo": {"position_gain": 2},
+    }
+    params = robot_parameters(scenario)
+    assert params["/**/hybrid_servo"]["ros__parameters"]["position_gain"] == 2.0
+    assert isinstance(params["/**/hybrid_servo"]["ros__parameters"]["position_gain"], float)
+    assert params["/**/local_interaction"]["ros__parameters"]["front_goal"] == "target"
+    assert load_scenario("default").robot_parameters == {}
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import floor
+
+    assert floor.node_params("hybrid_servo", scenario).position_gain == 2.0
+    assert floor.node_params("local_interaction", scenario).front_goal == "target"
+    assert floor.node_params("hybrid_servo", load_scenario("default")).position_gain == 1.0
+
+
+@pytest.mark.parametrize(
+    "override, key, words",
+    [
+        (
+            {"robot_parameters.hybrid_srvo.position_gain": 2.0},
+            "robot_parameters.hybrid_srvo.position_gain",
+            "hybrid_servo",
+        ),
+        (
+            {"robot_parameters.hybrid_servo.position_gian": 2.0},
+            "robot_parameters.hybrid_servo.position_gian",
+            "position_gain",
+        ),
+        (
+            {"robot_parameters.hybrid_servo.position_gain": True},
+            "robot_parameters.hybrid_servo.position_gain",
+            "number",
+        ),
+        (
+            {"robot_parameters.hybrid_servo.position_gain": 50.0},
+            "robot_parameters.hybrid_servo.position_gain",
+            "[0.0, 20.0]",
+        ),
+        (
+            {"robot_parameters.local_interaction.front_goal": "ahead"},
+            "robot_parameters.local_interaction.front_goal",
+            "triangle, target",
+        ),
+        ({"robot_parameters.hybrid_servo": 3}, "robot_parameters.hybrid_servo", "group of keys"),
+    ],
+)
+def test_a_bad_robot_parameter_names_its_key(override, key, words):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("default", override)
+    assert err.value.key == key and words in err.value.problem, str(err.value)
+
+
+def test_a_robot_parameter_the_launcher_derives_is_refused_with_its_key(tmp_path):
+    """local_interaction's attraction_gain is the scenario's swarm.attraction_gain: one home, so
+    robot_parameters may not set it (nor a robot-wide one such as d_u, which no node section holds)."""
+    from swarm_tracking.launcher.plan import robot_parameters
+
+    scenario = load_scenario("default", {"robot_parameters.local_interaction.attraction_gain": 0.3})
+    with pytest.raises(ScenarioError) as err:
+        robot_parameters(scenario)
+    assert err.value.key == "robot_parameters.local_interaction.attraction_gain"
+    with pytest.raises(ScenarioError, match="robot_parameters.target_tracker.d_u: unknown key"):
+        load_scenario("default", {"robot_parameters.target_tracker.d_u": 1.2})
+    path = tmp_path / "s.yaml"
+    path.write_text("robot_parameters:\n  camera: 3\n")
+    with pytest.raises(ScenarioError, match="robot_parameters.camera: must be a mapping"):
+        load_scenario(path)

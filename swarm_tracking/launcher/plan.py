@@ -24,7 +24,8 @@ from pathlib import Path
 import yaml
 
 from swarm_tracking.core.config_files import node_section
-from swarm_tracking.core.scenario import Scenario
+from swarm_tracking.core.scenario import Scenario, ScenarioError
+from swarm_tracking.core.scenario.robot_parameters import robot_parameter_specs
 from swarm_tracking.executables import EXECUTABLES
 from swarm_tracking.interfaces import RECORDER_READY, START_GATE
 
@@ -113,7 +114,7 @@ def robot_parameters(scenario: Scenario) -> dict:
     }
     if scenario.targets:
         common["target_radius"] = float(scenario.targets[0].radius)
-    return {
+    sections = {
         "/**": {"ros__parameters": common},
         node_section("ir_scanner"): {"ros__parameters": {"ir_mount_z": float(scenario.ir.height)}},
         node_section("target_tracker"): {
@@ -143,6 +144,21 @@ def robot_parameters(scenario: Scenario) -> dict:
             }
         },
     }
+    # the scenario's robot_parameters (core.scenario.robot_parameters, validated with it), never over a
+    # value derived above: that one is set through its own scenario key
+    for node, params in scenario.robot_parameters.items():
+        section = sections.setdefault(node_section(node), {"ros__parameters": {}})["ros__parameters"]
+        for name, value in params.items():
+            if name in section or name in common:
+                raise ScenarioError(
+                    scenario.source,
+                    f"robot_parameters.{node}.{name}",
+                    "is derived from the scenario's own keys (docs/architecture.md §6): set that key",
+                )
+            # an integer for a float parameter (YAML's 2 for 2.0): rclpy refuses an INTEGER for a DOUBLE
+            default = robot_parameter_specs()[node][name][0]
+            section[name] = float(value) if isinstance(default, float) and not isinstance(value, bool) else value
+    return sections
 
 
 def scenario_for_file(scenario: Scenario) -> dict:

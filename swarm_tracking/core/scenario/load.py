@@ -14,6 +14,7 @@ import yaml
 from swarm_tracking.core.appearance import TARGET_APPEARANCES
 from swarm_tracking.core.config_files import config_dir, yaml_key_comments
 from swarm_tracking.core.scenario.model import Scenario
+from swarm_tracking.core.scenario.robot_parameters import reference_tree
 from swarm_tracking.core.scenario.schema import ScenarioError, _did_you_mean, _leaves
 from swarm_tracking.core.scenario.validate import validate
 
@@ -37,6 +38,14 @@ def _is_scenario_file(path: Path) -> bool:
 
 def default_scenario() -> dict:
     return _read_yaml(config_dir() / "default.yaml")
+
+
+def key_reference() -> dict:
+    """The known keys: default.yaml's, with ``robot_parameters`` the robot nodes' parameters
+    (core.scenario.robot_parameters: config/robot.yaml declares them, not default.yaml)."""
+    reference = default_scenario()
+    reference["robot_parameters"] = reference_tree()
+    return reference
 
 
 def key_descriptions() -> dict[str, str]:
@@ -69,20 +78,20 @@ def load_scenario(name_or_path: str | Path = "default", overrides: Mapping[str, 
     """
     path = resolve_scenario_path(str(name_or_path))
     source = str(path)
-    base = default_scenario()
+    base, reference = default_scenario(), key_reference()
     user = _read_yaml(path)
-    _check_known_keys(user, base, source)
+    _check_known_keys(user, reference, source)
     scenario = _deep_merge(base, user)
     if "targets" in user:
         scenario["targets"] = copy.deepcopy(user["targets"])
-    scenario = apply_overrides(scenario, overrides or {}, source="overrides", reference=base)
+    scenario = apply_overrides(scenario, overrides or {}, source="overrides", reference=reference)
     validate(scenario, source)
     return Scenario.from_dict(scenario, source)
 
 
 def apply_overrides(scenario: dict, overrides: Mapping[str, Any], source: str, reference: dict | None = None) -> dict:
     """Set dotted keys in a scenario mapping; an unknown key raises ScenarioError naming it."""
-    reference = reference if reference is not None else default_scenario()
+    reference = reference if reference is not None else key_reference()
     result = copy.deepcopy(scenario)
     target_count = None
     for dotted, value in overrides.items():
@@ -160,6 +169,8 @@ def _check_known_keys(user: dict, reference: dict, source: str, prefix: str = ""
 
 
 def flat_parameters(scenario: Scenario) -> dict[str, Any]:
-    """Scalar leaves of a scenario by dotted key (what world_sim declares as ROS parameters)."""
+    """Scalar leaves of a scenario by dotted key (what world_sim declares as ROS parameters; not the
+    robots' ``robot_parameters``, which world_sim does not read)."""
     data = scenario.to_dict()
-    return {k: v for k, v in _leaves({k: v for k, v in data.items() if k != "targets"}) if not isinstance(v, list)}
+    kept = {k: v for k, v in data.items() if k not in ("targets", "robot_parameters")}
+    return {k: v for k, v in _leaves(kept) if not isinstance(v, list)}

@@ -170,6 +170,8 @@ class Scenario:
     swarm: Swarm
     encoders: Encoders
     mismatch: Mismatch
+    #: robot node parameters the scenario sets, node -> name -> value (core.scenario.robot_parameters)
+    robot_parameters: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=lambda: MappingProxyType({}))
     #: injected faults (core.scenario.faults), in the order of the file then of --fault
     faults: tuple[Fault, ...] = ()
     source: str = "scenario"
@@ -190,6 +192,8 @@ class Scenario:
                 values["targets"] = tuple(Target.from_dict(t) for t in data.get("targets") or [])
             elif f.name == "faults":
                 values["faults"] = tuple(Fault.from_dict(x) for x in data.get("faults") or [])
+            elif f.name == "robot_parameters":
+                values["robot_parameters"] = _freeze(data.get("robot_parameters") or {})
             elif f.name in _SECTIONS:
                 values[f.name] = _SECTIONS[f.name].from_dict(data[f.name])
             else:
@@ -207,6 +211,8 @@ class Scenario:
                 out["targets"] = [t.to_dict() for t in value]
             elif f.name == "faults":
                 out["faults"] = [x.to_dict() for x in value]
+            elif f.name == "robot_parameters":
+                out["robot_parameters"] = _thaw(value)
             elif isinstance(value, _Section):
                 out[f.name] = value.to_dict()
             else:
@@ -215,9 +221,9 @@ class Scenario:
 
     def with_overrides(self, overrides: Mapping[str, Any], source: str = "overrides") -> Scenario:
         """A new scenario with dotted keys set (``{"robots.count": 3}``), validated again."""
-        from swarm_tracking.core.scenario.load import apply_overrides, default_scenario
+        from swarm_tracking.core.scenario.load import apply_overrides, key_reference
         from swarm_tracking.core.scenario.validate import validate
 
-        data = apply_overrides(self.to_dict(), overrides, source=source, reference=default_scenario())
+        data = apply_overrides(self.to_dict(), overrides, source=source, reference=key_reference())
         validate(data, source)
         return Scenario.from_dict(data, self.source)

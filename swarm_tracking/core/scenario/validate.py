@@ -11,6 +11,7 @@ from swarm_tracking.core.omni import OmniGeometry, max_speed_all_directions
 from swarm_tracking.core.scenario.faults import validate_faults
 from swarm_tracking.core.scenario.model import Arena, Scenario
 from swarm_tracking.core.scenario.placement import initial_robot_poses
+from swarm_tracking.core.scenario.robot_parameters import check_robot_parameters
 from swarm_tracking.core.scenario.schema import (
     CONSTRAINTS,
     MISMATCH_CLIP,
@@ -33,7 +34,7 @@ def validate(scenario: dict, source: str) -> None:
 
     reference = default_scenario()
     for key, ref_value in _leaves(reference):
-        if key in ("targets", "faults"):
+        if key in ("targets", "faults", "robot_parameters"):
             continue
         value = _get(scenario, key)
         expected = type(ref_value)
@@ -44,6 +45,7 @@ def validate(scenario: dict, source: str) -> None:
             check, message = CONSTRAINTS[key]
             if not check(value):
                 raise ScenarioError(source, key, f"{message}, got {value!r}")
+    check_robot_parameters(scenario.get("robot_parameters", {}), source)
     arena_w, arena_h = scenario["arena"]["width"], scenario["arena"]["height"]
     robot = scenario["robot"]
     geometry = OmniGeometry(robot["wheel_radius"], robot["wheel_distance"])
