@@ -32,7 +32,9 @@ held back with d_v up to 2 d_u, front robots driven into the target beyond it, C
 Front goal (``front_goal``, core.tracking.tracking_goal; default ``triangle``, the paper's): with
 ``target`` a front robot leaves its s2 out and heads for d_u short of its target, as a lone robot does,
 instead of balancing the pull against its one real link (docs/algorithms.md C.5, "The front robot's
-tension"; an opt-in: it converges earlier on the default scenario but loses targets on three_targets).
+tension"; an opt-in: alone it brings red's nearest robot within 0.92 m at p95 on seeds 1-3 but converges
+no earlier; with the feed-forward gate and position_gain 2 the lattice converges by 30 s, and three_targets
+loses targets).
 
 Standoff (``standoff``, core.tracking.keep_standoff): the goal is kept at least robot radius +
 target radius + standoff from the followed target's centre, so no robot is asked to touch it.
