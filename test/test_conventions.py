@@ -261,10 +261,14 @@ def test_robot_broadcasts_odom_to_base_link_on_its_own_tf(tmp_path, ros_env):
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        for p in procs:
-            stop(p)
+        outputs = [stop(p) for p in procs]
     pairs = {(t.header.frame_id, t.child_frame_id) for m in got for t in m.transforms}
-    assert ("robot_0/odom", "robot_0/base_link") in pairs
+    # a miss says what the children did (one 60 s miss in a loaded full run, 2026-12-24, not reproduced alone)
+    estimator_err = outputs[0][1][-1500:]
+    assert ("robot_0/odom", "robot_0/base_link") in pairs, (
+        f"no odom -> base_link after {tick} wheel messages; exited early: {exited}; "
+        f"nekf_estimator stderr: {estimator_err}"
+    )
     assert wanted <= mounts(), f"latched mounts {mounts()}; exited early: {exited}"
 
 
