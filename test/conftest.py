@@ -72,6 +72,7 @@ MODULE_TIERS = {
     "test_faults": "unit",
     "test_faults_launch": "e2e",
     "test_floor_matches_graph": "proc",
+    "test_floor_sweep": "unit",
     "test_fuzz_nodes": "ros",
     "test_interaction": "unit",
     "test_intra_process": "ros",
