@@ -169,12 +169,11 @@ def _aligned(view: memoryview, pos: int, size: int, align: int = 8) -> int:
 def _pose_array_values(stamp: int, raw: np.ndarray):
     """raw: (K, 7) x, y, z, qx, qy, qz, qw -> ``poses`` (K, 4) x, y, z, yaw and ``occluded`` (K,) 1.0 where
     the orientation is observation/targets' occlusion flag (a half-turn about x, which reads as yaw 0:
-    convert.flagged_points_from_pose_array's test), else 0.0."""
+    cdr.occlusion_flags), else 0.0."""
     poses = np.array([[r[0], r[1], r[2], yaw_from_quaternion(_Quaternion(*r[3:7]))] for r in raw.tolist()], float)
     poses = poses.reshape(-1, 4)
     _finite(poses)
-    occluded = (raw[:, 3] > 0.5).astype(float) if len(raw) else np.zeros(0)
-    return stamp, {"poses": poses, "occluded": occluded}
+    return stamp, {"poses": poses, "occluded": cdr.occlusion_flags(raw[:, 3])}
 
 
 def _pose_array(msg):

@@ -49,9 +49,7 @@ class Writer:
         self.raw(fmt.pack(*values), align)
 
     def string(self, text: str) -> None:
-        data = text.encode() + b"\x00"
-        self.raw(struct.pack("<I", len(data)), 4)
-        self.raw(data)
+        self.raw(_string(text), 4)
 
     def header(self, stamp_ns: int, frame_id: str) -> None:
         """std_msgs/Header (builtin_interfaces/Time + frame_id)."""
@@ -639,6 +637,12 @@ def _cached_string(text: str) -> bytes:
 _POSE_IDENTITY = (0.0, 0.0, 0.0, 1.0)
 #: convert.OCCLUDED_ORIENTATION's quaternion (x, y, z, w): a half-turn about x
 _POSE_OCCLUDED = (1.0, 0.0, 0.0, 0.0)
+
+
+def occlusion_flags(orientation_x) -> np.ndarray:
+    """1.0 where a pose's orientation x marks observation/targets' occlusion flag (the half-turn about x
+    has x = 1, the identity 0), else 0.0: how every reader of those poses tells the two apart."""
+    return (np.asarray(orientation_x, float) > 0.5).astype(float)
 
 
 def points_pose_array(points, stamp_ns: int, frame_id: str, z=None, occluded=None) -> bytes:

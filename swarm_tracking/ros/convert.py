@@ -234,8 +234,10 @@ OCCLUDED_ORIENTATION = (1.0, 0.0)
 def flagged_points_from_pose_array(msg: PoseArray) -> np.ndarray:
     """(n, 4): x, y, the z tag and the occlusion flag (1.0 if the orientation is OCCLUDED_ORIENTATION's
     half-turn, 0.0 for the identity; points_pose_array's ``occluded``)."""
-    rows = [(p.position.x, p.position.y, p.position.z, 1.0 if p.orientation.x > 0.5 else 0.0) for p in msg.poses]
-    return np.array(rows, float).reshape(-1, 4)
+    rows = np.array([(p.position.x, p.position.y, p.position.z, p.orientation.x) for p in msg.poses], float)
+    rows = rows.reshape(-1, 4)
+    rows[:, 3] = cdr.occlusion_flags(rows[:, 3])
+    return rows
 
 
 def points_from_pose_array(msg: PoseArray) -> np.ndarray:

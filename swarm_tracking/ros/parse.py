@@ -226,7 +226,7 @@ def flagged_points_cdr(data: bytes, view: memoryview, pos: int):
     rows = _poses_cdr(view, pos)
     values = np.empty((len(rows), 4))
     values[:, :3] = rows["p"]
-    values[:, 3] = rows["q"][:, 0] > 0.5
+    values[:, 3] = cdr.occlusion_flags(rows["q"][:, 0])
     if not np.all(np.isfinite(values)):
         raise DropInput("not_finite", "pose array contains NaN or inf")
     return values

@@ -40,10 +40,10 @@ def default_scenario() -> dict:
     return _read_yaml(config_dir() / "default.yaml")
 
 
-def key_reference() -> dict:
-    """The known keys: default.yaml's, with ``robot_parameters`` the robot nodes' parameters
-    (core.scenario.robot_parameters: config/robot.yaml declares them, not default.yaml)."""
-    reference = default_scenario()
+def key_reference(base: dict | None = None) -> dict:
+    """The known keys: default.yaml's (``base``, read if None), with ``robot_parameters`` the robot
+    nodes' parameters (core.scenario.robot_parameters: config/robot.yaml declares them, not default.yaml)."""
+    reference = dict(default_scenario() if base is None else base)
     reference["robot_parameters"] = reference_tree()
     return reference
 
@@ -78,7 +78,8 @@ def load_scenario(name_or_path: str | Path = "default", overrides: Mapping[str, 
     """
     path = resolve_scenario_path(str(name_or_path))
     source = str(path)
-    base, reference = default_scenario(), key_reference()
+    base = default_scenario()
+    reference = key_reference(base)
     user = _read_yaml(path)
     _check_known_keys(user, reference, source)
     scenario = _deep_merge(base, user)
