@@ -111,7 +111,9 @@ def main() -> None:
     options = parser.parse_args()
     overrides = floor_tracking.parse_overrides(options.set)
     runs = parse_runs(options.runs)
-    settings = [("set", overrides)] + ([("defaults", {})] if options.baseline else [])
+    settings = [("set" if overrides else "defaults", overrides)]
+    if options.baseline and overrides:
+        settings.append(("defaults", {}))
     jobs = [(run, values) for run in runs for _, values in settings]
     names = [name for _ in runs for name, _ in settings]
     # spawn: each worker imports torch afresh (a fork of a process with torch's threads can hang)
