@@ -226,27 +226,38 @@ def test_graph_audit_robots_only_talk_inside_their_namespace_and_ctrl_c_stops_al
             time.sleep(0.2)
         assert len(robot_nodes) == 3 * len(ROBOT_NODES), robot_nodes
         allowed_in, allowed_out = {"/clock", "/parameter_events"}, {"/rosout", "/parameter_events", "/diagnostics"}
-        seen_outputs = set()
-        seen_inputs = set()
-        for name, ns in robot_nodes:
-            for topic, _ in node.get_subscriber_names_and_types_by_node(name, ns):
-                assert topic.startswith(ns + "/") or topic in allowed_in, f"{ns}/{name} subscribes {topic}"
-                seen_inputs.add(topic.replace(ns, "/robot_i"))
-            for topic, _ in node.get_publisher_names_and_types_by_node(name, ns):
-                assert topic.startswith(ns + "/") or topic in allowed_out, f"{ns}/{name} publishes {topic}"
-                seen_outputs.add(topic.replace(ns, "/robot_i"))
-        assert {
+        wanted_inputs = {
             "/robot_i/ir/sweep",
             "/robot_i/camera/image_raw",
             "/robot_i/wheels/state",
             "/robot_i/cmd_vel",
             "/clock",
-        } <= seen_inputs
+        }
+        tf = {"/robot_i/tf", "/robot_i/tf_static"}
+        wanted_outputs = {"/diagnostics", "/robot_i/cmd_vel", *tf}
+        # the graph is eventually consistent: a node's name can reach this participant before all of its
+        # endpoints do (a CI run saw the robots' ir/sweep and camera/image_raw readers missing while the
+        # run ticked), so the endpoints are read again until the wanted ones are in, within the deadline;
+        # every endpoint read on every pass is held to the namespace rule
+        deadline = time.monotonic() + 30
+        while True:
+            seen_outputs = set()
+            seen_inputs = set()
+            for name, ns in robot_nodes:
+                for topic, _ in node.get_subscriber_names_and_types_by_node(name, ns):
+                    assert topic.startswith(ns + "/") or topic in allowed_in, f"{ns}/{name} subscribes {topic}"
+                    seen_inputs.add(topic.replace(ns, "/robot_i"))
+                for topic, _ in node.get_publisher_names_and_types_by_node(name, ns):
+                    assert topic.startswith(ns + "/") or topic in allowed_out, f"{ns}/{name} publishes {topic}"
+                    seen_outputs.add(topic.replace(ns, "/robot_i"))
+            if (wanted_inputs <= seen_inputs and wanted_outputs <= seen_outputs) or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        assert wanted_inputs <= seen_inputs
         from swarm_tracking.ros.tf import TF_AVAILABLE
 
         assert TF_AVAILABLE, "tf2_msgs is missing: scripts/setup builds it from third_party/tf2_msgs"
-        tf = {"/robot_i/tf", "/robot_i/tf_static"}
-        assert {"/diagnostics", "/robot_i/cmd_vel", *tf} <= seen_outputs
+        assert wanted_outputs <= seen_outputs
         from rosgraph_msgs.msg import Clock
 
         ticks = []
