@@ -12,12 +12,18 @@ import time
 
 import pytest
 import rclpy
+from rclpy.qos import QoSProfile
 from rosproc import spin_until
 from std_msgs.msg import Header
 
 from swarm_tracking.ros import intra
 from swarm_tracking.ros.qos import RELIABLE
 from swarm_tracking.ros.runtime import LeanExecutor
+
+#: the product's RELIABLE with a history deeper than any test's message count: what these tests
+#: claim (every message, in order, once) is the intra path's, not KEEP_LAST 10's under load (a CI
+#: run's listener, stalled, kept m10-m19 of a burst and dropped m6-m9)
+DEEP = QoSProfile(depth=64, reliability=RELIABLE.reliability, history=RELIABLE.history)
 
 pytestmark = [pytest.mark.timeout(180)]
 
@@ -27,12 +33,14 @@ PEER = r"""
 import sys, time, threading
 import rclpy
 from std_msgs.msg import Header
+from rclpy.qos import QoSProfile
 from swarm_tracking.ros.qos import RELIABLE
+DEEP = QoSProfile(depth=64, reliability=RELIABLE.reliability, history=RELIABLE.history)
 role, topic, count = sys.argv[1], sys.argv[2], int(sys.argv[3])
 rclpy.init()
 node = rclpy.create_node("intra_peer_" + role)
 if role == "listen":
-    sub = node.create_subscription(Header, topic, lambda m: print("got", m.frame_id, flush=True), RELIABLE)
+    sub = node.create_subscription(Header, topic, lambda m: print("got", m.frame_id, flush=True), DEEP)
     # ready once this reader matched the test's publisher too: the publisher's own count can see this
     # reader first, and a sample written then is dropped here (seen under load: m0-m9 of 20 lost)
     while sub.get_publisher_count() == 0:
@@ -44,7 +52,7 @@ if role == "listen":
     except Exception:
         pass
 else:
-    pub = node.create_publisher(Header, topic, RELIABLE)
+    pub = node.create_publisher(Header, topic, DEEP)
     while pub.get_subscription_count() == 0:
         time.sleep(0.05)
     time.sleep(1.0)  # the other side's poll (LeanExecutor.REFRESH_PERIOD, 0.5 s) sees this publisher
@@ -83,9 +91,9 @@ def chain(topic, executor=None):
     """A publishing node and a subscribing node on ``topic``, both in-process, spun by one executor."""
     executor = executor or LeanExecutor(intra_process=True)
     source, sink = rclpy.create_node("intra_source"), rclpy.create_node("intra_sink")
-    pub = intra.create_publisher(source, Header, topic, RELIABLE)
+    pub = intra.create_publisher(source, Header, topic, DEEP)
     got: list = []
-    intra.create_subscription(sink, Header, topic, got.append, RELIABLE)
+    intra.create_subscription(sink, Header, topic, got.append, DEEP)
     executor.add_node(source)
     executor.add_node(sink)
     spin_until(executor, lambda: pub.get_subscription_count() >= 1, 60.0)  # the graph still sees the subscription
