@@ -403,6 +403,30 @@ def test_base_driver_turns_cmd_vel_into_wheel_torques(harness):
     assert len(outputs_for(harness, f"{ns}/wheels/command", 2)) == 1  # tick 2 was not answered twice
 
 
+def test_a_node_that_never_had_a_clock_takes_its_inputs_and_answers_them(harness, world_frame, ros_env):
+    """A robot added mid-run can miss its first /clock (rclpy's TimeSource reads it best effort):
+    before any /clock reached it, a node cannot judge a stamp ahead of its clock, so it takes the
+    tick and answers it with the tick's stamp. Once its clock runs, a stamp 200 s ahead is dropped."""
+    ns = "/robot_40"
+    proc = start([executable("ir_scanner"), "--ros-args", "-r", f"__ns:={ns}"], env=ros_env)
+    try:
+        pubs = harness.connect({f"{ns}/ir/sweep": LaserScan}, {f"{ns}/ir/scan": LaserScan})
+        assert harness.wait(lambda: harness.clock.get_subscription_count() > len(NODES))  # it would get a /clock
+        sweep = world_frame[1].ir_ranges[0]
+        pubs[f"{ns}/ir/sweep"].publish(sweep_msg(sweep, 100))  # 5 s; no /clock since it started
+        outputs_for(harness, f"{ns}/ir/scan", 100)
+        tick_inputs(harness, pubs, {f"{ns}/ir/sweep": sweep_msg(sweep, 101)}, 101)
+        outputs_for(harness, f"{ns}/ir/scan", 101)
+        pubs[f"{ns}/ir/sweep"].publish(sweep_msg(sweep, 4101))  # 200 s ahead of the clock now
+        tick_inputs(harness, pubs, {f"{ns}/ir/sweep": sweep_msg(sweep, 102)}, 102)
+        outputs_for(harness, f"{ns}/ir/scan", 102)
+    finally:
+        _, err = stop(proc)
+    stamps = [convert.ns_from_stamp(m.header.stamp) for m in harness.received[f"{ns}/ir/scan"]]
+    assert 4101 * TICK_NS not in stamps and stamps == [100 * TICK_NS, 101 * TICK_NS, 102 * TICK_NS]
+    assert err.count("taken before any /clock") == 1 and err.count("kind 'future'") == 1, err[-2000:]
+
+
 def test_dropped_inputs_are_logged_once_per_kind(harness, node_processes):
     # runs last in this module: stop the nodes and read what they logged
     logs = {}

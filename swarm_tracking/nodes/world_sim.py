@@ -414,7 +414,10 @@ class WorldSim(Node):
             # the new robot's clock must read this tick before its sensors arrive: it missed the /clock
             # above (it did not exist yet) and, still at 0 s, dropped the tick's sensors as ahead of its
             # clock, so it never answered the tick (a lockstep_timeout stall and a late tick; test_faults_launch,
-            # 2 of 3 CI runs on 2026-12-23's hosts). So /clock again, acknowledged by every reader first.
+            # 2 of 3 CI runs on 2026-12-23's hosts). So /clock again, acknowledged by every reliable reader
+            # first. rclpy's TimeSource reads /clock best effort, which no acknowledgement covers (a CI run
+            # lost it so under load): the robot's nodes also take inputs before their first /clock
+            # (RobotNode.check_stamp_ns).
             self.clock_pub.publish(Clock(clock=convert.stamp_from_ns(self.time_ns)))
             self.clock_pub.wait_for_all_acked(Duration(seconds=self.scenario.startup_timeout))
         started = self.world.begin_tick(tick)

@@ -262,8 +262,28 @@ class RobotNode(Node):
             handle = self._clock_handle = self.get_clock().handle
         now_ns = self._known_now_ns = handle.get_now().nanoseconds
         if stamp_ns > now_ns + tolerance_ns:
+            if now_ns == 0 and self.get_clock().ros_time_is_active:
+                # Simulated time that has not started: no /clock has reached this node, so nothing
+                # can be judged ahead of it. rclpy's TimeSource reads /clock best effort, which the
+                # world's wait for acknowledgements does not cover: a robot added mid-run (a lockstep
+                # add fault) lost its first /clock under load, dropped that tick's sensors as
+                # "future" and missed the tick (test_faults_launch, a clean-clone CI run of 2877e0b).
+                self._note_before_clock(stamp_ns)
+                return stamp_ns
             raise DropInput("future", f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the clock ({now_ns * 1e-9:.3f} s)")
         return stamp_ns
+
+    def _note_before_clock(self, stamp_ns: int) -> None:
+        """An input taken before the first /clock: counted (``before_clock``), logged once."""
+        self.before_clock += 1
+        if self.before_clock == 1:
+            self.get_logger().info(
+                f"input stamped {stamp_ns * 1e-9:.3f} s taken before any /clock reached this node "
+                "(simulated time not started; later inputs are checked against the clock)"
+            )
+
+    #: inputs taken before the first /clock (check_stamp_ns)
+    before_clock = 0
 
     #: no time known yet: the first stamp asks the clock
     _NO_TIME = -(1 << 62)
