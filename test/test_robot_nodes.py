@@ -417,6 +417,9 @@ def test_a_node_that_never_had_a_clock_takes_its_inputs_and_answers_them(harness
         outputs_for(harness, f"{ns}/ir/scan", 100)
         tick_inputs(harness, pubs, {f"{ns}/ir/sweep": sweep_msg(sweep, 101)}, 101)
         outputs_for(harness, f"{ns}/ir/scan", 101)
+        for _ in range(3):  # tick 101's /clock again (best effort: one copy may be lost under load)
+            harness.clock.publish(Clock(clock=stamp(101)))
+            time.sleep(0.1)
         pubs[f"{ns}/ir/sweep"].publish(sweep_msg(sweep, 4101))  # 200 s ahead of the clock now
         tick_inputs(harness, pubs, {f"{ns}/ir/sweep": sweep_msg(sweep, 102)}, 102)
         outputs_for(harness, f"{ns}/ir/scan", 102)
