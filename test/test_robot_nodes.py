@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
@@ -408,10 +409,17 @@ def test_a_node_that_never_had_a_clock_takes_its_inputs_and_answers_them(harness
     before any /clock reached it, a node cannot judge a stamp ahead of its clock, so it takes the
     tick and answers it with the tick's stamp. Once its clock runs, a stamp 200 s ahead is dropped."""
     ns = "/robot_40"
+    harness.listen(DiagnosticArray, "/diagnostics")
     proc = start([executable("ir_scanner"), "--ros-args", "-r", f"__ns:={ns}"], env=ros_env)
     try:
         pubs = harness.connect({f"{ns}/ir/sweep": LaserScan}, {f"{ns}/ir/scan": LaserScan})
-        assert harness.wait(lambda: harness.clock.get_subscription_count() > len(NODES))  # it would get a /clock
+        # the node's own word that its readers matched ours (sweep and /clock): a sample written while
+        # only our side had matched is lost (CI lost tick 100 so, with the harness's match alone)
+        name = f"{ns}/ir_scanner: connection"
+        said = lambda: any(  # noqa: E731
+            st.name == name and st.message == "connected" for a in harness.received["/diagnostics"] for st in a.status
+        )
+        assert harness.wait(said, 30.0), f"{name} never said connected"
         sweep = world_frame[1].ir_ranges[0]
         pubs[f"{ns}/ir/sweep"].publish(sweep_msg(sweep, 100))  # 5 s; no /clock since it started
         outputs_for(harness, f"{ns}/ir/scan", 100)
