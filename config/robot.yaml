@@ -59,6 +59,7 @@
     attraction_stop: 0.8           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); with gain 0.75 a front robot rests ~0.9-1.0 m off (docs/algorithms.md C.5)
     avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them
     standoff: 0.05                 # [-1.0, 5.0] m, the goal keeps the robot surface this far from the followed target's surface (< 0: off)
+    standoff_path: radial          # radial | tangent: a goal inside the standoff disc goes to its rim along the line from the target, or a move that would cross the disc turns onto the tangent to it on the goal's side (core.tracking.keep_standoff; docs/algorithms.md C.5)
 
 /**/hybrid_servo:
   ros__parameters:

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from swarm_tracking.core.tracking import (
@@ -190,6 +190,7 @@ def test_only_robots_at_the_front_are_pulled_by_their_target():
         attraction_stop=0.0,
         attraction_robots="front",
         front_goal="triangle",
+        standoff_path="radial",
         safety_distance=0.5,
         avoidance_gain=1.0,
         standoff=-1.0,
@@ -292,6 +293,55 @@ def test_standoff_keeps_every_goal_off_the_target():
     np.testing.assert_allclose(on_target, target - target / np.linalg.norm(target) * rim)
 
 
+def _segment_distance(point: np.ndarray, end: np.ndarray) -> float:
+    """Distance from ``point`` to the segment from the origin to ``end``."""
+    along = float(np.clip(point @ end / max(end @ end, 1e-300), 0.0, 1.0))
+    return float(np.linalg.norm(point - along * end))
+
+
+@given(
+    goal=st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)),
+    target=st.tuples(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5)),
+)
+def test_the_tangent_standoff_never_sends_a_robot_through_its_target(goal, target):
+    """keep_standoff(path='tangent'), the robot at the origin outside the disc: the straight move to
+    the returned goal stays clear of the disc (to rounding), keeps the goal's length and its side of
+    the line to the target, and a move that was clear is unchanged."""
+    from swarm_tracking.core.tracking import keep_standoff
+
+    rim = 0.185 + 0.15 + 0.05
+    goal, target = np.array(goal), np.array(target)
+    assume(np.linalg.norm(target) > rim * 1.001 and np.linalg.norm(goal) > 1e-6)
+    kept = keep_standoff(goal, target, rim, path="tangent")
+    assert _segment_distance(target, kept) >= rim - 1e-9
+    assert np.linalg.norm(kept) == pytest.approx(np.linalg.norm(goal))
+    if _segment_distance(target, goal) >= rim:
+        np.testing.assert_array_equal(kept, goal)
+    else:
+        cross = lambda a, b: a[0] * b[1] - a[1] * b[0]  # noqa: E731
+        assert cross(target, kept) * cross(target, goal) >= 0.0  # the goal's side (left when on the line)
+        assert cross(target, kept) != 0.0
+
+
+def test_the_radial_standoff_can_send_a_robot_through_its_target_and_the_tangent_one_goes_round():
+    """The case that made the tangent rule (docs/algorithms.md C.5, "The standoff's path"): a goal
+    just past the target's centre is moved radially onto the rim's far side, and the straight move
+    there crosses the target (contact at 0.335 m); the tangent rule turns it aside, to the goal's
+    side. A robot already inside the disc gets the radial rule from both."""
+    from swarm_tracking.core.tracking import keep_standoff
+
+    rim = 0.185 + 0.15 + 0.05
+    target, goal = np.array([0.52, 0.0]), np.array([0.73, 0.23])  # seed 4, 45.45 s, robot_0's frame
+    radial = keep_standoff(goal, target, rim)
+    assert np.linalg.norm(radial - target) == pytest.approx(rim) and _segment_distance(target, radial) < 0.335
+    tangent = keep_standoff(goal, target, rim, path="tangent")
+    assert _segment_distance(target, tangent) == pytest.approx(rim) and tangent[1] > 0.0
+    close = np.array([0.3, 0.1])  # the robot already inside the disc: the radial rule for both
+    np.testing.assert_array_equal(keep_standoff(goal, close, rim, path="tangent"), keep_standoff(goal, close, rim))
+    with pytest.raises(ValueError, match="path"):
+        keep_standoff(goal, target, rim, path="around")
+
+
 def test_the_pull_and_the_lattice_never_ask_for_a_goal_inside_the_standoff():
     """local_interaction with the default standoff: a lone robot pulled towards a target 0.5 m
     ahead is not sent closer than 0.385 m to its centre (contact is at 0.335 m); standoff < 0 (off) does."""
@@ -305,6 +355,7 @@ def test_the_pull_and_the_lattice_never_ask_for_a_goal_inside_the_standoff():
         attraction_stop=0.01,
         attraction_robots="all",
         front_goal="triangle",
+        standoff_path="radial",
         safety_distance=0.0,
         avoidance_gain=1.0,
         standoff=0.05,

@@ -18,6 +18,7 @@ Decision order (C.1-C.4):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -416,17 +417,46 @@ def target_attraction(target_position, gain: float, stop_distance: float) -> np.
     return gain * g / distance * float(np.clip(distance - stop_distance, 0.0, 1.0))
 
 
-def keep_standoff(goal, target_position, min_distance: float) -> np.ndarray:
-    """The goal (2,) moved radially out of the disc of ``min_distance`` around the target (robot frame).
+#: how keep_standoff moves a goal the target is in the way of
+STANDOFF_PATHS = ("radial", "tangent")
+
+
+def keep_standoff(goal, target_position, min_distance: float, path: str = "radial") -> np.ndarray:
+    """The goal (2,) kept out of the disc of ``min_distance`` around the target (robot frame).
 
     (choice, beyond docs/algorithms.md C.5; the paper does not say how close a tracker may get)
-    min_distance is a centre distance: robot radius + target radius + the standoff. A goal inside
-    it is put on its rim along the line from the target through the goal (through the robot when
-    the goal sits on the target), so neither the lattice nor the pull nor the feed-forward's goal
-    asks a robot to touch its target. A goal outside is returned unchanged.
+    min_distance is a centre distance: robot radius + target radius + the standoff.
+
+    - ``path`` 'radial' (the default): a goal inside the disc is put on its rim along the line from
+      the target through the goal (through the robot when the goal sits on the target), so neither
+      the lattice nor the pull nor the feed-forward's goal asks a robot to touch its target. A goal
+      outside is returned unchanged.
+    - ``path`` 'tangent' (choice): the robot moves straight at its goal, so what matters is the
+      segment from the robot (the origin) to the goal. When that segment enters the disc, the goal
+      turns onto the tangent from the robot to the rim on the goal's side (the left one when the
+      goal lies on the line to the target), with the goal's length: a straight move along it never
+      enters the disc, and the next tick bends it round. Measured (docs/algorithms.md C.5, "The
+      standoff's path"): with 'radial' a goal just past the target's centre lands on the rim's far
+      side, and the robot drives through the target to reach it (default seed 4, 45.9 s, with a 60°
+      A(f_max), the gate and gain 2: 2 robot–target contacts). A robot already inside the disc
+      gets the radial rule.
     """
+    if path not in STANDOFF_PATHS:
+        raise ValueError(f"path must be one of {STANDOFF_PATHS}, got {path!r}")
     goal = np.asarray(goal, dtype=float).reshape(2)
     g = np.asarray(target_position, dtype=float).reshape(2)
+    if path == "tangent":
+        to_target = float(np.linalg.norm(g))
+        length = float(np.linalg.norm(goal))
+        if to_target > min_distance and length > _TINY:
+            along = float(np.clip(np.dot(g, goal) / (length * length), 0.0, 1.0))
+            if float(np.linalg.norm(g - along * goal)) >= min_distance:
+                return goal  # the straight move stays clear of the disc
+            side = 1.0 if float(g[0] * goal[1] - g[1] * goal[0]) >= 0.0 else -1.0
+            half_angle = side * math.asin(min_distance / to_target)
+            c, s = math.cos(half_angle), math.sin(half_angle)
+            u = g / to_target
+            return length * np.array([c * u[0] - s * u[1], s * u[0] + c * u[1]])
     offset = goal - g
     distance = float(np.linalg.norm(offset))
     if distance >= min_distance:

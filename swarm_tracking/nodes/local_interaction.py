@@ -37,7 +37,9 @@ no earlier; with the feed-forward gate and position_gain 2 the lattice converges
 loses targets).
 
 Standoff (``standoff``, core.tracking.keep_standoff): the goal is kept at least robot radius +
-target radius + standoff from the followed target's centre, so no robot is asked to touch it.
+target radius + standoff from the followed target's centre, so no robot is asked to touch it. With
+``standoff_path: tangent`` (default ``radial``) a move whose straight path would cross that disc turns
+onto the tangent to it, so no robot drives through its target to a goal beyond it (docs/algorithms.md C.5).
 
 Publishes ``interaction/goal`` PointStamped in the robot frame (z = 0), or the "nothing" point
 (z = -1) while the robot searches and nothing is close.
@@ -55,6 +57,7 @@ from swarm_tracking.core.interaction import collision_avoidance
 from swarm_tracking.core.observation import measurement_arrays
 from swarm_tracking.core.tracking import (
     FRONT_GOALS,
+    STANDOFF_PATHS,
     TrackingDecision,
     keep_standoff,
     target_attraction,
@@ -89,7 +92,7 @@ def interaction_goal_with_avoidance(neighbours: np.ndarray, target, obstacle_poi
         pull = target_attraction(target[:2], p.attraction_gain, p.d_u if p.attraction_stop <= 0 else p.attraction_stop)
         goal = pull if goal is None else goal + pull
     if goal is not None and target is not None and p.standoff >= 0:
-        goal = keep_standoff(goal, target[:2], p.robot_radius + p.target_radius + p.standoff)
+        goal = keep_standoff(goal, target[:2], p.robot_radius + p.target_radius + p.standoff, p.standoff_path)
     push = collision_avoidance(obstacle_points, p.safety_distance, p.avoidance_gain)
     if goal is None:
         return push if np.any(push) else None
@@ -105,8 +108,14 @@ class LocalInteraction(RobotNode):
         "attraction_stop",
         "avoidance_gain",
         "front_goal",
+        "standoff_path",
     }
-    CHOICES = {**RobotNode.CHOICES, "attraction_robots": ATTRACTION_ROBOTS, "front_goal": FRONT_GOALS}
+    CHOICES = {
+        **RobotNode.CHOICES,
+        "attraction_robots": ATTRACTION_ROBOTS,
+        "front_goal": FRONT_GOALS,
+        "standoff_path": STANDOFF_PATHS,
+    }
 
     def __init__(self, **node_kwargs):
         super().__init__("local_interaction", **node_kwargs)
