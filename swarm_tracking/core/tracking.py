@@ -438,8 +438,8 @@ def keep_standoff(goal, target_position, min_distance: float, path: str = "radia
       enters the disc, and the next tick bends it round. Measured (docs/algorithms.md C.5, "The
       standoff's path"): with 'radial' a goal just past the target's centre lands on the rim's far
       side, and the robot drives through the target to reach it (default seed 4, 45.9 s, with a 60°
-      A(f_max), the gate and gain 2: 2 robot–target contacts). A robot already inside the disc
-      gets the radial rule.
+      A(f_max), the gate 0.07, gain 2 and the pull at 1.0 m: 2 robot–target contacts, 0 with
+      'tangent'). A robot already inside the disc gets the radial rule.
     """
     if path not in STANDOFF_PATHS:
         raise ValueError(f"path must be one of {STANDOFF_PATHS}, got {path!r}")
