@@ -268,22 +268,16 @@ class RobotNode(Node):
                 # world's wait for acknowledgements does not cover: a robot added mid-run (a lockstep
                 # add fault) lost its first /clock under load, dropped that tick's sensors as
                 # "future" and missed the tick (test_faults_launch, a clean-clone CI run of 2877e0b).
-                self._note_before_clock(stamp_ns)
+                # Logged once, as drop()'s kinds are.
+                if "before_clock" not in self._logged_kinds:
+                    self._logged_kinds.add("before_clock")
+                    self.get_logger().info(
+                        f"input stamped {stamp_ns * 1e-9:.3f} s taken before any /clock reached this node "
+                        "(simulated time not started; later inputs are checked against the clock)"
+                    )
                 return stamp_ns
             raise DropInput("future", f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the clock ({now_ns * 1e-9:.3f} s)")
         return stamp_ns
-
-    def _note_before_clock(self, stamp_ns: int) -> None:
-        """An input taken before the first /clock: counted (``before_clock``), logged once."""
-        self.before_clock += 1
-        if self.before_clock == 1:
-            self.get_logger().info(
-                f"input stamped {stamp_ns * 1e-9:.3f} s taken before any /clock reached this node "
-                "(simulated time not started; later inputs are checked against the clock)"
-            )
-
-    #: inputs taken before the first /clock (check_stamp_ns)
-    before_clock = 0
 
     #: no time known yet: the first stamp asks the clock
     _NO_TIME = -(1 << 62)
