@@ -17,6 +17,7 @@ from rosbags.highlevel import AnyReader
 from rosproc import executable, start, stop
 
 from swarm_tracking.core.scenario import load_scenario
+from swarm_tracking.launcher.connection import NodeLinks, unmatched_link
 from swarm_tracking.launcher.plan import ROBOT_NODES, Isolation, plan_children, process_count, robot_parameters
 from swarm_tracking.launcher.progress import milestones_passed, progress_line
 
@@ -83,6 +84,37 @@ def launch(args: list[str], env: dict, timeout: float = 240.0) -> subprocess.Com
     return subprocess.run(
         [executable("swarm_launch"), "--quiet", *args], env=env, capture_output=True, text=True, timeout=timeout
     )
+
+
+def test_the_start_waits_for_every_writer_to_show_the_readers_that_say_they_matched_it():
+    """launcher.connection: a reader's node says "connected" from its own match alone; the
+    writer's report must show that reader too, else tick 0 can be written past it."""
+    ns = "/robot_0"
+    scan, targets, command = f"{ns}/ir/scan", f"{ns}/observation/targets", f"{ns}/wheels/command"
+    reports = {
+        f"{ns}/ir_scanner": NodeLinks((f"{ns}/ir/sweep", "/clock"), {scan: (f"{ns}/observation",)}),
+        f"{ns}/observation": NodeLinks((scan, "/clock"), {targets: ("/recorder",)}),
+        f"{ns}/nekf_estimator": NodeLinks((targets, f"{ns}/wheels/state", "/clock"), {}),
+        f"{ns}/base_driver": NodeLinks((f"{ns}/wheels/state",), {command: ("/recorder",)}),
+    }
+    assert unmatched_link(reports) == f"{ns}/observation has not matched {ns}/nekf_estimator's reader of {targets}"
+    reports[f"{ns}/observation"] = NodeLinks((scan, "/clock"), {targets: (f"{ns}/nekf_estimator", "/recorder")})
+    assert unmatched_link(reports) is None  # the world's topics (ir/sweep, wheels/state, /clock) are the world's
+    world = {"/world_sim": [command]}
+    assert unmatched_link(reports, world) == f"{ns}/base_driver has not matched /world_sim's reader of {command}"
+    reports[f"{ns}/base_driver"] = NodeLinks((f"{ns}/wheels/state",), {command: ("/recorder", "/world_sim")})
+    assert unmatched_link(reports, world) is None
+
+
+def test_a_connection_report_without_readable_links_reads_as_none():
+    from diagnostic_msgs.msg import KeyValue
+
+    assert NodeLinks.from_values([KeyValue(key="inputs", value="[not json")]) == NodeLinks()
+    assert NodeLinks.from_values([]) == NodeLinks()
+    links = NodeLinks.from_values(
+        [KeyValue(key="inputs", value='["/a"]'), KeyValue(key="outputs", value='{"/b": ["/n"]}')]
+    )
+    assert links.inputs == ("/a",) and dict(links.outputs) == {"/b": ("/n",)}
 
 
 def test_bad_options_and_scenario_keys_are_named(tmp_path, ros_env):

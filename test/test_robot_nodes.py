@@ -438,6 +438,43 @@ def test_a_node_that_never_had_a_clock_takes_its_inputs_and_answers_them(harness
     assert err.count("taken before any /clock") == 1 and err.count("kind 'future'") == 1, err[-2000:]
 
 
+def test_a_writer_reports_the_readers_it_has_matched_for_the_launcher_to_check(harness, ros_env):
+    """launcher.connection: ir_scanner's connection report shows, for ir/scan, the readers its own
+    side has matched; observation's names ir/scan among its inputs. No reader yet: ir_scanner waits."""
+    import json
+
+    ns = "/robot_41"
+    harness.listen(DiagnosticArray, "/diagnostics")
+
+    def report(node: str, outputs: dict | None = None) -> dict | None:
+        """The node's latest connection report (with these outputs' readers, if given)."""
+        name = f"{ns}/{node}: connection"
+        for arr in reversed(harness.received["/diagnostics"]):
+            for st in arr.status:
+                values = {kv.key: json.loads(kv.value) for kv in st.values}
+                if st.name == name and (outputs is None or values.get("outputs") == outputs):
+                    return {"message": st.message, **values}
+        return None
+
+    scanner = start([executable("ir_scanner"), "--ros-args", "-r", f"__ns:={ns}"], env=ros_env)
+    observation = None
+    try:
+        harness.connect({f"{ns}/ir/sweep": LaserScan}, {})
+        alone = {f"{ns}/ir/scan": []}
+        assert harness.wait(lambda: report("ir_scanner", outputs=alone), 30.0), "ir_scanner never reported"
+        assert report("ir_scanner", outputs=alone)["message"] == f"waiting for {ns}/ir/scan"
+        observation = start([executable("observation"), "--ros-args", "-r", f"__ns:={ns}"], env=ros_env)
+        matched = {f"{ns}/ir/scan": [f"{ns}/observation"]}
+        assert harness.wait(lambda: report("ir_scanner", outputs=matched), 30.0), report("ir_scanner")
+        assert report("ir_scanner", outputs=matched)["message"] == "connected"
+        assert harness.wait(lambda: report("observation") is not None, 30.0)
+        assert f"{ns}/ir/scan" in report("observation")["inputs"]
+    finally:
+        for proc in (scanner, observation):
+            if proc is not None:
+                stop(proc)
+
+
 def test_dropped_inputs_are_logged_once_per_kind(harness, node_processes):
     # runs last in this module: stop the nodes and read what they logged
     logs = {}

@@ -54,8 +54,11 @@ from swarm_tracking.interfaces import (
     SCENARIO_FILE,
     START_GATE,
     SUMMARY_FILE,
+    WHEEL_COMMAND,
+    robot_namespace,
 )
 from swarm_tracking.launcher.children import Child, process_resources, start_child, stop_children
+from swarm_tracking.launcher.connection import NodeLinks, unmatched_link
 from swarm_tracking.launcher.plan import (
     ChildSpec,
     Isolation,
@@ -343,11 +346,14 @@ class Launch:
 
         node.create_subscription(Empty, RECORDER_READY, on_ready, latched)
         self.node_connection: dict[str, bool] = {}
+        self.node_links: dict[str, NodeLinks] = {}
 
         def on_robot_diagnostics(msg):
             for status in msg.status:
                 if status.name.endswith(": connection"):
-                    self.node_connection[status.name[: -len(": connection")]] = status.message == "connected"
+                    name = status.name[: -len(": connection")]
+                    self.node_connection[name] = status.message == "connected"
+                    self.node_links[name] = NodeLinks.from_values(status.values)
 
         # every robot node reports on /diagnostics (hardware_id = its robot); world_sim too
         reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -365,8 +371,9 @@ class Launch:
 
     def robots_connected(self) -> tuple[bool, str]:
         """Every node of every robot has said on ``/diagnostics`` that all its inputs and chain
-        outputs are matched (ros.robot_node), which holds for any process layout; the launcher's
-        own view of the graph would not do: DDS matches each pair of processes separately."""
+        outputs are matched (ros.robot_node), and each writer's report shows every reader that
+        another's report names (launcher.connection), which holds for any process layout; the
+        launcher's own view of the graph would not do: DDS matches each pair of processes separately."""
         count = int(self.scenario.robots.count)
         connected = [name for name, ok in self.node_connection.items() if ok]
         if len(connected) < 8 * count:
@@ -374,6 +381,10 @@ class Launch:
             return False, f"{len(connected)} of {8 * count} robot nodes connected" + (
                 f" (waiting: {', '.join(waiting[:4])})" if waiting else ""
             )
+        commands = [f"{robot_namespace(i)}/{WHEEL_COMMAND}" for i in range(count)]
+        unmatched = unmatched_link(self.node_links, {"/world_sim": commands})
+        if unmatched is not None:
+            return False, unmatched
         return True, "connected"
 
     def connect(self) -> bool:

@@ -91,6 +91,12 @@ class BaseDriver(RobotNode):
             self.command_pub = intra.create_publisher(self, JointState, WHEEL_COMMAND, RELIABLE)
             self.command_pub.flush_first = True
 
+    def chain_outputs(self) -> list:
+        """Also wheels/command, once offered: a command written before it has matched world_sim's
+        reader is lost, and the world waits a lockstep_timeout for it."""
+        chain = super().chain_outputs()
+        return chain if self.command_pub is None else [*chain, self.command_pub]
+
     def on_wheel_state(self, data: bytes) -> None:
         """A serialised wheels/state (ros.parse.wheel_state_cdr reads it)."""
         try:

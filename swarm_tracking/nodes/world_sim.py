@@ -76,7 +76,7 @@ from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL
 from swarm_tracking.ros import cdr, convert
 from swarm_tracking.ros.markers import world_markers_cdr
 from swarm_tracking.ros.params import declare_all, descriptor
-from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+from swarm_tracking.ros.qos import RELIABLE, reaches_every_reader, sensor_qos
 from swarm_tracking.ros.runtime import STOP_ERRORS, is_stop, make_executor
 
 #: world_sim's own parameters (besides the scenario keys): name -> (default, description)
@@ -379,15 +379,17 @@ class WorldSim(Node):
             # and a reader the writer has not matched yet misses tick 0 (volatile), so the robot
             # never answers it (a lockstep_timeout stall and a late tick). Wait until a reader in
             # the namespace of the robot's command publisher is in the graph and the writer has
-            # matched every reader it knows of.
+            # matched every reader it knows of (ros.qos.reaches_every_reader).
             if self.mode != "lockstep":
                 return pub.get_subscription_count() > 0  # realtime may lose a tick anyway
             robot_ns = {p.node_namespace for p in self.get_publishers_info_by_topic(self.command_topics[i])}
             readers = self.get_subscriptions_info_by_topic(pub.topic_name)
-            return any(r.node_namespace in robot_ns for r in readers) and pub.get_subscription_count() >= len(readers)
+            return any(r.node_namespace in robot_ns for r in readers) and reaches_every_reader(self, pub)
 
+        # the command's other end, base_driver's writer matching this reader, is the robot's to
+        # check: its nodes say "connected" only then (ros.robot_node), and swarm_launch waits for that
         return (
-            self.count_publishers(self.command_topics[i]) > 0
+            self.command_subs[i].get_publisher_count() > 0
             and reaches(self.clock_pub, i)
             and all(reaches(pubs[i], i) for pubs in (self.sweep_pubs, self.wheel_pubs, self.image_pubs, self.info_pubs))
         )

@@ -2,7 +2,15 @@
 sensor-data QoS for sensor streams in realtime mode where a lost frame is acceptable, and latched
 (transient local, depth 1) for the launcher's handshakes: the start gate and the recorder's ready."""
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSCompatibility,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_check_compatible,
+    qos_profile_sensor_data,
+)
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
@@ -18,3 +26,21 @@ LATCHED = QoSProfile(
 def sensor_qos(mode: str) -> QoSProfile:
     """Lockstep needs every sensor message (one lost frame stalls a tick); realtime does not."""
     return RELIABLE if mode == "lockstep" else qos_profile_sensor_data
+
+
+def reaches_every_reader(node, publisher) -> bool:
+    """``publisher``'s writer has matched at least one reader, and as many as ``node`` sees
+    readers of its topic in the graph that its QoS can match.
+
+    A reader's own match is not enough: DDS matches the two ends separately, and a volatile
+    sample written while the reader has matched the writer but the writer not yet the reader
+    is not delivered, reliable or not. In lockstep that sample is a tick nobody answers (a
+    lockstep_timeout stall and a late tick; a node-per-process run in CI, 2026-12-24). A reader
+    whose QoS can never match (``qos_check_compatible``: ERROR) is not waited for."""
+    qos = publisher.qos_profile
+    readers = [
+        r
+        for r in node.get_subscriptions_info_by_topic(publisher.topic_name)
+        if qos_check_compatible(qos, r.qos_profile)[0] != QoSCompatibility.ERROR
+    ]
+    return publisher.get_subscription_count() >= max(1, len(readers))

@@ -13,12 +13,13 @@
 
 from __future__ import annotations
 
+import json
 from collections import Counter, OrderedDict
 from collections.abc import Callable, Sequence
 from types import SimpleNamespace
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -27,7 +28,7 @@ from rclpy.parameter import Parameter
 from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import cdr, convert, intra
 from swarm_tracking.ros.params import declare_all, watch_parameters
-from swarm_tracking.ros.qos import RELIABLE, sensor_qos
+from swarm_tracking.ros.qos import RELIABLE, reaches_every_reader, sensor_qos
 
 #: The frame of each input topic's header.frame_id, after the robot prefix (``robot_3/base_link``):
 #: a message in another frame (the wrong link, empty, garbage) is dropped, kind ``frame``. The
@@ -193,10 +194,29 @@ class RobotNode(Node):
         intra.bus_of(self.context).add_subscription(self, subscription)
         return subscription
 
+    def chain_outputs(self) -> list:
+        """The publishers whose readers must all be matched before tick 0: the robot's chain."""
+        return self.internal_publishers
+
     def unmatched_topics(self) -> list[str]:
-        """Inputs without a matched publisher and chain outputs without a matched subscriber."""
+        """Inputs without a matched publisher and chain outputs that have not matched every reader
+        in the graph (ros.qos.reaches_every_reader: the reader's side alone would say connected)."""
         inputs = [s.topic_name for s in self.__dict__.get("input_subscriptions", []) if s.get_publisher_count() == 0]
-        return inputs + [p.topic_name for p in self.internal_publishers if p.get_subscription_count() == 0]
+        return inputs + [p.topic_name for p in self.chain_outputs() if not reaches_every_reader(self, p)]
+
+    def connection_links(self) -> list[KeyValue]:
+        """What a launcher needs to check the two ends of each link (launcher.connection): this
+        node's inputs, and for each chain output the readers this node's graph shows (DDS puts a
+        reader there when this side matches it), as fully qualified node names."""
+        inputs = sorted(s.topic_name for s in self.__dict__.get("input_subscriptions", []))
+        outputs = {
+            p.topic_name: sorted(
+                f"{reader.node_namespace.rstrip('/')}/{reader.node_name}"
+                for reader in self.get_subscriptions_info_by_topic(p.topic_name)
+            )
+            for p in self.chain_outputs()
+        }
+        return [KeyValue(key="inputs", value=json.dumps(inputs)), KeyValue(key="outputs", value=json.dumps(outputs))]
 
     def _report_connection(self) -> None:
         if self.ticks > 0:
@@ -208,6 +228,7 @@ class RobotNode(Node):
             hardware_id=self.hardware_id,
             level=DiagnosticStatus.OK if not unmatched else DiagnosticStatus.WARN,
             message="connected" if not unmatched else "waiting for " + ", ".join(unmatched),
+            values=self.connection_links(),
         )
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()  # simulated time: 0 until the first /clock
