@@ -68,6 +68,9 @@ SENSOR_TOPICS = ("ir/sweep", "camera/image_raw", "camera/camera_info", "wheels/s
 #: (the shadow EKF's topics: only with filter nekf and shadow_ekf on)
 OPTIONAL_TOPICS = ("servo/status", ODOM_EKF, TARGET_ESTIMATE_EKF)
 
+#: world_sim's node, in the root namespace: the reader of every robot's wheels/command
+WORLD_SIM_NODE = "/world_sim"
+
 #: swarm_launch opens world_sim's start gate here once every robot and the recorder are ready
 START_GATE = "/swarm_launch/start"
 #: the recorder says here that it is subscribed to every expected topic

@@ -475,6 +475,44 @@ def test_a_writer_reports_the_readers_it_has_matched_for_the_launcher_to_check(h
                 stop(proc)
 
 
+def test_the_robot_host_offers_its_command_only_once_it_knows_the_worlds_reader(harness, ros_env):
+    """nodes.robot.wait_until_connected: base_driver's wheels/command writer is created only once this
+    process's graph shows the world's reader (in the node that writes wheels/state: here the harness),
+    so that it matches that reader as it is created (else world_sim can match the writer, send a tick,
+    and the answer is written before the writer's side matched: a lost command, a lockstep_timeout
+    stall). A reader elsewhere (a recorder's) is not the world's."""
+    ns = "/robot_42"
+    command = f"{ns}/wheels/command"
+    harness.listen(DiagnosticArray, "/diagnostics")
+    proc = start([executable("robot"), "--namespace", ns, "--connect-timeout", "120"], env=ros_env)
+    recorder = None
+    try:
+        types = {"ir/sweep": LaserScan, "camera/image_raw": Image, "camera/camera_info": CameraInfo}
+        harness.connect({f"{ns}/{topic}": t for topic, t in {**types, "wheels/state": JointState}.items()}, {})
+        recorder = Node("recorder")
+        recorder.create_subscription(JointState, command, lambda _m: None, RELIABLE)
+        harness.executor.add_node(recorder)
+
+        def connected() -> set:
+            return {
+                st.name
+                for a in harness.received["/diagnostics"]
+                for st in a.status
+                if st.name.startswith(f"{ns}/") and st.name.endswith(": connection") and st.message == "connected"
+            }
+
+        assert harness.wait(lambda: len(connected()) == len(NODES), 60.0), sorted(connected())
+        time.sleep(1.0)  # the chain has been connected for a while: still no command publisher
+        assert harness.node.count_publishers(command) == 0
+        harness.listen(JointState, command)  # the world's reader: the node that writes wheels/state
+        assert harness.wait(lambda: harness.node.count_publishers(command) == 1, 30.0), "no command publisher"
+    finally:
+        stop(proc)
+        if recorder is not None:
+            harness.executor.remove_node(recorder)
+            recorder.destroy_node()
+
+
 def test_dropped_inputs_are_logged_once_per_kind(harness, node_processes):
     # runs last in this module: stop the nodes and read what they logged
     logs = {}

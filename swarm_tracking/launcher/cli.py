@@ -55,6 +55,7 @@ from swarm_tracking.interfaces import (
     START_GATE,
     SUMMARY_FILE,
     WHEEL_COMMAND,
+    WORLD_SIM_NODE,
     robot_namespace,
 )
 from swarm_tracking.launcher.children import Child, process_resources, start_child, stop_children
@@ -382,7 +383,7 @@ class Launch:
                 f" (waiting: {', '.join(waiting[:4])})" if waiting else ""
             )
         commands = [f"{robot_namespace(i)}/{WHEEL_COMMAND}" for i in range(count)]
-        unmatched = unmatched_link(self.node_links, {"/world_sim": commands})
+        unmatched = unmatched_link(self.node_links, {WORLD_SIM_NODE: commands})
         if unmatched is not None:
             return False, unmatched
         return True, "connected"

@@ -91,6 +91,22 @@ class BaseDriver(RobotNode):
             self.command_pub = intra.create_publisher(self, JointState, WHEEL_COMMAND, RELIABLE)
             self.command_pub.flush_first = True
 
+    def world_reader_known(self) -> bool:
+        """This process's graph shows the world's reader of wheels/command: a reader in a node that
+        also writes this robot's wheels/state (world_sim, or swarm_replay --lockstep; not a recorder).
+
+        A writer created from then on matches that reader at once. Created earlier, it matches
+        only when the world's announcement of the reader arrives, which can be after the world
+        has matched the writer, counted the robot ready and sent it a tick: the command written
+        then is lost (the robot added at 5 s missed tick 100 so, a lockstep_timeout stall, in a
+        clean-clone CI run of 5a5d2b5). So the robot host activates base_driver only once this holds."""
+
+        def names(endpoints) -> set[str]:
+            return {f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints}
+
+        world = names(self.get_publishers_info_by_topic(self.resolve_topic_name(WHEEL_STATE)))
+        return bool(world & names(self.get_subscriptions_info_by_topic(self.resolve_topic_name(WHEEL_COMMAND))))
+
     def chain_outputs(self) -> list:
         """Also wheels/command, once offered: a command written before it has matched world_sim's
         reader is lost, and the world waits a lockstep_timeout for it."""

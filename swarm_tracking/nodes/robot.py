@@ -71,13 +71,16 @@ def create_robot_nodes(namespaces: list[str], context=None) -> list:
 
 
 def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
-    """Spin until every input and every chain output of the robots' nodes is matched, and
-    only then let base_driver offer its command: world_sim counts a robot as live from its
-    command publisher on, so the chain must be complete by then (docs/dependency-costs.md: discovery takes
-    up to seconds)."""
+    """Spin until every input and every chain output of the robots' nodes is matched and each
+    base_driver knows the world's command reader, and only then let base_driver offer its
+    command: world_sim counts a robot as live from its command publisher on, so the chain must be
+    complete by then, and the command's writer must match the world's reader as it is created
+    (BaseDriver.world_reader_known; docs/dependency-costs.md: discovery takes up to seconds)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if all(not node.unmatched_topics() for node in nodes if hasattr(node, "unmatched_topics")):
+        if all(not node.unmatched_topics() for node in nodes if hasattr(node, "unmatched_topics")) and all(
+            node.world_reader_known() for node in nodes if hasattr(node, "world_reader_known")
+        ):
             return True
         executor.spin_once(timeout_sec=0.05)
     return False

@@ -72,7 +72,7 @@ from swarm_tracking.core.scenario import (
     resolve_scenario_path,
 )
 from swarm_tracking.core.world import World
-from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL_COMMAND, WHEEL_STATE
+from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL_COMMAND, WHEEL_STATE, WORLD_SIM_NODE
 from swarm_tracking.ros import cdr, convert
 from swarm_tracking.ros.markers import world_markers_cdr
 from swarm_tracking.ros.params import declare_all, descriptor
@@ -116,7 +116,7 @@ class CommandSlot:
 
 class WorldSim(Node):
     def __init__(self, **node_kwargs):
-        super().__init__("world_sim", **node_kwargs)
+        super().__init__(WORLD_SIM_NODE.lstrip("/"), **node_kwargs)
         self.scenario = self._load_scenario_from_parameters()
         self.world = World.from_scenario(self.scenario)
         sc = self.scenario
