@@ -12,10 +12,11 @@ Every variant runs the same seeds (same placement, same sensor noise, same per-r
 
 Why ``ff_tracking_ratio`` cannot reach 2 (measured, issue 10 §1): a tracking robot does not aim at its
 target but at a point short of it; a lone robot rests where its goal, d_u short of the target plus the
-pull (core.tracking.target_attraction), vanishes: D_hold = (d_u + gain stop) / (1 + gain) = 0.867 m
-(:func:`hold_distance`). The feed-forward removes the lag v / k_eff (k_eff = k (1 + gain) = 1.5 /s,
-0.07 m at the default targets' 0.1 m/s) that a proportional law adds to it, so the nearest-robot distance
-without / with it is at most (D_hold + v / k_eff) / D_hold = 1.08 for these targets; and when a target moves
+pull (core.tracking.target_attraction), vanishes: D_hold = (d_u + gain stop) / (1 + gain) = 0.9 m
+(:func:`hold_distance`; 0.914 m with the pull 0.75 m before 2026-12-24). The feed-forward removes the lag
+v / k_eff (k_eff = k (1 + gain) = 4.4 /s with the gain 2.2, 0.023 m at the default targets' 0.1 m/s; 1.5 /s
+and 0.07 m with the gain 1 before) that a proportional law adds to it, so the nearest-robot distance without /
+with it is at most (D_hold + v / k_eff) / D_hold = 1.03 for these targets (1.08 before); and when a target moves
 towards its robot the lagging robot is *nearer*, the ratio below 1. ``ff_hold_error_ratio`` is the
 ratio of what the feed-forward acts on: the lone robot's mean |D - D_hold| without / with it.
 
@@ -64,6 +65,7 @@ import nekf_swarm
 import numpy as np
 
 from swarm_tracking.core.config_files import node_parameter_defaults
+from swarm_tracking.core.scenario import load_scenario
 from swarm_tracking.interfaces import ODOM, ODOM_EKF, TARGET_ESTIMATE, TARGET_ESTIMATE_EKF
 from swarm_tracking.report import compute as comp
 from swarm_tracking.report.load import load_run
@@ -103,11 +105,15 @@ targets:
 ATTRACTION_STOP = float(node_parameter_defaults("local_interaction")["attraction_stop"][0])
 
 
-def hold_distance(d_u: float = 1.0, gain: float = 0.75, stop: float = 0.8) -> float:
+def hold_distance(d_u: float | None = None, gain: float | None = None, stop: float = ATTRACTION_STOP) -> float:
     """Where a lone robot rests from a static target (m): the distance D at which its goal, d_u short of the
     target (core.tracking.tracking_goal) plus the pull gain * clip(D - stop, 0, 1), vanishes. Bisection on the
-    goal's component towards the target, which rises with D."""
+    goal's component towards the target, which rises with D. d_u and gain default to the default scenario's."""
     from swarm_tracking.core.tracking import choose_neighbours, target_attraction, tracking_goal
+
+    swarm = load_scenario("default").swarm
+    d_u = float(swarm.d_u) if d_u is None else d_u
+    gain = float(swarm.attraction_gain) if gain is None else gain
 
     def towards(distance: float) -> float:
         target = np.array([distance, 0.0])
@@ -230,7 +236,6 @@ def measure_run(run, scenario, source: str, settle: float, contacts: dict | None
 def launcher_scenario(name: str, seed: int, duration: float, robots: int, settings) -> object:
     """The scenario ``swarm_launch --scenario name --seed --duration --robots --set ...`` runs: the
     launcher's own parsing of those options."""
-    from swarm_tracking.core.scenario import load_scenario
     from swarm_tracking.launcher.cli import build_parser, scenario_overrides
 
     argv = ["--seed", str(seed), "--duration", str(float(duration)), "--robots", str(int(robots))]

@@ -42,7 +42,7 @@
     sensing_range: 2.5             # [0.1, 100.0] m, the sensing boundary SB (docs/algorithms.md C)
     virtual_distance: 0.0          # [0.0, 10.0] m, distance of the virtual point r_v (0 = d_u, docs/algorithms.md C.2)
     virtual_cap: -1.0              # [-1.0, 10.0] m, r_v no farther than the target's distance less this (0: at most at the target; < 0 off: the paper's d_v whatever the distance; measured worse, docs/algorithms.md C.5)
-    target_half_angle: 1.5708      # [0.05, 1.5708] rad, half-angle of A(f_max) (pi/2 = the paper's half disc)
+    target_half_angle: 1.0472      # [0.05, 1.5708] rad, half-angle of A(f_max) (pi/2 = the paper's half disc; 60 deg the default since 2026-12-24, docs/algorithms.md C.5 "The defaults")
     tie_tolerance: 0.05            # [0.0, 1.0] m, s1 / s2 candidates this close to the best are tied: the one nearest in bearing to f_max (or h) wins
     moving_speed: 0.05             # [0.0, 5.0] m/s, above this the heading h is the direction of motion, else +x
     ahead_rule: half_plane         # half_plane | nearer_target: A(f_max) is the paper's half disc, or only its neighbours nearer the target (core.tracking.choose_neighbours; nearer_target measured worse, docs/algorithms.md C.2)
@@ -53,24 +53,24 @@
 /**/local_interaction:
   ros__parameters:
     safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (docs/algorithms.md B)
-    attraction_gain: 0.75          # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction; 0 = the paper's r_v rule alone)
+    attraction_gain: 1.0           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction; 0 = the paper's r_v rule alone)
     attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
     front_goal: triangle           # triangle | target: a front robot (s1 = r_v) forms the paper's triangle with r_v and s2, or leaves s2 out and heads for d_u short of its target like a lone robot (core.tracking.tracking_goal; docs/algorithms.md C.5)
     attraction_stop: 0.8           # [0.0, 10.0] m, the pull fades out within this distance of the target (0 = d_u); with gain 0.75 a front robot rests ~0.9-1.0 m off (docs/algorithms.md C.5)
     avoidance_gain: 1.0            # [0.0, 10.0] how far (m per m of penetration) the goal moves away from them
     standoff: 0.05                 # [-1.0, 5.0] m, the goal keeps the robot surface this far from the followed target's surface (< 0: off)
-    standoff_path: radial          # radial | tangent: a goal inside the standoff disc goes to its rim along the line from the target, or a move that would cross the disc turns onto the tangent to it on the goal's side (core.tracking.keep_standoff; docs/algorithms.md C.5)
+    standoff_path: tangent         # radial | tangent: a goal inside the standoff disc goes to its rim along the line from the target, or a move that would cross the disc turns onto the tangent to it on the goal's side (core.tracking.keep_standoff; docs/algorithms.md C.5)
 
 /**/hybrid_servo:
   ros__parameters:
     strategy: hybrid               # hybrid | ibvs | pbvs: the product (PBVS translation + IBVS rotation), pure eq. 2, or pure PBVS
-    position_gain: 1.0             # [0.0, 20.0] 1/s, PBVS translation gain towards r_ti (docs/algorithms.md B, D)
+    position_gain: 2.2             # [0.0, 20.0] 1/s, PBVS translation gain towards r_ti (docs/algorithms.md B, D; 1 before 2026-12-24, C.5 "The defaults")
     ibvs_gain: 2.5                 # [0.0, 20.0] 1/s, IBVS lambda of eq. 2 (at zero error if adaptive)
     ibvs_gain_at_infinity: -1.0    # [-1.0, 20.0] 1/s, adaptive gain (ViSP vpAdaptiveGain) at large error; < 0 = constant gain
     ibvs_gain_slope: 0.0           # [0.0, 1000.0] d lambda / d |e|_inf at zero error (normalised image units), adaptive gain only
     feedforward: true              # eq. 2 target-velocity feed-forward v_p_hat from tracking/target_estimate
     translation_feedforward: true  # eq. 2's v_p_hat in the PBVS translation too, so a lattice moves with its target (false: the goal alone)
-    feedforward_velocity_std: 0.0  # [0.0, 10.0] m/s, gate of the translation's v_p_hat by the estimate's velocity covariance: it is scaled by s^2 / (s^2 + trace(P_v) / 2) with s this (core.servo.feedforward_weight; 0 = off, the full v_p_hat of eq. 2; docs/algorithms.md D)
+    feedforward_velocity_std: 0.07 # [0.0, 10.0] m/s, gate of the translation's v_p_hat by the estimate's velocity covariance: it is scaled by s^2 / (s^2 + trace(P_v) / 2) with s this (core.servo.feedforward_weight; 0 = off, the full v_p_hat of eq. 2; docs/algorithms.md D)
     initial_survey: false          # turn once round at max_yaw_rate at the start and face the nearest target seen (1/d^2), then the laws: a target behind the 90 deg camera is otherwise never seen (core.servo; docs/algorithms.md D)
     desired_range: 1.0             # [0.2, 10.0] m, target centre distance the pure IBVS servoes to (s_d); also v_d of the status
     bearing_gain: 2.5              # [0.0, 20.0] 1/s, PBVS turn rate per rad of target bearing

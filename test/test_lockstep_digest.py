@@ -21,6 +21,9 @@ becomes a64a6ef9..., this 3 s run stays the same). numpy picks its SIMD kernels 
 AVX-512 (found 2026-12-23, AMD EPYC with avx512f/bw/vl/ifma/vbmi) the same code and pinned versions give
 b3e236ea... for this run; NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" in the environment gives the recorded
 constant back (bench/floor.py --robots 3 --ticks 60 --seed 5), and test/conftest.py sets it for the suite.
+Issue 10's new defaults of 2026-12-24 (A(f_max) 60 deg, the feed-forward gate 0.07 m/s, position gain 2.2,
+the pull 1.0 m, the tangent standoff path; docs/algorithms.md C.5 "The defaults") changed it on purpose
+(1a67b548... -> b1bca602...).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ pytestmark = [pytest.mark.timeout(600)]
 ROBOTS, SEED, DURATION = 3, 5, 3.0
 
 #: sha256 of the ground truth of 3 robots, seed 5, 3 s (60 ticks) of the default scenario.
-GROUND_TRUTH_SHA256 = "1a67b5488a2ad79ec6c6a6c6b926e6d682a47a43c8760c1be5144f708bea11f1"
+GROUND_TRUTH_SHA256 = "b1bca60272a6c24ac67dc1535e2bf069dfbe50519272bd94bef7060f7ab33aa1"
 
 
 def test_short_lockstep_run_reproduces_the_recorded_ground_truth(tmp_path, ros_env):

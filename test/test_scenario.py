@@ -249,7 +249,7 @@ def test_robot_parameters_reach_the_robots_params_file_and_the_floor(tmp_path):
 
     assert floor.node_params("hybrid_servo", scenario).position_gain == 2.0
     assert floor.node_params("local_interaction", scenario).front_goal == "target"
-    assert floor.node_params("hybrid_servo", load_scenario("default")).position_gain == 1.0
+    assert floor.node_params("hybrid_servo", load_scenario("default")).position_gain == 2.2  # config/robot.yaml
 
 
 @pytest.mark.parametrize(

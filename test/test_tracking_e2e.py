@@ -17,7 +17,7 @@ floor about 1.
 - tracking error: each kept target's nearest robot, from 15 s after acquisition, at p95;
 - the standoff: no robot touches a target (world_sim's counters, every substep, the floor's the same
   World's), and the closest robot-target surface gap stays near the 0.05 m standoff;
-- convergence: the lattice error (eq. 1 on ground truth) settles below 0.05 (a strict xfail: not reached).
+- convergence: the lattice error (eq. 1 on ground truth) settles below 0.05 by 30 s (the issue's figure).
 """
 
 from __future__ import annotations
@@ -53,8 +53,9 @@ def kept(target) -> bool:
 
 
 def test_the_swarm_splits_into_groups_that_each_keep_their_target(three_targets_run):
-    """Two groups at least, each with a target it kept from the start (measured, seed 1: red 3 robots and
-    green 2 at the end, each kept 100 % of the ticks)."""
+    """Two groups at least, each with a target it kept from the start (measured, seed 1: red 3 robots, blue 1
+    and green 4 at the end, each kept 100 % of the ticks; with the defaults before 2026-12-24 red 3 and
+    green 2)."""
     targets = three_targets_run["tracking"]["targets"]
     assert len(targets) == 3 and all(t["acquired_s"] is not None for t in targets), targets
     groups = [t for t in targets if kept(t) and t["robots_assigned_final"] >= 1]
@@ -70,9 +71,9 @@ def test_every_target_once_within_a_sensing_boundary_stays_within_one(three_targ
 
 def test_each_kept_target_keeps_a_robot_close(three_targets_run):
     """Tracking error: from 15 s after acquisition, a kept target's nearest robot stays within 1.5 d_u
-    95 % of the time (measured, seed 1, split_margin 0.3 m, the pull 0.75 m within 0.8 m: red 0.92 m, blue 0.92 m,
-    green 0.97 m; with the pull 0.5 m within 0.6 m 0.87 / 0.87 / 0.88 m; without the margin red 1.47 m, green
-    1.15 m, blue not kept)."""
+    95 % of the time (measured, seed 1, split_margin 0.3 m: red 0.908 m, blue 0.907 m, green 0.906 m; with the
+    defaults before 2026-12-24, the pull 0.75 m within 0.8 m, 0.92 / 0.92 / 0.97 m; with the pull 0.5 m within
+    0.6 m 0.87 / 0.87 / 0.88 m; without the margin red 1.47 m, green 1.15 m, blue not kept)."""
     for target in three_targets_run["tracking"]["targets"]:
         if kept(target):
             assert target["nearest_robot_after_acquired"]["p95"] <= NEAREST_P95_M, target
@@ -81,21 +82,18 @@ def test_each_kept_target_keeps_a_robot_close(three_targets_run):
 def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
     """world_sim's counters (every substep): no robot-target or robot-robot contact; the closest robot-target
     surface gap stays above the standoff less what the dynamics undershoot (measured, seed 1, split_margin
-    0.3 m: 0 contacts of either kind, closest gap 0.21 m with the pull 0.75 m within 0.8 m, 0.50 m with 0.5 m
-    within 0.6 m; 0.24 m without the margin)."""
+    0.3 m: 0 contacts of either kind, closest gap 0.55 m; with the defaults before 2026-12-24 0.21 m with the
+    pull 0.75 m within 0.8 m, 0.50 m with 0.5 m within 0.6 m; 0.24 m without the margin)."""
     safety = three_targets_run["safety"]
     assert safety["world_contacts"]["robot_target"] == 0, safety
     assert safety["world_contacts"]["robot_robot"] == 0, safety
     assert safety["min_clearance"]["robot_target"] > STANDOFF_FLOOR_M, safety
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured (seed 1, split_margin 0.3 m): the lattice error ends at mean 0.26 (0.11 with the pull 0.5 m "
-    "within 0.6 m): each group trails its front robot in a string (0.23 without the margin, its groups pulled "
-    "apart); issue 10 open",
-)
 def test_the_lattice_converges(three_targets_run):
+    """Measured 27.85 s (seed 1, split_margin 0.3 m). With the defaults before 2026-12-24 (A(f_max) the half
+    disc, no feed-forward gate, gain 1, the pull 0.75 m) it never did: the error ended at mean 0.26, each group
+    trailing its front robot in a string (docs/algorithms.md C.5 "The defaults")."""
     lattice = three_targets_run["lattice"]
     assert lattice["converged"] and lattice["convergence_time"] <= CONVERGED_BY_S, lattice
 
@@ -107,4 +105,4 @@ NEAREST_P95_M = 1.5 * D_U
 #: smallest robot-target surface gap accepted (m): the 0.05 m standoff less what the dynamics undershoot
 STANDOFF_FLOOR_M = 0.03
 #: the lattice converged (mean error < 0.05 to the end) by this time (s; issue 10: 30 s in the default scenario)
-CONVERGED_BY_S = 45.0
+CONVERGED_BY_S = 30.0
