@@ -387,7 +387,8 @@ class WorldSim(Node):
             return any(r.node_namespace in robot_ns for r in readers) and reaches_every_reader(self, pub)
 
         # the command's other end, base_driver's writer matching this reader, is the robot's to
-        # check: its nodes say "connected" only then (ros.robot_node), and swarm_launch waits for that
+        # check: the robot host creates that writer only once its graph shows this reader
+        # (BaseDriver.world_reader_known), and swarm_launch checks the nodes' reports of it
         return (
             self.command_subs[i].get_publisher_count() > 0
             and reaches(self.clock_pub, i)

@@ -58,6 +58,11 @@ def check_frame(topic: str, frame_id: str) -> None:
         raise DropInput("frame", f"frame {frame_id!r} is not the {link} frame")
 
 
+def node_of(endpoint) -> str:
+    """The fully qualified name of the node behind a graph endpoint (rclpy TopicEndpointInfo)."""
+    return f"{endpoint.node_namespace.rstrip('/')}/{endpoint.node_name}"
+
+
 class DropInput(Exception):
     """Raised by a message parser: the message is dropped and counted under ``kind``."""
 
@@ -210,10 +215,7 @@ class RobotNode(Node):
         reader there when this side matches it), as fully qualified node names."""
         inputs = sorted(s.topic_name for s in self.__dict__.get("input_subscriptions", []))
         outputs = {
-            p.topic_name: sorted(
-                f"{reader.node_namespace.rstrip('/')}/{reader.node_name}"
-                for reader in self.get_subscriptions_info_by_topic(p.topic_name)
-            )
+            p.topic_name: sorted(node_of(reader) for reader in self.get_subscriptions_info_by_topic(p.topic_name))
             for p in self.chain_outputs()
         }
         return [KeyValue(key="inputs", value=json.dumps(inputs)), KeyValue(key="outputs", value=json.dumps(outputs))]
