@@ -77,14 +77,15 @@ def test_seven_robots_track_a_slow_target_closely_without_touching_it(tmp_path):
     start_distances = np.linalg.norm(start_xy - target_start, axis=1)
     d_u = scenario.swarm.d_u
     # tracking error: the nearest robot within d_u of the target; the swarm's centroid within 2.5 d_u
-    # (measured 1.88 m with issue 10's controller, 2.14 m with the pull at 0.75 m within 0.8 m, the nearest robot
-    # then 0.98 m: bench/floor_tracking.py --scenario one_slow_target --seed 2 --ticks 600; the lattice trails a
-    # moving target; with the pull at 1.0 m it tore: 3.15 m)
+    # (measured 2.05 m with the defaults of 2026-12-24, the nearest robot 0.83 m: bench/floor_sweep.py
+    # one_slow_target:2@600; 1.88 m with issue 10's first controller, 2.14 m with the pull at 0.75 m within 0.8 m,
+    # the nearest robot then 0.98 m; the lattice trails a moving target; with the pull at 1.0 m and the gain 1 it
+    # tore: 3.15 m)
     assert distances.min() < d_u, f"nobody keeps up with the target: {distances}"
     centroid = np.linalg.norm(poses.mean(axis=0) - target_xy)
     assert centroid < 2.5 * d_u, f"the swarm's centroid is {centroid:.2f} m from the target"
-    # the swarm closes in: measured 0.68 of the start (3.51 -> 2.40 m, seed 2, 30 s; 0.63 with the pull at 0.75 m
-    # within 0.8 m) since 2026-12-18's
+    # the swarm closes in: measured 0.61 of the start with the defaults of 2026-12-24 (0.68, 3.51 -> 2.40 m, seed 2,
+    # 30 s, with issue 10's first controller; 0.63 with the pull at 0.75 m within 0.8 m) since 2026-12-18's
     # dependency versions (constraints.txt; the 0.6 bound was set on the numerics before them, at 60 s)
     assert distances.mean() < 0.7 * start_distances.mean(), (
         f"{start_distances.mean():.2f} m -> {distances.mean():.2f} m"
