@@ -33,8 +33,8 @@ from swarm_tracking.core.omni import OmniGeometry
 from swarm_tracking.interfaces import CMD_VEL, WHEEL_COMMAND, WHEEL_STATE
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import cdr, convert, intra, parse
-from swarm_tracking.ros.qos import RELIABLE
-from swarm_tracking.ros.robot_node import DropInput, RobotNode, check_frame, node_of
+from swarm_tracking.ros.qos import RELIABLE, known_nodes
+from swarm_tracking.ros.robot_node import DropInput, RobotNode, check_frame
 
 
 def wheel_pid(p) -> WheelPid:
@@ -100,9 +100,8 @@ class BaseDriver(RobotNode):
         has matched the writer, counted the robot ready and sent it a tick: the command written
         then is lost (the robot added at 5 s missed tick 100 so, a lockstep_timeout stall, in a
         clean-clone CI run of 5a5d2b5). So the robot host activates base_driver only once this holds."""
-        world = {node_of(e) for e in self.get_publishers_info_by_topic(self.resolve_topic_name(WHEEL_STATE))}
-        readers = {node_of(e) for e in self.get_subscriptions_info_by_topic(self.resolve_topic_name(WHEEL_COMMAND))}
-        return bool(world & readers)
+        world = known_nodes(self.get_publishers_info_by_topic(self.resolve_topic_name(WHEEL_STATE)))
+        return bool(world & known_nodes(self.get_subscriptions_info_by_topic(self.resolve_topic_name(WHEEL_COMMAND))))
 
     def chain_outputs(self) -> list:
         """Also wheels/command, once offered: a command written before it has matched world_sim's

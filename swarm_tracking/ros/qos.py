@@ -1,6 +1,8 @@
 """QoS profiles (docs/architecture.md §2): reliable for everything the lockstep barrier depends on,
 sensor-data QoS for sensor streams in realtime mode where a lost frame is acceptable, and latched
-(transient local, depth 1) for the launcher's handshakes: the start gate and the recorder's ready."""
+(transient local, depth 1) for the launcher's handshakes: the start gate and the recorder's ready.
+Also what the handshakes read from the graph: whether a writer has matched every reader it can
+(:func:`reaches_every_reader`) and which nodes stand behind endpoints (:func:`known_nodes`)."""
 
 from rclpy.qos import (
     DurabilityPolicy,
@@ -44,3 +46,15 @@ def reaches_every_reader(node, publisher) -> bool:
         if qos_check_compatible(qos, r.qos_profile)[0] != QoSCompatibility.ERROR
     ]
     return publisher.get_subscription_count() >= max(1, len(readers))
+
+
+#: rmw_fastrtps's node name of an endpoint whose participant has not yet said which node owns it
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
+def known_nodes(endpoints) -> set[str]:
+    """The fully qualified names of the nodes behind graph endpoints (rclpy TopicEndpointInfo), leaving
+    out those the graph does not know yet: rmw_fastrtps names them all ``_NODE_NAME_UNKNOWN_`` until
+    the participant's node information arrives, so two unknown ones would look like one node (a robot
+    host once took a harness's reader and writer for the world's so: test_robot_nodes, 1 run in 5)."""
+    return {f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints if e.node_name != UNKNOWN_NODE}

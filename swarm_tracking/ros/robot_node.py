@@ -28,7 +28,7 @@ from rclpy.parameter import Parameter
 from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import cdr, convert, intra
 from swarm_tracking.ros.params import declare_all, watch_parameters
-from swarm_tracking.ros.qos import RELIABLE, reaches_every_reader, sensor_qos
+from swarm_tracking.ros.qos import RELIABLE, known_nodes, reaches_every_reader, sensor_qos
 
 #: The frame of each input topic's header.frame_id, after the robot prefix (``robot_3/base_link``):
 #: a message in another frame (the wrong link, empty, garbage) is dropped, kind ``frame``. The
@@ -56,11 +56,6 @@ def check_frame(topic: str, frame_id: str) -> None:
     link = INPUT_FRAMES.get(topic)
     if link is not None and frame_id.rsplit("/", 1)[-1] != link:
         raise DropInput("frame", f"frame {frame_id!r} is not the {link} frame")
-
-
-def node_of(endpoint) -> str:
-    """The fully qualified name of the node behind a graph endpoint (rclpy TopicEndpointInfo)."""
-    return f"{endpoint.node_namespace.rstrip('/')}/{endpoint.node_name}"
 
 
 class DropInput(Exception):
@@ -215,7 +210,7 @@ class RobotNode(Node):
         reader there when this side matches it), as fully qualified node names."""
         inputs = sorted(s.topic_name for s in self.__dict__.get("input_subscriptions", []))
         outputs = {
-            p.topic_name: sorted(node_of(reader) for reader in self.get_subscriptions_info_by_topic(p.topic_name))
+            p.topic_name: sorted(known_nodes(self.get_subscriptions_info_by_topic(p.topic_name)))
             for p in self.chain_outputs()
         }
         return [KeyValue(key="inputs", value=json.dumps(inputs)), KeyValue(key="outputs", value=json.dumps(outputs))]
