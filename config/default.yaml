@@ -78,7 +78,7 @@ swarm:
   virtual_distance: 0.0   # m, d_v of the virtual point r_v (0 = d_u, docs/algorithms.md C.2)
   attraction_gain: 1.0    # m, the added pull towards the target (core.tracking.target_attraction; 0 = the paper's r_v rule alone; docs/algorithms.md C.5)
   split_targets: true     # s1 / s2 only among neighbours bound for the same target (1/d^2); false = the paper's C.2-C.4
-  split_margin: 0.0       # m, with split_targets also drop neighbours this much farther from the target than the robot (0 = off; docs/algorithms.md C)
+  split_margin: 1.2       # m, with split_targets also drop neighbours this much farther from the target than the robot (0 = off; 1.2 since 2026-12-24, docs/algorithms.md C.5 "The defaults")
   filter: nekf            # nekf | ekf: every robot's estimator (ekf: the comparison runs of bench/bench_tracking.py)
 
 encoders:

@@ -7,8 +7,7 @@ duration: 60.0
 robots:
   count: 9
   placement_box: [2.5, 2.5, 5.5, 5.5]
-swarm:
-  split_margin: 0.3       # m, drop neighbours > 0.3 m farther from the followed target (docs/algorithms.md C: all 3 targets kept on seed 1; not on seeds 2 and 3)
+# swarm.split_margin is the default's 1.2 m (it was 0.3 m here before 2026-12-24: docs/algorithms.md C.5 "The defaults")
 targets:
   - appearance: red
     radius: 0.15

@@ -23,7 +23,8 @@ b3e236ea... for this run; NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" in the en
 constant back (bench/floor.py --robots 3 --ticks 60 --seed 5), and test/conftest.py sets it for the suite.
 Issue 10's new defaults of 2026-12-24 (A(f_max) 60 deg, the feed-forward gate 0.07 m/s, position gain 2.2,
 the pull 1.0 m, the tangent standoff path; docs/algorithms.md C.5 "The defaults") changed it on purpose
-(1a67b548... -> b1bca602...).
+(1a67b548... -> b1bca602...), and so did the two added to them the same day (the initial survey, the split
+margin 1.2 m): b1bca602... -> c1a343f7....
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ pytestmark = [pytest.mark.timeout(600)]
 ROBOTS, SEED, DURATION = 3, 5, 3.0
 
 #: sha256 of the ground truth of 3 robots, seed 5, 3 s (60 ticks) of the default scenario.
-GROUND_TRUTH_SHA256 = "b1bca60272a6c24ac67dc1535e2bf069dfbe50519272bd94bef7060f7ab33aa1"
+GROUND_TRUTH_SHA256 = "c1a343f78a325b251856e38a383d4e5b9cc7a58c550ad37b09bdc5795ffc5132"
 
 
 def test_short_lockstep_run_reproduces_the_recorded_ground_truth(tmp_path, ros_env):

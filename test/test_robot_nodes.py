@@ -61,8 +61,14 @@ def world_frame():
 
 @pytest.fixture(scope="module")
 def node_processes(ros_env):
+    # hybrid_servo without the default initial survey, whose first ticks turn at max_yaw_rate whatever the
+    # law says (test_servo has the survey's own test): test_hybrid_servo_commands_a_velocity judges the law
+    extra = {"hybrid_servo": ["-p", "initial_survey:=false"]}
     procs = {
-        name: start([executable(name), "--ros-args", "-r", f"__ns:={NAMESPACE[name]}"], env=ros_env) for name in NODES
+        name: start(
+            [executable(name), "--ros-args", "-r", f"__ns:={NAMESPACE[name]}", *extra.get(name, [])], env=ros_env
+        )
+        for name in NODES
     }
     yield procs
     for proc in procs.values():

@@ -563,7 +563,9 @@ NODE_TICK_NS = 50_000_000
 
 @pytest.fixture(scope="module")
 def servo_node(ros_env):
-    """hybrid_servo in its own process (what `ros2 run` starts) and a harness node in this one."""
+    """hybrid_servo in its own process (what `ros2 run` starts) and a harness node in this one. Without the
+    default initial survey, whose first ticks turn at max_yaw_rate whatever the law says (its own test is
+    test_the_initial_survey_finds_the_nearest_target_behind_the_camera): these tests judge the laws."""
     import threading
     import time
 
@@ -578,7 +580,9 @@ def servo_node(ros_env):
 
     from swarm_tracking.ros.qos import RELIABLE
 
-    proc = start([executable("hybrid_servo"), "--ros-args", "-r", f"__ns:={NODE_NS}"], env=ros_env)
+    proc = start(
+        [executable("hybrid_servo"), "--ros-args", "-r", f"__ns:={NODE_NS}", "-p", "initial_survey:=false"], env=ros_env
+    )
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("servo_test_harness", context=context)

@@ -13,7 +13,8 @@ floor about 1.
 
 - the split: groups of their own (robots nearest to a target within d_max) that keep their targets;
 - "once a target is within some robot's sensing boundary it stays within one" (>= 95 % of the ticks;
-  seed 1 with the scenario's split_margin 0.3 m; seeds 2 and 3 do not hold it, docs/algorithms.md C);
+  seed 1 with the default split_margin 1.2 m; seeds 2, 3 and 4 hold it too, measured on the floor, and did not with
+  the defaults before 2026-12-24, docs/algorithms.md C.5 "The defaults");
 - tracking error: each kept target's nearest robot, from 15 s after acquisition, at p95;
 - the standoff: no robot touches a target (world_sim's counters, every substep, the floor's the same
   World's), and the closest robot-target surface gap stays near the 0.05 m standoff;
@@ -53,7 +54,7 @@ def kept(target) -> bool:
 
 
 def test_the_swarm_splits_into_groups_that_each_keep_their_target(three_targets_run):
-    """Two groups at least, each with a target it kept from the start (measured, seed 1: red 3 robots, blue 1
+    """Two groups at least, each with a target it kept from the start (measured, seed 1: red 3 robots, blue 2
     and green 4 at the end, each kept 100 % of the ticks; with the defaults before 2026-12-24 red 3 and
     green 2)."""
     targets = three_targets_run["tracking"]["targets"]
@@ -63,16 +64,17 @@ def test_the_swarm_splits_into_groups_that_each_keep_their_target(three_targets_
 
 
 def test_every_target_once_within_a_sensing_boundary_stays_within_one(three_targets_run):
-    """The split: three_targets.yaml's swarm.split_margin 0.3 m (measured, seed 1: red, blue and green each kept
-    100 % of the ticks; without the margin blue 7 %)."""
+    """The split: the default swarm.split_margin 1.2 m with the initial survey (measured, seed 1: red, blue and
+    green each kept 100 % of the ticks; with three_targets.yaml's 0.3 m of before 2026-12-24 also, without the
+    margin blue 7 %)."""
     for target in three_targets_run["tracking"]["targets"]:
         assert kept(target), target
 
 
 def test_each_kept_target_keeps_a_robot_close(three_targets_run):
     """Tracking error: from 15 s after acquisition, a kept target's nearest robot stays within 1.5 d_u
-    95 % of the time (measured, seed 1, split_margin 0.3 m: red 0.908 m, blue 0.907 m, green 0.906 m; with the
-    defaults before 2026-12-24, the pull 0.75 m within 0.8 m, 0.92 / 0.92 / 0.97 m; with the pull 0.5 m within
+    95 % of the time (measured, seed 1: red 0.932 m, blue 0.933 m, green 0.837 m; with the defaults before
+    2026-12-24, split_margin 0.3 m and the pull 0.75 m within 0.8 m, 0.92 / 0.92 / 0.97 m; with the pull 0.5 m within
     0.6 m 0.87 / 0.87 / 0.88 m; without the margin red 1.47 m, green 1.15 m, blue not kept)."""
     for target in three_targets_run["tracking"]["targets"]:
         if kept(target):
@@ -81,8 +83,8 @@ def test_each_kept_target_keeps_a_robot_close(three_targets_run):
 
 def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
     """world_sim's counters (every substep): no robot-target or robot-robot contact; the closest robot-target
-    surface gap stays above the standoff less what the dynamics undershoot (measured, seed 1, split_margin
-    0.3 m: 0 contacts of either kind, closest gap 0.55 m; with the defaults before 2026-12-24 0.21 m with the
+    surface gap stays above the standoff less what the dynamics undershoot (measured, seed 1: 0 contacts of
+    either kind, closest gap 0.27 m; with the defaults before 2026-12-24, split_margin 0.3 m, 0.21 m with the
     pull 0.75 m within 0.8 m, 0.50 m with 0.5 m within 0.6 m; 0.24 m without the margin)."""
     safety = three_targets_run["safety"]
     assert safety["world_contacts"]["robot_target"] == 0, safety
@@ -91,9 +93,10 @@ def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
 
 
 def test_the_lattice_converges(three_targets_run):
-    """Measured 27.85 s (seed 1, split_margin 0.3 m). With the defaults before 2026-12-24 (A(f_max) the half
-    disc, no feed-forward gate, gain 1, the pull 0.75 m) it never did: the error ended at mean 0.26, each group
-    trailing its front robot in a string (docs/algorithms.md C.5 "The defaults")."""
+    """Measured 8.40 s (seed 1; 27.85 s without the initial survey and the margin 1.2 m). With the defaults
+    before 2026-12-24 (A(f_max) the half disc, no feed-forward gate, gain 1, the pull 0.75 m, split_margin 0.3 m)
+    it never did: the error ended at mean 0.26, each group trailing its front robot in a string
+    (docs/algorithms.md C.5 "The defaults")."""
     lattice = three_targets_run["lattice"]
     assert lattice["converged"] and lattice["convergence_time"] <= CONVERGED_BY_S, lattice
 
