@@ -48,7 +48,7 @@
     ahead_rule: half_plane         # half_plane | nearer_target: A(f_max) is the paper's half disc, or only its neighbours nearer the target (core.tracking.choose_neighbours; nearer_target measured worse, docs/algorithms.md C.2)
     mutual_s1: keep                # keep | nearer_virtual | both_virtual: when this robot and its s1 would take each other as s1, nothing (the paper), the one nearer the target takes r_v, or both (core.tracking.mutual_s1; docs/algorithms.md C.2: nearer_virtual measured better on seed 1, worse on seed 3)
     split_targets: true            # s1 / s2 only among neighbours the 1/d^2 rule sends to the same target (core.tracking.same_target_neighbours); false = the paper's C.2-C.4
-    split_margin: 1.2              # [0.0, 100.0] m, with split_targets also drop neighbours farther from the followed target than this robot by more than this, with or without their target in view (0 = off: the split by visible targets alone; docs/algorithms.md C "Split by target")
+    split_margin: 1.2              # [0.0, 100.0] m, with split_targets also drop neighbours farther from the followed target than this robot by more than this, with or without their target in view (0 = off: the split by visible targets alone; 1.2 since 2026-12-24, docs/algorithms.md C.5 "The defaults"; C "Split by target")
 
 /**/local_interaction:
   ros__parameters:
@@ -71,7 +71,7 @@
     feedforward: true              # eq. 2 target-velocity feed-forward v_p_hat from tracking/target_estimate
     translation_feedforward: true  # eq. 2's v_p_hat in the PBVS translation too, so a lattice moves with its target (false: the goal alone)
     feedforward_velocity_std: 0.07 # [0.0, 10.0] m/s, gate of the translation's v_p_hat by the estimate's velocity covariance: it is scaled by s^2 / (s^2 + trace(P_v) / 2) with s this (core.servo.feedforward_weight; 0 = off, the full v_p_hat of eq. 2; docs/algorithms.md D)
-    initial_survey: true           # turn once round at max_yaw_rate at the start and face the nearest target seen (1/d^2), then the laws: a target behind the 90 deg camera is otherwise never seen (core.servo; docs/algorithms.md D)
+    initial_survey: true           # turn once round at max_yaw_rate at the start and face the nearest target seen (1/d^2), then the laws: a target behind the 90 deg camera is otherwise never seen (false = the paper's laws from the first tick; on since 2026-12-24, docs/algorithms.md C.5 "The defaults"; core.servo; D)
     desired_range: 1.0             # [0.2, 10.0] m, target centre distance the pure IBVS servoes to (s_d); also v_d of the status
     bearing_gain: 2.5              # [0.0, 20.0] 1/s, PBVS turn rate per rad of target bearing
     max_yaw_rate: 2.0              # [0.0, 20.0] rad/s
