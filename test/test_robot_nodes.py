@@ -467,12 +467,16 @@ def test_a_writer_reports_the_readers_it_has_matched_for_the_launcher_to_check(h
     try:
         harness.connect({f"{ns}/ir/sweep": LaserScan}, {})
         alone = {f"{ns}/ir/scan": []}
-        assert harness.wait(lambda: report("ir_scanner", outputs=alone), 30.0), "ir_scanner never reported"
-        assert report("ir_scanner", outputs=alone)["message"] == f"waiting for {ns}/ir/scan"
+
+        def waits_for_its_reader_alone() -> bool:  # its inputs matched (a report may predate that), no reader
+            latest = report("ir_scanner", outputs=alone)
+            return latest is not None and latest["message"] == f"waiting for {ns}/ir/scan"
+
+        assert harness.wait(waits_for_its_reader_alone, 30.0), report("ir_scanner")
         observation = start([executable("observation"), "--ros-args", "-r", f"__ns:={ns}"], env=ros_env)
         matched = {f"{ns}/ir/scan": [f"{ns}/observation"]}
         assert harness.wait(lambda: report("ir_scanner", outputs=matched), 30.0), report("ir_scanner")
-        assert report("ir_scanner", outputs=matched)["message"] == "connected"
+        assert harness.wait(lambda: report("ir_scanner", outputs=matched)["message"] == "connected", 30.0)
         assert harness.wait(lambda: report("observation") is not None, 30.0)
         assert f"{ns}/ir/scan" in report("observation")["inputs"]
     finally:
