@@ -94,3 +94,20 @@ def test_process_runtime_stops_quietly_when_the_context_shuts_down():
         runtime.spin()
         assert time.monotonic() - started < 5.0
     assert not rclpy.ok()
+
+
+def test_a_robot_host_stopped_while_it_waits_for_its_chain_returns_quietly():
+    """nodes.robot.wait_until_connected: the context going down under the wait (SIGINT's handler) ends it
+    with False, not with the rcl error of a spin or of a connection report's graph query on the dead
+    context ("publisher's context is invalid": a clean-clone CI run of a65fb49, test_multihost's robot alone
+    on its host, stopped while it waited for a world that never came)."""
+    from swarm_tracking.nodes.robot import create_robot_nodes, wait_until_connected
+
+    with ProcessRuntime() as runtime:
+        nodes = [runtime.add(node) for node in create_robot_nodes(["/robot_46"])]
+        # no world: the chain never connects (a plain node's timer: the robot nodes' clocks are simulated time)
+        runtime.add(rclpy.create_node("stopper")).create_timer(0.3, rclpy.shutdown)
+        started = time.monotonic()
+        assert wait_until_connected(nodes, runtime.executor, timeout=30.0) is False
+        assert time.monotonic() - started < 10.0
+    assert not rclpy.ok()

@@ -20,9 +20,10 @@ import re
 import sys
 import time
 
+import rclpy
 from rclpy.utilities import remove_ros_args
 
-from swarm_tracking.ros.runtime import ProcessRuntime
+from swarm_tracking.ros.runtime import STOP_ERRORS, ProcessRuntime, is_stop
 
 ROBOT_EPILOG = """parameters: those of the eight nodes (config/robot.yaml: /** for all of them, /**/<node>
 for one, e.g. /**/target_tracker); `<node> --help` lists each node's with default, range and
@@ -75,14 +76,21 @@ def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
     base_driver knows the world's command reader, and only then let base_driver offer its
     command: world_sim counts a robot as live from its command publisher on, so the chain must be
     complete by then, and the command's writer must match the world's reader as it is created
-    (BaseDriver.world_reader_known; docs/dependency-costs.md: discovery takes up to seconds)."""
+    (BaseDriver.world_reader_known; docs/dependency-costs.md: discovery takes up to seconds).
+    False when the time is up or the process is stopped meanwhile (Ctrl-C: rclpy.ok() is then false;
+    the context can go down under a spin, whose rcl error is a stop, not a failure: runtime.is_stop)."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and rclpy.ok():
         if all(not node.unmatched_topics() for node in nodes if hasattr(node, "unmatched_topics")) and all(
             node.world_reader_known() for node in nodes if hasattr(node, "world_reader_known")
         ):
             return True
-        executor.spin_once(timeout_sec=0.05)
+        try:
+            executor.spin_once(timeout_sec=0.05)
+        except STOP_ERRORS as err:
+            if not is_stop(err):
+                raise
+            return False
     return False
 
 
@@ -167,7 +175,10 @@ def main(argv=None) -> int:
         parser.error(f"--kill {unknown[0]}: not one of this process's --namespace")
     with ProcessRuntime(argv) as runtime:  # the project's DDS defaults, rclpy init, one executor
         nodes = [runtime.add(node) for node in create_robot_nodes(options.namespace)]
-        if not wait_until_connected(nodes, runtime.executor, options.connect_timeout):
+        connected = wait_until_connected(nodes, runtime.executor, options.connect_timeout)
+        if not rclpy.ok():
+            return 0  # stopped while it waited
+        if not connected:
             nodes[0].get_logger().warning("internal topics not all connected; starting anyway")
         for node in nodes:
             if hasattr(node, "activate"):
