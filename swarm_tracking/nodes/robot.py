@@ -81,11 +81,11 @@ def wait_until_connected(nodes: list, executor, timeout: float) -> bool:
     the context can go down under a spin, whose rcl error is a stop, not a failure: runtime.is_stop)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and rclpy.ok():
-        if all(not node.unmatched_topics() for node in nodes if hasattr(node, "unmatched_topics")) and all(
-            node.world_reader_known() for node in nodes if hasattr(node, "world_reader_known")
-        ):
-            return True
-        try:
+        try:  # the graph queries below can meet the dead context too, not only the spin
+            if all(not node.unmatched_topics() for node in nodes if hasattr(node, "unmatched_topics")) and all(
+                node.world_reader_known() for node in nodes if hasattr(node, "world_reader_known")
+            ):
+                return True
             executor.spin_once(timeout_sec=0.05)
         except STOP_ERRORS as err:
             if not is_stop(err):
