@@ -111,9 +111,10 @@ def hold_distance(d_u: float | None = None, gain: float | None = None, stop: flo
     goal's component towards the target, which rises with D. d_u and gain default to the default scenario's."""
     from swarm_tracking.core.tracking import choose_neighbours, target_attraction, tracking_goal
 
-    swarm = load_scenario("default").swarm
-    d_u = float(swarm.d_u) if d_u is None else d_u
-    gain = float(swarm.attraction_gain) if gain is None else gain
+    if d_u is None or gain is None:  # the default scenario's, read only when asked for
+        swarm = load_scenario("default").swarm
+        d_u = float(swarm.d_u) if d_u is None else d_u
+        gain = float(swarm.attraction_gain) if gain is None else gain
 
     def towards(distance: float) -> float:
         target = np.array([distance, 0.0])
