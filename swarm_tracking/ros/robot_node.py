@@ -286,7 +286,9 @@ class RobotNode(Node):
                 # world's wait for acknowledgements does not cover: a robot added mid-run (a lockstep
                 # add fault) lost its first /clock under load, dropped that tick's sensors as
                 # "future" and missed the tick (test_faults_launch, a clean-clone CI run of 2877e0b).
-                # Logged once, as drop()'s kinds are.
+                # Logged once, as drop()'s kinds are. Not through a shared log-once helper: rclpy keys a
+                # logger's state by call site, and one call site logging at two severities (this info,
+                # drop()'s warning) raises "Logger severity cannot be changed between calls".
                 if "before_clock" not in self._logged_kinds:
                     self._logged_kinds.add("before_clock")
                     self.get_logger().info(
