@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from swarm_tracking.core.interaction import (
     collision_avoidance,
     distance_changes,
+    guard_goal,
     interaction_goal,
     lattice_error,
     lyapunov,
@@ -183,6 +184,41 @@ def test_collision_avoidance_pushes_away_from_close_returns_only():
     symmetric = collision_avoidance([[0.3, 0.0], [-0.3, 0.0], [0.0, 0.0]], safety, 1.0)
     np.testing.assert_allclose(symmetric, [0.0, 0.0], atol=1e-12)
     assert np.linalg.norm(collision_avoidance([[0.01, 0.02], [0.2, -0.1]], safety, 1.0)) <= safety
+
+
+def test_guard_removes_only_the_approach_to_close_returns():
+    """core.interaction.guard_goal: no component towards a return inside guard_distance survives."""
+    np.testing.assert_allclose(guard_goal([0.3, 0.2], [[0.25, 0.0]], 0.0), [0.3, 0.2])  # off
+    np.testing.assert_allclose(guard_goal([0.3, 0.2], [[0.4, 0.0]], 0.3), [0.3, 0.2])  # return too far
+    np.testing.assert_allclose(guard_goal([0.3, 0.2], [[0.25, 0.0]], 0.3), [0.0, 0.2])  # approach cut
+    np.testing.assert_allclose(guard_goal([-0.3, 0.2], [[0.25, 0.0]], 0.3), [-0.3, 0.2])  # moving away kept
+    np.testing.assert_allclose(guard_goal([0.3, 0.2], [[0.0, 0.0]], 0.3), [0.3, 0.2])  # no return
+    # squeezed from both sides (the crossing targets of "The guard"): only the way out is left
+    squeeze = [[0.2, 0.1], [-0.2, 0.1]]
+    np.testing.assert_allclose(guard_goal([0.05, -0.2], squeeze, 0.3), [0.05, -0.2])  # already the way out
+    out = guard_goal([0.15, 0.05], squeeze, 0.3)
+    assert np.all(np.asarray(squeeze) @ out <= 1e-9)
+    # closed in on every side: nothing is left of the goal (the push alone moves the robot)
+    ring = 0.25 * np.column_stack(
+        [np.cos(np.linspace(0, 2 * np.pi, 12, endpoint=False)), np.sin(np.linspace(0, 2 * np.pi, 12, endpoint=False))]
+    )
+    np.testing.assert_allclose(guard_goal([0.3, -0.1], ring, 0.3), [0.0, 0.0], atol=1e-9)
+
+
+@given(
+    st.lists(st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)), min_size=1, max_size=6),
+    st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)),
+)
+def test_guarded_goal_never_approaches_a_close_return_and_never_grows(points, goal):
+    points = np.array(points)
+    guarded = guard_goal(goal, points, 0.3)
+    ranges = np.linalg.norm(points, axis=1)
+    close = (ranges > 1e-12) & (ranges < 0.3)
+    assert np.linalg.norm(guarded) <= np.linalg.norm(goal) + 1e-9
+    if close.any():
+        assert np.all(points[close] / ranges[close, None] @ guarded <= 1e-9)
+    else:
+        np.testing.assert_allclose(guarded, goal)
 
 
 def test_single_neighbour_goal_holds_the_link_at_d_u():

@@ -192,6 +192,7 @@ def test_only_robots_at_the_front_are_pulled_by_their_target():
         front_goal="triangle",
         standoff_path="radial",
         safety_distance=0.5,
+        guard_distance=0.3,
         avoidance_gain=1.0,
         standoff=-1.0,
         robot_radius=0.185,
@@ -357,6 +358,7 @@ def test_the_pull_and_the_lattice_never_ask_for_a_goal_inside_the_standoff():
         front_goal="triangle",
         standoff_path="radial",
         safety_distance=0.0,
+        guard_distance=0.3,
         avoidance_gain=1.0,
         standoff=0.05,
         robot_radius=0.185,
@@ -369,6 +371,43 @@ def test_the_pull_and_the_lattice_never_ask_for_a_goal_inside_the_standoff():
     p.standoff = -1.0
     unguarded = interaction_goal_with_avoidance(neighbours, target, np.zeros((0, 2)), p)
     assert np.linalg.norm(unguarded - target[:2]) < 0.385
+
+
+def test_the_guard_lets_the_push_move_a_robot_off_a_target_it_does_not_follow():
+    """local_interaction's guard_distance (core.interaction.guard_goal; docs/algorithms.md C.5 "The guard").
+
+    The inputs are robot_0's at 24.3 s of two targets crossing head on (docs C.5; every third close IR
+    return): it follows the target ahead, 0.42 m off, and the other closes in on its right, outside the
+    camera. Without the guard its goal plus the push still approaches that target, and the target
+    ran into it; with the guard the move leaves it."""
+    from types import SimpleNamespace
+
+    from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
+
+    p = SimpleNamespace(
+        d_u=1.0,
+        attraction_gain=1.0,
+        attraction_stop=0.8,
+        attraction_robots="front",
+        front_goal="triangle",
+        standoff_path="tangent",
+        safety_distance=0.5,
+        guard_distance=0.3,
+        avoidance_gain=1.0,
+        standoff=0.05,
+        robot_radius=0.185,
+        target_radius=0.15,
+    )
+    neighbours = np.array([[0.896, 0.631, 0.0], [-0.065, 0.803, 0.0]])
+    followed = np.array([0.417, 0.002, 0.0])
+    other = np.array([[-0.14, -0.264], [-0.101, -0.251], [-0.068, -0.239], [-0.043, -0.241], [-0.018, -0.25]])
+    own = np.array([[0.364, -0.091], [0.313, -0.044], [0.317, -0.011], [0.309, 0.022], [0.322, 0.057]])
+    returns = np.vstack([other, own])
+    guarded = interaction_goal_with_avoidance(neighbours, followed, returns, p)
+    assert np.all(other @ guarded < 0.0)
+    p.guard_distance = 0.0
+    unguarded = interaction_goal_with_avoidance(neighbours, followed, returns, p)
+    assert np.all(other @ unguarded > 0.0)
 
 
 def test_with_split_targets_a_robot_ties_itself_only_to_neighbours_of_its_own_target():

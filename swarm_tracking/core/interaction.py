@@ -145,6 +145,44 @@ def collision_avoidance(points, safety_distance: float, gain: float = 1.0) -> np
     return gain * penetration.max() * mean_direction
 
 
+def guard_goal(goal, points, guard_distance: float, max_passes: int = 8) -> np.ndarray:
+    """The goal (2,) with its components towards IR returns closer than guard_distance removed.
+
+    (choice, beyond docs/algorithms.md B: the paper's collision avoidance is only "avoiding collision
+    leads to motion") :func:`collision_avoidance` adds a push that the goal can outweigh: the push is
+    a penetration-weighted mean, so two obstacles on opposite sides cancel, and the tracking goal
+    (its pull and the standoff's tangent) can point into something the camera does not see. Measured
+    (docs/algorithms.md C.5, "The guard"): two targets crossing head on at 0.07 m/s each closed on a
+    robot that followed one of them. Its goal of 0.2 m along the tangent round its own target pointed
+    at the other target, which was outside the camera's view. That goal cancelled the push of 0.18 m,
+    and the other target ran into the robot (2 robot-target contacts).
+
+    For each return p_k with |p_k| < guard_distance, with u_k = p_k / |p_k|, the goal g must
+    satisfy g . u_k <= 0 (no approach). Alternating projections g <- g - (g . u_k) u_k onto the most
+    violated constraint, at most ``max_passes``; a goal no projection frees (closed in on every side)
+    becomes 0, leaving the push alone. guard_distance <= 0: the goal unchanged (off).
+
+    goal (2,), points (n, 2) IR returns in the robot frame (zero-length = no return, ignored).
+    """
+    goal = np.asarray(goal, dtype=float).reshape(2)
+    if not guard_distance > 0.0:
+        return goal
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    ranges = np.linalg.norm(points, axis=1)
+    close = (ranges > _TINY) & (ranges < guard_distance)
+    if not np.any(close):
+        return goal
+    towards = points[close] / ranges[close, None]
+    guarded = goal.copy()
+    for _ in range(max_passes):
+        approach = towards @ guarded
+        k = int(np.argmax(approach))
+        if approach[k] <= 1e-12:
+            return guarded
+        guarded = guarded - approach[k] * towards[k]
+    return guarded if float(np.max(towards @ guarded)) <= 1e-9 else np.zeros(2)
+
+
 def single_neighbour_goal(r_s1, d_u: float) -> np.ndarray:
     """Goal (2,) when only one real neighbour s1 is known: the point at distance d_u from s1 on
     the line s1 -> r_i (r_i = 0). (choice; docs/algorithms.md B needs two neighbours: holding the one

@@ -41,6 +41,11 @@ target radius + standoff from the followed target's centre, so no robot is asked
 ``standoff_path: tangent`` (default ``radial``) a move whose straight path would cross that disc turns
 onto the tangent to it, so no robot drives through its target to a goal beyond it (docs/algorithms.md C.5).
 
+Guard (``guard_distance``, core.interaction.guard_goal; default 0.3 m, 0 = off): before the IR push is added,
+the goal loses its components towards IR returns closer than this to the centre, so no goal outweighs the
+push into something the robot is about to touch (a target crossing its path outside the camera, a wall;
+docs/algorithms.md B, C.5 "The guard").
+
 Publishes ``interaction/goal`` PointStamped in the robot frame (z = 0), or the "nothing" point
 (z = -1) while the robot searches and nothing is close.
 
@@ -53,7 +58,7 @@ import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray
 from sensor_msgs.msg import LaserScan
 
-from swarm_tracking.core.interaction import collision_avoidance
+from swarm_tracking.core.interaction import collision_avoidance, guard_goal
 from swarm_tracking.core.observation import measurement_arrays
 from swarm_tracking.core.tracking import (
     FRONT_GOALS,
@@ -93,6 +98,8 @@ def interaction_goal_with_avoidance(neighbours: np.ndarray, target, obstacle_poi
         goal = pull if goal is None else goal + pull
     if goal is not None and target is not None and p.standoff >= 0:
         goal = keep_standoff(goal, target[:2], p.robot_radius + p.target_radius + p.standoff, p.standoff_path)
+    if goal is not None:
+        goal = guard_goal(goal, obstacle_points, p.guard_distance)
     push = collision_avoidance(obstacle_points, p.safety_distance, p.avoidance_gain)
     if goal is None:
         return push if np.any(push) else None
@@ -103,6 +110,7 @@ class LocalInteraction(RobotNode):
     DYNAMIC_PARAMETERS = RobotNode.DYNAMIC_PARAMETERS | {
         "d_u",
         "safety_distance",
+        "guard_distance",
         "attraction_gain",
         "attraction_robots",
         "attraction_stop",
