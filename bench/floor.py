@@ -196,6 +196,7 @@ class FloorRobot:
             dt,
             ir_depth=ir_depth_of(target, row, self.servo.camera.mount_x),
             velocity_covariance=velocity_covariance,
+            measured_yaw_rate=float(odom_twist[2]),
         )
         t, spent["hybrid_servo"] = _lap(clock, t, spent["hybrid_servo"])
         # base_driver

@@ -73,6 +73,7 @@
     translation_feedforward: true  # eq. 2's v_p_hat in the PBVS translation too, so a lattice moves with its target (false: the goal alone)
     feedforward_velocity_std: 0.07 # [0.0, 10.0] m/s, gate of the translation's v_p_hat by the estimate's velocity covariance: it is scaled by s^2 / (s^2 + trace(P_v) / 2) with s this (core.servo.feedforward_weight; 0 = off, the full v_p_hat of eq. 2; docs/algorithms.md D)
     initial_survey: true           # turn once round at max_yaw_rate at the start and face the nearest target seen (1/d^2), then the laws: a target behind the 90 deg camera is otherwise never seen (false = the paper's laws from the first tick; on since 2026-12-24, docs/algorithms.md C.5 "The defaults"; core.servo; D)
+    survey_turn: command           # command | odometry: the survey's held bearing turns by the command (the robot's lag and overshoot missed) or by the odometry's yaw rate (it then faces its target, but the default scenario's red is followed on 3 of 13 runs against 7, docs/algorithms.md D "Initial survey")
     desired_range: 1.0             # [0.2, 10.0] m, target centre distance the pure IBVS servoes to (s_d); also v_d of the status
     bearing_gain: 2.5              # [0.0, 20.0] 1/s, PBVS turn rate per rad of target bearing
     max_yaw_rate: 2.0              # [0.0, 20.0] rad/s

@@ -371,6 +371,41 @@ def test_the_initial_survey_finds_the_nearest_target_behind_the_camera():
     assert rates[: turn - 1] == [ServoConfig().max_yaw_rate] * (turn - 1)  # once round, then the laws
 
 
+def test_the_survey_counted_by_the_odometry_faces_its_target_on_a_robot_that_lags_its_command():
+    """HybridServo ``survey_turn: odometry`` turns the survey's held bearing by the odometry's yaw rate
+    (``measured_yaw_rate``; docs/algorithms.md D "Initial survey"). The robot's yaw rate follows the command
+    with a first-order lag (0.3 s), so it overshoots when the command reverses. Counted by the odometry, the
+    survey ends facing the nearer target, behind the robot at the start. Counted by the command (the
+    default), it ends off by more than the camera's half-angle, and the robot keeps the far target."""
+    targets = [np.array([4.0, 0.2, TARGET_HEIGHT]), np.array([-1.5, -0.3, TARGET_HEIGHT])]
+    lag = 0.3
+
+    def run(measured: bool) -> tuple[int, float]:
+        servo = HybridServo(ServoConfig(initial_survey=True, survey_turn="odometry" if measured else "command"))
+        pose, rate, followed = np.array([0.0, 0.0, 0.0]), 0.0, None
+        for _ in range(240):
+            seen = []
+            for k, target in enumerate(targets):
+                rel = in_robot_frame(target, pose)
+                feature = feature_from_point(rel, CAMERA, TARGET_RADIUS)
+                if feature is not None:
+                    seen.append((1.0 / float(rel[0] ** 2 + rel[1] ** 2), k, rel, feature))
+            feature = estimate = None
+            if seen:
+                _, followed, rel, feature = max(seen, key=lambda c: c[0])
+                estimate = np.r_[rel[:2], 0.0, 0.0]
+            out = servo.step(None, feature, estimate, TICK, measured_yaw_rate=rate)
+            rate += (out.twist[2] - rate) * TICK / lag
+            pose = integrate(pose, np.array([0.0, 0.0, rate]), TICK)
+        rel = in_robot_frame(targets[1], pose)
+        return followed, abs(math.degrees(math.atan2(rel[1], rel[0])))
+
+    found, off = run(measured=True)
+    assert found == 1 and off < 5.0
+    kept, off = run(measured=False)
+    assert kept == 0 and off > math.degrees(CAMERA.hfov / 2)
+
+
 def test_mode_selection():
     servo = HybridServo(ServoConfig(min_dwell_ticks=1))
     assert servo.step(None, None, None, TICK).mode == "search"

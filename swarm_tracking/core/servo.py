@@ -53,8 +53,9 @@ Control laws (``HybridServo``)
   to the target bearing b of the estimate, with the bearing rate of the known translation and
   of the target's motion compensated: wz = k_b b + (p_x (v_ty - v_y) - p_y (v_tx - v_x)) / |p|^2.
 - 'search': nothing known: turn in place at ``search_yaw_rate``, translation follows the goal.
-- ``initial_survey`` (off by default): before the laws, one turn at ``max_yaw_rate`` and a turn to the
-  nearest target seen (``HybridServo._survey_yaw_rate``; docs/algorithms.md D "Initial survey").
+- ``initial_survey`` (off in ServoConfig; on in config/robot.yaml): before the laws, one turn at
+  ``max_yaw_rate`` and a turn to the nearest target seen (``HybridServo._survey_yaw_rate``;
+  docs/algorithms.md D "Initial survey").
 
 Gain lambda: constant, or adaptive as ViSP's vpAdaptiveGain (``AdaptiveGain``):
 lambda(e) = (l0 - linf) exp(-l0' e / (l0 - linf)) + linf with e = ||s - s_d||_inf.
@@ -106,6 +107,8 @@ __all__ = [
 
 MODES = ("ibvs", "hybrid", "pbvs", "search")
 STRATEGIES = ("hybrid", "ibvs", "pbvs")
+#: how the initial survey counts the robot's turn under its held bearing (HybridServo._survey_yaw_rate)
+SURVEY_TURNS = ("command", "odometry")
 DEPTH_SOURCES = ("ir", "size", "estimate", "observer", "default")
 
 
@@ -335,6 +338,8 @@ class ServoConfig:
         covariance (:func:`feedforward_weight`); 0 = off, the full v_p_hat (eq. 2)
     initial_survey : turn once round at the start and face the nearest target seen
         (``HybridServo._survey_yaw_rate``); False = the paper's laws from the first tick
+    survey_turn : 'command' or 'odometry' (SURVEY_TURNS): the survey's held bearing turns by the
+        command or by the odometry's yaw rate (``measured_yaw_rate`` of :meth:`HybridServo.step`)
     desired_range : m, target centre from the robot centre in 'ibvs' (s_d)
     target_height : m, target centre above the floor (None: target_radius)
     gain_at_infinity : adaptive gain (vpAdaptiveGain); None: constant
@@ -360,6 +365,7 @@ class ServoConfig:
     translation_feedforward: bool = True
     feedforward_velocity_std: float = 0.0
     initial_survey: bool = False
+    survey_turn: str = "command"
     desired_range: float = 1.0
     target_height: float | None = None
     gain_at_infinity: float | None = None
@@ -406,6 +412,9 @@ class HybridServo:
         self.translation_feedforward = bool(config.translation_feedforward)
         self.feedforward_velocity_std = float(config.feedforward_velocity_std)
         self.initial_survey = bool(config.initial_survey)
+        if config.survey_turn not in SURVEY_TURNS:
+            raise ValueError(f"survey_turn must be one of {SURVEY_TURNS}, got {config.survey_turn!r}")
+        self.survey_turn = config.survey_turn
         self.desired_range = float(config.desired_range)
         self.target_height = self.target_radius if config.target_height is None else float(config.target_height)
         self.depth_observer = depth_observer if depth_observer is not None else DepthObserver()
@@ -424,6 +433,7 @@ class HybridServo:
         # nearest target it saw, to face before the laws take over
         self._survey_left = 2.0 * math.pi if self.initial_survey else 0.0
         self._survey_best: tuple[float, float] | None = None
+        self._last_measured_yaw_rate: float | None = None
         self.depth_observer.reset()
         self.switch_count = 0
 
@@ -441,6 +451,7 @@ class HybridServo:
         dt: float,
         ir_depth: float | None = None,
         velocity_covariance=None,
+        measured_yaw_rate: float | None = None,
     ) -> ServoOutput:
         """One control tick.
 
@@ -449,7 +460,9 @@ class HybridServo:
         robot centre, velocity over the floor) or None; dt: tick (s); ir_depth: camera depth of
         the target from the IR this tick (m) or None when the IR has no return at its bearing;
         velocity_covariance: the estimate's 2x2 velocity covariance (m^2/s^2) or None (unknown: the
-        gate ``feedforward_velocity_std`` then passes v_p_hat whole).
+        gate ``feedforward_velocity_std`` then passes v_p_hat whole); measured_yaw_rate: the
+        odometry's yaw rate this tick (rad/s) or None (unknown: the initial survey then takes the
+        turn since the last tick to be the last command's).
         """
         if not dt > 0.0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -496,8 +509,14 @@ class HybridServo:
             yaw_rate = float(np.clip(yaw_rate, -self.max_yaw_rate, self.max_yaw_rate))
             twist = np.array([translation[0], translation[1], yaw_rate])
 
+        if measured_yaw_rate is not None and not math.isfinite(measured_yaw_rate):
+            measured_yaw_rate = None
         if self._survey_left > 0.0 or self._survey_best is not None:
-            twist = np.array([twist[0], twist[1], self._survey_yaw_rate(measured, estimate, dt)])
+            turned = self._turned_since_last(measured_yaw_rate, dt) if self.survey_turn == "odometry" else None
+            survey_rate = self._survey_yaw_rate(measured, estimate, dt, turned)
+            if survey_rate is not None:
+                twist = np.array([twist[0], twist[1], survey_rate])
+        self._last_measured_yaw_rate = measured_yaw_rate
         self._held_feature = None if feature is None else self._propagate(feature, depth, twist, v_t, dt)
         if self._last_bearing is not None:  # a static target seen from a turning robot
             self._last_bearing = float(wrap_angle(self._last_bearing - twist[2] * dt))
@@ -570,8 +589,17 @@ class HybridServo:
         drift = (px * (v_t[1] - translation[1]) - py * (v_t[0] - translation[0])) / r2
         return self.bearing_gain * bearing + drift
 
-    def _survey_yaw_rate(self, measured, estimate, dt: float) -> float:
-        """The initial survey's turn rate (``initial_survey``, choice beyond the paper; docs/algorithms.md D).
+    def _turned_since_last(self, measured_yaw_rate: float | None, dt: float) -> float:
+        """The robot's turn (rad) since the last tick: the odometry's yaw rate, the trapezoid of the
+        last tick's and this one's; without it, the last command's rate times dt."""
+        if measured_yaw_rate is None:
+            return float(self._last_twist[2]) * dt
+        last = self._last_measured_yaw_rate
+        return 0.5 * ((measured_yaw_rate if last is None else last) + measured_yaw_rate) * dt
+
+    def _survey_yaw_rate(self, measured, estimate, dt: float, turned: float | None) -> float | None:
+        """The initial survey's turn rate (``initial_survey``, choice beyond the paper; docs/algorithms.md D),
+        or None once the survey faces its target (the laws' rate, from this tick on).
 
         The paper's robot scans its surroundings with its IR and camera on a servo motor (§3.1); ours
         has a body-fixed 90 deg camera that the laws keep on the followed target, so a target behind
@@ -579,25 +607,48 @@ class HybridServo:
         ``max_yaw_rate`` (the translation follows its goal meanwhile), keeps the bearing of the
         target of largest 1/d^2 (§4.2's preference, the tracker's own rule) that the estimate
         showed while the camera had it, then turns to face it; then the laws take over.
+
+        The held bearing is in base_link, so it turns as the robot turns:
+        - ``turned`` None (``survey_turn`` 'command', the default): by this tick's command times dt,
+          as if the robot turned as commanded;
+        - else (``survey_turn`` 'odometry'): by ``turned``, the robot's own turn since the last tick
+          (:meth:`_turned_since_last`).
+
+        Measured (docs/algorithms.md D "Initial survey"): the command's count misses the robot's lag
+        and overshoot. A robot of an outside scenario with two static targets (seed 1) ended 65° off
+        the target it had chosen, 2.2 m away and outside the camera, and followed the other target,
+        4.8 m away. The odometry's count ends within a few degrees, but then every robot faces its
+        nearest target: the default scenario's red target was followed to the end on 3 of its 13
+        runs (7 with the command's count), and the default seeds 1 and 3 converged at 60.00 and
+        55.50 s (24.50 and 20.20 s). The command's error scatters the robots' first views over the
+        targets, and the split owes to it. So the default stays 'command' until a survey can weigh
+        who else goes where.
         """
         if self._survey_left > 0.0:
             rate = self.max_yaw_rate
             if self._survey_best is not None:  # held in base_link: the robot turns under it
                 bearing, score = self._survey_best
-                self._survey_best = (float(wrap_angle(bearing - rate * dt)), score)
+                self._survey_best = (float(wrap_angle(bearing - (rate * dt if turned is None else turned))), score)
             if measured is not None and estimate is not None:
                 distance_sq = float(estimate[0] ** 2 + estimate[1] ** 2)
                 score = 1.0 / max(distance_sq, 1e-6)
                 if self._survey_best is None or score > self._survey_best[1]:
                     self._survey_best = (math.atan2(estimate[1], estimate[0]), score)
-            self._survey_left -= rate * dt
+            self._survey_left -= rate * dt  # the turn's length is commanded: a robot that cannot turn still stops
             return rate
         assert self._survey_best is not None
         bearing, score = self._survey_best
-        rate = float(np.clip(self.bearing_gain * bearing, -self.max_yaw_rate, self.max_yaw_rate))
-        bearing = float(wrap_angle(bearing - rate * dt))
-        self._survey_best = None if abs(bearing) < 0.1 else (bearing, score)
-        return rate
+        if turned is None:
+            rate = float(np.clip(self.bearing_gain * bearing, -self.max_yaw_rate, self.max_yaw_rate))
+            bearing = float(wrap_angle(bearing - rate * dt))
+            self._survey_best = None if abs(bearing) < 0.1 else (bearing, score)
+            return rate
+        bearing = float(wrap_angle(bearing - turned))
+        if abs(bearing) < 0.1:
+            self._survey_best = None
+            return None
+        self._survey_best = (bearing, score)
+        return float(np.clip(self.bearing_gain * bearing, -self.max_yaw_rate, self.max_yaw_rate))
 
     def _search_yaw_rate(self) -> float:
         side = 1.0 if self._last_bearing is None or self._last_bearing >= 0.0 else -1.0

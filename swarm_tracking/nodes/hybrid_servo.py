@@ -48,7 +48,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, PointCloud2
 
 from swarm_tracking.core.camera import PinholeCamera
-from swarm_tracking.core.servo import STRATEGIES, DepthObserver, HybridServo, ServoConfig, ServoOutput
+from swarm_tracking.core.servo import STRATEGIES, SURVEY_TURNS, DepthObserver, HybridServo, ServoConfig, ServoOutput
 from swarm_tracking.interfaces import (
     CAMERA_FEATURES,
     CAMERA_INFO,
@@ -230,6 +230,7 @@ def servo_from_parameters(p, width: int, height: int, fx: float) -> HybridServo:
         translation_feedforward=p.translation_feedforward,
         feedforward_velocity_std=p.feedforward_velocity_std,
         initial_survey=p.initial_survey,
+        survey_turn=p.survey_turn,
         desired_range=p.desired_range,
         gain_at_infinity=p.ibvs_gain_at_infinity if p.ibvs_gain_at_infinity >= 0.0 else None,
         gain_slope=p.ibvs_gain_slope,
@@ -239,7 +240,7 @@ def servo_from_parameters(p, width: int, height: int, fx: float) -> HybridServo:
 
 class HybridServoNode(RobotNode):
     #: the servo is built from its parameters at the first camera_info: all read_only
-    CHOICES = {**RobotNode.CHOICES, "strategy": tuple(STRATEGIES)}
+    CHOICES = {**RobotNode.CHOICES, "strategy": tuple(STRATEGIES), "survey_turn": SURVEY_TURNS}
 
     def __init__(self, **node_kwargs):
         super().__init__("hybrid_servo", **node_kwargs)
@@ -309,7 +310,16 @@ class HybridServoNode(RobotNode):
         row = tracked_feature(inputs["features"], inputs["target"])
         feature = None if row is None else (float(row["u"]), float(row["v"]), float(row["radius"]))
         ir_depth = ir_depth_of(inputs["target"], row, servo.camera.mount_x)
-        out = servo.step(goal, feature, estimate, dt, ir_depth=ir_depth, velocity_covariance=velocity_covariance)
+        yaw_rate = float(inputs["odom"][0][5]) if inputs["odom"] is not None else None  # the survey's own turn
+        out = servo.step(
+            goal,
+            feature,
+            estimate,
+            dt,
+            ir_depth=ir_depth,
+            velocity_covariance=velocity_covariance,
+            measured_yaw_rate=yaw_rate,
+        )
         self.last_output = out
         self.cmd_pub.publish(convert.twist_stamped(out.twist, convert.stamp_from_ns(stamp_ns), self.frame("base_link")))
         self.status_pub.publish(
