@@ -53,7 +53,7 @@
 /**/local_interaction:
   ros__parameters:
     safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (docs/algorithms.md B)
-    guard_distance: 0.3            # [0.0, 5.0] m, the goal loses its components towards IR returns closer than this (from the centre), so the push is not outweighed (core.interaction.guard_goal; 0 = off; docs/algorithms.md C.5 "The guard")
+    guard_distance: 0.3            # [0.0, 5.0] m, with an IR return closer than this (from the centre) the goal loses its components towards such returns and the push keeps its full strength (core.interaction.guard_goal, collision_avoidance's full_within; 0 = off; docs/algorithms.md C.5 "The guard")
     attraction_gain: 1.0           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction; 0 = the paper's r_v rule alone)
     attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
     front_goal: triangle           # triangle | target: a front robot (s1 = r_v) forms the paper's triangle with r_v and s2, or leaves s2 out and heads for d_u short of its target like a lone robot (core.tracking.tracking_goal; docs/algorithms.md C.5)

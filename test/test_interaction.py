@@ -186,6 +186,25 @@ def test_collision_avoidance_pushes_away_from_close_returns_only():
     assert np.linalg.norm(collision_avoidance([[0.01, 0.02], [0.2, -0.1]], safety, 1.0)) <= safety
 
 
+def test_within_the_guard_the_push_keeps_its_strength_between_obstacles_on_opposite_sides():
+    """core.interaction.collision_avoidance ``full_within`` (local_interaction passes guard_distance;
+    docs/algorithms.md B, C.5 "The guard"): a robot pinned between a wall behind-left and a target
+    ahead-right. The penetration-weighted mean direction nearly cancels, so the plain push is weak;
+    within the guard distance it keeps the deepest penetration's strength along that direction."""
+    safety = 0.5
+    returns = [[-0.05, 0.28], [0.2, -0.15]]  # the wall 0.285 m off, the target 0.25 m off
+    plain = collision_avoidance(returns, safety, 1.0)
+    full = collision_avoidance(returns, safety, 1.0, full_within=0.3)
+    deepest = safety - np.hypot(0.2, -0.15)
+    assert np.linalg.norm(plain) < 0.5 * deepest
+    np.testing.assert_allclose(np.linalg.norm(full), deepest)
+    np.testing.assert_allclose(full / np.linalg.norm(full), plain / np.linalg.norm(plain))
+    # beyond the guard distance nothing changes, and an exact squeeze stays 0 (no way out to name)
+    np.testing.assert_allclose(collision_avoidance(returns, safety, 1.0, full_within=0.2), plain)
+    symmetric = [[0.25, 0.0], [-0.25, 0.0]]
+    np.testing.assert_allclose(collision_avoidance(symmetric, safety, 1.0, full_within=0.3), [0.0, 0.0], atol=1e-12)
+
+
 def test_guard_removes_only_the_approach_to_close_returns():
     """core.interaction.guard_goal: no component towards a return inside guard_distance survives."""
     np.testing.assert_allclose(guard_goal([0.3, 0.2], [[0.25, 0.0]], 0.0), [0.3, 0.2])  # off

@@ -120,7 +120,7 @@ def motion_command(goal, gain: float = 1.0, v_max: float = 0.8) -> np.ndarray:
     return velocity * scale
 
 
-def collision_avoidance(points, safety_distance: float, gain: float = 1.0) -> np.ndarray:
+def collision_avoidance(points, safety_distance: float, gain: float = 1.0, full_within: float = 0.0) -> np.ndarray:
     """Repulsive velocity (2,) away from IR returns closer than safety_distance (docs/algorithms.md B last bullet).
 
     points (n, 2) are IR return points in the robot frame (measured from the robot centre, so a
@@ -133,6 +133,13 @@ def collision_avoidance(points, safety_distance: float, gain: float = 1.0) -> np
     the number of cells that hit an object (a wall gives many more cells than a robot), and an
     average would dilute the closest point; this is bounded by gain * safety_distance and
     cancels by itself between symmetric obstacles. Zero-length points (no return) are ignored.
+
+    full_within (m; 0 = off; local_interaction passes its ``guard_distance``; choice, since 2026-12-24
+    evening): with a return closer than this, the mean direction is made unit length (when it is not
+    about 0), so the push keeps gain * max(w) however the obstacles' directions cancel. Measured
+    (docs/algorithms.md C.5 "The guard"): a target at 0.29 m/s drove a robot against a wall. The wall's
+    push and the target's nearly cancelled, the robot slid along the wall at about 0.2 m/s while the
+    target gained on it, and they touched (2 robot-target contacts on each of two seeds; 0 with this).
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     ranges = np.linalg.norm(points, axis=1)
@@ -142,6 +149,9 @@ def collision_avoidance(points, safety_distance: float, gain: float = 1.0) -> np
     penetration = safety_distance - ranges[close]
     away = -points[close] / ranges[close, None]
     mean_direction = (penetration[:, None] * away).sum(axis=0) / penetration.sum()
+    length = float(np.linalg.norm(mean_direction))
+    if ranges[close].min() < full_within and length > 1e-3:  # squeezed: keep the strength, not just the way out
+        mean_direction = mean_direction / length
     return gain * penetration.max() * mean_direction
 
 

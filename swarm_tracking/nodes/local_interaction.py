@@ -41,10 +41,12 @@ target radius + standoff from the followed target's centre, so no robot is asked
 ``standoff_path: tangent`` (default ``radial``) a move whose straight path would cross that disc turns
 onto the tangent to it, so no robot drives through its target to a goal beyond it (docs/algorithms.md C.5).
 
-Guard (``guard_distance``, core.interaction.guard_goal; default 0.3 m, 0 = off): before the IR push is added,
-the goal loses its components towards IR returns closer than this to the centre, so no goal outweighs the
-push into something the robot is about to touch (a target crossing its path outside the camera, a wall;
-docs/algorithms.md B, C.5 "The guard").
+Guard (``guard_distance``, default 0.3 m, 0 = off; docs/algorithms.md B, C.5 "The guard"): with an IR return
+closer than this to the centre, (1) the goal loses its components towards such returns
+(core.interaction.guard_goal), so no goal outweighs the push into something the robot is about to touch
+(a target crossing its path outside the camera, a wall), and (2) the push keeps the strength of its deepest
+penetration (collision_avoidance's ``full_within``), so a wall and a target on either side of the robot do
+not cancel it.
 
 Publishes ``interaction/goal`` PointStamped in the robot frame (z = 0), or the "nothing" point
 (z = -1) while the robot searches and nothing is close.
@@ -100,7 +102,7 @@ def interaction_goal_with_avoidance(neighbours: np.ndarray, target, obstacle_poi
         goal = keep_standoff(goal, target[:2], p.robot_radius + p.target_radius + p.standoff, p.standoff_path)
     if goal is not None:
         goal = guard_goal(goal, obstacle_points, p.guard_distance)
-    push = collision_avoidance(obstacle_points, p.safety_distance, p.avoidance_gain)
+    push = collision_avoidance(obstacle_points, p.safety_distance, p.avoidance_gain, full_within=p.guard_distance)
     if goal is None:
         return push if np.any(push) else None
     return goal + push
