@@ -337,6 +337,21 @@ def test_search_turns_until_the_target_appears():
     assert abs(history[-1][1]) < 1.0
 
 
+def nearest_in_view(targets, pose):
+    """What a tracker hands the servo (C.1): the index, feature and estimate (x, y, 0, 0) of the target of
+    largest 1/d^2 among those the camera sees from ``pose``, or (None, None, None)."""
+    seen = []
+    for k, target in enumerate(targets):
+        rel = in_robot_frame(target, pose)
+        feature = feature_from_point(rel, CAMERA, TARGET_RADIUS)
+        if feature is not None:
+            seen.append((1.0 / float(rel[0] ** 2 + rel[1] ** 2), k, rel, feature))
+    if not seen:
+        return None, None, None
+    _, k, rel, feature = max(seen, key=lambda c: c[0])
+    return k, feature, np.r_[rel[:2], 0.0, 0.0]
+
+
 def test_the_initial_survey_finds_the_nearest_target_behind_the_camera():
     """HybridServo ``initial_survey`` (docs/algorithms.md D): a target 4 m ahead is in view at the start,
     a nearer one 1.5 m behind is not. The servo is handed, each tick, the feature and estimate of the
@@ -348,16 +363,8 @@ def test_the_initial_survey_finds_the_nearest_target_behind_the_camera():
         servo = HybridServo(ServoConfig(initial_survey=survey))
         pose, followed, rates = np.array([0.0, 0.0, 0.0]), None, []
         for _ in range(200):
-            seen = []
-            for k, target in enumerate(targets):
-                rel = in_robot_frame(target, pose)
-                feature = feature_from_point(rel, CAMERA, TARGET_RADIUS)
-                if feature is not None:
-                    seen.append((1.0 / float(rel[0] ** 2 + rel[1] ** 2), k, rel, feature))
-            feature = estimate = None
-            if seen:
-                _, followed, rel, feature = max(seen, key=lambda c: c[0])
-                estimate = np.r_[rel[:2], 0.0, 0.0]
+            seen, feature, estimate = nearest_in_view(targets, pose)
+            followed = followed if seen is None else seen
             out = servo.step(None, feature, estimate, TICK)
             rates.append(out.twist[2])
             pose = integrate(pose, out.twist, TICK)
@@ -384,16 +391,8 @@ def test_the_survey_counted_by_the_odometry_faces_its_target_on_a_robot_that_lag
         servo = HybridServo(ServoConfig(initial_survey=True, survey_turn="odometry" if measured else "command"))
         pose, rate, followed = np.array([0.0, 0.0, 0.0]), 0.0, None
         for _ in range(240):
-            seen = []
-            for k, target in enumerate(targets):
-                rel = in_robot_frame(target, pose)
-                feature = feature_from_point(rel, CAMERA, TARGET_RADIUS)
-                if feature is not None:
-                    seen.append((1.0 / float(rel[0] ** 2 + rel[1] ** 2), k, rel, feature))
-            feature = estimate = None
-            if seen:
-                _, followed, rel, feature = max(seen, key=lambda c: c[0])
-                estimate = np.r_[rel[:2], 0.0, 0.0]
+            seen, feature, estimate = nearest_in_view(targets, pose)
+            followed = followed if seen is None else seen
             out = servo.step(None, feature, estimate, TICK, measured_yaw_rate=rate)
             rate += (out.twist[2] - rate) * TICK / lag
             pose = integrate(pose, np.array([0.0, 0.0, rate]), TICK)

@@ -177,27 +177,33 @@ def test_search_rotates_in_place_then_moves_along_the_heading():
     assert w == 0.0
 
 
-def test_only_robots_at_the_front_are_pulled_by_their_target():
-    """local_interaction (choice, argued in its docstring): the target's pull goes to the robots
-    with nobody in A(f_max) (s1 = r_v) or nobody at all; the others follow through the lattice."""
+def interaction_params(**values):
+    """local_interaction's parameters (config/robot.yaml's defaults, d_u from default.yaml) with ``values`` set."""
     from types import SimpleNamespace
 
-    from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
-
-    p = SimpleNamespace(
+    defaults = dict(
         d_u=D_U,
-        attraction_gain=0.5,
-        attraction_stop=0.0,
+        attraction_gain=1.0,
+        attraction_stop=0.8,
         attraction_robots="front",
         front_goal="triangle",
-        standoff_path="radial",
+        standoff_path="tangent",
         safety_distance=0.5,
         guard_distance=0.3,
         avoidance_gain=1.0,
-        standoff=-1.0,
+        standoff=0.05,
         robot_radius=0.185,
         target_radius=0.15,
     )
+    return SimpleNamespace(**(defaults | values))
+
+
+def test_only_robots_at_the_front_are_pulled_by_their_target():
+    """local_interaction (choice, argued in its docstring): the target's pull goes to the robots
+    with nobody in A(f_max) (s1 = r_v) or nobody at all; the others follow through the lattice."""
+    from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
+
+    p = interaction_params(attraction_gain=0.5, attraction_stop=0.0, standoff_path="radial", standoff=-1.0)
     target = np.array([3.0, 0.0, 0.0])
     no_obstacles = np.zeros((0, 2))
     # an equilateral triangle with real s1 and s2: a fixed point, and no pull
@@ -346,23 +352,10 @@ def test_the_radial_standoff_can_send_a_robot_through_its_target_and_the_tangent
 def test_the_pull_and_the_lattice_never_ask_for_a_goal_inside_the_standoff():
     """local_interaction with the default standoff: a lone robot pulled towards a target 0.5 m
     ahead is not sent closer than 0.385 m to its centre (contact is at 0.335 m); standoff < 0 (off) does."""
-    from types import SimpleNamespace
-
     from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
 
-    p = SimpleNamespace(
-        d_u=D_U,
-        attraction_gain=0.5,
-        attraction_stop=0.01,
-        attraction_robots="all",
-        front_goal="triangle",
-        standoff_path="radial",
-        safety_distance=0.0,
-        guard_distance=0.3,
-        avoidance_gain=1.0,
-        standoff=0.05,
-        robot_radius=0.185,
-        target_radius=0.15,
+    p = interaction_params(
+        attraction_gain=0.5, attraction_stop=0.01, attraction_robots="all", standoff_path="radial", safety_distance=0.0
     )
     target = np.array([0.5, 0.0, 0.0])
     neighbours = np.zeros((0, 3))  # alone: the pull alone puts the goal 0.255 m from the target's centre
@@ -380,24 +373,9 @@ def test_the_guard_lets_the_push_move_a_robot_off_a_target_it_does_not_follow():
     return): it follows the target ahead, 0.42 m off, and the other closes in on its right, outside the
     camera. Without the guard its goal plus the push still approaches that target, and the target
     ran into it; with the guard the move leaves it."""
-    from types import SimpleNamespace
-
     from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
 
-    p = SimpleNamespace(
-        d_u=1.0,
-        attraction_gain=1.0,
-        attraction_stop=0.8,
-        attraction_robots="front",
-        front_goal="triangle",
-        standoff_path="tangent",
-        safety_distance=0.5,
-        guard_distance=0.3,
-        avoidance_gain=1.0,
-        standoff=0.05,
-        robot_radius=0.185,
-        target_radius=0.15,
-    )
+    p = interaction_params()
     neighbours = np.array([[0.896, 0.631, 0.0], [-0.065, 0.803, 0.0]])
     followed = np.array([0.417, 0.002, 0.0])
     other = np.array([[-0.14, -0.264], [-0.101, -0.251], [-0.068, -0.239], [-0.043, -0.241], [-0.018, -0.25]])

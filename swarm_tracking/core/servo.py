@@ -617,7 +617,7 @@ class HybridServo:
         Measured (docs/algorithms.md D "Initial survey"): the command's count misses the robot's lag
         and overshoot. A robot of an outside scenario with two static targets (seed 1) ended 65° off
         the target it had chosen, 2.2 m away and outside the camera, and followed the other target,
-        4.8 m away. The odometry's count ends within a few degrees, but then every robot faces its
+        4.8 m away. The odometry's count ended 8° off (0.1 rad stops the turn), but then every robot faces its
         nearest target: the default scenario's red target was followed to the end on 3 of its 13
         runs (7 with the command's count), and the default seeds 1 and 3 converged at 60.00 and
         55.50 s (24.50 and 20.20 s). The command's error scatters the robots' first views over the
