@@ -76,7 +76,7 @@ from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL
 from swarm_tracking.ros import cdr, convert
 from swarm_tracking.ros.markers import world_markers_cdr
 from swarm_tracking.ros.params import declare_all, descriptor
-from swarm_tracking.ros.qos import RELIABLE, UNKNOWN_NODE, reaches_every_reader, sensor_qos
+from swarm_tracking.ros.qos import RELIABLE, known_endpoints, reaches_every_reader, sensor_qos
 from swarm_tracking.ros.runtime import STOP_ERRORS, is_stop, make_executor
 
 #: world_sim's own parameters (besides the scenario keys): name -> (default, description)
@@ -384,9 +384,7 @@ class WorldSim(Node):
                 return pub.get_subscription_count() > 0  # realtime may lose a tick anyway
             # (endpoints whose node the graph does not know yet share one "unknown" namespace: left out)
             robot_ns = {
-                p.node_namespace
-                for p in self.get_publishers_info_by_topic(self.command_topics[i])
-                if p.node_name != UNKNOWN_NODE
+                p.node_namespace for p in known_endpoints(self.get_publishers_info_by_topic(self.command_topics[i]))
             }
             readers = self.get_subscriptions_info_by_topic(pub.topic_name)
             return any(r.node_namespace in robot_ns for r in readers) and reaches_every_reader(self, pub)

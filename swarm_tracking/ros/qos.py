@@ -52,9 +52,15 @@ def reaches_every_reader(node, publisher) -> bool:
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
+def known_endpoints(endpoints) -> list:
+    """The graph endpoints (rclpy TopicEndpointInfo) whose node the graph knows: rmw_fastrtps names every
+    endpoint ``_NODE_NAME_UNKNOWN_`` until the participant's node information arrives, so two unknown
+    ones would look like one node (a robot host once took a harness's reader and writer for the world's
+    so: test_robot_nodes, 1 run in 5)."""
+    return [e for e in endpoints if e.node_name != UNKNOWN_NODE]
+
+
 def known_nodes(endpoints) -> set[str]:
-    """The fully qualified names of the nodes behind graph endpoints (rclpy TopicEndpointInfo), leaving
-    out those the graph does not know yet: rmw_fastrtps names them all ``_NODE_NAME_UNKNOWN_`` until
-    the participant's node information arrives, so two unknown ones would look like one node (a robot
-    host once took a harness's reader and writer for the world's so: test_robot_nodes, 1 run in 5)."""
-    return {f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints if e.node_name != UNKNOWN_NODE}
+    """The fully qualified names of the nodes behind graph endpoints, those not known yet left out
+    (:func:`known_endpoints`)."""
+    return {f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in known_endpoints(endpoints)}
