@@ -55,6 +55,7 @@ from swarm_tracking.core.estimator_tick import EstimatorTick, make_filter
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
 from swarm_tracking.core.run_summary import GroundTruthDigest
 from swarm_tracking.core.scenario import Scenario
+from swarm_tracking.core.tracking import target_assignment
 from swarm_tracking.core.world import World
 from swarm_tracking.launcher.plan import robot_parameters
 from swarm_tracking.nodes.base_driver import wheel_pid
@@ -125,6 +126,10 @@ class FloorRobot:
         self.filters = [self.filter] if self.shadow is None else [self.filter, self.shadow]
         self.estimator_tick = EstimatorTick()
         self.servo = servo_from_parameters(self.p["hybrid_servo"], camera.width, camera.height, camera.fx)
+        # target_tracker's and nekf_estimator's assignments step on the same inputs: one stands for both
+        tracker = self.p["target_tracker"]
+        self.assignment = target_assignment(tracker.target_choice, tracker.target_memory, tracker.assignment_hysteresis)
+        self.last_twist: np.ndarray | None = None  # the odom twist of the last tick (the assignment's)
         self.pid = wheel_pid(self.p["base_driver"])
 
     def tick(
@@ -156,9 +161,13 @@ class FloorRobot:
         t, spent["observation"] = _lap(clock, t, spent["observation"])
         # nekf_estimator (and its shadow EKF)
         flagged = np.column_stack([targets, located.occluded]) if len(targets) else targets  # + occlusion flag
-        self.estimator_tick.step(self.filters, stamp_ns, wheel_speeds, flagged)
+        followed = None
+        if self.assignment is not None:  # targets: the assigned one appended when remembered only
+            targets, followed = self.assignment.step(stamp_ns, targets, centres, self.last_twist)
+        self.estimator_tick.step(self.filters, stamp_ns, wheel_speeds, flagged, followed)
         corrected = getattr(self.filter, "corrected_twist", None)
         odom_twist = corrected(wheel_speeds) if corrected else twist_from_wheel_speeds(wheel_speeds, self.geometry)
+        self.last_twist = odom_twist
         estimate = velocity_covariance = None
         if self.filter.has_target:
             state, covariance = self.filter.target_in_robot_frame()
@@ -168,7 +177,7 @@ class FloorRobot:
         # target_tracker: the graph joins odom by exact stamp, so the heading comes from the estimator's
         # odometry of this very tick (the estimator needs only the wheels and the targets, not the tracker)
         odom = (np.r_[0.0, 0.0, 0.0, odom_twist], None)
-        decision = decide(np.asarray(centres).reshape(-1, 2), targets, odom, self.p["target_tracker"])
+        decision = decide(np.asarray(centres).reshape(-1, 2), targets, odom, self.p["target_tracker"], followed)
         chosen = []
         if decision.s1 is not None:
             chosen.append([*decision.s1, 1.0 if decision.s1_is_virtual else 0.0])
@@ -197,6 +206,7 @@ class FloorRobot:
             ir_depth=ir_depth_of(target, row, self.servo.camera.mount_x),
             velocity_covariance=velocity_covariance,
             measured_yaw_rate=float(odom_twist[2]),
+            target_position=None if target is None else target[:2],
         )
         t, spent["hybrid_servo"] = _lap(clock, t, spent["hybrid_servo"])
         # base_driver

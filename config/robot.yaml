@@ -13,6 +13,9 @@
     max_speed: 0.5                 # [0.01, 5.0] m/s, translation speed limit
     camera_mount_x: 0.15           # [0.0, 1.0] m, camera ahead of the robot centre
     camera_mount_z: 0.30           # [0.01, 2.0] m, camera above the floor
+    target_choice: assignment      # assignment | preference: follow the target a nearest-pair assignment over this robot and its neighbours gives it, or the paper's largest 1/d^2 alone (core.tracking.TargetAssignment; target_tracker and nekf_estimator must agree; docs/algorithms.md C.6)
+    target_memory: 5.0             # [0.0, 60.0] s, targets seen this recently stay in the assignment, carried by the odometry (core.tracking.TargetMemory)
+    assignment_hysteresis: 0.3     # [0.0, 5.0] m, the assigned target counts this much nearer to its robot, so two about equally near do not swap it
 
 /**/ir_scanner:
   ros__parameters:
@@ -49,6 +52,7 @@
     mutual_s1: keep                # keep | nearer_virtual | both_virtual: when this robot and its s1 would take each other as s1, nothing (the paper), the one nearer the target takes r_v, or both (core.tracking.mutual_s1; docs/algorithms.md C.2: nearer_virtual measured better on seed 1, worse on seed 3)
     split_targets: true            # s1 / s2 only among neighbours the 1/d^2 rule sends to the same target (core.tracking.same_target_neighbours); false = the paper's C.2-C.4
     split_margin: 1.2              # [0.0, 100.0] m, with split_targets also drop neighbours farther from the followed target than this robot by more than this, with or without their target in view (0 = off: the split by visible targets alone; 1.2 since 2026-12-24, docs/algorithms.md C.5 "The defaults"; C "Split by target")
+    assigned_lead_beyond: 1.2      # [-1.0, 100.0] m, with target_choice assignment, a robot given a target farther than this takes r_v as s1 whoever is ahead: it leads towards it instead of being held by neighbours that follow another (< 0 = never, the paper's s1; core.tracking.choose_neighbours followed_leads_beyond; docs/algorithms.md C.6)
 
 /**/local_interaction:
   ros__parameters:

@@ -55,6 +55,7 @@ TIERS = ("unit", "ros", "proc", "e2e")
 #: Default tier of each test module (file stem). A module missing here is an error, so a new
 #: test file has to choose.
 MODULE_TIERS = {
+    "test_assignment": "unit",
     "test_bad_input": "proc",
     "test_bag": "unit",
     "test_cdr": "unit",

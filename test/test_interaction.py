@@ -186,6 +186,24 @@ def test_collision_avoidance_pushes_away_from_close_returns_only():
     assert np.linalg.norm(collision_avoidance([[0.01, 0.02], [0.2, -0.1]], safety, 1.0)) <= safety
 
 
+def test_the_push_leaves_the_nearest_obstacle_however_many_cells_a_farther_one_fills():
+    """three_targets seed 3 (docs/algorithms.md C.6): a robot pinned between a wall 0.35 m behind its centre and
+    a target (radius 0.11 m in the IR plane) centred 0.38 m in front, as a 1-degree IR sweep sees them: 163
+    cells of wall, 33 of target. Weighted by the penetration alone, the wall's cells outweighed the target's
+    and the push drove the robot into the target (+0.23 m along x); by its square, it leaves the target."""
+    cells = []
+    for degree in range(360):
+        u = np.array([np.cos(np.radians(degree)), np.sin(np.radians(degree))])
+        ranges = [-0.35 / u[0]] if u[0] < -1e-9 else []
+        b = 0.38 * u[0]
+        if b * b - (0.38**2 - 0.11**2) >= 0.0 and b > 0.0:
+            ranges.append(b - np.sqrt(b * b - (0.38**2 - 0.11**2)))
+        if ranges and min(ranges) < 2.5:
+            cells.append(min(ranges) * u)
+    push = collision_avoidance(np.array(cells), 0.5, 1.0, full_within=0.3)
+    assert push[0] < 0.0 and abs(push[1]) < 1e-9
+
+
 def test_within_the_guard_the_push_keeps_its_strength_between_obstacles_on_opposite_sides():
     """core.interaction.collision_avoidance ``full_within`` (local_interaction passes guard_distance;
     docs/algorithms.md B, C.5 "The guard"): a robot pinned between a wall behind-left and a target

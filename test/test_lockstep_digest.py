@@ -24,7 +24,10 @@ constant back (bench/floor.py --robots 3 --ticks 60 --seed 5), and test/conftest
 Issue 10's new defaults of 2026-12-24 (A(f_max) 60 deg, the feed-forward gate 0.07 m/s, position gain 2.2,
 the pull 1.0 m, the tangent standoff path; docs/algorithms.md C.5 "The defaults") changed it on purpose
 (1a67b548... -> b1bca602...), and so did the two added to them the same day (the initial survey, the split
-margin 1.2 m): b1bca602... -> c1a343f7....
+margin 1.2 m): b1bca602... -> c1a343f7.... The guard of 2026-12-24 evening left it unchanged. The target
+assignment of the same night (docs/algorithms.md C.6: each robot follows the target a nearest-pair
+assignment over it and its neighbours gives it, remembered when out of view; the push weighted by the
+squared penetration) changed it on purpose: c1a343f7... -> f47b28b7....
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ pytestmark = [pytest.mark.timeout(600)]
 ROBOTS, SEED, DURATION = 3, 5, 3.0
 
 #: sha256 of the ground truth of 3 robots, seed 5, 3 s (60 ticks) of the default scenario.
-GROUND_TRUTH_SHA256 = "c1a343f78a325b251856e38a383d4e5b9cc7a58c550ad37b09bdc5795ffc5132"
+GROUND_TRUTH_SHA256 = "f47b28b7dcee82f4a0932e8073d7b547d9bf17a528fbc9847b33235380889ba8"
 
 
 def test_short_lockstep_run_reproduces_the_recorded_ground_truth(tmp_path, ros_env):

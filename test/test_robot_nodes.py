@@ -321,7 +321,11 @@ def test_local_interaction_holds_an_equilateral_triangle(harness):
 def test_nekf_estimator_publishes_odometry_and_a_target_estimate(harness):
     ns = NAMESPACE["nekf_estimator"]
     pubs = harness.connect(
-        {f"{ns}/wheels/state": JointState, f"{ns}/observation/targets": PoseArray},
+        {
+            f"{ns}/wheels/state": JointState,
+            f"{ns}/observation/targets": PoseArray,
+            f"{ns}/observation/neighbors": PoseArray,  # the target assignment's (target_choice)
+        },
         {f"{ns}/odom": Odometry, f"{ns}/tracking/target_estimate": Odometry},
     )
     for tick in range(1, 6):
@@ -332,6 +336,9 @@ def test_nekf_estimator_publishes_odometry_and_a_target_estimate(harness):
                 f"{ns}/wheels/state": convert.joint_state(stamp(tick), velocity=[0.0, 0.0, 0.0]),
                 f"{ns}/observation/targets": convert.points_pose_array(
                     np.array([[2.0, 0.5]]), stamp(tick), "base_link", z=np.array([1.0])
+                ),
+                f"{ns}/observation/neighbors": convert.points_pose_array(
+                    np.array([[-1.0, 0.2]]), stamp(tick), "base_link"
                 ),
             },
             tick,

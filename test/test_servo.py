@@ -405,6 +405,32 @@ def test_the_survey_counted_by_the_odometry_faces_its_target_on_a_robot_that_lag
     assert kept == 0 and off > math.degrees(CAMERA.hfov / 2)
 
 
+def test_a_remembered_target_out_of_view_is_turned_to_before_a_stale_estimate():
+    """The tracker follows a target it remembers (core.tracking.TargetAssignment, docs/algorithms.md C.6),
+    1.3 m behind-left and out of the camera; the estimator still holds another target, 2 m ahead (what
+    default seed 3 had: the filter was re-initialised on blue by a one-tick change of the assignment).
+    Handed the remembered position, the servo turns left until the camera shows it; without it, the
+    estimate keeps the robot facing ahead and the remembered target stays out of view."""
+    remembered_world = np.array([-0.4, 1.25, TARGET_HEIGHT])
+    ahead_world = np.array([2.0, 0.1])
+
+    def run(hand_over: bool) -> bool:
+        servo = HybridServo(ServoConfig(min_dwell_ticks=1))
+        pose = np.array([0.0, 0.0, 0.0])
+        for _ in range(60):
+            rel = in_robot_frame(remembered_world, pose)
+            feature = feature_from_point(rel, CAMERA, TARGET_RADIUS)
+            if feature is not None:
+                return True
+            estimate = np.r_[in_robot_frame(np.r_[ahead_world, TARGET_HEIGHT], pose)[:2], 0.0, 0.0]
+            out = servo.step(None, None, estimate, TICK, target_position=rel[:2] if hand_over else None)
+            pose = integrate(pose, out.twist, TICK)
+        return False
+
+    assert run(hand_over=True)
+    assert not run(hand_over=False)
+
+
 def test_mode_selection():
     servo = HybridServo(ServoConfig(min_dwell_ticks=1))
     assert servo.step(None, None, None, TICK).mode == "search"

@@ -50,6 +50,8 @@ def run_node(overrides: list[Parameter]):
         clock_pub = peer.create_publisher(Clock, "/clock", RELIABLE)
         wheels_pub = peer.create_publisher(JointState, "wheels/state", RELIABLE)
         targets_pub = peer.create_publisher(PoseArray, "observation/targets", RELIABLE)
+        # the estimator's target assignment (target_choice) also joins observation's neighbours: none here
+        neighbours_pub = peer.create_publisher(PoseArray, "observation/neighbors", RELIABLE)
         received: dict[str, list] = {t: [] for t in (ODOM, TARGET_ESTIMATE, ODOM_EKF, TARGET_ESTIMATE_EKF)}
         for topic, got in received.items():
             peer.create_subscription(Odometry, topic, got.append, RELIABLE)
@@ -60,7 +62,7 @@ def run_node(overrides: list[Parameter]):
         def spin_until(condition, timeout=300.0):
             rosproc.spin_until(executor, condition, timeout)
 
-        spin_until(lambda: wheels_pub.get_subscription_count() and targets_pub.get_subscription_count())
+        spin_until(lambda: all(p.get_subscription_count() for p in (wheels_pub, targets_pub, neighbours_pub)))
         spin_until(lambda: node.odom_pub.get_subscription_count() > 0)
         shadow_topics = [f"{NS}/{ODOM_EKF}", f"{NS}/{TARGET_ESTIMATE_EKF}"]
         if node.shadow is not None:
@@ -73,6 +75,7 @@ def run_node(overrides: list[Parameter]):
             clock_pub.publish(Clock(clock=stamp))
             wheels_pub.publish(convert.joint_state(stamp, velocity=list(speeds)))
             targets_pub.publish(convert.points_pose_array(target[:, :2], stamp, "base_link", z=target[:, 2]))
+            neighbours_pub.publish(convert.points_pose_array(np.zeros((0, 2)), stamp, "base_link"))
             spin_until(lambda t=tick: len(received[ODOM]) >= t)
         if node.shadow is not None:
             spin_until(lambda: len(received[TARGET_ESTIMATE_EKF]) >= TICKS)

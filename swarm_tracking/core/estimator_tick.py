@@ -7,9 +7,10 @@ feeds a filter exactly what the node fed it.
 Per tick: predict over the interval since the last tick with the *mean* of the encoder speeds at
 both ends (encoders give instantaneous speeds: their mean over the interval is the better input);
 then, if the observation function saw targets, update with the range and bearing of the one the
-tracker follows (the largest 1/d^2 preference, core.tracking.gravitational_preference), its class
-id as the filter's target identity, and its occlusion flag (A.5 "Occlusion": a neighbour on its
-line of sight; the filter's ``occluded_measurement`` says what that changes, docs/algorithms.md E).
+tracker follows (the largest 1/d^2 preference, core.tracking.gravitational_preference, or the target
+core.tracking.TargetAssignment gives this robot: ``followed``), its class id as the filter's target
+identity, and its occlusion flag (A.5 "Occlusion": a neighbour on its line of sight; the filter's
+``occluded_measurement`` says what that changes, docs/algorithms.md E).
 """
 
 from __future__ import annotations
@@ -74,12 +75,15 @@ class EstimatorTick:
         stamp_ns: int,
         wheel_speeds: np.ndarray | None,
         targets: np.ndarray | None,
+        followed: int | None = None,
     ) -> np.ndarray:
         """Advance every filter to ``stamp_ns`` on the same inputs; returns the wheel speeds used.
 
         wheel_speeds (3,) rad/s (None: this tick had none, the last ones hold); targets (n, 3)
         x, y in base_link and the class id, or (n, 4) with the occlusion flag (nonzero: partly
-        occluded, core.observation.partly_occluded) as a fourth column (None or empty: nothing seen)."""
+        occluded, core.observation.partly_occluded) as a fourth column (None or empty: nothing seen);
+        followed: the row of targets to update with (the assignment's; a row past the end is a target
+        out of view, so no update), or None (the largest 1/d^2)."""
         speeds = self.last_wheel_speeds if wheel_speeds is None else np.asarray(wheel_speeds, float)
         if self.last_stamp_ns is not None and stamp_ns > self.last_stamp_ns:
             dt = (stamp_ns - self.last_stamp_ns) * 1e-9
@@ -88,8 +92,9 @@ class EstimatorTick:
                 f.predict(mean_speeds, dt)
         self.last_stamp_ns, self.last_wheel_speeds = stamp_ns, speeds
         if targets is not None and len(targets):
-            _, followed = gravitational_preference(targets[:, :2])
-            if followed is not None:
+            if followed is None:
+                _, followed = gravitational_preference(targets[:, :2])
+            if followed is not None and followed < len(targets):
                 range_m, bearing = range_bearing(targets[followed, :2])
                 target_id = int(targets[followed, 2])
                 occluded = targets.shape[1] > 3 and bool(targets[followed, 3])

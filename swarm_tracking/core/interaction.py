@@ -128,11 +128,15 @@ def collision_avoidance(points, safety_distance: float, gain: float = 1.0, full_
     a gap of about rho + margin). Each point closer than the safety distance has penetration
     w = safety_distance - |p| and pushes along -unit(p).
 
-    (choice) The result is gain * max(w) * (sum w_k (-u_k)) / (sum w_k): a penetration-weighted
-    mean direction with the magnitude of the deepest penetration. A plain sum would scale with
-    the number of cells that hit an object (a wall gives many more cells than a robot), and an
-    average would dilute the closest point; this is bounded by gain * safety_distance and
+    (choice) The result is gain * max(w) * (sum w_k^2 (-u_k)) / (sum w_k^2): a mean direction weighted
+    by the squared penetration, with the magnitude of the deepest penetration. A plain sum would
+    scale with the number of cells that hit an object (a wall gives many more cells than a robot),
+    and an average would dilute the closest point; this is bounded by gain * safety_distance and
     cancels by itself between symmetric obstacles. Zero-length points (no return) are ignored.
+    The weights are squared since 2026-12-24 (docs/algorithms.md C.6): weighted by w alone, a wall's
+    many cells 0.3-0.4 m behind a robot outweighed the few of a target 0.2 m in front, and the push
+    drove the robot into the target that had pinned it against the wall (three_targets seed 3 with
+    the target assignment: 3 robot-target contacts; 0 with w^2, and 0 on the 35 runs of C.6).
 
     full_within (m; 0 = off; local_interaction passes its ``guard_distance``; choice, since 2026-12-24
     evening): with a return closer than this, the mean direction is made unit length (when it is not
@@ -148,7 +152,8 @@ def collision_avoidance(points, safety_distance: float, gain: float = 1.0, full_
         return np.zeros(2)
     penetration = safety_distance - ranges[close]
     away = -points[close] / ranges[close, None]
-    mean_direction = (penetration[:, None] * away).sum(axis=0) / penetration.sum()
+    weight = penetration**2  # the nearest obstacle first, however many cells a farther one fills
+    mean_direction = (weight[:, None] * away).sum(axis=0) / weight.sum()
     length = float(np.linalg.norm(mean_direction))
     if ranges[close].min() < full_within and length > 1e-3:  # squeezed: keep the strength, not just the way out
         mean_direction = mean_direction / length

@@ -452,6 +452,7 @@ class HybridServo:
         ir_depth: float | None = None,
         velocity_covariance=None,
         measured_yaw_rate: float | None = None,
+        target_position=None,
     ) -> ServoOutput:
         """One control tick.
 
@@ -462,7 +463,10 @@ class HybridServo:
         velocity_covariance: the estimate's 2x2 velocity covariance (m^2/s^2) or None (unknown: the
         gate ``feedforward_velocity_std`` then passes v_p_hat whole); measured_yaw_rate: the
         odometry's yaw rate this tick (rad/s) or None (unknown: the initial survey then takes the
-        turn since the last tick to be the last command's).
+        turn since the last tick to be the last command's); target_position: the tracker's followed target
+        (2,) in base_link, or None. When the camera does not show it (feature None), it is a target the
+        tracker remembers (core.tracking.TargetAssignment, docs/algorithms.md C.6), and the robot turns to
+        it, before the estimate: the estimate may be of the target the filter had before.
         """
         if not dt > 0.0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -477,7 +481,11 @@ class HybridServo:
         if ir_depth is not None and not (math.isfinite(ir_depth) and ir_depth > 0.05):
             ir_depth = None
 
-        self._update_mode(feature, estimate)
+        remembered = None
+        if feature is None and target_position is not None:
+            remembered = np.asarray(target_position, dtype=float).reshape(-1)[:2]
+            remembered = remembered if np.all(np.isfinite(remembered)) else None
+        self._update_mode(feature, estimate, remembered)
         # A detection missed for less than lost_after_ticks: use the held feature, propagated
         # through the interaction matrix with our own last twist (below), not a jump to PBVS.
         measured = feature
@@ -503,7 +511,7 @@ class HybridServo:
                 gain = self._gain(np.array([feature[0] / f]), dt)
                 yaw_rate = self._ibvs_yaw_rate(feature, depth, translation, v_t, gain)
             elif self.mode in ("ibvs", "hybrid", "pbvs"):
-                yaw_rate = self._pbvs_yaw_rate(feature, estimate, depth, translation, v_t)
+                yaw_rate = self._pbvs_yaw_rate(feature, estimate, depth, translation, v_t, remembered)
             else:
                 yaw_rate = self._search_yaw_rate()
             yaw_rate = float(np.clip(yaw_rate, -self.max_yaw_rate, self.max_yaw_rate))
@@ -570,11 +578,13 @@ class HybridServo:
         known = row[0] * (translation[0] - v_t[0]) + row[1] * (translation[1] - v_t[1])
         return (-gain * x - known) / row[2]
 
-    def _pbvs_yaw_rate(self, feature, estimate, depth, translation, v_t) -> float:
-        """Turn to the target bearing (estimator first, then the feature, then the memory), the
-        bearing rate of our translation and of the target's motion compensated."""
+    def _pbvs_yaw_rate(self, feature, estimate, depth, translation, v_t, remembered=None) -> float:
+        """Turn to the target bearing (the tracker's remembered target, then the estimator, then the
+        feature, then the memory), the bearing rate of our translation and of the target's motion compensated."""
         point = None
-        if estimate is not None:
+        if remembered is not None:
+            point = remembered
+        elif estimate is not None:
             point = estimate[:2]
         elif feature is not None:
             x = feature[0] / self.camera.fx
@@ -687,7 +697,7 @@ class HybridServo:
 
     # -- mode switching ------------------------------------------------------------------
 
-    def _update_mode(self, feature, estimate) -> None:
+    def _update_mode(self, feature, estimate, remembered=None) -> None:
         if feature is not None:
             self._missed_ticks = 0
             border = distance_to_image_border(feature[0], feature[1], self.camera)
@@ -703,16 +713,18 @@ class HybridServo:
             self._missed_ticks += 1
         if estimate is not None:
             self._last_bearing = math.atan2(estimate[1], estimate[0])
-        if feature is not None or estimate is not None:
+        if remembered is not None:
+            self._last_bearing = math.atan2(remembered[1], remembered[0])
+        if feature is not None or estimate is not None or remembered is not None:
             self._ticks_since_known = 0
         else:
             self._ticks_since_known += 1
 
         seen = self._missed_ticks < self.lost_after_ticks
-        remembered = self._last_bearing is not None and self._ticks_since_known < self.memory_ticks
+        remembered_bearing = self._last_bearing is not None and self._ticks_since_known < self.memory_ticks
         if seen and self._feature_inside and self.strategy != "pbvs":
             wanted = self.strategy  # 'hybrid' or 'ibvs'
-        elif seen or estimate is not None or remembered:
+        elif seen or estimate is not None or remembered_bearing:
             wanted = "pbvs"
         else:
             wanted = "search"

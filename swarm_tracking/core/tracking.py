@@ -12,6 +12,11 @@ Decision order (C.1-C.4):
    sensing boundary ('nearest'), else nothing ('search');
 3. s2 = argmin over the other neighbours j of |r_s1 - r_j| + |r_j - r_i|.
 
+With several targets (C.6, choice beyond the paper) :class:`TargetAssignment` may override step 1's
+choice: each robot pairs the targets it remembers with itself and its neighbours, nearest pairs first,
+and follows the target it is given (``followed_index``), leading towards it while it is far
+(``followed_leads_beyond``).
+
 :func:`tracking_goal` turns the decision into the next position r_ti (docs/algorithms.md C.5 / B) and
 :func:`search_velocity` is the 'search' behaviour.
 """
@@ -36,6 +41,9 @@ AHEAD_RULES = ("half_plane", "nearer_target")
 #: what a robot does when it and its s1 take each other as s1 (:func:`mutual_s1`): the paper's nothing, the one
 #: nearer the target takes r_v instead, or both do
 MUTUAL_S1_RULES = ("keep", "nearer_virtual", "both_virtual")
+#: how a robot picks its target among several (:class:`TargetAssignment`): the nearest-pair assignment over
+#: itself and its neighbours, or the paper's per-tick 1/d^2 alone
+TARGET_CHOICES = ("assignment", "preference")
 
 
 @dataclass(frozen=True)
@@ -232,6 +240,8 @@ def choose_neighbours(
     mutual_rule: str = "keep",
     split_margin: float = np.inf,
     virtual_cap: float | None = None,
+    followed_index: int | None = None,
+    followed_leads_beyond: float | None = None,
 ) -> TrackingDecision:
     """The tracking function's choice of target, s1 and s2 for one tick (docs/algorithms.md C.1-C.4).
 
@@ -281,6 +291,13 @@ def choose_neighbours(
     with 'keep', blue nearer on all three, red no better, 0 contacts; on three_targets it had 26
     robot-wall contacts against 1. 'both_virtual' touched a wall (swarm_launch, seed 1). So the
     default stays the paper's 'keep', here and in config/robot.yaml.
+
+    followed_index (choice beyond the paper; None = the paper's largest 1/d^2): the row of ``targets`` to
+    follow, :class:`TargetAssignment`'s (docs/algorithms.md C.6). followed_leads_beyond (m; None = never):
+    with followed_index, while that target is farther than this, s1 is r_v whoever is in A(f_max): the
+    robot given a target leads towards it, so the neighbours it is tied to (who may follow another
+    target) cannot hold it back, and it gets the front robots' pull (``attraction_robots: front``).
+    Within that distance the paper's rule again, so the lattice round the target converges.
     """
     if ahead_rule not in AHEAD_RULES:
         raise ValueError(f"ahead_rule must be one of {AHEAD_RULES}, got {ahead_rule!r}")
@@ -290,6 +307,8 @@ def choose_neighbours(
     targets = np.asarray(targets, dtype=float).reshape(-1, 2)
     in_boundary = np.linalg.norm(neighbours, axis=1) <= sensing_range
     forces, target_index = gravitational_preference(targets)
+    if followed_index is not None:
+        target_index = int(followed_index)
     if split_targets and target_index is not None and (len(targets) > 1 or np.isfinite(split_margin)):
         in_boundary &= same_target_neighbours(neighbours, targets, target_index, split_margin)
 
@@ -301,6 +320,12 @@ def choose_neighbours(
         force = forces[target_index]
         target_position = targets[target_index].copy()
         ahead = in_boundary & half_disc_mask(neighbours, force, sensing_range, target_half_angle)
+        if (
+            followed_index is not None
+            and followed_leads_beyond is not None
+            and np.linalg.norm(target_position) > followed_leads_beyond
+        ):
+            ahead[:] = False
         if ahead_rule == "nearer_target":
             to_target = np.linalg.norm(neighbours - target_position, axis=1)
             ahead &= to_target < np.linalg.norm(target_position) - tie_tolerance
@@ -490,3 +515,159 @@ def search_velocity(
     norm = np.linalg.norm(heading)
     direction = heading / norm if norm > _TINY else np.array([1.0, 0.0])
     return forward_speed * direction, 0.0
+
+
+def nearest_pair_assignment(distance) -> np.ndarray:
+    """Greedy nearest-pair assignment: (n,) int, each robot's target index or -1.
+
+    distance (n, m): robot i's distance to target k. The closest robot–target pair is matched first,
+    then the closest of the pairs left, and so on until robots or targets run out (ties: the lower
+    robot, then the lower target). Every target gets a robot when n >= m; the other robots get -1.
+    Greedy rather than optimal (Hungarian): the closest pair is always matched, so the target nearest
+    to some robot stays with that robot (docs/algorithms.md C.6).
+    """
+    distance = np.asarray(distance, dtype=float)
+    n, m = distance.shape
+    assigned = np.full(n, -1, dtype=int)
+    robot_of, target_of = np.divmod(np.arange(n * m), max(m, 1))
+    taken = np.zeros(m, dtype=bool)
+    for pair in np.lexsort((target_of, robot_of, distance.ravel())):
+        r, k = robot_of[pair], target_of[pair]
+        if assigned[r] < 0 and not taken[k]:
+            assigned[r], taken[k] = k, True
+            if taken.all():
+                break
+    return assigned
+
+
+def _rows(values, width: int) -> np.ndarray:
+    """values as a float array of rows (k, >= width); None or an empty input gives (0, width)."""
+    if values is None:
+        return np.zeros((0, width))
+    values = np.asarray(values, dtype=float)
+    return np.zeros((0, width)) if values.size == 0 else values.reshape(-1, values.shape[-1])
+
+
+class TargetMemory:
+    """The targets seen in the last ``memory_s`` seconds, in the robot frame (docs/algorithms.md C.6).
+
+    The camera sees 90 deg, so a robot facing one target loses the others. Each remembered target
+    keeps its last seen position, carried by the robot's own motion (the odometry's body twist) and
+    taken as still; a target seen again is overwritten, one unseen for longer than ``memory_s`` is
+    forgotten. Keyed by class id (the target's appearance; robots have no identities).
+
+    A sighting farther than the remembered target by more than ``recede_margin`` + ``recede_speed``
+    times its age is not taken: a ball cut by the image border looks small, so its size-based range is
+    too long, and nothing recedes that fast (robot 0.5 m/s, targets 0.3 m/s at most). Measured
+    (three_targets, seed 4): at 1.0 s a robot saw a target 0.92 m away at the edge of the view as 6.2 m
+    away; remembered there, its lead towards it drove the robot into the real target (2 robot-target
+    contacts). Nearer sightings are always taken, so a first sighting too far is corrected by the next.
+    """
+
+    def __init__(self, memory_s: float, recede_speed: float = 1.0, recede_margin: float = 0.5) -> None:
+        self.memory_s = float(memory_s)
+        self.recede_speed = float(recede_speed)
+        self.recede_margin = float(recede_margin)
+        self._positions: dict[int, np.ndarray] = {}
+        self._ages: dict[int, float] = {}
+
+    def update(self, targets, twist, dt: float) -> None:
+        """Move the remembered targets by the robot's motion over ``dt`` s, age them, add this tick's.
+
+        targets (m, 3+): x, y in the robot frame and the class id; twist (3,): the robot's body twist
+        vx, vy (m/s), wz (rad/s) over the interval, or None (unknown: taken as still). A point fixed on
+        the floor at p is, one interval later, R(-wz dt) (p - v dt) in the new robot frame.
+        """
+        if twist is not None and self._positions:
+            vx, vy, wz = (float(c) for c in np.asarray(twist, dtype=float).reshape(3))
+            c, s = math.cos(-wz * dt), math.sin(-wz * dt)
+            rotation = np.array([[c, -s], [s, c]])
+            for cls, p in self._positions.items():
+                self._positions[cls] = rotation @ (p - (vx * dt, vy * dt))
+        for cls in list(self._ages):
+            self._ages[cls] += dt
+            if self._ages[cls] > self.memory_s:
+                del self._ages[cls], self._positions[cls]
+        for row in _rows(targets, 3):
+            cls = int(row[2])
+            if cls in self._positions:
+                limit = float(np.linalg.norm(self._positions[cls])) + self.recede_margin
+                if float(np.linalg.norm(row[:2])) > limit + self.recede_speed * self._ages[cls]:
+                    continue  # a range too long to be true: keep the remembered one
+            self._positions[cls] = row[:2].copy()
+            self._ages[cls] = 0.0
+
+    def known(self) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (k, 2), class ids (k,) int) of every remembered target, in ascending class id."""
+        classes = sorted(self._positions)
+        return np.array([self._positions[c] for c in classes]).reshape(-1, 2), np.array(classes, dtype=int)
+
+    def position(self, cls: int) -> np.ndarray | None:
+        """The remembered position (2,) of class ``cls``, or None."""
+        p = self._positions.get(cls)
+        return None if p is None else p.copy()
+
+
+class TargetAssignment:
+    """Which target this robot follows when several are in play (docs/algorithms.md C.6; choice beyond §4.2).
+
+    With the paper's 1/d^2 alone every robot follows its nearest target, so a target that is nobody's
+    nearest is left behind: in the default scenario with seed 9 red and blue lie in one camera view of
+    most robots, every robot chose blue, and red stayed within some robot's sensing boundary 11 % of
+    the time. Here each robot assigns, from its own view only (no messages), the targets it remembers
+    (:class:`TargetMemory`) to itself and the neighbours it observes (within the IR's range, the sensing
+    boundary) by :func:`nearest_pair_assignment`; the target it is given it follows, seen or remembered. A robot
+    given none follows the paper's 1/d^2 among the targets in view. Its current target counts
+    ``hysteresis`` m nearer to it alone, so two robots about equally near do not swap it tick by tick.
+
+    Every node that must agree on the followed target (target_tracker, nekf_estimator) keeps its own
+    instance and steps it on the same inputs, so they agree bit for bit.
+    """
+
+    def __init__(self, memory_s: float, hysteresis: float = 0.0) -> None:
+        self.memory = TargetMemory(memory_s)
+        self.hysteresis = float(hysteresis)
+        self.current: int | None = None  # class id of the target this robot was given at the last step
+        self._last_stamp_ns: int | None = None
+
+    def step(self, stamp_ns: int, targets, neighbours, last_twist) -> tuple[np.ndarray, int | None]:
+        """One tick: remember, assign, and say which target to follow.
+
+        stamp_ns: this tick's stamp (the interval since the last step is what the memory moves by);
+        targets (m, 3+): this tick's located targets (x, y, class id, ...; None: none); neighbours (n, 2+;
+        None: none): robot centres; both in the robot frame. last_twist (3,): the odometry's body twist
+        at the last tick, taken for the whole interval (None: unknown, not moved). The estimator must
+        choose its target before it has this tick's twist, so both nodes use the last one.
+
+        Returns (targets' (m', 3): this tick's x, y, class id, the assigned target where the memory has
+        it (appended when it is out of view); followed: the assigned target's row in targets', or None when this
+        robot is given none and the paper's 1/d^2 chooses).
+        """
+        targets = _rows(targets, 3)[:, :3]
+        dt = 0.0 if self._last_stamp_ns is None else max(stamp_ns - self._last_stamp_ns, 0) * 1e-9
+        self._last_stamp_ns = stamp_ns
+        self.memory.update(targets, last_twist, dt)
+        positions, classes = self.memory.known()
+        neighbours = _rows(neighbours, 2)[:, :2]
+        robots = np.vstack([np.zeros((1, 2)), neighbours])
+        distance = np.linalg.norm(robots[:, None, :] - positions[None, :, :], axis=-1)
+        if self.current is not None and self.current in classes:
+            distance[0, int(np.searchsorted(classes, self.current))] -= self.hysteresis
+        mine = int(nearest_pair_assignment(distance)[0])
+        self.current = None if mine < 0 else int(classes[mine])
+        if self.current is None:
+            return targets, None
+        in_view = np.nonzero(targets[:, 2].astype(int) == self.current)[0]
+        if len(in_view):  # where the memory has it: this sighting, unless its range was too long to be true
+            targets = targets.copy()
+            targets[in_view[0], :2] = positions[mine]
+            return targets, int(in_view[0])
+        return np.vstack([targets, np.r_[positions[mine], float(self.current)]]), len(targets)
+
+
+def target_assignment(target_choice: str, memory_s: float, hysteresis: float) -> TargetAssignment | None:
+    """The assignment ``target_choice`` asks for (the nodes' parameters of that name, config/robot.yaml),
+    or None for 'preference', the paper's 1/d^2 alone."""
+    if target_choice not in TARGET_CHOICES:
+        raise ValueError(f"target_choice must be one of {TARGET_CHOICES}, got {target_choice!r}")
+    return None if target_choice == "preference" else TargetAssignment(memory_s, hysteresis)

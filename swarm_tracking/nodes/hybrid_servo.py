@@ -9,7 +9,9 @@ at the image margin; search when nothing is known; switching with hysteresis. Pa
 
 Inputs of one tick: interaction/goal, tracking/target (which target), tracking/target_estimate,
 camera/features (the feature of that target: same class, nearest to it), odom, and
-camera/camera_info (image size and focal length for the interaction matrix).
+camera/camera_info (image size and focal length for the interaction matrix). A followed target
+the camera does not show is one the tracker remembers (docs/algorithms.md C.6): the robot turns to
+where tracking/target puts it (core.servo.HybridServo.step's ``target_position``).
 
 Depth Z of the interaction matrix (core.servo.DepthObserver): the IR range when the IR has a
 return at the target's bearing, else the apparent size, else the observer's prediction. The
@@ -319,6 +321,7 @@ class HybridServoNode(RobotNode):
             ir_depth=ir_depth,
             velocity_covariance=velocity_covariance,
             measured_yaw_rate=yaw_rate,
+            target_position=None if inputs["target"] is None else inputs["target"][:2],
         )
         self.last_output = out
         self.cmd_pub.publish(convert.twist_stamped(out.twist, convert.stamp_from_ns(stamp_ns), self.frame("base_link")))

@@ -6,7 +6,10 @@ online by the filter), ``ekf`` the plain EKF (core.ekf.TargetTrackingEkf) for co
 Both predict from the wheel encoders through the omni forward kinematics (f_true) and a
 constant-velocity target, and update with the target's range and bearing from the observation
 function. The target followed is the one the tracker follows: the largest 1/d^2 preference
-(core.tracking.gravitational_preference); its class id is the filter's target identity.
+(core.tracking.gravitational_preference), or with ``target_choice: assignment`` the one the robot's
+nearest-pair assignment gives it (core.tracking.TargetAssignment, stepped here on the tracker's own
+inputs: observation's neighbours and targets, the odom twist of the last tick); its class id is the
+filter's target identity. A target the assignment gives but the camera no longer sees gets no update.
 torch is imported only when ``filter`` is ``nekf`` (docs/dependency-costs.md: ~1 s and ~210 MB per process).
 
 Publishes ``odom`` (nav_msgs/Odometry, frame robot_i/odom, child robot_i/base_link, body
@@ -41,7 +44,9 @@ from sensor_msgs.msg import JointState
 from swarm_tracking.core.ekf import OCCLUDED_MEASUREMENT, TargetTrackingEkf
 from swarm_tracking.core.estimator_tick import EstimatorTick, make_filter
 from swarm_tracking.core.omni import OmniGeometry, twist_from_wheel_speeds
+from swarm_tracking.core.tracking import TARGET_CHOICES, target_assignment
 from swarm_tracking.interfaces import (
+    OBSERVATION_NEIGHBORS,
     OBSERVATION_TARGETS,
     ODOM,
     ODOM_EKF,
@@ -60,7 +65,12 @@ NO_ESTIMATE = ""  # child_frame_id of a target estimate that does not exist
 
 class NekfEstimator(RobotNode):
     #: the filter is built from its parameters at start-up: all read_only
-    CHOICES = {**RobotNode.CHOICES, "filter": FILTERS, "occluded_measurement": OCCLUDED_MEASUREMENT}
+    CHOICES = {
+        **RobotNode.CHOICES,
+        "filter": FILTERS,
+        "occluded_measurement": OCCLUDED_MEASUREMENT,
+        "target_choice": TARGET_CHOICES,
+    }
 
     def __init__(self, **node_kwargs):
         super().__init__("nekf_estimator", **node_kwargs)
@@ -78,18 +88,29 @@ class NekfEstimator(RobotNode):
         self.odom_pub = self.create_output(Odometry, ODOM)
         self.tf = TfBroadcaster(self)  # not in the chain: nobody inside the robot listens
         self.estimate_pub = self.create_output(Odometry, TARGET_ESTIMATE)
-        self.join = self.make_join(["wheels", "targets"], self.on_tick, trigger="wheels")
+        # the target to filter is the one the tracker follows: with target_choice assignment the same
+        # core.tracking.TargetAssignment stepped on the tracker's inputs (neighbours, targets, this odom)
+        self.assignment = target_assignment(p.target_choice, p.target_memory, p.assignment_hysteresis)
+        self.last_twist: np.ndarray | None = None  # the odom twist published at the last tick
+        self.join = self.make_join(["wheels", "targets", "neighbors"], self.on_tick, trigger="wheels")
         self.subscribe_input(
             JointState, WHEEL_STATE, parse.wheel_state, self.join, "wheels", raw_parse=parse.wheel_state_cdr
         )
         # observation's targets arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
         targets = dict(parse=parse.flagged_points, raw_parse=parse.flagged_points_cdr)
         self.subscribe_input(PoseArray, OBSERVATION_TARGETS, join=self.join, key="targets", **targets)
+        self.subscribe_input(
+            PoseArray, OBSERVATION_NEIGHBORS, parse.points, self.join, "neighbors", raw_parse=parse.points_cdr
+        )
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         wheel_speeds = inputs["wheels"][1] if inputs["wheels"] is not None else None
         filters = [self.filter] if self.shadow is None else [self.filter, self.shadow]
-        used = self.tick.step(filters, stamp_ns, wheel_speeds, inputs["targets"])
+        targets, followed = inputs["targets"], None
+        if self.assignment is not None:
+            neighbours = inputs["neighbors"] if inputs["neighbors"] is not None else np.zeros((0, 3))
+            _, followed = self.assignment.step(stamp_ns, targets, neighbours, self.last_twist)
+        used = self.tick.step(filters, stamp_ns, wheel_speeds, targets, followed)
         self.publish(stamp_ns, used)
 
     def publish(self, stamp_ns: int, wheel_speeds: np.ndarray) -> None:
@@ -100,6 +121,7 @@ class NekfEstimator(RobotNode):
         # odom and the estimate serialised as they are built (ros.cdr): the in-process readers parse these
         # bytes (ros.parse's odometry_cdr), the recorder gets them
         self.odom_pub.publish(self.odometry_message(stamp_ns, self.filter, twist, cdr.odometry))
+        self.last_twist = np.asarray(twist, dtype=float)
         # TF and the shadow filter's estimates: nobody in the robot subscribes, so serialised straight
         # from the numbers (ros.cdr, the bytes of the message objects: test_cdr)
         self.tf.send_serialised(cdr.planar_tf(stamp_ns, self.frame("odom"), self.frame("base_link"), self.filter.pose))

@@ -9,6 +9,10 @@ none; position.z = 1 marks s1 as the virtual point; empty while searching) and
 ``tracking/target`` PointStamped of the followed target (z = its class id; the "nothing" point
 with z = -1 when no target is followed).
 
+With ``target_choice: assignment`` (docs/algorithms.md C.6) the followed target is the one this robot's
+nearest-pair assignment gives it (core.tracking.TargetAssignment), which may be one it remembers but
+no longer sees; nekf_estimator steps its own assignment on the same inputs and filters the same target.
+
     ros2 run swarm_tracking target_tracker --ros-args -r __ns:=/robot_3
 """
 
@@ -18,7 +22,14 @@ import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Odometry
 
-from swarm_tracking.core.tracking import AHEAD_RULES, MUTUAL_S1_RULES, TrackingDecision, choose_neighbours
+from swarm_tracking.core.tracking import (
+    AHEAD_RULES,
+    MUTUAL_S1_RULES,
+    TARGET_CHOICES,
+    TrackingDecision,
+    choose_neighbours,
+    target_assignment,
+)
 from swarm_tracking.interfaces import (
     OBSERVATION_NEIGHBORS,
     OBSERVATION_TARGETS,
@@ -41,9 +52,15 @@ def heading_from_odometry(odom, moving_speed: float) -> np.ndarray:
     return velocity / speed if speed > moving_speed else np.array([1.0, 0.0])
 
 
-def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p) -> TrackingDecision:
+def odometry_twist(odom) -> np.ndarray | None:
+    """The body twist (3,) vx, vy, wz of an odom input as parse.odometry gives it, or None."""
+    return None if odom is None else np.asarray(odom[0][3:6], dtype=float)
+
+
+def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p, followed_index: int | None = None) -> TrackingDecision:
     """Eq. 1's choice of s1, s2 and the target with the node's parameters p: neighbour centres (n, 2+),
-    targets (m, 2+) in base_link, odom as parse.odometry gives it (None: not moving)."""
+    targets (m, 2+) in base_link, odom as parse.odometry gives it (None: not moving); followed_index: the
+    row of targets the assignment gives this robot (None: the largest 1/d^2)."""
     return choose_neighbours(
         neighbours[:, :2],
         targets[:, :2],
@@ -58,6 +75,8 @@ def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p) -> TrackingDeci
         mutual_rule=p.mutual_s1,
         split_margin=p.split_margin or np.inf,
         virtual_cap=None if p.virtual_cap < 0 else p.virtual_cap,
+        followed_index=followed_index,
+        followed_leads_beyond=None if p.assigned_lead_beyond < 0 else p.assigned_lead_beyond,
     )
 
 
@@ -71,13 +90,23 @@ class TargetTracker(RobotNode):
         "d_u",
         "split_margin",
         "virtual_cap",
+        "assigned_lead_beyond",
     }
-    CHOICES = {**RobotNode.CHOICES, "ahead_rule": AHEAD_RULES, "mutual_s1": MUTUAL_S1_RULES}
+    CHOICES = {
+        **RobotNode.CHOICES,
+        "ahead_rule": AHEAD_RULES,
+        "mutual_s1": MUTUAL_S1_RULES,
+        "target_choice": TARGET_CHOICES,
+    }
 
     def __init__(self, **node_kwargs):
         super().__init__("target_tracker", **node_kwargs)
         self.neighbors_pub = self.create_output(PoseArray, TRACKING_NEIGHBORS)
         self.target_pub = self.create_output(PointStamped, TRACKING_TARGET)
+        p = self.params
+        self.assignment = target_assignment(p.target_choice, p.target_memory, p.assignment_hysteresis)
+        # the odometry's twist at the last tick, which the assignment's memory moves by (as nekf_estimator's)
+        self.last_twist: np.ndarray | None = None
         self.join = self.make_join(["neighbors", "targets", "odom"], self.on_tick, trigger="neighbors")
         # the chain's outputs arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
         self.subscribe_input(
@@ -92,7 +121,11 @@ class TargetTracker(RobotNode):
         p = self.params
         neighbours = inputs["neighbors"] if inputs["neighbors"] is not None else np.zeros((0, 3))
         targets = inputs["targets"] if inputs["targets"] is not None else np.zeros((0, 3))
-        decision = decide(neighbours, targets, inputs["odom"], p)
+        followed = None
+        if self.assignment is not None:
+            targets, followed = self.assignment.step(stamp_ns, targets, neighbours, self.last_twist)
+            self.last_twist = odometry_twist(inputs["odom"])
+        decision = decide(neighbours, targets, inputs["odom"], p, followed)
         frame = self.frame("base_link")
         chosen, tags = [], []
         if decision.s1 is not None:
