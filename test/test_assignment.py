@@ -66,24 +66,24 @@ def test_memory_carries_a_still_target_through_a_turn_and_a_move_then_forgets_it
         memory.update(np.zeros((0, 3)), (0.0, 0.0, wz), dt)
     positions, classes = memory.known()
     np.testing.assert_allclose(positions[0], 2.0 * np.array([math.cos(-0.25), math.sin(-0.25)]), atol=1e-12)
-    assert classes.tolist() == [int(RED)]
+    assert classes.tolist() == [RED]
     p = positions[0].copy()
     for _ in range(5):  # straight ahead at 0.2 m/s for 0.25 s: 0.05 m nearer along x
         memory.update(np.zeros((0, 3)), (0.2, 0.0, 0.0), dt)
-    np.testing.assert_allclose(memory.position(int(RED)), p - (0.05, 0.0), atol=1e-12)
+    np.testing.assert_allclose(memory.position(RED), p - (0.05, 0.0), atol=1e-12)
     for _ in range(4):  # 0.95 s unseen: still kept; 1.0 s + a tick: forgotten
         memory.update(np.zeros((0, 3)), None, dt)
-    assert memory.position(int(RED)) is not None
+    assert memory.position(RED) is not None
     memory.update(np.zeros((0, 3)), None, 0.1)
-    assert memory.position(int(RED)) is None and memory.known()[0].shape == (0, 2)
+    assert memory.position(RED) is None and memory.known()[0].shape == (0, 2)
 
 
 def test_a_target_seen_again_replaces_its_memory():
     memory = TargetMemory(memory_s=5.0)
     memory.update(np.array([[2.0, 0.0, RED], [0.0, 3.0, BLUE]]), None, 0.0)
     memory.update(np.array([[1.0, 1.0, RED]]), (0.3, 0.0, 0.0), 0.05)
-    np.testing.assert_allclose(memory.position(int(RED)), [1.0, 1.0])
-    np.testing.assert_allclose(memory.position(int(BLUE)), [-0.015, 3.0])
+    np.testing.assert_allclose(memory.position(RED), [1.0, 1.0])
+    np.testing.assert_allclose(memory.position(BLUE), [-0.015, 3.0])
 
 
 def test_a_robot_whose_neighbour_is_nearer_the_nearer_target_follows_the_other():
@@ -93,7 +93,7 @@ def test_a_robot_whose_neighbour_is_nearer_the_nearer_target_follows_the_other()
     neighbours = np.array([[1.0, 0.8], [-0.9, 0.1]])
     assignment = TargetAssignment(memory_s=5.0)
     rows, followed = assignment.step(0, targets, neighbours, None)
-    assert followed == 1 and rows.shape == (2, 3) and assignment.current == int(RED)
+    assert followed == 1 and rows.shape == (2, 3) and assignment.current == RED
     decision = choose_neighbours(neighbours, rows[:, :2], d_u=1.0, sensing_range=2.5, followed_index=followed)
     assert decision.target_index == 1
     assert choose_neighbours(neighbours, rows[:, :2], d_u=1.0, sensing_range=2.5).target_index == 0
@@ -164,13 +164,19 @@ def test_a_sighting_too_far_to_be_true_is_not_remembered_but_a_nearer_one_is():
     memory = TargetMemory(memory_s=5.0)
     memory.update(np.array([[0.72, -0.57, RED]]), None, 0.0)
     memory.update(np.array([[4.49, -4.27, RED]]), None, 0.05)
-    np.testing.assert_allclose(memory.position(int(RED)), [0.72, -0.57])
+    np.testing.assert_allclose(memory.position(RED), [0.72, -0.57])
     memory.update(np.array([[1.2, -0.6, RED]]), None, 0.05)  # 0.49 m farther after 0.1 s: possible
-    np.testing.assert_allclose(memory.position(int(RED)), [1.2, -0.6])
+    np.testing.assert_allclose(memory.position(RED), [1.2, -0.6])
     memory.update(np.array([[0.3, 0.1, RED]]), None, 0.05)  # nearer: always taken
-    np.testing.assert_allclose(memory.position(int(RED)), [0.3, 0.1])
+    np.testing.assert_allclose(memory.position(RED), [0.3, 0.1])
     # the follower is handed the remembered position, not the sighting
     assignment = TargetAssignment(5.0)
     assignment.step(0, np.array([[0.72, -0.57, RED]]), None, None)
     rows, followed = assignment.step(TICK_NS, np.array([[4.49, -4.27, RED]]), None, None)
     np.testing.assert_allclose(rows[followed, :2], [0.72, -0.57])
+
+
+def test_any_finite_class_id_is_remembered_and_followed():
+    """The class id travels as a float (position.z); test_fuzz_nodes sent 1e30, which no C long holds."""
+    rows, followed = TargetAssignment(5.0).step(0, np.array([[2.0, 0.0, 1e30], [3.0, 0.0, -7.5]]), None, None)
+    assert followed == 0 and rows[followed, 2] == 1e30

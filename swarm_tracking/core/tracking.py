@@ -554,7 +554,8 @@ class TargetMemory:
     The camera sees 90 deg, so a robot facing one target loses the others. Each remembered target
     keeps its last seen position, carried by the robot's own motion (the odometry's body twist) and
     taken as still; a target seen again is overwritten, one unseen for longer than ``memory_s`` is
-    forgotten. Keyed by class id (the target's appearance; robots have no identities).
+    forgotten. Keyed by class id (the target's appearance, as the float the messages carry; robots have no
+    identities).
 
     A sighting farther than the remembered target by more than ``recede_margin`` + ``recede_speed``
     times its age is not taken: a ball cut by the image border looks small, so its size-based range is
@@ -568,8 +569,8 @@ class TargetMemory:
         self.memory_s = float(memory_s)
         self.recede_speed = float(recede_speed)
         self.recede_margin = float(recede_margin)
-        self._positions: dict[int, np.ndarray] = {}
-        self._ages: dict[int, float] = {}
+        self._positions: dict[float, np.ndarray] = {}
+        self._ages: dict[float, float] = {}
 
     def update(self, targets, twist, dt: float) -> None:
         """Move the remembered targets by the robot's motion over ``dt`` s, age them, add this tick's.
@@ -589,7 +590,7 @@ class TargetMemory:
             if self._ages[cls] > self.memory_s:
                 del self._ages[cls], self._positions[cls]
         for row in _rows(targets, 3):
-            cls = int(row[2])
+            cls = float(row[2])
             if cls in self._positions:
                 limit = float(np.linalg.norm(self._positions[cls])) + self.recede_margin
                 if float(np.linalg.norm(row[:2])) > limit + self.recede_speed * self._ages[cls]:
@@ -598,11 +599,11 @@ class TargetMemory:
             self._ages[cls] = 0.0
 
     def known(self) -> tuple[np.ndarray, np.ndarray]:
-        """(positions (k, 2), class ids (k,) int) of every remembered target, in ascending class id."""
+        """(positions (k, 2), class ids (k,)) of every remembered target, in ascending class id."""
         classes = sorted(self._positions)
-        return np.array([self._positions[c] for c in classes]).reshape(-1, 2), np.array(classes, dtype=int)
+        return np.array([self._positions[c] for c in classes]).reshape(-1, 2), np.array(classes, dtype=float)
 
-    def position(self, cls: int) -> np.ndarray | None:
+    def position(self, cls: float) -> np.ndarray | None:
         """The remembered position (2,) of class ``cls``, or None."""
         p = self._positions.get(cls)
         return None if p is None else p.copy()
@@ -627,7 +628,7 @@ class TargetAssignment:
     def __init__(self, memory_s: float, hysteresis: float = 0.0) -> None:
         self.memory = TargetMemory(memory_s)
         self.hysteresis = float(hysteresis)
-        self.current: int | None = None  # class id of the target this robot was given at the last step
+        self.current: float | None = None  # class id of the target this robot was given at the last step
         self._last_stamp_ns: int | None = None
 
     def step(self, stamp_ns: int, targets, neighbours, last_twist) -> tuple[np.ndarray, int | None]:
@@ -654,15 +655,15 @@ class TargetAssignment:
         if self.current is not None and self.current in classes:
             distance[0, int(np.searchsorted(classes, self.current))] -= self.hysteresis
         mine = int(nearest_pair_assignment(distance)[0])
-        self.current = None if mine < 0 else int(classes[mine])
+        self.current = None if mine < 0 else float(classes[mine])
         if self.current is None:
             return targets, None
-        in_view = np.nonzero(targets[:, 2].astype(int) == self.current)[0]
+        in_view = np.nonzero(targets[:, 2] == self.current)[0]
         if len(in_view):  # where the memory has it: this sighting, unless its range was too long to be true
             targets = targets.copy()
             targets[in_view[0], :2] = positions[mine]
             return targets, int(in_view[0])
-        return np.vstack([targets, np.r_[positions[mine], float(self.current)]]), len(targets)
+        return np.vstack([targets, np.r_[positions[mine], self.current]]), len(targets)
 
 
 def target_assignment(target_choice: str, memory_s: float, hysteresis: float) -> TargetAssignment | None:
