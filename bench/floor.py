@@ -175,7 +175,7 @@ class FloorRobot:
             velocity_covariance = np.asarray(covariance[2:4, 2:4], float)
         t, spent["nekf_estimator"] = _lap(clock, t, spent["nekf_estimator"])
         # target_tracker: the graph joins odom by exact stamp, so the heading comes from the estimator's
-        # odometry of this very tick (the estimator needs only the wheels and the targets, not the tracker)
+        # odometry of this very tick (the estimator needs the wheels and observation's outputs, not the tracker)
         odom = (np.r_[0.0, 0.0, 0.0, odom_twist], None)
         decision = decide(np.asarray(centres).reshape(-1, 2), targets, odom, self.p["target_tracker"], followed)
         chosen = []

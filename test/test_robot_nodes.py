@@ -266,7 +266,11 @@ def test_observation_finds_neighbours_and_the_target(harness, world_frame):
     assert len(located) == 1 and located[0, 0] == pytest.approx(1.5, abs=0.05) and located[0, 2] == 0
 
 
-def test_target_tracker_follows_the_nearest_target(harness):
+def test_target_tracker_follows_the_target_its_assignment_gives_it(harness):
+    """The neighbour at (0.5, 0.87) is nearer the target at (1.2, 0.5) than this robot (0.79 against 1.30 m),
+    so the nearest-pair assignment (docs/algorithms.md C.6, the default target_choice) gives this robot the
+    other target, 3 m ahead, which the paper's 1/d^2 would not; beyond assigned_lead_beyond (1.2 m) it leads:
+    s1 is r_v, d_u along the target, and no neighbour bound for the other target is its s2."""
     ns = NAMESPACE["target_tracker"]
     pubs = harness.connect(
         {f"{ns}/observation/neighbors": PoseArray, f"{ns}/observation/targets": PoseArray, f"{ns}/odom": Odometry},
@@ -285,9 +289,9 @@ def test_target_tracker_follows_the_nearest_target(harness):
     )
     (target,) = outputs_for(harness, f"{ns}/tracking/target", 1)
     (chosen,) = outputs_for(harness, f"{ns}/tracking/neighbors", 1)
-    assert (target.point.x, target.point.y, target.point.z) == pytest.approx((1.2, 0.5, 2.0))
+    assert (target.point.x, target.point.y, target.point.z) == pytest.approx((3.0, 0.0, 0.0))
     points = convert.points_from_pose_array(chosen)
-    assert len(points) == 2 and points[0, :2] == pytest.approx([0.5, 0.87])
+    assert len(points) == 1 and points[0] == pytest.approx([1.0, 0.0, 1.0])  # z = 1: the virtual point
 
 
 def test_local_interaction_holds_an_equilateral_triangle(harness):

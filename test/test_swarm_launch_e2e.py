@@ -45,7 +45,10 @@ def test_the_lattice_forms_and_holds(default_run):
     _, _, report = default_run
     lattice = report["lattice"]
     assert lattice["converged"], f"lattice never converged: {lattice['overall']}"  # mean < 0.05 from then to the end
-    assert lattice["after"]["p95_max"] < 0.10, lattice["after"]  # the largest per-tick p95 over robots
+    # the largest per-tick p95 over robots. 0.15 since the target assignment (docs/algorithms.md C.6; 0.10
+    # before): two robots follow red, and their one link, stretched to 1.14 m as red turns in its corner,
+    # is each robot's error (0.14), while the five round blue stay at 0.01-0.02
+    assert lattice["after"]["p95_max"] < 0.15, lattice["after"]
 
 
 def test_no_collisions_and_every_target_is_watched(default_run):

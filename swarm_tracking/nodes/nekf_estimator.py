@@ -89,7 +89,7 @@ class NekfEstimator(RobotNode):
         self.tf = TfBroadcaster(self)  # not in the chain: nobody inside the robot listens
         self.estimate_pub = self.create_output(Odometry, TARGET_ESTIMATE)
         # the target to filter is the one the tracker follows: with target_choice assignment the same
-        # core.tracking.TargetAssignment stepped on the tracker's inputs (neighbours, targets, this odom)
+        # core.tracking.TargetAssignment stepped on the tracker's inputs (neighbours, targets, the last odom)
         self.assignment = target_assignment(p.target_choice, p.target_memory, p.assignment_hysteresis)
         self.last_twist: np.ndarray | None = None  # the odom twist published at the last tick
         self.join = self.make_join(["wheels", "targets", "neighbors"], self.on_tick, trigger="wheels")
