@@ -129,7 +129,6 @@ class FloorRobot:
         # target_tracker's and nekf_estimator's assignments step on the same inputs: one stands for both
         tracker = self.p["target_tracker"]
         self.assignment = target_assignment(tracker.target_choice, tracker.target_memory, tracker.assignment_hysteresis)
-        self.last_twist: np.ndarray | None = None  # the odom twist of the last tick (the assignment's)
         self.pid = wheel_pid(self.p["base_driver"])
 
     def tick(
@@ -163,11 +162,12 @@ class FloorRobot:
         flagged = np.column_stack([targets, located.occluded]) if len(targets) else targets  # + occlusion flag
         followed = None
         if self.assignment is not None:  # targets: the assigned one appended when remembered only
-            targets, followed = self.assignment.step(stamp_ns, targets, centres, self.last_twist)
+            targets, followed = self.assignment.step(stamp_ns, targets, centres)
         self.estimator_tick.step(self.filters, stamp_ns, wheel_speeds, flagged, followed)
         corrected = getattr(self.filter, "corrected_twist", None)
         odom_twist = corrected(wheel_speeds) if corrected else twist_from_wheel_speeds(wheel_speeds, self.geometry)
-        self.last_twist = odom_twist
+        if self.assignment is not None:
+            self.assignment.record_twist(odom_twist)
         estimate = velocity_covariance = None
         if self.filter.has_target:
             state, covariance = self.filter.target_in_robot_frame()

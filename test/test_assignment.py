@@ -92,7 +92,7 @@ def test_a_robot_whose_neighbour_is_nearer_the_nearer_target_follows_the_other()
     targets = np.array([[2.0, 0.5, BLUE], [4.0, -1.0, RED]])
     neighbours = np.array([[1.0, 0.8], [-0.9, 0.1]])
     assignment = TargetAssignment(memory_s=5.0)
-    rows, followed = assignment.step(0, targets, neighbours, None)
+    rows, followed = assignment.step(0, targets, neighbours)
     assert followed == 1 and rows.shape == (2, 3) and assignment.current == RED
     decision = choose_neighbours(neighbours, rows[:, :2], d_u=1.0, sensing_range=2.5, followed_index=followed)
     assert decision.target_index == 1
@@ -101,9 +101,10 @@ def test_a_robot_whose_neighbour_is_nearer_the_nearer_target_follows_the_other()
 
 def test_the_assigned_target_out_of_view_is_followed_where_it_is_remembered():
     assignment = TargetAssignment(memory_s=5.0)
-    assignment.step(0, np.array([[2.0, 0.5, BLUE], [4.0, -1.0, RED]]), np.array([[1.0, 0.8]]), None)
+    assignment.step(0, np.array([[2.0, 0.5, BLUE], [4.0, -1.0, RED]]), np.array([[1.0, 0.8]]))
     # the robot turned left at 1 rad/s for a tick and red left the view; blue is still in it
-    rows, followed = assignment.step(TICK_NS, np.array([[2.0, 0.3, BLUE]]), np.array([[1.0, 0.7]]), (0, 0, 1.0))
+    assignment.record_twist((0, 0, 1.0))
+    rows, followed = assignment.step(TICK_NS, np.array([[2.0, 0.3, BLUE]]), np.array([[1.0, 0.7]]))
     assert followed == 1 and rows[1, 2] == RED
     c, s = math.cos(-0.05), math.sin(-0.05)
     np.testing.assert_allclose(rows[1, :2], [4.0 * c + 1.0 * s, 4.0 * s - 1.0 * c], atol=1e-12)
@@ -112,7 +113,7 @@ def test_the_assigned_target_out_of_view_is_followed_where_it_is_remembered():
 def test_a_robot_given_no_target_is_left_to_the_preference():
     # two robots nearer each target than this one
     neighbours = np.array([[2.0, 0.0], [0.0, 2.0]])
-    rows, followed = TargetAssignment(5.0).step(0, np.array([[2.5, 0.0, RED], [0.0, 2.5, BLUE]]), neighbours, None)
+    rows, followed = TargetAssignment(5.0).step(0, np.array([[2.5, 0.0, RED], [0.0, 2.5, BLUE]]), neighbours)
     assert followed is None and rows.shape == (2, 3)
 
 
@@ -122,9 +123,9 @@ def test_hysteresis_keeps_the_target_against_a_neighbour_slightly_nearer():
     for nearer, kept in ((np.array([[0.2, 0.0]]), True), (np.array([[0.5, 0.0]]), False)):  # 0.2 / 0.5 m nearer
         sticky, plain = TargetAssignment(5.0, hysteresis=0.3), TargetAssignment(5.0)
         for a in (sticky, plain):
-            assert a.step(0, targets, far, None)[1] == 0
-        assert plain.step(TICK_NS, targets, nearer, None)[1] is None
-        assert (sticky.step(TICK_NS, targets, nearer, None)[1] == 0) is kept
+            assert a.step(0, targets, far)[1] == 0
+        assert plain.step(TICK_NS, targets, nearer)[1] is None
+        assert (sticky.step(TICK_NS, targets, nearer)[1] == 0) is kept
 
 
 def test_followed_leads_beyond_makes_a_far_assigned_robot_a_front_robot():
@@ -171,12 +172,12 @@ def test_a_sighting_too_far_to_be_true_is_not_remembered_but_a_nearer_one_is():
     np.testing.assert_allclose(memory.position(RED), [0.3, 0.1])
     # the follower is handed the remembered position, not the sighting
     assignment = TargetAssignment(5.0)
-    assignment.step(0, np.array([[0.72, -0.57, RED]]), None, None)
-    rows, followed = assignment.step(TICK_NS, np.array([[4.49, -4.27, RED]]), None, None)
+    assignment.step(0, np.array([[0.72, -0.57, RED]]), None)
+    rows, followed = assignment.step(TICK_NS, np.array([[4.49, -4.27, RED]]), None)
     np.testing.assert_allclose(rows[followed, :2], [0.72, -0.57])
 
 
 def test_any_finite_class_id_is_remembered_and_followed():
     """The class id travels as a float (position.z); test_fuzz_nodes sent 1e30, which no C long holds."""
-    rows, followed = TargetAssignment(5.0).step(0, np.array([[2.0, 0.0, 1e30], [3.0, 0.0, -7.5]]), None, None)
+    rows, followed = TargetAssignment(5.0).step(0, np.array([[2.0, 0.0, 1e30], [3.0, 0.0, -7.5]]), None)
     assert followed == 0 and rows[followed, 2] == 1e30

@@ -630,15 +630,21 @@ class TargetAssignment:
         self.hysteresis = float(hysteresis)
         self.current: float | None = None  # class id of the target this robot was given at the last step
         self._last_stamp_ns: int | None = None
+        self._last_twist: np.ndarray | None = None  # what the memory moves by at the next step
 
-    def step(self, stamp_ns: int, targets, neighbours, last_twist) -> tuple[np.ndarray, int | None]:
+    def record_twist(self, twist) -> None:
+        """This tick's odometry body twist (3,) vx, vy, wz (None: unknown), which the next :meth:`step`
+        takes for the whole interval. The estimator must choose its target before it has this tick's
+        twist, so every node steps with the last one."""
+        self._last_twist = None if twist is None else np.asarray(twist, dtype=float)
+
+    def step(self, stamp_ns: int, targets, neighbours) -> tuple[np.ndarray, int | None]:
         """One tick: remember, assign, and say which target to follow.
 
-        stamp_ns: this tick's stamp (the interval since the last step is what the memory moves by);
-        targets (m, 3+): this tick's located targets (x, y, class id, ...; None: none); neighbours (n, 2+;
-        None: none): robot centres; both in the robot frame. last_twist (3,): the odometry's body twist
-        at the last tick, taken for the whole interval (None: unknown, not moved). The estimator must
-        choose its target before it has this tick's twist, so both nodes use the last one.
+        stamp_ns: this tick's stamp (the interval since the last step is what the memory moves by, at
+        the twist of :meth:`record_twist`; none recorded: not moved); targets (m, 3+): this tick's located
+        targets (x, y, class id, ...; None: none); neighbours (n, 2+; None: none): robot centres; both in
+        the robot frame.
 
         Returns (targets' (m', 3): this tick's x, y, class id, the assigned target where the memory has
         it (appended when it is out of view); followed: the assigned target's row in targets', or None when this
@@ -647,7 +653,7 @@ class TargetAssignment:
         targets = _rows(targets, 3)[:, :3]
         dt = 0.0 if self._last_stamp_ns is None else max(stamp_ns - self._last_stamp_ns, 0) * 1e-9
         self._last_stamp_ns = stamp_ns
-        self.memory.update(targets, last_twist, dt)
+        self.memory.update(targets, self._last_twist, dt)
         positions, classes = self.memory.known()
         neighbours = _rows(neighbours, 2)[:, :2]
         robots = np.vstack([np.zeros((1, 2)), neighbours])

@@ -91,7 +91,6 @@ class NekfEstimator(RobotNode):
         # the target to filter is the one the tracker follows: with target_choice assignment the same
         # core.tracking.TargetAssignment stepped on the tracker's inputs (neighbours, targets, the last odom)
         self.assignment = target_assignment(p.target_choice, p.target_memory, p.assignment_hysteresis)
-        self.last_twist: np.ndarray | None = None  # the odom twist published at the last tick
         self.join = self.make_join(["wheels", "targets", "neighbors"], self.on_tick, trigger="wheels")
         self.subscribe_input(
             JointState, WHEEL_STATE, parse.wheel_state, self.join, "wheels", raw_parse=parse.wheel_state_cdr
@@ -108,8 +107,7 @@ class NekfEstimator(RobotNode):
         filters = [self.filter] if self.shadow is None else [self.filter, self.shadow]
         targets, followed = inputs["targets"], None
         if self.assignment is not None:
-            neighbours = inputs["neighbors"] if inputs["neighbors"] is not None else np.zeros((0, 3))
-            _, followed = self.assignment.step(stamp_ns, targets, neighbours, self.last_twist)
+            _, followed = self.assignment.step(stamp_ns, targets, inputs["neighbors"])
         used = self.tick.step(filters, stamp_ns, wheel_speeds, targets, followed)
         self.publish(stamp_ns, used)
 
@@ -121,7 +119,8 @@ class NekfEstimator(RobotNode):
         # odom and the estimate serialised as they are built (ros.cdr): the in-process readers parse these
         # bytes (ros.parse's odometry_cdr), the recorder gets them
         self.odom_pub.publish(self.odometry_message(stamp_ns, self.filter, twist, cdr.odometry))
-        self.last_twist = np.asarray(twist, dtype=float)
+        if self.assignment is not None:
+            self.assignment.record_twist(twist)
         # TF and the shadow filter's estimates: nobody in the robot subscribes, so serialised straight
         # from the numbers (ros.cdr, the bytes of the message objects: test_cdr)
         self.tf.send_serialised(cdr.planar_tf(stamp_ns, self.frame("odom"), self.frame("base_link"), self.filter.pose))

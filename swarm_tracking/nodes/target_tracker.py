@@ -105,8 +105,6 @@ class TargetTracker(RobotNode):
         self.target_pub = self.create_output(PointStamped, TRACKING_TARGET)
         p = self.params
         self.assignment = target_assignment(p.target_choice, p.target_memory, p.assignment_hysteresis)
-        # the odometry's twist at the last tick, which the assignment's memory moves by (as nekf_estimator's)
-        self.last_twist: np.ndarray | None = None
         self.join = self.make_join(["neighbors", "targets", "odom"], self.on_tick, trigger="neighbors")
         # the chain's outputs arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
         self.subscribe_input(
@@ -123,8 +121,8 @@ class TargetTracker(RobotNode):
         targets = inputs["targets"] if inputs["targets"] is not None else np.zeros((0, 3))
         followed = None
         if self.assignment is not None:
-            targets, followed = self.assignment.step(stamp_ns, targets, neighbours, self.last_twist)
-            self.last_twist = odometry_twist(inputs["odom"])
+            targets, followed = self.assignment.step(stamp_ns, targets, neighbours)
+            self.assignment.record_twist(odometry_twist(inputs["odom"]))  # as nekf_estimator's, published
         decision = decide(neighbours, targets, inputs["odom"], p, followed)
         frame = self.frame("base_link")
         chosen, tags = [], []
