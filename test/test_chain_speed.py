@@ -255,7 +255,6 @@ def test_point_stamped_is_the_objects_encoding_and_parses_the_same(xy, tag, stam
 def test_odometry_bytes_parse_as_the_objects_do(pose, twist, pose_cov, twist_cov, stamp_ns, frame, child):
     from nav_msgs.msg import Odometry
 
-    from swarm_tracking.nodes.hybrid_servo import HybridServoNode
     from swarm_tracking.ros import cdr, convert, parse
 
     ours = cdr.odometry(stamp_ns, frame, child, pose, twist, pose_cov, twist_cov)
@@ -263,7 +262,7 @@ def test_odometry_bytes_parse_as_the_objects_do(pose, twist, pose_cov, twist_cov
     assert ours == cdr.encode_odometry(msg)  # nekf_estimator's odom and estimate, as the flush wrote them
     a, b = _both(parse.odometry, parse.odometry_cdr, Odometry, ours)
     assert _same_result(a, b)
-    a, b = _both(HybridServoNode._parse_estimate, HybridServoNode._parse_estimate_cdr, Odometry, ours)
+    a, b = _both(parse.target_estimate_input, parse.target_estimate_input_cdr, Odometry, ours)
     assert _same_result(a, b)
 
 

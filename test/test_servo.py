@@ -498,8 +498,8 @@ def test_node_hands_the_servo_the_estimators_velocity_covariance():
     twist covariance (its estimate_message), hybrid_servo takes back the same 2x2 numbers the floor
     passes from the filter (bit for bit), and nothing for "no estimate"."""
     pytest.importorskip("nav_msgs")
-    from swarm_tracking.nodes.hybrid_servo import target_estimate, target_velocity_covariance
     from swarm_tracking.ros import convert
+    from swarm_tracking.ros.parse import target_estimate, target_velocity_covariance
 
     p_v = np.array([[0.0031, -0.0004], [-0.0004, 0.0027]])
     twist_cov = np.zeros((3, 3))

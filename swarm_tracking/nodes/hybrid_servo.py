@@ -64,7 +64,7 @@ from swarm_tracking.interfaces import (
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.qos import RELIABLE
-from swarm_tracking.ros.robot_node import DropInput, RobotNode
+from swarm_tracking.ros.robot_node import RobotNode
 
 #: |tracked range - feature size range| above this (m): the observation took the IR range.
 IR_RANGE_TOLERANCE = 1e-5
@@ -90,21 +90,6 @@ STATUS_KEYS = (
     "switches",
     "desired_v_px",
 )
-
-
-def target_estimate(msg: Odometry):
-    """(x, y, vx, vy) in base_link, or None when the estimator has no target."""
-    if not msg.child_frame_id:
-        return None
-    values, _ = parse.odometry(msg)
-    return np.array([values[0], values[1], values[3], values[4]])
-
-
-def target_velocity_covariance(msg: Odometry):
-    """The 2x2 covariance of the estimate's (vx, vy) (m^2/s^2; the servo's feed-forward gate), or None."""
-    if not msg.child_frame_id:
-        return None
-    return convert.planar_covariance(msg.twist.covariance)[:2, :2].copy()
 
 
 def tracked_feature(features: np.ndarray, target):
@@ -258,31 +243,13 @@ class HybridServoNode(RobotNode):
         # the chain's outputs arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
         self.subscribe_input(PointStamped, INTERACTION_GOAL, parse.point, self.join, "goal", raw_parse=parse.point_cdr)
         self.subscribe_input(PointStamped, TRACKING_TARGET, parse.point, self.join, "target", raw_parse=parse.point_cdr)
-        self.subscribe_input(
-            Odometry, TARGET_ESTIMATE, self._parse_estimate, self.join, "estimate", raw_parse=self._parse_estimate_cdr
-        )
+        estimate_parsers = parse.target_estimate_parsers()
+        self.subscribe_input(Odometry, TARGET_ESTIMATE, join=self.join, key="estimate", **estimate_parsers)
         self.subscribe_input(
             PointCloud2, CAMERA_FEATURES, parse.features, self.join, "features", raw_parse=parse.features_cdr
         )
         self.subscribe_input(Odometry, ODOM, parse.odometry, self.join, "odom", raw_parse=parse.odometry_cdr)
         self.subscribe_input(CameraInfo, CAMERA_INFO, join=self.join, key="info", **parse.camera_info_parsers())
-
-    @staticmethod
-    def _parse_estimate(msg):
-        estimate = target_estimate(msg)
-        if estimate is not None and not np.all(np.isfinite(estimate)):
-            raise DropInput("not_finite", "target estimate contains NaN or inf")
-        return ("estimate", estimate, target_velocity_covariance(msg))
-
-    @staticmethod
-    def _parse_estimate_cdr(data: bytes, view, pos: int):
-        """_parse_estimate of a serialised Odometry (ros.parse's odometry_doubles_cdr), the same numbers."""
-        child, doubles = parse.odometry_doubles_cdr(view, pos)
-        if not child:  # no target: nothing else is read (target_estimate)
-            return ("estimate", None, None)
-        values = parse.odometry_values(doubles)
-        estimate = np.array([values[0], values[1], values[3], values[4]])
-        return ("estimate", estimate, convert.planar_covariance(doubles[49:85])[:2, :2].copy())
 
     def _servo_for(self, info: CameraInfo) -> HybridServo:
         size = (info.width, info.height, info.k[0])

@@ -309,6 +309,46 @@ def odometry_cdr(data: bytes, view: memoryview, pos: int):
     return odometry_values(doubles), convert.planar_covariance(doubles[7:43])
 
 
+def target_estimate(msg):
+    """(x, y, vx, vy) of a tracking/target_estimate Odometry in base_link, or None when the estimator
+    has no target (empty child_frame_id)."""
+    if not msg.child_frame_id:
+        return None
+    values, _ = odometry(msg)
+    return np.array([values[0], values[1], values[3], values[4]])
+
+
+def target_velocity_covariance(msg):
+    """The 2x2 covariance of the estimate's (vx, vy) (m^2/s^2; the servo's feed-forward gate), or None."""
+    if not msg.child_frame_id:
+        return None
+    return convert.planar_covariance(msg.twist.covariance)[:2, :2].copy()
+
+
+def target_estimate_input(msg):
+    """("estimate", (x, y, vx, vy) or None, its velocity covariance (2, 2) or None): the input
+    hybrid_servo and local_interaction join from tracking/target_estimate."""
+    estimate = target_estimate(msg)
+    if estimate is not None and not np.all(np.isfinite(estimate)):
+        raise DropInput("not_finite", "target estimate contains NaN or inf")
+    return ("estimate", estimate, target_velocity_covariance(msg))
+
+
+def target_estimate_input_cdr(data: bytes, view: memoryview, pos: int):
+    """target_estimate_input of a serialised Odometry (odometry_doubles_cdr), the same numbers."""
+    child, doubles = odometry_doubles_cdr(view, pos)
+    if not child:  # no target: nothing else is read (target_estimate)
+        return ("estimate", None, None)
+    values = odometry_values(doubles)
+    estimate = np.array([values[0], values[1], values[3], values[4]])
+    return ("estimate", estimate, convert.planar_covariance(doubles[49:85])[:2, :2].copy())
+
+
+def target_estimate_parsers() -> dict:
+    """RobotNode.subscribe_input's ``parse`` and ``raw_parse`` of tracking/target_estimate."""
+    return {"parse": target_estimate_input, "raw_parse": target_estimate_input_cdr}
+
+
 def wheel_state(msg):
     """(positions or None, velocities (3,), efforts or None) of the three wheels."""
     return _wheels(np.asarray(msg.position, float), np.asarray(msg.velocity, float))
