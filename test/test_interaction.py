@@ -242,6 +242,40 @@ def test_guard_removes_only_the_approach_to_close_returns():
     np.testing.assert_allclose(guard_goal([0.3, -0.1], ring, 0.3), [0.0, 0.0], atol=1e-9)
 
 
+def _ir_sweep(bodies, step_deg=2.0, max_range=2.5):
+    """IR returns (n, 2) of round bodies [(centre (2,), radius), ...] in a sweep of ``step_deg`` cells."""
+    cells = []
+    for degree in np.arange(-180.0, 180.0, step_deg):
+        u = np.array([np.cos(np.radians(degree)), np.sin(np.radians(degree))])
+        ranges = []
+        for centre, radius in bodies:
+            b = float(u @ centre)
+            disc = b * b - (float(centre @ centre) - radius**2)
+            if disc >= 0.0 and b > 0.0:
+                ranges.append(b - np.sqrt(disc))
+        if ranges and min(ranges) < max_range:
+            cells.append(min(ranges) * u)
+    return np.array(cells)
+
+
+def test_the_guard_keeps_the_move_along_the_tangent_between_two_bodies():
+    """core.interaction.guard_goal ``nearest_within``: fast_line seed 2 at 38.1 s (docs/algorithms.md C.6,
+    "The survey's count"). robot_3 between a neighbour (radius 0.185 m) centred 0.47 m behind and the
+    target (0.11 m in the IR plane) 0.40 m ahead, closing at 0.29 m/s (0.42 m at 38.1 s, where the
+    sensor's noise brought its returns within 0.3 m; noise-free, they come within at 0.40 m). Its lattice goal points
+    sideways, the only way out. Every return of the two arcs within 0.3 m forbids it, and the goal
+    became 0; with only each body's nearest return the sideways move is kept, and it approaches
+    neither body's centre."""
+    neighbour, target = np.array([-0.46, -0.11]), np.array([0.40, 0.05])
+    returns = _ir_sweep([(neighbour, 0.185), (target, 0.11)])
+    goal = np.array([0.15, 0.5])
+    np.testing.assert_allclose(guard_goal(goal, returns, 0.3), [0.0, 0.0], atol=1e-9)  # every return
+    kept = guard_goal(goal, returns, 0.3, nearest_within=np.radians(10.0))
+    assert kept[1] > 0.45
+    for centre in (neighbour, target):  # within a 2-degree cell of the body's centre direction
+        assert kept @ centre / np.linalg.norm(centre) <= np.linalg.norm(kept) * np.sin(np.radians(2.0))
+
+
 @given(
     st.lists(st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)), min_size=1, max_size=6),
     st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)),
@@ -256,6 +290,31 @@ def test_guarded_goal_never_approaches_a_close_return_and_never_grows(points, go
         assert np.all(points[close] / ranges[close, None] @ guarded <= 1e-9)
     else:
         np.testing.assert_allclose(guarded, goal)
+
+
+@given(
+    st.lists(st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)), min_size=1, max_size=6),
+    st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)),
+    st.floats(0.01, np.pi),
+)
+def test_guarded_goal_never_approaches_the_nearest_return_of_any_window(points, goal, within):
+    """With ``nearest_within`` the goal never approaches the nearest close return (the constraint of the
+    whole body), nor any close return that no nearer one lies within ``within`` of; it never grows."""
+    points = np.array(points)
+    guarded = guard_goal(goal, points, 0.3, nearest_within=within)
+    ranges = np.linalg.norm(points, axis=1)
+    close = (ranges > 1e-12) & (ranges < 0.3)
+    assert np.linalg.norm(guarded) <= np.linalg.norm(goal) + 1e-9
+    if not close.any():
+        np.testing.assert_allclose(guarded, goal)
+        return
+    units, near = points[close] / ranges[close, None], ranges[close]
+    nearest = int(np.argmin(near))
+    assert units[nearest] @ guarded <= 1e-9
+    for k in range(len(near)):
+        alone = not np.any((units @ units[k] >= np.cos(within)) & (near < near[k]))
+        if alone and not np.any((units @ units[k] >= np.cos(within)) & (near == near[k]) & (np.arange(len(near)) < k)):
+            assert units[k] @ guarded <= 1e-9
 
 
 def test_single_neighbour_goal_holds_the_link_at_d_u():

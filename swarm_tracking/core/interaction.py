@@ -120,6 +120,16 @@ def motion_command(goal, gain: float = 1.0, v_max: float = 0.8) -> np.ndarray:
     return velocity * scale
 
 
+def close_returns(points, within: float) -> tuple[np.ndarray, np.ndarray]:
+    """The IR returns (k, 2) closer than ``within`` to the robot centre, and their ranges (k,).
+
+    points (n, 2) in the robot frame; zero-length points (no return) are left out."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    ranges = np.linalg.norm(points, axis=1)
+    close = (ranges > _TINY) & (ranges < within)
+    return points[close], ranges[close]
+
+
 def collision_avoidance(points, safety_distance: float, gain: float = 1.0, full_within: float = 0.0) -> np.ndarray:
     """Repulsive velocity (2,) away from IR returns closer than safety_distance (docs/algorithms.md B last bullet).
 
@@ -145,22 +155,33 @@ def collision_avoidance(points, safety_distance: float, gain: float = 1.0, full_
     push and the target's nearly cancelled, the robot slid along the wall at about 0.2 m/s while the
     target gained on it, and they touched (2 robot-target contacts on each of two seeds; 0 with this).
     """
-    points = np.asarray(points, dtype=float).reshape(-1, 2)
-    ranges = np.linalg.norm(points, axis=1)
-    close = (ranges > _TINY) & (ranges < safety_distance)
-    if not np.any(close):
+    points, ranges = close_returns(points, safety_distance)
+    if not len(ranges):
         return np.zeros(2)
-    penetration = safety_distance - ranges[close]
-    away = -points[close] / ranges[close, None]
+    penetration = safety_distance - ranges
+    away = -points / ranges[:, None]
     weight = penetration**2  # the nearest obstacle first, however many cells a farther one fills
     mean_direction = (weight[:, None] * away).sum(axis=0) / weight.sum()
     length = float(np.linalg.norm(mean_direction))
-    if ranges[close].min() < full_within and length > 1e-3:  # squeezed: keep the strength, not just the way out
+    if ranges.min() < full_within and length > 1e-3:  # squeezed: keep the strength, not just the way out
         mean_direction = mean_direction / length
     return gain * penetration.max() * mean_direction
 
 
-def guard_goal(goal, points, guard_distance: float, max_passes: int = 8) -> np.ndarray:
+def _nearest_returns(directions: np.ndarray, ranges: np.ndarray, within: float) -> np.ndarray:
+    """Mask (n,) of the returns no nearer return lies within ``within`` rad of (ties: the first).
+
+    directions (n, 2) unit, ranges (n,). A return ties with an equally near one only where it comes
+    first, so a symmetric pair still yields one constraint."""
+    cos_within = np.cos(within)
+    near_angle = directions @ directions.T >= cos_within  # (n, n), within the window, itself included
+    index = np.arange(len(ranges))
+    tie_first = (ranges[None, :] == ranges[:, None]) & (index[None, :] < index[:, None])
+    nearer = (ranges[None, :] < ranges[:, None]) | tie_first
+    return ~np.any(near_angle & nearer, axis=1)
+
+
+def guard_goal(goal, points, guard_distance: float, nearest_within: float = 0.0, max_passes: int = 8) -> np.ndarray:
     """The goal (2,) with its components towards IR returns closer than guard_distance removed.
 
     (choice, beyond docs/algorithms.md B: the paper's collision avoidance is only "avoiding collision
@@ -177,17 +198,29 @@ def guard_goal(goal, points, guard_distance: float, max_passes: int = 8) -> np.n
     violated constraint, at most ``max_passes``; a goal no projection frees (closed in on every side)
     becomes 0, leaving the push alone. guard_distance <= 0: the goal unchanged (off).
 
+    nearest_within (rad; 0 = every close return, the default; choice, opt-in since 2026-12-24 late): only
+    the returns that no nearer return lies within this angle of constrain the goal, one per round body
+    or flat wall. The distance to a convex body's surface shrinks at the rate g . u of the direction u
+    to its nearest point, so a move along the tangent, past a ball or along a wall, does not approach
+    it; every return of the body's arc forbids that move as well, which a robot squeezed between two
+    bodies needs to escape. Measured (docs/algorithms.md C.6, "The survey's count"): a target at
+    0.29 m/s drove robot_3 at a neighbour pinned against the wall. The two arcs within 0.3 m forbade
+    every move, the push of the nearer neighbour drove robot_3 into the target, and they touched
+    (fast_line seed 2 with ``survey_turn: odometry``: 3 robot-target and 1 robot-wall contacts, 2 and 0
+    with 10°). With local_interaction's step aside, which removes them all, 10° changes no contact
+    count on the 35 runs of C.6, so it is not the default.
+
     goal (2,), points (n, 2) IR returns in the robot frame (zero-length = no return, ignored).
     """
     goal = np.asarray(goal, dtype=float).reshape(2)
     if not guard_distance > 0.0:
         return goal
-    points = np.asarray(points, dtype=float).reshape(-1, 2)
-    ranges = np.linalg.norm(points, axis=1)
-    close = (ranges > _TINY) & (ranges < guard_distance)
-    if not np.any(close):
+    points, ranges = close_returns(points, guard_distance)
+    if not len(ranges):
         return goal
-    towards = points[close] / ranges[close, None]
+    towards = points / ranges[:, None]
+    if nearest_within > 0.0:
+        towards = towards[_nearest_returns(towards, ranges, nearest_within)]
     guarded = goal.copy()
     for _ in range(max_passes):
         approach = towards @ guarded
