@@ -192,7 +192,11 @@ class FloorRobot:
         # local_interaction
         obstacles = measurement.points[measurement.valid]
         goal = interaction_goal_with_avoidance(
-            np.array(chosen).reshape(-1, 3), target, obstacles, self.p["local_interaction"]
+            np.array(chosen).reshape(-1, 3),
+            target,
+            obstacles,
+            self.p["local_interaction"],
+            None if estimate is None else estimate[2:4],
         )
         t, spent["local_interaction"] = _lap(clock, t, spent["local_interaction"])
         # hybrid_servo

@@ -58,6 +58,8 @@
   ros__parameters:
     safety_distance: 0.5           # [0.0, 5.0] m, IR returns closer than this (from the centre) repel (docs/algorithms.md B)
     guard_distance: 0.3            # [0.0, 5.0] m, with an IR return closer than this (from the centre) the goal loses its components towards such returns and the push keeps its full strength (core.interaction.guard_goal, collision_avoidance's full_within; 0 = off; docs/algorithms.md C.5 "The guard")
+    guard_nearest_within: 0.0      # [0.0, 3.1416] rad, only the returns nearest the robot within this angle either side constrain the guard's goal, one per ball or wall, so a move along the tangent past a body is kept (0 = every return within guard_distance; core.interaction.guard_goal; docs/algorithms.md C.6)
+    step_aside_horizon: 1.0        # [0.0, 100.0] s, a robot its followed target will reach within this time, closer than the standoff, steps out of the target's path when an IR return within safety_distance blocks its retreat (core.tracking.step_aside, retreat_blocked; 0 = off; docs/algorithms.md C.6)
     attraction_gain: 1.0           # [0.0, 10.0] m, the followed target's pull on the goal (core.tracking.target_attraction; 0 = the paper's r_v rule alone)
     attraction_robots: front       # front | all: pulled are only the robots with nobody ahead (s1 = r_v), or every robot that sees its target
     front_goal: triangle           # triangle | target: a front robot (s1 = r_v) forms the paper's triangle with r_v and s2, or leaves s2 out and heads for d_u short of its target like a lone robot (core.tracking.tracking_goal; docs/algorithms.md C.5)
@@ -77,7 +79,7 @@
     translation_feedforward: true  # eq. 2's v_p_hat in the PBVS translation too, so a lattice moves with its target (false: the goal alone)
     feedforward_velocity_std: 0.07 # [0.0, 10.0] m/s, gate of the translation's v_p_hat by the estimate's velocity covariance: it is scaled by s^2 / (s^2 + trace(P_v) / 2) with s this (core.servo.feedforward_weight; 0 = off, the full v_p_hat of eq. 2; docs/algorithms.md D)
     initial_survey: true           # turn once round at max_yaw_rate at the start and face the nearest target seen (1/d^2), then the laws: a target behind the 90 deg camera is otherwise never seen (false = the paper's laws from the first tick; on since 2026-12-24, docs/algorithms.md C.5 "The defaults"; core.servo; D)
-    survey_turn: command           # command | odometry: the survey's held bearing turns by the command (the robot's lag and overshoot missed) or by the odometry's yaw rate (it then faces its target, but the default scenario's red is followed on 3 of 13 runs against 7, docs/algorithms.md D "Initial survey")
+    survey_turn: odometry          # command | odometry: the survey's held bearing turns by the command (the robot's lag and overshoot missed) or by the odometry's yaw rate, so the survey faces its target (odometry since 2026-12-24 late: with the target assignment default seeds 1-10 all converge, 18.30-35.30 s; docs/algorithms.md D "Initial survey", C.6 "The survey's count")
     desired_range: 1.0             # [0.2, 10.0] m, target centre distance the pure IBVS servoes to (s_d); also v_d of the status
     bearing_gain: 2.5              # [0.0, 20.0] 1/s, PBVS turn rate per rad of target bearing
     max_yaw_rate: 2.0              # [0.0, 20.0] rad/s

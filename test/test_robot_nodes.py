@@ -294,10 +294,21 @@ def test_target_tracker_follows_the_target_its_assignment_gives_it(harness):
     assert len(points) == 1 and points[0] == pytest.approx([1.0, 0.0, 1.0])  # z = 1: the virtual point
 
 
-def test_local_interaction_holds_an_equilateral_triangle(harness):
+def test_local_interaction_holds_an_equilateral_triangle_and_steps_out_of_its_targets_path(harness):
+    """Ticks 1-2: the lattice goal of B (no target estimate). Ticks 3-4: robot_4's inputs of fast_line seed 2
+    at 39.3 s (test_tracking has the scene): a wall 0.3 m behind, the target 0.57 m ahead coming at the
+    robot. With the estimator's target velocity (tick 3) the goal steps out of the target's path (+y);
+    with no estimate (tick 4) it does not: the velocity reaches the node from tracking/target_estimate."""
+    from swarm_tracking.core.observation.measurement import cell_angles
+
     ns = NAMESPACE["local_interaction"]
     pubs = harness.connect(
-        {f"{ns}/tracking/neighbors": PoseArray, f"{ns}/tracking/target": PointStamped, f"{ns}/ir/scan": LaserScan},
+        {
+            f"{ns}/tracking/neighbors": PoseArray,
+            f"{ns}/tracking/target": PointStamped,
+            f"{ns}/tracking/target_estimate": Odometry,
+            f"{ns}/ir/scan": LaserScan,
+        },
         {f"{ns}/interaction/goal": PointStamped},
     )
     s1, s2 = (
@@ -311,6 +322,7 @@ def test_local_interaction_holds_an_equilateral_triangle(harness):
             {
                 f"{ns}/tracking/neighbors": convert.points_pose_array(np.array(points), stamp(tick), "base_link"),
                 f"{ns}/tracking/target": convert.point_stamped(None, stamp(tick), "base_link"),
+                f"{ns}/tracking/target_estimate": convert.odometry(stamp(tick), "base_link", "", [0, 0, 0], [0, 0, 0]),
                 f"{ns}/ir/scan": sweep_msg(np.zeros(180), tick),
             },
             tick,
@@ -320,6 +332,26 @@ def test_local_interaction_holds_an_equilateral_triangle(harness):
             assert math.hypot(goal.point.x, goal.point.y) < 1e-6
         else:  # too far: move towards the neighbours
             assert goal.point.x > 0.1 and abs(goal.point.y) < 1e-6
+    cos = np.cos(cell_angles(180))
+    wall = np.where(cos < -1e-9, -0.3 / np.where(cos < -1e-9, cos, -1.0), 0.0)
+    wall[wall > 2.5] = 0.0
+    neighbours = np.array([[0.49, -0.57], [0.54, 0.61]])
+    goals = {}
+    for tick, child in ((3, f"{ns[1:]}/target"), (4, "")):
+        estimate = convert.odometry(stamp(tick), "base_link", child, [0.57, 0.0, 0.0], [-0.26, -0.13, 0.0])
+        tick_inputs(
+            harness,
+            pubs,
+            {
+                f"{ns}/tracking/neighbors": convert.points_pose_array(neighbours, stamp(tick), "base_link"),
+                f"{ns}/tracking/target": convert.point_stamped([0.57, 0.0], stamp(tick), "base_link", tag=0.0),
+                f"{ns}/tracking/target_estimate": estimate,
+                f"{ns}/ir/scan": sweep_msg(wall, tick),
+            },
+            tick,
+        )
+        (goals[tick],) = outputs_for(harness, f"{ns}/interaction/goal", tick)
+    assert goals[3].point.y - goals[4].point.y > 0.1
 
 
 def test_nekf_estimator_publishes_odometry_and_a_target_estimate(harness):

@@ -1,7 +1,7 @@
 """End-to-end through swarm_launch (issue 4): the main job itself. The default scenario (7 robots,
 2 moving targets, lockstep, 60 simulated seconds), recorded and reported in one command, judged
-by the report's ground-truth metrics (docs/architecture.md §7): after convergence the lattice error p95
-stays below 0.10, no collisions, each target within some robot's sensing boundary at least 90 %
+by the report's ground-truth metrics (docs/architecture.md §7): the lattice converges by 30 s and its
+error p95 stays below 0.10 after, no collisions, each target within some robot's sensing boundary at least 90 %
 of the time. Real processes, real DDS, one run shared by the tests of this module."""
 
 from __future__ import annotations
@@ -45,10 +45,13 @@ def test_the_lattice_forms_and_holds(default_run):
     _, _, report = default_run
     lattice = report["lattice"]
     assert lattice["converged"], f"lattice never converged: {lattice['overall']}"  # mean < 0.05 from then to the end
-    # the largest per-tick p95 over robots. 0.15 since the target assignment (docs/algorithms.md C.6; 0.10
-    # before): two robots follow red, and their one link, stretched to 1.14 m as red turns in its corner,
-    # is each robot's error (0.14), while the five round blue stay at 0.01-0.02
-    assert lattice["after"]["p95_max"] < 0.15, lattice["after"]
+    # the largest per-tick p95 over robots (0.046 in the run of record). It was 0.15 while two robots
+    # followed red and shared one link (the target assignment, docs/algorithms.md C.6); since the survey
+    # counts its turn by the odometry (C.6 "The survey's count") robot_4 follows red alone
+    assert lattice["after"]["p95_max"] < 0.10, lattice["after"]
+    # issue 10's figure for the default scenario (20.00 s in the run of record; 43.05 s while the survey
+    # counted its turn by the command)
+    assert lattice["convergence_time"] <= 30.0, lattice
 
 
 def test_no_collisions_and_every_target_is_watched(default_run):

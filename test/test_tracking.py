@@ -9,9 +9,11 @@ from swarm_tracking.core.tracking import (
     choose_neighbours,
     gravitational_preference,
     half_disc_mask,
+    retreat_blocked,
     same_target_neighbours,
     search_velocity,
     second_neighbour,
+    step_aside,
     tracking_goal,
 )
 
@@ -181,20 +183,10 @@ def interaction_params(**values):
     """local_interaction's parameters (config/robot.yaml's defaults, d_u from default.yaml) with ``values`` set."""
     from types import SimpleNamespace
 
-    defaults = dict(
-        d_u=D_U,
-        attraction_gain=1.0,
-        attraction_stop=0.8,
-        attraction_robots="front",
-        front_goal="triangle",
-        standoff_path="tangent",
-        safety_distance=0.5,
-        guard_distance=0.3,
-        avoidance_gain=1.0,
-        standoff=0.05,
-        robot_radius=0.185,
-        target_radius=0.15,
-    )
+    from swarm_tracking.core.config_files import node_parameter_defaults
+
+    defaults = {name: value for name, (value, _, _) in node_parameter_defaults("local_interaction").items()}
+    defaults["d_u"] = D_U
     return SimpleNamespace(**(defaults | values))
 
 
@@ -492,3 +484,77 @@ def test_with_mutual_s1_nearer_virtual_the_nearer_of_a_mutual_pair_takes_the_vir
     assert ahead.s1_index == 0 and not ahead.s1_is_virtual
     with pytest.raises(ValueError, match="mutual_rule"):
         choose_neighbours(beside, target[None], mutual_rule="swap", **kw)
+
+
+def _wall_returns(x: float, step_deg: float = 2.0, max_range: float = 2.5) -> np.ndarray:
+    """IR returns (n, 2) of a flat wall x = ``x`` < 0 behind the robot, one per ``step_deg`` cell."""
+    cells = []
+    for degree in np.arange(-180.0, 180.0, step_deg):
+        u = np.array([np.cos(np.radians(degree)), np.sin(np.radians(degree))])
+        if u[0] < -1e-9 and x / u[0] < max_range:
+            cells.append(x / u[0] * u)
+    return np.array(cells)
+
+
+def test_a_robot_a_wall_stops_from_retreating_steps_out_of_its_targets_path():
+    """local_interaction's step_aside_horizon (core.tracking.step_aside, retreat_blocked; docs/algorithms.md
+    C.6 "The survey's count"): fast_line seed 2 at 39.3 s with ``survey_turn: odometry``. robot_4 has the
+    left wall 0.3 m behind its centre; its target, 0.57 m ahead, comes at it at (-0.26, -0.13) m/s. Its
+    lattice goal points at the wall, so the guard leaves nothing of it and the robot stayed in the
+    target's path until they touched. Stepping aside, it leaves the path on its own side (+y, the target
+    drifts to -y); with nothing behind it the feed-forward's retreat is enough and nothing changes."""
+    from swarm_tracking.nodes.local_interaction import interaction_goal_with_avoidance
+
+    p = interaction_params()
+    neighbours = np.array([[0.49, -0.57, 0.0], [0.54, 0.61, 0.0]])
+    target, velocity = np.array([0.57, 0.0, 0.0]), np.array([-0.26, -0.13])
+    wall = _wall_returns(-0.3)
+    aside = interaction_goal_with_avoidance(neighbours, target, wall, p, velocity)
+    stays = interaction_goal_with_avoidance(neighbours, target, wall, p, None)
+    assert aside[1] - stays[1] > 0.1
+    p.step_aside_horizon = 0.0
+    np.testing.assert_allclose(interaction_goal_with_avoidance(neighbours, target, wall, p, velocity), stays)
+    p = interaction_params()
+    open_floor = np.zeros((0, 2))
+    np.testing.assert_allclose(
+        interaction_goal_with_avoidance(neighbours, target, open_floor, p, velocity),
+        interaction_goal_with_avoidance(neighbours, target, open_floor, p, None),
+    )
+
+
+@given(
+    st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)),
+    st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)),
+    st.floats(0.1, 3.0),
+)
+def test_stepping_aside_ends_on_the_edge_of_the_targets_path(position, velocity, horizon):
+    """core.tracking.step_aside: either nothing, or the robot moved sideways (perpendicular to the target's
+    velocity) exactly to the clearance from its path, and only for a target coming at it within the horizon."""
+    p, v = np.array(position), np.array(velocity)
+    assume(np.linalg.norm(v) > 1e-3 and np.linalg.norm(p) > 1e-3)
+    clearance = 0.385
+    offset = step_aside(p, v, clearance, horizon)
+    v_hat = v / np.linalg.norm(v)
+    along = float(-p @ v_hat)
+    lateral = -p - along * v_hat
+    if not np.any(offset):
+        assert along <= 0.0 or along > np.linalg.norm(v) * horizon + clearance or np.linalg.norm(lateral) >= clearance
+        return
+    assert 0.0 < along <= np.linalg.norm(v) * horizon + clearance
+    assert abs(offset @ v_hat) < 1e-9
+    moved = -p + offset
+    np.testing.assert_allclose(np.linalg.norm(moved - (moved @ v_hat) * v_hat), clearance, rtol=1e-9)
+    assert not np.any(step_aside(p, -v, clearance, horizon)) or float(p @ v_hat) > 0.0  # moving away: nothing
+    assert not np.any(step_aside(p, v, clearance, 0.0))
+
+
+def test_only_a_close_return_the_way_of_the_retreat_blocks_it():
+    """core.tracking.retreat_blocked: within the distance and the 60-degree cone of the direction only."""
+    assert retreat_blocked([[-0.3, 0.0]], [-1.0, 0.0], 0.5)
+    assert retreat_blocked([[-0.3, 0.45]], [-1.0, 0.0], 0.6)  # 56 degrees off
+    assert not retreat_blocked([[-0.3, 0.6]], [-1.0, 0.0], 0.7)  # 63 degrees off
+    assert not retreat_blocked([[-0.6, 0.0]], [-1.0, 0.0], 0.5)  # too far
+    assert not retreat_blocked([[0.3, 0.0]], [-1.0, 0.0], 0.5)  # ahead
+    assert not retreat_blocked([[-0.3, 0.0]], [0.0, 0.0], 0.5)  # no direction
+    assert not retreat_blocked(np.zeros((0, 2)), [-1.0, 0.0], 0.5)
+    assert not retreat_blocked([[0.0, 0.0]], [-1.0, 0.0], 0.5)  # no return

@@ -73,7 +73,8 @@ def test_every_target_once_within_a_sensing_boundary_stays_within_one(three_targ
 
 def test_each_kept_target_keeps_a_robot_close(three_targets_run):
     """Tracking error: from 15 s after acquisition, a kept target's nearest robot stays within 1.5 d_u
-    95 % of the time (measured, seed 1: red 0.932 m, blue 0.933 m, green 0.837 m; with the defaults before
+    95 % of the time (measured on the floor, seed 1, 2026-12-24 late: red 0.946 m, blue 0.897 m, green 0.839 m;
+    0.932 / 0.933 / 0.837 m before the target assignment; with the defaults before
     2026-12-24, split_margin 0.3 m and the pull 0.75 m within 0.8 m, 0.92 / 0.92 / 0.97 m; with the pull 0.5 m within
     0.6 m 0.87 / 0.87 / 0.88 m; without the margin red 1.47 m, green 1.15 m, blue not kept)."""
     for target in three_targets_run["tracking"]["targets"]:
@@ -93,7 +94,8 @@ def test_no_robot_touches_a_target_and_the_standoff_holds(three_targets_run):
 
 
 def test_the_lattice_converges(three_targets_run):
-    """Measured 8.40 s (seed 1; 27.85 s without the initial survey and the margin 1.2 m). With the defaults
+    """Measured 10.40 s on the floor (seed 1, 2026-12-24 late; 8.40 s before the target assignment; 27.85 s
+    without the initial survey and the margin 1.2 m). With the defaults
     before 2026-12-24 (A(f_max) the half disc, no feed-forward gate, gain 1, the pull 0.75 m, split_margin 0.3 m)
     it never did: the error ended at mean 0.26, each group trailing its front robot in a string
     (docs/algorithms.md C.5 "The defaults")."""

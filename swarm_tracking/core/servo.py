@@ -365,7 +365,7 @@ class ServoConfig:
     translation_feedforward: bool = True
     feedforward_velocity_std: float = 0.0
     initial_survey: bool = False
-    survey_turn: str = "command"
+    survey_turn: str = "odometry"
     desired_range: float = 1.0
     target_height: float | None = None
     gain_at_infinity: float | None = None
@@ -619,10 +619,10 @@ class HybridServo:
         showed while the camera had it, then turns to face it; then the laws take over.
 
         The held bearing is in base_link, so it turns as the robot turns:
-        - ``turned`` None (``survey_turn`` 'command', the default): by this tick's command times dt,
-          as if the robot turned as commanded;
-        - else (``survey_turn`` 'odometry'): by ``turned``, the robot's own turn since the last tick
-          (:meth:`_turned_since_last`).
+        - ``turned`` None (``survey_turn`` 'command'): by this tick's command times dt, as if the
+          robot turned as commanded;
+        - else (``survey_turn`` 'odometry', the default since 2026-12-24 late): by ``turned``, the robot's
+          own turn since the last tick (:meth:`_turned_since_last`).
 
         Measured (docs/algorithms.md D "Initial survey"): the command's count misses the robot's lag
         and overshoot. A robot of an outside scenario with two static targets (seed 1) ended 65° off
@@ -631,8 +631,10 @@ class HybridServo:
         nearest target: the default scenario's red target was followed to the end on 3 of its 13
         runs (7 with the command's count), and the default seeds 1 and 3 converged at 60.00 and
         55.50 s (24.50 and 20.20 s). The command's error scatters the robots' first views over the
-        targets, and the split owes to it. So the default stays 'command' until a survey can weigh
-        who else goes where.
+        targets, and the split owed to it. The target assignment (docs/algorithms.md C.6) now weighs
+        who else goes where: with it the odometry's count converges default seeds 1-10 at 18.30-35.30 s
+        (seed 1 20.00 s, 43.05 s by the command's), and with local_interaction's step aside no run of
+        C.6's 35 has a contact, so it is the default (C.6 "The survey's count").
         """
         if self._survey_left > 0.0:
             rate = self.max_yaw_rate

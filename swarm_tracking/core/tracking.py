@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_tracking.core.interaction import interaction_goal, single_neighbour_goal
+from swarm_tracking.core.interaction import close_returns, interaction_goal, single_neighbour_goal
 
 #: Distances below this (m) are treated as zero when a direction is needed.
 _TINY = 1e-9
@@ -491,6 +491,62 @@ def keep_standoff(goal, target_position, min_distance: float, path: str = "radia
         if distance <= _TINY:
             return goal
     return g + offset / distance * min_distance
+
+
+def retreat_blocked(obstacle_points, direction, within: float, half_angle: float = math.pi / 3) -> bool:
+    """Whether an IR return closer than ``within`` lies within ``half_angle`` of ``direction``.
+
+    obstacle_points (n, 2) IR returns in the robot frame (zero-length = no return, ignored);
+    direction (2,) the way the robot would retreat (:func:`step_aside` passes the target's
+    velocity). A zero direction blocks nothing.
+    """
+    points, ranges = close_returns(obstacle_points, within)
+    d = np.asarray(direction, dtype=float).reshape(2)
+    length = float(np.linalg.norm(d))
+    if length <= _TINY or not len(ranges):
+        return False
+    cosine = points @ (d / length) / ranges
+    return bool(np.any(cosine >= math.cos(half_angle)))
+
+
+def step_aside(target_position, target_velocity, clearance: float, horizon: float) -> np.ndarray:
+    """The goal offset (2,) that takes the robot out of its approaching target's path (robot frame).
+
+    (choice, beyond the paper; docs/algorithms.md C.6 "The survey's count") The servo feeds the
+    target's velocity forward (eq. 2), so a robot ahead of its target retreats with it; once a wall or
+    a neighbour stops that retreat, the target runs into it. With r = -p the robot relative to the
+    target at p moving at v (v_hat = v / |v|), along = v_hat . r and the offset from the target's
+    path l = r - along v_hat: when the target comes towards the robot (along > 0), will reach it
+    within ``horizon`` s (along <= |v| horizon + clearance) and passes closer than ``clearance``
+    (|l| < clearance), the offset is (clearance - |l|) l / |l|: sideways, to the path's edge, on the
+    robot's side (the left of v when the robot is on the path). Otherwise 0.
+
+    Measured (docs/algorithms.md C.6 "The survey's count"; fast_line seed 2, ``survey_turn: odometry``):
+    a target at 0.29 m/s drove robot_4 at the left wall, the wall's push drove the robot back into the
+    target, and they touched (2 robot-target contacts; 0 with this, and 0 on all 35 runs of C.6).
+    local_interaction applies it only where :func:`retreat_blocked` holds: applied everywhere (with
+    the guard's nearest returns at 10°), default seed 5 converged at 38.40 s instead of 18.30 s and the
+    crossing's seed 1 ended at a mean error of 0.209.
+
+    target_position (2,), target_velocity (2,) m/s over the floor in the robot's axes (the
+    estimator's), clearance m (centre distance: robot + target radius + standoff), horizon s
+    (<= 0: off).
+    """
+    p = np.asarray(target_position, dtype=float).reshape(2)
+    v = np.asarray(target_velocity, dtype=float).reshape(2)
+    speed = float(np.linalg.norm(v))
+    if not horizon > 0.0 or speed <= _TINY:
+        return np.zeros(2)
+    v_hat = v / speed
+    along = float(-p @ v_hat)
+    if along <= 0.0 or along > speed * horizon + clearance:
+        return np.zeros(2)
+    offset = -p - along * v_hat
+    distance = float(np.linalg.norm(offset))
+    if distance >= clearance:
+        return np.zeros(2)
+    side = offset / distance if distance > _TINY else np.array([-v_hat[1], v_hat[0]])
+    return (clearance - distance) * side
 
 
 def search_velocity(

@@ -5,7 +5,7 @@ r_ti = r_tc + d_u / sqrt(3) n (C.5 for the single-neighbour and virtual-point ca
 avoidance from the IR (B, last bullet: "by avoiding collision leads to motion"): returns closer
 than ``safety_distance`` push the goal away from them. It therefore also subscribes ``ir/scan``,
 the robot's own sensor (docs/architecture.md §2 lists tracking/neighbors; the IR is needed for avoidance),
-and ``tracking/target``.
+``tracking/target``, and ``tracking/target_estimate`` (the target's velocity, for the step aside below).
 
 Tracking (docs/algorithms.md C, paper §4.2): the followed target (``tracking/target``) adds its
 gravitation-like pull to the goal (core.tracking.target_attraction, argued there) of the robots
@@ -46,7 +46,18 @@ closer than this to the centre, (1) the goal loses its components towards such r
 (core.interaction.guard_goal), so no goal outweighs the push into something the robot is about to touch
 (a target crossing its path outside the camera, a wall), and (2) the push keeps the strength of its deepest
 penetration (collision_avoidance's ``full_within``), so a wall and a target on either side of the robot do
-not cancel it.
+not cancel it. With ``guard_nearest_within`` > 0 (rad; default 0 = every return) only the returns nearest
+the robot within that angle count, one per ball or wall, so a move along the tangent past a body is kept
+(an opt-in: with the step aside below it changed no contact count on the 35 runs of C.6 "The survey's
+count").
+
+Step aside (``step_aside_horizon``, default 1.0 s, 0 = off; core.tracking.step_aside, retreat_blocked;
+docs/algorithms.md C.6 "The survey's count"): the servo feeds the target's velocity forward, so a robot ahead
+of its target retreats with it. When an IR return within ``safety_distance`` lies the way of that retreat
+(within 60° of the target's velocity), and the target would pass closer than the standoff distance within
+the horizon, the goal also moves the robot sideways to the edge of the target's path. Measured: a target at
+0.29 m/s drove a robot at the wall and touched it twice (fast_line seed 2); with the step aside, 0 contacts
+on the 35 runs of C.6.
 
 Publishes ``interaction/goal`` PointStamped in the robot frame (z = 0), or the "nothing" point
 (z = -1) while the robot searches and nothing is close.
@@ -58,6 +69,7 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import LaserScan
 
 from swarm_tracking.core.interaction import collision_avoidance, guard_goal
@@ -67,10 +79,12 @@ from swarm_tracking.core.tracking import (
     STANDOFF_PATHS,
     TrackingDecision,
     keep_standoff,
+    retreat_blocked,
+    step_aside,
     target_attraction,
     tracking_goal,
 )
-from swarm_tracking.interfaces import INTERACTION_GOAL, IR_SCAN, TRACKING_NEIGHBORS, TRACKING_TARGET
+from swarm_tracking.interfaces import INTERACTION_GOAL, IR_SCAN, TARGET_ESTIMATE, TRACKING_NEIGHBORS, TRACKING_TARGET
 from swarm_tracking.nodes import run_node
 from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
@@ -88,20 +102,28 @@ def decision_from_neighbours(neighbours: np.ndarray) -> TrackingDecision:
 ATTRACTION_ROBOTS = ("front", "all")
 
 
-def interaction_goal_with_avoidance(neighbours: np.ndarray, target, obstacle_points: np.ndarray, p):
+def interaction_goal_with_avoidance(
+    neighbours: np.ndarray, target, obstacle_points: np.ndarray, p, target_velocity=None
+) -> np.ndarray | None:
     """r_ti (2,): the local interaction goal, pulled towards the followed target (front robots
-    only, unless p.attraction_robots is 'all') and pushed away from close IR returns; None when
-    there is neither goal nor obstacle (search)."""
+    only, unless p.attraction_robots is 'all'), out of its path where the robot cannot retreat
+    (p.step_aside_horizon; target_velocity (2,), the estimator's, or None), and pushed away from
+    close IR returns; None when there is neither goal nor obstacle (search)."""
     decision = decision_from_neighbours(neighbours)
     goal = tracking_goal(decision, p.d_u, None if target is None else target[:2], p.front_goal)
     at_front = decision.s1 is None or decision.s1_is_virtual
     if target is not None and (at_front or p.attraction_robots == "all"):
         pull = target_attraction(target[:2], p.attraction_gain, p.d_u if p.attraction_stop <= 0 else p.attraction_stop)
         goal = pull if goal is None else goal + pull
+    clearance = p.robot_radius + p.target_radius + p.standoff  # centre distance of the standoff disc
     if goal is not None and target is not None and p.standoff >= 0:
-        goal = keep_standoff(goal, target[:2], p.robot_radius + p.target_radius + p.standoff, p.standoff_path)
+        goal = keep_standoff(goal, target[:2], clearance, p.standoff_path)
+    if target is not None and target_velocity is not None and p.step_aside_horizon > 0.0:
+        aside = step_aside(target[:2], target_velocity, clearance, p.step_aside_horizon)
+        if np.any(aside) and retreat_blocked(obstacle_points, target_velocity, p.safety_distance):
+            goal = aside if goal is None else goal + aside
     if goal is not None:
-        goal = guard_goal(goal, obstacle_points, p.guard_distance)
+        goal = guard_goal(goal, obstacle_points, p.guard_distance, p.guard_nearest_within)
     push = collision_avoidance(obstacle_points, p.safety_distance, p.avoidance_gain, full_within=p.guard_distance)
     if goal is None:
         return push if np.any(push) else None
@@ -113,6 +135,8 @@ class LocalInteraction(RobotNode):
         "d_u",
         "safety_distance",
         "guard_distance",
+        "guard_nearest_within",
+        "step_aside_horizon",
         "attraction_gain",
         "attraction_robots",
         "attraction_stop",
@@ -130,7 +154,7 @@ class LocalInteraction(RobotNode):
     def __init__(self, **node_kwargs):
         super().__init__("local_interaction", **node_kwargs)
         self.goal_pub = self.create_output(PointStamped, INTERACTION_GOAL)
-        self.join = self.make_join(["neighbors", "target", "scan"], self.on_tick, trigger="neighbors")
+        self.join = self.make_join(["neighbors", "target", "estimate", "scan"], self.on_tick, trigger="neighbors")
         # the chain's outputs arrive serialised (ros.cdr; RobotNode.subscribe_input's raw_parse)
         self.subscribe_input(
             PoseArray, TRACKING_NEIGHBORS, parse.points, self.join, "neighbors", raw_parse=parse.points_cdr
@@ -139,6 +163,8 @@ class LocalInteraction(RobotNode):
         self.subscribe_input(
             LaserScan, IR_SCAN, parse.sweep_ranges, self.join, "scan", raw_parse=parse.sweep_ranges_cdr
         )
+        estimate_parsers = parse.target_estimate_parsers()
+        self.subscribe_input(Odometry, TARGET_ESTIMATE, join=self.join, key="estimate", **estimate_parsers)
 
     def on_tick(self, stamp_ns: int, inputs: dict) -> None:
         p = self.params
@@ -148,7 +174,9 @@ class LocalInteraction(RobotNode):
             msg, ranges = inputs["scan"]
             measurement = measurement_arrays(ranges, msg.range_min, msg.range_max)
             obstacles = measurement.points[measurement.valid]
-        goal = interaction_goal_with_avoidance(neighbours, inputs["target"], obstacles, p)
+        estimate = inputs["estimate"][1] if inputs["estimate"] is not None else None
+        velocity = None if estimate is None else estimate[2:4]
+        goal = interaction_goal_with_avoidance(neighbours, inputs["target"], obstacles, p, velocity)
         self.goal_pub.publish(cdr.point_stamped(stamp_ns, self.frame("base_link"), *convert.point_values(goal)))
 
 
