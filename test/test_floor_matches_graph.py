@@ -115,4 +115,4 @@ def test_a_launcher_run_of_three_targets_is_the_floors_and_so_is_its_report(tmp_
 
 
 #: report keys computed from the robots' own topics (a bag has them, the floor not)
-FROM_ROBOT_TOPICS = {"declared_agreement"}
+FROM_ROBOT_TOPICS = {"declared_agreement", "declared_agreement_assignment"}

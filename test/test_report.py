@@ -142,6 +142,20 @@ def test_tracking_assignment_centroid_and_coverage():
     assert m.coverage(robots, targets, 1.4).tolist() == [[False, False]]  # sqrt 2 > 1.4
 
 
+def test_the_pair_assignment_gives_a_target_nobody_has_nearest_to_the_nearest_robot_left():
+    """report.metrics.pair_assignment (docs/algorithms.md C.6 on ground truth): robots 0 and 1 have target 0
+    nearest; robot 1 is nearer to it, so robot 0 is given target 1 (1.4 m off), and robot 2 the far target 2.
+    A target farther than ``within`` from every robot is nobody's, and a robot left over keeps its nearest
+    target."""
+    robots = np.array([[[0.0, 0.0], [0.5, 0.0], [0.3, 0.3]]])
+    targets = np.array([[[0.4, 0.0], [-1.4, 0.0], [9.0, 9.0]]])
+    assert m.target_assignment(robots, targets, d_max=2.5).tolist() == [[0, 0, 0]]
+    assert m.pair_assignment(robots, targets).tolist() == [[1, 0, 2]]  # every target gets a robot
+    assert m.pair_assignment(robots, targets, within=2.5).tolist() == [[1, 0, 0]]  # target 2 beyond 2.5 m
+    assert m.pair_assignment(robots, targets, within=1.0).tolist() == [[0, 0, 0]]  # target 1 beyond 1 m
+    assert m.pair_assignment(robots, np.zeros((1, 0, 2))).tolist() == [[-1, -1, -1]]
+
+
 def test_clearances_and_collision_counting():
     # two robots (radius 0.2) closing in, overlapping for two ticks, apart, overlapping again
     gaps = np.array([1.0, 0.5, 0.39, 0.3, 0.6, 0.35])

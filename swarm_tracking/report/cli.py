@@ -159,7 +159,9 @@ def format_table(report: dict) -> str:
         )
         if tr.get("declared_agreement") is not None:
             lines.append(
-                f"  robots' own target choice (tracking/target) agrees with ground truth {tr['declared_agreement']:.1%}"
+                "  robots' own target choice (tracking/target) agrees with ground truth: the nearest target within "
+                f"d_max {tr['declared_agreement']:.1%}, the nearest-pair assignment (C.6) of every robot and target "
+                f"{_f(tr.get('declared_agreement_assignment'), '.1%')}"
             )
     sf = report.get("safety")
     if sf:

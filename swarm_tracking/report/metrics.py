@@ -220,10 +220,37 @@ def target_assignment(robots_xy: np.ndarray, targets_xy: np.ndarray, d_max: floa
     T, N = r.shape[:2]
     if g.shape[1] == 0:
         return np.full((T, N), -1, int)
-    dist = np.linalg.norm(r[:, :, None] - g[:, None], axis=-1)  # (T, N, M)
+    return _nearest_within(np.linalg.norm(r[:, :, None] - g[:, None], axis=-1), d_max)
+
+
+def _nearest_within(dist: np.ndarray, d_max: float) -> np.ndarray:
+    """(T, N) the nearest target of each robot by ``dist`` (T, N, M), -1 where it is farther than d_max."""
     nearest = np.argmin(dist, axis=2)
     within = np.take_along_axis(dist, nearest[..., None], axis=2)[..., 0] <= d_max
     return np.where(within, nearest, -1)
+
+
+def pair_assignment(robots_xy: np.ndarray, targets_xy: np.ndarray, within: float = np.inf) -> np.ndarray:
+    """(T, N) index of the target each robot is given, -1 for none: the target assignment of
+    docs/algorithms.md C.6 (``target_choice: assignment``) judged from ground truth. Each tick the
+    closest robot-target pair no farther apart than ``within`` is matched first, then the closest of
+    the rest (core.tracking.nearest_pair_assignment); a robot left over gets its nearest target within
+    ``within``, C.1's 1/d^2. (choice: the robots judge from their own views and memories, so this is
+    what they would choose if each saw every robot and target.)"""
+    from swarm_tracking.core.tracking import nearest_pair_assignment
+
+    r, g = np.asarray(robots_xy, float), np.asarray(targets_xy, float)
+    if g.shape[1] == 0:
+        return np.full(r.shape[:2], -1, int)
+    dist = np.linalg.norm(r[:, :, None] - g[:, None], axis=-1)  # (T, N, M)
+    out = _nearest_within(dist, within)
+    for tick in range(len(dist)):
+        allowed = np.where(dist[tick] <= within, dist[tick], np.inf)
+        paired = nearest_pair_assignment(allowed)
+        rows = np.nonzero(paired >= 0)[0]
+        rows = rows[np.isfinite(allowed[rows, paired[rows]])]  # a pair farther apart than within is none
+        out[tick, rows] = paired[rows]
+    return out
 
 
 def centroid_distances(

@@ -61,6 +61,11 @@ def tracking(
     declared = declared_assignment_agreement(run, assign, names)
     if declared is not None:
         out["declared_agreement"] = declared
+        # the same against C.6's assignment (the default target_choice since 2026-12-24 night), with no
+        # sensing boundary: the cameras see targets beyond d_max, and the assignment remembers them. The
+        # default run of seed 1 (2026-12-24 late): 76.3 % against the nearest target within d_max, 93.0 % here
+        paired = m.pair_assignment(xy, gxy)
+        out["declared_agreement_assignment"] = declared_assignment_agreement(run, paired, names)
 
     return out
 
