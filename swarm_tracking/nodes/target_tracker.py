@@ -42,19 +42,19 @@ from swarm_tracking.ros import cdr, convert, parse
 from swarm_tracking.ros.robot_node import RobotNode
 
 
-def heading_from_odometry(odom, moving_speed: float) -> np.ndarray:
-    """Unit direction of motion in the robot frame, or +x when (nearly) still or unknown."""
-    if odom is None:
-        return np.array([1.0, 0.0])
-    values, _ = odom
-    velocity = values[3:5]  # body-frame linear velocity
-    speed = float(np.hypot(*velocity))
-    return velocity / speed if speed > moving_speed else np.array([1.0, 0.0])
-
-
 def odometry_twist(odom) -> np.ndarray | None:
     """The body twist (3,) vx, vy, wz of an odom input as parse.odometry gives it, or None."""
     return None if odom is None else np.asarray(odom[0][3:6], dtype=float)
+
+
+def heading_from_odometry(odom, moving_speed: float) -> np.ndarray:
+    """Unit direction of motion in the robot frame, or +x when (nearly) still or unknown."""
+    twist = odometry_twist(odom)
+    if twist is None:
+        return np.array([1.0, 0.0])
+    velocity = twist[:2]  # body-frame linear velocity
+    speed = float(np.hypot(*velocity))
+    return velocity / speed if speed > moving_speed else np.array([1.0, 0.0])
 
 
 def decide(neighbours: np.ndarray, targets: np.ndarray, odom, p, followed_index: int | None = None) -> TrackingDecision:
