@@ -71,6 +71,13 @@ OPTIONAL_TOPICS = ("servo/status", ODOM_EKF, TARGET_ESTIMATE_EKF)
 #: world_sim's node, in the root namespace: the reader of every robot's wheels/command
 WORLD_SIM_NODE = "/world_sim"
 
+#: swarm_record's node, in the root namespace
+RECORDER_NODE = "/swarm_record"
+
+#: the status name of a node's connection report on /diagnostics is its fully qualified name and
+#: this (ros.links; swarm_launch reads them, launcher.connection)
+CONNECTION_SUFFIX = ": connection"
+
 #: swarm_launch opens world_sim's start gate here once every robot and the recorder are ready
 START_GATE = "/swarm_launch/start"
 #: the recorder says here that it is subscribed to every expected topic

@@ -100,10 +100,29 @@ def test_the_start_waits_for_every_writer_to_show_the_readers_that_say_they_matc
     assert unmatched_link(reports) == f"{ns}/observation has not matched {ns}/nekf_estimator's reader of {targets}"
     reports[f"{ns}/observation"] = NodeLinks((scan, "/clock"), {targets: (f"{ns}/nekf_estimator", "/recorder")})
     assert unmatched_link(reports) is None  # the world's topics (ir/sweep, wheels/state, /clock) are the world's
-    world = {"/world_sim": [command]}
-    assert unmatched_link(reports, world) == f"{ns}/base_driver has not matched /world_sim's reader of {command}"
+    reports["/world_sim"] = NodeLinks((command,), {f"{ns}/wheels/state": (f"{ns}/nekf_estimator", f"{ns}/base_driver")})
+    assert unmatched_link(reports) == f"{ns}/base_driver has not matched /world_sim's reader of {command}"
     reports[f"{ns}/base_driver"] = NodeLinks((f"{ns}/wheels/state",), {command: ("/recorder", "/world_sim")})
-    assert unmatched_link(reports, world) is None
+    assert unmatched_link(reports) is None
+
+
+def test_the_start_waits_for_world_sim_to_show_the_recorder_on_every_topic_it_records():
+    """A recorder says ready once its own readers are matched; world_sim's writer of /world/robots
+    may not have matched it yet and then writes the first ticks past it (10 ticks lost,
+    test_faults_launch, 2026-12-24). A topic several nodes write (/diagnostics) must show the
+    reader in every writer's report; a node's own topic is not asked of it."""
+    clock = {"/clock": ("/robot_0/base_driver", "/swarm_record")}
+    world = {"/world/robots": (), "/diagnostics": ("/swarm_record",), **clock}
+    reports = {
+        "/world_sim": NodeLinks(("/robot_0/wheels/command",), world),
+        "/robot_0/base_driver": NodeLinks(("/clock",), {"/diagnostics": ()}),
+        "/swarm_record": NodeLinks(("/clock", "/diagnostics", "/world/robots"), {"/diagnostics": ("/swarm_launch",)}),
+    }
+    assert unmatched_link(reports) == "/robot_0/base_driver has not matched /swarm_record's reader of /diagnostics"
+    reports["/robot_0/base_driver"] = NodeLinks(("/clock",), {"/diagnostics": ("/swarm_record",)})
+    assert unmatched_link(reports) == "/world_sim has not matched /swarm_record's reader of /world/robots"
+    reports["/world_sim"] = NodeLinks(("/robot_0/wheels/command",), {**world, "/world/robots": ("/swarm_record",)})
+    assert unmatched_link(reports) is None
 
 
 def test_a_connection_report_without_readable_links_reads_as_none():

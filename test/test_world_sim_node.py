@@ -197,6 +197,65 @@ def test_realtime_mode_paces_to_wall_time(ros_context, tmp_path, ros_env):
     assert summary["robots"][0]["distance_travelled"] > 0.0
 
 
+def test_the_held_start_reports_the_readers_each_writer_has_matched(ros_context, tmp_path, ros_env):
+    """ros.links from world_sim: while the start gate holds tick 0, world_sim reports per output the
+    reader nodes its writer has matched, and the robots' commands as its inputs. A reader that
+    appears only then (a recorder after the robots) shows up in the report, and once it has, it
+    gets /world/robots from tick 0: what swarm_launch waits for before it opens the gate
+    (a ready recorder lost /world/robots' first 10 ticks without it, test_faults_launch 2026-12-24)."""
+    from std_msgs.msg import Empty
+
+    from swarm_tracking.launcher.connection import NodeLinks
+    from swarm_tracking.ros.qos import LATCHED
+
+    stand_in = RobotStandIn(FORWARD)
+    reports: list[NodeLinks] = []
+
+    def on_diagnostics(msg):
+        reports.extend(NodeLinks.from_values(st.values) for st in msg.status if st.name == "/world_sim: connection")
+
+    stand_in.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, RELIABLE)
+    gate = stand_in.create_publisher(Empty, "/test/start", LATCHED)
+    executor = SingleThreadedExecutor()
+    executor.add_node(stand_in)
+    summary_path = tmp_path / "summary.json"
+    args = [executable("world_sim"), "--ros-args", "-p", "robots.count:=2", "-p", "wait_for_robots:=1"]
+    args += ["-p", "startup_timeout:=20.0", "-p", "start_gate:=/test/start", "-p", "duration:=0.5"]
+    proc = start([*args, "-p", f"summary_path:={summary_path}"], env=ros_env)
+    late = None
+    try:
+        deadline = time.monotonic() + 60
+        while not reports and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert reports, "world_sim sent no connection report while its gate held"
+        assert set(reports[-1].inputs) == {"/robot_0/wheels/command", "/robot_1/wheels/command"}
+        assert "/robot_stand_in" in reports[-1].outputs["/robot_0/ir/sweep"]
+        assert "/late_reader" not in reports[-1].outputs["/world/robots"]
+        late = Node("late_reader")
+        ground_truth: list = []
+        late.create_subscription(PoseArray, "/world/robots", ground_truth.append, RELIABLE)
+        executor.add_node(late)
+        while "/late_reader" not in reports[-1].outputs["/world/robots"] and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert "/late_reader" in reports[-1].outputs["/world/robots"]
+        gate.publish(Empty())
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:  # the last messages
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        out, err = stop(proc)
+        for node in (stand_in, late):
+            if node is not None:
+                executor.remove_node(node)
+                node.destroy_node()
+    assert proc.returncode == 0, err[-3000:]
+    ticks = json.loads(summary_path.read_text())["ticks"]
+    stamps = [convert.ns_from_stamp(m.header.stamp) for m in ground_truth]
+    assert stamps == [k * 50_000_000 for k in range(ticks + 1)]  # tick 0 to the final state
+
+
 @pytest.mark.parametrize(
     "params, words",
     [

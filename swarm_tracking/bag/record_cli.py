@@ -12,7 +12,10 @@ every one is) and a deep queue (``--queue-depth``), so that a lockstep run loses
 
 Readiness: once every required topic of the table has a publisher and each of them is matched
 by our subscription, the recorder waits ``--ready-delay`` s more, publishes one std_msgs/Empty on
-``--ready-topic`` (reliable, transient local, depth 1) and prints ``recorder: ready``.
+``--ready-topic`` (reliable, transient local, depth 1) and prints ``recorder: ready``. From then
+until the first /clock it also sends its connection report on /diagnostics every 0.25 s (ros.links:
+the topics it has subscribed), so that swarm_launch can wait until every writer has matched it too
+(launcher.connection): a writer that has not writes its first messages past a ready recorder.
 
 Log time (swarm_tracking/bag/log_time.py): the message's own stamp read from the raw CDR (its
 header; /clock its value; MarkerArray and TFMessage their first element's header), else, or when
@@ -49,6 +52,7 @@ from rclpy.utilities import remove_ros_args
 from swarm_tracking.bag.recorder import Recorder
 from swarm_tracking.bag.selection import DEFAULT_IMAGES, ImagePolicy
 from swarm_tracking.bag.writer import existing_bag_files
+from swarm_tracking.interfaces import RECORDER_NODE
 from swarm_tracking.ros.runtime import ProcessRuntime
 
 
@@ -137,7 +141,9 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     from rclpy.node import Node
 
-    node = runtime.add(Node("swarm_record", parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)]))
+    node = runtime.add(
+        Node(RECORDER_NODE.lstrip("/"), parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+    )
     executor = runtime.executor
     recorder = None
     status = 0

@@ -38,6 +38,9 @@ BLOCKED_S = 0.001
 #: at most this many wall s of sleep between two waits (stop and drain stay responsive)
 BATCH_MAX_S = 1.0
 
+#: wall s between the recorder's connection reports, from ready until the first tick
+CONNECTION_PERIOD = 0.25
+
 #: wall s between spins of the node's executor (its parameter and type-description services,
 #: the time source's /clock): the recorded topics are taken by :class:`RawTaker`, not by it
 SERVICE_PERIOD = 1.0
@@ -189,12 +192,16 @@ class Recorder:
         self.cpu_start = time.process_time()
         self.cpu_ready = None
         self.clock_at_ready = None
+        from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Empty
 
-        from swarm_tracking.ros.qos import LATCHED as ready_qos
+        from swarm_tracking.ros.qos import LATCHED, RELIABLE
 
-        self._empty = Empty
-        self.ready_pub = node.create_publisher(Empty, self.ready_topic, ready_qos) if self.ready_topic else None
+        self._empty, self._diagnostic_array = Empty, DiagnosticArray
+        self.ready_pub = node.create_publisher(Empty, self.ready_topic, LATCHED) if self.ready_topic else None
+        # the connection report (report_connection) for swarm_launch
+        self.diagnostics_pub = node.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self._next_connection_report = 0.0
 
     # ------------------------------------------------------------ subscribing
     def poll_graph(self) -> None:
@@ -359,6 +366,17 @@ class Recorder:
                 self.ready_pub.publish(self._empty())
             print("recorder: ready", flush=True)
 
+    def report_connection(self) -> None:
+        """From ready until the first tick: the recorder's connection report on /diagnostics
+        (ros.links), its inputs the topics it has subscribed. Its own side is matched once ready
+        (:meth:`missing`), but a writer may not have matched it yet and then writes its first
+        messages past it; swarm_launch checks each writer's report for the recorder
+        (launcher.connection) before it opens the world's start gate."""
+        from swarm_tracking.ros.links import connection_status
+
+        status = connection_status(self.node.get_fully_qualified_name(), "swarm_record", [], self.subscriptions, {})
+        self.diagnostics_pub.publish(self._diagnostic_array(status=[status]))
+
     # ------------------------------------------------------------ the loop
     def flush_batch(self) -> None:
         """Hand the messages taken so far to the writer thread, as one queue item."""
@@ -432,6 +450,9 @@ class Recorder:
                 next_poll = now + period
             if not self.ready:
                 self.check_ready()
+            elif self.clock_count == 0 and now >= self._next_connection_report:
+                self._next_connection_report = now + CONNECTION_PERIOD
+                self.report_connection()
             if self.sink.error is not None:
                 raise RuntimeError(f"bag writer failed: {self.sink.error!r}")
 

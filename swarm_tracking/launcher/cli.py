@@ -43,20 +43,20 @@ from swarm_tracking import localhost_discovery_default
 from swarm_tracking.bag.recorder import ImagePolicy
 from swarm_tracking.core.scenario import Scenario, ScenarioError, load_scenario, parse_fault
 from swarm_tracking.interfaces import (
+    CONNECTION_SUFFIX,
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_USAGE,
     LAUNCH_FILE,
     LOG_DIR,
+    RECORDER_NODE,
     RECORDER_READY,
     ROBOT_PARAMS_FILE,
     SCENARIO_FILE,
     START_GATE,
     SUMMARY_FILE,
-    WHEEL_COMMAND,
     WORLD_SIM_NODE,
-    robot_namespace,
 )
 from swarm_tracking.launcher.children import Child, process_resources, start_child, stop_children
 from swarm_tracking.launcher.connection import NodeLinks, unmatched_link
@@ -351,12 +351,13 @@ class Launch:
 
         def on_robot_diagnostics(msg):
             for status in msg.status:
-                if status.name.endswith(": connection"):
-                    name = status.name[: -len(": connection")]
-                    self.node_connection[name] = status.message == "connected"
+                if status.name.endswith(CONNECTION_SUFFIX):
+                    name = status.name[: -len(CONNECTION_SUFFIX)]
                     self.node_links[name] = NodeLinks.from_values(status.values)
+                    if name not in (WORLD_SIM_NODE, RECORDER_NODE):
+                        self.node_connection[name] = status.message == "connected"
 
-        # every robot node reports on /diagnostics (hardware_id = its robot); world_sim too
+        # every robot node reports on /diagnostics (hardware_id = its robot); world_sim and the recorder too
         reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_robot_diagnostics, reliable)
         node.create_subscription(
@@ -372,9 +373,10 @@ class Launch:
 
     def robots_connected(self) -> tuple[bool, str]:
         """Every node of every robot has said on ``/diagnostics`` that all its inputs and chain
-        outputs are matched (ros.robot_node), and each writer's report shows every reader that
-        another's report names (launcher.connection), which holds for any process layout; the
-        launcher's own view of the graph would not do: DDS matches each pair of processes separately."""
+        outputs are matched (ros.robot_node), world_sim and the recorder (when recording) have
+        reported, and each writer's report shows every reader that another's report names
+        (launcher.connection), which holds for any process layout; the launcher's own view of the
+        graph would not do: DDS matches each pair of processes separately."""
         count = int(self.scenario.robots.count)
         connected = [name for name, ok in self.node_connection.items() if ok]
         if len(connected) < 8 * count:
@@ -382,8 +384,10 @@ class Launch:
             return False, f"{len(connected)} of {8 * count} robot nodes connected" + (
                 f" (waiting: {', '.join(waiting[:4])})" if waiting else ""
             )
-        commands = [f"{robot_namespace(i)}/{WHEEL_COMMAND}" for i in range(count)]
-        unmatched = unmatched_link(self.node_links, {WORLD_SIM_NODE: commands})
+        for reporter in (WORLD_SIM_NODE, *([RECORDER_NODE] if self.options.record is not None else [])):
+            if reporter not in self.node_links:
+                return False, f"waiting for {reporter}'s connection report"
+        unmatched = unmatched_link(self.node_links)
         if unmatched is not None:
             return False, unmatched
         return True, "connected"

@@ -3,11 +3,13 @@
 DDS matches a writer and a reader separately in each of their processes, and a volatile sample
 written while the reader has matched the writer but the writer not yet the reader is lost,
 reliable or not. Each robot node says on ``/diagnostics`` whether its own ends are matched
-(ros.robot_node: "connected"), which covers its readers; a writer cannot tell that a reader its
+(ros.links: "connected"), which covers its readers; a writer cannot tell that a reader its
 graph has not shown yet exists. So the launcher puts the reports side by side: every input a
-node reports must appear, by the node's name, among the readers its writer's graph shows. In a
+node reports must appear, by the node's name, among the readers its writer has matched. In a
 node-per-process run the chain's first tick was lost so (a lockstep_timeout stall and a late
-tick in CI, 2026-12-24), with every node "connected".
+tick in CI, 2026-12-24), with every node "connected"; and a recorder that had matched world_sim
+lost the first 10 ticks of ``/world/robots`` (test_faults_launch, 1 clean-clone CI run of 2,
+2026-12-24), which is why world_sim and the recorder report too.
 """
 
 from __future__ import annotations
@@ -37,26 +39,24 @@ class NodeLinks:
         return cls(inputs, outputs)
 
 
-def unmatched_link(
-    reports: Mapping[str, NodeLinks], other_readers: Mapping[str, Iterable[str]] | None = None
-) -> str | None:
+def unmatched_link(reports: Mapping[str, NodeLinks]) -> str | None:
     """The first link whose writer has not shown its reader yet, as text, or None when all have.
 
     Parameters
     ----------
-    reports : node name (fully qualified) -> its NodeLinks
-    other_readers : node name -> topics it reads from the robots without reporting (world_sim's
-        wheels/command)
+    reports : node name (fully qualified) -> its NodeLinks: the robots' nodes, world_sim and the
+        recorder (ros.links). A topic several nodes write (``/diagnostics``) must show the reader in
+        every one of their reports.
 
-    Inputs no reporting node writes (world_sim's sensors, /clock) are the world's to check.
+    Inputs no reporting node writes (a tool's topic, the launcher's own) are left out.
     """
-    writers = {
-        topic: (name, set(readers)) for name, links in reports.items() for topic, readers in links.outputs.items()
-    }
-    wanted = [(name, topic) for name, links in reports.items() for topic in links.inputs]
-    wanted += [(name, topic) for name, topics in (other_readers or {}).items() for topic in topics]
-    for reader, topic in sorted(wanted):
-        writer = writers.get(topic)
-        if writer is not None and reader not in writer[1]:
-            return f"{writer[0]} has not matched {reader}'s reader of {topic}"
+    writers: dict[str, list[tuple[str, set[str]]]] = {}
+    for name, links in reports.items():
+        for topic, readers in links.outputs.items():
+            writers.setdefault(topic, []).append((name, set(readers)))
+    wanted = sorted((name, topic) for name, links in reports.items() for topic in links.inputs)
+    for reader, topic in wanted:
+        for writer, readers in sorted(writers.get(topic, []), key=lambda w: w[0]):
+            if reader not in readers and writer != reader:
+                return f"{writer} has not matched {reader}'s reader of {topic}"
     return None

@@ -74,10 +74,14 @@ from swarm_tracking.core.scenario import (
 from swarm_tracking.core.world import World
 from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL_COMMAND, WHEEL_STATE, WORLD_SIM_NODE
 from swarm_tracking.ros import cdr, convert
+from swarm_tracking.ros.links import connection_status, matched_reader_nodes
 from swarm_tracking.ros.markers import world_markers_cdr
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, known_endpoints, reaches_every_reader, sensor_qos
 from swarm_tracking.ros.runtime import STOP_ERRORS, is_stop, make_executor
+
+#: s between world_sim's connection reports while it waits for tick 0 (the robot nodes' period)
+CONNECTION_PERIOD = 0.25
 
 #: world_sim's own parameters (besides the scenario keys): name -> (default, description)
 OWN_PARAMETERS = {
@@ -186,6 +190,7 @@ class WorldSim(Node):
             for i in range(self.max_robots)
         ]
         self.executor_ = make_executor(context=self.context)
+        self._next_connection_report = 0.0
         self.executor_.add_node(self)
         self.get_logger().info(
             f"scenario {sc.name!r} from {sc.source}: {self.world.robot_count} robots, "
@@ -347,6 +352,30 @@ class WorldSim(Node):
             arr.status.append(status)
         return arr
 
+    def connection_report(self) -> DiagnosticArray:
+        """world_sim's connection report (ros.links), sent while the start gate holds tick 0: the
+        robots' commands it reads, and per output the reader nodes each writer has matched. A
+        reader matches its side first, so a recorder that said ready could still miss the first
+        ticks of a writer that had not matched it yet (10 ticks of ``/world/robots``:
+        test_faults_launch, 1 clean-clone CI run of 2, 2026-12-24); swarm_launch opens the start
+        gate only once every reader it knows of shows here (launcher.connection)."""
+        publishers = [self.clock_pub, self.robots_pub, self.targets_pub, self.markers_pub, self.diag_pub]
+        publishers += [*self.sweep_pubs, *self.image_pubs, *self.info_pubs, *self.wheel_pubs]
+        outputs = {pub.topic_name: matched_reader_nodes(self, pub) for pub in publishers}
+        waiting = [robot_namespace(i) for i in range(self.world.robot_count) if not self.robot_ready(i)]
+        status = connection_status(WORLD_SIM_NODE, "world_sim", waiting, self.command_topics, outputs)
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = convert.stamp_from_ns(self.time_ns)
+        return arr
+
+    def _spin_reporting(self, timeout_sec: float) -> None:
+        """One spin while the start gate holds tick 0, with the connection report every ``CONNECTION_PERIOD`` s."""
+        now = time.monotonic()
+        if now >= self._next_connection_report:
+            self._next_connection_report = now + CONNECTION_PERIOD
+            self.diag_pub.publish(self.connection_report())
+        self.executor_.spin_once(timeout_sec=timeout_sec)
+
     # ------------------------------------------------------------------ the loop
     def wait_for_robots(self) -> None:
         """Lockstep must not tick before the robots are matched (docs/dependency-costs.md: discovery 0.05-2.6 s)."""
@@ -455,7 +484,7 @@ class WorldSim(Node):
         sub = self.create_subscription(Empty, topic, lambda _msg: opened.append(True), gate_qos)
         deadline = time.monotonic() + self.scenario.startup_timeout
         while not opened and time.monotonic() < deadline and rclpy.ok(context=self.context):
-            self.executor_.spin_once(timeout_sec=0.05)
+            self._spin_reporting(0.05)
         self.destroy_subscription(sub)
         if not opened:
             self.get_logger().error(f"start gate {topic} not opened within {self.scenario.startup_timeout} s")

@@ -13,13 +13,12 @@
 
 from __future__ import annotations
 
-import json
 from collections import Counter, OrderedDict
 from collections.abc import Callable, Sequence
 from types import SimpleNamespace
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -27,8 +26,9 @@ from rclpy.parameter import Parameter
 
 from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import cdr, convert, intra
+from swarm_tracking.ros.links import connection_status, matched_reader_nodes
 from swarm_tracking.ros.params import declare_all, watch_parameters
-from swarm_tracking.ros.qos import RELIABLE, known_nodes, reaches_every_reader, sensor_qos
+from swarm_tracking.ros.qos import RELIABLE, reaches_every_reader, sensor_qos
 
 #: The frame of each input topic's header.frame_id, after the robot prefix (``robot_3/base_link``):
 #: a message in another frame (the wrong link, empty, garbage) is dropped, kind ``frame``. The
@@ -159,6 +159,7 @@ class RobotNode(Node):
         self._joins: list[StampJoin] = []
         # health on the standard, absolute /diagnostics (what diagnostic_aggregator reads), the
         # robot named by hardware_id; nobody inside a robot subscribes to it
+        self.record_publishers: list = []  # read by the recorder and tools (create_record_output)
         self._diagnostics_pub = self.create_record_output(DiagnosticArray, "/diagnostics", RELIABLE)
         self.hardware_id = self.get_namespace().strip("/") or "robot"
         self.internal_publishers: list = []  # the robot's chain: the robot host waits until all are matched
@@ -204,28 +205,23 @@ class RobotNode(Node):
         inputs = [s.topic_name for s in self.__dict__.get("input_subscriptions", []) if s.get_publisher_count() == 0]
         return inputs + [p.topic_name for p in self.chain_outputs() if not reaches_every_reader(self, p)]
 
-    def connection_links(self) -> list[KeyValue]:
-        """What a launcher needs to check the two ends of each link (launcher.connection): this
-        node's inputs, and for each chain output the readers this node's graph shows (DDS puts a
-        reader there when this side matches it), as fully qualified node names."""
-        inputs = sorted(s.topic_name for s in self.__dict__.get("input_subscriptions", []))
-        outputs = {
-            p.topic_name: sorted(known_nodes(self.get_subscriptions_info_by_topic(p.topic_name)))
-            for p in self.chain_outputs()
-        }
-        return [KeyValue(key="inputs", value=json.dumps(inputs)), KeyValue(key="outputs", value=json.dumps(outputs))]
+    def connection_outputs(self) -> dict[str, list[str]]:
+        """Per chain and record output, the reader nodes its writer has matched
+        (ros.links.matched_reader_nodes): what a launcher checks the readers' reports against
+        (launcher.connection), the recorder's among them."""
+        return {p.topic_name: matched_reader_nodes(self, p) for p in self.chain_outputs() + self.record_publishers}
 
     def _report_connection(self) -> None:
         if self.ticks > 0:
             self.destroy_timer(self._connection_timer)
             return
-        unmatched = self.unmatched_topics()
-        status = DiagnosticStatus(
-            name=f"{self.get_fully_qualified_name()}: connection",
-            hardware_id=self.hardware_id,
-            level=DiagnosticStatus.OK if not unmatched else DiagnosticStatus.WARN,
-            message="connected" if not unmatched else "waiting for " + ", ".join(unmatched),
-            values=self.connection_links(),
+        inputs = [s.topic_name for s in self.__dict__.get("input_subscriptions", [])]
+        status = connection_status(
+            self.get_fully_qualified_name(),
+            self.hardware_id,
+            self.unmatched_topics(),
+            inputs,
+            self.connection_outputs(),
         )
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()  # simulated time: 0 until the first /clock
@@ -245,7 +241,9 @@ class RobotNode(Node):
         estimates: read by the recorder and by tools, by no node of the robot). Through ros.intra
         all the same: its DDS write waits for the end of the executor's spin, where it goes out
         back to back with the chain's copies for the recorder (LeanExecutor.flush_publishes)."""
-        return intra.create_publisher(self, msg_type, topic, qos)
+        publisher = intra.create_publisher(self, msg_type, topic, qos)
+        self.record_publishers.append(publisher)
+        return publisher
 
     def frame(self, name: str) -> str:
         """A frame of this robot: ``robot_3/base_link`` in namespace /robot_3 (REP-105 style prefix)."""
