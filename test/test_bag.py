@@ -400,8 +400,8 @@ def test_counts_match_what_the_nodes_published(recorded):
     # /diagnostics every simulated second
     assert counts["/clock"] == counts["/world/robots"] == counts["/world/targets"] == ticks + 1
     world_reports = sum(
-        any(s.hardware_id == "world_sim" for s in deserialize_message(m.data, DiagnosticArray).status)
-        for m in BagReader(recorded.bag).messages(["/diagnostics"])  # the robots' nodes report there too
+        any(s.name == "world_sim" for s in deserialize_message(m.data, DiagnosticArray).status)
+        for m in BagReader(recorded.bag).messages(["/diagnostics"])  # the robots' nodes and connection reports too
     )
     assert counts["/world/markers"] == math.ceil(ticks / 2) and world_reports == math.ceil(ticks / 20)
     every = ImagePolicy.parse("every:10").every

@@ -496,12 +496,14 @@ def test_a_writer_reports_the_readers_it_has_matched_for_the_launcher_to_check(h
     harness.listen(DiagnosticArray, "/diagnostics")
 
     def report(node: str, outputs: dict | None = None) -> dict | None:
-        """The node's latest connection report (with these outputs' readers, if given)."""
+        """The node's latest connection report (with these outputs' readers, if given; its other
+        outputs, /diagnostics and tf_static, are the recorder's to match)."""
         name = f"{ns}/{node}: connection"
         for arr in reversed(harness.received["/diagnostics"]):
             for st in arr.status:
                 values = {kv.key: json.loads(kv.value) for kv in st.values}
-                if st.name == name and (outputs is None or values.get("outputs") == outputs):
+                reported = values.get("outputs", {})
+                if st.name == name and (outputs is None or all(reported.get(t) == r for t, r in outputs.items())):
                     return {"message": st.message, **values}
         return None
 

@@ -15,16 +15,38 @@ from collections.abc import Iterable, Mapping
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from swarm_tracking.interfaces import CONNECTION_SUFFIX
-from swarm_tracking.ros.qos import known_nodes, reaches_every_reader
+from swarm_tracking.ros.qos import known_endpoints, known_nodes, reaches_every_reader
 
 
-def matched_reader_nodes(node, publisher) -> list[str]:
-    """The reader nodes (fully qualified names) ``publisher``'s writer has matched, as far as its
-    process can tell: every reader node its graph shows once the writer has matched as many readers
-    (ros.qos.reaches_every_reader), else none (which of them it has matched is not known)."""
-    if not reaches_every_reader(node, publisher):
-        return []
-    return sorted(known_nodes(node.get_subscriptions_info_by_topic(publisher.topic_name)))
+class MatchedReaders:
+    """The reader nodes (fully qualified names) a node's writers have matched, as far as its process
+    can tell: for ``publisher``, every reader node its graph shows once the writer has matched as many
+    readers (ros.qos.reaches_every_reader), else none (which of them it has matched is not known).
+
+    A graph query builds Python objects per endpoint: world_sim's report of its 4 topics per robot
+    cost 8-10 ms of CPU at 7 robots and 19-24 ms at 20, every 0.25 s. So a publisher's answer is
+    kept while it is complete (every reader in the graph known by its node and matched) and
+    neither its writer's match count nor the graph's reader count of its topic has changed, both
+    counted without building endpoints (world_sim's report: 1.8 ms at 20 robots, 0.4-0.9 ms at 7,
+    once the answers are complete). An incomplete answer is asked again: a node's name can arrive
+    after its endpoint, with neither count changing."""
+
+    def __init__(self, node):
+        self.node = node
+        self._answers: dict[int, tuple[tuple[int, int], list[str]]] = {}
+
+    def __call__(self, publisher) -> list[str]:
+        key = (publisher.get_subscription_count(), self.node.count_subscribers(publisher.topic_name))
+        kept = self._answers.get(id(publisher))
+        if kept is not None and kept[0] == key:
+            return kept[1]
+        readers = self.node.get_subscriptions_info_by_topic(publisher.topic_name)
+        if not reaches_every_reader(self.node, publisher, readers):
+            return []
+        nodes = sorted(known_nodes(readers))
+        if len(known_endpoints(readers)) == len(readers):  # complete: kept until a count changes
+            self._answers[id(publisher)] = (key, nodes)
+        return nodes
 
 
 def connection_status(

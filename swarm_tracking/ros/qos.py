@@ -30,7 +30,7 @@ def sensor_qos(mode: str) -> QoSProfile:
     return RELIABLE if mode == "lockstep" else qos_profile_sensor_data
 
 
-def reaches_every_reader(node, publisher) -> bool:
+def reaches_every_reader(node, publisher, readers=None) -> bool:
     """``publisher``'s writer has matched at least one reader, and as many as ``node`` sees
     readers of its topic in the graph that its QoS can match.
 
@@ -38,14 +38,13 @@ def reaches_every_reader(node, publisher) -> bool:
     sample written while the reader has matched the writer but the writer not yet the reader
     is not delivered, reliable or not. In lockstep that sample is a tick nobody answers (a
     lockstep_timeout stall and a late tick; a node-per-process run in CI, 2026-12-24). A reader
-    whose QoS can never match (``qos_check_compatible``: ERROR) is not waited for."""
+    whose QoS can never match (``qos_check_compatible``: ERROR) is not waited for. ``readers``:
+    the graph's readers of the topic when the caller has them already, else asked here."""
     qos = publisher.qos_profile
-    readers = [
-        r
-        for r in node.get_subscriptions_info_by_topic(publisher.topic_name)
-        if qos_check_compatible(qos, r.qos_profile)[0] != QoSCompatibility.ERROR
-    ]
-    return publisher.get_subscription_count() >= max(1, len(readers))
+    if readers is None:
+        readers = node.get_subscriptions_info_by_topic(publisher.topic_name)
+    compatible = [r for r in readers if qos_check_compatible(qos, r.qos_profile)[0] != QoSCompatibility.ERROR]
+    return publisher.get_subscription_count() >= max(1, len(compatible))
 
 
 #: rmw_fastrtps's node name of an endpoint whose participant has not yet said which node owns it

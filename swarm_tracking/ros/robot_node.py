@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 
 from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import cdr, convert, intra
-from swarm_tracking.ros.links import connection_status, matched_reader_nodes
+from swarm_tracking.ros.links import MatchedReaders, connection_status
 from swarm_tracking.ros.params import declare_all, watch_parameters
 from swarm_tracking.ros.qos import RELIABLE, reaches_every_reader, sensor_qos
 
@@ -160,6 +160,7 @@ class RobotNode(Node):
         # health on the standard, absolute /diagnostics (what diagnostic_aggregator reads), the
         # robot named by hardware_id; nobody inside a robot subscribes to it
         self.record_publishers: list = []  # read by the recorder and tools (create_record_output)
+        self._matched_readers = MatchedReaders(self)
         self._diagnostics_pub = self.create_record_output(DiagnosticArray, "/diagnostics", RELIABLE)
         self.hardware_id = self.get_namespace().strip("/") or "robot"
         self.internal_publishers: list = []  # the robot's chain: the robot host waits until all are matched
@@ -207,9 +208,9 @@ class RobotNode(Node):
 
     def connection_outputs(self) -> dict[str, list[str]]:
         """Per chain and record output, the reader nodes its writer has matched
-        (ros.links.matched_reader_nodes): what a launcher checks the readers' reports against
+        (ros.links.MatchedReaders): what a launcher checks the readers' reports against
         (launcher.connection), the recorder's among them."""
-        return {p.topic_name: matched_reader_nodes(self, p) for p in self.chain_outputs() + self.record_publishers}
+        return {p.topic_name: self._matched_readers(p) for p in self.chain_outputs() + self.record_publishers}
 
     def _report_connection(self) -> None:
         if self.ticks > 0:
