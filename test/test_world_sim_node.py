@@ -198,7 +198,7 @@ def test_realtime_mode_paces_to_wall_time(ros_context, tmp_path, ros_env):
 
 
 def test_the_held_start_reports_the_readers_each_writer_has_matched(ros_context, tmp_path, ros_env):
-    """ros.links from world_sim: while the start gate holds tick 0, world_sim reports per output the
+    """ros.links from world_sim: before tick 0, with a start gate set, world_sim reports per output the
     reader nodes its writer has matched, and the robots' commands as its inputs. A reader that
     appears only then (a recorder after the robots) shows up in the report, and once it has, it
     gets /world/robots from tick 0: what swarm_launch waits for before it opens the gate
@@ -225,19 +225,22 @@ def test_the_held_start_reports_the_readers_each_writer_has_matched(ros_context,
     late = None
     try:
         deadline = time.monotonic() + 60
-        while not reports and time.monotonic() < deadline:
+
+        def shows(reader: str, topic: str) -> bool:
+            return bool(reports) and reader in reports[-1].outputs.get(topic, ())
+
+        while not shows("/robot_stand_in", "/robot_0/ir/sweep") and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        assert reports, "world_sim sent no connection report while its gate held"
+        assert shows("/robot_stand_in", "/robot_0/ir/sweep"), reports[-1:] or "no connection report"
         assert set(reports[-1].inputs) == {"/robot_0/wheels/command", "/robot_1/wheels/command"}
-        assert "/robot_stand_in" in reports[-1].outputs["/robot_0/ir/sweep"]
-        assert "/late_reader" not in reports[-1].outputs["/world/robots"]
+        assert not shows("/late_reader", "/world/robots")
         late = Node("late_reader")
         ground_truth: list = []
         late.create_subscription(PoseArray, "/world/robots", ground_truth.append, RELIABLE)
         executor.add_node(late)
-        while "/late_reader" not in reports[-1].outputs["/world/robots"] and time.monotonic() < deadline:
+        while not shows("/late_reader", "/world/robots") and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        assert "/late_reader" in reports[-1].outputs["/world/robots"]
+        assert shows("/late_reader", "/world/robots"), reports[-1]
         gate.publish(Empty())
         while proc.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)

@@ -80,7 +80,7 @@ from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, known_endpoints, reaches_every_reader, sensor_qos
 from swarm_tracking.ros.runtime import STOP_ERRORS, is_stop, make_executor
 
-#: s between world_sim's connection reports while its start gate holds tick 0 (the robot nodes' period)
+#: s between world_sim's connection reports before tick 0, when a start gate is set (the robot nodes' period)
 CONNECTION_PERIOD = 0.25
 
 #: world_sim's own parameters (besides the scenario keys): name -> (default, description)
@@ -354,7 +354,7 @@ class WorldSim(Node):
         return arr
 
     def connection_report(self) -> DiagnosticArray:
-        """world_sim's connection report (ros.links), sent while the start gate holds tick 0: the
+        """world_sim's connection report (ros.links), sent before tick 0 while a start gate is set: the
         robots' commands it reads, and per output the reader nodes each writer has matched. A
         reader matches its side first, so a recorder that said ready could still miss the first
         ticks of a writer that had not matched it yet (10 ticks of ``/world/robots``:
@@ -371,7 +371,7 @@ class WorldSim(Node):
         return arr
 
     def _spin_reporting(self, timeout_sec: float) -> None:
-        """One spin while the start gate holds tick 0, with the connection report every ``CONNECTION_PERIOD`` s."""
+        """One spin before tick 0, with the connection report every ``CONNECTION_PERIOD`` s."""
         now = time.monotonic()
         if now >= self._next_connection_report:
             self._next_connection_report = now + CONNECTION_PERIOD
@@ -385,12 +385,16 @@ class WorldSim(Node):
         expected = self.world.robot_count if wanted == 0 else min(wanted, self.world.robot_count)
         if expected == 0:
             return
+        gated = bool(self.get_parameter("start_gate").value)
         deadline = time.monotonic() + self.scenario.startup_timeout
         while time.monotonic() < deadline:
             if sum(self.robot_ready(i) for i in range(self.world.robot_count)) >= expected:
                 self.get_logger().info(f"{expected} robots connected; starting")
                 return
-            self.executor_.spin_once(timeout_sec=0.05)
+            if gated:  # the launcher checks the report meanwhile: its wait and this one overlap
+                self._spin_reporting(0.05)
+            else:
+                self.executor_.spin_once(timeout_sec=0.05)
         self.get_logger().warning(
             f"only {sum(self.robot_ready(i) for i in range(self.world.robot_count))} of {expected} robots connected "
             f"after {self.scenario.startup_timeout} s; starting anyway"
