@@ -23,13 +23,13 @@ class MatchedReaders:
     can tell: for ``publisher``, every reader node its graph shows once the writer has matched as many
     readers (ros.qos.reaches_every_reader), else none (which of them it has matched is not known).
 
-    A graph query builds Python objects per endpoint: world_sim's report of its 4 topics per robot
-    cost 8-10 ms of CPU at 7 robots and 19-24 ms at 20, every 0.25 s. So a publisher's answer is
-    kept while it is complete (every reader in the graph known by its node and matched) and
-    neither its writer's match count nor the graph's reader count of its topic has changed, both
-    counted without building endpoints (world_sim's report: 1.8 ms at 20 robots, 0.4-0.9 ms at 7,
-    once the answers are complete). An incomplete answer is asked again: a node's name can arrive
-    after its endpoint, with neither count changing."""
+    A graph query builds Python objects per endpoint: asked afresh for its 4 topics per robot,
+    world_sim's report cost 5.3 ms of CPU at 7 robots and 18.6 ms at 20, every 0.25 s. So a
+    publisher's answer is kept while it is complete (every reader in the graph known by its node
+    and matched) and neither its writer's match count nor the graph's reader count of its topic has
+    changed, both counted without building endpoints: then the report costs 0.4-0.9 ms at 7 robots
+    and 1.8 ms at 20. An incomplete answer is asked again: a node's name can arrive after its
+    endpoint, with neither count changing."""
 
     def __init__(self, node):
         self.node = node
