@@ -24,6 +24,7 @@ from swarm_tracking.bag.selection import ImagePolicy, TopicSelection
 from swarm_tracking.bag.sink import BagSink
 from swarm_tracking.bag.topics import IMAGE_TYPE, cdr_stamp_ns, expected_topics, message_class, normalise_topic
 from swarm_tracking.bag.writer import BagWriter
+from swarm_tracking.ros.links import CONNECTION_PERIOD, connection_status
 
 #: No QoS event handlers on the recorder's subscriptions. rclpy's defaults (incompatible QoS,
 #: incompatible type) add two waitables per subscription, which every executor wait walks in
@@ -37,9 +38,6 @@ BLOCKED_S = 0.001
 
 #: at most this many wall s of sleep between two waits (stop and drain stay responsive)
 BATCH_MAX_S = 1.0
-
-#: wall s between the recorder's connection reports, from ready until the first tick
-CONNECTION_PERIOD = 0.25
 
 #: wall s between spins of the node's executor (its parameter and type-description services,
 #: the time source's /clock): the recorded topics are taken by :class:`RawTaker`, not by it
@@ -372,8 +370,6 @@ class Recorder:
         (:meth:`missing`), but a writer may not have matched it yet and then writes its first
         messages past it; swarm_launch checks each writer's report for the recorder
         (launcher.connection) before it opens the world's start gate."""
-        from swarm_tracking.ros.links import connection_status
-
         status = connection_status(self.node.get_fully_qualified_name(), "swarm_record", [], self.subscriptions, {})
         self.diagnostics_pub.publish(self._diagnostic_array(status=[status]))
 

@@ -74,14 +74,11 @@ from swarm_tracking.core.scenario import (
 from swarm_tracking.core.world import World
 from swarm_tracking.interfaces import CAMERA_IMAGE, CAMERA_INFO, IR_SWEEP, WHEEL_COMMAND, WHEEL_STATE, WORLD_SIM_NODE
 from swarm_tracking.ros import cdr, convert
-from swarm_tracking.ros.links import MatchedReaders, connection_status
+from swarm_tracking.ros.links import CONNECTION_PERIOD, MatchedReaders, connection_status
 from swarm_tracking.ros.markers import world_markers_cdr
 from swarm_tracking.ros.params import declare_all, descriptor
 from swarm_tracking.ros.qos import RELIABLE, known_endpoints, reaches_every_reader, sensor_qos
 from swarm_tracking.ros.runtime import STOP_ERRORS, is_stop, make_executor
-
-#: s between world_sim's connection reports before tick 0, when a start gate is set (the robot nodes' period)
-CONNECTION_PERIOD = 0.25
 
 #: world_sim's own parameters (besides the scenario keys): name -> (default, description)
 OWN_PARAMETERS = {
@@ -362,7 +359,7 @@ class WorldSim(Node):
         gate only once every reader it knows of shows here (launcher.connection)."""
         publishers = [self.clock_pub, self.robots_pub, self.targets_pub, self.markers_pub, self.diag_pub]
         publishers += [*self.sweep_pubs, *self.image_pubs, *self.info_pubs, *self.wheel_pubs]
-        outputs = {pub.topic_name: self._matched_readers(pub) for pub in publishers}
+        outputs = {pub.topic_name: self._matched_readers(pub) or [] for pub in publishers}
         n = self.world.robot_count  # a robot an add fault brings in later has no command publisher yet
         waiting = [sub.topic_name for sub in self.command_subs[:n] if sub.get_publisher_count() == 0]
         status = connection_status(WORLD_SIM_NODE, "world_sim", waiting, self.command_topics, outputs)

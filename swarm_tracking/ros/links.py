@@ -17,11 +17,14 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from swarm_tracking.interfaces import CONNECTION_SUFFIX
 from swarm_tracking.ros.qos import known_endpoints, known_nodes, reaches_every_reader
 
+#: wall s between a node's connection reports (robot nodes, world_sim, swarm_record)
+CONNECTION_PERIOD = 0.25
+
 
 class MatchedReaders:
     """The reader nodes (fully qualified names) a node's writers have matched, as far as its process
     can tell: for ``publisher``, every reader node its graph shows once the writer has matched as many
-    readers (ros.qos.reaches_every_reader), else none (which of them it has matched is not known).
+    readers (ros.qos.reaches_every_reader), else None (which of them it has matched is not known).
 
     A graph query builds Python objects per endpoint: asked afresh for its 4 topics per robot,
     world_sim's report cost 5.3 ms of CPU at 7 robots and 18.6 ms at 20, every 0.25 s. So a
@@ -35,14 +38,14 @@ class MatchedReaders:
         self.node = node
         self._answers: dict[int, tuple[tuple[int, int], list[str]]] = {}
 
-    def __call__(self, publisher) -> list[str]:
+    def __call__(self, publisher) -> list[str] | None:
         key = (publisher.get_subscription_count(), self.node.count_subscribers(publisher.topic_name))
         kept = self._answers.get(id(publisher))
         if kept is not None and kept[0] == key:
             return kept[1]
         readers = self.node.get_subscriptions_info_by_topic(publisher.topic_name)
         if not reaches_every_reader(self.node, publisher, readers):
-            return []
+            return None
         nodes = sorted(known_nodes(readers))
         if len(known_endpoints(readers)) == len(readers):  # complete: kept until a count changes
             self._answers[id(publisher)] = (key, nodes)

@@ -26,9 +26,9 @@ from rclpy.parameter import Parameter
 
 from swarm_tracking.core.config_files import node_parameter_defaults
 from swarm_tracking.ros import cdr, convert, intra
-from swarm_tracking.ros.links import MatchedReaders, connection_status
+from swarm_tracking.ros.links import CONNECTION_PERIOD, MatchedReaders, connection_status
 from swarm_tracking.ros.params import declare_all, watch_parameters
-from swarm_tracking.ros.qos import RELIABLE, reaches_every_reader, sensor_qos
+from swarm_tracking.ros.qos import RELIABLE, sensor_qos
 
 #: The frame of each input topic's header.frame_id, after the robot prefix (``robot_3/base_link``):
 #: a message in another frame (the wrong link, empty, garbage) is dropped, kind ``frame``. The
@@ -169,7 +169,7 @@ class RobotNode(Node):
         # of tick 0 can be lost, whatever the process layout. Wall-clock timer: there is no
         # /clock yet, and it is gone before the control chain runs.
         self._connection_timer = self.create_timer(
-            0.25, self._report_connection, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            CONNECTION_PERIOD, self._report_connection, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
 
     def _check_parameter(self, name: str, value) -> str | None:
@@ -204,13 +204,13 @@ class RobotNode(Node):
         """Inputs without a matched publisher and chain outputs that have not matched every reader
         in the graph (ros.qos.reaches_every_reader: the reader's side alone would say connected)."""
         inputs = [s.topic_name for s in self.__dict__.get("input_subscriptions", []) if s.get_publisher_count() == 0]
-        return inputs + [p.topic_name for p in self.chain_outputs() if not reaches_every_reader(self, p)]
+        return inputs + [p.topic_name for p in self.chain_outputs() if self._matched_readers(p) is None]
 
     def connection_outputs(self) -> dict[str, list[str]]:
         """Per chain and record output, the reader nodes its writer has matched
         (ros.links.MatchedReaders): what a launcher checks the readers' reports against
         (launcher.connection), the recorder's among them."""
-        return {p.topic_name: self._matched_readers(p) for p in self.chain_outputs() + self.record_publishers}
+        return {p.topic_name: self._matched_readers(p) or [] for p in self.chain_outputs() + self.record_publishers}
 
     def _report_connection(self) -> None:
         if self.ticks > 0:
